@@ -1,0 +1,1 @@
+"""One module per ``jaxresect`` subcommand; each defines ``register(subparsers)``."""

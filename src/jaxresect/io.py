@@ -1,0 +1,316 @@
+"""Reading and writing the project's files (``shared/CONVENTIONS.md``).
+
+* Targets: CSV ``id,X,Y,Z`` (id is text; metres).
+* Observations: CSV ``frame,id,x,y`` (+ optional ``time``, ``quality``, ...); a target not
+  visible in a frame has no row there.
+* Seeds: CSV ``id,x,y``.
+* Poses / motion table: CSV, one row per frame, columns :data:`MOTION_COLUMNS` (+ extras).
+
+Every reader names the file, the line and the column of the first problem it finds, in one line
+(``ValueError``).  Every writer is atomic.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._fs import atomic_write_text
+
+__all__ = [
+    "MOTION_COLUMNS",
+    "Observations",
+    "read_targets",
+    "write_targets",
+    "read_observations",
+    "write_observations",
+    "read_seeds",
+    "write_seeds",
+    "write_table",
+    "read_table",
+]
+
+MOTION_COLUMNS = (
+    "frame", "time", "status", "rms_px",
+    "rvec_x", "rvec_y", "rvec_z", "tvec_x", "tvec_y", "tvec_z",
+    "surge", "sway", "heave", "roll", "pitch", "yaw",
+    "sigma_surge", "sigma_sway", "sigma_heave", "sigma_roll", "sigma_pitch", "sigma_yaw",
+)
+"""The leading columns of the poses / motion table, in order."""
+
+
+def _open_csv(path: Path, required: tuple[str, ...], kind: str):
+    if not path.exists():
+        raise ValueError(f"{path}: {kind} file not found")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as text ({exc})") from None
+    lines = [ln for ln in text.splitlines()]
+    if not any(ln.strip() for ln in lines):
+        raise ValueError(f"{path}: empty {kind} file (expected a header {','.join(required)})")
+    reader = csv.reader(_io.StringIO(text))
+    header = None
+    line_no = 0
+    for row in reader:
+        line_no = reader.line_num
+        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
+            header = [c.strip() for c in row]
+            break
+    if header is None:
+        raise ValueError(f"{path}: no header line (expected {','.join(required)})")
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ValueError(f"{path}, line {line_no}: missing column(s) {', '.join(missing)} "
+                         f"(header is {','.join(header)}; expected {','.join(required)})")
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise ValueError(f"{path}, line {line_no}: duplicate column(s) {', '.join(dup)}")
+    rows = []
+    for row in reader:
+        if not row or not any(c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        if len(row) != len(header):
+            raise ValueError(f"{path}, line {reader.line_num}: {len(row)} fields, expected "
+                             f"{len(header)} ({','.join(header)})")
+        rows.append((reader.line_num, dict(zip(header, (c.strip() for c in row)))))
+    return header, rows
+
+
+def _num(path, line, col, text, *, integer=False):
+    try:
+        if integer:
+            v = float(text)
+            if not v.is_integer():
+                raise ValueError
+            return int(v)
+        v = float(text)
+    except ValueError:
+        want = "an integer" if integer else "a number"
+        raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not {want}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not finite")
+    return v
+
+
+def read_targets(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
+    """Read a targets file ``id,X,Y,Z``: returns ``(ids, XYZ (n, 3) metres)``."""
+    path = Path(path)
+    _, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    ids, pts, seen = [], [], {}
+    for line, r in rows:
+        tid = r["id"]
+        if not tid:
+            raise ValueError(f"{path}, line {line}, column 'id': empty target id")
+        if tid in seen:
+            raise ValueError(f"{path}, line {line}, column 'id': duplicate target id {tid!r} "
+                             f"(first on line {seen[tid]})")
+        seen[tid] = line
+        ids.append(tid)
+        pts.append([_num(path, line, c, r[c]) for c in ("X", "Y", "Z")])
+    if not ids:
+        raise ValueError(f"{path}: no targets (only a header)")
+    return ids, np.asarray(pts, dtype=np.float64)
+
+
+def write_targets(path, ids, xyz) -> Path:
+    """Write a targets file ``id,X,Y,Z`` atomically."""
+    xyz = np.asarray(xyz, dtype=float)
+    out = ["id,X,Y,Z"] + [f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}" for i, p in zip(ids, xyz)]
+    return atomic_write_text(path, "\n".join(out) + "\n")
+
+
+@dataclass
+class Observations:
+    """Observations as dense arrays in the order of a target list.
+
+    Attributes:
+        frames: ``(F,)`` frame indices, consecutive from the first to the last frame in the file.
+        ids: the target ids (columns of ``xy``).
+        xy: ``(F, n, 2)`` pixels; NaN where a target has no row in that frame.
+        time: ``(F,)`` seconds from the ``time`` column, or ``None`` when the file has none
+            (NaN for frames without rows).
+        extra: other numeric columns as ``(F, n)`` arrays (e.g. ``quality``).
+    """
+
+    frames: np.ndarray
+    ids: list[str]
+    xy: np.ndarray
+    time: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def visible(self) -> np.ndarray:
+        return np.isfinite(self.xy).all(-1)
+
+
+def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
+                      targets_path: str | os.PathLike | None = None) -> Observations:
+    """Read an observations file ``frame,id,x,y[,time,...]``.
+
+    ``ids`` (from the targets file, named by ``targets_path`` in errors) fixes the column order;
+    a row whose id is not among them is an error.  Without ``ids`` the targets are those in the
+    file, in order of first appearance.
+    """
+    path = Path(path)
+    header, rows = _open_csv(path, ("frame", "id", "x", "y"), "observations")
+    if not rows:
+        raise ValueError(f"{path}: no observations (only a header)")
+    known = None if ids is None else {t: j for j, t in enumerate(ids)}
+    order: dict[str, int] = {} if known is None else dict(known)
+    extra_cols = [c for c in header if c not in ("frame", "id", "x", "y", "time")]
+    recs = []
+    seen: dict[tuple[int, str], int] = {}
+    times: dict[int, float] = {}
+    for line, r in rows:
+        fr = _num(path, line, "frame", r["frame"], integer=True)
+        if fr < 0:
+            raise ValueError(f"{path}, line {line}, column 'frame': negative frame {fr}")
+        tid = r["id"]
+        if known is not None and tid not in known:
+            src = f" (not in {targets_path})" if targets_path else ""
+            raise ValueError(f"{path}, line {line}, column 'id': unknown target id {tid!r}{src}")
+        if known is None and tid not in order:
+            order[tid] = len(order)
+        key = (fr, tid)
+        if key in seen:
+            raise ValueError(f"{path}, line {line}: duplicate observation of target {tid!r} in "
+                             f"frame {fr} (first on line {seen[key]})")
+        seen[key] = line
+        x = _num(path, line, "x", r["x"])
+        y = _num(path, line, "y", r["y"])
+        if "time" in r and r["time"] != "":
+            times.setdefault(fr, _num(path, line, "time", r["time"]))
+        ex = {}
+        for c in extra_cols:
+            if r[c] != "":
+                try:
+                    ex[c] = float(r[c])
+                except ValueError:
+                    ex[c] = math.nan
+        recs.append((fr, order[tid], x, y, ex))
+    ids_out = list(ids) if ids is not None else list(order)
+    f0 = min(r[0] for r in recs)
+    f1 = max(r[0] for r in recs)
+    frames = np.arange(f0, f1 + 1)
+    n = len(ids_out)
+    xy = np.full((len(frames), n, 2), np.nan)
+    extra = {c: np.full((len(frames), n), np.nan) for c in extra_cols}
+    for fr, j, x, y, ex in recs:
+        xy[fr - f0, j] = (x, y)
+        for c, v in ex.items():
+            extra[c][fr - f0, j] = v
+    extra = {c: a for c, a in extra.items() if np.isfinite(a).any()}
+    time = None
+    if times:
+        time = np.full(len(frames), np.nan)
+        for fr, t in times.items():
+            time[fr - f0] = t
+    return Observations(frames=frames, ids=ids_out, xy=xy, time=time, extra=extra)
+
+
+def write_observations(path, frames, ids, xy, time=None, extra: dict | None = None) -> Path:
+    """Write an observations file: one row per visible (finite) target and frame, atomically.
+
+    ``xy`` is ``(F, n, 2)``; ``time`` ``(F,)`` seconds; ``extra`` maps a column name to an
+    ``(F, n)`` array (e.g. ``quality``).
+    """
+    xy = np.asarray(xy, dtype=float)
+    extra = extra or {}
+    cols = ["frame", "id", "x", "y"] + (["time"] if time is not None else []) + list(extra)
+    out = [",".join(cols)]
+    for fi, fr in enumerate(np.asarray(frames)):
+        for j, tid in enumerate(ids):
+            x, y = xy[fi, j]
+            if not (np.isfinite(x) and np.isfinite(y)):
+                continue
+            row = [str(int(fr)), str(tid), f"{x:.4f}", f"{y:.4f}"]
+            if time is not None:
+                row.append(f"{float(time[fi]):.6f}")
+            row += [f"{float(extra[c][fi, j]):.4g}" for c in extra]
+            out.append(",".join(row))
+    return atomic_write_text(path, "\n".join(out) + "\n")
+
+
+def read_seeds(path: str | os.PathLike, ids: list[str] | None = None,
+               targets_path=None) -> tuple[list[str], np.ndarray]:
+    """Read a seeds file ``id,x,y`` (first-frame clicks): returns ``(ids, xy (k, 2))``."""
+    path = Path(path)
+    _, rows = _open_csv(path, ("id", "x", "y"), "seeds")
+    out_ids, pts, seen = [], [], {}
+    known = None if ids is None else set(ids)
+    for line, r in rows:
+        tid = r["id"]
+        if known is not None and tid not in known:
+            src = f" (not in {targets_path})" if targets_path else ""
+            raise ValueError(f"{path}, line {line}, column 'id': unknown target id {tid!r}{src}")
+        if tid in seen:
+            raise ValueError(f"{path}, line {line}, column 'id': duplicate target id {tid!r} "
+                             f"(first on line {seen[tid]})")
+        seen[tid] = line
+        out_ids.append(tid)
+        pts.append([_num(path, line, "x", r["x"]), _num(path, line, "y", r["y"])])
+    if not out_ids:
+        raise ValueError(f"{path}: no seeds (only a header)")
+    return out_ids, np.asarray(pts, dtype=np.float64)
+
+
+def write_seeds(path, ids, xy) -> Path:
+    """Write a seeds file ``id,x,y`` atomically."""
+    xy = np.asarray(xy, dtype=float)
+    out = ["id,x,y"] + [f"{i},{p[0]:.3f},{p[1]:.3f}" for i, p in zip(ids, xy)]
+    return atomic_write_text(path, "\n".join(out) + "\n")
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    v = float(v)
+    if not math.isfinite(v):
+        return ""
+    return f"{v:.10g}"
+
+
+def write_table(path, columns: dict[str, np.ndarray], order: tuple[str, ...] = MOTION_COLUMNS,
+                status_key: str = "status") -> Path:
+    """Write a per-frame table atomically: ``order`` first, then any other columns.
+
+    Rows with non-zero ``status`` have every column but ``frame``, ``time`` and ``status`` (and
+    integer bookkeeping such as ``n_points``) left empty, as CONVENTIONS.md requires.
+    """
+    names = [c for c in order if c in columns] + [c for c in columns if c not in order]
+    n = len(next(iter(columns.values())))
+    for c in names:
+        if len(columns[c]) != n:
+            raise ValueError(f"write_table: column {c!r} has {len(columns[c])} rows, expected {n}")
+    keep = {"frame", "time", status_key, "n_points", "bridged"}
+    status = np.asarray(columns.get(status_key, np.zeros(n, int)))
+    out = [",".join(names)]
+    for i in range(n):
+        bad = int(status[i]) != 0
+        row = []
+        for c in names:
+            v = columns[c][i]
+            row.append("" if (bad and c not in keep) else _fmt(v))
+        out.append(",".join(row))
+    return atomic_write_text(path, "\n".join(out) + "\n")
+
+
+def read_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a per-frame table (e.g. ``motion.csv``) into float arrays (empty cells are NaN)."""
+    path = Path(path)
+    header, rows = _open_csv(path, ("frame",), "table")
+    out = {c: np.full(len(rows), np.nan) for c in header}
+    for i, (line, r) in enumerate(rows):
+        for c in header:
+            if r[c] != "":
+                out[c][i] = _num(path, line, c, r[c])
+    return out
