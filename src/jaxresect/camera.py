@@ -388,8 +388,9 @@ def _load_filestorage(path: Path) -> Camera:
 
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "parse error"
+    except (cv2.error, SystemError) as exc:
+        text = str(getattr(exc, "__cause__", None) or exc).strip()
+        msg = text.splitlines()[-1] if text else "parse error"
         raise ValueError(f"{path}: not a readable OpenCV FileStorage file ({msg})") from None
     if not fs.isOpened():
         raise ValueError(f"{path}: not a readable OpenCV FileStorage file")

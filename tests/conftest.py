@@ -1,0 +1,61 @@
+"""Shared fixtures and helpers.  Importing jaxresect enables float64 for the whole suite."""
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+
+import jaxresect  # noqa: E402,F401  (float64)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+
+def central_difference(f, x, h=1e-6):
+    """Jacobian of ``f`` at ``x`` by central differences (NumPy, float64)."""
+    x = np.asarray(x, dtype=float)
+    f0 = np.asarray(f(x))
+    J = np.zeros(f0.shape + x.shape)
+    for idx in np.ndindex(x.shape):
+        e = np.zeros_like(x)
+        e[idx] = h
+        J[(...,) + idx] = (np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h)
+    return J
+
+
+def random_rotation(rng):
+    """Uniformly distributed rotation matrix (from a random unit quaternion)."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def random_frame(rng, n=12, box=((-2, -2, 4), (2, 2, 8)), planar=False):
+    """Object points and an OpenCV pose ``(rvec, tvec)``.
+
+    Non-planar: camera-frame points uniform in ``box``, expressed in a random object frame.
+    Planar: points on the object plane ``Z = 0`` (``X, Y`` in [-2, 2]), seen from 4-8 m with the
+    plane tilted by up to 60 degrees.
+    """
+    import cv2
+
+    if planar:
+        X = np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n)]
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R = cv2.Rodrigues(axis * rng.uniform(0, np.deg2rad(60)))[0]
+        t = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(5, 7)])
+        return X, cv2.Rodrigues(R)[0].ravel(), t
+    Xc = rng.uniform(box[0], box[1], (n, 3))
+    R = random_rotation(rng)
+    t = rng.normal(size=3)
+    X = (Xc - t) @ R  # R X + t = Xc
+    return X, cv2.Rodrigues(R)[0].ravel(), t
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
