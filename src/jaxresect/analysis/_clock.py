@@ -18,7 +18,8 @@ given).
 
 A strictly periodic record (a regular-wave test with no start or end in view) determines the
 offset only modulo the period; ``ambiguous`` says so (the second-highest correlation peak is
-closer to the highest than the noise allows to distinguish).  Give ``max_offset`` (or a record with the ramp-up) in that case.
+closer to the highest than the noise allows to distinguish).  Give ``max_offset`` (or a record
+with the ramp-up) in that case.
 """
 
 from __future__ import annotations

@@ -187,8 +187,9 @@ def _overlap(series: MotionSeries, waves: WaveRecord):
 class SpectralRao:
     """Spectral (H1) RAO of one degree of freedom: arrays over ``frequency`` (Hz).
 
-    ``magnitude`` (m/m or deg/m), ``phase_deg``, ``coherence`` (``gamma^2``, 0..1) and the
-    Bendat & Piersol random errors ``magnitude_std``, ``phase_std_deg``.
+    ``magnitude`` (m/m or deg/m), ``phase_deg``, ``coherence`` (``gamma^2``, 0..1), the
+    Bendat & Piersol random errors ``magnitude_std``, ``phase_std_deg``, and the wave's own
+    spectral density ``wave_psd`` (m^2/Hz; the RAO means little where it is small).
     """
 
     dof: str
@@ -199,6 +200,7 @@ class SpectralRao:
     coherence: np.ndarray
     magnitude_std: np.ndarray
     phase_std_deg: np.ndarray
+    wave_psd: np.ndarray
     n_segments: int
 
 
@@ -208,12 +210,17 @@ def transfer_function(t: np.ndarray, x: np.ndarray, y: np.ndarray, **welch_kw):
     Returns ``(frequency, H, coherence, magnitude_rel_std, n_segments)``, ``H`` complex with the
     convention that ``x = cos(2 pi f t)`` gives ``y = |H| cos(2 pi f t + angle(H))``.
     """
+    f, H, coh, rel, cs = _h1(t, x, y, **welch_kw)
+    return f, H, coh, rel, cs.n_segments
+
+
+def _h1(t, x, y, **welch_kw):
     cs = cross_spectrum(t, x, y, **welch_kw)
     with np.errstate(divide="ignore", invalid="ignore"):
         H = cs.pxy / cs.pxx
         coh = np.clip(np.abs(cs.pxy) ** 2 / (cs.pxx * cs.pyy), 0.0, 1.0)
         rel = np.sqrt(1.0 - coh) / (np.sqrt(coh) * np.sqrt(2.0 * cs.n_segments))
-    return cs.frequency, H, coh, rel, cs.n_segments
+    return cs.frequency, H, coh, rel, cs
 
 
 def spectral_rao(series: MotionSeries, waves: WaveRecord, *, dofs=DOFS, nperseg: int | None = None,
@@ -225,11 +232,11 @@ def spectral_rao(series: MotionSeries, waves: WaveRecord, *, dofs=DOFS, nperseg:
         raise ValueError(f"{waves.path or 'wave record'}: fewer than 16 samples overlap the video")
     out = {}
     for d in dofs:
-        f, H, coh, rel, k = transfer_function(series.time, eta, series[d], nperseg=nperseg,
-                                              segments=segments, name=d)
+        f, H, coh, rel, cs = _h1(series.time, eta, series[d], nperseg=nperseg,
+                                 segments=segments, name=d)
         unit = "m/m" if DOF_UNITS[d] == "m" else "deg/m"
         out[d] = SpectralRao(dof=d, unit=unit, frequency=f, magnitude=np.abs(H),
                              phase_deg=np.degrees(np.angle(H)), coherence=coh,
                              magnitude_std=np.abs(H) * rel, phase_std_deg=np.degrees(rel),
-                             n_segments=k)
+                             wave_psd=cs.pxx, n_segments=cs.n_segments)
     return out

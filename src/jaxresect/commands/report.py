@@ -1,0 +1,89 @@
+"""``jaxresect report RUN_DIR``: figures, statistics, RAOs and the sensor comparison as HTML."""
+
+from __future__ import annotations
+
+from ..analysis import DOFS
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers), got {text!r}")
+    return v
+
+
+def _dofs(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in DOFS]
+    if bad or not items:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"expected degrees of freedom among {', '.join(DOFS)}, "
+                                         f"got {text!r}")
+    return items
+
+
+def register(sub):
+    p = sub.add_parser(
+        "report", help="build report.html (figures, statistics, RAO, sensor comparison)",
+        description="Build report.html with PNG figures and analysis.json from a run directory "
+                    "of 'jaxresect run': 6DOF time series with sigma bands, statistics, spectra, "
+                    "reprojection residuals, the tracking overlay; harmonic fits and RAOs with "
+                    "--period / --waves / --wave-amplitude; free decay with --decay; the "
+                    "comparison with a total station with --sensor.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory (with motion.csv)")
+    p.add_argument("--waves", metavar="WAVES.csv",
+                   help="wave record CSV time,elevation (s on the video clock, m)")
+    p.add_argument("--period", type=float, metavar="S",
+                   help="wave period for the harmonic fit (s; default with --waves: its peak)")
+    p.add_argument("--wave-amplitude", type=float, metavar="M",
+                   help="regular-wave amplitude (m, half the height) for RAOs without --waves")
+    p.add_argument("--wave-phase", type=float, default=0.0, metavar="DEG",
+                   help="phase of the given regular wave at --t-ref (deg; default 0: a crest)")
+    p.add_argument("--t-ref", type=float, default=0.0, metavar="S",
+                   help="time origin of the phases (s; default 0)")
+    p.add_argument("--harmonics", type=int, default=1, metavar="N",
+                   help="number of harmonics fitted (default 1)")
+    p.add_argument("--decay", type=_dofs, default=[], metavar="DOF[,DOF]",
+                   help="analyse these degrees of freedom as free-decay tests")
+    p.add_argument("--decay-start", type=float, metavar="S",
+                   help="release time of the decay test (s; default: detected)")
+    p.add_argument("--sensor", metavar="TOTALSTATION.csv",
+                   help="independent sensor CSV time,X,Y,Z (its clock, its frame, m)")
+    p.add_argument("--prism", type=_triple, metavar="X,Y,Z",
+                   help="structure coordinates of the sensor's prism (m; default: the origin)")
+    p.add_argument("--fit-prism", action="store_true",
+                   help="also fit the prism's structure coordinates")
+    p.add_argument("--sensor-transform", metavar="T.json",
+                   help="given transform structure -> sensor frame {rotation, translation} "
+                        "(default: fitted to the data)")
+    p.add_argument("--clock-offset", type=float, metavar="S",
+                   help="given clock offset t_sensor - t_video (s; default: cross-correlation)")
+    p.add_argument("--max-offset", type=float, metavar="S",
+                   help="search the clock offset within +-S seconds")
+    p.add_argument("--sensor-sigma", type=float, metavar="M",
+                   help="sensor noise per axis (m) for the expected RMSE")
+    p.add_argument("--export", action="append", choices=("npz", "mat"), default=[],
+                   help="also write motion.npz / motion.mat (repeatable)")
+    p.add_argument("--fps", type=float, help="frame rate when the run does not record it")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: RUN_DIR)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..report import build_report
+
+    path = build_report(
+        args.run_dir, waves=args.waves, sensor=args.sensor, period=args.period,
+        wave_amplitude=args.wave_amplitude, wave_phase_deg=args.wave_phase, t_ref=args.t_ref,
+        n_harmonics=args.harmonics, prism=args.prism, sensor_transform=args.sensor_transform,
+        clock_offset=args.clock_offset, max_offset=args.max_offset, fit_prism=args.fit_prism,
+        sensor_sigma=args.sensor_sigma, decay=args.decay, decay_start=args.decay_start,
+        export=args.export, out=args.out, fps=args.fps)
+    print(f"report: {path}")
+    return 0

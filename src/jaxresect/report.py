@@ -1,0 +1,679 @@
+"""The run report: figures (PNG) and a self-contained HTML page from a run directory.
+
+A run directory (written by ``jaxresect run``) holds ``motion.csv`` (the motion table; with
+smoothing also the per-frame ``raw_*`` columns), and optionally ``residuals.csv``
+(``frame,id,res_x,res_y,outlier``, pixels, observed minus model), ``summary.json``,
+``observations.csv`` and ``overlay.png`` (tracking contact sheet).  :func:`build_report` writes
+into the output directory (default: the run directory)
+
+* ``report.html`` -- the page, linking the figures by relative paths;
+* ``figures/*.png`` -- every figure;
+* ``analysis.json`` -- every number on the page (statistics, spectral peaks, harmonic fits and
+  RAOs, free decay, sensor comparison), NaN as ``null``;
+* ``motion.npz`` / ``motion.mat`` when asked (``export``).
+
+Everything is written atomically, the page last.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import os
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from . import io as _io
+from ._fs import atomic_write_text
+from .analysis import (
+    DOF_UNITS,
+    DOFS,
+    MotionSeries,
+    compare_with_sensor,
+    dominant_periods,
+    export_motion,
+    free_decay,
+    harmonic_fit,
+    has_raw,
+    motion_series,
+    motion_statistics,
+    read_sensor,
+    read_transform,
+    read_wave_record,
+    regular_wave_rao,
+    spectral_rao,
+    wave_record_rao,
+    welch_spectrum,
+)
+
+__all__ = ["build_report", "load_run", "RunData", "Residuals", "read_residuals"]
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Reprojection residuals of a run: one row per (frame, target) observation.
+
+    ``frame`` ``(m,)``, ``ids`` ``(m,)`` target ids, ``res`` ``(m, 2)`` pixels (observed minus
+    model), ``outlier`` ``(m,)`` bool.
+    """
+
+    frame: np.ndarray
+    ids: np.ndarray
+    res: np.ndarray
+    outlier: np.ndarray
+
+    def per_target(self):
+        """``(ids, rms_xy (n, 2), norms per target, n_outliers (n,))`` in first-seen order."""
+        order = list(dict.fromkeys(self.ids.tolist()))
+        rms, norms, nout = [], [], []
+        for t in order:
+            m = (self.ids == t) & ~self.outlier
+            r = self.res[m]
+            rms.append(np.sqrt(np.mean(r ** 2, axis=0)) if len(r) else [np.nan, np.nan])
+            norms.append(np.hypot(r[:, 0], r[:, 1]))
+            nout.append(int(((self.ids == t) & self.outlier).sum()))
+        return order, np.asarray(rms, float).reshape(-1, 2), norms, np.asarray(nout)
+
+
+def read_residuals(path: str | os.PathLike) -> Residuals:
+    """Read ``residuals.csv`` (``frame,id,res_x,res_y[,outlier]``); errors name file, line and
+    column."""
+    path = Path(path)
+    header, rows = _io._open_csv(path, ("frame", "id", "res_x", "res_y"), "residuals")
+    n = len(rows)
+    frame = np.zeros(n, int)
+    ids = np.empty(n, dtype=object)
+    res = np.full((n, 2), np.nan)
+    out = np.zeros(n, bool)
+    for i, (line, r) in enumerate(rows):
+        frame[i] = _io._num(path, line, "frame", r["frame"], integer=True)
+        ids[i] = r["id"]
+        for j, c in enumerate(("res_x", "res_y")):
+            if r[c] != "":
+                res[i, j] = _io._num(path, line, c, r[c])
+        if "outlier" in r and r["outlier"] != "":
+            v = r["outlier"].strip().lower()
+            if v in ("1", "true", "yes"):
+                out[i] = True
+            elif v not in ("0", "false", "no", "0.0", "1.0"):
+                raise ValueError(f"{path}, line {line}, column 'outlier': {r['outlier']!r} is not "
+                                 "0/1")
+            elif v == "1.0":
+                out[i] = True
+    ok = np.isfinite(res).all(1)
+    return Residuals(frame=frame[ok], ids=ids[ok].astype(str), res=res[ok], outlier=out[ok])
+
+
+@dataclass(frozen=True)
+class RunData:
+    """The contents of a run directory (see the module docstring)."""
+
+    run_dir: Path
+    table: dict
+    series: MotionSeries
+    raw: MotionSeries | None
+    summary: dict
+    residuals: Residuals | None
+    overlay: Path | None
+
+
+def load_run(run_dir: str | os.PathLike, *, fps: float | None = None) -> RunData:
+    """Read a run directory; ``motion.csv`` is required, the rest optional."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"{run_dir}: run directory not found")
+    motion = run_dir / "motion.csv"
+    if not motion.exists():
+        raise ValueError(f"{run_dir}: no motion.csv (is this a run directory of 'jaxresect run'?)")
+    summary = {}
+    sj = run_dir / "summary.json"
+    if sj.exists():
+        try:
+            summary = json.loads(sj.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{sj}: not valid JSON ({exc})") from None
+        if not isinstance(summary, dict):
+            raise ValueError(f"{sj}: expected a JSON object")
+    if fps is None and isinstance(summary.get("fps"), (int, float)):
+        fps = float(summary["fps"])
+    table = _io.read_table(motion)
+    series = motion_series(table, fps=fps)
+    raw = motion_series(table, raw=True, fps=fps) if has_raw(table) else None
+    rp = run_dir / "residuals.csv"
+    residuals = read_residuals(rp) if rp.exists() else None
+    ov = run_dir / "overlay.png"
+    return RunData(run_dir=run_dir, table=table, series=series, raw=raw, summary=summary,
+                   residuals=residuals, overlay=ov if ov.exists() else None)
+
+
+def _origin(summary: dict) -> np.ndarray:
+    o = summary.get("origin")
+    if isinstance(o, dict):
+        o = [o.get(k, o.get(k.lower())) for k in ("X", "Y", "Z")]
+    try:
+        a = np.asarray(o, float).reshape(3)
+        if np.all(np.isfinite(a)):
+            return a
+    except (TypeError, ValueError):
+        pass
+    return np.zeros(3)
+
+
+# ----------------------------------------------------------------------------- formatting
+
+def _f(v, digits: int = 4) -> str:
+    if v is None:
+        return "—"
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return html.escape(str(v))
+    if not math.isfinite(v):
+        return "—"
+    return f"{v:.{digits}g}"
+
+
+def _table(header: list[str] | None, rows: list[list[str]], cls: str = "") -> str:
+    head = ("<thead><tr>" + "".join(f"<th>{h}</th>" for h in header) + "</tr></thead>"
+            if header else "")
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="{cls}">{head}<tbody>{body}</tbody></table>'
+
+
+def _jsonable(obj):
+    if hasattr(obj, "as_dict"):
+        return _jsonable(obj.as_dict())
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:0;
+color:#1b1f24;background:#fafbfc;line-height:1.45}
+main{max-width:1180px;margin:0 auto;padding:1.2rem 1.5rem 3rem}
+h1{font-size:1.6rem;margin:.4rem 0}h2{font-size:1.25rem;border-bottom:2px solid #1f4e79;
+padding-bottom:.2rem;margin-top:2.2rem}h3{font-size:1.05rem;margin-top:1.4rem}
+nav a{margin-right:.9rem;color:#1f4e79;text-decoration:none}nav{margin:.5rem 0 1rem}
+table{border-collapse:collapse;margin:.6rem 0;font-size:.88rem;background:#fff}
+th,td{border:1px solid #d0d7de;padding:.25rem .55rem;text-align:right}
+th{background:#eef2f6}td:first-child,th:first-child{text-align:left}
+img{max-width:100%;border:1px solid #d0d7de;background:#fff;margin:.4rem 0}
+.note{color:#57606a;font-size:.88rem}.warn{color:#9a3412;font-weight:600}
+.facts td{text-align:left}code,pre{font-size:.82rem}pre{background:#f3f4f6;padding:.6rem;
+overflow:auto}
+"""
+
+
+class _Page:
+    def __init__(self, out: Path):
+        self.out = out
+        self.fig_dir = out / "figures"
+        self.sections: list[tuple[str, str, str]] = []
+        self.figures: list[str] = []
+
+    def figure(self, fig, name: str, caption: str) -> str:
+        from .plots import save_png
+
+        self.fig_dir.mkdir(exist_ok=True)
+        save_png(fig, self.fig_dir / f"{name}.png")
+        self.figures.append(f"figures/{name}.png")
+        return (f'<figure><a href="figures/{name}.png"><img src="figures/{name}.png" '
+                f'alt="{html.escape(caption)}"></a><figcaption class="note">'
+                f"{html.escape(caption)}</figcaption></figure>")
+
+    def section(self, key: str, title: str, body: str):
+        self.sections.append((key, title, body))
+
+    def render(self, title: str, subtitle: str) -> str:
+        nav = "".join(f'<a href="#{k}">{html.escape(t)}</a>' for k, t, _ in self.sections)
+        secs = "".join(f'<section id="{k}"><h2>{html.escape(t)}</h2>{b}</section>'
+                       for k, t, b in self.sections)
+        return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><meta name="viewport"'
+                f' content="width=device-width, initial-scale=1"><title>{html.escape(title)}'
+                f"</title><style>{_CSS}</style></head><body><main><h1>{html.escape(title)}</h1>"
+                f'<p class="note">{subtitle}</p><nav>{nav}</nav>{secs}</main></body></html>\n')
+
+
+def _disp(dof: str) -> tuple[float, str]:
+    return (1000.0, "mm") if DOF_UNITS[dof] == "m" else (1.0, "deg")
+
+
+# ----------------------------------------------------------------------------- sections
+
+def _summary_section(page: _Page, run: RunData, results: dict):
+    s, summ = run.series, run.summary
+    facts = [
+        ("run directory", html.escape(str(run.run_dir))),
+        ("frames", f"{len(s)} ({_f(s.time[0])} s to {_f(s.time[-1])} s)"),
+        ("frame rate", f"{_f(1 / s.dt)} fps" if s.dt > 0 else "—"),
+        ("valid poses", f"{int(s.valid.sum())} of {len(s)} ({100 * s.valid_fraction:.2f} %)"),
+        ("motion columns", "smoothed, with per-frame raw columns" if run.raw is not None
+         else "per frame"),
+    ]
+    if "rms_px" in run.table:
+        r = run.table["rms_px"]
+        if np.isfinite(r).any():
+            facts.append(("reprojection RMS per frame", f"median {_f(np.nanmedian(r))} px, max "
+                                                        f"{_f(np.nanmax(r))} px"))
+    for key in ("reference", "reference_frame", "origin", "prior", "smooth", "timings", "rms"):
+        if key in summ:
+            v = summ[key]
+            txt = json.dumps(v) if not isinstance(v, str) else v
+            facts.append((key.replace("_", " "), f"<code>{html.escape(txt[:300])}</code>"))
+    body = _table(None, [[k, v] for k, v in facts], "facts")
+    if summ:
+        body += ("<details><summary>summary.json</summary><pre>"
+                 f"{html.escape(json.dumps(summ, indent=2))}</pre></details>")
+    results["run"] = {"frames": len(s), "valid_fraction": s.valid_fraction, "dt": s.dt}
+    page.section("summary", "Run", body)
+
+
+def _motion_section(page: _Page, run: RunData, results: dict):
+    from .plots import plot_sigmas, plot_timeseries
+
+    body = page.figure(plot_timeseries(run.series, run.raw), "timeseries",
+                       "6DOF against time: translations in mm, rotations in degrees; the band is "
+                       "±2σ from the table's sigma columns; red ticks mark invalid frames."
+                       + (" Grey: the per-frame (unsmoothed) solution." if run.raw else ""))
+    if np.isfinite(run.series.sigmas).any():
+        body += page.figure(plot_sigmas(run.series, run.raw), "sigmas",
+                            "Per-frame standard deviations of the 6DOF.")
+    page.section("motion", "6DOF time series", body)
+
+
+def _stats_rows(stats) -> list[list[str]]:
+    rows = []
+    for d in DOFS:
+        st = stats[d]
+        k, u = _disp(d)
+        rows.append([d, u, f"{st.n_valid}/{st.n_total}", _f(st.mean * k), _f(st.std * k),
+                     _f(st.min * k), _f(st.max * k), _f(st.significant_double_amplitude * k),
+                     _f(st.h13 * k), _f(st.significant_amplitude * k),
+                     _f(st.zero_crossing_period)])
+    return rows
+
+
+_STATS_HEADER = ["DOF", "unit", "valid", "mean", "std", "min", "max", "4σ", "H1/3", "A1/3",
+                 "Tz [s]"]
+
+
+def _statistics_section(page: _Page, run: RunData, results: dict):
+    stats = motion_statistics(run.series)
+    results["statistics"] = {d: v.as_dict() for d, v in stats.items()}
+    body = _table(_STATS_HEADER, _stats_rows(stats))
+    if run.raw is not None:
+        rs = motion_statistics(run.raw)
+        results["statistics_raw"] = {d: v.as_dict() for d, v in rs.items()}
+        body += ("<details><summary>the same for the per-frame (raw) solution</summary>"
+                 + _table(_STATS_HEADER, _stats_rows(rs)) + "</details>")
+    body += ('<p class="note">4σ: spectral significant double amplitude (4 × standard deviation);'
+             " H1/3: mean of the highest third of the zero-up-crossing double amplitudes; "
+             "A1/3 = H1/3 / 2 (significant single amplitude); Tz: mean zero-up-crossing period. "
+             "Gaps (invalid frames) are left out; a cycle containing a gap is not counted.</p>")
+    page.section("statistics", "Statistics", body)
+
+
+def _spectra_section(page: _Page, run: RunData, results: dict):
+    from .plots import plot_spectra
+
+    spectra, peaks, raw_spectra, notes = {}, {}, {}, []
+    for d in DOFS:
+        try:
+            spectra[d] = welch_spectrum(run.series.time, run.series[d], name=d,
+                                        unit=DOF_UNITS[d])
+            peaks[d] = dominant_periods(spectra[d], 3)
+            if run.raw is not None:
+                raw_spectra[d] = welch_spectrum(run.raw.time, run.raw[d],
+                                                nperseg=spectra[d].nperseg, name=d)
+        except ValueError as exc:
+            notes.append(f"{d}: {exc}")
+    if not spectra:
+        page.section("spectra", "Spectra", f'<p class="note">No spectra: '
+                     f'{html.escape("; ".join(notes))}</p>')
+        return
+    results["spectra"] = {d: {"nperseg": sp.nperseg, "n_segments": sp.n_segments,
+                              "resolution_hz": sp.resolution, "m0": sp.moment(0),
+                              "peaks": [p.__dict__ for p in peaks[d]]}
+                          for d, sp in spectra.items()}
+    body = page.figure(plot_spectra(spectra, raw_spectra or None, peaks), "spectra",
+                       "Welch power spectral densities (Hann, 50 % overlap; short gaps "
+                       "interpolated, long gaps split the record).")
+    rows = []
+    for d in DOFS:
+        if d not in spectra:
+            continue
+        ps = peaks[d]
+        cells = [f"{_f(p.period)} s ({100 * p.fraction:.0f} %)" for p in ps] + [""] * (3 - len(ps))
+        rows.append([d, *cells, _f(spectra[d].resolution)])
+    body += _table(["DOF", "1st peak period", "2nd", "3rd", "resolution [Hz]"], rows)
+    body += ('<p class="note">In brackets: the share of the variance within ±1.5 frequency bins '
+             "of the peak.</p>")
+    if notes:
+        body += f'<p class="note">{html.escape("; ".join(notes))}</p>'
+    page.section("spectra", "Spectra and dominant periods", body)
+
+
+def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period,
+                      wave_amplitude, wave_phase_deg, t_ref, n_harmonics):
+    from .plots import plot_harmonics
+
+    body, rao, fits = "", None, None
+    wave = read_wave_record(waves) if waves is not None else None
+    if wave is not None:
+        rao = wave_record_rao(run.series, wave, period=period, t_ref=t_ref,
+                              n_harmonics=n_harmonics)
+        w = next(iter(rao.values())).wave
+        body += (f"<p>Wave record <code>{html.escape(str(waves))}</code>: harmonic fit at "
+                 f"{_f(w.frequency)} Hz (T = {_f(w.period)} s{'' if period else ', fitted'}), "
+                 f"amplitude {_f(w.amplitude * 1000)} ± {_f(w.amplitude_std * 1000, 2)} mm, phase "
+                 f"{_f(w.phase_deg)} ± {_f(w.phase_std_deg, 2)}° (at t = {_f(t_ref)} s).</p>")
+    elif wave_amplitude is not None:
+        rao = regular_wave_rao(run.series, amplitude=wave_amplitude, period=period,
+                               wave_phase_deg=wave_phase_deg, t_ref=t_ref,
+                               n_harmonics=n_harmonics)
+        body += (f"<p>Regular wave: amplitude {_f(wave_amplitude * 1000)} mm, period "
+                 f"{_f(period)} s, phase {_f(wave_phase_deg)}° at t = {_f(t_ref)} s (given, "
+                 "taken as exact).</p>")
+    if rao is not None:
+        fits = {d: r.response for d, r in rao.items()}
+    else:
+        fits = {}
+        for d in DOFS:
+            s = run.series.sigma(d)
+            sig = s if np.isfinite(s[run.series.valid]).all() else None
+            fits[d] = harmonic_fit(run.series.time, run.series[d], 1.0 / period, sigma=sig,
+                                   t_ref=t_ref, n_harmonics=n_harmonics)
+        body += (f"<p>Harmonic fit at the given period T = {_f(period)} s (phase of "
+                 f"<code>A cos(2π (t − {_f(t_ref)})/T + φ)</code>).</p>")
+    rows = []
+    for d in DOFS:
+        h = fits[d]
+        k, u = _disp(d)
+        row = [d, f"{_f(h.amplitude * k)} ± {_f(h.amplitude_std * k, 2)} {u}",
+               f"{_f(h.phase_deg)} ± {_f(h.phase_std_deg, 2)}", _f(h.offset * k),
+               _f(h.residual_rms * k), _f(h.chi2_reduced, 3)]
+        if rao is not None:
+            r = rao[d]
+            row += [f"{_f(r.magnitude)} ± {_f(r.magnitude_std, 2)} {r.unit}",
+                    f"{_f(r.phase_deg)} ± {_f(r.phase_std_deg, 2)}"]
+        rows.append(row)
+    hdr = ["DOF", "amplitude", "phase [deg]", "mean", "residual RMS", "χ²/dof"]
+    if rao is not None:
+        hdr += ["|RAO|", "RAO phase [deg]"]
+    body += _table(hdr, rows)
+    body += ('<p class="note">± one standard deviation, propagated from the table\'s sigma '
+             "columns (χ²/dof ≈ 1 when those sigmas explain the scatter about the fit; larger "
+             "values mean unmodelled motion or optimistic sigmas). RAO phase: motion phase minus "
+             "wave phase (positive: the motion leads the wave).</p>")
+    body += page.figure(plot_harmonics(fits, rao), "harmonics",
+                        "First-harmonic amplitude" + (" and RAO" if rao else "")
+                        + " per degree of freedom, ± 1 sd.")
+    results["harmonics"] = {d: h.as_dict() for d, h in fits.items()}
+    if rao is not None:
+        results["rao"] = {d: {k: v for k, v in r.as_dict().items() if k not in ("response",
+                                                                                 "wave")}
+                          for d, r in rao.items()}
+    if wave is not None:
+        body += _spectral_rao_html(page, run, wave, results)
+    page.section("harmonics", "Harmonic analysis and RAO" if rao else "Harmonic analysis", body)
+
+
+def _spectral_rao_html(page: _Page, run: RunData, wave, results: dict) -> str:
+    from .plots import plot_spectral_rao
+
+    try:
+        t, eta = wave.time, wave.elevation
+        m = (t >= run.series.time[0]) & (t <= run.series.time[-1])
+        peak = dominant_periods(welch_spectrum(t[m], eta[m], name="wave record"), 1)
+        if peak and peak[0].fraction > 0.7:
+            return (f'<p class="note">The wave record is regular ({100 * peak[0].fraction:.0f} % '
+                    "of its variance at its peak): the harmonic RAO above is the estimate; no "
+                    "spectral RAO.</p>")
+        srao = spectral_rao(run.series, wave)
+    except ValueError as exc:
+        return f'<p class="note">No spectral RAO: {html.escape(str(exc))}</p>'
+    r0 = next(iter(srao.values()))
+    results["spectral_rao"] = {d: {"frequency": r.frequency, "magnitude": r.magnitude,
+                                   "phase_deg": r.phase_deg, "coherence": r.coherence,
+                                   "magnitude_std": r.magnitude_std}
+                               for d, r in srao.items()}
+    return "<h3>Spectral RAO</h3>" + page.figure(
+        plot_spectral_rao(srao), "spectral_rao",
+        f"H1 transfer function wave elevation → motion ({r0.n_segments} Welch segments) with "
+        "±1 sd (Bendat & Piersol) and the coherence, over the band where the wave has energy.")
+
+
+def _decay_section(page: _Page, run: RunData, results: dict, dofs, t_start):
+    from .plots import plot_decay
+
+    body, rows, res = "", [], {}
+    for d in dofs:
+        try:
+            r = free_decay(run.series.time, run.series[d], t_start=t_start)
+        except ValueError as exc:
+            body += f'<p class="warn">{d}: {html.escape(str(exc))}</p>'
+            continue
+        res[d] = r.as_dict()
+        rows.append([d, _f(r.t_start), _f(r.natural_period), _f(r.damping_ratio, 3),
+                     f"{_f(r.fit_natural_period)} ± {_f(r.fit_natural_period_std, 2)}",
+                     f"{_f(r.fit_damping_ratio, 3)} ± {_f(r.fit_damping_ratio_std, 2)}",
+                     str(len(r.extrema_time))])
+        body += page.figure(plot_decay(run.series.time, run.series[d], r, d), f"decay_{d}",
+                            f"Free decay of {d}.")
+    if rows:
+        body = _table(["DOF", "start [s]", "Tn (log dec) [s]", "ζ (log dec)", "Tn (fit) [s]",
+                       "ζ (fit)", "extrema"], rows) + body
+    results["free_decay"] = res
+    page.section("decay", "Free decay", body)
+
+
+def _residuals_section(page: _Page, run: RunData, results: dict):
+    from .plots import plot_residuals
+
+    r = run.residuals
+    if r is None or len(r.frame) == 0:
+        page.section("residuals", "Reprojection residuals",
+                     '<p class="note">No residuals.csv in the run directory.</p>')
+        return
+    ids, rms, norms, nout = r.per_target()
+    good = ~r.outlier
+    tot = float(np.sqrt(np.mean(np.sum(r.res[good] ** 2, 1)))) if good.any() else float("nan")
+    body = (f"<p>{len(r.frame)} observations of {len(ids)} targets, {int(r.outlier.sum())} "
+            f"flagged as outliers; RMS of the residual norm (outliers excluded) {_f(tot)} px.</p>")
+    body += page.figure(plot_residuals(ids, rms, norms, r.res, r.outlier), "residuals",
+                        "Reprojection residuals (observed − model, pixels) per target.")
+    rows = [[html.escape(t), _f(rms[i, 0], 3), _f(rms[i, 1], 3),
+             _f(np.sqrt(np.mean(norms[i] ** 2)) if len(norms[i]) else np.nan, 3),
+             _f(np.max(norms[i]) if len(norms[i]) else np.nan, 3), str(len(norms[i])),
+             str(nout[i])] for i, t in enumerate(ids)]
+    body += ("<details><summary>per-target table</summary>"
+             + _table(["target", "RMS x [px]", "RMS y [px]", "RMS [px]", "max [px]", "n",
+                       "outliers"], rows) + "</details>")
+    results["residuals"] = {"rms_px": tot, "n": int(len(r.frame)),
+                            "n_outliers": int(r.outlier.sum()),
+                            "per_target": {t: {"rms_x": rms[i, 0], "rms_y": rms[i, 1],
+                                               "n": len(norms[i]), "outliers": int(nout[i])}
+                                           for i, t in enumerate(ids)}}
+    page.section("residuals", "Reprojection residuals", body)
+
+
+def _overlay_section(page: _Page, run: RunData, out: Path):
+    rel = os.path.relpath(run.overlay, out).replace(os.sep, "/")
+    page.section("overlay", "Tracking overlay",
+                 f'<a href="{html.escape(rel)}"><img src="{html.escape(rel)}" '
+                 'alt="tracking overlay"></a>')
+
+
+def _sensor_section(page: _Page, run: RunData, results: dict, sensor, *, prism, transform,
+                    clock_offset, max_offset, fit_prism, sensor_sigma):
+    from .plots import plot_bland_altman, plot_clock_offset, plot_sensor_timeseries
+
+    rec = read_sensor(sensor)
+    T = read_transform(transform) if isinstance(transform, (str, os.PathLike)) else transform
+    origin = _origin(run.summary)
+    prism_given = prism is not None
+    comp = compare_with_sensor(run.series, rec, prism=prism if prism_given else origin,
+                               origin=origin, transform=T, clock_offset=clock_offset,
+                               max_offset=max_offset, fit_prism=fit_prism,
+                               sensor_sigma=sensor_sigma)
+    results["sensor"] = comp.as_dict()
+    body = (f"<p>Sensor record <code>{html.escape(str(sensor))}</code>: {len(rec.time)} samples "
+            f"at {_f(rec.rate)} Hz; {len(comp.time)} compared. Prism at structure coordinates "
+            f"({', '.join(_f(v) for v in comp.prism)}) m"
+            + ("" if prism_given else " (not given: the reference point was used)")
+            + (" (fitted)" if fit_prism else "") + ".</p>")
+    c = comp.clock
+    if c is not None:
+        body += (f"<p>Clock offset (t_sensor − t_video) by cross-correlation: "
+                 f"<b>{c.offset:.4f} s</b> ± {_f(c.offset_std, 2)} s (peak correlation "
+                 f"{c.peak_correlation:.4f}; coarse {c.coarse_offset:.4f} s).</p>")
+        if c.ambiguous:
+            body += (f'<p class="warn">The offset is ambiguous: {c.second_offset:.3f} s fits '
+                     "almost as well (periodic motion?). Give --max-offset or --clock-offset.</p>")
+    else:
+        body += f"<p>Clock offset (given): {comp.clock_offset:.4f} s.</p>"
+    Tm = comp.transform
+    body += (f"<p>Transformation structure reference → sensor frame "
+             f"({'fitted to these data' if comp.transform_fitted else 'given'}): rotation "
+             f"{_f(Tm.angle_deg)}°, translation ({', '.join(_f(v, 6) for v in Tm.translation)})"
+             " m.</p>")
+    rows = []
+    for ax, a in comp.axes.items():
+        rows.append([ax, str(a.n), _f(a.bias * 1000, 3), _f(a.sd * 1000, 3), _f(a.rmse * 1000, 3),
+                     _f(a.expected_rmse * 1000, 3), _f(a.correlation, 5),
+                     f"{_f(a.loa_low * 1000, 3)} … {_f(a.loa_high * 1000, 3)}"])
+    body += _table(["axis", "n", "bias [mm]", "sd [mm]", "RMSE [mm]", "expected RMSE [mm]",
+                    "correlation", "95 % LoA [mm]"], rows)
+    exp_note = ("the video's sigmas" + (f" and the sensor noise {_f(sensor_sigma * 1000)} mm"
+                                        if sensor_sigma is not None else
+                                        " only (give --sensor-sigma for the sensor's part)"))
+    body += (f'<p class="note">3D RMSE {_f(comp.rmse_3d * 1000, 3)} mm. Expected RMSE: from '
+             f"{exp_note}. Axes are those of the structure reference (X surge, Y sway, Z heave)"
+             + ("; with a fitted transformation the biases are zero by construction." if
+                comp.transform_fitted else ".") + "</p>")
+    body += page.figure(plot_sensor_timeseries(comp), "sensor_timeseries",
+                        "Prism displacement from the video and from the sensor, and their "
+                        "difference.")
+    body += page.figure(plot_bland_altman(comp), "bland_altman",
+                        "Bland-Altman: difference against mean, bias and 95 % limits of "
+                        "agreement per axis.")
+    if c is not None:
+        body += page.figure(plot_clock_offset(c), "clock_offset",
+                            "Cross-correlation score against the trial clock offset.")
+    page.section("sensor", "Comparison with the independent sensor", body)
+
+
+# ----------------------------------------------------------------------------- entry point
+
+def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = None,
+                 sensor: str | os.PathLike | None = None, *, period: float | None = None,
+                 wave_amplitude: float | None = None, wave_phase_deg: float = 0.0,
+                 t_ref: float = 0.0, n_harmonics: int = 1, prism=None, sensor_transform=None,
+                 clock_offset: float | None = None, max_offset: float | None = None,
+                 fit_prism: bool = False, sensor_sigma: float | None = None,
+                 decay=(), decay_start: float | None = None, export=(),
+                 out: str | os.PathLike | None = None, fps: float | None = None,
+                 title: str | None = None) -> Path:
+    """Build ``report.html`` (+ ``figures/*.png``, ``analysis.json``) for a run directory.
+
+    Parameters
+    ----------
+    run_dir
+        The run directory (``motion.csv`` required; see the module docstring).
+    waves
+        Wave record CSV ``time,elevation`` (s on the video clock, m): harmonic RAOs at the wave
+        frequency (``period``, or the record's peak) and the spectral RAO.
+    sensor
+        Total-station CSV ``time,X,Y,Z`` (its clock, its frame, m): the sensor comparison.
+    period
+        Wave / excitation period (s): harmonic fits at ``1/period`` even without waves.
+    wave_amplitude
+        Regular-wave amplitude (m, half the height) for RAOs without a wave record (needs
+        ``period``); ``wave_phase_deg`` its phase at ``t_ref``.
+    t_ref
+        Time origin of the phases (s).
+    n_harmonics
+        Harmonics fitted (1: the wave frequency only).
+    prism, sensor_transform, clock_offset, max_offset, fit_prism, sensor_sigma
+        See :func:`jaxresect.analysis.compare_with_sensor`; ``sensor_transform`` may be a path
+        of a transform JSON.  Default prism: the run's ``origin`` (``summary.json``).
+    decay, decay_start
+        Degrees of freedom to analyse as free-decay tests, and the release time (s).
+    export
+        Extra motion-table formats to write into the output directory (``"npz"``, ``"mat"``).
+    out
+        Output directory (default: ``run_dir``).
+    fps
+        Frame rate when ``motion.csv`` has no time column and ``summary.json`` no ``fps``.
+
+    Returns
+    -------
+    Path
+        The written ``report.html``.
+    """
+    if wave_amplitude is not None and period is None and waves is None:
+        raise ValueError("argument 'wave_amplitude': a regular wave needs its 'period' too")
+    if waves is not None and wave_amplitude is not None:
+        raise ValueError("arguments 'waves' and 'wave_amplitude': give one or the other")
+    for d in decay:
+        if d not in DOFS:
+            raise ValueError(f"argument 'decay': {d!r} is not one of {', '.join(DOFS)}")
+    for fmt in export:
+        if fmt not in ("npz", "mat", "csv"):
+            raise ValueError(f"argument 'export': {fmt!r} is not one of npz, mat, csv")
+    run = load_run(run_dir, fps=fps)
+    out = Path(out) if out is not None else run.run_dir
+    out.mkdir(parents=True, exist_ok=True)
+    page = _Page(out)
+    results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    _summary_section(page, run, results)
+    _motion_section(page, run, results)
+    _statistics_section(page, run, results)
+    _spectra_section(page, run, results)
+    if waves is not None or period is not None:
+        _harmonic_section(page, run, results, waves=waves, period=period,
+                          wave_amplitude=wave_amplitude, wave_phase_deg=wave_phase_deg,
+                          t_ref=t_ref, n_harmonics=n_harmonics)
+    if decay:
+        _decay_section(page, run, results, list(decay), decay_start)
+    if sensor is not None:
+        _sensor_section(page, run, results, sensor, prism=prism, transform=sensor_transform,
+                        clock_offset=clock_offset, max_offset=max_offset, fit_prism=fit_prism,
+                        sensor_sigma=sensor_sigma)
+    _residuals_section(page, run, results)
+    if run.overlay is not None:
+        _overlay_section(page, run, out)
+    files = []
+    for fmt in export:
+        p = export_motion(run.table, out / f"motion.{fmt}", fmt)
+        files.append(p.name)
+    atomic_write_text(out / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
+    links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
+    mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
+    links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')
+    links += [f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files]
+    page.section("files", "Files", "<ul>" + "".join(f"<li>{x}</li>" for x in links) + "</ul>"
+                 '<p class="note">Column documentation: docs/analysis.md.</p>')
+    stamp = results["generated"]
+    from . import __version__
+
+    html_text = page.render(title or f"jaxresect report — {run.run_dir.name}",
+                            f"jaxresect {__version__}, generated {stamp}")
+    return atomic_write_text(out / "report.html", html_text)
