@@ -37,9 +37,6 @@ def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,
     path = Path(path)
     _, rows = _io._open_csv(path, required, kind)
     header_cols = list(required) + [c for c in optional if rows and c in rows[0][1]]
-    if len(rows) < min_rows:
-        raise ValueError(f"{path}: {len(rows)} data row(s); a {kind} record needs at least "
-                         f"{min_rows}")
     out = {c: np.full(len(rows), np.nan) for c in header_cols}
     lines = np.zeros(len(rows), dtype=int)
     tcol = required[0]
@@ -64,6 +61,9 @@ def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,
         for c in header_cols[1:]:
             if r[c] != "":
                 out[c][i] = _io._num(path, line, c, r[c])
+    if len(rows) < min_rows:
+        raise ValueError(f"{path}: {len(rows)} data row(s); a {kind} record needs at least "
+                         f"{min_rows}")
     n_ok = int(np.isfinite(np.stack([out[c] for c in required], 1)).all(1).sum())
     if n_ok < min_rows:
         raise ValueError(f"{path}: only {n_ok} complete row(s); a {kind} record needs at least "

@@ -8,8 +8,6 @@ the point is at ``P(t) = p0 + (surge, sway, heave) + R_rel (p - p0)``.
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..rotations import rpy_to_matrix
@@ -41,14 +39,21 @@ def point_track(series: MotionSeries, point, origin=(0.0, 0.0, 0.0)):
     p = np.asarray(point, float).reshape(3)
     p0 = np.asarray(origin, float).reshape(3)
     ang = np.radians(series.values[:, 3:])
-    lever = jnp.asarray(p - p0)
+    safe = np.where(np.isfinite(ang), ang, 0.0)
+    lever = p - p0
 
     def rot_lever(a):
-        return rpy_to_matrix(a) @ lever
+        return np.asarray(rpy_to_matrix(a)) @ lever
 
-    safe = np.where(np.isfinite(ang), ang, 0.0)
-    RL = np.asarray(jax.vmap(rot_lever)(jnp.asarray(safe)))
-    J = np.asarray(jax.vmap(jax.jacfwd(rot_lever))(jnp.asarray(safe))) * (np.pi / 180.0)
+    RL = rot_lever(safe)
+    # d(R lever)/d(angle) by central differences (step 1e-6 rad: ~1e-10 relative error), per
+    # degree
+    h = 1e-6
+    J = np.empty((len(safe), 3, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        J[:, :, k] = (rot_lever(safe + e) - rot_lever(safe - e)) / (2 * h) * (np.pi / 180.0)
     P = p0 + series.values[:, :3] + RL
     P[~series.valid] = np.nan
     s_t = series.sigmas[:, :3] ** 2

@@ -205,7 +205,8 @@ def cross_spectrum(t: np.ndarray, x: np.ndarray, y: np.ndarray, *, nperseg: int 
 @dataclass(frozen=True)
 class DominantPeak:
     """A spectral peak: ``frequency`` (Hz, parabola-refined), ``period`` (s), ``psd`` at the
-    peak bin (unit^2/Hz) and ``fraction`` of the total variance within +-1.5 bins."""
+    peak bin (unit^2/Hz) and ``fraction`` of the total variance within +-2 bins (the Hann main
+    lobe; about 0.9 for a pure sinusoid)."""
 
     frequency: float
     period: float
@@ -234,7 +235,7 @@ def dominant_periods(spectrum: Spectrum, n: int = 3, *,
     out = []
     for i in peaks:
         f = _refine_peak(spectrum.frequency, spectrum.psd, int(i))
-        frac = spectrum.band_power(f - 1.5 * df, f + 1.5 * df) / m0 if m0 > 0 else float("nan")
+        frac = spectrum.band_power(f - 2 * df, f + 2 * df) / m0 if m0 > 0 else float("nan")
         out.append(DominantPeak(frequency=f, period=1.0 / f if f > 0 else float("inf"),
                                 psd=float(spectrum.psd[i]), fraction=float(frac)))
     return out
