@@ -149,10 +149,13 @@ def plot_spectra(spectra: dict, raw_spectra: dict | None = None, peaks: dict | N
     axs = fig.subplots(2, 3).ravel()
     for ax, d in zip(axs, DOFS):
         k, u = _scale(d)
-        if raw_spectra and d in raw_spectra:
+        if raw_spectra and d in raw_spectra and np.any(raw_spectra[d].psd[1:] > 0):
             sp = raw_spectra[d]
             ax.loglog(sp.frequency[1:], sp.psd[1:] * k * k, color=_C_RAW, lw=0.8, label="raw")
-        if d in spectra:
+        if d in spectra and not np.any(spectra[d].psd[1:] > 0):
+            ax.text(0.5, 0.5, "no motion", ha="center", va="center", transform=ax.transAxes)
+            ax.set_title(d, fontsize=10)
+        elif d in spectra:
             sp = spectra[d]
             ax.loglog(sp.frequency[1:], sp.psd[1:] * k * k, color=_C_MAIN, lw=1.0, label="smoothed"
                         if raw_spectra else None)
