@@ -363,7 +363,7 @@ def _spectra_section(page: _Page, run: RunData, results: dict):
         cells = [f"{_f(p.period)} s ({100 * p.fraction:.0f} %)" for p in ps] + [""] * (3 - len(ps))
         rows.append([d, *cells, _f(spectra[d].resolution)])
     body += _table(["DOF", "1st peak period", "2nd", "3rd", "resolution [Hz]"], rows)
-    body += ('<p class="note">In brackets: the share of the variance within ±1.5 frequency bins '
+    body += ('<p class="note">In brackets: the share of the variance within ±2 frequency bins '
              "of the peak.</p>")
     if notes:
         body += f'<p class="note">{html.escape("; ".join(notes))}</p>'
