@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis._rigid import RigidTransform
-from ..analysis._sensor_io import write_sensor
+from ..analysis import RigidTransform, write_sensor
 from ..rotations import rpy_to_matrix
 
 __all__ = ["TotalStation", "TotalStationRecord", "simulate_total_station", "random_station_frame"]
@@ -117,7 +116,7 @@ def _motion_at(motion, t: np.ndarray) -> np.ndarray:
         m = np.asarray(motion(t), float)
         if m.shape != (len(t), 6):
             raise ValueError(f"argument 'motion': the callable returned shape {m.shape}, "
-                             f"expected ({len(t)}, 6) (surge, sway, heave m; roll, pitch, yaw deg)")
+                             f"expected ({len(t)}, 6) (surge, sway, heave, roll, pitch, yaw)")
         return m
     try:
         ts, dof = motion
@@ -138,7 +137,7 @@ def _motion_at(motion, t: np.ndarray) -> np.ndarray:
 
 
 def simulate_total_station(motion: Callable | tuple, t_start: float, t_end: float,
-                           station: TotalStation = TotalStation(), *,
+                           station: TotalStation = TotalStation(), *, angles: str = "deg",
                            seed: int | np.random.Generator | None = 0) -> TotalStationRecord:
     """Simulate the instrument's record of its prism between ``t_start`` and ``t_end``.
 
@@ -147,7 +146,10 @@ def simulate_total_station(motion: Callable | tuple, t_start: float, t_end: floa
     motion
         The structure's 6DOF as a callable ``t (N,) -> (N, 6)`` or sampled ``(times (F,),
         dof (F, 6))`` (interpolated by a cubic spline), columns ``surge, sway, heave`` (m) and
-        ``roll, pitch, yaw`` (degrees) as in the motion table.
+        ``roll, pitch, yaw`` (in ``angles``).
+    angles
+        ``"deg"`` (the motion table's unit, default) or ``"rad"`` (e.g.
+        ``RegularWaves(...).sixdof`` of :mod:`jaxresect.synthetic`).
     t_start, t_end
         True (video-clock) span of the record (s).
     station
@@ -158,6 +160,8 @@ def simulate_total_station(motion: Callable | tuple, t_start: float, t_end: floa
     if not (np.isfinite(t_start) and np.isfinite(t_end) and t_end > t_start):
         raise ValueError(f"arguments 't_start', 't_end': need t_end > t_start, got {t_start!r}, "
                          f"{t_end!r}")
+    if angles not in ("deg", "rad"):
+        raise ValueError(f"argument 'angles': expected 'deg' or 'rad', got {angles!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     dt = 1.0 / station.rate
     n = int(np.floor((t_end - t_start) / dt)) + 1
@@ -167,7 +171,8 @@ def simulate_total_station(motion: Callable | tuple, t_start: float, t_end: floa
         t_true = np.clip(t_true, t_start, t_end)
         t_true.sort()
     dof = _motion_at(motion, t_true)
-    R = np.asarray(rpy_to_matrix(np.radians(dof[:, 3:])))
+    rpy = dof[:, 3:] if angles == "rad" else np.radians(dof[:, 3:])
+    R = np.asarray(rpy_to_matrix(rpy))
     p0 = np.asarray(station.origin, float)
     lever = np.asarray(station.prism, float) - p0
     ref = p0 + dof[:, :3] + R @ lever
