@@ -403,3 +403,37 @@ def test_export_csv_npz_mat_round_trip(tmp_path):
     assert m["units"]["sigma_heave"] == "m" and list(m["columns"])[:2] == ["frame", "time"]
     with pytest.raises(ValueError, match="'format'"):
         export_motion(cols, tmp_path / "m.xyz", "xlsx")
+
+
+def test_clock_offset_of_strictly_periodic_motion_is_flagged_ambiguous():
+    t = np.arange(900) / FS
+    amps = np.array([0.02, 0.01, 0.03, 2.0, 1.5, 1.0])
+
+    def periodic(tt):
+        return amps * np.cos(2 * np.pi * np.asarray(tt)[:, None] / 2.5 + np.arange(6))
+
+    rng = np.random.default_rng(12)
+    sig = np.array([3e-4] * 3 + [0.01] * 3)
+    series = motion_series(_table(t, periodic(t) + rng.normal(size=(t.size, 6)) * sig, sig))
+    st = TotalStation(prism=(1.0, 1.0, 1.0), clock_offset=0.7, frame=random_station_frame(1))
+    rec = simulate_total_station(periodic, 0.0, 30.0, st, seed=1)
+    comp = compare_with_sensor(series, SensorRecord(rec.time, rec.xyz), prism=(1.0, 1.0, 1.0))
+    assert comp.clock.ambiguous
+    # tie broken by the largest overlap: here the records span the same time, offset 0.7 s
+    assert comp.clock_offset == pytest.approx(0.7, abs=1 / FS)
+
+
+def test_harmonic_fit_inflates_sigma_for_correlated_errors():
+    rng = np.random.default_rng(13)
+    t = np.arange(3000) / FS
+    x = 0.02 * np.cos(2 * np.pi * 0.4 * t)
+    white = rng.normal(0, 3e-4, t.size)
+    ma5 = np.convolve(rng.normal(0, 3e-4, t.size), np.ones(5) / np.sqrt(5), "same")
+    s = np.full(t.size, 3e-4)
+    hw = harmonic_fit(t, x + white, 0.4, sigma=s, correlated=True)
+    hc = harmonic_fit(t, x + ma5, 0.4, sigma=s, correlated=True)
+    assert hw.variance_inflation < 1.3
+    # a 5-frame moving average: integrated autocorrelation 1 + 2 (4 + 3 + 2 + 1) / 5 = 5
+    assert hc.variance_inflation == pytest.approx(5.0, rel=0.2)
+    h0 = harmonic_fit(t, x + ma5, 0.4, sigma=s)
+    assert hc.amplitude_std == pytest.approx(h0.amplitude_std * np.sqrt(hc.variance_inflation))

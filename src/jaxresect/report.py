@@ -375,10 +375,11 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
     from .plots import plot_harmonics
 
     body, rao, fits = "", None, None
+    correlated = run.raw is not None  # a smoothed series: errors correlated between frames
     wave = read_wave_record(waves) if waves is not None else None
     if wave is not None:
         rao = wave_record_rao(run.series, wave, period=period, t_ref=t_ref,
-                              n_harmonics=n_harmonics)
+                              n_harmonics=n_harmonics, correlated=correlated)
         w = next(iter(rao.values())).wave
         body += (f"<p>Wave record <code>{html.escape(str(waves))}</code>: harmonic fit at "
                  f"{_f(w.frequency)} Hz (T = {_f(w.period)} s{'' if period else ', fitted'}), "
@@ -387,21 +388,20 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
     elif wave_amplitude is not None:
         rao = regular_wave_rao(run.series, amplitude=wave_amplitude, period=period,
                                wave_phase_deg=wave_phase_deg, t_ref=t_ref,
-                               n_harmonics=n_harmonics)
+                               n_harmonics=n_harmonics, correlated=correlated)
         body += (f"<p>Regular wave: amplitude {_f(wave_amplitude * 1000)} mm, period "
                  f"{_f(period)} s, phase {_f(wave_phase_deg)}° at t = {_f(t_ref)} s (given, "
                  "taken as exact).</p>")
     if rao is not None:
         fits = {d: r.response for d, r in rao.items()}
+        frequency = next(iter(fits.values())).frequency
     else:
-        fits = {}
-        for d in DOFS:
-            s = run.series.sigma(d)
-            sig = s if np.isfinite(s[run.series.valid]).all() else None
-            fits[d] = harmonic_fit(run.series.time, run.series[d], 1.0 / period, sigma=sig,
-                                   t_ref=t_ref, n_harmonics=n_harmonics)
+        frequency = 1.0 / period
+        fits = _fits(run.series, frequency, t_ref, n_harmonics, correlated)
         body += (f"<p>Harmonic fit at the given period T = {_f(period)} s (phase of "
                  f"<code>A cos(2π (t − {_f(t_ref)})/T + φ)</code>).</p>")
+    raw_fits = (_fits(run.raw, frequency, t_ref, n_harmonics, False) if run.raw is not None
+                else None)
     rows = []
     for d in DOFS:
         h = fits[d]
@@ -409,23 +409,37 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
         row = [d, f"{_f(h.amplitude * k)} ± {_f(h.amplitude_std * k, 2)} {u}",
                f"{_f(h.phase_deg)} ± {_f(h.phase_std_deg, 2)}", _f(h.offset * k),
                _f(h.residual_rms * k), _f(h.chi2_reduced, 3)]
+        if raw_fits is not None:
+            hr = raw_fits[d]
+            row.append(f"{_f(hr.amplitude * k)} ± {_f(hr.amplitude_std * k, 2)}, "
+                       f"{_f(hr.phase_deg)}°")
         if rao is not None:
             r = rao[d]
             row += [f"{_f(r.magnitude)} ± {_f(r.magnitude_std, 2)} {r.unit}",
                     f"{_f(r.phase_deg)} ± {_f(r.phase_std_deg, 2)}"]
         rows.append(row)
     hdr = ["DOF", "amplitude", "phase [deg]", "mean", "residual RMS", "χ²/dof"]
+    if raw_fits is not None:
+        hdr.append("per-frame (raw) amplitude, phase")
     if rao is not None:
         hdr += ["|RAO|", "RAO phase [deg]"]
     body += _table(hdr, rows)
     body += ('<p class="note">± one standard deviation, propagated from the table\'s sigma '
              "columns (χ²/dof ≈ 1 when those sigmas explain the scatter about the fit; larger "
-             "values mean unmodelled motion or optimistic sigmas). RAO phase: motion phase minus "
-             "wave phase (positive: the motion leads the wave).</p>")
+             "values mean unmodelled motion or optimistic sigmas)"
+             + ("; for the smoothed series inflated by the residuals' integrated "
+                "autocorrelation, as smoothing correlates the errors between frames (factor "
+                + ", ".join(f"{d} {fits[d].variance_inflation:.2g}" for d in DOFS)
+                + "). The per-frame column fits the unsmoothed solution: a difference beyond "
+                  "the uncertainties is the smoother's bias" if correlated else "")
+             + ". RAO phase: motion phase minus wave phase (positive: the motion leads the "
+               "wave).</p>")
     body += page.figure(plot_harmonics(fits, rao), "harmonics",
                         "First-harmonic amplitude" + (" and RAO" if rao else "")
                         + " per degree of freedom, ± 1 sd.")
     results["harmonics"] = {d: h.as_dict() for d, h in fits.items()}
+    if raw_fits is not None:
+        results["harmonics_raw"] = {d: h.as_dict() for d, h in raw_fits.items()}
     if rao is not None:
         results["rao"] = {d: {k: v for k, v in r.as_dict().items() if k not in ("response",
                                                                                  "wave")}
@@ -433,6 +447,16 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
     if wave is not None:
         body += _spectral_rao_html(page, run, wave, results)
     page.section("harmonics", "Harmonic analysis and RAO" if rao else "Harmonic analysis", body)
+
+
+def _fits(series: MotionSeries, frequency, t_ref, n_harmonics, correlated) -> dict:
+    out = {}
+    for d in DOFS:
+        s = series.sigma(d)
+        sig = s if series.valid.any() and np.isfinite(s[series.valid]).all() else None
+        out[d] = harmonic_fit(series.time, series[d], frequency, sigma=sig, t_ref=t_ref,
+                              n_harmonics=n_harmonics, correlated=correlated)
+    return out
 
 
 def _spectral_rao_html(page: _Page, run: RunData, wave, results: dict) -> str:

@@ -53,9 +53,11 @@ class ClockOffset:
     second_offset : float
         The offset of that second-highest peak (s; NaN when there is none).
     ambiguous : bool
-        The second peak is closer to the highest than the highest is to 1 (``rho1 - rho2 <
-        1 - rho1``): the records do not tell the two offsets apart better than their noise, as
-        for strictly periodic motion.
+        The second peak is within two standard errors of the highest (``rho1 - rho2 < 2 sqrt(2)
+        (1 - rho1^2) / sqrt(n)``, ``n`` the samples of the sparser record in the overlap): the
+        records do not tell the two offsets apart better than their noise, as for strictly
+        periodic motion.  The offset then chosen among the tied peaks is the one with the
+        largest overlap, then the smallest ``|offset|``.
     lags, scores : ndarray
         The correlation score as a function of the offset (for plots).
     grid_dt : float
@@ -171,16 +173,27 @@ def estimate_clock_offset(t_video: np.ndarray, track: np.ndarray, t_sensor: np.n
                          "and the sensor record cover the same test?")
     s = np.where(allowed, score, -np.inf)
     i = int(np.argmax(s))
+    pk, _ = signal.find_peaks(np.where(np.isfinite(s), s, -1.0))
+    pk = [k for k in pk if np.isfinite(s[k])]
+    if i not in pk:
+        pk.append(i)
+    # sd of a correlation coefficient ~ (1 - rho^2) / sqrt(n), n the independent samples in the
+    # overlap (those of the sparser record); a difference of two has sqrt(2) that
+    step = max(np.median(np.diff(t_video)), np.median(np.diff(t_sensor)))
+    n_eff = count[i] * dt / step
+    se = np.sqrt(2) * (1 - s[i] ** 2) / np.sqrt(max(n_eff, 1.0))
+    tied = [k for k in pk if s[i] - s[k] < 2 * se]
+    ambiguous = len([k for k in tied if abs(k - i) > 1]) > 0
+    if ambiguous:  # indistinguishable peaks: the one with most overlap, then the smallest offset
+        i = min(tied, key=lambda k: (-count[k], abs(offsets[k])))
     frac = _refine_parabola(s, i)
     coarse = float(gb[0] - ga[0] - (lags[i] + frac) * dt)
-    pk, _ = signal.find_peaks(np.where(np.isfinite(s), s, -1.0))
-    others = [k for k in pk if abs(k - i) > 1 and np.isfinite(s[k])]
+    others = [k for k in pk if abs(k - i) > 1]
     if others and s[i] > 0:
         k2 = max(others, key=lambda k: s[k])
         amb, second = float(s[k2] / s[i]), float(offsets[k2])
-        ambiguous = bool(s[i] - s[k2] < 1 - s[i])
     else:
-        amb, second, ambiguous = 0.0, float("nan"), False
+        amb, second = 0.0, float("nan")
     order = np.argsort(offsets)
     lag_s, score_s = offsets[order], np.where(allowed, score, np.nan)[order]
     if not refine:

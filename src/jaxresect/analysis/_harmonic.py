@@ -15,6 +15,13 @@ weighted least-squares covariance ``(A^T W A)^-1``, ``W = diag(1/sigma^2)``, pro
 amplitude and phase to first order.  ``chi2_reduced`` says whether those sigmas explain the
 scatter about the fit (about 1 if they do).  Without sigmas (or with ``uncertainty="residuals"``)
 the covariance is scaled by the residual variance instead.
+
+Both assume independent errors from frame to frame.  A smoothed series (the motion prior's
+posterior) has errors correlated over several frames, which makes that covariance optimistic by
+about the square root of the correlation length.  ``correlated=True`` multiplies it by the
+integrated autocorrelation ``1 + 2 sum_l rho_l`` of the standardised residuals (summed over
+lags ``l`` until the first ``rho_l <= 0``; Geyer's initial positive sequence), the variance
+inflation of a mean of correlated samples; it stays close to 1 for independent errors.
 """
 
 from __future__ import annotations
@@ -53,6 +60,8 @@ class HarmonicFit:
         Time origin of the phase.
     uncertainty : str
         ``"sigmas"`` or ``"residuals"``: what the standard deviations come from.
+    variance_inflation : float
+        The factor applied to the covariance for correlated errors (1 unless ``correlated``).
     """
 
     frequency: float
@@ -69,6 +78,7 @@ class HarmonicFit:
     n_params: int
     t_ref: float
     uncertainty: str
+    variance_inflation: float = 1.0
     amplitudes: tuple = field(default=())
     phases_deg: tuple = field(default=())
     amplitude_stds: tuple = field(default=())
@@ -91,6 +101,25 @@ class HarmonicFit:
         return asdict(self)
 
 
+def _integrated_autocorrelation(z: np.ndarray, max_lag: int = 200) -> float:
+    """``max(1, 1 + 2 sum_l rho_l)`` over lags until the first ``rho_l <= 0`` (NaN are gaps)."""
+    ok = np.isfinite(z)
+    z = np.where(ok, z - np.nanmean(z), 0.0)
+    var = np.sum(z * z) / max(ok.sum(), 1)
+    if var <= 0:
+        return 1.0
+    total = 0.0
+    for lag in range(1, min(max_lag, len(z) // 4) + 1):
+        pairs = ok[:-lag] & ok[lag:]
+        if pairs.sum() < 10:
+            break
+        rho = np.sum(z[:-lag] * z[lag:]) / pairs.sum() / var
+        if rho <= 0:
+            break
+        total += rho
+    return max(1.0, 1.0 + 2.0 * total)
+
+
 def _design(tau, f, n_harmonics, trend):
     w = 2 * np.pi * f
     cols = [np.ones_like(tau)] + ([tau] if trend else [])
@@ -102,7 +131,7 @@ def _design(tau, f, n_harmonics, trend):
 def harmonic_fit(t: np.ndarray, x: np.ndarray, frequency: float, *,
                  sigma: np.ndarray | None = None, n_harmonics: int = 1, trend: bool = False,
                  t_ref: float = 0.0, fit_frequency: bool = False,
-                 uncertainty: str | None = None) -> HarmonicFit:
+                 uncertainty: str | None = None, correlated: bool = False) -> HarmonicFit:
     """Fit ``x(t)`` by a constant (+ trend) and harmonics of ``frequency`` (see module docstring).
 
     Parameters
@@ -126,6 +155,9 @@ def harmonic_fit(t: np.ndarray, x: np.ndarray, frequency: float, *,
         Also adjust the frequency (non-linear least squares from ``frequency``).
     uncertainty
         ``"sigmas"`` (default when ``sigma`` is given) or ``"residuals"``.
+    correlated
+        Inflate the covariance by the residuals' integrated autocorrelation (for smoothed
+        series; assumes uniform sampling, gaps allowed).
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
@@ -191,6 +223,12 @@ def harmonic_fit(t: np.ndarray, x: np.ndarray, frequency: float, *,
     cov = np.linalg.pinv(J.T @ J)
     if uncertainty == "residuals":
         cov = cov * (np.sum((r * wts) ** 2) / dof)
+    inflation = 1.0
+    if correlated:
+        z = np.full(len(x), np.nan)
+        z[ok] = r * wts
+        inflation = _integrated_autocorrelation(z)
+        cov = cov * inflation
     off = int(fit_frequency)
     cc = coef
     amps, phs, astd, pstd = [], [], [], []
@@ -212,5 +250,6 @@ def harmonic_fit(t: np.ndarray, x: np.ndarray, frequency: float, *,
         phase_std_deg=pstd[0], offset=float(cc[0]), trend=float(cc[1]) if trend else 0.0,
         frequency_std=float(np.sqrt(max(cov[0, 0], 0.0))) if fit_frequency else 0.0,
         residual_rms=float(np.sqrt(np.mean(r ** 2))), chi2_reduced=chi2, n=int(len(xv)),
-        n_params=n_par, t_ref=float(t_ref), uncertainty=uncertainty, amplitudes=tuple(amps),
+        n_params=n_par, t_ref=float(t_ref), uncertainty=uncertainty,
+        variance_inflation=float(inflation), amplitudes=tuple(amps),
         phases_deg=tuple(phs), amplitude_stds=tuple(astd), phase_stds_deg=tuple(pstd))

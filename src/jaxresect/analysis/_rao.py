@@ -130,11 +130,14 @@ def _fit_dofs(series: MotionSeries, frequency, dofs, **kw) -> dict[str, Harmonic
 
 def regular_wave_rao(series: MotionSeries, *, amplitude: float, period: float,
                      wave_phase_deg: float = 0.0, t_ref: float = 0.0, dofs=DOFS,
-                     n_harmonics: int = 1, trend: bool = False) -> dict[str, RaoEstimate]:
+                     n_harmonics: int = 1, trend: bool = False,
+                     correlated: bool = False) -> dict[str, RaoEstimate]:
     """Harmonic RAOs for a regular wave of given ``amplitude`` (m, half the wave height) and
     ``period`` (s), the wave being ``amplitude cos(2 pi (t - t_ref) / period + wave_phase)``.
 
-    The wave is taken as exact; the RAO standard deviations come from the 6DOF sigmas.
+    The wave is taken as exact; the RAO standard deviations come from the 6DOF sigmas
+    (``correlated``: inflated for errors correlated between frames, as after smoothing; see
+    :func:`~jaxresect.analysis.harmonic_fit`).
     """
     if not (np.isfinite(amplitude) and amplitude > 0):
         raise ValueError(f"argument 'amplitude': must be a positive number of metres, got "
@@ -142,19 +145,20 @@ def regular_wave_rao(series: MotionSeries, *, amplitude: float, period: float,
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"argument 'period': must be a positive number of seconds, got {period!r}")
     fits = _fit_dofs(series, 1.0 / period, dofs, t_ref=t_ref, n_harmonics=n_harmonics,
-                     trend=trend)
+                     trend=trend, correlated=correlated)
     return {d: _rao(d, f, amplitude, 0.0, wave_phase_deg, 0.0) for d, f in fits.items()}
 
 
 def wave_record_rao(series: MotionSeries, waves: WaveRecord, *, period: float | None = None,
                     t_ref: float = 0.0, dofs=DOFS, n_harmonics: int = 1,
-                    trend: bool = False) -> dict[str, RaoEstimate]:
+                    trend: bool = False, correlated: bool = False) -> dict[str, RaoEstimate]:
     """Harmonic RAOs against a (regular) wave record.
 
     The wave's frequency is ``1/period`` when given, otherwise the record's spectral peak refined
     by a non-linear harmonic fit.  Only the part of the wave record that overlaps the video is
     used.  The wave's amplitude and phase come from a harmonic fit of the record (uncertainty
-    from its residuals); each degree of freedom is fitted at the same frequency.
+    from its residuals); each degree of freedom is fitted at the same frequency (``correlated``
+    as in :func:`regular_wave_rao`).
     """
     t, eta = _overlap(series, waves)
     if period is not None:
@@ -168,7 +172,7 @@ def wave_record_rao(series: MotionSeries, waves: WaveRecord, *, period: float | 
         wfit = harmonic_fit(t, eta, f0, t_ref=t_ref, n_harmonics=n_harmonics, trend=trend,
                             fit_frequency=True)
     fits = _fit_dofs(series, wfit.frequency, dofs, t_ref=t_ref, n_harmonics=n_harmonics,
-                     trend=trend)
+                     trend=trend, correlated=correlated)
     return {d: _rao(d, f, wfit.amplitude, wfit.amplitude_std, wfit.phase_deg, wfit.phase_std_deg,
                     wfit) for d, f in fits.items()}
 
