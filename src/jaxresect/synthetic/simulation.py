@@ -1,0 +1,305 @@
+"""A simulated recording: motion, poses, ground truth, and the video with its files.
+
+:func:`simulate` computes everything but the pixels (fast); :meth:`Simulation.render` draws
+one frame and :meth:`Simulation.write` renders the whole video into a folder:
+
+============================  =================================================================
+``video.avi``                 MJPG video (``cv2.VideoWriter_fourcc(*"MJPG")``)
+``camera.json``               the camera (:meth:`Camera.save`)
+``targets.csv``               ``id,X,Y,Z`` of the targets (circle centres) and other truth points
+``seeds.csv``                 ``id,x,y``: "clicks" on the targets in frame 0, a few px off
+``truth.csv``                 the motion table of CONVENTIONS.md: pose and 6DOF per frame
+``true_observations.csv``     ``frame,id,x,y,time,bias_x,bias_y`` for visible targets only
+``hidden.csv``                ``frame,id,reason`` for every target-frame that is not visible
+``scene.json``                fps, reference point, rest pose, motion, render options, occluders
+============================  =================================================================
+
+Truth conventions: ``x, y`` are the projection of the 3D circle centre at mid-exposure (not the
+area centroid; ``bias = centroid - centre``, see :mod:`.geometry`).  ``truth.csv``'s 6DOF are
+the motion about the scene's reference point relative to the rest pose (``rvec``/``tvec`` in
+``scene.json``), angles in degrees; ``status`` is 0 and the sigmas 0 (the truth is exact).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .._fs import atomic_write, atomic_write_text
+from ..io import write_observations, write_seeds, write_table, write_targets
+from .geometry import SceneGeometry, Visibility
+from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
+from .occlusion import Occluder, occluded_by, plan_occlusions
+from .render import Renderer, RenderOptions
+from .scene import Scene, default_scene
+
+__all__ = ["Simulation", "simulate", "prepare_output_dir"]
+
+Progress = Callable[[str, int, int], None]
+"""``progress(stage, done, total)``, called as work advances."""
+
+
+@dataclass(eq=False)
+class Simulation:
+    """A simulated recording (see the module docstring for the files it writes).
+
+    Attributes
+    ----------
+    scene, motion, options : what was simulated.
+    fps : frames per second.
+    seed : the seed of everything random (occluders, seeds' click errors, sensor noise).
+    time : ``(F,)`` seconds, frame ``k`` at ``k / fps`` (mid-exposure).
+    sixdof : ``(F, 6)`` motion about ``scene.reference_point`` (metres, radians).
+    rvec, tvec : ``(F, 3)`` the camera's object -> camera pose at mid-exposure.
+    sub_rvec, sub_tvec : ``(F, S, 3)`` poses at the ``S`` sub-frames of each exposure.
+    ids : target ids then truth-point ids (columns of ``xy``).
+    xy : ``(F, n, 2)`` true projected centres, NaN where not visible.
+    bias : ``(F, n, 2)`` area centroid minus projected centre (0 for points), NaN where hidden.
+    visibility : ``(F, n)`` :class:`~.geometry.Visibility` codes.
+    radius_px : ``(F, n)`` largest semi-axis of each projected target (0 for points).
+    occluders : the passing objects.
+    seed_ids, seed_xy : the first-frame clicks.
+    """
+
+    scene: Scene
+    motion: object
+    options: RenderOptions
+    fps: float
+    seed: int
+    time: np.ndarray
+    sixdof: np.ndarray
+    rvec: np.ndarray
+    tvec: np.ndarray
+    sub_rvec: np.ndarray
+    sub_tvec: np.ndarray
+    ids: list
+    xy: np.ndarray
+    bias: np.ndarray
+    visibility: np.ndarray
+    radius_px: np.ndarray
+    occluders: list
+    seed_ids: list
+    seed_xy: np.ndarray
+    _renderer: Renderer | None = field(default=None, repr=False)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.time.shape[0])
+
+    @property
+    def visible(self) -> np.ndarray:
+        """``(F, n)`` bool."""
+        return self.visibility == Visibility.VISIBLE
+
+    @property
+    def renderer(self) -> Renderer:
+        if self._renderer is None:
+            self._renderer = Renderer(self.scene, self.options)
+        return self._renderer
+
+    def render(self, k: int) -> np.ndarray:
+        """Frame ``k`` as uint8 BGR ``(h, w, 3)``, before compression."""
+        if not 0 <= k < self.n_frames:
+            raise ValueError(f"argument 'k': frame {k} is outside 0..{self.n_frames - 1}")
+        poses = list(zip(self.sub_rvec[k], self.sub_tvec[k]))
+        return self.renderer.render(k, float(self.time[k]), poses, self.occluders,
+                                    noise_seed=self.seed)
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """All frames in order (uncompressed)."""
+        for k in range(self.n_frames):
+            yield self.render(k)
+
+    # ------------------------------------------------------------------ files
+    def truth_table(self) -> dict[str, np.ndarray]:
+        """The columns of ``truth.csv`` (CONVENTIONS.md's motion table)."""
+        F = self.n_frames
+        cols: dict[str, np.ndarray] = {
+            "frame": np.arange(F), "time": self.time, "status": np.zeros(F, int),
+            "rms_px": np.full(F, np.nan),
+        }
+        for i, a in enumerate("xyz"):
+            cols[f"rvec_{a}"] = self.rvec[:, i]
+        for i, a in enumerate("xyz"):
+            cols[f"tvec_{a}"] = self.tvec[:, i]
+        for i, name in enumerate(DOF_NAMES):
+            cols[name] = self.sixdof[:, i] if i < 3 else np.rad2deg(self.sixdof[:, i])
+        for name in DOF_NAMES:
+            cols[f"sigma_{name}"] = np.zeros(F)
+        cols["n_points"] = self.visible.sum(1)
+        return cols
+
+    def write(self, out_dir: str | os.PathLike, *, force: bool = False,
+              progress: Progress | None = None, video_name: str = "video.avi") -> dict[str, Path]:
+        """Render the video and write every file into ``out_dir`` (see the module docstring).
+
+        Refuses an existing non-empty ``out_dir`` unless ``force``.  Every file is written
+        atomically.  Returns the paths by name.
+        """
+        out = prepare_output_dir(out_dir, force)
+        cam = self.scene.camera
+        paths = {"video": out / video_name}
+        w, h = cam.width, cam.height
+        q = int(self.options.jpeg_quality)
+
+        def write_video(tmp: Path):
+            vw = cv2.VideoWriter(str(tmp), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"),
+                                 float(self.fps), (w, h))
+            if not vw.isOpened():
+                raise ValueError(f"{paths['video']}: OpenCV cannot write an MJPG video here")
+            vw.set(cv2.VIDEOWRITER_PROP_QUALITY, q)
+            try:
+                for k in range(self.n_frames):
+                    vw.write(self.render(k))
+                    if progress:
+                        progress("render", k + 1, self.n_frames)
+            finally:
+                vw.release()
+
+        atomic_write(paths["video"], write_video)
+        paths["camera"] = cam.save(out / "camera.json")
+        paths["targets"] = write_targets(out / "targets.csv", self.ids, self.scene.all_points)
+        paths["seeds"] = write_seeds(out / "seeds.csv", self.seed_ids, self.seed_xy)
+        paths["truth"] = write_table(out / "truth.csv", self.truth_table())
+        paths["true_observations"] = write_observations(
+            out / "true_observations.csv", np.arange(self.n_frames), self.ids, self.xy,
+            time=self.time, extra={"bias_x": self.bias[..., 0], "bias_y": self.bias[..., 1]})
+        lines = ["frame,id,reason"]
+        for k, j in zip(*np.nonzero(self.visibility != Visibility.VISIBLE)):
+            lines.append(f"{k},{self.ids[j]},{Visibility(self.visibility[k, j]).name.lower()}")
+        paths["hidden"] = atomic_write_text(out / "hidden.csv", "\n".join(lines) + "\n")
+        paths["scene"] = atomic_write_text(out / "scene.json",
+                                           json.dumps(self.metadata(), indent=2) + "\n")
+        if progress:
+            progress("files", 1, 1)
+        return paths
+
+    def metadata(self) -> dict:
+        """What ``scene.json`` holds."""
+        m = self.motion
+        motion = {"kind": type(m).__name__}
+        motion.update({k: (list(v) if isinstance(v, tuple) else v)
+                       for k, v in dataclasses.asdict(m).items() if not k.startswith("_")})
+        return {
+            "fps": float(self.fps), "n_frames": self.n_frames, "seed": int(self.seed),
+            "image_size": [self.scene.camera.width, self.scene.camera.height],
+            "reference_point": [float(v) for v in self.scene.reference_point],
+            "rest_pose": {"rvec": [float(v) for v in self.scene.rvec],
+                          "tvec": [float(v) for v in self.scene.tvec]},
+            "truth": {"xy": "projection of the 3D circle centre at mid-exposure",
+                      "bias": "area centroid of the projected outline minus xy",
+                      "sixdof": "about reference_point, relative to rest_pose, degrees"},
+            "polarity": self.scene.polarity,
+            "target_radius_m": [float(v) for v in self.scene.radius],
+            "motion": motion,
+            "render": dataclasses.asdict(self.options),
+            "occluders": [dataclasses.asdict(o) for o in self.occluders],
+        }
+
+
+def prepare_output_dir(out_dir: str | os.PathLike, force: bool) -> Path:
+    """Create ``out_dir``; refuse an existing non-empty one unless ``force``."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ValueError(f"{out}: directory exists and is not empty (use --force to overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, fps: float = 30.0,
+             options: RenderOptions = RenderOptions(), seed: int = 0, seed_error: float = 3.0,
+             progress: Progress | None = None) -> Simulation:
+    """Simulate a recording: motion, poses, ground truth and occluders (no pixels yet).
+
+    Parameters
+    ----------
+    scene : the scene (default :func:`~.scene.default_scene`).
+    motion : :class:`~.motion.RegularWaves` (default) or :class:`~.motion.JonswapWaves`, or any
+        object with ``sixdof(t) -> (F, 6)`` (metres, radians, about the scene's reference point).
+    seconds, fps : duration and frame rate; ``round(seconds * fps)`` frames.
+    options : how frames are rendered and degraded.
+    seed : seed of the occluder schedule, the seeds' click errors and the sensor noise.
+    seed_error : the clicks in ``seeds.csv`` are off by up to this many pixels.
+    progress : optional ``progress(stage, done, total)`` callback.
+    """
+    scene = default_scene() if scene is None else scene
+    motion = RegularWaves() if motion is None else motion
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"argument 'fps': must be positive, got {fps!r}")
+    n_frames = int(round(seconds * fps))
+    if n_frames < 1:
+        raise ValueError(f"argument 'seconds': {seconds} s at {fps} fps gives no frame")
+    rng = np.random.default_rng([int(seed), 4242])
+    time = np.arange(n_frames) / fps
+    S = options.n_sub
+    offs = (np.arange(S) - (S - 1) / 2) / max(S - 1, 1) * options.exposure / fps if S > 1 \
+        else np.zeros(1)
+    t_all = time[:, None] + offs[None, :]
+    six_all = np.asarray(motion.sixdof(t_all.ravel()), float).reshape(n_frames, S, 6)
+    rv_all, tv_all = sixdof_to_pose(six_all, scene.rvec, scene.tvec, scene.reference_point)
+    mid = S // 2
+    six = np.asarray(motion.sixdof(time), float)
+    rvec, tvec = sixdof_to_pose(six, scene.rvec, scene.tvec, scene.reference_point)
+    rv_all[:, mid], tv_all[:, mid] = rvec, tvec
+
+    geo = SceneGeometry(scene)
+    size = (scene.camera.width, scene.camera.height)
+    n_t, n_p = len(scene.target_ids), len(scene.point_ids)
+    n = n_t + n_p
+    xy = np.full((n_frames, n, 2), np.nan)
+    bias = np.zeros((n_frames, n, 2))
+    vis = np.zeros((n_frames, n), int)
+    rad = np.zeros((n_frames, n))
+    outlines = np.zeros((n_frames, S, n_t, geo.n_outline, 2))
+    for k in range(n_frames):
+        projs = [geo.project_targets(rv_all[k, s], tv_all[k, s]) for s in range(S)]
+        p = projs[mid]
+        for s in range(S):
+            outlines[k, s] = projs[s]["outline"]
+        union = {**p, "outline": np.concatenate([q["outline"] for q in projs], 1)}
+        vis[k, :n_t] = geo.target_visibility(union, rvec[k], tvec[k], size)
+        xy[k, :n_t] = p["centre"]
+        bias[k, :n_t] = p["centroid"] - p["centre"]
+        rad[k, :n_t] = p["radius_px"]
+        uv, code = geo.point_visibility(rvec[k], tvec[k], size)
+        xy[k, n_t:], vis[k, n_t:] = uv, code
+        if progress and (k % 10 == 9 or k == n_frames - 1):
+            progress("geometry", k + 1, n_frames)
+    ids = list(scene.all_ids)
+    masked = np.where((vis == Visibility.VISIBLE)[..., None], xy, np.nan)
+    occluders: list[Occluder] = plan_occlusions(masked[:, :n_t], rad[:, :n_t], ids[:n_t],
+                                                options.occlusion_rate,
+                                                int(options.occlusion_frames), rng, size)
+    if occluders:
+        for k in range(n_frames):
+            subs = k + offs * fps if S > 1 else np.array([float(k)])
+            for s, f in enumerate(subs):
+                hit = occluded_by(occluders, f, outlines[k, s], margin=1.0)
+                vis[k, :n_t] = np.where(hit & (vis[k, :n_t] == 0), Visibility.OCCLUDER,
+                                        vis[k, :n_t])
+                if n_p:
+                    hp = occluded_by(occluders, f, xy[k, n_t:, None, :], margin=6.0)
+                    vis[k, n_t:] = np.where(hp & (vis[k, n_t:] == 0), Visibility.OCCLUDER,
+                                            vis[k, n_t:])
+    visible = vis == Visibility.VISIBLE
+    xy_out = np.where(visible[..., None], xy, np.nan)
+    bias_out = np.where(visible[..., None], bias, np.nan)
+    j0 = np.flatnonzero(visible[0])
+    ang = rng.uniform(0, 2 * np.pi, len(j0))
+    mag = seed_error * np.sqrt(rng.uniform(0, 1, len(j0)))
+    seed_xy = xy[0, j0] + np.c_[np.cos(ang), np.sin(ang)] * mag[:, None]
+    return Simulation(scene=scene, motion=motion, options=options, fps=float(fps), seed=int(seed),
+                      time=time, sixdof=six, rvec=rvec, tvec=tvec, sub_rvec=rv_all,
+                      sub_tvec=tv_all, ids=ids, xy=xy_out, bias=bias_out, visibility=vis,
+                      radius_px=rad, occluders=occluders, seed_ids=[ids[j] for j in j0],
+                      seed_xy=seed_xy)
+

@@ -1,0 +1,196 @@
+"""Coded targets found anew in every frame: chessboards, ArUco markers and ChArUco boards.
+
+``--pattern`` strings (:func:`parse_pattern`):
+
+* ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCornersSB`` counts them.
+  Ids ``c0 .. c{COLS*ROWS-1}``, row-major in OpenCV's order (corner ``k`` is row ``k // COLS``,
+  column ``k % COLS`` of the board); a board that OpenCV reports turned by 180 degrees is turned
+  back to match the previous frame.
+* ``aruco:DICT`` (e.g. ``aruco:DICT_4X4_50``) -- every marker's four corners, ids
+  ``{marker}:{k}`` with ``k`` = 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left (the
+  marker's own corners, as ``cv2.aruco`` returns them).
+* ``charuco:DICT:COLSxROWS[:RATIO]`` -- a ChArUco board of COLSxROWS squares, markers RATIO
+  (default 0.7) of a square; ids ``c{charuco id}``.
+
+Corners are refined to sub-pixel precision: ``findChessboardCornersSB`` refines its own
+corners (the classic detector, used as a fallback, is followed by ``cv2.cornerSubPix``);
+ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco corners by the detector's own
+``cornerSubPix``-style refinement.  Each detector searches first near the previous frame's
+board (a region of interest) and then the whole frame.
+"""
+
+from __future__ import annotations
+
+import re
+
+import cv2
+import numpy as np
+
+from .._aruco import aruco_dictionary
+
+__all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
+           "parse_pattern"]
+
+
+def _gray(frame: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+class PatternDetector:
+    """Base: ``detect(frame) -> (ids, xy (k, 2))`` for one frame; ``ids`` are text."""
+
+    name = "pattern"
+
+    def __init__(self):
+        self._roi = None  # (x0, y0, x1, y1) around the last detection
+
+    def _roi_from(self, xy: np.ndarray, shape, grow: float = 0.35):
+        if xy.shape[0] == 0:
+            self._roi = None
+            return
+        lo, hi = xy.min(0), xy.max(0)
+        pad = grow * (hi - lo) + 20
+        H, W = shape[:2]
+        x0, y0 = (max(0, int(v)) for v in lo - pad)
+        x1, y1 = int(min(W, hi[0] + pad[0])), int(min(H, hi[1] + pad[1]))
+        self._roi = (x0, y0, x1, y1)
+
+    def detect(self, frame: np.ndarray) -> tuple[list[str], np.ndarray]:
+        gray = _gray(frame)
+        if self._roi is not None:
+            x0, y0, x1, y1 = self._roi
+            ids, xy = self._detect(gray[y0:y1, x0:x1])
+            if ids:
+                xy = xy + (x0, y0)
+                self._roi_from(xy, gray.shape)
+                return ids, xy
+        ids, xy = self._detect(gray)
+        self._roi_from(xy, gray.shape)
+        return ids, xy
+
+    def _detect(self, gray: np.ndarray) -> tuple[list[str], np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+
+class ChessboardDetector(PatternDetector):
+    """Chessboard inner corners ``cols x rows`` (see the module docstring)."""
+
+    name = "chessboard"
+
+    def __init__(self, cols: int, rows: int):
+        super().__init__()
+        if cols < 2 or rows < 2:
+            raise ValueError(f"chessboard pattern needs at least 2x2 inner corners, got "
+                             f"{cols}x{rows}")
+        self.cols, self.rows = int(cols), int(rows)
+        self.ids = [f"c{k}" for k in range(cols * rows)]
+        self._prev: np.ndarray | None = None
+
+    def _detect(self, gray):
+        size = (self.cols, self.rows)
+        ok, corners = cv2.findChessboardCornersSB(
+            gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        if not ok:
+            ok, corners = cv2.findChessboardCorners(
+                gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not ok:
+                return [], np.zeros((0, 2))
+            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
+                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
+        return self.ids, corners.reshape(-1, 2).astype(float)
+
+    def detect(self, frame):
+        ids, xy = super().detect(frame)
+        if ids and self._prev is not None:
+            # keep the corner order of the previous frame (the board may be reported turned)
+            flip = xy[::-1]
+            if np.sum((flip - self._prev) ** 2) < np.sum((xy - self._prev) ** 2):
+                xy = flip
+        if ids:
+            self._prev = xy
+        return ids, xy
+
+
+class ArucoDetector(PatternDetector):
+    """ArUco markers of one dictionary; ids ``{marker}:{corner}``."""
+
+    name = "aruco"
+
+    def __init__(self, dictionary: str):
+        super().__init__()
+        self.dictionary = aruco_dictionary(dictionary)
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = 4
+        params.cornerRefinementMaxIterations = 50
+        params.cornerRefinementMinAccuracy = 0.005
+        self._det = cv2.aruco.ArucoDetector(self.dictionary, params)
+
+    def _detect(self, gray):
+        corners, ids, _ = self._det.detectMarkers(gray)
+        if ids is None or len(ids) == 0:
+            return [], np.zeros((0, 2))
+        out_ids, out_xy = [], []
+        for c, i in zip(corners, ids.ravel()):
+            for k, p in enumerate(np.asarray(c, float).reshape(4, 2)):
+                out_ids.append(f"{int(i)}:{k}")
+                out_xy.append(p)
+        return out_ids, np.asarray(out_xy)
+
+
+class CharucoDetector(PatternDetector):
+    """ChArUco board corners; ids ``c{charuco id}``."""
+
+    name = "charuco"
+
+    def __init__(self, dictionary: str, cols: int, rows: int, marker_ratio: float = 0.7):
+        super().__init__()
+        if cols < 2 or rows < 2:
+            raise ValueError(f"charuco pattern needs at least 2x2 squares, got {cols}x{rows}")
+        if not 0 < marker_ratio < 1:
+            raise ValueError(f"charuco marker ratio must be between 0 and 1, got {marker_ratio}")
+        self.board = cv2.aruco.CharucoBoard((int(cols), int(rows)), 1.0, float(marker_ratio),
+                                            aruco_dictionary(dictionary))
+        self._det = cv2.aruco.CharucoDetector(self.board)
+
+    def _detect(self, gray):
+        cc, cid, _, _ = self._det.detectBoard(gray)
+        if cid is None or len(cid) == 0:
+            return [], np.zeros((0, 2))
+        return [f"c{int(i)}" for i in cid.ravel()], np.asarray(cc, float).reshape(-1, 2)
+
+
+def parse_pattern(spec: str) -> PatternDetector:
+    """A detector from a ``--pattern`` string (see the module docstring)."""
+    if not isinstance(spec, str) or ":" not in spec:
+        raise ValueError(f"argument '--pattern': expected 'chessboard:COLSxROWS', 'aruco:DICT' "
+                         f"or 'charuco:DICT:COLSxROWS', got {spec!r}")
+    kind, _, rest = spec.partition(":")
+    kind = kind.strip().lower()
+
+    def size(text):
+        m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+        if not m:
+            raise ValueError(f"argument '--pattern': expected a size like 9x6, got {text!r} "
+                             f"in {spec!r}")
+        return int(m.group(1)), int(m.group(2))
+
+    if kind == "chessboard":
+        return ChessboardDetector(*size(rest))
+    if kind == "aruco":
+        return ArucoDetector(rest.strip())
+    if kind == "charuco":
+        parts = rest.split(":")
+        if len(parts) not in (2, 3):
+            raise ValueError(f"argument '--pattern': expected 'charuco:DICT:COLSxROWS[:RATIO]', "
+                             f"got {spec!r}")
+        ratio = 0.7
+        if len(parts) == 3:
+            try:
+                ratio = float(parts[2])
+            except ValueError:
+                raise ValueError(f"argument '--pattern': marker ratio {parts[2]!r} in {spec!r} "
+                                 "is not a number") from None
+        return CharucoDetector(parts[0].strip(), *size(parts[1]), marker_ratio=ratio)
+    raise ValueError(f"argument '--pattern': unknown pattern kind {kind!r} in {spec!r} "
+                     "(expected chessboard, aruco or charuco)")
