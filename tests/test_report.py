@@ -89,7 +89,7 @@ def test_build_report_with_waves_and_sensor(tmp_path):
     simulate_total_station(_truth, 0.2, 29.8, st, seed=1).write(tmp_path / "ts.csv")
     html = build_report(run, waves=tmp_path / "waves.csv", sensor=tmp_path / "ts.csv",
                         period=PERIOD, prism=(2.0, 1.0, 0.5), sensor_sigma=0.001,
-                        export=("npz", "mat"))
+                        export=("npz", "mat"), window=(6.0, None))
     assert html == run / "report.html"
     imgs = _images(html)
     for name in ("timeseries", "spectra", "residuals", "harmonics", "sensor_timeseries",
@@ -102,12 +102,15 @@ def test_build_report_with_waves_and_sensor(tmp_path):
     assert (run / "motion.npz").exists() and (run / "motion.mat").exists()
     res = json.loads((run / "analysis.json").read_text())
     for i, d in enumerate(DOFS):
-        assert res["rao"][d]["magnitude"] == pytest.approx(RAO[i], rel=0.01)
-        assert res["rao"][d]["phase_deg"] == pytest.approx(RAO_PHASE[i], abs=1.0)
+        assert res["rao"][d]["magnitude"] == pytest.approx(RAO[i], rel=0.005)
+        assert res["rao"][d]["phase_deg"] == pytest.approx(RAO_PHASE[i], abs=0.5)
+        # the smoothed series' sd is inflated for its correlated errors, the raw one's is not
+        assert res["harmonics"][d]["variance_inflation"] > 1.5
+        assert res["harmonics_raw"][d]["variance_inflation"] == 1.0
     assert res["sensor"]["clock_offset_s"] == pytest.approx(4.321, abs=1 / FPS)
     for a in res["sensor"]["axes"].values():
         assert a["rmse"] == pytest.approx(a["expected_rmse"], rel=0.2)
-    assert res["statistics"]["heave"]["n_valid"] < 900
+    assert res["statistics"]["heave"]["n_total"] == 900 - 180  # the window starts at 6 s
     assert "regular" in html.read_text()  # a regular wave: no spectral RAO
 
 

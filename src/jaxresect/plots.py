@@ -53,9 +53,10 @@ def _scale(dof: str) -> tuple[float, str]:
     return (1000.0, "mm") if DOF_UNITS[dof] == "m" else (1.0, "deg")
 
 
-def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0) -> Figure:
+def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0, window=None) -> Figure:
     """The six degrees of freedom against time with ``+- n_sigma`` bands; the unsmoothed
-    ``raw`` series (when given) in grey underneath; invalid frames ticked in red."""
+    ``raw`` series (when given) in grey underneath; invalid frames ticked in red; the analysis
+    ``window`` ``(t0, t1)`` (when given) shaded."""
     fig = _fig(11, 11)
     axs = fig.subplots(6, 1, sharex=True)
     bad = series.time[~series.valid]
@@ -72,11 +73,17 @@ def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0) -> Figure:
         if len(bad):
             lo = np.nanmin(x) if np.isfinite(x).any() else 0.0
             ax.plot(bad, np.full(len(bad), lo), "|", color=_C_BAD, ms=6, label="invalid frame")
+        if window is not None:
+            lo = series.time[0] if window[0] is None else window[0]
+            hi = series.time[-1] if window[1] is None else window[1]
+            ax.axvspan(lo, hi, color="#f2c14e", alpha=0.12, lw=0,
+                       label="analysis window" if d == DOFS[0] else None)
         ax.set_ylabel(f"{d} [{u}]")
         ax.grid(alpha=0.3)
-    axs[0].legend(loc="upper right", fontsize=8, ncol=4)
+    handles, labels = axs[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", fontsize=8, ncol=len(labels),
+               frameon=False)
     axs[-1].set_xlabel("time [s]")
-    fig.suptitle("6DOF time series")
     return fig
 
 

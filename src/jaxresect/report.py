@@ -257,7 +257,7 @@ def _disp(dof: str) -> tuple[float, str]:
 
 # ----------------------------------------------------------------------------- sections
 
-def _summary_section(page: _Page, run: RunData, results: dict):
+def _summary_section(page: _Page, run: RunData, results: dict, window=None):
     s, summ = run.series, run.summary
     facts = [
         ("run directory", html.escape(str(run.run_dir))),
@@ -267,6 +267,13 @@ def _summary_section(page: _Page, run: RunData, results: dict):
         ("motion columns", "smoothed, with per-frame raw columns" if run.raw is not None
          else "per frame"),
     ]
+    if window is not None:
+        lo, hi = window
+        facts.append(("analysis window", f"{_f(lo) if lo is not None else 'start'} s to "
+                                         f"{_f(hi) if hi is not None else 'end'} s (statistics, "
+                                         "spectra, harmonics, RAO; the sensor comparison uses "
+                                         "the whole record)"))
+        results["window"] = list(window)
     if "rms_px" in run.table:
         r = run.table["rms_px"]
         if np.isfinite(r).any():
@@ -285,10 +292,10 @@ def _summary_section(page: _Page, run: RunData, results: dict):
     page.section("summary", "Run", body)
 
 
-def _motion_section(page: _Page, run: RunData, results: dict):
+def _motion_section(page: _Page, run: RunData, results: dict, window=None):
     from .plots import plot_sigmas, plot_timeseries
 
-    body = page.figure(plot_timeseries(run.series, run.raw), "timeseries",
+    body = page.figure(plot_timeseries(run.series, run.raw, window=window), "timeseries",
                        "6DOF against time: translations in mm, rotations in degrees; the band is "
                        "±2σ from the table's sigma columns; red ticks mark invalid frames."
                        + (" Grey: the per-frame (unsmoothed) solution." if run.raw else ""))
@@ -613,6 +620,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                  clock_offset: float | None = None, max_offset: float | None = None,
                  fit_prism: bool = False, sensor_sigma: float | None = None,
                  decay=(), decay_start: float | None = None, export=(),
+                 window: tuple[float | None, float | None] | None = None,
                  out: str | os.PathLike | None = None, fps: float | None = None,
                  title: str | None = None) -> Path:
     """Build ``report.html`` (+ ``figures/*.png``, ``analysis.json``) for a run directory.
@@ -642,6 +650,11 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
         Degrees of freedom to analyse as free-decay tests, and the release time (s).
     export
         Extra motion-table formats to write into the output directory (``"npz"``, ``"mat"``).
+    window
+        ``(t_start, t_end)`` seconds (either may be ``None``): the part of the record that the
+        statistics, spectra, harmonic fits and RAOs use, e.g. the steady state of a regular-wave
+        test.  The time series, the residuals and the sensor comparison (whose clock offset is
+        best found with the transients in) use the whole record.
     out
         Output directory (default: ``run_dir``).
     fps
@@ -662,13 +675,19 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     for fmt in export:
         if fmt not in ("npz", "mat", "csv"):
             raise ValueError(f"argument 'export': {fmt!r} is not one of npz, mat, csv")
-    run = load_run(run_dir, fps=fps)
+    full = load_run(run_dir, fps=fps)
+    run = full
+    if window is not None:
+        w = full.series.window(*window)
+        run = RunData(run_dir=full.run_dir, table=full.table, series=w,
+                      raw=full.raw.window(*window) if full.raw is not None else None,
+                      summary=full.summary, residuals=full.residuals, overlay=full.overlay)
     out = Path(out) if out is not None else run.run_dir
     out.mkdir(parents=True, exist_ok=True)
     page = _Page(out)
     results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-    _summary_section(page, run, results)
-    _motion_section(page, run, results)
+    _summary_section(page, full, results, window)
+    _motion_section(page, full, results, window)
     _statistics_section(page, run, results)
     _spectra_section(page, run, results)
     if waves is not None or period is not None:
@@ -678,7 +697,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     if decay:
         _decay_section(page, run, results, list(decay), decay_start)
     if sensor is not None:
-        _sensor_section(page, run, results, sensor, prism=prism, transform=sensor_transform,
+        _sensor_section(page, full, results, sensor, prism=prism, transform=sensor_transform,
                         clock_offset=clock_offset, max_offset=max_offset, fit_prism=fit_prism,
                         sensor_sigma=sensor_sigma)
     _residuals_section(page, run, results)

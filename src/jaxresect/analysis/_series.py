@@ -85,6 +85,19 @@ class MotionSeries:
     def __len__(self) -> int:
         return len(self.time)
 
+    def window(self, t_start: float | None = None, t_end: float | None = None) -> MotionSeries:
+        """The frames with ``t_start <= time <= t_end`` (seconds; ``None``: open end), e.g. the
+        steady state of a regular-wave test.  ``ValueError`` if fewer than 2 frames remain."""
+        lo = -np.inf if t_start is None else float(t_start)
+        hi = np.inf if t_end is None else float(t_end)
+        m = (self.time >= lo) & (self.time <= hi)
+        if m.sum() < 2:
+            raise ValueError(f"argument 'window': {int(m.sum())} frame(s) between {lo} s and "
+                             f"{hi} s (the record spans {self.time[0]:.3f} s to "
+                             f"{self.time[-1]:.3f} s)")
+        return MotionSeries(time=self.time[m], frame=self.frame[m], valid=self.valid[m],
+                            values=self.values[m], sigmas=self.sigmas[m], label=self.label)
+
 
 def _dof_index(dof: str) -> int:
     try:

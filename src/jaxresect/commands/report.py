@@ -17,6 +17,20 @@ def _triple(text: str) -> tuple[float, float, float]:
     return v
 
 
+def _window(text: str) -> tuple[float | None, float | None]:
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lo, hi = (float(p) if p.strip() else None for p in parts)
+    except ValueError:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"expected T0,T1 in seconds (either may be empty), "
+                                         f"got {text!r}") from None
+    return lo, hi
+
+
 def _dofs(text: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in items if t not in DOFS]
@@ -47,6 +61,9 @@ def register(sub):
                    help="phase of the given regular wave at --t-ref (deg; default 0: a crest)")
     p.add_argument("--t-ref", type=float, default=0.0, metavar="S",
                    help="time origin of the phases (s; default 0)")
+    p.add_argument("--window", type=_window, metavar="T0,T1",
+                   help="analyse only T0 <= t <= T1 seconds (e.g. the steady state; either end "
+                        "may be left empty)")
     p.add_argument("--harmonics", type=int, default=1, metavar="N",
                    help="number of harmonics fitted (default 1)")
     p.add_argument("--decay", type=_dofs, default=[], metavar="DOF[,DOF]",
@@ -84,6 +101,6 @@ def run(args) -> int:
         n_harmonics=args.harmonics, prism=args.prism, sensor_transform=args.sensor_transform,
         clock_offset=args.clock_offset, max_offset=args.max_offset, fit_prism=args.fit_prism,
         sensor_sigma=args.sensor_sigma, decay=args.decay, decay_start=args.decay_start,
-        export=args.export, out=args.out, fps=args.fps)
+        export=args.export, window=args.window, out=args.out, fps=args.fps)
     print(f"report: {path}")
     return 0
