@@ -437,3 +437,25 @@ def test_harmonic_fit_inflates_sigma_for_correlated_errors():
     assert hc.variance_inflation == pytest.approx(5.0, rel=0.2)
     h0 = harmonic_fit(t, x + ma5, 0.4, sigma=s)
     assert hc.amplitude_std == pytest.approx(h0.amplitude_std * np.sqrt(hc.variance_inflation))
+
+
+def test_compare_fits_the_prism_position():
+    rng = np.random.default_rng(14)
+    t = np.arange(int(20 * FS)) / FS
+    sig = np.array([3e-4] * 3 + [0.01] * 3)
+    series = motion_series(_table(t, _wave_motion(t) + rng.normal(size=(t.size, 6)) * sig, sig))
+    prism = np.array([1.5, 0.8, 0.6])
+    st = TotalStation(prism=tuple(prism), clock_offset=3.3, frame=random_station_frame(3))
+    rec = simulate_total_station(_wave_motion, 0.0, 20.0, st, seed=1)
+    sensor = SensorRecord(rec.time, rec.xyz)
+    wrong = compare_with_sensor(series, sensor, prism=(1.0, 0.5, 0.3))
+    comp = compare_with_sensor(series, sensor, prism=(1.0, 0.5, 0.3), fit_prism=True)
+    assert np.max(np.abs(comp.prism - prism)) < 0.01
+    assert abs(comp.clock_offset - 3.3) < 2e-3
+    assert max(a.rmse for a in comp.axes.values()) < 1.5e-3
+    assert max(a.rmse for a in wrong.axes.values()) > 4e-3  # a wrong lever arm shows
+    # with the true frame given, only the prism is fitted and the frame stays as given
+    given = compare_with_sensor(series, sensor, prism=(1.0, 0.5, 0.3), transform=st.frame,
+                                fit_prism=True)
+    np.testing.assert_array_equal(given.transform.rotation, st.frame.rotation)
+    assert np.max(np.abs(given.prism - prism)) < 0.01

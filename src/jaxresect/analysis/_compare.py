@@ -130,11 +130,16 @@ def bland_altman(a: np.ndarray, b: np.ndarray):
     return (a[m] + b[m]) / 2, d, bias, bias - 1.96 * sd, bias + 1.96 * sd
 
 
-def _fit_prism(series, origin, t_s, q, m, T0, p_init):
-    """Joint least squares of the transform and the prism's structure coordinates."""
+def _fit_prism(series, origin, t_s, q, T0, p_init, fix_transform):
+    """Least squares of the prism's structure coordinates (and of the transform unless fixed)
+    at the sensor instants ``t_s`` (video clock)."""
+    P0, _ = point_track(series, p_init, origin)
+    m = np.isfinite(resample(series.time, P0, t_s)).all(1) & np.isfinite(q).all(1)
     t_s, q = t_s[m], q[m]
 
     def unpack(x):
+        if fix_transform:
+            return T0.rotation, T0.translation, x
         return Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6], x[6:9]
 
     def res(x):
@@ -144,7 +149,8 @@ def _fit_prism(series, origin, t_s, q, m, T0, p_init):
         r = q - (Pi @ R.T + t)
         return np.where(np.isfinite(r), r, 0.0).ravel()
 
-    x0 = np.concatenate([Rotation.from_matrix(T0.rotation).as_rotvec(), T0.translation, p_init])
+    x0 = np.asarray(p_init, float) if fix_transform else np.concatenate(
+        [Rotation.from_matrix(T0.rotation).as_rotvec(), T0.translation, p_init])
     sol = optimize.least_squares(res, x0, x_scale="jac")
     R, t, p = unpack(sol.x)
     return RigidTransform(rotation=R, translation=t), p
@@ -175,7 +181,8 @@ def compare_with_sensor(series: MotionSeries, sensor: SensorRecord, *, prism=Non
         Search range of the clock offset (s).
     fit_prism
         Also fit the prism's structure coordinates (needs rotations large enough to separate
-        the lever arm from the translation; the starting value is ``prism``).
+        the lever arm from the translation; the starting value is ``prism``); with an
+        estimated clock offset, the offset is then estimated again with the fitted prism.
     sensor_sigma
         The sensor's noise sd per axis (m), for ``expected_rmse``.
     """
@@ -198,11 +205,21 @@ def compare_with_sensor(series: MotionSeries, sensor: SensorRecord, *, prism=Non
     if fitted:
         transform = fit_rigid_transform(Pi[m], sensor.xyz[m])
     if fit_prism:
-        transform, prism = _fit_prism(series, origin, tv, sensor.xyz, m, transform, prism)
+        T0 = transform
+        transform, prism = _fit_prism(series, origin, tv, sensor.xyz, T0, prism, not fitted)
         P, cov = point_track(series, prism, origin)
+        if clock is not None:  # the offset found with the first-guess prism, found again
+            clock = estimate_clock_offset(series.time, P, sensor.time, sensor.xyz,
+                                          transform=None if fitted else T0,
+                                          max_offset=max_offset)
+            clock_offset = clock.offset
+            tv = sensor.time - clock_offset
+            transform, prism = _fit_prism(series, origin, tv, sensor.xyz, transform, prism,
+                                          not fitted)
+            P, cov = point_track(series, prism, origin)
         Pi, si = resample(series.time, P, tv,
                           sigma_src=np.sqrt(np.diagonal(cov, axis1=1, axis2=2)))
-        m &= np.isfinite(Pi).all(1)
+        m = np.isfinite(Pi).all(1) & np.isfinite(sensor.xyz).all(1)
     video = Pi[m]
     sens = transform.inverse_apply(sensor.xyz[m])
     diff = video - sens
