@@ -162,3 +162,18 @@ def test_load_run_reads_raw_and_residuals(tmp_path):
     assert run.series.valid.sum() < 120 and np.isnan(run.series["heave"][~run.series.valid]).all()
     ids, rms, norms, nout = run.residuals.per_target()
     assert ids[0] == "P0" and rms.shape == (8, 2) and np.all(rms < 0.2)
+
+
+def test_report_of_a_run_without_valid_frames_still_builds(tmp_path):
+    n = 60
+    cols = {"frame": np.arange(n), "time": np.arange(n) / FPS, "status": np.full(n, 7)}
+    for d in DOFS:
+        cols[d] = np.zeros(n)
+    run = tmp_path / "run"
+    run.mkdir()
+    write_table(run / "motion.csv", cols)
+    html = build_report(run, period=PERIOD, decay=("heave",))
+    page = html.read_text()
+    assert "0 of 60" in page and "Not available" in page
+    res = json.loads((run / "analysis.json").read_text())
+    assert "harmonics" in res["failed"]

@@ -79,6 +79,18 @@ class Residuals:
         return order, np.asarray(rms, float).reshape(-1, 2), norms, np.asarray(nout)
 
 
+def _flag(path, line, text: str) -> bool:
+    v = text.strip().lower()
+    if v in ("true", "yes"):
+        return True
+    if v in ("false", "no"):
+        return False
+    try:
+        return float(v) != 0
+    except ValueError:
+        raise ValueError(f"{path}, line {line}, column 'outlier': {text!r} is not 0/1") from None
+
+
 def read_residuals(path: str | os.PathLike) -> Residuals:
     """Read ``residuals.csv`` (``frame,id,res_x,res_y[,outlier]``); errors name file, line and
     column."""
@@ -96,14 +108,7 @@ def read_residuals(path: str | os.PathLike) -> Residuals:
             if r[c] != "":
                 res[i, j] = _io._num(path, line, c, r[c])
         if "outlier" in r and r["outlier"] != "":
-            v = r["outlier"].strip().lower()
-            if v in ("1", "true", "yes"):
-                out[i] = True
-            elif v not in ("0", "false", "no", "0.0", "1.0"):
-                raise ValueError(f"{path}, line {line}, column 'outlier': {r['outlier']!r} is not "
-                                 "0/1")
-            elif v == "1.0":
-                out[i] = True
+            out[i] = _flag(path, line, r["outlier"])
     ok = np.isfinite(res).all(1)
     return Residuals(frame=frame[ok], ids=ids[ok].astype(str), res=res[ok], outlier=out[ok])
 
@@ -383,12 +388,12 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
 
     body, rao, fits = "", None, None
     correlated = run.raw is not None  # a smoothed series: errors correlated between frames
-    wave = read_wave_record(waves) if waves is not None else None
+    wave = waves
     if wave is not None:
         rao = wave_record_rao(run.series, wave, period=period, t_ref=t_ref,
                               n_harmonics=n_harmonics, correlated=correlated)
         w = next(iter(rao.values())).wave
-        body += (f"<p>Wave record <code>{html.escape(str(waves))}</code>: harmonic fit at "
+        body += (f"<p>Wave record <code>{html.escape(str(wave.path))}</code>: harmonic fit at "
                  f"{_f(w.frequency)} Hz (T = {_f(w.period)} s{'' if period else ', fitted'}), "
                  f"amplitude {_f(w.amplitude * 1000)} ± {_f(w.amplitude_std * 1000, 2)} mm, phase "
                  f"{_f(w.phase_deg)} ± {_f(w.phase_std_deg, 2)}° (at t = {_f(t_ref)} s).</p>")
@@ -552,12 +557,11 @@ def _overlay_section(page: _Page, run: RunData, out: Path):
                  'alt="tracking overlay"></a>')
 
 
-def _sensor_section(page: _Page, run: RunData, results: dict, sensor, *, prism, transform,
+def _sensor_section(page: _Page, run: RunData, results: dict, rec, *, prism, transform,
                     clock_offset, max_offset, fit_prism, sensor_sigma):
     from .plots import plot_bland_altman, plot_clock_offset, plot_sensor_timeseries
 
-    rec = read_sensor(sensor)
-    T = read_transform(transform) if isinstance(transform, (str, os.PathLike)) else transform
+    sensor, T = rec.path, transform
     origin = _origin(run.summary)
     prism_given = prism is not None
     comp = compare_with_sensor(run.series, rec, prism=prism if prism_given else origin,
@@ -675,7 +679,12 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     for fmt in export:
         if fmt not in ("npz", "mat", "csv"):
             raise ValueError(f"argument 'export': {fmt!r} is not one of npz, mat, csv")
+    # every input file is read (and any problem reported) before anything is written
     full = load_run(run_dir, fps=fps)
+    wave = read_wave_record(waves) if waves is not None else None
+    rec = read_sensor(sensor) if sensor is not None else None
+    T = (read_transform(sensor_transform) if isinstance(sensor_transform, (str, os.PathLike))
+         else sensor_transform)
     run = full
     if window is not None:
         w = full.series.window(*window)
@@ -686,20 +695,31 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     out.mkdir(parents=True, exist_ok=True)
     page = _Page(out)
     results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+
+    def guarded(key, title, fn, *a, **kw):
+        """A section whose data do not allow the analysis says so instead of failing."""
+        try:
+            fn(*a, **kw)
+        except ValueError as exc:
+            results.setdefault("failed", {})[key] = str(exc)
+            page.section(key, title, f'<p class="warn">Not available: '
+                                     f"{html.escape(str(exc))}</p>")
+
     _summary_section(page, full, results, window)
     _motion_section(page, full, results, window)
-    _statistics_section(page, run, results)
-    _spectra_section(page, run, results)
-    if waves is not None or period is not None:
-        _harmonic_section(page, run, results, waves=waves, period=period,
-                          wave_amplitude=wave_amplitude, wave_phase_deg=wave_phase_deg,
-                          t_ref=t_ref, n_harmonics=n_harmonics)
+    guarded("statistics", "Statistics", _statistics_section, page, run, results)
+    guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
+    if wave is not None or period is not None:
+        guarded("harmonics", "Harmonic analysis", _harmonic_section, page, run, results,
+                waves=wave, period=period, wave_amplitude=wave_amplitude,
+                wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics)
     if decay:
-        _decay_section(page, run, results, list(decay), decay_start)
-    if sensor is not None:
-        _sensor_section(page, full, results, sensor, prism=prism, transform=sensor_transform,
-                        clock_offset=clock_offset, max_offset=max_offset, fit_prism=fit_prism,
-                        sensor_sigma=sensor_sigma)
+        guarded("decay", "Free decay", _decay_section, page, run, results, list(decay),
+                decay_start)
+    if rec is not None:
+        guarded("sensor", "Comparison with the independent sensor", _sensor_section, page, full,
+                results, rec, prism=prism, transform=T, clock_offset=clock_offset,
+                max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
     _residuals_section(page, run, results)
     if run.overlay is not None:
         _overlay_section(page, run, out)

@@ -133,6 +133,9 @@ def _welch_runs(t, x, y=None, *, nperseg, max_gap, segments, window, detrend, na
     longest = max(b - a for a, b in runs)
     n_valid = int(mask.sum())
     if nperseg is None:
+        if longest < 16:
+            raise ValueError(f"{name}: the longest gap-free stretch has {longest} samples; "
+                             "too short for a spectrum (16 needed)")
         nperseg = min(longest, max(16, int(2 * n_valid / (segments + 1))))
     nperseg = int(nperseg)
     if nperseg < 4:
