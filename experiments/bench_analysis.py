@@ -179,7 +179,7 @@ def sensor_experiment(rng, motion, seconds, trials):
         errs.append(c.clock_offset - offset)
         coarse_errs.append(c.clock.coarse_offset - offset)
         m = np.isfinite(c.clock.scores)
-        int_errs.append(c.clock.lags[m][np.argmax(c.clock.scores[m])] - offset)
+        int_errs.append(c.clock.trial_offsets[m][np.argmax(c.clock.scores[m])] - offset)
         rmse.append([c.axes[a].rmse for a in "XYZ"])
         exp_code.append([c.axes[a].expected_rmse for a in "XYZ"])
         amb.append(c.clock.ambiguous)

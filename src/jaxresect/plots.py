@@ -335,13 +335,13 @@ def plot_clock_offset(clock) -> Figure:
     """Cross-correlation score against the trial clock offset, the chosen offset marked."""
     fig = _fig(8, 3.2)
     ax0, ax1 = fig.subplots(1, 2)
-    ax0.plot(clock.lags, clock.scores, color=_C_MAIN, lw=0.9)
+    ax0.plot(clock.trial_offsets, clock.scores, color=_C_MAIN, lw=0.9)
     ax0.axvline(clock.offset, color=_C_SENSOR, ls="--", lw=0.8)
     ax0.set_xlabel("offset t_sensor − t_video [s]")
     ax0.set_ylabel("correlation")
     ax0.grid(alpha=0.3)
-    m = np.abs(clock.lags - clock.offset) <= 20 * clock.grid_dt
-    ax1.plot(clock.lags[m], clock.scores[m], ".-", color=_C_MAIN, lw=0.9)
+    m = np.abs(clock.trial_offsets - clock.offset) <= 20 * clock.grid_dt
+    ax1.plot(clock.trial_offsets[m], clock.scores[m], ".-", color=_C_MAIN, lw=0.9)
     ax1.axvline(clock.offset, color=_C_SENSOR, ls="--", lw=0.8,
                 label=f"{clock.offset:.4f} s")
     ax1.set_xlabel("offset [s] (zoom)")

@@ -58,8 +58,8 @@ class ClockOffset:
         records do not tell the two offsets apart better than their noise, as for strictly
         periodic motion.  The offset then chosen among the tied peaks is the one with the
         largest overlap, then the smallest ``|offset|``.
-    lags, scores : ndarray
-        The correlation score as a function of the offset (for plots).
+    trial_offsets, scores : ndarray
+        The correlation score at each trial offset (s), in increasing order (for plots).
     grid_dt : float
         Interval of the correlation grid.
     """
@@ -71,7 +71,7 @@ class ClockOffset:
     ambiguity: float
     second_offset: float
     ambiguous: bool
-    lags: np.ndarray
+    trial_offsets: np.ndarray
     scores: np.ndarray
     grid_dt: float
 

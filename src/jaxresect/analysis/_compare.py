@@ -226,7 +226,8 @@ def compare_with_sensor(series: MotionSeries, sensor: SensorRecord, *, prism=Non
     axes = {}
     for j, ax in enumerate(AXES):
         _, d, bias, lo, hi = bland_altman(video[:, j], sens[:, j])
-        cam2 = float(np.nanmean(si[m, j] ** 2))
+        sj = si[m, j]
+        cam2 = float(np.mean(sj[np.isfinite(sj)] ** 2)) if np.isfinite(sj).any() else np.nan
         exp = np.sqrt(cam2 + (sensor_sigma ** 2 if sensor_sigma is not None else 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = float(np.corrcoef(video[:, j], sens[:, j])[0, 1])
