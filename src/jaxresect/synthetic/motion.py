@@ -8,7 +8,8 @@ Conventions (``shared/CONVENTIONS.md``, stated once here and used everywhere in 
   ``d = R_ref^T (t_co - t_ref)``.  A structure point with coordinates ``p`` is, at time t, at
   ``R_rel p + d`` in the reference structure axes.  Conversely ``R_co = R_ref R_rel`` and
   ``t_co = R_ref d + t_ref``.
-* ``R_rel = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (marine ZYX, :func:`jaxresect.rotations.rpy_to_matrix`).
+* ``R_rel = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (marine ZYX,
+  :func:`jaxresect.rotations.rpy_to_matrix`).
 * The translation reported about a reference point ``p0`` (e.g. the centre of gravity) is the
   displacement of that point, ``d + (R_rel - I) p0``; about the structure origin it is ``d``.
 

@@ -61,7 +61,7 @@ class RenderOptions:
     shot_noise: float = 0.03
     defocus: float = 0.5
     exposure: float = 0.0
-    subframes: int = 5
+    subframes: int = 3
     jpeg_quality: int = 90
     lighting: float = 0.12
     lighting_period: float = 7.0
@@ -198,7 +198,8 @@ class Renderer:
         k = ((az / np.pi + 1) * 2047).astype(int).clip(0, 4095)
         top = 0.018 + 0.009 * prof[k]
         shore = (elev >= 0) & (elev < top)
-        tree = np.array([55, 80, 60], np.float32) * (1 + 0.15 * smooth_noise(rng, h, w, 1.5))[..., None]
+        tree = np.array([55, 80, 60], np.float32) * (
+            1 + 0.15 * smooth_noise(rng, h, w, 1.5))[..., None]
         img = np.where(shore[..., None], tree, img)
         # water plane z = 0: ground distance along each downward ray.  The frame is
         # ``static + gain * ripples(t)`` with the ripples a remapped periodic noise texture.
@@ -378,7 +379,8 @@ class Renderer:
         if opt.lighting > 0:
             g = 1 + opt.lighting * np.sin(2 * np.pi * time / opt.lighting_period + 0.7)
             x = np.linspace(-0.5, 0.5, w, dtype=np.float32)
-            grad = 1 + 0.5 * opt.lighting * x * np.sin(2 * np.pi * time / (1.9 * opt.lighting_period))
+            grad = 1 + 0.5 * opt.lighting * x * np.sin(
+                2 * np.pi * time / (1.9 * opt.lighting_period))
             img *= (np.float32(g) * grad)[None, :, None]
         if opt.defocus > 0:
             img = cv2.GaussianBlur(img, (0, 0), opt.defocus)

@@ -237,8 +237,9 @@ def plane_scene(texture: np.ndarray, size_m: tuple[float, float], camera: Camera
     """A single textured plane (a board, a textured panel) facing the camera, for tests.
 
     The plane is ``size_m = (width, height)`` metres, centred on the structure origin in the
-    structure's x-z plane (seen from -y, texture x along +x and y along -z), tilted by ``tilt_deg = (about the
-    vertical, about the horizontal)`` and ``distance`` metres in front of the camera.
+    structure's x-z plane (seen from -y, texture x along +x and y along -z).  The camera looks
+    at its centre from ``distance`` metres, turned by ``tilt_deg = (about the vertical, about
+    the horizontal)`` degrees from the plane's normal.
     ``points_texel`` ``(m, 2)`` are truth points in the texture's texel-edge coordinates, named
     ``point_ids``.
     """

@@ -40,7 +40,7 @@ from .occlusion import Occluder, occluded_by, plan_occlusions
 from .render import Renderer, RenderOptions
 from .scene import Scene, default_scene
 
-__all__ = ["Simulation", "simulate", "prepare_output_dir"]
+__all__ = ["Simulation", "simulate", "prepare_output_dir", "drift_out_of_view"]
 
 Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``, called as work advances."""
@@ -202,6 +202,27 @@ class Simulation:
             "render": dataclasses.asdict(self.options),
             "occluders": [dataclasses.asdict(o) for o in self.occluders],
         }
+
+
+def drift_out_of_view(scene: Scene, seconds: float, fraction: float = 0.6) -> np.ndarray:
+    """A steady drift ``(6,)`` (m/s; no rotation) that moves the structure sideways across the
+    image by ``fraction`` of its width in ``seconds`` -- so that targets leave the image.
+
+    The direction is the camera's x axis (image right) projected on the structure's horizontal
+    plane; the distance is measured at the structure origin's depth.
+    """
+    from .geometry import rotation
+
+    if not seconds > 0:
+        raise ValueError(f"argument 'seconds': must be positive, got {seconds}")
+    R = rotation(scene.rvec)
+    right = R[0].copy()  # camera x axis in structure axes
+    right[2] = 0.0
+    right /= np.linalg.norm(right)
+    depth = float(np.asarray(scene.tvec, float)[2])
+    width_m = scene.camera.width / float(scene.camera.fx) * depth
+    v = -right * fraction * width_m / seconds  # move left in the image
+    return np.r_[v, 0.0, 0.0, 0.0]
 
 
 def prepare_output_dir(out_dir: str | os.PathLike, force: bool) -> Path:

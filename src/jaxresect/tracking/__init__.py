@@ -4,18 +4,21 @@ The image-processing half of the method (``jaxresect track``): find the referenc
 every frame to a small fraction of a pixel, and never report a target where it is not.
 """
 
-from .circles import (
-    CircleModel as CircleModel,
-    Drop as Drop,
-    detect_circle as detect_circle,
-    measure_circle as measure_circle,
-)
+from .circles import CircleModel as CircleModel
+from .circles import Drop as Drop
+from .circles import detect_circle as detect_circle
+from .circles import measure_circle as measure_circle
 from .overlay import Overlay as Overlay
 from .patterns import parse_pattern as parse_pattern
-from .pose import Pose as Pose, project_points as project_points, solve_pose as solve_pose
+from .pose import Pose as Pose
+from .pose import project_points as project_points
+from .pose import solve_pose as solve_pose
 from .prediction import ConstantVelocity as ConstantVelocity
-from .tracker import TrackOptions as TrackOptions, TrackResult as TrackResult, track as track
-from .video import FrameSource as FrameSource, open_frames as open_frames
+from .tracker import TrackOptions as TrackOptions
+from .tracker import TrackResult as TrackResult
+from .tracker import track as track
+from .video import FrameSource as FrameSource
+from .video import open_frames as open_frames
 
 __all__ = [
     "CircleModel", "ConstantVelocity", "Drop", "FrameSource", "Overlay", "Pose", "TrackOptions",

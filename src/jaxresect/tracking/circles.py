@@ -33,7 +33,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-__all__ = ["Drop", "CircleModel", "Measurement", "measure_circle", "detect_circle"]
+__all__ = ["Drop", "CircleModel", "Measurement", "measure_circle", "relocate_circle",
+           "detect_circle"]
 
 
 class Drop(enum.IntEnum):
@@ -60,6 +61,17 @@ INTRUSION_LEVEL = 0.25
 """Annulus pixels further than this fraction of the disc contrast from the plate level count
 as an intrusion; two or more drop the target."""
 
+MIN_ANNULUS = 3.0
+"""The narrowest background annulus (its outer edge, pixels beyond the ellipse)."""
+
+SECTORS = 8
+SECTOR_LEVEL = 0.02
+"""The annulus is also split into :data:`SECTORS` angular sectors: a sector whose mean departs
+from the median of the sector means by more than this fraction of the disc contrast -- and by
+more than 4.5 standard errors of its mean, and 2.5 times the target's usual sector spread (a
+dirty or unevenly lit plate) -- is an intrusion.  This catches faint ones, such as the
+motion-blurred edge of a passing object."""
+
 
 @dataclass(frozen=True)
 class CircleModel:
@@ -76,6 +88,7 @@ class CircleModel:
     sign : ``+1`` light target on a dark plate, ``-1`` dark on light.
     m_out : outer edge of the background annulus, pixels beyond the ellipse (chosen at
         detection so that the annulus stays on the plate).
+    spread : the usual largest departure of an annulus sector's mean from the others', DN.
     """
 
     a: float
@@ -86,6 +99,7 @@ class CircleModel:
     noise: float
     sign: float
     m_out: float = 4.5
+    spread: float = 0.0
 
     def blend(self, other: CircleModel, rate: float) -> CircleModel:
         """Exponential update towards ``other`` (a successful measurement)."""
@@ -94,7 +108,8 @@ class CircleModel:
         dth = math.remainder(other.theta - self.theta, math.pi)
         return replace(self, a=mix(self.a, other.a), b=mix(self.b, other.b),
                        theta=self.theta + rate * dth, contrast=mix(self.contrast, other.contrast),
-                       area=mix(self.area, other.area), noise=mix(self.noise, other.noise))
+                       area=mix(self.area, other.area), noise=mix(self.noise, other.noise),
+                       spread=mix(self.spread, other.spread))
 
 
 @dataclass(frozen=True)
@@ -110,6 +125,12 @@ class Measurement:
     @property
     def ok(self) -> bool:
         return self.reason == Drop.OK
+
+
+def _median(v: np.ndarray) -> float:
+    """The (upper) median of a 1-D array, by partition (~5x faster than ``np.median``)."""
+    k = v.size // 2
+    return float(np.partition(v, k)[k])
 
 
 def _gray_patch(frame: np.ndarray, x0: int, y0: int, x1: int, y1: int, sign: float) -> np.ndarray:
@@ -170,13 +191,13 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         dx, dy = X - np.float32(px), Y - np.float32(py)
         u = dx * np.float32(c) + dy * np.float32(s)
         v = dy * np.float32(c) - dx * np.float32(s)
-        return dx, dy, u * u, v * v
+        return dx, dy, u * u, v * v, (u >= 0), (v >= 0)
 
     def inside(uu, vv, m):
         return uu * np.float32(1 / (a + m) ** 2) + vv * np.float32(1 / max(b + m, 0.5) ** 2) <= 1
 
     # 1. coarse: threshold half way between plate and disc inside the search ellipse
-    dx, dy, uu, vv = radii(x, y)
+    dx, dy, uu, vv, _, _ = radii(x, y)
     es = inside(uu, vv, search + 1.0)
     vals = g[es]
     if vals.size < 8:
@@ -195,13 +216,13 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
 
     # 2. refine: local background from the annulus, unclipped weighted centroid
     for _ in range(2):
-        dx, dy, uu, vv = radii(px, py)
+        dx, dy, uu, vv, upos, vpos = radii(px, py)
         win = inside(uu, vv, WINDOW)
         ann = inside(uu, vv, m_out) & ~win
         bgv = g[ann]
         if bgv.size < 12:
             return Measurement(px, py, Drop.EDGE, 0.0)
-        bg = float(np.median(bgv))
+        bg = _median(bgv)
         w = (g - np.float32(bg)) * win
         m00 = float(w.sum())
         if m00 <= 0:
@@ -210,7 +231,7 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         py = float((w * Y).sum()) / m00
 
     # 3. appearance of this frame
-    r = a + WINDOW + 0.5
+    r = a + WINDOW
     if px - r < 0 or py - r < 0 or px + r > W - 1 or py + r > H - 1:
         return Measurement(px, py, Drop.EDGE, 0.0)
     full = (2 * half + 1) ** 2
@@ -219,22 +240,37 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         if bgv.size < 0.6 * n_ann_full:
             return Measurement(px, py, Drop.EDGE, 0.0)
     dev = np.abs(bgv - np.float32(bg))
-    noise = 1.4826 * float(np.median(dev)) + 0.5
+    noise = 1.4826 * _median(dev) + 0.5
     core = inside(uu, vv, -min(1.5, 0.5 * b))
     cv = g[core]
-    level = float(np.median(cv)) if cv.size >= 3 else float(g[win].max())
+    level = _median(cv) if cv.size >= 3 else float(g[win].max())
     contrast = level - bg
     if contrast < 8.0:
         return Measurement(px, py, Drop.NOT_FOUND, 0.0)
     ea, eb, eth = _moment_ellipse(w, dx, dy, m00)
+    quad = upos.astype(np.int8) * 2 + vpos  # quadrant of each pixel (for the sectors)
+    # standard errors from the reference noise: an intrusion inflates this frame's own estimate
+    ref_noise = min(noise, model.noise) if check else noise
+    sec, sec_se = _sector_spread(bgv - np.float32(bg), uu[ann], vv[ann], quad[ann], ref_noise)
+    spread = float(sec.max()) if sec.size else 0.0
     meas = CircleModel(a=ea, b=eb, theta=eth, contrast=contrast, area=m00 / contrast,
-                       noise=noise, sign=model.sign, m_out=m_out)
+                       noise=noise, sign=model.sign, m_out=m_out, spread=spread)
     if not check:
         return Measurement(px, py, Drop.OK, 1.0, meas)
     if math.hypot(px - x, py - y) > search + 1.0:
         return Measurement(px, py, Drop.NOT_FOUND, 0.0, meas)
     intr = int(np.count_nonzero(dev > max(INTRUSION_LEVEL * model.contrast, 6 * model.noise)))
-    if intr >= 2:
+    sector_hit = np.any((sec > max(SECTOR_LEVEL * model.contrast, 2.5 * model.spread))
+                        & (sec_se > 4.5))
+    if intr >= 2 or sector_hit:
+        if m_out > MIN_ANNULUS:
+            # the plate's own edge may have crept into a wide annulus as the target turned:
+            # a narrower one, still clean, keeps the target (an occluder stays caught: the
+            # narrow annulus still ends 1 px beyond the centroid window)
+            res = measure_circle(frame, x, y, replace(model, m_out=MIN_ANNULUS), search, check)
+            if res.ok:
+                return replace(res, model=replace(res.model, m_out=m_out))
+            return res
         return Measurement(px, py, Drop.INTRUSION, 0.0, meas)
     devs = (abs(math.log(max(contrast, 1e-3) / model.contrast)) / TOLERANCE["contrast"],
             abs(meas.area / model.area - 1) / TOLERANCE["area"],
@@ -244,6 +280,51 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
     if worst > 1.0:
         return Measurement(px, py, Drop.APPEARANCE, 0.0, meas)
     return Measurement(px, py, Drop.OK, 1.0 - worst, meas)
+
+
+def _sector_spread(dev: np.ndarray, uu: np.ndarray, vv: np.ndarray, quad: np.ndarray,
+                   noise: float) -> tuple[float, float]:
+    """How far the annulus's sector means depart from their median.
+
+    ``dev`` are the annulus pixels minus the plate level; ``uu, vv`` their squared coordinates
+    along the ellipse axes and ``quad`` their quadrant; the eight sectors are the quadrants
+    split where ``|u| = |v|``.  Returns ``(departure (s,), DN; departure (s,) in standard
+    errors of the sector's mean)`` for the sectors with at least 4 pixels.
+    """
+    sector = quad.astype(np.int32) * 2 + (uu > vv)
+    n = np.bincount(sector, minlength=SECTORS)
+    tot = np.bincount(sector, weights=dev, minlength=SECTORS)
+    good = n >= 4
+    if good.sum() < 3:
+        return np.zeros(0), np.zeros(0)
+    mean = tot[good] / n[good]
+    d = np.abs(mean - np.median(mean))
+    return d, d * np.sqrt(n[good]) / noise
+
+
+def relocate_circle(frame: np.ndarray, x: float, y: float, model: CircleModel,
+                    search: float) -> Measurement:
+    """Find a lost target again: the blob most like it within ``search`` px of ``(x, y)``
+    (Otsu threshold, connected components, area and axes within 40 % of the model's), then
+    :func:`measure_circle` there with all its checks."""
+    H, W = frame.shape[:2]
+    half = int(math.ceil(search + model.a + model.m_out)) + 2
+    ix, iy = int(round(x)), int(round(y))
+    x0, y0 = max(ix - half, 0), max(iy - half, 0)
+    x1, y1 = min(ix + half + 1, W), min(iy + half + 1, H)
+    if x1 - x0 < 5 or y1 - y0 < 5:
+        return Measurement(x, y, Drop.EDGE, 0.0)
+    g = _gray_patch(frame, x0, y0, x1, y1, model.sign)
+    best = None
+    for d, cx, cy, ea, eb, _ in _blob_candidates(g.astype(np.uint8), x0, y0, x, y, search,
+                                                  2 * model.a + 2):
+        if not (0.6 < ea / model.a < 1.4 and 0.6 < eb / model.b < 1.4):
+            continue
+        if best is None or d < best[0]:
+            best = (d, cx, cy)
+    if best is None:
+        return Measurement(x, y, Drop.NOT_FOUND, 0.0)
+    return measure_circle(frame, best[1], best[2], model, 2.0)
 
 
 def _blob_candidates(g8: np.ndarray, ox: int, oy: int, sx: float, sy: float, seed_radius: float,
@@ -314,7 +395,7 @@ def detect_circle(frame: np.ndarray, x: float, y: float, *, polarity: str = "aut
         return None
     (_, cx, cy, ea, eb, eth), sign = best
     # the background annulus must stay on the plate: the widest clean one up to 4.5 px
-    for m_out in (4.5, 3.5, 3.0):
+    for m_out in (4.5, 3.5, MIN_ANNULUS):
         model = CircleModel(a=ea, b=eb, theta=eth, contrast=1.0, area=1.0, noise=1.0,
                             sign=sign, m_out=m_out)
         res = measure_circle(frame, cx, cy, model, search=2.0, check=False)

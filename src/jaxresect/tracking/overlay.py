@@ -49,8 +49,9 @@ def annotate(frame: np.ndarray, ids, xy: np.ndarray, ok: np.ndarray, predicted: 
         elif predicted is not None and np.all(np.isfinite(predicted[j])):
             c = pt(predicted[j])
             d = int(5 * f * max(scale, 0.5))
-            cv2.line(img, (c[0] - d, c[1] - d), (c[0] + d, c[1] + d), (0, 0, 255), 1, cv2.LINE_AA, sh)
-            cv2.line(img, (c[0] - d, c[1] + d), (c[0] + d, c[1] - d), (0, 0, 255), 1, cv2.LINE_AA, sh)
+            red = (0, 0, 255)
+            cv2.line(img, (c[0] - d, c[1] - d), (c[0] + d, c[1] + d), red, 1, cv2.LINE_AA, sh)
+            cv2.line(img, (c[0] - d, c[1] + d), (c[0] + d, c[1] - d), red, 1, cv2.LINE_AA, sh)
             colour, anchor = (0, 0, 255), predicted[j]
         else:
             continue
@@ -124,7 +125,9 @@ class Overlay:
 
     def add(self, k: int, frame: np.ndarray, ids, xy, ok, predicted=None, time=None):
         """Annotate and keep (or write) frame ``k``."""
-        label = f"frame {k}" + (f"  t={time:.3f}s" if time is not None and np.isfinite(time) else "")
+        label = f"frame {k}"
+        if time is not None and np.isfinite(time):
+            label += f"  t={time:.3f}s"
         if self.video:
             self._writer.write(annotate(frame, ids, xy, ok, predicted, label))
             return
@@ -154,7 +157,8 @@ class Overlay:
         sheet = np.full((rows * (th + 4) + 4, cols * (tw + 4) + 4, 3), 40, np.uint8)
         for i, (_, im) in enumerate(thumbs):
             r, c = divmod(i, cols)
-            sheet[4 + r * (th + 4):4 + r * (th + 4) + th, 4 + c * (tw + 4):4 + c * (tw + 4) + tw] = im
+            y0, x0 = 4 + r * (th + 4), 4 + c * (tw + 4)
+            sheet[y0:y0 + th, x0:x0 + tw] = im
 
         def write(tmp: Path):
             if not cv2.imwrite(str(tmp), sheet):

@@ -26,9 +26,22 @@ class Pose:
     rms: float
 
 
+_CV_CACHE: dict[int, tuple] = {}
+
+
 def _cv_camera(camera: Camera):
-    return (np.asarray(camera.K, dtype=np.float64),
-            np.asarray(camera.dist_opencv(), dtype=np.float64).reshape(-1, 1))
+    """``(K, dist)`` as OpenCV takes them, cached per camera object (reading them from the JAX
+    pytree costs ~1 ms, every frame)."""
+    key = id(camera)
+    hit = _CV_CACHE.get(key)
+    if hit is not None and hit[0] is camera:
+        return hit[1], hit[2]
+    K = np.asarray(camera.K, dtype=np.float64)
+    d = np.asarray(camera.dist_opencv(), dtype=np.float64).reshape(-1, 1)
+    if len(_CV_CACHE) > 16:
+        _CV_CACHE.clear()
+    _CV_CACHE[key] = (camera, K, d)
+    return K, d
 
 
 def project_points(camera: Camera, points: np.ndarray, pose: Pose) -> np.ndarray:

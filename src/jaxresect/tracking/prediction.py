@@ -22,7 +22,7 @@ class ConstantVelocity:
     damping : velocity factor per frame while a point is lost (the guess decays to "stays").
     """
 
-    def __init__(self, n: int, search: float = 6.0, damping: float = 0.7):
+    def __init__(self, n: int, search: float = 6.0, damping: float = 0.9):
         self.search = float(search)
         self.damping = float(damping)
         self.pos = np.full((n, 2), np.nan)

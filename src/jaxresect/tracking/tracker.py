@@ -29,7 +29,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..io import read_seeds, read_targets, write_observations
-from .circles import CircleModel, Drop, detect_circle, measure_circle
+from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc
 from .overlay import Overlay
 from .patterns import parse_pattern
@@ -200,11 +200,16 @@ class _Run:
         self.prev_gray = None
         self.sign = 1.0 if opts.polarity != "dark" else -1.0
 
-    def measure(self, frame, gray, j, x, y, radius):
-        """Measure target ``j`` near ``(x, y)``: ``(ok, x, y, quality, reason, model)``."""
+    def measure(self, frame, gray, j, x, y, radius, lost=False):
+        """Measure target ``j`` near ``(x, y)``: ``(ok, x, y, quality, reason, model)``.
+
+        ``lost``: the target was not measured last frame, so the prediction is rough and a
+        blob search (:func:`.circles.relocate_circle`) replaces the local refinement.
+        """
         if self.kinds[j] == "circle":
             m = self.models[j]
-            res = measure_circle(frame, x, y, m, radius)
+            res = relocate_circle(frame, x, y, m, radius) if lost else \
+                measure_circle(frame, x, y, m, radius)
             return res.ok, res.x, res.y, res.quality, res.reason, res.model
         tpl = self.templates[j]
         mx, my, score = find_by_template(gray, tpl, x, y, radius)
@@ -372,7 +377,8 @@ def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
                         continue
                     res = (True, nx, ny, cc, Drop.OK, A)
                 else:
-                    res = run.measure(frame, gray, j, predicted[j, 0], predicted[j, 1], radius[j])
+                    res = run.measure(frame, gray, j, predicted[j, 0], predicted[j, 1], radius[j],
+                                      lost=run.pred.lost[j] > 0)
                 good, x, y, qq, why, model = res
                 reason[j] = why
                 if good:

@@ -1,0 +1,117 @@
+"""``jaxresect simulate``: render a floating structure on waves, with its ground truth."""
+
+from __future__ import annotations
+
+import contextlib
+
+
+def register(sub):
+    p = sub.add_parser(
+        "simulate",
+        help="render a video of a floating structure on waves, with its ground truth",
+        description="Render the demo scene (a pontoon with circular targets, filmed from the "
+                    "shore) moving on regular or JONSWAP waves, and write video.avi (MJPG), "
+                    "camera.json, targets.csv, seeds.csv, truth.csv (poses and 6DOF), "
+                    "true_observations.csv, hidden.csv and scene.json into DIR.")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be empty "
+                   "or new unless --force)")
+    p.add_argument("--seconds", type=float, default=5.0, help="duration (default 5)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--waves", choices=("regular", "jonswap"), default="regular",
+                   help="regular waves (a sinusoid per degree of freedom) or an irregular sea "
+                        "from a JONSWAP spectrum")
+    p.add_argument("--hs", type=float, default=0.12, help="JONSWAP significant wave height, m")
+    p.add_argument("--tp", type=float, default=3.0, help="JONSWAP peak period, s")
+    p.add_argument("--gamma", type=float, default=3.3, help="JONSWAP peak enhancement factor")
+    p.add_argument("--seed", type=int, default=0, help="seed of everything random (default 0)")
+    p.add_argument("--size", default="1280x720", metavar="WxH",
+                   help="image size (the camera and targets scale with it; default 1280x720)")
+    p.add_argument("--polarity", choices=("light", "dark"), default="light",
+                   help="light circles on dark plates (default) or dark on light")
+    p.add_argument("--noise", type=float, default=2.0, help="sensor read noise, DN")
+    p.add_argument("--exposure", type=float, default=0.4,
+                   help="shutter-open fraction of the frame interval: motion blur (0: off)")
+    p.add_argument("--defocus", type=float, default=0.5, help="optical blur sigma, px")
+    p.add_argument("--jpeg-quality", type=int, default=90, help="MJPG quality 1..100")
+    p.add_argument("--occlusion-rate", type=float, default=0.01,
+                   help="fraction of frames with a target hidden by a passing object")
+    p.add_argument("--lighting", type=float, default=0.12,
+                   help="amplitude of the slow lighting change (0: constant)")
+    p.add_argument("--leave-image", action="store_true",
+                   help="let the structure drift sideways so that targets leave the image")
+    p.add_argument("--reference-point", metavar="X,Y,Z", default=None,
+                   help="report the truth 6DOF about this structure point (e.g. the centre of "
+                        "gravity; default the origin)")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"argument '--size': expected WxH such as 1280x720, "
+                         f"got {text!r}") from None
+    return w, h
+
+
+def _point(text: str):
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"argument '--reference-point': expected X,Y,Z in metres, got {text!r}")
+    return vals
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool):
+    if not enabled:
+        yield None
+        return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description:<10}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(),
+                  transient=False) as bar:
+        tasks = {}
+
+        def update(stage, done, total):
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done, total=total)
+
+        yield update
+
+
+def run(args) -> int:
+    import dataclasses
+
+    from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
+    from ..synthetic.simulation import drift_out_of_view, prepare_output_dir
+
+    prepare_output_dir(args.out, args.force)  # refuse early, before any work
+    w, h = _size(args.size)
+    scene = default_scene(w, h, polarity=args.polarity, seed=args.seed)
+    if args.reference_point:
+        scene = scene.with_reference_point(_point(args.reference_point))
+    if args.waves == "regular":
+        motion = RegularWaves()
+    else:
+        motion = JonswapWaves(hs=args.hs, tp=args.tp, gamma=args.gamma, seed=args.seed)
+    if args.leave_image:
+        motion = dataclasses.replace(motion, drift=tuple(drift_out_of_view(scene, args.seconds)))
+    options = RenderOptions(noise=args.noise, exposure=args.exposure, defocus=args.defocus,
+                            jpeg_quality=args.jpeg_quality, occlusion_rate=args.occlusion_rate,
+                            lighting=args.lighting)
+    with _progress(not args.no_progress) as progress:
+        sim = simulate(scene, motion, seconds=args.seconds, fps=args.fps, options=options,
+                       seed=args.seed, progress=progress)
+        paths = sim.write(args.out, force=True, progress=progress)
+    hidden = int((~sim.visible[:, :len(scene.target_ids)]).sum())
+    print(f"wrote {sim.n_frames} frames ({w}x{h}, {args.fps:g} fps) and the ground truth to "
+          f"{args.out}: {len(scene.target_ids)} targets, {hidden} hidden target-frames, "
+          f"{len(sim.occluders)} passing object(s); video {paths['video'].name}")
+    return 0
