@@ -135,6 +135,11 @@ class SceneGeometry:
         camera), ``radius_px (n,)`` (largest distance from the centroid to the outline).
         """
         n = self.n_targets
+        if n == 0:
+            z = np.zeros((0, 2))
+            return {"centre": z, "outline": np.zeros((0, self.n_outline, 2)),
+                    "plate": np.zeros((0, 4, 2)), "centroid": z, "depth": np.zeros(0),
+                    "cos": np.zeros(0), "radius_px": np.zeros(0)}
         tg = np.asarray(self.scene.targets, float).reshape(-1, 3)
         allp = np.concatenate([tg, self.outline3d.reshape(-1, 3), self.plate3d.reshape(-1, 3)])
         uv = self.project(allp, rvec, tvec)

@@ -101,6 +101,14 @@ class CircleModel:
     m_out: float = 4.5
     spread: float = 0.0
 
+    def agrees(self, other: CircleModel, fraction: float = 0.5) -> bool:
+        """Whether ``other`` is within ``fraction`` of the :data:`TOLERANCE` of this one."""
+        return (abs(math.log(max(other.contrast, 1e-3) / self.contrast))
+                <= fraction * TOLERANCE["contrast"]
+                and abs(other.area / self.area - 1) <= fraction * TOLERANCE["area"]
+                and abs(other.a / self.a - 1) <= fraction * TOLERANCE["a"]
+                and abs(other.b / self.b - 1) <= fraction * TOLERANCE["b"])
+
     def blend(self, other: CircleModel, rate: float) -> CircleModel:
         """Exponential update towards ``other`` (a successful measurement)."""
         def mix(p, q):
@@ -303,10 +311,14 @@ def _sector_spread(dev: np.ndarray, uu: np.ndarray, vv: np.ndarray, quad: np.nda
 
 
 def relocate_circle(frame: np.ndarray, x: float, y: float, model: CircleModel,
-                    search: float) -> Measurement:
+                    search: float, exclude: np.ndarray | None = None) -> Measurement:
     """Find a lost target again: the blob most like it within ``search`` px of ``(x, y)``
     (Otsu threshold, connected components, area and axes within 40 % of the model's), then
-    :func:`measure_circle` there with all its checks."""
+    :func:`measure_circle` there with all its checks.
+
+    ``exclude`` ``(k, 2)``: positions of other targets in this frame; a blob within
+    ``a + 3`` px of one of them belongs to that target and is never taken.
+    """
     H, W = frame.shape[:2]
     half = int(math.ceil(search + model.a + model.m_out)) + 2
     ix, iy = int(round(x)), int(round(y))
@@ -319,6 +331,9 @@ def relocate_circle(frame: np.ndarray, x: float, y: float, model: CircleModel,
     for d, cx, cy, ea, eb, _ in _blob_candidates(g.astype(np.uint8), x0, y0, x, y, search,
                                                   2 * model.a + 2):
         if not (0.6 < ea / model.a < 1.4 and 0.6 < eb / model.b < 1.4):
+            continue
+        if exclude is not None and exclude.size and np.min(
+                np.hypot(exclude[:, 0] - cx, exclude[:, 1] - cy)) < model.a + 3.0:
             continue
         if best is None or d < best[0]:
             best = (d, cx, cy)

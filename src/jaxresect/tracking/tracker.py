@@ -62,6 +62,9 @@ class TrackOptions:
     min_quality : rows with a lower quality (0..1) are dropped.
     reacquire : look for lost targets again (at the prediction, or through the pose).
     update_rate : how fast a target's reference appearance follows its measurements.
+    relearn : frames a circular target must look the same (but unlike its reference, with
+        nothing intruding, where it is predicted) before that look becomes its reference --
+        a target turning away or blurring quickly is then kept.
     fb_max : natural features: largest forward-backward LK error, pixels.
     min_correlation : natural features: smallest ECC correlation with the first-frame patch.
     template_half : natural features: half size of the template patch, pixels.
@@ -76,7 +79,8 @@ class TrackOptions:
     max_residual: float = 2.0
     min_quality: float = 0.0
     reacquire: bool = True
-    update_rate: float = 0.1
+    update_rate: float = 0.3
+    relearn: int = 3
     fb_max: float = 1.0
     min_correlation: float = 0.85
     template_half: int = 10
@@ -198,18 +202,31 @@ class _Run:
         self.pred = ConstantVelocity(n, opts.search)
         self.pose: Pose | None = None
         self.prev_gray = None
+        self.pending: list = [None] * n  # (appearance, frames) of a consistent new look
         self.sign = 1.0 if opts.polarity != "dark" else -1.0
 
-    def measure(self, frame, gray, j, x, y, radius, lost=False):
+    def measure(self, frame, gray, j, x, y, radius, lost=False, exclude=None):
         """Measure target ``j`` near ``(x, y)``: ``(ok, x, y, quality, reason, model)``.
 
         ``lost``: the target was not measured last frame, so the prediction is rough and a
-        blob search (:func:`.circles.relocate_circle`) replaces the local refinement.
+        blob search (:func:`.circles.relocate_circle`) replaces the local refinement, skipping
+        blobs at ``exclude`` (other targets' positions in this frame).
         """
         if self.kinds[j] == "circle":
             m = self.models[j]
-            res = relocate_circle(frame, x, y, m, radius) if lost else \
+            res = relocate_circle(frame, x, y, m, radius, exclude) if lost else \
                 measure_circle(frame, x, y, m, radius)
+            if res.reason == Drop.APPEARANCE and res.model is not None:
+                # the same new look in consecutive frames becomes the reference
+                prev = self.pending[j]
+                count = prev[1] + 1 if prev is not None and prev[0].agrees(res.model) else 1
+                self.pending[j] = (res.model, count)
+                if count >= self.opts.relearn:
+                    self.models[j] = res.model
+                    self.pending[j] = None
+                    return True, res.x, res.y, 0.0, Drop.OK, None
+            else:
+                self.pending[j] = None
             return res.ok, res.x, res.y, res.quality, res.reason, res.model
         tpl = self.templates[j]
         mx, my, score = find_by_template(gray, tpl, x, y, radius)
@@ -361,7 +378,11 @@ def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
                 p0 = run.pred.pos[nat]
                 p1, fb = lk_track(run.prev_gray, gray, p0)
                 lk = {j: (p1[i], fb[i]) for i, j in enumerate(nat)}
-            for j in range(n):
+            # targets tracked last frame first, then lost ones (which must not take a blob that
+            # another target already holds)
+            rough = (run.pred.lost > 0) | ~run.pred.known  # prediction not from own velocity
+            order = sorted(range(n), key=lambda j: rough[j])
+            for j in order:
                 if not active[j] or not np.all(np.isfinite(predicted[j])):
                     continue
                 if run.pred.lost[j] > 0 and not opts.reacquire:
@@ -377,8 +398,9 @@ def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
                         continue
                     res = (True, nx, ny, cc, Drop.OK, A)
                 else:
+                    lost = bool(rough[j])
                     res = run.measure(frame, gray, j, predicted[j, 0], predicted[j, 1], radius[j],
-                                      lost=run.pred.lost[j] > 0)
+                                      lost=lost, exclude=xy[ok] if lost else None)
                 good, x, y, qq, why, model = res
                 reason[j] = why
                 if good:
@@ -387,6 +409,7 @@ def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
         pose = None
         if use_pose:
             pose = _pose_step(run, frame, gray, xy, q, reason, ok, active, w, h)
+        _unique(xy, ok, reason, run)
         run.pred.update(xy, ok)
         if opts.min_quality > 0:
             low = ok & (q < opts.min_quality)
@@ -407,6 +430,31 @@ def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
     if progress is not None:
         progress("track", len(frames), total)
     return _finish(src, frames, ids, out_xy, out_q, out_r, out_rv, out_tv)
+
+
+def _unique(xy, ok, reason, run: _Run):
+    """Two targets never share a place: if two observations of a frame are closer than their
+    targets' size, the one that was lost last frame (a re-acquisition) is dropped, or both
+    when neither was."""
+    idx = np.flatnonzero(ok)
+    if idx.size < 2:
+        return
+    P = xy[idx]
+    d = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
+    size = np.array([run.models[j].a if run.models[j] is not None else run.opts.template_half
+                     for j in idx])
+    clash = (d < size[:, None] + size[None, :] + 2.0) & ~np.eye(idx.size, dtype=bool)
+    if not clash.any():
+        return
+    lost = run.pred.lost[idx] > 0
+    for a, b in zip(*np.nonzero(np.triu(clash))):
+        ja, jb = idx[a], idx[b]
+        if lost[a] != lost[b]:
+            drop = [ja] if lost[a] else [jb]
+        else:
+            drop = [ja, jb]
+        for j in drop:
+            ok[j], reason[j] = False, Drop.OUTLIER
 
 
 def _pose_step(run: _Run, frame, gray, xy, q, reason, ok, active, w, h):
@@ -451,7 +499,8 @@ def _pose_step(run: _Run, frame, gray, xy, q, reason, ok, active, w, h):
             xy[j], q[j], ok[j], reason[j] = (x, y), 1.0, True, Drop.OK
             run.pred.seed(j, (x, y))
             continue
-        good, x, y, qq, why, model = run.measure(frame, gray, j, px, py, opts.max_residual + 1.0)
+        good, x, y, qq, why, model = run.measure(frame, gray, j, px, py, opts.max_residual + 1.0,
+                                                 exclude=xy[ok])
         if good and math.hypot(x - px, y - py) <= opts.max_residual:
             xy[j], q[j], ok[j], reason[j] = (x, y), qq, True, Drop.OK
             run.accept(j, model)
