@@ -39,6 +39,7 @@ from jaxresect.tracking import (
     track,
 )
 from jaxresect.tracking.pose import project_points, robust_pose
+from jaxresect.tracking.prediction import common_motion
 
 OPTS = RenderOptions(noise=2.0, exposure=0.4, defocus=0.5, jpeg_quality=90, lighting=0.12,
                      occlusion_rate=0.08, occlusion_frames=3)
@@ -181,11 +182,17 @@ def test_constant_velocity_keeps_fast_targets():
     assert cvp.predict()[1][0] == 8.0  # velocity not known yet: twice the search radius
     cvp.update(np.array([truth[1], truth[1] + 50]), both)
     np.testing.assert_allclose(cvp.predict()[0][0], 2 * truth[1] - truth[0])
-    # a lost point is carried along with the common motion (here the last one measured on
-    # both points, one step to where it is now and one to the next frame)
+    # a lost point is carried along with the common motion of the others (a translation here:
+    # one point measured; one step to where it is now and one to the next frame)
     cvp.update(np.array([truth[2], [np.nan, np.nan]]), np.array([True, False]))
-    np.testing.assert_allclose(cvp.predict()[0][1], truth[1] + 50 + 2 * (truth[1] - truth[0]),
+    np.testing.assert_allclose(cvp.predict()[0][1], truth[1] + 50 + 2 * (truth[2] - truth[1]),
                                atol=1e-9)
+    # with three or more points the common motion is affine: a rotation is followed exactly
+    th = np.deg2rad(2.0)
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    p = np.array([[0.0, 0], [100, 0], [0, 80], [90, 70], [40, 30.0]])
+    A = common_motion(p, p @ R.T + (3.0, -2.0))
+    np.testing.assert_allclose(A, np.c_[R, [3.0, -2.0]], atol=1e-9)
 
 
 def test_detect_circle_polarity_auto(clip):

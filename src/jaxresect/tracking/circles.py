@@ -51,6 +51,7 @@ class Drop(enum.IntEnum):
 
 
 WINDOW = 2.0
+REFINE = 2
 """Centroid window: the target's ellipse grown by this many pixels."""
 
 TOLERANCE = {"contrast": math.log(1.7), "area": 0.15, "a": 0.12, "b": 0.18}
@@ -66,11 +67,12 @@ MIN_ANNULUS = 3.0
 
 SECTORS = 8
 SECTOR_LEVEL = 0.02
+SECTOR_SE = 4.0
 """The annulus is also split into :data:`SECTORS` angular sectors: a sector whose mean departs
-from the median of the sector means by more than this fraction of the disc contrast -- and by
-more than 4.5 standard errors of its mean, and 2.5 times the target's usual sector spread (a
-dirty or unevenly lit plate) -- is an intrusion.  This catches faint ones, such as the
-motion-blurred edge of a passing object."""
+from the median of the sector means by more than ``SECTOR_LEVEL`` of the disc contrast -- and
+by more than ``SECTOR_SE`` standard errors of its mean, and 2.5 times the target's usual sector
+spread (a dirty or unevenly lit plate) -- is an intrusion.  This catches faint ones, such as
+the motion-blurred edge of a passing object."""
 
 
 @dataclass(frozen=True)
@@ -151,13 +153,11 @@ def _gray_patch(frame: np.ndarray, x0: int, y0: int, x1: int, y1: int, sign: flo
     return g
 
 
-def _moment_ellipse(w: np.ndarray, dx: np.ndarray, dy: np.ndarray, m00: float):
-    mx = float((w * dx).sum()) / m00
-    my = float((w * dy).sum()) / m00
-    ex, ey = dx - mx, dy - my
-    c20 = float((w * ex * ex).sum()) / m00
-    c02 = float((w * ey * ey).sum()) / m00
-    c11 = float((w * ex * ey).sum()) / m00
+def _moment_axes(M: dict) -> tuple[float, float, float]:
+    """Semi-axes ``2 sqrt(eigenvalues)`` and direction of the intensity-moment ellipse from
+    ``cv2.moments`` output (a uniform ellipse gives its own semi-axes)."""
+    m00 = M["m00"]
+    c20, c02, c11 = M["mu20"] / m00, M["mu02"] / m00, M["mu11"] / m00
     tr, det = c20 + c02, c20 * c02 - c11 * c11
     disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
     l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 1e-6)
@@ -191,21 +191,21 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         return Measurement(x, y, Drop.EDGE, 0.0)
     cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
     g = _gray_patch(frame, cx0, cy0, cx1, cy1, model.sign)
-    X = np.arange(cx0, cx1, dtype=np.float32)[None, :]
-    Y = np.arange(cy0, cy1, dtype=np.float32)[:, None]
-    c, s = math.cos(th), math.sin(th)
+    xs = np.arange(cx1 - cx0, dtype=np.float32)[None, :]  # crop coordinates: pixel centres
+    ys = np.arange(cy1 - cy0, dtype=np.float32)[:, None]
+    c, s = np.float32(math.cos(th)), np.float32(math.sin(th))
 
-    def radii(px, py):
-        dx, dy = X - np.float32(px), Y - np.float32(py)
-        u = dx * np.float32(c) + dy * np.float32(s)
-        v = dy * np.float32(c) - dx * np.float32(s)
-        return dx, dy, u * u, v * v, (u >= 0), (v >= 0)
+    def radii(px, py):  # squared coordinates along the ellipse axes, about (px, py) (crop)
+        dx, dy = xs - np.float32(px), ys - np.float32(py)
+        u = dx * c + dy * s
+        v = dy * c - dx * s
+        return u, v, u * u, v * v
 
     def inside(uu, vv, m):
         return uu * np.float32(1 / (a + m) ** 2) + vv * np.float32(1 / max(b + m, 0.5) ** 2) <= 1
 
     # 1. coarse: threshold half way between plate and disc inside the search ellipse
-    dx, dy, uu, vv, _, _ = radii(x, y)
+    _, _, uu, vv = radii(x - cx0, y - cy0)
     es = inside(uu, vv, search + 1.0)
     vals = g[es]
     if vals.size < 8:
@@ -215,28 +215,28 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
     lo, hi = float(part[k]), float(part[vals.size - 1 - k])
     if hi - lo < 8.0:
         return Measurement(x, y, Drop.NOT_FOUND, 0.0)
-    wc = np.maximum(g - np.float32((lo + hi) / 2), 0) * es
-    m = float(wc.sum())
-    if m <= 0:
+    M = cv2.moments(np.maximum(g - np.float32((lo + hi) / 2), 0) * es)
+    if M["m00"] <= 0:
         return Measurement(x, y, Drop.NOT_FOUND, 0.0)
-    px = float((wc * X).sum()) / m
-    py = float((wc * Y).sum()) / m
+    px, py = M["m10"] / M["m00"], M["m01"] / M["m00"]  # crop coordinates from here on
 
     # 2. refine: local background from the annulus, unclipped weighted centroid
-    for _ in range(2):
-        dx, dy, uu, vv, upos, vpos = radii(px, py)
+    for _ in range(REFINE):
+        u, v, uu, vv = radii(px, py)
         win = inside(uu, vv, WINDOW)
         ann = inside(uu, vv, m_out) & ~win
         bgv = g[ann]
         if bgv.size < 12:
-            return Measurement(px, py, Drop.EDGE, 0.0)
+            return Measurement(px + cx0, py + cy0, Drop.EDGE, 0.0)
         bg = _median(bgv)
         w = (g - np.float32(bg)) * win
-        m00 = float(w.sum())
+        M = cv2.moments(w)
+        m00 = M["m00"]
         if m00 <= 0:
-            return Measurement(px, py, Drop.NOT_FOUND, 0.0)
-        px = float((w * X).sum()) / m00
-        py = float((w * Y).sum()) / m00
+            return Measurement(px + cx0, py + cy0, Drop.NOT_FOUND, 0.0)
+        px, py = M["m10"] / m00, M["m01"] / m00
+    ea, eb, eth = _moment_axes(M)
+    px, py = px + cx0, py + cy0
 
     # 3. appearance of this frame
     r = a + WINDOW
@@ -255,8 +255,7 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
     contrast = level - bg
     if contrast < 8.0:
         return Measurement(px, py, Drop.NOT_FOUND, 0.0)
-    ea, eb, eth = _moment_ellipse(w, dx, dy, m00)
-    quad = upos.astype(np.int8) * 2 + vpos  # quadrant of each pixel (for the sectors)
+    quad = (u >= 0).astype(np.int8) * 2 + (v >= 0)  # quadrant of each pixel (for the sectors)
     # standard errors from the reference noise: an intrusion inflates this frame's own estimate
     ref_noise = min(noise, model.noise) if check else noise
     sec, sec_se = _sector_spread(bgv - np.float32(bg), uu[ann], vv[ann], quad[ann], ref_noise)
@@ -269,7 +268,7 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         return Measurement(px, py, Drop.NOT_FOUND, 0.0, meas)
     intr = int(np.count_nonzero(dev > max(INTRUSION_LEVEL * model.contrast, 6 * model.noise)))
     sector_hit = np.any((sec > max(SECTOR_LEVEL * model.contrast, 2.5 * model.spread))
-                        & (sec_se > 4.5))
+                        & (sec_se > SECTOR_SE))
     if intr >= 2 or sector_hit:
         if m_out > MIN_ANNULUS:
             # the plate's own edge may have crept into a wide annulus as the target turned:
@@ -306,7 +305,10 @@ def _sector_spread(dev: np.ndarray, uu: np.ndarray, vv: np.ndarray, quad: np.nda
     if good.sum() < 3:
         return np.zeros(0), np.zeros(0)
     mean = tot[good] / n[good]
-    d = np.abs(mean - np.median(mean))
+    srt = np.sort(mean)
+    k = srt.size // 2
+    med = 0.5 * (srt[k] + srt[k - 1]) if srt.size % 2 == 0 else srt[k]
+    d = np.abs(mean - med)
     return d, d * np.sqrt(n[good]) / noise
 
 
@@ -362,9 +364,8 @@ def _blob_candidates(g8: np.ndarray, ox: int, oy: int, sx: float, sy: float, see
         d = math.hypot(cx + ox - sx, cy + oy - sy)
         if d > seed_radius + 1.0:
             continue
-        mask = (lab[y:y + bh_, x:x + bw_] == i).astype(np.float32)
-        yy, xx = np.mgrid[0:bh_, 0:bw_].astype(np.float32)
-        ea, eb, eth = _moment_ellipse(mask, xx, yy, float(area))
+        mask = (lab[y:y + bh_, x:x + bw_] == i).astype(np.uint8)
+        ea, eb, eth = _moment_axes(cv2.moments(mask, binaryImage=True))
         if not 0.75 <= area / (math.pi * ea * eb) <= 1.3:
             continue
         out.append((d, cx + ox, cy + oy, ea, eb, eth))
