@@ -100,6 +100,9 @@ def run(args) -> int:
     print(msg)
     if weak:
         print("seen in fewer than 99% of the frames: " + ", ".join(weak))
+    if res.stats.get("drops"):
+        print("dropped target-frames by reason: " + ", ".join(
+            f"{k} {v}" for k, v in sorted(res.stats["drops"].items(), key=lambda kv: -kv[1])))
     if res.overlay is not None:
         print(f"overlay: {res.overlay}")
     return 0

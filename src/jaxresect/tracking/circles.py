@@ -17,11 +17,13 @@ the 3D circle centre by the perspective bias (:mod:`jaxresect.synthetic.geometry
 hundredths of a pixel for 10-20 px targets seen obliquely).
 
 **Quality checks** (any failure drops the target for that frame, never a guess):
-the ellipse must lie inside the image; nothing may intrude into the annulus (pixels off the
-plate level by more than a quarter of the disc contrast: an occluder arriving, the image edge,
-another object); contrast, effective area (``sum(I - bg) / contrast``) and the moment ellipse's
-axes must agree with the target's recent appearance (a partial occlusion, motion blur or a
-wrong blob changes them); the centre must lie within the search radius of the prediction.
+the window must lie inside the image; nothing may intrude into the annulus -- two pixels off
+the plate level by a quarter of the disc contrast, or an annulus sector whose mean departs from
+the others' (:data:`SECTOR_LEVEL`; the faint motion-blurred edge of an arriving occluder, the
+image edge, another object); contrast, effective area (``sum(I - bg) / contrast``) and the
+moment ellipse's axes must agree with the target's recent appearance (:data:`TOLERANCE`; a
+partial occlusion, strong blur or a wrong blob changes them); the centre must lie within the
+search radius of the prediction.
 """
 
 from __future__ import annotations
@@ -51,8 +53,10 @@ class Drop(enum.IntEnum):
 
 
 WINDOW = 2.0
-REFINE = 2
 """Centroid window: the target's ellipse grown by this many pixels."""
+
+REFINE = 2
+"""Background-and-centroid passes after the coarse centroid."""
 
 TOLERANCE = {"contrast": math.log(1.7), "area": 0.15, "a": 0.12, "b": 0.18}
 """Largest accepted change against the target's recent appearance (``contrast`` as a log

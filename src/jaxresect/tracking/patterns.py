@@ -5,7 +5,10 @@
 * ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCornersSB`` counts them.
   Ids ``c0 .. c{COLS*ROWS-1}``, row-major in OpenCV's order (corner ``k`` is row ``k // COLS``,
   column ``k % COLS`` of the board); a board that OpenCV reports turned by 180 degrees is turned
-  back to match the previous frame.
+  back to match the previous frame.  Which end OpenCV starts from in the *first* frame is its
+  own choice: the corner set of a chessboard is symmetric under that half turn, so not even a
+  pose can tell (a turned numbering fits a turned board as well).  Use a ChArUco board where
+  the numbering must be absolute.
 * ``aruco:DICT`` (e.g. ``aruco:DICT_4X4_50``) -- every marker's four corners, ids
   ``{marker}:{k}`` with ``k`` = 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left (the
   marker's own corners, as ``cv2.aruco`` returns them).

@@ -116,6 +116,8 @@ class TrackResult:
     reason : ``(F, n)`` :class:`.circles.Drop` codes (0 where observed).
     rvec, tvec : ``(F, 3)`` pose from the tracked targets (with a camera), else NaN.
     source : what was read; fps : its frame rate (``None`` if unknown).
+    overlay : the overlay written, if any.
+    stats : ``{"frames", "rows", "drops": {reason: count}}`` for reports.
     """
 
     frames: np.ndarray
@@ -310,10 +312,17 @@ def _finish(src: FrameSource, frames, ids, xy, q, reason, rv, tv) -> TrackResult
     time = np.array([src.time(k) for k in frames]) if src.fps else None
     if not len(frames):
         raise ValueError(f"{src.path}: no frame in the requested range")
-    return TrackResult(frames=frames, time=time, ids=list(ids), xy=np.asarray(xy, float),
-                       quality=np.asarray(q, float), reason=np.asarray(reason, np.int8),
+    xy = np.asarray(xy, float)
+    reason = np.asarray(reason, np.int8)
+    seen = np.isfinite(xy).all(-1)
+    drops = {Drop(int(r)).name.lower(): int(np.sum(reason[~seen] == r))
+             for r in np.unique(reason[~seen])}
+    return TrackResult(frames=frames, time=time, ids=list(ids), xy=xy,
+                       quality=np.asarray(q, float), reason=reason,
                        rvec=np.asarray(rv, float), tvec=np.asarray(tv, float),
-                       source=src.path, fps=src.fps)
+                       source=src.path, fps=src.fps,
+                       stats={"frames": int(len(frames)), "rows": int(seen.sum()),
+                              "drops": drops})
 
 
 def _track_seeds(src, s_ids, s_xy, s_name, cam, t_ids, t_X, opts, ov, progress):
