@@ -264,9 +264,9 @@ def test_aruco_corners():
     sim, frames = _board_clip(tex, (0.4, 0.4), pts, ids)
     res = track(frames, pattern="aruco:DICT_4X4_50")
     d, seen = _compare(sim, res, ids)
-    # a marker's outer corners are L-corners: blur pulls cornerSubPix inwards by ~0.3 px
-    # (OpenCV's best refinement here); ChArUco / chessboard X-corners have no such bias
-    assert seen > 0.95 and np.sqrt(np.mean(d**2)) < 0.4 and d.max() < 0.8
+    # a marker's outer corners are L-corners, which blur pulls cornerSubPix inwards by ~0.3 px;
+    # the border-line refinement removes that
+    assert seen > 0.95 and np.sqrt(np.mean(d**2)) < 0.12 and d.max() < 0.4
 
 
 def test_charuco_corners():

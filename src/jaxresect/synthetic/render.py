@@ -247,14 +247,16 @@ class Renderer:
 
     # ------------------------------------------------------------------ faces
     def _texture(self, k: int, minify: float) -> np.ndarray:
-        level = int(np.clip(np.floor(minify * 2) / 2 * 2, 0, 16))  # half steps
-        if level <= 2:
+        """Face ``k``'s texture prefiltered for ``minify`` texels per pixel: a Gaussian of half
+        a pixel (``0.5 minify`` texels), standing in for each pixel's integration over its
+        footprint (point-sampling a sharp texture would snap its edges to the pixel grid).
+        Quarter-pixel steps of ``minify`` share a cached copy."""
+        level = int(np.clip(np.round(minify * 4), 0, 64))
+        if level < 2:
             return self._textures[k]
         key = (k, level)
         if key not in self._prefiltered:
-            m = level / 2
-            self._prefiltered[key] = cv2.GaussianBlur(self._textures[k], (0, 0),
-                                                      0.5 * np.sqrt(m * m - 1))
+            self._prefiltered[key] = cv2.GaussianBlur(self._textures[k], (0, 0), 0.5 * level / 4)
         return self._prefiltered[key]
 
     def _shade(self, normal_world: np.ndarray) -> float:

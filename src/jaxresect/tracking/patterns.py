@@ -11,7 +11,10 @@
   the numbering must be absolute.
 * ``aruco:DICT`` (e.g. ``aruco:DICT_4X4_50``) -- every marker's four corners, ids
   ``{marker}:{k}`` with ``k`` = 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left (the
-  marker's own corners, as ``cv2.aruco`` returns them).
+  marker's own corners, as ``cv2.aruco`` returns them).  A marker's outer corners are
+  L-corners, which blur pulls ``cornerSubPix`` inwards (~0.3 px); they are refined again as the
+  intersections of straight lines fitted to sub-pixel points of the marker's four border edges
+  (:func:`refine_marker_corners`), which blur does not move.
 * ``charuco:DICT:COLSxROWS[:RATIO]`` -- a ChArUco board of COLSxROWS squares, markers RATIO
   (default 0.7) of a square; ids ``c{charuco id}``.
 
@@ -32,11 +35,84 @@ import numpy as np
 from .._aruco import aruco_dictionary
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
-           "parse_pattern"]
+           "parse_pattern", "refine_marker_corners"]
 
 
 def _gray(frame: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+def _line(points: np.ndarray):
+    """Total-least-squares line ``(point, direction)`` through ``points (k, 2)``."""
+    c = points.mean(0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt[0]
+
+
+def _intersect(l1, l2):
+    (p, d), (q, e) = l1, l2
+    A = np.array([d, -e]).T
+    if abs(np.linalg.det(A)) < 1e-9:
+        return None
+    s = np.linalg.solve(A, q - p)
+    return p + s[0] * d
+
+
+def refine_marker_corners(gray: np.ndarray, corners: np.ndarray, cells: int,
+                          max_shift: float = 1.5) -> np.ndarray:
+    """Corners ``(4, 2)`` of a square marker as intersections of its fitted border edges.
+
+    Along the middle 60 % of each side, the intensity profile across the side (bilinear,
+    0.25 px steps, reaching at most 0.6 of a bit cell inside -- the marker's black border --
+    and as far outside, its white quiet zone) gives the sub-pixel point where it crosses half
+    way between the inside and outside levels; a line is fitted to each side's points and
+    adjacent lines are intersected.  ``cells`` is the marker's width in bit cells border
+    included (6 for 4x4 markers).  A corner that would move by more than ``max_shift`` px, or
+    a side with too few clear edge points, keeps the corner given.
+    """
+    c = np.asarray(corners, float).reshape(4, 2)
+    centre = c.mean(0)
+    side = np.mean([np.linalg.norm(c[(k + 1) % 4] - c[k]) for k in range(4)])
+    reach = min(4.0, 0.6 * side / cells)
+    if reach < 1.2:
+        return c
+    offs = np.arange(-reach, reach + 1e-9, 0.25)
+    inner, outer = offs < -0.5 * reach, offs > 0.5 * reach
+    g = gray if gray.dtype == np.float32 else gray.astype(np.float32)
+    lines = []
+    for k in range(4):
+        p0, p1 = c[k], c[(k + 1) % 4]
+        t = (p1 - p0) / np.linalg.norm(p1 - p0)
+        n = np.array([t[1], -t[0]])
+        if np.dot(n, (p0 + p1) / 2 - centre) < 0:
+            n = -n  # outward
+        ss = np.linspace(0.2, 0.8, max(5, int(side / 3)))
+        base = p0[None, :] + ss[:, None] * (p1 - p0)[None, :]
+        pts = base[:, None, :] + offs[None, :, None] * n[None, None, :]
+        prof = cv2.remap(g, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        lo = prof[:, inner].mean(1)
+        hi = prof[:, outer].mean(1)
+        edge = []
+        for i in range(prof.shape[0]):
+            if hi[i] - lo[i] < 20:
+                continue
+            half = 0.5 * (lo[i] + hi[i])
+            above = np.flatnonzero(prof[i] >= half)
+            if above.size == 0 or above[0] == 0:
+                continue
+            j = above[0]
+            f = (half - prof[i, j - 1]) / (prof[i, j] - prof[i, j - 1])
+            edge.append(base[i] + (offs[j - 1] + f * 0.25) * n)
+        if len(edge) < 4:
+            return c
+        lines.append(_line(np.asarray(edge)))
+    out = c.copy()
+    for k in range(4):
+        p = _intersect(lines[(k - 1) % 4], lines[k])
+        if p is not None and np.linalg.norm(p - c[k]) <= max_shift:
+            out[k] = p
+    return out
 
 
 class PatternDetector:
@@ -128,6 +204,7 @@ class ArucoDetector(PatternDetector):
         params.cornerRefinementMaxIterations = 50
         params.cornerRefinementMinAccuracy = 0.005
         self._det = cv2.aruco.ArucoDetector(self.dictionary, params)
+        self.cells = int(self.dictionary.markerSize) + 2  # bits plus the black border
 
     def _detect(self, gray):
         corners, ids, _ = self._det.detectMarkers(gray)
@@ -135,7 +212,8 @@ class ArucoDetector(PatternDetector):
             return [], np.zeros((0, 2))
         out_ids, out_xy = [], []
         for c, i in zip(corners, ids.ravel()):
-            for k, p in enumerate(np.asarray(c, float).reshape(4, 2)):
+            c = refine_marker_corners(gray, np.asarray(c, float).reshape(4, 2), self.cells)
+            for k, p in enumerate(c):
                 out_ids.append(f"{int(i)}:{k}")
                 out_xy.append(p)
         return out_ids, np.asarray(out_xy)
