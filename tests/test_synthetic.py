@@ -1,8 +1,8 @@
 """The simulator: 6DOF conventions, wave models, exact rendering and its ground truth.
 
-Independent references: SciPy's rotations for the ZYX convention, OpenCV's ``projectPoints``
-and ``fitEllipse`` for projections, the rendered pixels themselves for sub-pixel exactness and
-occlusion, NumPy integration for the spectrum.
+Independent references: rotation matrices written out here for the ZYX convention, OpenCV's
+``Rodrigues``, ``projectPoints`` and ``fitEllipse``, the rendered pixels themselves for
+sub-pixel exactness and occlusion, NumPy integration for the spectrum.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import json
 import cv2
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from jaxresect.camera import Camera
 from jaxresect.cli import main
@@ -45,9 +44,19 @@ def _R(rvec):
     return cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
 
 
+def _zyx(roll, pitch, yaw):
+    """Rz(yaw) Ry(pitch) Rx(roll), written out (active rotations)."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
 # ------------------------------------------------------------------------------- motion
 def test_sixdof_pose_round_trip_and_convention(rng):
-    """T_rel = T_ref^-1 T_co with R_rel = Rz(yaw) Ry(pitch) Rx(roll) (SciPy's intrinsic ZYX)."""
+    """T_rel = T_ref^-1 T_co with R_rel = Rz(yaw) Ry(pitch) Rx(roll)."""
     rv_ref, tv_ref = look_at((6.0, 5.0, 3.0), (0.0, 0.0, 0.5))
     p0 = np.array([0.3, -0.2, 0.4])
     six = np.c_[rng.normal(0, 0.1, (50, 3)), rng.normal(0, 0.15, (50, 3))]
@@ -56,7 +65,7 @@ def test_sixdof_pose_round_trip_and_convention(rng):
     np.testing.assert_allclose(back, six, atol=1e-12)
     R_ref = _R(rv_ref)
     for k in range(5):
-        R_rel = Rotation.from_euler("ZYX", six[k, [5, 4, 3]]).as_matrix()
+        R_rel = _zyx(*six[k, 3:])
         R_co = _R(rv[k])
         np.testing.assert_allclose(R_co, R_ref @ R_rel, atol=1e-12)
         d = R_ref.T @ (tv[k] - tv_ref)
