@@ -38,6 +38,7 @@ from jaxresect.tracking import (
     parse_pattern,
     track,
 )
+from jaxresect.tracking.patterns import board_targets
 from jaxresect.tracking.pose import project_points, robust_pose
 from jaxresect.tracking.prediction import common_motion
 
@@ -276,6 +277,14 @@ def test_charuco_corners():
     res = track(frames, pattern="charuco:DICT_4X4_50:5x7")
     d, seen = _compare(sim, res, ids)
     assert seen > 0.9 and np.sqrt(np.mean(d**2)) < 0.1 and d.max() < 0.5
+    # the board's own layout as targets: a pose in every frame, the same observations
+    square = 0.4 / tex.shape[1] * 60
+    t_ids, X = board_targets("charuco:DICT_4X4_50:5x7", square)
+    assert t_ids == ids
+    res2 = track(frames, pattern="charuco:DICT_4X4_50:5x7", camera=sim.scene.camera,
+                 targets=(t_ids, X))
+    assert np.isfinite(res2.rvec[:, 0]).all()
+    np.testing.assert_allclose(res2.xy, res.xy, equal_nan=True)
 
 
 def test_natural_features():

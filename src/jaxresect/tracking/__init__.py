@@ -9,6 +9,7 @@ from .circles import Drop as Drop
 from .circles import detect_circle as detect_circle
 from .circles import measure_circle as measure_circle
 from .overlay import Overlay as Overlay
+from .patterns import board_targets as board_targets
 from .patterns import parse_pattern as parse_pattern
 from .pose import Pose as Pose
 from .pose import project_points as project_points
@@ -22,6 +23,7 @@ from .video import open_frames as open_frames
 
 __all__ = [
     "CircleModel", "ConstantVelocity", "Drop", "FrameSource", "Overlay", "Pose", "TrackOptions",
-    "TrackResult", "detect_circle", "measure_circle", "open_frames", "parse_pattern",
+    "TrackResult", "board_targets", "detect_circle", "measure_circle", "open_frames",
+    "parse_pattern",
     "project_points", "solve_pose", "track",
 ]

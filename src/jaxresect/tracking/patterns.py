@@ -35,7 +35,7 @@ import numpy as np
 from .._aruco import aruco_dictionary
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
-           "parse_pattern", "refine_marker_corners"]
+           "parse_pattern", "refine_marker_corners", "board_targets"]
 
 
 def _gray(frame: np.ndarray) -> np.ndarray:
@@ -275,3 +275,23 @@ def parse_pattern(spec: str) -> PatternDetector:
         return CharucoDetector(parts[0].strip(), *size(parts[1]), marker_ratio=ratio)
     raise ValueError(f"argument '--pattern': unknown pattern kind {kind!r} in {spec!r} "
                      "(expected chessboard, aruco or charuco)")
+
+
+def board_targets(spec: str, square: float) -> tuple[list[str], np.ndarray]:
+    """The targets ``(ids, XYZ (n, 3))`` of a chessboard or ChArUco ``--pattern``, in board
+    axes (x along the rows, y down the columns, z = 0), metres; ``square`` is the side of a
+    square in metres.  Write them with :func:`jaxresect.io.write_targets` for
+    ``--targets``.  (ArUco markers can be anywhere: measure their corners.)
+    """
+    if not (np.isfinite(square) and square > 0):
+        raise ValueError(f"argument 'square': must be a positive length in metres, got {square!r}")
+    det = parse_pattern(spec)
+    if isinstance(det, ChessboardDetector):
+        k = np.arange(det.cols * det.rows)
+        X = np.c_[(k % det.cols) * square, (k // det.cols) * square, np.zeros(k.size)]
+        return list(det.ids), X
+    if isinstance(det, CharucoDetector):
+        P = np.asarray(det.board.getChessboardCorners(), float) * square
+        return [f"c{i}" for i in range(P.shape[0])], P
+    raise ValueError(f"argument '--pattern': {spec!r} has no fixed layout (only chessboard and "
+                     "charuco boards do)")
