@@ -11,7 +11,7 @@ simulator's perturbed first-frame clicks), once without and once with ``--camera
 * the fraction of visible target-frames tracked, and the rows written for hidden targets;
 * for every occlusion by a passing object, the frames from reappearance to re-acquisition;
 * throughput: ``track`` against a bare ``cv2.VideoCapture.read`` loop over the same video,
-  interleaved in the same process (median of 3), with and without the prefetch thread.
+  interleaved in the same process (median of 5), with and without the prefetch thread.
 
 Usage::
 
@@ -102,7 +102,7 @@ def accuracy(sim, res) -> dict:
             "delays": delays, "occluded_frames": float(occl.any(1).mean())}
 
 
-def throughput(video: Path, seeds: Path, repeats: int = 3) -> dict:
+def throughput(video: Path, seeds: Path, repeats: int = 5) -> dict:
     rates = {"decode": [], "track": [], "track_noprefetch": []}
     n = 0
     for _ in range(repeats):
@@ -213,7 +213,7 @@ def markdown(lines, machine, date, seconds) -> str:
         lambda a: f"{a['delays']} frames", lambda a: max(a["delays"] or [0]) <= 3)
     if sp:
         r, r0 = sp["track"] / sp["decode"], sp["track_noprefetch"] / sp["decode"]
-        out += ["", f"Throughput (same video, same process, interleaved, median of 3): bare "
+        out += ["", f"Throughput (same video, same process, interleaved, median of 5): bare "
                 f"`cv2.VideoCapture.read` loop {sp['decode']:.0f} fps; `track` (seeds only) "
                 f"{sp['track']:.0f} fps: **ratio {r:.2f}** against the target >= 0.5 "
                 f"({_verdict(r >= TARGETS['speed'])}). Without the prefetch thread (decoding "

@@ -293,7 +293,9 @@ def test_natural_features():
                     [500.0, 320.7]])
     ids = [f"N{k}" for k in range(len(pts))]
     sim, frames = _board_clip(tex, (0.6, 0.4), pts, ids, frames=16)
-    res = track(frames, seeds=(ids, sim.xy[0, :len(ids)]), options=TrackOptions(kind="natural"))
+    assert sim.seed_ids == ids  # truth points are seeded exactly: a feature is its click
+    np.testing.assert_array_equal(sim.seed_xy, sim.xy[0, :len(ids)])
+    res = track(frames, seeds=(sim.seed_ids, sim.seed_xy), options=TrackOptions(kind="natural"))
     d, seen = _compare(sim, res, ids)
     assert seen > 0.95
     assert np.sqrt(np.mean(d**2)) < 0.15 and d.max() < 0.5

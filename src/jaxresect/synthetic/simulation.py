@@ -249,7 +249,8 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
     seconds, fps : duration and frame rate; ``round(seconds * fps)`` frames.
     options : how frames are rendered and degraded.
     seed : seed of the occluder schedule, the seeds' click errors and the sensor noise.
-    seed_error : the clicks in ``seeds.csv`` are off by up to this many pixels.
+    seed_error : the clicks on circular targets in ``seeds.csv`` are off by up to this many
+        pixels (truth points -- natural features, corners -- are seeded exactly).
     progress : optional ``progress(stage, done, total)`` callback.
     """
     scene = default_scene() if scene is None else scene
@@ -317,6 +318,7 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
     j0 = np.flatnonzero(visible[0])
     ang = rng.uniform(0, 2 * np.pi, len(j0))
     mag = seed_error * np.sqrt(rng.uniform(0, 1, len(j0)))
+    mag[j0 >= n_t] = 0.0  # a natural feature *is* where it was clicked: exact seeds for points
     seed_xy = xy[0, j0] + np.c_[np.cos(ang), np.sin(ang)] * mag[:, None]
     return Simulation(scene=scene, motion=motion, options=options, fps=float(fps), seed=int(seed),
                       time=time, sixdof=six, rvec=rvec, tvec=tvec, sub_rvec=rv_all,

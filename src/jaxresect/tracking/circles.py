@@ -7,9 +7,10 @@ white on black, or retro-reflective -- or dark on light).  It images as a small 
 
 1. a coarse centroid of ``max(I - t, 0)`` (``t`` half way between the plate and the disc
    levels) inside the target's ellipse grown by the search radius around the prediction;
-2. twice: the local background ``bg`` is the median of an elliptical *annulus* just outside the
-   disc (``2 px < d <= m_out`` beyond the ellipse, on the plate), and the centre is the centroid
-   of ``I - bg`` (not clipped, so noise does not bias it) over the ellipse grown by 2 px.
+2. once or twice: the local background ``bg`` is the median of an elliptical *annulus* just
+   outside the disc (``2 px < d <= m_out`` beyond the ellipse, on the plate), and the centre is
+   the centroid of ``I - bg`` (not clipped, so noise does not bias it) over the ellipse grown by
+   2 px.
 
 Pixel ``(row i, column j)`` has its centre at ``(x, y) = (j, i)`` (CONVENTIONS.md).  The
 result estimates the *area centroid* of the imaged disc, which differs from the projection of
@@ -56,7 +57,10 @@ WINDOW = 2.0
 """Centroid window: the target's ellipse grown by this many pixels."""
 
 REFINE = 2
-"""Background-and-centroid passes after the coarse centroid."""
+REFINE_STOP = 0.1
+"""Background-and-centroid passes after the coarse centroid: at most ``REFINE``, stopping once
+a pass moves the centre by less than ``REFINE_STOP`` px (its window and annulus were then
+already in place)."""
 
 TOLERANCE = {"contrast": math.log(1.7), "area": 0.15, "a": 0.12, "b": 0.18}
 """Largest accepted change against the target's recent appearance (``contrast`` as a log
@@ -238,7 +242,10 @@ def measure_circle(frame: np.ndarray, x: float, y: float, model: CircleModel, se
         m00 = M["m00"]
         if m00 <= 0:
             return Measurement(px + cx0, py + cy0, Drop.NOT_FOUND, 0.0)
+        shift = math.hypot(M["m10"] / m00 - px, M["m01"] / m00 - py)
         px, py = M["m10"] / m00, M["m01"] / m00
+        if shift < REFINE_STOP:
+            break
     ea, eb, eth = _moment_axes(M)
     px, py = px + cx0, py + cy0
 

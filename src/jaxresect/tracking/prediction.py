@@ -81,7 +81,11 @@ class ConstantVelocity:
         """Record the frame's measurements ``xy (n, 2)`` where ``ok (n,)``."""
         ok = np.asarray(ok, bool)
         fresh = ok & (self.lost == 0) & np.isfinite(self.pos[:, 0]) & ~self._new
-        if fresh.sum() >= 1:
+        started = np.isfinite(self.pos[:, 0])
+        needed = bool(np.any(started & ~fresh)) or not self.common_known
+        if fresh.sum() >= 1 and needed:
+            # the common motion is fitted only when some point needs it (lost, re-acquired,
+            # not yet started): a frame where every point is tracked costs nothing extra
             self.common = common_motion(self.pos[fresh], xy[fresh])
             self.common_known = True
         self.vel[fresh] = xy[fresh] - self.pos[fresh]
