@@ -4,9 +4,10 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
 
-import jaxresect  # noqa: E402,F401  (float64)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
+import jaxresect  # noqa: E402,F401  (float64)
 
 
 def central_difference(f, x, h=1e-6):

@@ -7,10 +7,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import central_difference
 
 from jaxresect import Camera
 from jaxresect.camera import distort, undistort
+
+from conftest import central_difference
 
 
 def strong_camera(rng, n_dist):

@@ -3,11 +3,12 @@
 import cv2
 import jax.numpy as jnp
 import numpy as np
-from conftest import central_difference, random_frame
 
 from jaxresect import Camera
 from jaxresect.collinearity import b_matrix, collinearity, frame_residuals, project_frame
 from jaxresect.rotations import opencv_to_pg
+
+from conftest import central_difference, random_frame
 
 
 def params_of(cam, rvec, tvec):

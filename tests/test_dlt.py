@@ -4,11 +4,12 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import random_frame
 
 import jaxresect as jr
 from jaxresect import Camera, Status
 from jaxresect.rotations import so3_exp
+
+from conftest import random_frame
 
 K = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
 IDEAL = Camera.from_opencv(K, None, (640, 480))
@@ -24,7 +25,7 @@ def test_dlt_exact_recovery_noise_free(rng):
     for _ in range(10):
         X, rvec, tvec = random_frame(rng, n=8)
         uv = np.asarray(IDEAL.project(X, rvec, tvec))
-        res = jr.dlt(X, uv)
+        res = jr.solve_dlt(X, uv)
         assert int(res.status) == Status.OK
         np.testing.assert_allclose(np.asarray(res.K), K, atol=1e-6)
         np.testing.assert_allclose(np.asarray(so3_exp(res.rvec)), cv2.Rodrigues(rvec)[0],
@@ -92,22 +93,22 @@ def test_degenerate_inputs_raise_clear_errors(rng):
     X, rvec, tvec = random_frame(rng, n=8)
     uv = np.asarray(IDEAL.project(X, rvec, tvec))
     with pytest.raises(ValueError, match="at least 6"):
-        jr.dlt(X[:5], uv[:5])
+        jr.solve_dlt(X[:5], uv[:5])
     Xp = X.copy()
     Xp[:, 2] = 0.0
     with pytest.raises(ValueError, match="coplanar"):
-        jr.dlt(Xp, uv)
+        jr.solve_dlt(Xp, uv)
     Xl = np.c_[np.arange(8.0), 2 * np.arange(8.0), np.ones(8)]
     with pytest.raises(ValueError, match="collinear"):
-        jr.dlt(Xl, uv)
+        jr.solve_dlt(Xl, uv)
     with pytest.raises(ValueError, match="degenerate geometry"):
         jr.initial_pose(IDEAL, Xl, uv)
     with pytest.raises(ValueError, match="argument 'image_points'"):
-        jr.dlt(X, uv[:, :1])
+        jr.solve_dlt(X, uv[:, :1])
     with pytest.raises(ValueError, match="argument 'object_points'"):
-        jr.dlt(X[:6], uv)
+        jr.solve_dlt(X[:6], uv)
     with pytest.raises(ValueError, match="argument 'object_points': non-finite"):
-        jr.dlt(np.where(np.arange(8)[:, None] == 2, np.nan, X), uv)
+        jr.solve_dlt(np.where(np.arange(8)[:, None] == 2, np.nan, X), uv)
 
 
 def test_planar_detection_uses_singular_values(rng):

@@ -5,9 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import central_difference, random_rotation
 
 from jaxresect import rotations as rot
+
+from conftest import central_difference, random_rotation
 
 
 def samples(rng, kind, n=25):

@@ -47,7 +47,7 @@ _DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3",
                "tau_x", "tau_y")
 
 
-def distort(dist: Float[Array, "12"], xn: Float[Array, "*b 2"]) -> Float[Array, "*b 2"]:
+def distort(dist: Float[Array, 12], xn: Float[Array, "*b 2"]) -> Float[Array, "*b 2"]:
     """Apply OpenCV distortion to normalised coordinates ``(x', y')`` -> ``(x'', y'')``."""
     k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = (dist[i] for i in range(N_DIST))
     x, y = xn[..., 0], xn[..., 1]
@@ -74,12 +74,13 @@ def _distort_jac(dist, x):
     return jnp.vectorize(jax.jacfwd(f), signature="(2)->(2,2)")(x)
 
 
-def undistort(dist: Float[Array, "12"], xd: Float[Array, "*b 2"],
-              iterations: int = 20) -> Float[Array, "*b 2"]:
+def undistort(dist: Float[Array, 12], xd: Float[Array, "*b 2"],
+              iterations: int = 8) -> Float[Array, "*b 2"]:
     """Invert :func:`distort` by Newton's method: ``(x'', y'')`` -> ``(x', y')``.
 
-    ``iterations`` Newton steps from ``x' = x''`` (quadratic convergence: far below 1e-15 for the
-    distortion of any real lens inside its image).  Derivatives are exact first-order ones by the
+    ``iterations`` Newton steps from ``x' = x''`` (quadratic convergence: 5 steps reach 1e-15 for
+    random strong distortion, ``|k1| <= 0.45``, inside ``|x'| <= 0.45``; 8 by default).
+    Derivatives are exact first-order ones by the
     implicit function theorem (one Newton step on a stopped-gradient solution), not
     differentiation through the iterations.
     """
@@ -120,7 +121,7 @@ class Camera(eqx.Module):
     fy: Float[Array, ""]
     cx: Float[Array, ""]
     cy: Float[Array, ""]
-    dist: Float[Array, "12"]
+    dist: Float[Array, 12]
     width: int | None = eqx.field(static=True, default=None)
     height: int | None = eqx.field(static=True, default=None)
     n_dist: int = eqx.field(static=True, default=5)
@@ -151,7 +152,8 @@ class Camera(eqx.Module):
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ValueError("argument 'K': focal lengths K[0, 0] and K[1, 1] must be positive")
         if abs(K[2, 2] - 1) > 1e-12 or np.any(np.abs(K[2, :2]) > 1e-12) or abs(K[1, 0]) > 1e-12:
-            raise ValueError("argument 'K': expected the form [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+            raise ValueError(
+                "argument 'K': expected the form [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
         dist = np.zeros(0) if dist is None else np.ravel(np.asarray(dist, dtype=float))
         w = h = None
         if image_size is not None:
@@ -289,8 +291,8 @@ class Camera(eqx.Module):
         xn = points_cam[..., :2] / points_cam[..., 2:3]
         return self.normalised_to_pixels(distort(self.dist, xn))
 
-    def project(self, points: Float[Array, "*b 3"], rvec: Float[Array, "3"],
-                tvec: Float[Array, "3"]) -> Float[Array, "*b 2"]:
+    def project(self, points: Float[Array, "*b 3"], rvec: Float[Array, 3],
+                tvec: Float[Array, 3]) -> Float[Array, "*b 2"]:
         """Project object points through the OpenCV pose ``X_cam = R(rvec) X + tvec``.
 
         Identical to ``cv2.projectPoints(points, rvec, tvec, K, dist)``.
@@ -299,12 +301,12 @@ class Camera(eqx.Module):
         Xc = jnp.einsum("ij,...j->...i", R, jnp.asarray(points)) + jnp.asarray(tvec)
         return self.project_camera(Xc)
 
-    def undistort_points(self, uv: Float[Array, "*b 2"], iterations: int = 20
+    def undistort_points(self, uv: Float[Array, "*b 2"], iterations: int = 8
                          ) -> Float[Array, "*b 2"]:
         """Pixels -> undistorted normalised coordinates (``cv2.undistortPoints`` without R, P)."""
         return undistort(self.dist, self.pixels_to_normalised(uv), iterations)
 
-    def undistort_pixels(self, uv: Float[Array, "*b 2"], iterations: int = 20
+    def undistort_pixels(self, uv: Float[Array, "*b 2"], iterations: int = 8
                          ) -> Float[Array, "*b 2"]:
         """Pixels -> the pixels an ideal (distortion-free) camera with the same K would see."""
         xn = self.undistort_points(uv, iterations)

@@ -30,6 +30,7 @@ from .rotations import opk_to_matrix
 __all__ = [
     "PARAMETER_NAMES",
     "collinearity",
+    "collinearity_points",
     "project_frame",
     "frame_residuals",
     "b_matrix",
@@ -40,8 +41,28 @@ PARAMETER_NAMES = ("X0", "Y0", "Z0", "omega", "phi", "kappa", "f", "x0", "y0")
 """Order of the nine parameters of the collinearity model (exterior, then interior)."""
 
 
-def collinearity(params: Float[Array, "9"], point: Float[Array, "3"], aspect=1.0,
-                 dist: Float[Array, "12"] | None = None) -> Float[Array, "2"]:
+def collinearity_points(M: Float[Array, "3 3"], X0: Float[Array, 3], f, x0, y0,
+                        points: Float[Array, "n 3"], aspect=1.0,
+                        dist: Float[Array, 12] | None = None) -> Float[Array, "n 2"]:
+    """The collinearity equations for the points of one frame, with the rotation as a matrix.
+
+    ``M`` is the photogrammetric rotation (``[U, V, W] = M @ (X - X0)``), ``f, x0, y0`` the
+    interior orientation in pixels.  Written element by element (no batched matrix products),
+    the form the whole-video adjustment evaluates millions of times.
+    """
+    d0, d1, d2 = (points[:, i] - X0[i] for i in range(3))
+    U = M[0, 0] * d0 + M[0, 1] * d1 + M[0, 2] * d2
+    V = M[1, 0] * d0 + M[1, 1] * d1 + M[1, 2] * d2
+    W = M[2, 0] * d0 + M[2, 1] * d1 + M[2, 2] * d2
+    inv_w = 1.0 / W
+    if dist is None:
+        return jnp.stack([x0 - f * U * inv_w, y0 - f * aspect * V * inv_w], -1)
+    xd = distort(dist, jnp.stack([-U * inv_w, V * inv_w], -1))
+    return jnp.stack([x0 + f * xd[:, 0], y0 - f * aspect * xd[:, 1]], -1)
+
+
+def collinearity(params: Float[Array, 9], point: Float[Array, 3], aspect=1.0,
+                 dist: Float[Array, 12] | None = None) -> Float[Array, 2]:
     """Photogrammetric image coordinates ``(x, y)`` of one object point.
 
     Args:
@@ -50,28 +71,24 @@ def collinearity(params: Float[Array, "9"], point: Float[Array, "3"], aspect=1.0
         aspect: ``fy / fx``.
         dist: OpenCV distortion coefficients ``(12,)``, or ``None`` for the ideal camera.
     """
-    X0, opk = params[0:3], params[3:6]
-    f, x0, y0 = params[6], params[7], params[8]
-    U, V, W = opk_to_matrix(opk) @ (point - X0)
-    if dist is None:
-        return jnp.stack([x0 - f * U / W, y0 - f * aspect * V / W])
-    xd = distort(dist, jnp.stack([-U / W, V / W]))
-    return jnp.stack([x0 + f * xd[0], y0 - f * aspect * xd[1]])
+    M = opk_to_matrix(params[3:6])
+    return collinearity_points(M, params[0:3], params[6], params[7], params[8], point[None],
+                               aspect, dist)[0]
 
 
-def project_frame(params: Float[Array, "9"], points: Float[Array, "n 3"], aspect=1.0,
+def project_frame(params: Float[Array, 9], points: Float[Array, "n 3"], aspect=1.0,
                   dist=None) -> Float[Array, "n 2"]:
     """:func:`collinearity` for every point of a frame."""
     return jax.vmap(collinearity, in_axes=(None, 0, None, None))(params, points, aspect, dist)
 
 
-def frame_residuals(params: Float[Array, "9"], points: Float[Array, "n 3"],
+def frame_residuals(params: Float[Array, 9], points: Float[Array, "n 3"],
                     observed: Float[Array, "n 2"], aspect=1.0, dist=None) -> Float[Array, "n 2"]:
     """Residuals ``v = observed - model`` (pixels) of one frame, photogrammetric coordinates."""
     return observed - project_frame(params, points, aspect, dist)
 
 
-def b_matrix(params: Float[Array, "9"], points: Float[Array, "n 3"], aspect=1.0,
+def b_matrix(params: Float[Array, 9], points: Float[Array, "n 3"], aspect=1.0,
              dist=None) -> Float[Array, "n 2 9"]:
     """The seeds' B matrix: ``d(x, y) / d(X0, Y0, Z0, omega, phi, kappa, f, x0, y0)`` per point.
 
@@ -81,8 +98,8 @@ def b_matrix(params: Float[Array, "9"], points: Float[Array, "n 3"], aspect=1.0,
     return jax.vmap(jac, in_axes=(None, 0, None, None))(params, points, aspect, dist)
 
 
-def parameters_from_pose(camera: Camera, X0: Float[Array, "3"],
-                         opk: Float[Array, "3"]) -> Float[Array, "9"]:
+def parameters_from_pose(camera: Camera, X0: Float[Array, 3],
+                         opk: Float[Array, 3]) -> Float[Array, 9]:
     """The nine-parameter vector of a camera (``f = fx``, ``x0 = y0 = 0``) and exterior pose."""
     z = jnp.zeros_like(camera.fx)
     return jnp.concatenate([jnp.asarray(X0), jnp.asarray(opk), jnp.stack([camera.fx, z, z])])

@@ -30,20 +30,22 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from . import _config  # noqa: F401
+from . import _linalg as _la
 from ._validate import as_float_array
 from .camera import Camera
-from .rotations import FLIP_YZ, matrix_to_opk, project_to_so3, so3_log
+from .rotations import FLIP_YZ, matrix_to_opk, so3_log
 from .status import Status
 
 __all__ = [
     "PLANAR_TOL",
     "DLTResult",
-    "dlt",
+    "solve_dlt",
     "dlt_matrix",
     "dlt_parameters",
     "decompose_projection",
     "homography",
     "initial_pose",
+    "initial_pose_kernel",
     "geometry_class",
 ]
 
@@ -55,56 +57,81 @@ COLLINEAR_TOL = 1e-6
 
 # ----------------------------------------------------------------------------- kernels (1 frame)
 def _similarity(points, w):
-    """Hartley normalisation: centroid to origin, RMS distance to sqrt(d)."""
+    """Hartley normalisation: centroid to origin, RMS distance to sqrt(d).
+
+    Returns ``(T, T^-1, normalised points)`` with ``T = [[s I, -s c], [0, 1]]``.
+    """
     d = points.shape[-1]
     wsum = jnp.maximum(jnp.sum(w), 1.0)
     c = jnp.sum(points * w[:, None], 0) / wsum
     r2 = jnp.sum(w * jnp.sum((points - c) ** 2, -1)) / wsum
     s = jnp.sqrt(d / jnp.where(r2 > 0, r2, 1.0))
     T = jnp.eye(d + 1).at[:d, :d].multiply(s).at[:d, d].set(-s * c)
-    return T, (points - c) * s
+    Ti = jnp.eye(d + 1).at[:d, :d].multiply(1.0 / s).at[:d, d].set(c)
+    return T, Ti, (points - c) * s
 
 
-def _null_vector(A):
-    # The right singular vector of the smallest singular value of A (rows may be zero).
-    _, _, Vt = jnp.linalg.svd(A, full_matrices=False)
-    return Vt[-1]
-
-
-def dlt_matrix(object_points: Float[Array, "n 3"], image_points: Float[Array, "n 2"],
-               w: Float[Array, "n"]) -> Float[Array, "3 4"]:
-    """Normalised DLT of one frame: projection matrix ``P`` (3x4, ``||P|| = 1``, ``det P[:, :3] > 0``).
-
-    ``w`` is 1 for points that take part and 0 for the others.
-    """
-    T3, Xn = _similarity(object_points, w)
-    T2, xn = _similarity(image_points, w)
-    Xh = jnp.concatenate([Xn, jnp.ones_like(Xn[:, :1])], -1)
+def _design_matrix(Xh, xn, w):
+    """Rows ``[X~, 0, -x X~]`` and ``[0, X~, -y X~]`` of the homogeneous DLT/homography system."""
     z = jnp.zeros_like(Xh)
     r1 = jnp.concatenate([Xh, z, -xn[:, :1] * Xh], -1)
     r2 = jnp.concatenate([z, Xh, -xn[:, 1:2] * Xh], -1)
-    A = jnp.concatenate([r1 * w[:, None], r2 * w[:, None]], 0)
-    Pn = _null_vector(A).reshape(3, 4)
-    P = jnp.linalg.inv(T2) @ Pn @ T3
+    return jnp.concatenate([r1 * w[:, None], r2 * w[:, None]], 0)
+
+
+def _normal_matrix(Xh, xn, w):
+    """``A^T A`` of :func:`_design_matrix` assembled from four moment matrices of ``X~`` (weighted
+    by 1, x, y and x^2 + y^2): 4 d^2 n products instead of 9 d^2 n."""
+    x, y = xn[:, 0], xn[:, 1]
+    C = jnp.stack([w, w * x, w * y, w * (x * x + y * y)])
+    outer = Xh[:, :, None] * Xh[:, None, :]
+    S0, Sx, Sy, S2 = jnp.sum(C[:, :, None, None] * outer[None], axis=1)
+    Z = jnp.zeros_like(S0)
+    return jnp.block([[S0, Z, -Sx], [Z, S0, -Sy], [-Sx, -Sy, S2]])
+
+
+def _solve_homogeneous(Xh, xn, w, method):
+    """Minimise ``|A p|`` over the DLT/homography coefficients ``p``; returns ``p / |p|``.
+
+    ``"svd"``: ``|p| = 1``, the smallest right singular vector of ``A``.  ``"normal"``: the
+    classical normalisation ``p[-1] = 1`` (Abdel-Aziz and Karara's L12 = 1, here in Hartley's
+    normalised coordinates, where it is the depth of the centroid and never 0 for points in
+    front of the camera), solved from the normal equations by an unrolled Cholesky.
+    """
+    if method == "svd":
+        _, _, Vt = jnp.linalg.svd(_design_matrix(Xh, xn, w), full_matrices=False)
+        return Vt[-1]
+    if method == "normal":
+        N = _normal_matrix(Xh, xn, w)
+        k = N.shape[0] - 1
+        L, _ = _la.cholesky(N[:k, :k], jitter=1e-12)
+        p = jnp.concatenate([_la.cho_solve(L, -N[:k, k]), jnp.ones(1, N.dtype)])
+        return p / jnp.linalg.norm(p)
+    raise ValueError(f"argument 'method': expected 'svd' or 'normal', got {method!r}")
+
+
+def dlt_matrix(object_points: Float[Array, "n 3"], image_points: Float[Array, "n 2"],
+               w: Float[Array, " n"], method: str = "svd") -> Float[Array, "3 4"]:
+    """Normalised DLT of one frame: projection matrix ``P`` (3x4, ``||P|| = 1``,
+    ``det P[:, :3] > 0``).
+
+    ``w`` is 1 for points that take part and 0 for the others; ``method`` is ``"svd"`` or
+    ``"normal"`` (see :func:`_solve_homogeneous`; ``"normal"`` is the fast path that seeds the
+    whole-video solve).
+    """
+    T3, _, Xn = _similarity(object_points, w)
+    _, T2i, xn = _similarity(image_points, w)
+    Xh = jnp.concatenate([Xn, jnp.ones_like(Xn[:, :1])], -1)
+    Pn = _solve_homogeneous(Xh, xn, w, method).reshape(3, 4)
+    P = T2i @ Pn @ T3
     P = P / jnp.linalg.norm(P)
-    return P * jnp.where(jnp.linalg.det(P[:, :3]) < 0, -1.0, 1.0)
+    return P * jnp.where(_la.det3(P[:, :3]) < 0, -1.0, 1.0)
 
 
-def dlt_parameters(P: Float[Array, "3 4"]) -> Float[Array, "11"]:
+def dlt_parameters(P: Float[Array, "3 4"]) -> Float[Array, 11]:
     """The eleven DLT coefficients ``L1..L11`` of a projection matrix (``P[2, 3]`` scaled to 1)."""
     L = P / P[2, 3]
     return jnp.concatenate([L[0], L[1], L[2, :3]])
-
-
-def _rq3(M):
-    """RQ decomposition ``M = K R`` of a 3x3 matrix with ``diag(K) > 0``."""
-    Pm = jnp.eye(3)[::-1]
-    Q, U = jnp.linalg.qr((Pm @ M).T)
-    K = Pm @ U.T @ Pm
-    R = Pm @ Q.T
-    D = jnp.sign(jnp.diag(K))
-    D = jnp.where(D == 0, 1.0, D)
-    return K * D[None, :], D[:, None] * R
 
 
 def decompose_projection(P: Float[Array, "3 4"]):
@@ -116,40 +143,39 @@ def decompose_projection(P: Float[Array, "3 4"]):
     is taken with ``det P[:, :3] > 0``, the convention under which points in front of the camera
     have positive third homogeneous coordinate.
     """
-    P = P * jnp.where(jnp.linalg.det(P[:, :3]) < 0, -1.0, 1.0)
+    P = P * jnp.where(_la.det3(P[:, :3]) < 0, -1.0, 1.0)
     M = P[:, :3]
-    K, R = _rq3(M)
+    K, R = _la.rq3(M)
     K = K / K[2, 2]
-    R = project_to_so3(R)
-    C = -jnp.linalg.solve(M, P[:, 3])
+    R, _ = _la.polar3(R)
+    C = -_la.inv3(M) @ P[:, 3]
     return K, R, C
 
 
 def homography(src: Float[Array, "n 2"], dst: Float[Array, "n 2"],
-               w: Float[Array, "n"]) -> Float[Array, "3 3"]:
-    """Plane homography ``dst ~ H src`` by the normalised DLT (``||H|| = 1``)."""
-    Ts, sn = _similarity(src, w)
-    Td, dn = _similarity(dst, w)
+               w: Float[Array, " n"], method: str = "svd") -> Float[Array, "3 3"]:
+    """Plane homography ``dst ~ H src`` by the normalised DLT (``||H|| = 1``); ``method`` as in
+    :func:`dlt_matrix` (``"normal"`` fixes ``H[2, 2]`` of the normalised problem to 1)."""
+    Ts, _, sn = _similarity(src, w)
+    _, Tdi, dn = _similarity(dst, w)
     sh = jnp.concatenate([sn, jnp.ones_like(sn[:, :1])], -1)
-    z = jnp.zeros_like(sh)
-    r1 = jnp.concatenate([sh, z, -dn[:, :1] * sh], -1)
-    r2 = jnp.concatenate([z, sh, -dn[:, 1:2] * sh], -1)
-    A = jnp.concatenate([r1 * w[:, None], r2 * w[:, None]], 0)
-    Hn = _null_vector(A).reshape(3, 3)
-    H = jnp.linalg.inv(Td) @ Hn @ Ts
+    Hn = _solve_homogeneous(sh, dn, w, method).reshape(3, 3)
+    H = Tdi @ Hn @ Ts
     return H / jnp.linalg.norm(H)
 
 
 def _point_cloud_shape(points, w):
-    """Centred singular values ``s1 >= s2 >= s3`` and right singular vectors of the visible points."""
+    """Centroid, centred singular values ``s1 >= s2 >= s3`` and right singular vectors (rows) of
+    the visible points (from the eigen-decomposition of the 3x3 scatter matrix)."""
     wsum = jnp.maximum(jnp.sum(w), 1.0)
     c = jnp.sum(points * w[:, None], 0) / wsum
     A = (points - c) * w[:, None]
-    _, s, Vt = jnp.linalg.svd(A, full_matrices=False)
-    return c, s, Vt
+    evals, evecs = _la.eigh3(jnp.sum(A[:, :, None] * A[:, None, :], axis=0))
+    s = jnp.sqrt(jnp.maximum(evals[::-1], 0.0))
+    return c, s, evecs[:, ::-1].T
 
 
-def geometry_class(points: Float[Array, "n 3"], w: Float[Array, "n"],
+def geometry_class(points: Float[Array, "n 3"], w: Float[Array, " n"],
                    planar_tol: float = PLANAR_TOL) -> Int[Array, ""]:
     """0: general (non-coplanar), 1: planar, 2: collinear or fewer than 3 distinct points."""
     _, s, _ = _point_cloud_shape(points, w)
@@ -161,13 +187,9 @@ def geometry_class(points: Float[Array, "n 3"], w: Float[Array, "n"],
 
 def _pose_from_P_normalised(P):
     """OpenCV pose from a DLT in *normalised* image coordinates: ``P ~ [R | t]``."""
-    P = P * jnp.where(jnp.linalg.det(P[:, :3]) < 0, -1.0, 1.0)
-    M = P[:, :3]
-    s = jnp.linalg.svd(M, compute_uv=False)
-    scale = jnp.mean(s)
-    R = project_to_so3(M)
-    t = P[:, 3] / scale
-    return R, t
+    P = P * jnp.where(_la.det3(P[:, :3]) < 0, -1.0, 1.0)
+    R, scale = _la.polar3(P[:, :3])
+    return R, P[:, 3] / scale
 
 
 def _pose_from_homography(H, c, Vt):
@@ -176,7 +198,7 @@ def _pose_from_homography(H, c, Vt):
     lam = 0.5 * (jnp.linalg.norm(h1) + jnp.linalg.norm(h2))
     lam = lam * jnp.where(h3[2] < 0, -1.0, 1.0)  # plane origin in front of the camera
     r1, r2 = h1 / lam, h2 / lam
-    Rp = project_to_so3(jnp.stack([r1, r2, jnp.cross(r1, r2)], -1))
+    Rp, _ = _la.polar3(jnp.stack([r1, r2, jnp.cross(r1, r2)], -1))
     tp = h3 / lam
     e1, e2 = Vt[0], Vt[1]
     B = jnp.stack([e1, e2, jnp.cross(e1, e2)], 0)  # rows: plane axes in object coordinates
@@ -185,24 +207,52 @@ def _pose_from_homography(H, c, Vt):
     return R, t
 
 
-def _initial_pose_kernel(dist, K, points, uv, w, planar_tol):
-    """One frame: (rvec, tvec, status, planar) from visible points with known intrinsics."""
+def initial_pose_kernel(dist, K, points, uv, w, planar_tol=PLANAR_TOL, distorted=True,
+                        method="normal", geometry=None, branches="both"):
+    """One frame: ``(R, t, status, planar)`` from the visible points, interior orientation known.
+
+    ``uv`` pixels, ``w`` 0/1 visibility.  ``distorted=False`` skips the undistortion (a camera
+    without distortion); ``method`` is the DLT solve (see :func:`dlt_matrix`).  ``geometry``
+    (0 general, 1 planar, 2 degenerate), when known beforehand, skips its computation, and
+    ``branches`` (``"general"``, ``"planar"`` or ``"both"``) which initialisations are built:
+    under ``vmap`` both branches cost time, so a caller that knows no frame is planar asks for
+    ``"general"`` only.  Written for ``vmap`` over frames; never raises.
+    """
     from .camera import undistort
 
     n_vis = jnp.sum(w)
     finite = jnp.all(jnp.isfinite(points)) & jnp.all(jnp.isfinite(jnp.where(w[:, None] > 0,
                                                                              uv, 0.0)))
     uv = jnp.where(w[:, None] > 0, uv, 0.0)
-    xn_d = jnp.stack([(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1]], -1)
-    xn = undistort(dist, xn_d)
-    geo = geometry_class(points, w, planar_tol)
-    c, _, Vt = _point_cloud_shape(points, w)
+    points = jnp.where(jnp.isfinite(points), points, 0.0)
+    xn = jnp.stack([(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1]], -1)
+    if distorted:
+        xn = undistort(dist, xn)
+    if geometry is None or branches != "general":
+        c, s, Vt = _point_cloud_shape(points, w)
+        s1 = jnp.maximum(s[0], 1e-300)
+        geo_here = jnp.where(s[1] / s1 < COLLINEAR_TOL, 2,
+                             jnp.where(s[2] / s1 < planar_tol, 1, 0))
+    geo = geo_here if geometry is None else geometry
 
-    # General case: DLT on undistorted normalised coordinates (interior orientation known).
-    R_g, t_g = _pose_from_P_normalised(dlt_matrix(points, xn, w))
-    # Planar case: homography from plane coordinates.
-    ab = jnp.stack([(points - c) @ Vt[0], (points - c) @ Vt[1]], -1)
-    R_p, t_p = _pose_from_homography(homography(ab, xn, w), c, Vt)
+    dummy = (jnp.eye(3, dtype=xn.dtype), jnp.array([0.0, 0.0, 1.0], xn.dtype))
+    P = None
+    if branches in ("general", "both"):
+        # General case: DLT on undistorted normalised coordinates (interior orientation known).
+        P = dlt_matrix(points, xn, w, method)
+        R_g, t_g = _pose_from_P_normalised(P)
+    else:
+        R_g, t_g = dummy
+    if branches in ("planar", "both"):
+        # Planar case: homography from plane coordinates.
+        ab = jnp.stack([(points - c) @ Vt[0], (points - c) @ Vt[1]], -1)
+        if method == "svd" and P is not None:
+            # Order the two batched SVDs (a data dependency): concurrent LAPACK kernels can
+            # deadlock in jaxlib 0.10 (see jaxresect._linalg).
+            ab = ab + 0.0 * P[0, 0]
+        R_p, t_p = _pose_from_homography(homography(ab, xn, w, method), c, Vt)
+    else:
+        R_p, t_p = dummy
 
     planar = geo == 1
     R = jnp.where(planar, R_p, R_g)
@@ -217,15 +267,18 @@ def _initial_pose_kernel(dist, K, points, uv, w, planar_tol):
                             jnp.where(~(jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(t))),
                                       Status.DEGENERATE_GEOMETRY,
                                       jnp.where(in_front, Status.OK, Status.BEHIND_CAMERA)))))
-    R = jnp.where(jnp.all(jnp.isfinite(R)), R, jnp.eye(3))
-    t = jnp.where(jnp.all(jnp.isfinite(t)), t, jnp.array([0.0, 0.0, 1.0]))
-    return so3_log(R), t, status.astype(jnp.int32), planar
+    ok = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(t))
+    R = jnp.where(ok, R, jnp.eye(3))
+    t = jnp.where(ok, t, jnp.array([0.0, 0.0, 1.0]))
+    return R, t, status.astype(jnp.int32), planar
 
 
 @eqx.filter_jit
-def _initial_pose_batch(dist, K, points, uv, w, planar_tol):
-    return jax.vmap(_initial_pose_kernel, in_axes=(None, None, 0, 0, 0, None))(
-        dist, K, points, uv, w, planar_tol)
+def _initial_pose_batch(dist, K, points, uv, w, planar_tol, distorted, method):
+    R, t, status, planar = jax.vmap(initial_pose_kernel,
+                                    in_axes=(None, None, 0, 0, 0, None, None, None))(
+        dist, K, points, uv, w, planar_tol, distorted, method)
+    return so3_log(R), t, status, planar
 
 
 @eqx.filter_jit
@@ -298,7 +351,7 @@ def _masks(object_points, image_points, visible):
     return X, x, vis.astype(np.float64), single
 
 
-def dlt(object_points, image_points, visible=None) -> DLTResult:
+def solve_dlt(object_points, image_points, visible=None) -> DLTResult:
     """The 11-parameter DLT of one frame (``(n, 3)``, ``(n, 2)``) or of many (``(F, n, 2)``).
 
     Needs >= 6 visible non-coplanar points per frame.  In single-frame use a degenerate input
@@ -314,11 +367,12 @@ def dlt(object_points, image_points, visible=None) -> DLTResult:
     if single:
         s = int(status[0])
         if s == Status.TOO_FEW_POINTS:
-            raise ValueError(f"dlt: needs at least 6 visible control points, got {int(n_vis[0])}")
+            raise ValueError(
+                f"solve_dlt: needs at least 6 visible control points, got {int(n_vis[0])}")
         if s == Status.DEGENERATE_GEOMETRY:
             kind = "collinear" if int(geo[0]) == 2 else "coplanar"
-            raise ValueError(f"dlt: the control points are {kind}; the 11-parameter DLT needs "
-                             "non-coplanar points (use initial_pose for planar targets)")
+            raise ValueError(f"solve_dlt: the control points are {kind}; the 11-parameter DLT "
+                             "needs non-coplanar points (use initial_pose for planar targets)")
     M = FLIP_YZ @ R
     res = DLTResult(P=P, L=jax.vmap(dlt_parameters)(P), K=K, R=R, X0=C, opk=matrix_to_opk(M),
                     rvec=so3_log(R), tvec=-jnp.einsum("fij,fj->fi", R, C),
@@ -329,11 +383,12 @@ def dlt(object_points, image_points, visible=None) -> DLTResult:
 
 
 def initial_pose(camera: Camera, object_points, image_points, visible=None,
-                 planar_tol: float = PLANAR_TOL):
+                 planar_tol: float = PLANAR_TOL, method: str = "normal"):
     """Initial exterior orientation with the camera's interior orientation known.
 
     Image points are undistorted with ``camera`` and normalised; non-coplanar frames use the
-    DLT (its 3x3 part projected onto SO(3)), coplanar ones a plane homography.
+    DLT (its 3x3 part projected onto SO(3)), coplanar ones a plane homography.  ``method``:
+    ``"svd"`` or ``"normal"`` (see :func:`dlt_matrix`).
 
     Returns:
         ``(rvec, tvec, status, planar)``, each with a leading frame axis when batched.
@@ -341,7 +396,8 @@ def initial_pose(camera: Camera, object_points, image_points, visible=None,
     X, x, w, single = _masks(object_points, image_points, visible)
     rvec, tvec, status, planar = _initial_pose_batch(camera.dist, camera.K, jnp.asarray(X),
                                                      jnp.asarray(x), jnp.asarray(w),
-                                                     float(planar_tol))
+                                                     float(planar_tol), camera.has_distortion,
+                                                     method)
     if single:
         s = int(status[0])
         if s != Status.OK:

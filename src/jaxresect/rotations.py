@@ -49,7 +49,8 @@ __all__ = [
 ]
 
 FLIP_YZ = jnp.diag(jnp.array([1.0, -1.0, -1.0]))
-"""``diag(1, -1, -1)``: photogrammetric camera axes (y up, looking along -W) -> OpenCV (y down, +z)."""
+"""``diag(1, -1, -1)``: photogrammetric camera axes (y up, looking along -W) -> OpenCV axes
+(y down, looking along +z)."""
 
 
 def _eps(x):

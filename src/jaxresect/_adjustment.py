@@ -1,0 +1,277 @@
+"""The per-frame least-squares adjustment of the collinearity equations (one frame, for vmap).
+
+The unknowns are the seeds' corrections to the approximate values, scaled so that one unit
+moves the image by about ``UNIT`` pixels:
+
+* rotation: ``M = C(c) @ M0`` with ``C`` the Cayley retraction of the small rotation
+  ``delta = UNIT * y[0:3] / f`` (radians, about the photogrammetric image axes) — or, when an
+  angle is held fixed, the seeds' own ``omega, phi, kappa`` corrections (same scale);
+* projection centre: ``X0 = X0_start + UNIT * y[3:6] * depth / f`` (metres);
+* interior orientation (self-calibrating mode): ``f, x0, y0`` corrections of ``UNIT * y`` px.
+
+Residuals ``v = observed - model`` are photogrammetric image coordinates in pixels.  With
+``UNIT = 32`` the normal matrix is ~1000 times Levenberg-Marquardt's initial damping (1), so the
+first steps are nearly Gauss-Newton steps; the termination norm measures both the step and the
+change of the residuals in pixels (:class:`PixelNorm`).  The solver is
+``optimistix.LevenbergMarquardt`` with the :class:`~jaxresect._linalg.NormalCholesky` linear
+solver, ``throw=False``: every frame keeps its own result code.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from . import _linalg as _la
+from .collinearity import collinearity_points
+from .rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
+from .status import Status
+
+EXTERIOR = ("X0", "Y0", "Z0", "omega", "phi", "kappa")
+INTERIOR = ("f", "x0", "y0")
+ANGLES = ("omega", "phi", "kappa")
+
+
+class Setup(eqx.Module):
+    """Static configuration of the adjustment (one compiled solver per distinct setup)."""
+
+    free: tuple[int, ...] = eqx.field(static=True)
+    """Indices into ``(X0, Y0, Z0, omega, phi, kappa, f, x0, y0)`` of the estimated parameters."""
+    opk: bool = eqx.field(static=True, default=False)
+    """Parametrise the rotation by omega-phi-kappa corrections (needed to hold an angle fixed)."""
+    distorted: bool = eqx.field(static=True, default=True)
+    """Apply the camera's distortion model (``False`` for an ideal camera: cheaper)."""
+    robust: str | None = eqx.field(static=True, default=None)
+    """``None``, ``"huber"`` or ``"cauchy"``."""
+    tol: float = eqx.field(static=True, default=3e-3)
+    """Stop when the last accepted step moved every unknown by less than this and changed
+    every residual by less than this (pixels: the unknowns are scaled to pixels too)."""
+    max_steps: int = eqx.field(static=True, default=50)
+    """Iteration limit of Levenberg-Marquardt (accepted and rejected steps)."""
+
+
+class Frame(eqx.Module):
+    """One frame's data and approximate values (leading frame axis when batched)."""
+
+    points: Float[Array, "n 3"]
+    observed: Float[Array, "n 2"]
+    weights: Float[Array, " n"]
+    M0: Float[Array, "3 3"]
+    X00: Float[Array, 3]
+    depth: Float[Array, ""]
+
+
+class Constants(eqx.Module):
+    """Camera constants shared by all frames."""
+
+    f0: Float[Array, ""]
+    aspect: Float[Array, ""]
+    dist: Float[Array, 12]
+    robust_scale: Float[Array, ""]
+
+
+def _cayley(c):
+    c0, c1, c2 = c[0], c[1], c[2]
+    cc = c0 * c0 + c1 * c1 + c2 * c2
+    s = 1.0 / (1.0 + cc)
+    a = 1.0 - cc
+    return s * jnp.stack([
+        jnp.stack([a + 2 * c0 * c0, 2 * (c0 * c1 - c2), 2 * (c0 * c2 + c1)]),
+        jnp.stack([2 * (c1 * c0 + c2), a + 2 * c1 * c1, 2 * (c1 * c2 - c0)]),
+        jnp.stack([2 * (c2 * c0 - c1), 2 * (c2 * c1 + c0), a + 2 * c2 * c2]),
+    ])
+
+
+UNIT = 32.0
+"""Pixels per unit of the unknowns."""
+
+
+def corrections(setup: Setup, y, frame: Frame, k: Constants):
+    """Physical corrections ``(dX0 (m), drot (rad), df, dx0, dy0 (px))`` from the unknowns."""
+    full = jnp.zeros(9, y.dtype).at[jnp.asarray(setup.free)].set(y * UNIT)
+    dX0 = full[3:6] * (frame.depth / k.f0)
+    drot = full[0:3] / k.f0
+    return dX0, drot, full[6:9]
+
+
+def orientation(setup: Setup, y, frame: Frame, k: Constants):
+    """Rotation ``M``, projection centre ``X0`` and interior ``(f, x0, y0)`` for unknowns ``y``."""
+    dX0, drot, dint = corrections(setup, y, frame, k)
+    if setup.opk:
+        M = opk_to_matrix(matrix_to_opk(frame.M0) + drot)
+    else:
+        M = _cayley(0.5 * drot) @ frame.M0
+    return M, frame.X00 + dX0, (k.f0 + dint[0], dint[1], dint[2])
+
+
+def _robust_rescale(kind, r, w, scale):
+    """Scale each point's 2D residual so that its square is the robust loss rho(|r|^2)."""
+    s = jnp.sum(r * r, -1)
+    c2 = scale * scale
+    pos = s > 0
+    s_safe = jnp.where(pos, s, 1.0)
+    if kind == "huber":
+        rho = jnp.where(s <= c2, s, 2.0 * scale * jnp.sqrt(s_safe) - c2)
+    elif kind == "cauchy":
+        rho = c2 * jnp.log1p(s / c2)
+    else:  # pragma: no cover - validated at the public boundary
+        raise ValueError(kind)
+    factor = jnp.where(pos, jnp.sqrt(rho / s_safe), 1.0)
+    return r * factor[:, None]
+
+
+def residuals(setup: Setup, y, frame: Frame, k: Constants, robust: bool = True):
+    """Weighted residuals ``observed - model`` (pixels), ``(2n,)``; robust-rescaled if asked."""
+    M, X0, (f, x0, y0) = orientation(setup, y, frame, k)
+    model = collinearity_points(M, X0, f, x0, y0, frame.points, k.aspect,
+                                k.dist if setup.distorted else None)
+    r = (frame.observed - model) * frame.weights[:, None]
+    if robust and setup.robust is not None:
+        r = _robust_rescale(setup.robust, r, frame.weights, k.robust_scale)
+    return r.T.reshape(-1)
+
+
+class Solved(eqx.Module):
+    """The outcome of one frame's adjustment."""
+
+    y: Array
+    status: Array
+    steps: Array
+    cost: Array
+
+
+def solve(setup: Setup, frame: Frame, k: Constants, y0=None) -> Solved:
+    """Levenberg-Marquardt on one frame, from ``y0`` (default: the approximate values)."""
+    n_unknown = len(setup.free)
+    y0 = jnp.zeros(n_unknown, frame.points.dtype) if y0 is None else y0
+    solver = optx.LevenbergMarquardt(rtol=0.0, atol=setup.tol, norm=PixelNorm(n_unknown),
+                                     linear_solver=_la.NormalCholesky())
+    fn = lambda y, args: residuals(setup, y, *args)  # noqa: E731
+    sol = optx.least_squares(fn, solver, y0, args=(frame, k), max_steps=setup.max_steps,
+                             throw=False)
+    y = sol.value
+    r = residuals(setup, y, frame, k, robust=False)
+    ok = sol.result == optx.RESULTS.successful
+    finite = jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(r))
+    status = jnp.where(~finite, Status.DEGENERATE_GEOMETRY,
+                       jnp.where(ok, Status.OK, Status.NO_CONVERGENCE))
+    y = jnp.where(finite, y, 0.0)
+    return Solved(y=y, status=status.astype(jnp.int32), steps=sol.stats["num_steps"],
+                  cost=jnp.where(finite, jnp.sum(r * r), jnp.inf))
+
+
+class PixelNorm(eqx.Module):
+    """Max norm in pixels, for the termination test of Levenberg-Marquardt.
+
+    optimistix applies one norm to the last step (the unknowns, ``n_unknown`` entries, in units
+    of ``UNIT`` pixels) and to the change of the residuals (``2n`` entries, pixels); this norm
+    converts the former to pixels, so ``atol`` is a tolerance in pixels for both.
+    """
+
+    n_unknown: int = eqx.field(static=True)
+
+    def __call__(self, x):
+        x = jnp.asarray(x)
+        scale = UNIT if x.size == self.n_unknown else 1.0
+        return scale * jnp.max(jnp.abs(x))
+
+
+def linearise(setup: Setup, y, frame: Frame, k: Constants):
+    """Residuals ``r (2n,)`` and their Jacobian ``J (2n, k)`` (non-robust) at ``y``: the seeds'
+    B matrix in the scaled unknowns, by forward-mode autodiff."""
+    f = lambda yy: residuals(setup, yy, frame, k, robust=False)  # noqa: E731
+    r, lin = jax.linearize(f, y)
+    J = jax.vmap(lin, out_axes=-1)(jnp.eye(y.shape[0], dtype=y.dtype))
+    return r, J
+
+
+def precision(J, r, weights, sigma_px=None):
+    """The adjustment report of one frame from its linearisation at the solution.
+
+    Returns ``(cov_y, sigma0, redundancy, ok, gn_step)``: the covariance of the unknowns
+    (units of ``UNIT`` px, squared), the a-posteriori standard deviation of unit weight
+    ``sigma0`` (pixels), the redundancy ``2 n_visible - n_unknowns``, whether the normal matrix
+    was regular, and the largest component of the Gauss-Newton step still open at ``y``
+    (pixels; the stationarity test).  With ``sigma_px`` (a-priori pixel noise) the covariance
+    is scaled by
+    ``sigma_px^2`` instead of ``sigma0^2``.
+    """
+    N = jnp.sum(J[:, :, None] * J[:, None, :], axis=0)
+    redundancy = 2 * jnp.sum(weights) - J.shape[1]
+    sigma0 = jnp.sqrt(jnp.sum(r * r) / jnp.maximum(redundancy, 1))
+    Ninv, ok = _la.spd_inverse(N)
+    s2 = sigma0 ** 2 if sigma_px is None else jnp.asarray(sigma_px) ** 2
+    # the Gauss-Newton step still open at y, in pixels (0 at an exact minimum)
+    gn_step = UNIT * jnp.max(jnp.abs(Ninv @ jnp.sum(J * r[:, None], axis=0)))
+    return Ninv * s2, sigma0, redundancy, ok & (redundancy > 0), gn_step
+
+
+def pose_opencv(setup: Setup, y, frame: Frame, k: Constants):
+    """OpenCV pose ``(R_cv, t_cv)`` of the unknowns: ``R_cv = diag(1,-1,-1) M``, ``t = -R X0``."""
+    M, X0, _ = orientation(setup, y, frame, k)
+    R = FLIP_YZ @ M
+    return R, -R @ X0
+
+
+def pose_tangent_jacobian(setup: Setup, y, frame: Frame, k: Constants):
+    """``d(eps_r, eps_t) / dy`` at ``y``: the OpenCV pose perturbation ``R = exp(eps_r) R^``,
+    ``t = t^ + eps_t`` (camera axes; radians, metres) as a linear function of the unknowns.
+
+    At ``y`` itself the derivative of ``log(R(y') R^T)`` equals that of the axial vector of its
+    skew-symmetric part, which is what is differentiated (cheaper than the full logarithm).
+    """
+    R_hat, t_hat = pose_opencv(setup, y, frame, k)
+
+    def eps(yy):
+        R, t = pose_opencv(setup, yy, frame, k)
+        A = R @ R_hat.T
+        return jnp.stack([0.5 * (A[2, 1] - A[1, 2]), 0.5 * (A[0, 2] - A[2, 0]),
+                          0.5 * (A[1, 0] - A[0, 1]), *(t - t_hat)])
+
+    return jax.jacfwd(eps)(y)
+
+
+def parameters_jacobian(setup: Setup, y, frame: Frame, k: Constants):
+    """The nine photogrammetric parameters at ``y`` and their Jacobian ``d p9 / dy`` (9 x k)."""
+    def p9(yy):
+        M, X0, (f, x0, y0) = orientation(setup, yy, frame, k)
+        return jnp.concatenate([X0, matrix_to_opk(M), jnp.stack([f, x0, y0])])
+
+    return p9(y), jax.jacfwd(p9)(y)
+
+
+def depth_ok(setup: Setup, y, frame: Frame, k: Constants):
+    """Whether the visible points lie in front of the camera (``W < 0`` in the seeds' axes)."""
+    M, X0, _ = orientation(setup, y, frame, k)
+    W = (frame.points - X0) @ M[2]
+    return jnp.all(jnp.where(frame.weights > 0, W < 0, True))
+
+
+def planar_flip(R0, t0, points, w):
+    """The second local minimum of a planar target (the IPPE-style two-fold ambiguity).
+
+    The plane normal ``n`` is mirrored about the line of sight ``v`` to the plane's centre
+    (``n' = 2 (n.v) v - n``), the rotation turned by the smallest rotation taking ``n`` to
+    ``n'`` about that centre, which stays where it is in the camera frame.
+    """
+    wsum = jnp.maximum(jnp.sum(w), 1.0)
+    c = jnp.sum(points * w[:, None], 0) / wsum
+    A = (points - c) * w[:, None]
+    _, V = _la.eigh3(jnp.sum(A[:, :, None] * A[:, None, :], axis=0))
+    normal = R0 @ V[:, 0]
+    centre = R0 @ c + t0
+    v = centre / jnp.linalg.norm(centre)
+    n2 = 2.0 * jnp.dot(normal, v) * v - normal
+    axis = jnp.cross(normal, n2)
+    s = jnp.linalg.norm(axis)
+    cosang = jnp.clip(jnp.dot(normal, n2), -1.0, 1.0)
+    angle = jnp.arctan2(s, cosang)
+    axis = axis / jnp.where(s > 1e-15, s, 1.0)
+    from .rotations import so3_exp
+
+    Q = so3_exp(axis * angle)
+    R1 = Q @ R0
+    return R1, centre - R1 @ c

@@ -1,0 +1,192 @@
+"""Small dense linear algebra written out element by element.
+
+The whole-video solve works on millions of tiny matrices (3x3 rotations, 6x6 to 18x18 normal
+equations).  XLA's CPU backend sends batched ``jnp.linalg`` calls to LAPACK kernels that map over
+the batch on a shared thread pool; for these sizes that is slower than straight-line code and,
+in jaxlib 0.10, two such kernels running concurrently can deadlock (an intermittent hang in
+``block_until_ready``, reproduced here with ``inv`` beside ``cholesky`` on 20,000 matrices).
+Everything in this module is plain arithmetic, unrolled at trace time: it vectorises under
+``vmap``, differentiates, and never calls LAPACK.
+
+Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.
+"""
+
+from __future__ import annotations
+
+import equinox.internal as eqxi
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import lineax as lx
+from jaxtyping import Array, Float
+
+__all__ = ["cholesky", "cho_solve", "spd_inverse", "det3", "inv3", "eigh3", "rq3", "polar3",
+           "NormalCholesky"]
+
+
+def cholesky(A: Float[Array, "n n"], jitter: float = 0.0):
+    """Lower Cholesky factor ``L`` of a symmetric positive definite ``A`` and a success flag.
+
+    Non-positive pivots are replaced by a tiny positive number so the result stays finite;
+    ``ok`` is then False.  ``jitter`` adds ``jitter * mean(diag A)`` to the diagonal.
+    """
+    n = A.shape[-1]
+    if jitter:
+        A = A + jitter * jnp.trace(A) / n * jnp.eye(n, dtype=A.dtype)
+    tiny = jnp.finfo(A.dtype).tiny ** 0.5
+    L = [[None] * n for _ in range(n)]
+    ok = jnp.array(True)
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s = s - L[j][k] * L[j][k]
+        ok = ok & (s > 0)
+        d = jnp.sqrt(jnp.where(s > tiny, s, tiny))
+        L[j][j] = d
+        inv_d = 1.0 / d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k]
+            L[i][j] = s * inv_d
+    zero = jnp.zeros_like(A[0, 0])
+    rows = [jnp.stack([L[i][j] if j <= i else zero for j in range(n)]) for i in range(n)]
+    return jnp.stack(rows), ok
+
+
+def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
+    """Solve ``(L L^T) x = b`` given the lower Cholesky factor."""
+    n = L.shape[-1]
+    z = [None] * n
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s = s - L[i, k] * z[k]
+        z[i] = s / L[i, i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = z[i]
+        for k in range(i + 1, n):
+            s = s - L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return jnp.stack(x)
+
+
+def spd_inverse(A: Float[Array, "n n"]):
+    """Inverse of a symmetric positive definite matrix and a success flag."""
+    L, ok = cholesky(A)
+    return cho_solve(L, jnp.eye(A.shape[-1], dtype=A.dtype)), ok
+
+
+def det3(M: Float[Array, "3 3"]) -> Float[Array, ""]:
+    """Determinant of a 3x3 matrix."""
+    return jnp.dot(M[0], jnp.cross(M[1], M[2]))
+
+
+def inv3(M: Float[Array, "3 3"]) -> Float[Array, "3 3"]:
+    """Inverse of a 3x3 matrix by cofactors."""
+    c0, c1, c2 = jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])
+    return jnp.stack([c0, c1, c2], -1) / jnp.dot(M[0], c0)
+
+
+def eigh3(A: Float[Array, "3 3"], sweeps: int = 6):
+    """Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations.
+
+    Returns ``(w, V)`` with eigenvalues ``w`` in ascending order and eigenvectors in the
+    columns of ``V`` (``A = V diag(w) V^T``).  Six sweeps reach machine precision.
+    """
+    V = jnp.eye(3, dtype=A.dtype)
+    for _ in range(sweeps):
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            apq = A[p, q]
+            app, aqq = A[p, p], A[q, q]
+            small = jnp.abs(apq) <= 1e-300
+            theta = (aqq - app) / (2.0 * jnp.where(small, 1.0, apq))
+            t = jnp.sign(theta) / (jnp.abs(theta) + jnp.sqrt(theta * theta + 1.0))
+            t = jnp.where(theta == 0, 1.0, t)
+            t = jnp.where(small, 0.0, t)
+            c = 1.0 / jnp.sqrt(t * t + 1.0)
+            s = t * c
+            G = jnp.eye(3, dtype=A.dtype).at[p, p].set(c).at[q, q].set(c).at[p, q].set(s) \
+                .at[q, p].set(-s)
+            A = G.T @ A @ G
+            V = V @ G
+    w = jnp.diagonal(A)
+    order = jnp.argsort(w)
+    return w[order], V[:, order]
+
+
+def rq3(M: Float[Array, "3 3"]):
+    """RQ decomposition ``M = K R`` (``K`` upper triangular, ``R`` orthonormal) by Gram-Schmidt
+    on the rows, bottom row first; ``diag(K) > 0`` and ``det R = sign(det M)``."""
+    m1, m2, m3 = M[0], M[1], M[2]
+    k33 = jnp.linalg.norm(m3)
+    r3 = m3 / k33
+    k23 = jnp.dot(m2, r3)
+    v2 = m2 - k23 * r3
+    k22 = jnp.linalg.norm(v2)
+    r2 = v2 / k22
+    k13, k12 = jnp.dot(m1, r3), jnp.dot(m1, r2)
+    v1 = m1 - k12 * r2 - k13 * r3
+    k11 = jnp.linalg.norm(v1)
+    r1 = v1 / k11
+    z = jnp.zeros_like(k11)
+    K = jnp.stack([jnp.stack([k11, k12, k13]), jnp.stack([z, k22, k23]), jnp.stack([z, z, k33])])
+    return K, jnp.stack([r1, r2, r3])
+
+
+def polar3(M: Float[Array, "3 3"], iterations: int = 8):
+    """Rotation factor of the polar decomposition of ``M`` (``det M > 0``) by scaled Newton
+    iterations ``X <- (g X + X^-T / g) / 2``, and the mean singular value of ``M``.
+
+    The rotation is the nearest one to ``M`` in the Frobenius norm (as an SVD would give).
+    """
+    X = M
+    for _ in range(iterations):
+        c0, c1, c2 = jnp.cross(X[1], X[2]), jnp.cross(X[2], X[0]), jnp.cross(X[0], X[1])
+        det = jnp.dot(X[0], c0)
+        Xit = jnp.stack([c0, c1, c2]) / det
+        g = jnp.abs(det) ** (-1.0 / 3.0)
+        X = 0.5 * (g * X + Xit / g)
+    return X, jnp.trace(X.T @ M) / 3.0
+
+
+class NormalCholesky(lx.AbstractLinearSolver):
+    """Least-squares solves ``min |A x - b|`` of small, tall, full-rank operators through the
+    normal equations ``A^T A x = A^T b`` with an unrolled Cholesky factorisation.
+
+    A lineax solver for :func:`optimistix.least_squares`: Levenberg-Marquardt hands it the
+    damped operator ``[J; sqrt(lambda) I]`` of each frame, a (2n + k) x k matrix with k <= 9.
+    Materialising it, forming ``A^T A`` element by element and factoring it in straight-line
+    code is several times faster under ``vmap`` than ``lx.Normal(lx.Cholesky())`` for these
+    sizes, and calls no LAPACK kernel (see the module docstring).
+    """
+
+    def init(self, operator, options):
+        del options
+        A = operator.as_matrix()
+        N = jnp.sum(A[:, :, None] * A[:, None, :], axis=0)
+        L, ok = cholesky(N)
+        zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                       operator.in_structure())
+        _, unravel = jax.flatten_util.ravel_pytree(zeros)
+        return A, L, ok, eqxi.Static(unravel)
+
+    def compute(self, state, vector, options):
+        del options
+        A, L, ok, unravel = state
+        flat, _ = jax.flatten_util.ravel_pytree(vector)
+        x = cho_solve(L, jnp.sum(A * flat[:, None], axis=0))
+        result = lx.RESULTS.where(ok, lx.RESULTS.successful, lx.RESULTS.singular)
+        return unravel.value(x), result, {}
+
+    def transpose(self, state, options):
+        raise NotImplementedError("NormalCholesky solves least-squares problems; its transpose "
+                                  "(a minimum-norm problem) is not needed by jaxresect")
+
+    def conj(self, state, options):
+        return state, options
+
+    def assume_full_rank(self):
+        return True
+
