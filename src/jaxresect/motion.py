@@ -53,6 +53,19 @@ def _sixdof_and_cov(R, t, cov_eps, R_ref, t_ref, origin):
     return f(zero), J @ cov_eps @ J.T
 
 
+@jax.jit
+def _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status, ref):
+    values, cov = jax.vmap(_sixdof_and_cov, in_axes=(0, 0, 0, None, None, None))(
+        R, t, cov_eps, R_ref, t_ref, p0)
+    # the reference pose counts as exact
+    is_ref = jnp.arange(R.shape[0]) == ref
+    cov = jnp.where(is_ref[:, None, None], 0.0, cov)
+    bad = status != 0
+    values = jnp.where(bad[:, None], jnp.nan, values)
+    cov = jnp.where(bad[:, None, None], jnp.nan, cov)
+    return values, cov
+
+
 class Motion(eqx.Module):
     """The structure's 6DOF per frame, with propagated standard deviations.
 
@@ -127,11 +140,6 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
         ref_index, ref = -1, None
         R_ref, t_ref = so3_exp(rvec), tvec
     p0 = jnp.zeros(3) if origin is None else jnp.asarray(origin, dtype=float).reshape(3)
-    values, cov = jax.vmap(_sixdof_and_cov, in_axes=(0, 0, 0, None, None, None))(
-        R, t, cov_eps, R_ref, t_ref, p0)
-    if ref is not None:  # the reference pose counts as exact
-        cov = cov.at[ref].set(0.0)
-    bad = status != 0
-    values = jnp.where(bad[:, None], jnp.nan, values)
-    cov = jnp.where(bad[:, None, None], jnp.nan, cov)
+    values, cov = _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status,
+                               -1 if ref is None else ref)
     return Motion(values=values, covariance=cov, status=status, reference=ref_index, origin=p0)

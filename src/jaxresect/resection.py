@@ -47,6 +47,9 @@ class AdjustmentOptions(eqx.Module):
     chunk_size: int | None = eqx.field(static=True, default=1024)
     """Frames solved together (``lax.map`` over chunks of a ``vmap``); a slow frame holds up
     only its chunk.  ``None`` solves all frames in one batch."""
+    block_size: int = eqx.field(static=True, default=65536)
+    """Frames handed to the devices per call: a long video is solved block by block, so the
+    working memory does not grow with its length (and a progress callback can report)."""
     planar_tol: float = eqx.field(static=True, default=PLANAR_TOL)
     """Targets whose centred point cloud has ``s3 / s1`` below this are treated as planar."""
     robust_scale: float = eqx.field(static=True, default=2.0)
@@ -123,7 +126,7 @@ class Resection(eqx.Module):
 
     def to_opencv(self):
         """``(rvecs, tvecs)``, each ``(F, 3)``: object -> camera, as ``cv2.solvePnP`` returns."""
-        return so3_log(self.R), self.t
+        return _log_batch(self.R), self.t
 
     @property
     def X0(self) -> Float[Array, "F 3"]:
@@ -156,7 +159,7 @@ class Resection(eqx.Module):
         plus ``X0, Y0, Z0, omega, phi, kappa`` (degrees), ``f, x0, y0``, ``n_points``,
         ``sigma0``, ``iterations``."""
         motion = self.motion() if motion is None else motion
-        rvec, tvec = (np.asarray(a) for a in self.to_opencv())
+        rvec, tvec = np.asarray(_log_batch(self.R)), np.asarray(self.t)
         p = np.asarray(self.parameters)
         cols = {"status": np.asarray(self.status).astype(int), "rms_px": np.asarray(self.rms_px)}
         for i, c in enumerate("xyz"):
@@ -170,6 +173,9 @@ class Resection(eqx.Module):
         cols["sigma0"] = np.asarray(self.sigma0)
         cols["iterations"] = np.asarray(self.iterations).astype(int)
         return cols
+
+
+_log_batch = jax.jit(so3_log)
 
 
 # ------------------------------------------------------------------------- the batched solve
@@ -380,7 +386,8 @@ def _geometry_host(points, vis, planar_tol):
 def resect(camera: Camera, object_points, image_points, visible=None, *,
            interior: str = "fixed", fix: Sequence[str] = (), robust: str | None = None,
            sigma_px: float | None = None, init=None,
-           options: AdjustmentOptions | None = None, devices=None) -> Resection:
+           options: AdjustmentOptions | None = None, devices=None,
+           progress=None) -> Resection:
     """Space resection of every frame of a video: exterior orientation and its precision.
 
     Args:
@@ -475,6 +482,16 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
         # inside jit / grad / vmap: one device (differentiating through shard_map around
         # optimistix's solve is not supported by this JAX)
         devices = jax.local_devices()[:1]
-    out = _run(devices, setup, k, opts, mode, init is not None, sigma_px, camera.dist, camera.K,
-               shared, pts, x0, obs, w, Ri, ti, jnp.asarray(geo))
+    geo = jnp.asarray(geo)
+    block = max(int(opts.block_size), 1)
+    parts = []
+    for start in range(0, F, block):
+        sl = slice(start, min(start + block, F))
+        parts.append(_run(devices, setup, k, opts, mode, init is not None, sigma_px,
+                          camera.dist, camera.K, shared, None if pts is None else pts[sl],
+                          x0[sl], obs[sl], w[sl], Ri[sl], ti[sl], geo[sl]))
+        if progress is not None:
+            progress(sl.stop, F)
+    out = parts[0] if len(parts) == 1 else jax.tree_util.tree_map(
+        lambda *a: jnp.concatenate(a, axis=0), *parts)
     return Resection(camera=camera, **out)

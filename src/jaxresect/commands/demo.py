@@ -1,0 +1,133 @@
+"""``jaxresect demo``: the whole method on the embedded default scene, checked against the truth.
+
+No files needed: it renders a few seconds of 1280x720 MJPG video of a pontoon on regular waves
+(with noise, blur, lighting change and a passing object), simulates a total station tracking a
+prism on it, runs ``jaxresect run`` on the video exactly as on a user's, and prints the error of
+each degree of freedom against the ground truth, with and without smoothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+MARKER = ".jaxresect-demo"
+
+
+def register(sub):
+    p = sub.add_parser(
+        "demo",
+        help="run the whole method on a simulated video and compare with the ground truth",
+        description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("--out", default="jaxresect-demo", metavar="DIR",
+                   help="where to write the demo (default ./jaxresect-demo; a previous demo "
+                        "there is replaced)")
+    p.add_argument("--seconds", type=float, default=5.0, help="video length (default 5 s)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--smooth", default="auto",
+                   choices=("auto", "none", "random-walk", "constant-velocity",
+                            "constant-acceleration", "oscillator"),
+                   help="motion prior of the smoothing pass (default auto)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    p.add_argument("--force", action="store_true",
+                   help="write into DIR even if it holds something other than a demo")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def _prepare(out: Path, force: bool) -> None:
+    import shutil
+
+    if out.exists():
+        if not out.is_dir():
+            raise ValueError(f"{out}: exists and is not a directory")
+        if any(out.iterdir()) and not (out / MARKER).exists() and not force:
+            raise ValueError(f"{out}: directory exists and is not a jaxresect demo (use --force "
+                             "or another --out)")
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    (out / MARKER).write_text("written by jaxresect demo; replaced by the next demo\n")
+
+
+def truth_errors(run_table: dict, truth: dict, reference: int, origin) -> dict:
+    """Per-DOF RMS error of a motion table against the simulator's truth (same reference frame
+    and reference point), over the frames valid in both; and the valid fraction."""
+    import numpy as np
+
+    from ..motion import DOF_NAMES
+    from ..synthetic import pose_to_sixdof
+
+    rv = np.c_[truth["rvec_x"], truth["rvec_y"], truth["rvec_z"]]
+    tv = np.c_[truth["tvec_x"], truth["tvec_y"], truth["tvec_z"]]
+    six = np.asarray(pose_to_sixdof(rv, tv, rv[reference], tv[reference], point=origin))
+    six[:, 3:] = np.degrees(six[:, 3:])
+    series = {"per-frame": ""} if "raw_surge" not in run_table else \
+        {"per-frame": "raw_", "smoothed": ""}
+    out = {}
+    for name, prefix in series.items():
+        est = np.stack([np.asarray(run_table[f"{prefix}{d}"], float) for d in DOF_NAMES], -1)
+        ok = np.isfinite(est).all(-1)
+        err = est[ok] - six[ok]
+        out[name] = {"rms": np.sqrt(np.mean(err ** 2, axis=0)), "max": np.abs(err).max(axis=0),
+                     "valid": float(ok.mean())}
+    return out
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from .. import io
+    from .._progress import progress_bar
+    from ..motion import DOF_NAMES
+    from ..pipeline import run_pipeline
+    from ..synthetic import RegularWaves, default_scene, simulate
+    from ..synthetic.total_station import TotalStation, simulate_total_station
+
+    out = Path(args.out)
+    _prepare(out, args.force)
+    inputs = out / "input"
+    progress = not args.no_progress
+
+    # 1. simulate the recording (this is the only part a real user does not need)
+    scene = default_scene()
+    waves = RegularWaves()
+    with progress_bar("simulating", progress) as update:
+        sim = simulate(scene, waves, seconds=args.seconds, fps=args.fps, seed=args.seed)
+        files = sim.write(inputs, progress=lambda stage, done, total: update(done, total))
+    prism = np.array([0.0, 0.0, 1.2])
+    station = TotalStation(prism=tuple(prism), rate=10.0, noise=0.001, clock_offset=0.4)
+    ts = simulate_total_station((sim.time, sim.sixdof),
+                                float(sim.time[0]), float(sim.time[-1]), station, angles="rad",
+                                seed=args.seed)
+    ts_path = ts.write(inputs / "totalstation.csv")
+
+    # 2. the whole job on the video, exactly as on a user's
+    origin = [float(v) for v in scene.reference_point]
+    result = run_pipeline(files["video"], files["camera"], files["targets"], out / "run",
+                          seeds=files["seeds"], smooth=args.smooth, origin=origin,
+                          report_kwargs={"sensor": ts_path, "prism": prism,
+                                         "period": float(np.median(waves.period))},
+                          progress=progress)
+
+    # 3. against the truth
+    truth = io.read_table(files["truth"])
+    ref = result.summary["reference_frame"] - result.summary["first_frame"]
+    errs = truth_errors(result.table, truth, ref, origin)
+    units = ("mm", "mm", "mm", "deg", "deg", "deg")
+    scale = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)
+    print()
+    print(f"jaxresect demo: {sim.n_frames} frames of 1280x720 MJPG video, "
+          f"{len(scene.target_ids)} targets, regular waves; reference frame {ref}, "
+          f"reference point {origin} m")
+    header = f"{'':<22}" + "".join(f"{d:>10}" for d in DOF_NAMES)
+    print(header)
+    for name, e in errs.items():
+        print(f"{'RMS error ' + name:<22}" + "".join(
+            f"{e['rms'][i] * scale[i]:>7.3f} {units[i]:<2}" for i in range(6)))
+    for name, e in errs.items():
+        print(f"{'valid poses ' + name:<22}{100 * e['valid']:.1f} %")
+    print(f"timings: " + ", ".join(f"{k[:-2]} {v:.1f} s"
+                                   for k, v in result.summary["timings"].items()))
+    print(f"run directory: {result.out_dir}")
+    if "report" in result.paths:
+        print(f"report: {result.paths['report']}")
+    return 0

@@ -1,0 +1,126 @@
+"""``jaxresect resect``: the exterior orientation and 6DOF of every frame from an observations
+file (the poses / motion table of CONVENTIONS.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(sub):
+    p = sub.add_parser(
+        "resect",
+        help="space resection of every frame: poses, precision and 6DOF (motion table)",
+        description="Solve every frame's exterior orientation from the observed targets (DLT "
+                    "initial values, then the least-squares adjustment of the collinearity "
+                    "equations, vmapped over the video) and write the motion table: OpenCV "
+                    "pose, surge/sway/heave (m), roll/pitch/yaw (deg) relative to a reference "
+                    "frame, with standard deviations.  Frames with too few visible targets get "
+                    "a non-zero status and empty numbers.")
+    p.add_argument("--camera", required=True, metavar="CAMERA",
+                   help="camera file (.json, or OpenCV .yml/.yaml/.xml)")
+    p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
+    p.add_argument("--observations", required=True, metavar="OBS.csv",
+                   help="observations frame,id,x,y[,time,...]")
+    p.add_argument("--out", required=True, metavar="POSES.csv", help="motion table to write")
+    add_solver_arguments(p)
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def add_solver_arguments(p):
+    """Options shared by ``resect`` and ``run``."""
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate for the time column when the observations have none "
+                        "(default 29.97)")
+    p.add_argument("--reference", type=int, default=None, metavar="FRAME",
+                   help="reference frame of the 6DOF (default: the first valid frame)")
+    p.add_argument("--origin", default=None, metavar="X,Y,Z",
+                   help="reference point of surge/sway/heave in structure coordinates, m "
+                        "(e.g. the centre of gravity; default 0,0,0)")
+    p.add_argument("--interior", choices=("fixed", "free"), default="fixed",
+                   help="hold the interior orientation (default) or also adjust f, x0, y0")
+    p.add_argument("--fix", default="", metavar="NAMES",
+                   help="comma-separated parameters to hold fixed (X0,Y0,Z0,omega,phi,kappa,f,"
+                        "x0,y0)")
+    p.add_argument("--robust", choices=("huber", "cauchy"), default=None,
+                   help="robust loss against tracking blunders (outliers are then rejected)")
+    p.add_argument("--sigma-px", type=float, default=None,
+                   help="a-priori pixel noise for the covariance (default: each frame's sigma0)")
+
+
+def parse_origin(text):
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"argument --origin: expected X,Y,Z in metres, got {text!r}")
+    return vals
+
+
+def check_output(path: Path, force: bool):
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ValueError(f"{path}: directory {parent} does not exist")
+    if path.exists() and not force:
+        raise ValueError(f"{path}: exists (use --force to overwrite)")
+
+
+def solve_observations(args, camera, ids, X, obs, progress=True):
+    """Resect every frame of ``obs`` and return ``(resection, motion, columns)``."""
+    import numpy as np
+
+    import jaxresect as jr
+
+    from .._progress import progress_bar
+
+    fix = tuple(f.strip() for f in args.fix.split(",") if f.strip())
+    origin = parse_origin(args.origin)
+    with progress_bar("resection", progress, total=len(obs.frames)) as update:
+        res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
+                        sigma_px=args.sigma_px, progress=update)
+    reference = None
+    if args.reference is not None:
+        idx = np.flatnonzero(obs.frames == args.reference)
+        if idx.size == 0:
+            raise ValueError(f"argument --reference: frame {args.reference} is not in the "
+                             f"observations (frames {obs.frames[0]}..{obs.frames[-1]})")
+        reference = int(idx[0])
+    motion = res.motion(reference=reference, origin=origin)
+    cols = res.columns(motion)
+    fps = args.fps or 29.97
+    time = obs.time if obs.time is not None else obs.frames / fps
+    if obs.time is not None and np.isnan(time).any():
+        # frames without rows have no time stamp: interpolate from the others
+        ok = np.isfinite(time)
+        time = np.interp(obs.frames, obs.frames[ok], time[ok])
+    return res, motion, {"frame": obs.frames, "time": time, **cols}
+
+
+def run(args) -> int:
+    import numpy as np
+
+    import jaxresect as jr
+    from jaxresect import io
+
+    out = Path(args.out)
+    check_output(out, args.force)
+    camera = jr.Camera.load(args.camera)
+    ids, X = io.read_targets(args.targets)
+    obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
+    res, motion, table = solve_observations(args, camera, ids, X, obs,
+                                            progress=not args.no_progress)
+    io.write_table(out, table)
+    status = np.asarray(res.status)
+    valid = status == 0
+    print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
+          f"({100 * valid.mean():.1f} %), median RMS "
+          f"{np.nanmedian(np.asarray(res.rms_px)[valid]) if valid.any() else float('nan'):.3f} px")
+    if (~valid).any():
+        codes, counts = np.unique(status[~valid], return_counts=True)
+        print("  invalid frames: " + ", ".join(
+            f"{n} x {jr.Status(int(c)).name.lower()}" for c, n in zip(codes, counts)))
+    return 0

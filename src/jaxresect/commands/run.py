@@ -1,0 +1,73 @@
+"""``jaxresect run``: the whole job on a video (tracking, resection, smoothing, 6DOF, report)."""
+
+from __future__ import annotations
+
+SMOOTH_CHOICES = ("auto", "none", "random-walk", "constant-velocity", "constant-acceleration",
+                  "oscillator")
+
+
+def register(sub):
+    from .resect import parse_origin  # noqa: F401  (shared parsing)
+
+    p = sub.add_parser(
+        "run",
+        help="the whole job: track, resect, smooth and report the 6DOF of a video",
+        description="Track the targets through VIDEO, solve every frame's exterior orientation "
+                    "(DLT + vmapped least-squares adjustment), smooth the trajectory with a "
+                    "motion prior, and write observations.csv, motion.csv (the motion table), "
+                    "residuals.csv, summary.json, overlay.png and report.html into DIR.")
+    p.add_argument("video", metavar="VIDEO", help="video file, image folder, or glob of images")
+    p.add_argument("--camera", required=True, metavar="CAM", help="camera file")
+    p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--seeds", metavar="SEEDS.csv", help="first-frame clicks id,x,y")
+    src.add_argument("--pattern", metavar="SPEC",
+                     help="chessboard:COLSxROWS | aruco:DICT | charuco:DICT:COLSxROWS[:RATIO]")
+    p.add_argument("--out", required=True, metavar="DIR", help="run directory to write")
+    p.add_argument("--smooth", choices=SMOOTH_CHOICES, default="auto",
+                   help="motion prior of the smoothing pass (default auto: the smoother's "
+                        "default, parameters learned from the data; none: per-frame values)")
+    p.add_argument("--reference", type=int, default=None, metavar="FRAME",
+                   help="reference frame of the 6DOF (default: the first valid frame)")
+    p.add_argument("--origin", default=None, metavar="X,Y,Z",
+                   help="reference point of surge/sway/heave, structure coordinates, m")
+    p.add_argument("--fps", type=float, default=None, help="frame rate (default: the file's)")
+    p.add_argument("--interior", choices=("fixed", "free"), default="fixed",
+                   help="hold the interior orientation (default) or also adjust f, x0, y0")
+    p.add_argument("--robust", choices=("huber", "cauchy"), default=None,
+                   help="robust loss against tracking blunders")
+    p.add_argument("--period", type=float, default=None,
+                   help="wave period (s) for the report's harmonic analysis")
+    p.add_argument("--sensor", metavar="TS.csv", default=None,
+                   help="independent sensor (total station time,X,Y,Z) to compare against")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..pipeline import run_pipeline
+    from .resect import parse_origin
+
+    if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
+        raise ValueError(f"{args.video}: video not found")
+    report_kwargs = {}
+    if args.period:
+        report_kwargs["period"] = args.period
+    if args.sensor:
+        report_kwargs["sensor"] = args.sensor
+    result = run_pipeline(args.video, args.camera, args.targets, args.out, seeds=args.seeds,
+                          pattern=args.pattern, smooth=args.smooth,
+                          reference_frame=args.reference, origin=parse_origin(args.origin),
+                          fps=args.fps, interior=args.interior, robust=args.robust,
+                          report=not args.no_report, report_kwargs=report_kwargs,
+                          force=args.force, progress=not args.no_progress)
+    s = result.summary
+    print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
+          f"valid pose; motion table {result.paths['motion']}")
+    if "report" in result.paths:
+        print(f"report: {result.paths['report']}")
+    return 0
