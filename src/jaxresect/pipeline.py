@@ -107,6 +107,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     import jax
 
     import jaxresect as jr
+
     from .tracking import TrackOptions, open_frames, track
 
     out = prepare_run_dir(out_dir, force)

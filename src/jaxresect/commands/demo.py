@@ -125,7 +125,7 @@ def run(args) -> int:
             f"{e['rms'][i] * scale[i]:>7.3f} {units[i]:<2}" for i in range(6)))
     for name, e in errs.items():
         print(f"{'valid poses ' + name:<22}{100 * e['valid']:.1f} %")
-    print(f"timings: " + ", ".join(f"{k[:-2]} {v:.1f} s"
+    print("timings: " + ", ".join(f"{k[:-2]} {v:.1f} s"
                                    for k, v in result.summary["timings"].items()))
     print(f"run directory: {result.out_dir}")
     if "report" in result.paths:
