@@ -421,8 +421,13 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
     free, use_opk = _free_indices(interior, fix)
-    X = jnp.asarray(object_points, dtype=float)
-    x = jnp.asarray(image_points, dtype=float)
+    traced = any(isinstance(a, jax.core.Tracer) for a in
+                 jax.tree_util.tree_leaves((object_points, image_points, camera, visible, init)))
+    # concrete inputs stay NumPy until each block is handed to the devices (no full-size JAX
+    # copies of a long video); traced ones (jit / grad / vmap) stay JAX
+    xp = jnp if traced else np
+    X = xp.asarray(object_points, dtype=float)
+    x = xp.asarray(image_points, dtype=float)
     if X.ndim not in (2, 3) or X.shape[-1] != 3:
         raise ValueError(f"argument 'object_points': expected shape (n, 3) or (F, n, 3), got "
                          f"{X.shape}")
@@ -435,21 +440,17 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     if X.shape[-2] != n or (X.ndim == 3 and X.shape[0] != F):
         raise ValueError(f"argument 'object_points': shape {X.shape} does not match "
                          f"image_points {x.shape} (expected ({n}, 3) or ({F}, {n}, 3))")
-    vis = jnp.all(jnp.isfinite(x), -1)
+    vis = xp.all(xp.isfinite(x), -1)
     if visible is not None:
-        v = jnp.asarray(visible)
+        v = xp.asarray(visible)
         if v.dtype != bool or v.shape not in ((F, n), (n,)):
             raise ValueError(f"argument 'visible': expected a boolean array of shape {(F, n)}")
-        vis = vis & jnp.broadcast_to(v, (F, n))
+        vis = vis & xp.broadcast_to(v, (F, n))
     Xc = concrete(X)
     if Xc is not None and not np.all(np.isfinite(Xc)):
         bad = np.argwhere(~np.isfinite(Xc))[0]
         raise ValueError(f"argument 'object_points': non-finite value at index "
                          f"{tuple(int(i) for i in bad)}")
-    w = vis.astype(float)
-    x0 = jnp.where(vis[..., None], x, 0.0)
-    # photogrammetric observations relative to the principal point, y up
-    obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
     if init is not None:
         try:
             rv, tv = init
@@ -458,10 +459,6 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
         except (TypeError, ValueError):
             raise ValueError("argument 'init': expected (rvecs, tvecs), each of shape (F, 3)") \
                 from None
-        Ri, ti = so3_exp(rv), tv
-    else:
-        Ri = jnp.broadcast_to(jnp.eye(3), (F, 3, 3))
-        ti = jnp.zeros((F, 3))
     visc = concrete(vis)
     if Xc is not None and visc is not None:
         geo = _geometry_host(Xc, visc, opts.planar_tol)
@@ -474,24 +471,43 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
     k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,
                       robust_scale=jnp.asarray(float(opts.robust_scale)))
-    shared = X if X.ndim == 2 else None
-    pts = None if X.ndim == 2 else X
-    traced = any(isinstance(a, jax.core.Tracer) for a in
-                 jax.tree_util.tree_leaves((X, x, camera, visible, init)))
+    shared = jnp.asarray(X) if X.ndim == 2 else None
     if devices is None and traced:
         # inside jit / grad / vmap: one device (differentiating through shard_map around
         # optimistix's solve is not supported by this JAX)
         devices = jax.local_devices()[:1]
-    geo = jnp.asarray(geo)
+
+    def block_inputs(sl):
+        xb = jnp.asarray(x[sl])
+        vb = jnp.asarray(vis[sl])
+        x0 = jnp.where(vb[..., None], xb, 0.0)
+        # photogrammetric observations relative to the principal point, y up
+        obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
+        m = xb.shape[0]
+        if init is not None:
+            Ri, ti = so3_exp(rv[sl]), tv[sl]
+        else:
+            Ri, ti = jnp.broadcast_to(jnp.eye(3), (m, 3, 3)), jnp.zeros((m, 3))
+        pts = None if X.ndim == 2 else jnp.asarray(X[sl])
+        return pts, x0, obs, vb.astype(float), Ri, ti, jnp.asarray(geo[sl])
+
     block = max(int(opts.block_size), 1)
-    parts = []
+    out = None
     for start in range(0, F, block):
         sl = slice(start, min(start + block, F))
-        parts.append(_run(devices, setup, k, opts, mode, init is not None, sigma_px,
-                          camera.dist, camera.K, shared, None if pts is None else pts[sl],
-                          x0[sl], obs[sl], w[sl], Ri[sl], ti[sl], geo[sl]))
+        part = _run(devices, setup, k, opts, mode, init is not None, sigma_px, camera.dist,
+                    camera.K, shared, *block_inputs(sl))
+        if F <= block:
+            out = part
+        else:  # fill host buffers block by block: memory = the result + one block
+            if out is None:
+                out = {key: np.empty((F,) + np.shape(a)[1:], np.asarray(a).dtype)
+                       for key, a in part.items()}
+            for key, a in part.items():
+                out[key][sl] = np.asarray(a)
+            del part
         if progress is not None:
             progress(sl.stop, F)
-    out = parts[0] if len(parts) == 1 else jax.tree_util.tree_map(
-        lambda *a: jnp.concatenate(a, axis=0), *parts)
+    if F > block:
+        out = {key: jnp.asarray(out.pop(key)) for key in list(out)}
     return Resection(camera=camera, **out)

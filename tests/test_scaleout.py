@@ -1,0 +1,44 @@
+"""Frames sharded over devices and long videos in blocks: the answer must not change."""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxresect as jr
+from test_resection import CAM, F, make_targets, project, random_poses
+
+
+@pytest.fixture(scope="module")
+def frames():
+    rng = np.random.default_rng(23)
+    X = make_targets(rng)
+    rv, tv = random_poses(rng, F)
+    uv = project(X, rv, tv) + rng.normal(0, 0.5, (F, 12, 2))
+    uv[5, :8] = np.nan  # a frame with too few targets must not matter either
+    return X, uv
+
+
+def _same(a, b, atol=1e-8):
+    for name in ("R", "t", "status", "rms_px", "sigma0", "parameters", "covariance",
+                 "pose_covariance"):
+        np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)),
+                                   atol=atol, err_msg=name)
+
+
+def test_one_and_two_devices_agree(frames):
+    X, uv = frames
+    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see conftest.py)"
+    two = jr.resect(CAM, X, uv)                       # default: all local devices
+    one = jr.resect(CAM, X, uv, devices=jax.devices()[:1])
+    _same(one, two)
+    assert int(two.status[5]) == jr.Status.TOO_FEW_POINTS
+
+
+def test_blocks_agree_with_one_call(frames):
+    X, uv = frames
+    whole = jr.resect(CAM, X, uv)
+    done = []
+    blocks = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(block_size=256),
+                       progress=lambda d, total: done.append((d, total)))
+    _same(whole, blocks)
+    assert done == [(256, F), (F, F)]
