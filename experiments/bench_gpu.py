@@ -39,17 +39,24 @@ out = {"device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_k
        "n_devices": len(jax.devices()), "dtype": str(dtype), "resect": {}, "smooth": {}}
 for F in batches:
     t = np.arange(F) / 30.0
-    rv = np.stack([0.05 * np.sin(0.9 * t), 0.04 * np.sin(1.3 * t + 1), 0.03 * np.sin(0.7 * t)], -1)
-    tv = np.stack([0.1 * np.sin(0.5 * t), 0.05 * np.sin(0.8 * t), 6 + 0.1 * np.sin(1.1 * t)], -1)
+    rv = np.stack([0.05 * np.sin(0.9 * t), 0.04 * np.sin(1.3 * t + 1),
+                   0.03 * np.sin(0.7 * t)], -1)
+    tv = np.stack([0.1 * np.sin(0.5 * t), 0.05 * np.sin(0.8 * t),
+                   6 + 0.1 * np.sin(1.1 * t)], -1)
     R = np.asarray(jr.rotations.so3_exp(rv))
     Xc = np.einsum("fij,nj->fni", R, X) + tv[:, None]
-    uv = 800.0 * Xc[..., :2] / Xc[..., 2:3] + np.array([320.0, 240.0]) + rng.normal(0, 1, (F, n, 2))
+    uv = 800.0 * Xc[..., :2] / Xc[..., 2:3] + np.array([320.0, 240.0])
+    uv = uv + rng.normal(0, 1, (F, n, 2))
     opts = jr.AdjustmentOptions(block_size=max(F, 65536), chunk_size=min(F, 65536))
-    t0 = time.perf_counter(); res = jr.resect(cam, X, uv, options=opts); jax.block_until_ready(res.R)
+    t0 = time.perf_counter()
+    res = jr.resect(cam, X, uv, options=opts)
+    jax.block_until_ready(res.R)
     first = time.perf_counter() - t0
     ts = []
     for _ in range(3):
-        t0 = time.perf_counter(); res = jr.resect(cam, X, uv, options=opts); jax.block_until_ready(res.R)
+        t0 = time.perf_counter()
+        res = jr.resect(cam, X, uv, options=opts)
+        jax.block_until_ready(res.R)
         ts.append(time.perf_counter() - t0)
     out["resect"][F] = {"frames_per_s": F / min(ts), "first_call_s": first,
                         "valid": float(np.mean(np.asarray(res.status) == 0))}
@@ -63,7 +70,8 @@ for F in batches:
             jax.block_until_ready(sm.R); first = time.perf_counter() - t0
             t0 = time.perf_counter(); sm = smoothing.smooth(cam, X, uv, fps=30.0, init=res)
             jax.block_until_ready(sm.R)
-            out["smooth"][F] = {"frames_per_s": F / (time.perf_counter() - t0), "first_call_s": first}
+            out["smooth"][F] = {"frames_per_s": F / (time.perf_counter() - t0),
+                                "first_call_s": first}
 print("RESULT " + json.dumps(out))
 """
 

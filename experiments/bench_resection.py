@@ -148,7 +148,8 @@ def main():
     print(f"\njr.resect: {result['jaxresect_us_per_frame']:.1f} us/frame warm, "
           f"{result['ratio_vs_iterative']:.2f}x the throughput of the cv2.solvePnP ITERATIVE "
           f"loop ({result['opencv_iterative_us_per_frame']:.1f} us/frame), "
-          f"{result['ratio_vs_sqpnp']:.2f}x the SQPNP loop; compile ~{result['compile_s_estimate']:.1f} s; "
+          f"{result['ratio_vs_sqpnp']:.2f}x the SQPNP loop; "
+          f"compile ~{result['compile_s_estimate']:.1f} s; "
           f"median rotation error {result['median_rot_err_deg']['jaxresect']:.4f} deg "
           f"(ITERATIVE {result['median_rot_err_deg']['opencv_iterative']:.4f}); "
           f"{result['output_bytes_per_frame']:.0f} B/frame of results")
