@@ -36,3 +36,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+def prepare_output_dir(path: str | os.PathLike, force: bool) -> Path:
+    """Create the output directory ``path``; an existing non-empty one is refused (one-line
+    ``ValueError``) unless ``force``: results are never overwritten silently."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ValueError(f"{out}: directory exists and is not empty (use --force to overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    return out

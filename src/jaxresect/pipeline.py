@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from ._fs import atomic_write_text
+from ._fs import atomic_write_text, prepare_output_dir
 from ._progress import progress_bar
 
-__all__ = ["PIPELINE_FILES", "RunResult", "prepare_run_dir", "run_pipeline", "write_residuals"]
+__all__ = ["PIPELINE_FILES", "RunResult", "run_pipeline", "write_residuals"]
 
 PIPELINE_FILES = ("observations.csv", "motion.csv", "residuals.csv", "summary.json",
                   "overlay.png", "report.html")
@@ -44,17 +44,6 @@ class RunResult:
     smoothed: object | None = None
     tracking: object | None = None
     paths: dict = field(default_factory=dict)
-
-
-def prepare_run_dir(path, force: bool) -> Path:
-    """Create the run directory; an existing non-empty one is refused unless ``force``."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise ValueError(f"{out}: directory exists and is not empty (use --force to overwrite)")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
 
 
 def write_residuals(path, frames, ids, residuals, outliers):
@@ -110,7 +99,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 
     from .tracking import TrackOptions, open_frames, track
 
-    out = prepare_run_dir(out_dir, force)
+    out = prepare_output_dir(out_dir, force)
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     ids, X = io.read_targets(targets)
     origin = None if origin is None else [float(v) for v in origin]

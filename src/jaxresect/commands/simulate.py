@@ -89,8 +89,9 @@ def _progress(enabled: bool):
 def run(args) -> int:
     import dataclasses
 
+    from .._fs import prepare_output_dir
     from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
-    from ..synthetic.simulation import drift_out_of_view, prepare_output_dir
+    from ..synthetic.simulation import drift_out_of_view
 
     prepare_output_dir(args.out, args.force)  # refuse early, before any work
     w, h = _size(args.size)

@@ -32,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._fs import atomic_write, atomic_write_text
+from .._fs import atomic_write, atomic_write_text, prepare_output_dir
 from ..io import write_observations, write_seeds, write_table, write_targets
 from .geometry import SceneGeometry, Visibility
 from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
@@ -40,7 +40,7 @@ from .occlusion import Occluder, occluded_by, plan_occlusions
 from .render import Renderer, RenderOptions
 from .scene import Scene, default_scene
 
-__all__ = ["Simulation", "simulate", "prepare_output_dir", "drift_out_of_view"]
+__all__ = ["Simulation", "simulate", "drift_out_of_view"]
 
 Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``, called as work advances."""
@@ -223,17 +223,6 @@ def drift_out_of_view(scene: Scene, seconds: float, fraction: float = 0.6) -> np
     width_m = scene.camera.width / float(scene.camera.fx) * depth
     v = -right * fraction * width_m / seconds  # move left in the image
     return np.r_[v, 0.0, 0.0, 0.0]
-
-
-def prepare_output_dir(out_dir: str | os.PathLike, force: bool) -> Path:
-    """Create ``out_dir``; refuse an existing non-empty one unless ``force``."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise ValueError(f"{out}: directory exists and is not empty (use --force to overwrite)")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
 
 
 def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, fps: float = 30.0,
