@@ -9,6 +9,7 @@ six degrees of freedom (:mod:`jaxresect.motion`).  float64 is enabled on import 
 
 from . import _config  # noqa: F401  (float64, CPU devices, compilation cache: before any JAX use)
 from . import analysis as analysis
+from . import design as design
 from . import synthetic as synthetic
 from . import tracking as tracking
 from .camera import Camera as Camera
@@ -31,6 +32,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "PARAMETER_NAMES", "DOF_NAMES", "AdjustmentOptions", "Camera", "DLTResult", "Motion",
-    "Resection", "Status", "TrackOptions", "TrackResult", "analysis", "build_report",
+    "Resection", "Status", "TrackOptions", "TrackResult", "analysis", "build_report", "design",
     "initial_pose", "resect", "solve_dlt", "synthetic", "track", "tracking",
 ]
