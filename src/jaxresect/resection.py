@@ -42,7 +42,7 @@ class AdjustmentOptions(eqx.Module):
     tol: float = eqx.field(static=True, default=3e-3)
     """Termination tolerance in pixels: Levenberg-Marquardt stops when its last accepted step
     moved every unknown (scaled to pixels) and every residual by less than this."""
-    max_steps: int = eqx.field(static=True, default=50)
+    max_steps: int = eqx.field(static=True, default=100)
     """Iteration limit per frame; a frame that reaches it gets ``Status.NO_CONVERGENCE``."""
     chunk_size: int | None = eqx.field(static=True, default=1024)
     """Frames solved together (``lax.map`` over chunks of a ``vmap``); a slow frame holds up
@@ -59,6 +59,19 @@ class AdjustmentOptions(eqx.Module):
     (``sigma = median |v| / 1.1774``, the Rayleigh median) ..."""
     outlier_min_px: float = eqx.field(static=True, default=1.0)
     """... and this many pixels."""
+    retry: bool = eqx.field(static=True, default=True)
+    """Re-solve, from further starts — OpenCV's SQPnP, EPnP and ITERATIVE, or SQPnP and IPPE
+    for planar targets — the frames a careful user would not trust: the DLT start failed (no
+    convergence, targets behind the camera, a singular adjustment), the pose is ambiguous
+    (rotation standard deviation above ``retry_sigma_deg``), the frame fits much worse than
+    the others (``retry_sigma0_ratio``), or the targets are planar (two-fold ambiguity); keep
+    whichever adjustment ends at the lower cost.  Only for concrete (not traced) inputs;
+    costs nothing when no frame qualifies."""
+    retry_sigma_deg: float = eqx.field(static=True, default=2.0)
+    """Rotation standard deviation (degrees) above which a frame's pose counts as ambiguous."""
+    retry_sigma0_ratio: float = eqx.field(static=True, default=1.5)
+    """A frame whose sigma0 exceeds this multiple of the median sigma0 of the valid frames is
+    retried too (a wrong local minimum fits worse than the noise)."""
 
 
 def _free_indices(interior: str, fix: Sequence[str]) -> tuple[tuple[int, ...], bool]:
@@ -508,6 +521,84 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
             del part
         if progress is not None:
             progress(sl.stop, F)
-    if F > block:
+    if opts.retry and not traced and init is None:
+        out = _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup, k,
+                               shared, mode)
+    if F > block or not isinstance(next(iter(out.values())), jax.Array):
         out = {key: jnp.asarray(out.pop(key)) for key in list(out)}
     return Resection(camera=camera, **out)
+
+
+def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup, k, shared,
+                     mode):
+    """Second pass over the frames a careful user would not trust (see
+    ``AdjustmentOptions.retry``): adjust them again from OpenCV's starts (SQPnP, EPnP and
+    ITERATIVE; SQPnP and IPPE's best solution for planar targets, each taken to the bottom of
+    its basin by ``cv2.solvePnPRefineLM``) and keep the lower-cost valid adjustment of each
+    frame."""
+    import cv2
+
+    status = np.asarray(out["status"])
+    retry_codes = (Status.NO_CONVERGENCE, Status.BEHIND_CAMERA, Status.DEGENERATE_GEOMETRY)
+    need = np.isin(status, retry_codes) & (geo != 2)
+    ok = status == Status.OK
+    if np.any(ok):
+        # ambiguous poses (local minima exist where the rotation is poorly determined), and
+        # frames fitting much worse than the video's typical frame (a wrong minimum)
+        pc = np.asarray(out["pose_covariance"])[:, :3, :3]
+        ev = np.linalg.eigvalsh(np.where(np.isfinite(pc), pc, 0.0))[:, -1]
+        sig = np.degrees(np.sqrt(np.clip(ev, 0.0, None)))
+        s0 = np.asarray(out["sigma0"])
+        need |= ok & ((sig > opts.retry_sigma_deg) |
+                      (s0 > opts.retry_sigma0_ratio * np.median(s0[ok])))
+    # planar targets: the two-fold ambiguity is resolved exactly by IPPE's two solutions
+    need |= (geo == 1) & np.isin(status, (Status.OK,) + retry_codes)
+    idx = np.flatnonzero(need)
+    if idx.size == 0:
+        return out
+    Kc = np.asarray(camera.K, dtype=np.float64)
+    dist = camera.dist_opencv()
+    flags = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_ITERATIVE, cv2.SOLVEPNP_IPPE]
+    out = {key: np.array(a) for key, a in out.items()}
+    cost = np.where(status == Status.OK, np.asarray(out["rms_px"]) ** 2 *
+                    np.asarray(out["n_points"]), np.inf)
+    for flag in flags:
+        rows, rv, tv = [], [], []
+        for i in idx:
+            if (flag == cv2.SOLVEPNP_IPPE) != (geo[i] == 1) and flag != cv2.SOLVEPNP_SQPNP:
+                continue  # planar frames: SQPnP and IPPE; the others: SQPnP, EPnP, ITERATIVE
+            v = np.asarray(vis[i])
+            Xi = np.asarray(X if X.ndim == 2 else X[i], np.float64)[v]
+            xi = np.asarray(x[i], np.float64)[v]
+            if len(xi) < 4:
+                continue
+            try:
+                ok, r, t = cv2.solvePnP(Xi, xi, Kc, dist, flags=flag)
+                if ok:  # start from the bottom of that start's basin
+                    r, t = cv2.solvePnPRefineLM(Xi, xi, Kc, dist, r, t)
+            except cv2.error:
+                ok = False
+            if ok and np.all(np.isfinite(r)) and np.all(np.isfinite(t)):
+                rows.append(i)
+                rv.append(np.ravel(r))
+                tv.append(np.ravel(t))
+        if not rows:
+            continue
+        rows = np.asarray(rows)
+        sub = jnp.asarray(np.asarray(x)[rows])
+        vb = jnp.asarray(np.asarray(vis)[rows])
+        x0 = jnp.where(vb[..., None], sub, 0.0)
+        obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
+        pts = None if X.ndim == 2 else jnp.asarray(np.asarray(X)[rows])
+        part = _run(devices, setup, k, opts, mode, True, sigma_px, camera.dist, camera.K,
+                    shared, pts, x0, obs, vb.astype(float), so3_exp(jnp.asarray(np.stack(rv))),
+                    jnp.asarray(np.stack(tv)), jnp.asarray(geo[rows]))
+        part = {key: np.asarray(a) for key, a in part.items()}
+        c_new = np.where(part["status"] == Status.OK, part["rms_px"] ** 2 * part["n_points"],
+                         np.inf)
+        better = c_new < cost[rows] * (1 - 1e-12)
+        take = rows[better]
+        for key in out:
+            out[key][take] = part[key][better]
+        cost[take] = c_new[better]
+    return out
