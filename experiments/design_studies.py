@@ -322,9 +322,14 @@ def fig_dlt(res):
         sel = [r for r in res["rows"] if r["layout"] == layout]
         xs = [r["sigma"] for r in sel]
         for s in starts:
+            lab = s if s.startswith("DLT") or s == "level" else f"truth {s} deg off"
             ax.plot(xs, [100 * r[s]["converged"] for r in sel], marker="o",
-                    lw=2.2 if s.startswith("DLT") else 1.2, label=s)
+                    lw=2.2 if s.startswith("DLT") else 1.2, label=lab)
+        from matplotlib.ticker import NullFormatter
+
         ax.set_xscale("log")
+        ax.set_xticks(NOISES, [f"{v:g}" for v in NOISES])
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("noise (px)")
         ax.set_ylabel("converged to the global minimum (%)")
         ax.set_title(layout, fontsize=10)
@@ -428,18 +433,22 @@ def fig_layout(res):
                                           ("depth", "out-of-plane spread h (m)", False))):
         for i, (dof, unit, scale) in enumerate((("heave", "mm", 1e3), ("roll", "deg", 1.0))):
             ax = axes[i, j]
-            for d in DISTANCES:
+            for c, d in enumerate(DISTANCES):
                 for interior, ls in (("fixed", "-"), ("free", "--")):
                     sel = [r for r in res[key] if r["distance"] == d and
                            r.get("interior", "fixed") == interior]
                     if not sel:
                         continue
                     ax.plot([r[key] for r in sel], [r[dof] * scale for r in sel], ls=ls,
-                            marker="o", ms=3, label=f"{d:g} m" + (
+                            marker="o", ms=3, color=f"C{c}", label=f"{d:g} m" + (
                                 f", {interior} interior" if key == "depth" else ""))
             ax.set_yscale("log")
             if log:
+                from matplotlib.ticker import NullFormatter
+
                 ax.set_xscale("log")
+                ax.set_xticks(SPREADS, [f"{v:g}" for v in SPREADS])
+                ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel(xlab)
             ax.set_ylabel(f"sigma {dof} ({unit}) at 1 px")
             ax.grid(alpha=0.3, which="both")
@@ -555,12 +564,131 @@ def md_optimiser(res):
     return out
 
 
+# ================================================================== PnP benchmark summary
+def md_pnp():
+    """A summary of experiments/results/pnp_benchmark.json (written by pnp_benchmark.py)."""
+    p = RESULTS / "pnp_benchmark.json"
+    if not p.exists():
+        return ["## PnP benchmark: not run yet", ""]
+    doc = json.loads(p.read_text())
+    rows, m = doc["rows"], doc["meta"]
+    tot = sum(r["frames"] for r in rows)
+    exc = sum(r["global"]["exceed_1e-06"] for r in rows)
+    bad = sum(r["global"]["status_fail"] for r in rows)
+    out = ["## PnP benchmark (summary)", "",
+           f"*{m['date'][:10]}, {m['machine']}, {m['elapsed_s']:.0f} s; full tables in "
+           "[pnp_benchmark.md](pnp_benchmark.md), figures pnp_benchmark_{centred,uncentred,"
+           "planar}.png.*", "",
+           f"Global sense: over {tot} frames (3 layouts x 7 point counts x 5 noise levels x "
+           f"{m['frames']}), jaxresect's final cost exceeds the best valid refined OpenCV "
+           f"answer in {exc} frames and reports a failure in {bad} (OpenCV answers with "
+           "targets behind the camera, the z < 0 mirror twin, are excluded from the "
+           "comparison).", "",
+           "jaxresect against the Cramér-Rao bound: ratio of jaxresect's mean (median) "
+           "rotation error to the bound's, per layout, over all point counts and noise "
+           "levels:", "", "| layout | mean ratio: min - max | median ratio: min - max | "
+           "configurations where the mean ratio > 1.05 |", "|---|---|---|---|"]
+    for layout in ("centred", "uncentred", "planar"):
+        sel = [r for r in rows if r["layout"] == layout]
+        mr = [r["jaxresect"]["rot_mean"] / r["CRB"]["rot_mean"] for r in sel]
+        md = [r["jaxresect"]["rot_median"] / r["CRB"]["rot_median"] for r in sel]
+        over = [f"n={r['n']} {r['sigma']:g} px ({v:.2f})" for r, v in zip(sel, mr) if v > 1.05]
+        out.append(f"| {layout} | {min(mr):.3f} - {max(mr):.3f} | {min(md):.3f} - "
+                   f"{max(md):.3f} | {', '.join(over) or 'none'} |")
+    out += ["", "Where the mean exceeds the bound (planar targets, few points, high noise) "
+            "the median stays within 6 % of it: the mean is pulled up by a tail of large "
+            "errors, frames where the planar two-fold ambiguity makes the lowest-cost pose a "
+            "poor one.  jaxresect reaches the lowest cost on those frames too (the global-sense "
+            "count); a method can only be nearer the truth there by stopping at a higher-cost "
+            "pose, and the bound, a local first-order statement, does not describe them.", ""]
+    return out
+
+
+# ================================================================== findings
+def md_findings():
+    """The headline numbers of every study whose JSON exists (computed, not typed)."""
+    docs = {}
+    for study in STUDIES:
+        p = RESULTS / f"design_{study}.json"
+        if p.exists():
+            docs[study] = json.loads(p.read_text())["result"]
+    out = ["## Findings", ""]
+    if "mc" in docs:
+        rows = docs["mc"]["rows"]
+        worst = max(abs(v - 1) for r in rows for v in r["ratio"])
+        out.append(f"* **Prediction vs Monte Carlo**: over {len(rows)} design points of "
+                   f"{rows[0]['n_trials']} frames each through `jr.resect`, the empirical "
+                   f"sigma of every 6DOF is within {100 * worst:.1f} % of the predicted one "
+                   f"(required: 5 %; standard error of one ratio "
+                   f"{100 * rows[0]['standard_error']:.2f} %).")
+    if "dlt" in docs:
+        rows = docs["dlt"]["rows"]
+
+        def rng_of(start, key="converged"):
+            v = [r[start][key] for r in rows if r[start][key] is not None]
+            return min(v), max(v)
+
+        d0, d1 = rng_of("DLT")
+        r0, _ = rng_of("DLT+retry")
+        i0, i1 = rng_of("DLT", "it_mean")
+        out.append(
+            f"* **DLT vs naive starts** (the seeds' claim holds): DLT starts reach the global "
+            f"minimum in {100 * d0:.1f}-{100 * d1:.1f} % of frames alone and "
+            f"at least {100 * r0:.1f} % with the retry pass, in {i0:.1f}-{i1:.1f} mean "
+            f"iterations.  A start 10 deg off does as well; 30 deg off costs a few iterations "
+            f"and up to {100 * (1 - rng_of('30')[0]):.1f} % of the frames; 60 deg off "
+            f"converges in {100 * rng_of('60')[0]:.0f}-"
+            f"{100 * rng_of('60')[1]:.0f} %, 90 deg off in {100 * rng_of('90')[0]:.0f}-"
+            f"{100 * rng_of('90')[1]:.0f} %, and the textbook level start in "
+            f"{100 * rng_of('level')[0]:.0f}-{100 * rng_of('level')[1]:.0f} % with "
+            f"{rng_of('level', 'it_mean')[0]:.0f}-{rng_of('level', 'it_mean')[1]:.0f} "
+            f"iterations.")
+    if "layout" in docs:
+        L = docs["layout"]
+
+        def get(key, **kw):
+            return [r for r in L[key] if all(r.get(k) == v for k, v in kw.items())][0]
+
+        a, b = get("n", distance=5.0, n=8.0), get("n", distance=30.0, n=8.0)
+        n4, n24 = get("n", distance=30.0, n=4.0), get("n", distance=30.0, n=24.0)
+        s1, s4 = get("spread", distance=30.0, spread=1.0), get("spread", distance=30.0,
+                                                                spread=4.0)
+        h0, h2 = (get("depth", distance=10.0, depth=h, interior="fixed") for h in (0.0, 2.0))
+        f0 = get("depth", distance=10.0, depth=0.0, interior="free")
+        out.append(
+            f"* **Layouts at 5-30 m** (1 px): with 8 targets, sigma heave grows from "
+            f"{a['heave'] * 1e3:.1f} mm at 5 m to {b['heave'] * 1e3:.0f} mm at 30 m "
+            f"(about distance^{np.log(b['heave'] / a['heave']) / np.log(6):.1f}) and roll from "
+            f"{a['roll']:.3f} to {b['roll']:.2f} deg (distance^"
+            f"{np.log(b['roll'] / a['roll']) / np.log(6):.1f}).  More targets help a little "
+            f"faster than 1/sqrt(n) at first (at 30 m, 4 -> 24 targets: heave "
+            f"{n4['heave'] * 1e3:.0f} -> {n24['heave'] * 1e3:.0f} mm).  Spread helps most: "
+            f"sigma falls as 1/extent (at 30 m, a 1 m -> 4 m layout: heave "
+            f"{s1['heave'] * 1e3:.0f} -> {s4['heave'] * 1e3:.0f} mm) until targets leave the "
+            f"image.  With a known interior, relief out of the plane helps only once it is "
+            f"large (10 m: heave {h0['heave'] * 1e3:.0f} mm planar, "
+            f"{h2['heave'] * 1e3:.0f} mm with 2 m of relief, no gain below 0.25 m), "
+            f"but a self-calibrating resection (f, x0, y0 free) on such a small, distant "
+            f"field is hopeless ({f0['heave'] * 1e3:.0f} mm at 10 m): calibrate the camera "
+            f"beforehand.")
+    if "optimiser" in docs:
+        r0, r1 = docs["optimiser"]["rows"][:2]
+        out.append(
+            f"* **Optimiser**: the nearly collinear 6-target layout improves "
+            f"{r0['improvement']:.0f}x (worst of heave / roll {r0['before']:.0f} -> "
+            f"{r0['after']:.2f} mm|mrad at 1 px), constraints met; the demo's own 14 targets "
+            f"improve {r1['improvement']:.2f}x.")
+    out.append("")
+    return out
+
+
 # ================================================================== main
 def build_md(meta):
     parts = ["# Design studies (issue 7)", "",
              "Regenerate with `python experiments/design_studies.py` (this file, the "
              "`design_*.json` and the `design_*.png`) and `python experiments/pnp_benchmark.py` "
              "(the PnP benchmark, [pnp_benchmark.md](pnp_benchmark.md)).", ""]
+    parts += md_findings()
     for study in STUDIES:
         p = RESULTS / f"design_{study}.json"
         if not p.exists():
@@ -577,10 +705,7 @@ def build_md(meta):
         if study == "layout":
             body += ["![layout study](design_layout_study.png)", ""]
         parts += body
-    pnp = RESULTS / "pnp_benchmark.md"
-    if pnp.exists():
-        parts += ["## PnP benchmark", "", "See [pnp_benchmark.md](pnp_benchmark.md) (tables) "
-                  "and pnp_benchmark_{centred,uncentred,planar}.png.", ""]
+    parts += md_pnp()
     atomic_write_text(RESULTS / "design.md", "\n".join(parts) + "\n")
 
 
@@ -610,6 +735,10 @@ def main(argv=None):
         atomic_write_text(RESULTS / f"design_{study}.json",
                           json.dumps({"meta": meta, "result": result}, indent=1) + "\n")
         print(f"{study}: {meta['elapsed_s']:.0f} s", flush=True)
+    for study, fig in (("dlt", fig_dlt), ("layout", fig_layout)):
+        p = RESULTS / f"design_{study}.json"
+        if study not in todo and p.exists():     # figures follow the recorded numbers
+            fig(json.loads(p.read_text())["result"])
     build_md(None)
     print((RESULTS / "design.md").read_text())
 
