@@ -87,3 +87,24 @@ def test_cli_errors_are_one_line(demo_run, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert message in err, (argv, err)
         assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys):
+    inp = demo_run / "input"
+    out = tmp_path / "smoothed.csv"
+    rc = main(["resect", "--camera", str(inp / "camera.json"), "--targets",
+               str(inp / "targets.csv"), "--observations", str(demo_run / "run" /
+                                                               "observations.csv"),
+               "--out", str(out), "--no-progress", "--smooth", "constant-velocity"])
+    assert rc == 0
+    assert "ConstantVelocity prior learned" in capsys.readouterr().out
+    a = io.read_table(out)
+    truth = io.read_table(demo_run / "input" / "truth.csv")
+    header = out.read_text().splitlines()[0].split(",")
+    assert tuple(header[:len(io.MOTION_COLUMNS)]) == io.MOTION_COLUMNS
+    for name in ("bridged", "raw_status", "raw_heave", "raw_sigma_heave"):
+        assert name in a
+    assert np.all(a["status"] == 0) and np.all(a["sigma_heave"][1:] > 0)
+    errs = truth_errors(a, truth, 0, [0.0, 0.0, 0.0])
+    np.testing.assert_array_less(errs["smoothed"]["rms"][:3], 1.0e-3)
+    np.testing.assert_array_less(errs["smoothed"]["rms"][3:], 0.04)

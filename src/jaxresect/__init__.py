@@ -10,6 +10,7 @@ six degrees of freedom (:mod:`jaxresect.motion`).  float64 is enabled on import 
 from . import _config  # noqa: F401  (float64, CPU devices, compilation cache: before any JAX use)
 from . import analysis as analysis
 from . import design as design
+from . import priors as priors
 from . import synthetic as synthetic
 from . import tracking as tracking
 from .camera import Camera as Camera
@@ -23,6 +24,8 @@ from .report import build_report as build_report
 from .resection import AdjustmentOptions as AdjustmentOptions
 from .resection import Resection as Resection
 from .resection import resect as resect
+from .smoothing import Smoothed as Smoothed
+from .smoothing import smooth as smooth
 from .status import Status as Status
 from .tracking import TrackOptions as TrackOptions
 from .tracking import TrackResult as TrackResult
@@ -33,5 +36,6 @@ __version__ = "0.1.0"
 __all__ = [
     "PARAMETER_NAMES", "DOF_NAMES", "AdjustmentOptions", "Camera", "DLTResult", "Motion",
     "Resection", "Status", "TrackOptions", "TrackResult", "analysis", "build_report", "design",
-    "initial_pose", "resect", "solve_dlt", "synthetic", "track", "tracking",
+    "Smoothed", "initial_pose", "priors", "resect", "smooth", "solve_dlt", "synthetic", "track",
+    "tracking",
 ]

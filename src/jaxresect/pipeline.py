@@ -153,13 +153,13 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         t0 = time.perf_counter()
         with progress_bar("smoothing", progress) as update:
             smoothed = smoothing.smooth_resection(cam, X, obs.xy, res, fps=fps_used,
-                                                  prior=smooth, times=times,
+                                                  prior=smooth, times=times, robust=robust,
                                                   progress=update)
         timings["smoothing_s"] = time.perf_counter() - t0
         motion = smoothed.motion(reference=reference, origin=origin)
+        # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred
+        # to the same reference pose
         cols = smoothed.columns(motion)
-        cols.update({f"raw_{k}": v for k, v in raw_cols.items()
-                     if k in io.MOTION_COLUMNS or k.startswith("sigma_")})
         prior_info = smoothed.prior_summary()
     else:
         motion, cols = raw_motion, raw_cols

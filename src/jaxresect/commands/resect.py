@@ -23,6 +23,14 @@ def register(sub):
                    help="observations frame,id,x,y[,time,...]")
     p.add_argument("--out", required=True, metavar="POSES.csv", help="motion table to write")
     add_solver_arguments(p)
+    p.add_argument("--smooth", nargs="?", const="auto", default="none",
+                   choices=("none", "auto", "random-walk", "constant-velocity",
+                            "constant-acceleration", "oscillator"), metavar="PRIOR",
+                   help="smoothing pass with a motion prior learned from the data: auto "
+                        "(the default prior, constant-velocity), random-walk, "
+                        "constant-velocity, constant-acceleration or oscillator; the table "
+                        "then holds smoothed values with posterior sigmas and the per-frame "
+                        "solution as raw_* columns (default none; --smooth alone: auto)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -113,6 +121,23 @@ def run(args) -> int:
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
     res, motion, table = solve_observations(args, camera, ids, X, obs,
                                             progress=not args.no_progress)
+    if args.smooth != "none":
+        from .._progress import progress_bar
+        from ..smoothing import smooth_resection
+
+        if obs.time is None and args.fps is None:
+            print("note: no time column and no --fps: the prior assumes 29.97 fps")
+        with progress_bar("smoothing", not args.no_progress) as update:
+            sm = smooth_resection(camera, X, obs.xy, res, fps=args.fps or 29.97,
+                                  prior=args.smooth,
+                                  times=table["time"] if obs.time is not None else None,
+                                  robust=args.robust, progress=update)
+        motion = sm.motion(reference=motion.reference if args.reference is not None else None,
+                           origin=parse_origin(args.origin))
+        table = {"frame": table["frame"], "time": table["time"], **sm.columns(motion)}
+        bridged = int(np.sum(np.asarray(sm.bridged)))
+        print(f"smoothing: {type(sm.prior).__name__} prior learned "
+              f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
     io.write_table(out, table)
     status = np.asarray(res.status)
     valid = status == 0

@@ -1,0 +1,197 @@
+"""Kalman filter and modified Bryson-Frazier smoother: the O(F) solve of one smoothing step.
+
+One Gauss-Newton step of the smoothing pass minimises a quadratic: a linear-Gaussian Markov
+prior on the states ``x_k`` (``D`` numbers per frame) plus, per frame, a quadratic measurement
+term ``1/2 |nu_k - G_k x_k|^2`` with ``G_k = L_k^T C`` — the linearised reprojection residuals
+of the frame compressed to six numbers (``H_k = J^T J / sigma^2 = L_k L_k^T`` its information
+about the pose coordinates ``C x_k``, ``nu_k = L_k^-1 eta_k`` with the information vector
+``eta_k``).  Its normal equations are block tridiagonal; a forward Kalman filter and the
+modified Bryson-Frazier backward pass (Bierman 1977) solve them exactly in ``O(F D^3)``:
+
+* The whitened measurement has unit noise, so its six rows are processed as six sequential
+  scalar updates (``s = 1 + g^T P g``, ``P <- P - P g g^T P / s``): no matrix is ever inverted,
+  not even ``H_k`` (which may be singular).
+* The backward pass needs only the filtered covariances ``P_k`` and ``Hs_k = G_k^T G_k``
+  (``C^T H_k C``), because with unit measurement noise ``K = P G^T``, ``S^-1 e = nu - G x``
+  and ``S^-1 = I - G P G^T``::
+
+      lt_k = Hs_k x_k - b_k + (I - P_k Hs_k)^T lh_k,      lh_{k-1} = A^T lt_k,   lh_{F-1} = 0
+      Lt_k = Hs_k - Hs_k P_k Hs_k + (I - P_k Hs_k)^T Lh_k (I - P_k Hs_k),   Lh_{k-1} = A^T Lt_k A
+      x_k|F = x_k - P_k lh_k,      P_k|F = P_k - P_k Lh_k P_k
+
+  (``x_k, P_k`` filtered, ``b_k = G_k^T nu_k = C^T eta_k``).
+
+The filter also gives the log marginal likelihood of the whitened measurements (the chain
+rule over the scalar updates: ``sum -1/2 (e^2 / s + log s + log 2 pi)``).  With the same
+``H_k`` and prior, new information vectors need only the cheap mean recursions
+(:func:`resolve`).  References: Bierman, *Factorization Methods for Discrete Sequential
+Estimation* (1977); Särkkä, *Bayesian Filtering and Smoothing* (2013), ch. 4 and 8.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+__all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik"]
+
+
+class Model(eqx.Module):
+    """A time-invariant linear-Gaussian Markov prior with zero mean.
+
+    Attributes:
+        A: ``(D, D)`` transition; Q: ``(D, D)`` process noise covariance;
+        P0: ``(D, D)`` covariance of the first state; C: ``(6, D)`` pose coordinates.
+    """
+
+    A: Float[Array, "D D"]
+    Q: Float[Array, "D D"]
+    P0: Float[Array, "D D"]
+    C: Float[Array, "6 D"]
+
+
+class Gains(eqx.Module):
+    """What the filter keeps for the backward pass and for :func:`resolve`: the filtered
+    covariances ``P (F, D, D)`` and ``Hs = C^T H C (F, D, D)`` (zero where unused)."""
+
+    P: Float[Array, "F D D"]
+    Hs: Float[Array, "F D D"]
+
+
+class Smoothed(eqx.Module):
+    """Output of :func:`smooth`.
+
+    Attributes:
+        mean: ``(F, D)`` posterior means of the states.
+        loglik: log marginal likelihood of the whitened measurements (measured frames).
+        ok: every innovation variance was positive.
+        pose_cov: ``(F, 6, 6)`` posterior covariance of the pose coordinates ``C x`` (or None).
+        state_var: ``(F, D)`` posterior variances of the states (or None).
+        gains: the filter's :class:`Gains` (for :func:`resolve`).
+    """
+
+    mean: Float[Array, "F D"]
+    loglik: Float[Array, ""]
+    ok: Bool[Array, ""]
+    pose_cov: Float[Array, "F 6 6"] | None = None
+    state_var: Float[Array, "F D"] | None = None
+    gains: Gains | None = None
+
+
+def _sym(M):
+    return 0.5 * (M + M.T)
+
+
+def _prepare(model: Model, L, nu, used):
+    u = used.astype(L.dtype)
+    G = jnp.einsum("fji,jd->fid", L, model.C) * u[:, None, None]   # (F, 6, D) = L^T C
+    nu = nu * u[:, None]
+    b = jnp.einsum("fid,fi->fd", G, nu)
+    Hs = jnp.einsum("fid,fie->fde", G, G)
+    return G, nu, b, Hs, u
+
+
+def _filter(model: Model, G, nu, u, unroll):
+    D = model.A.shape[0]
+    dtype = model.A.dtype
+    A, Q = model.A, model.Q
+    log2pi = jnp.log(2.0 * jnp.pi)
+
+    def step(carry, inp):
+        x, P = carry
+        Gk, nk, uk = inp
+        ll = jnp.zeros((), dtype)
+        ok = jnp.array(True)
+        for i in range(Gk.shape[0]):      # six scalar updates (unit noise)
+            g = Gk[i]
+            Pg = P @ g
+            sv = 1.0 + g @ Pg
+            e = nk[i] - g @ x
+            ok = ok & (sv > 0)
+            sv = jnp.where(sv > 0, sv, 1.0)
+            x = x + Pg * (e / sv)
+            P = P - jnp.outer(Pg, Pg) / sv
+            ll = ll - 0.5 * (e * e / sv + jnp.log(sv) + log2pi)
+        P = _sym(P)
+        return (A @ x, _sym(A @ P @ A.T + Q)), (x, P, ll * uk, ok)
+
+    init = (jnp.zeros(D, dtype), model.P0)
+    _, out = jax.lax.scan(step, init, (G, nu, u), unroll=unroll)
+    return out
+
+
+def loglik(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
+           used: Bool[Array, " F"], unroll: int = 1) -> Float[Array, ""]:
+    """The filter's log marginal likelihood of the whitened measurements alone."""
+    G, nu, _, _, u = _prepare(model, L, nu, used)
+    return jnp.sum(_filter(model, G, nu, u, unroll)[2])
+
+
+def smooth(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
+           used: Bool[Array, " F"], covariance: bool = False, unroll: int = 1) -> Smoothed:
+    """Posterior means (and covariances) of the states given the whitened measurements.
+
+    Args:
+        model: the prior (:class:`Model`).
+        L: ``(F, 6, 6)`` per-frame factors of the measurement information ``H = L L^T``.
+        nu: ``(F, 6)`` whitened measurements (``nu = L^-1 eta``, ``eta`` the information
+            vector).
+        used: ``(F,)`` frames with a measurement; the others are predicted by the prior only.
+        covariance: also compute the posterior covariances.
+        unroll: ``lax.scan`` unrolling.
+    """
+    D = model.A.shape[0]
+    dtype = model.A.dtype
+    A, C = model.A, model.C
+    G, nu, b, Hs, u = _prepare(model, L, nu, used)
+    xf, Pf, ll, oks = _filter(model, G, nu, u, unroll)
+    eye = jnp.eye(D, dtype=dtype)
+
+    def backward(carry, inp):
+        lh, Lh = carry
+        xk, Pk, Hk, bk = inp
+        mean = xk - Pk @ lh
+        lt = Hk @ xk - bk + lh - Hk @ (Pk @ lh)
+        if covariance:
+            IPH = eye - Pk @ Hk
+            Ps = _sym(Pk - Pk @ Lh @ Pk)
+            Lt = _sym(Hk - Hk @ Pk @ Hk + IPH.T @ Lh @ IPH)
+            outs = (mean, C @ Ps @ C.T, jnp.diagonal(Ps))
+            return (A.T @ lt, _sym(A.T @ Lt @ A)), outs
+        return (A.T @ lt, Lh), (mean,)
+
+    init_b = (jnp.zeros(D, dtype), jnp.zeros((D, D), dtype) if covariance else jnp.zeros(()))
+    _, outs = jax.lax.scan(backward, init_b, (xf, Pf, Hs, b), reverse=True, unroll=unroll)
+    ok = jnp.all(oks)
+    gains = Gains(P=Pf, Hs=Hs)
+    if covariance:
+        return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, pose_cov=outs[1],
+                        state_var=outs[2], gains=gains)
+    return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, gains=gains)
+
+
+def resolve(model: Model, gains: Gains, b: Float[Array, "F D"],
+            unroll: int = 1) -> Float[Array, "F D"]:
+    """Posterior means for new information vectors ``b = C^T eta (F, D)`` with the same
+    ``H_k`` and prior: the filter's covariances are reused and only the (cheap) mean
+    recursions run — the quasi-Newton refinement of the smoothing pass."""
+    A = model.A
+    D = A.shape[0]
+
+    def forward(x, inp):
+        Pk, Hk, bk = inp
+        xf = x + Pk @ (bk - Hk @ x)
+        return A @ xf, xf
+
+    _, xf = jax.lax.scan(forward, jnp.zeros(D, A.dtype), (gains.P, gains.Hs, b), unroll=unroll)
+
+    def backward(lh, inp):
+        xk, Pk, Hk, bk = inp
+        lt = Hk @ xk - bk + lh - Hk @ (Pk @ lh)
+        return A.T @ lt, xk - Pk @ lh
+
+    _, mean = jax.lax.scan(backward, jnp.zeros(D, A.dtype), (xf, gains.P, gains.Hs, b),
+                           reverse=True, unroll=unroll)
+    return mean

@@ -1,0 +1,309 @@
+"""Learning a motion prior's parameters by maximising the marginal likelihood.
+
+The data are the per-frame pose coordinates ``y_k`` (the per-frame resections in the chart of
+:mod:`jaxresect._chart`) with their covariances ``R_k = H_k^-1``: the Gaussian
+pseudo-measurements of the linearised state-space model ``y_k = C x_k + e_k``.  Two objectives:
+
+* ``"whittle"`` (default): Whittle's frequency-domain form of the log marginal likelihood
+  (Whittle 1953; Dzhaparidze 1986) of the ``d``-times differenced series (``d`` the prior's
+  unit roots, so the series is stationary and the diffuse start drops out)::
+
+      -log p(y)  ~=  sum_j  log det S(w_j) + Y_j^H S(w_j)^-1 Y_j / N        (j = 1 .. (N-1)/2)
+
+  with ``Y_j`` the discrete Fourier transform of the differenced series and
+  ``S(w) = |1 - e^{-iw}|^{2d} (diag_i S_i(w) + R)`` its 6x6 spectral density: the prior's
+  per-DOF spectra ``S_i(w) = |c (e^{iw} I - A_i)^-1|^2_{Q_i}`` (exact for the *sampled*
+  process, from the same ``A, Q`` as the smoother) plus the time-averaged measurement
+  covariance ``R`` (full 6x6: the per-frame errors of the six DOFs are correlated).  It is
+  asymptotically the exact evidence; it ignores the ends of the record and the slow change of
+  ``R_k`` along it (gaps are filled by linear interpolation).  One evaluation is a batch of
+  6x6 Cholesky factorisations over the frequencies: no recursion over frames.
+* ``"evidence"``: the exact log marginal likelihood of the pseudo-measurements by the Kalman
+  filter (:func:`jaxresect._kalman.loglik`), started from the Whittle optimum — O(F) per
+  evaluation with a sequential scan, differentiated in reverse mode: slower.
+
+Both minimise over the logarithms of the free parameters with ``optimistix.BFGS``; initial
+values come from the data (variance of the differenced series minus its noise, the
+periodogram's peak) unless the prior carries them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from math import comb
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from . import _kalman as kal
+from . import _linalg as _la
+from .priors import DampedOscillator, Prior
+
+__all__ = ["Spectrum", "periodogram", "spectral_density", "whittle", "learn", "LearnInfo"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnInfo:
+    """How the learning went."""
+
+    method: str
+    """``"whittle"``, ``"evidence"`` or ``"none"`` (nothing to learn)."""
+    steps: int
+    """BFGS iterations (both stages together for ``"evidence"``)."""
+    converged: bool
+    """Whether BFGS met its tolerance."""
+    objective: float
+    """The final objective (negative log likelihood per frequency or per frame)."""
+
+
+N_BINS = 512
+"""Frequency bins of the Whittle likelihood (a fixed number: one compiled objective for every
+record length)."""
+
+
+class Spectrum(eqx.Module):
+    """The binned cross-periodogram of the differenced pose series (host-computed).
+
+    The ``M = (N - 1) / 2`` Fourier frequencies ``w_j = 2 pi j / N`` are grouped into at most
+    :data:`N_BINS` bins of consecutive frequencies, logarithmically spaced (each low frequency
+    its own bin; at high frequencies, where spectra are smooth, a bin spans ~1.5 % of its
+    frequency), and the spectral density is taken as constant over a bin.
+
+    Attributes:
+        omega: ``(K,)`` mean angular frequency of each bin, rad per frame.
+        count: ``(K,)`` Fourier frequencies in each bin (0 for padding).
+        P: ``(K, 6, 6)`` ``sum_j Re(Y_j Y_j^H) / N`` over the bin (``Y_j`` the DFT).
+        n: length ``N`` of the differenced series.
+    """
+
+    omega: jax.Array
+    count: jax.Array
+    P: jax.Array
+    n: jax.Array
+
+
+def _fill_gaps(y: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    idx = np.flatnonzero(valid)
+    out = y.copy()
+    if idx.size < len(y):
+        t = np.arange(len(y))
+        for i in range(y.shape[1]):
+            out[:, i] = np.interp(t, idx, y[idx, i])
+    return out
+
+
+def periodogram(y: np.ndarray, valid: np.ndarray, d: int, bins: int = N_BINS) -> Spectrum:
+    """Binned cross-periodogram of the ``d``-times differenced series ``y (F, 6)`` (gaps
+    filled by linear interpolation)."""
+    x = np.diff(_fill_gaps(np.asarray(y, float), np.asarray(valid, bool)), n=d, axis=0)
+    N = x.shape[0]
+    M = (N - 1) // 2
+    if M < 1:
+        raise ValueError(f"argument 'image_points': {N + d} frames are too few to learn a prior")
+    Y = np.fft.fft(x, axis=0)[1:M + 1]
+    edges = np.unique(np.round(np.geomspace(1, M + 1, bins + 1)).astype(int))
+    edges[0], edges[-1] = 1, M + 1
+    j = np.arange(1, M + 1)
+    which = np.searchsorted(edges, j, side="right") - 1
+    K = len(edges) - 1
+    cross = (Y.real[:, :, None] * Y.real[:, None, :] + Y.imag[:, :, None] * Y.imag[:, None, :])
+    P = np.zeros((bins, 6, 6))
+    np.add.at(P, which, cross / N)
+    count = np.zeros(bins)
+    np.add.at(count, which, 1.0)
+    omega = np.full(bins, np.pi / 2)
+    wsum = np.zeros(bins)
+    np.add.at(wsum, which, 2 * np.pi * j / N)
+    omega[:K] = wsum[:K] / np.maximum(count[:K], 1)
+    return Spectrum(omega=jnp.asarray(omega), count=jnp.asarray(count), P=jnp.asarray(P),
+                    n=jnp.asarray(float(N)))
+
+
+def _row_solve(M, c):
+    """``h = c M^-1`` for complex ``M (..., m, m)`` (Gaussian elimination without pivoting,
+    unrolled; ``M`` is triangular or well conditioned here) and a real row ``c (m,)``."""
+    m = M.shape[-1]
+    # solve M^T h^T = c^T: rows of M^T are columns of M
+    a = [[M[..., j, i] for j in range(m)] for i in range(m)]  # a[i][j] = (M^T)[i, j]
+    b = [jnp.full(M.shape[:-2], c[i], dtype=M.dtype) for i in range(m)]
+    for k in range(m):
+        for i in range(k + 1, m):
+            f = a[i][k] / a[k][k]
+            for j in range(k, m):
+                a[i][j] = a[i][j] - f * a[k][j]
+            b[i] = b[i] - f * b[k]
+    h = [None] * m
+    for i in reversed(range(m)):
+        s = b[i]
+        for j in range(i + 1, m):
+            s = s - a[i][j] * h[j]
+        h[i] = s / a[i][i]
+    return jnp.stack(h, -1)
+
+
+def spectral_density(prior: Prior, omega, dt) -> jax.Array:
+    """``(M, 6)`` spectral density of each pose coordinate's ``d``-th difference (``d`` the
+    prior's unit roots), for the process sampled at ``dt``: ``|1 - e^{-iw}|^{2d} h Q h^H`` with
+    ``h = c (e^{iw} I - A)^-1``; the convention ``S(w) = sum_h gamma(h) e^{-iwh}``."""
+    A, Q = prior.discretise(dt)                           # (6, m, m)
+    c = np.asarray(prior.emission())
+    m = A.shape[-1]
+    w = jnp.asarray(omega)[:, None, None, None]           # (M, 1, 1, 1)
+    em1 = -2.0 * jnp.sin(w / 2) ** 2 + 1j * jnp.sin(w)    # e^{iw} - 1, accurately
+    eye = jnp.eye(m)
+    M = em1 * eye + (eye - A)[None].astype(complex)       # (M, 6, m, m)
+    h = _row_solve(M, c)                                  # (M, 6, m)
+    S = jnp.real(jnp.einsum("...i,...ij,...j->...", h, Q[None].astype(complex), jnp.conj(h)))
+    d = prior.differences
+    if d:
+        S = S * (4.0 * jnp.sin(jnp.asarray(omega) / 2) ** 2)[:, None] ** d
+    return S
+
+
+def whittle(prior: Prior, spec: Spectrum, R, dt) -> jax.Array:
+    """Whittle's negative log likelihood per Fourier frequency (constants dropped):
+    ``sum_b count_b log det S(w_b) + tr(S(w_b)^-1 P_b)``, divided by the frequencies."""
+    d = prior.differences
+    Ssig = spectral_density(prior, spec.omega, dt)                      # (K, 6)
+    g = (4.0 * jnp.sin(spec.omega / 2) ** 2) ** d                       # |1 - e^{-iw}|^{2d}
+    S = jax.vmap(jnp.diag)(Ssig) + g[:, None, None] * R[None]
+
+    def one(S, P, n):
+        L, ok = _la.cholesky(S)
+        Sinv = _la.cho_solve(L, jnp.eye(6, dtype=S.dtype))
+        return n * 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + jnp.sum(Sinv * P)
+
+    vals = jax.vmap(one)(S, spec.P, spec.count)
+    return jnp.sum(jnp.where(spec.count > 0, vals, 0.0)) / jnp.sum(spec.count)
+
+
+# ------------------------------------------------------------------------- initial values
+def _smooth_periodogram(P: np.ndarray, width: int) -> np.ndarray:
+    if width <= 1:
+        return P
+    k = np.ones(width) / width
+    return np.stack([np.convolve(P[:, i], k, mode="same") for i in range(P.shape[1])], 1)
+
+
+def initial_values(prior: Prior, y: np.ndarray, valid: np.ndarray, R: np.ndarray,
+                   dt: float) -> Prior:
+    """The prior with every missing parameter filled from the data (moments / periodogram)."""
+    R = np.asarray(R)
+    yf = _fill_gaps(np.asarray(y, float), np.asarray(valid, bool))
+    values = {}
+    if isinstance(prior, DampedOscillator):
+        c = prior.n_components
+        N = len(yf)
+        M = (N - 1) // 2
+        om = 2 * np.pi * np.arange(1, M + 1) / N
+        P = np.abs(np.fft.fft(yf - yf.mean(0), axis=0)[1:M + 1]) ** 2 / N
+        P = _smooth_periodogram(P, max(1, M // 200)) - np.diag(R)[None]  # noise floor
+        P = np.clip(P, 0.0, None) + 1e-300
+        freq = np.zeros((c, 6))
+        for i in range(6):
+            if c == 1:
+                freq[0, i] = om[np.argmax(P[:, i])]
+            else:
+                cdf = np.cumsum(P[:, i]) / np.sum(P[:, i])
+                freq[:, i] = [om[min(np.searchsorted(cdf, (j + 0.5) / c), M - 1)]
+                              for j in range(c)]
+        freq = freq / (2 * np.pi * dt)
+        var = np.clip(np.var(yf, axis=0) - np.diag(R), 0.05 * np.var(yf, axis=0), None)
+        values = {"frequency": freq, "damping": np.full((c, 6), 0.2),
+                  "sigma": np.broadcast_to(np.sqrt(var / c), (c, 6))}
+    else:
+        d = prior.differences
+        x = np.diff(yf, n=d, axis=0)
+        var = np.var(x, axis=0)
+        noise = comb(2 * d, d) * np.diag(R)
+        signal = np.clip(var - noise, 0.05 * var, None)
+        probe = type(prior)(sigma=np.ones(6))
+        grid = np.linspace(0.0, np.pi, 4097)[1:]
+        v_unit = np.asarray(spectral_density(probe, jnp.asarray(grid), dt)).mean(0)
+        values = {"sigma": np.sqrt(signal / np.maximum(v_unit, 1e-300))}
+    kw = {}
+    for name in prior.parameter_names:
+        given = getattr(prior, name)
+        kw[name] = given if given is not None else values[name]
+    return _rebuild(prior, kw)
+
+
+def _rebuild(prior: Prior, values: dict) -> Prior:
+    out = prior
+    for name, v in values.items():
+        v = jnp.asarray(v, dtype=float)
+        out = eqx.tree_at(lambda p, n=name: getattr(p, n), out, v,
+                          is_leaf=lambda x: x is None)
+    return out
+
+
+# --------------------------------------------------------------------------------- learning
+def _pack(prior: Prior):
+    return {n: jnp.log(getattr(prior, n)) for n in prior.free}
+
+
+def _unpack(prior: Prior, u):
+    out = prior
+    for n, v in u.items():
+        out = eqx.tree_at(lambda p, n=n: getattr(p, n), out, jnp.exp(jnp.clip(v, -40.0, 40.0)))
+    return out
+
+
+@eqx.filter_jit
+def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
+    def fn(u, _):
+        return whittle(_unpack(prior, u), spec, R, dt)
+
+    solver = optx.BFGS(rtol=rtol, atol=atol)
+    sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
+    return _unpack(prior, sol.value), sol.stats["num_steps"], \
+        sol.result == optx.RESULTS.successful, fn(sol.value, None)
+
+
+@eqx.filter_jit
+def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
+    n = jnp.maximum(jnp.sum(used), 1)
+
+    def fn(u, _):
+        A, Q, P0, C = _unpack(prior, u).state_space(dt)
+        return -kal.loglik(kal.Model(A=A, Q=Q, P0=P0, C=C), L, nu, used) / n
+
+    solver = optx.BFGS(rtol=rtol, atol=atol)
+    sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
+    return _unpack(prior, sol.value), sol.stats["num_steps"], \
+        sol.result == optx.RESULTS.successful, fn(sol.value, None)
+
+
+def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
+          used=None, rtol: float = 1e-6, atol: float = 1e-6, max_steps: int = 256):
+    """Fit the free parameters of ``prior`` to the pose series.
+
+    Args:
+        prior: the prior; ``None`` parameters are initialised from the data, given ones are
+            the starting point; names in ``prior.fixed`` are held.
+        y: ``(F, 6)`` per-frame pose coordinates; valid: ``(F,)`` which are measured.
+        R: ``(6, 6)`` mean measurement covariance of ``y`` (for ``"whittle"``).
+        dt: frame interval, seconds.
+        method: ``"whittle"`` or ``"evidence"`` (then ``L, nu`` — the whitened measurements of
+            :mod:`jaxresect._kalman` — are needed).
+
+    Returns:
+        ``(prior, LearnInfo)``.
+    """
+    if method not in ("whittle", "evidence"):
+        raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
+                         f"{method!r}")
+    prior = initial_values(prior, y, valid, R, dt)
+    if not prior.free:
+        return prior, LearnInfo("none", 0, True, float("nan"))
+    spec = periodogram(np.asarray(y), np.asarray(valid), prior.differences)
+    fitted, steps, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
+    steps, ok, obj = int(steps), bool(ok), float(obj)
+    if method == "evidence":
+        used = jnp.asarray(valid) if used is None else used
+        fitted, s2, ok, obj = _fit_evidence(fitted, L, nu, used, dt, rtol, atol, max_steps)
+        steps, ok, obj = steps + int(s2), bool(ok), float(obj)
+    return fitted, LearnInfo(method, steps, ok, obj)

@@ -1,0 +1,338 @@
+"""The smoothing pass: priors against closed forms, the O(F) solvers and the evidence against
+dense linear algebra, the whole MAP smoother against the truth, gap bridging, gradients
+against finite differences.
+
+The trajectory tests share one per-frame resection of 400 frames x 12 targets (the compiled
+solver of test_resection) and one compiled smoother per prior.
+"""
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+import jaxresect as jr
+from jaxresect import _blocktri as bt
+from jaxresect import _kalman as kal
+from jaxresect import priors as P
+
+K = np.array([[800.0, 0, 320], [0, 805.0, 240], [0, 0, 1]])
+DIST = np.array([-0.22, 0.06, 0.001, -0.0015, -0.01])
+CAM = jr.Camera.from_opencv(K, DIST, (640, 480))
+F = 400
+FPS = 30.0
+
+PRIORS = {
+    "random-walk": P.RandomWalk(sigma=[0.02, 0.03, 0.05, 0.01, 0.02, 0.015]),
+    "constant-velocity": P.ConstantVelocity(sigma=[0.2, 0.1, 0.3, 0.05, 0.08, 0.04]),
+    "constant-acceleration": P.ConstantAcceleration(sigma=[1.0, 2.0, 1.5, 0.5, 0.7, 0.3]),
+    "oscillator": P.DampedOscillator(frequency=[0.3, 0.4, 0.5, 0.6, 0.2, 0.25],
+                                     damping=[0.05, 0.1, 0.2, 0.3, 0.5, 1.5],
+                                     sigma=[0.1, 0.2, 0.05, 0.02, 0.03, 0.01]),
+    "oscillator x2": P.DampedOscillator(frequency=[[0.3] * 6, [1.1] * 6], damping=0.1,
+                                        sigma=[[0.1] * 6, [0.02] * 6], n_components=2),
+}
+
+
+# ------------------------------------------------------------------------ priors, closed forms
+def continuous_model(prior):
+    """(F, L q^2) of one DOF of each prior, as the SDE ``dx = F x dt + L dW`` (DOF 0)."""
+    if isinstance(prior, P.DampedOscillator):
+        c = prior.n_components
+        Fm = np.zeros((2 * c, 2 * c))
+        Qc = np.zeros((2 * c, 2 * c))
+        for j in range(c):
+            w = 2 * np.pi * float(prior.frequency[j, 0])
+            z = float(prior.damping[j, 0])
+            s = float(prior.sigma[j, 0])
+            Fm[2 * j:2 * j + 2, 2 * j:2 * j + 2] = [[0, 1], [-w * w, -2 * z * w]]
+            Qc[2 * j + 1, 2 * j + 1] = 4 * z * w ** 3 * s * s
+        return Fm, Qc
+    m = prior.order
+    Fm = np.diag(np.ones(m - 1), 1)
+    Qc = np.zeros((m, m))
+    Qc[-1, -1] = float(np.atleast_1d(prior.sigma)[0]) ** 2
+    return Fm, Qc
+
+
+@pytest.mark.parametrize("name", list(PRIORS))
+def test_prior_discretisation_is_van_loans_exact_one(name):
+    """A = expm(F dt), Q = int_0^dt expm(F s) L q L^T expm(F s)^T ds (Van Loan 1978)."""
+    prior = PRIORS[name]
+    dt = 1 / 29.97
+    A, Q = (np.asarray(a)[0] for a in prior.discretise(dt))
+    Fm, Qc = continuous_model(prior)
+    m = Fm.shape[0]
+    V = np.zeros((2 * m, 2 * m))
+    V[:m, :m], V[:m, m:], V[m:, m:] = -Fm, Qc, Fm.T
+    E = scipy.linalg.expm(V * dt)
+    A_ref = E[m:, m:].T
+    Q_ref = A_ref @ E[:m, m:]
+    np.testing.assert_allclose(A, A_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(Q, Q_ref, rtol=1e-7, atol=1e-16)
+    if isinstance(prior, P.DampedOscillator):
+        # stationary: P0 = A P0 A^T + Q
+        P0 = np.asarray(prior.initial_covariance(dt))[0]
+        np.testing.assert_allclose(A @ P0 @ A.T + Q, P0, rtol=1e-9, atol=1e-15)
+
+
+def test_prior_errors_name_the_argument():
+    with pytest.raises(ValueError, match="sigma"):
+        P.ConstantVelocity(sigma=[1.0, 2.0])
+    with pytest.raises(ValueError, match="n_components"):
+        P.DampedOscillator(n_components=0)
+    with pytest.raises(ValueError, match="unknown prior"):
+        P.prior_from_name("spline")
+
+
+# ----------------------------------------------------------- linear-Gaussian: dense references
+def dense_prior_covariance(A, Q, P0, n):
+    """Joint covariance of x_0..x_{n-1} of x_{k+1} = A x_k + w_k."""
+    D = A.shape[0]
+    S = np.zeros((n * D, n * D))
+    marg = [P0]
+    for _ in range(1, n):
+        marg.append(A @ marg[-1] @ A.T + Q)
+    for i in range(n):
+        for j in range(i, n):
+            block = np.linalg.matrix_power(A, j - i) @ marg[i]
+            S[j * D:(j + 1) * D, i * D:(i + 1) * D] = block
+            S[i * D:(i + 1) * D, j * D:(j + 1) * D] = block.T
+    return S
+
+
+@pytest.mark.parametrize("name", ["random-walk", "constant-velocity", "oscillator x2"])
+def test_kalman_smoother_and_evidence_match_dense_gaussian_algebra(name):
+    prior = PRIORS[name]
+    rng = np.random.default_rng(3)
+    n = 9
+    A, Q, P0, C = (np.asarray(a) for a in prior.state_space(1 / 30))
+    D = A.shape[0]
+    L = rng.normal(size=(n, 6, 6)) * 30.0
+    nu = rng.normal(size=(n, 6))
+    used = np.ones(n, bool)
+    used[[2, 5, 6]] = False          # a gap: the prior bridges it
+    model = kal.Model(A=jnp.asarray(A), Q=jnp.asarray(Q), P0=jnp.asarray(P0), C=jnp.asarray(C))
+    out = kal.smooth(model, jnp.asarray(L), jnp.asarray(nu), jnp.asarray(used), covariance=True)
+
+    S = dense_prior_covariance(A, Q, P0, n)
+    G = np.zeros((n * 6, n * D))
+    for k in range(n):
+        if used[k]:
+            G[k * 6:(k + 1) * 6, k * D:(k + 1) * D] = L[k].T @ C
+    y = np.where(used[:, None], nu, 0.0).ravel()
+    info = np.linalg.inv(S) + G.T @ G
+    cov = np.linalg.inv(info)
+    mean = cov @ G.T @ y
+    np.testing.assert_allclose(np.asarray(out.mean).ravel(), mean, rtol=1e-7, atol=1e-10)
+    for k in range(n):
+        blk = cov[k * D:(k + 1) * D, k * D:(k + 1) * D]
+        # covariance-form scalar updates: agreement to ~1e-5 of the block's scale
+        ref = C @ blk @ C.T
+        np.testing.assert_allclose(np.asarray(out.pose_cov[k]), ref, rtol=1e-4,
+                                   atol=1e-5 * np.abs(ref).max())
+        np.testing.assert_allclose(np.asarray(out.state_var[k]), np.diag(blk), rtol=1e-5)
+    # evidence of the measured rows: N(y; 0, G S G^T + I)
+    rows = np.repeat(used, 6)
+    Gm = G[rows]
+    Sy = Gm @ S @ Gm.T + np.eye(rows.sum())
+    ref = -0.5 * (y[rows] @ np.linalg.solve(Sy, y[rows])
+                  + np.linalg.slogdet(Sy)[1] + rows.sum() * np.log(2 * np.pi))
+    np.testing.assert_allclose(float(out.loglik), ref, rtol=1e-9)
+    np.testing.assert_allclose(float(kal.loglik(model, jnp.asarray(L), jnp.asarray(nu),
+                                                jnp.asarray(used))), ref, rtol=1e-9)
+    # resolve: the same posterior mean for the same information vector
+    b = np.einsum("fid,fi->fd", np.einsum("fji,jd->fid", L, C), nu) * used[:, None]
+    np.testing.assert_allclose(np.asarray(kal.resolve(model, out.gains, jnp.asarray(b))),
+                               np.asarray(out.mean), rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("levels", [0, 2])
+def test_block_tridiagonal_solver_matches_dense(levels):
+    rng = np.random.default_rng(5)
+    n, D = 11, 4
+    B = rng.normal(size=(n - 1, D, D))
+    diag = np.stack([np.eye(D) * 8 + (M := rng.normal(size=(D, D))) @ M.T for _ in range(n)])
+    T = bt.BlockTridiagonal(diag=jnp.asarray(diag), sub=jnp.asarray(B))
+    dense = np.asarray(bt.to_dense(T))
+    b = rng.normal(size=(n, D))
+    sol = bt.solve(T, jnp.asarray(b), marginals=True, levels=levels)
+    np.testing.assert_allclose(np.asarray(sol.x).ravel(), np.linalg.solve(dense, b.ravel()),
+                               rtol=1e-9)
+    np.testing.assert_allclose(float(sol.logdet), np.linalg.slogdet(dense)[1], rtol=1e-10)
+    inv = np.linalg.inv(dense)
+    for k in range(n):
+        np.testing.assert_allclose(np.asarray(sol.cov_diag[k]),
+                                   inv[k * D:(k + 1) * D, k * D:(k + 1) * D], atol=1e-12)
+    for k in range(n - 1):
+        np.testing.assert_allclose(np.asarray(sol.cov_sub[k]),
+                                   inv[(k + 1) * D:(k + 2) * D, k * D:(k + 1) * D], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(bt.matvec(T, jnp.asarray(b))).ravel(),
+                               dense @ b.ravel(), rtol=1e-12)
+
+
+# ------------------------------------------------------------------- the MAP smoother, on data
+def wave_poses(n, fps):
+    """Object -> camera poses of a structure heaving, pitching and rolling on regular waves,
+    5-6 m from the camera."""
+    t = np.arange(n) / fps
+    rv0 = np.array([0.15, -0.2, 0.05])
+    rv = rv0 + np.c_[0.05 * np.sin(2 * np.pi * 0.3 * t), 0.04 * np.sin(2 * np.pi * 0.22 * t + 1),
+                     0.02 * np.sin(2 * np.pi * 0.17 * t + 2)]
+    tv = np.c_[0.2 * np.sin(2 * np.pi * 0.12 * t), 0.15 * np.sin(2 * np.pi * 0.25 * t + 0.5),
+               5.5 + 0.3 * np.sin(2 * np.pi * 0.2 * t)]
+    return rv, tv
+
+
+def pose_errors(R, t, rv, tv):
+    Rt = np.stack([cv2.Rodrigues(r)[0] for r in rv])
+    c = (np.einsum("fij,fij->f", np.asarray(R), Rt) - 1) / 2
+    return np.degrees(np.arccos(np.clip(c, -1, 1))), np.linalg.norm(np.asarray(t) - tv, axis=1)
+
+
+@pytest.fixture(scope="module")
+def waves():
+    rng = np.random.default_rng(7)
+    line = np.c_[np.linspace(-1.5, 1.5, 6), np.linspace(-1, 1, 6), np.linspace(-0.5, 0.5, 6)]
+    X = np.vstack([line, rng.uniform(-1.5, 1.5, (6, 3))])
+    rv, tv = wave_poses(F, FPS)
+    uv = np.stack([cv2.projectPoints(X, r, t, K, DIST)[0][:, 0] for r, t in zip(rv, tv)])
+    uv = uv + rng.normal(0, 0.5, uv.shape)
+    uv[180:215] = np.nan                 # 35 frames without any target: the prior bridges them
+    uv[50, :9] = np.nan                  # too few targets in one frame
+    res = jr.resect(CAM, X, uv)
+    return X, rv, tv, uv, res
+
+
+@pytest.fixture(scope="module")
+def smoothed(waves):
+    X, rv, tv, uv, res = waves
+    return jr.smooth(CAM, X, uv, fps=FPS, init=res)
+
+
+def test_default_smoother_beats_per_frame_and_its_sigmas_are_honest(waves, smoothed):
+    X, rv, tv, uv, res = waves
+    sm = smoothed
+    assert isinstance(sm.prior, P.ConstantVelocity) and sm.prior.is_complete
+    assert np.all(np.asarray(sm.status) == 0)
+    ok = np.asarray(res.status) == 0
+    assert ok.sum() == F - 36
+    raw_rot, raw_tr = pose_errors(res.R, res.t, rv, tv)
+    rot, tr = pose_errors(sm.R, sm.t, rv, tv)
+    rms = lambda e, m: float(np.sqrt(np.mean(e[m] ** 2)))  # noqa: E731
+    assert rms(rot, ok) < 0.7 * rms(raw_rot, ok)
+    assert rms(tr, ok) < 0.7 * rms(raw_tr, ok)
+    # the posterior sigmas of the camera translation describe the actual errors
+    sig_t = np.sqrt(np.einsum("fii->fi", np.asarray(sm.pose_covariance))[:, 3:])
+    z = (np.asarray(sm.t) - tv) / sig_t
+    assert 0.6 < float(np.sqrt(np.mean(z[ok] ** 2))) < 1.6
+    # to_opencv / motion / columns follow the conventions
+    rvecs, tvecs = sm.to_opencv()
+    np.testing.assert_allclose(cv2.Rodrigues(np.asarray(rvecs[10]))[0], np.asarray(sm.R[10]),
+                               atol=1e-12)
+    cols = sm.columns()
+    for name in jr.DOF_NAMES:
+        assert np.all(np.isfinite(cols[name])) and np.all(cols[f"sigma_{name}"][1:] > 0)
+        assert f"raw_{name}" in cols
+    assert cols["bridged"].sum() == 36
+    summary = sm.prior_summary()
+    assert summary["prior"] == "ConstantVelocity" and len(summary["parameters"]["sigma"]) == 6
+
+
+def test_gap_is_bridged_with_growing_uncertainty(waves, smoothed):
+    X, rv, tv, uv, res = waves
+    sm = smoothed
+    bridged = np.asarray(sm.bridged)
+    assert bridged[180:215].all() and bridged[50] and bridged.sum() == 36
+    sig = np.asarray(sm.sigmas)[:, 2]               # heave-like pivot coordinate, m
+    assert sig[197] > 3 * sig[170]                  # middle of the gap >> measured frames
+    assert np.all(np.diff(sig[180:197]) > 0) and np.all(np.diff(sig[198:215]) < 0)
+    rot, tr = pose_errors(sm.R, sm.t, rv, tv)
+    # the bridged poses are interpolations, within their posterior uncertainty
+    sig_t = np.sqrt(np.einsum("fii->fi", np.asarray(sm.pose_covariance))[:, 3:])
+    assert np.all(np.abs(np.asarray(sm.t) - tv)[180:215] < 5 * sig_t[180:215])
+    assert tr[197] < 0.2                            # metres, across 1.2 s without data
+
+
+@pytest.mark.parametrize("name", ["random-walk", "constant-acceleration", "oscillator"])
+def test_every_prior_learns_and_smooths(waves, name):
+    X, rv, tv, uv, res = waves
+    sm = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=P.prior_from_name(name))
+    assert type(sm.prior) is type(PRIORS[name]) and sm.prior.is_complete
+    assert sm.learning is not None and sm.learning.converged
+    ok = np.asarray(res.status) == 0
+    raw_rot, raw_tr = pose_errors(res.R, res.t, rv, tv)
+    rot, tr = pose_errors(sm.R, sm.t, rv, tv)
+    assert np.sqrt(np.mean(tr[ok] ** 2)) < np.sqrt(np.mean(raw_tr[ok] ** 2))
+    assert np.sqrt(np.mean(rot[ok] ** 2)) < np.sqrt(np.mean(raw_rot[ok] ** 2))
+    assert np.isfinite(float(sm.log_evidence_value))
+    if name == "oscillator":
+        f = np.asarray(sm.prior.frequency)
+        assert np.all((f > 0) & (f < FPS / 2))
+
+
+def test_learned_prior_maximises_the_evidence(waves, smoothed):
+    """learn="evidence" ends at a maximum of the exact (Kalman-filter) evidence: moving any
+    sigma by 20 % either way lowers it.  The default Whittle fit is close to that maximum and
+    gives practically the same trajectory."""
+    X, rv, tv, uv, res = waves
+    ev = jr.smooth(CAM, X, uv, fps=FPS, init=res, learn="evidence")
+    assert ev.learning.method == "evidence" and ev.learning.converged
+    best = float(ev.log_evidence())
+    sigma = np.asarray(ev.prior.sigma)
+    for i in range(6):
+        for f in (0.8, 1.25):
+            s = sigma.copy()
+            s[i] *= f
+            assert float(ev.log_evidence(P.ConstantVelocity(sigma=s))) < best
+    whittle = float(smoothed.log_evidence())
+    assert whittle <= best + 1e-6
+    assert best - whittle < 5.0                     # nats, of ~7000
+    sig = np.sqrt(np.einsum("fii->fi", np.asarray(ev.pose_covariance))[:, 3:])
+    assert np.max(np.abs(np.asarray(ev.t) - np.asarray(smoothed.t)) / sig) < 0.5
+
+
+def test_evidence_gradient_matches_finite_differences(smoothed):
+    sm = smoothed
+    sigma = np.asarray(sm.prior.sigma) * np.array([1.3, 0.7, 1.1, 0.9, 1.5, 0.8])
+
+    def ev(s):
+        return sm.log_evidence(P.ConstantVelocity(sigma=s))
+
+    g = np.asarray(jax.grad(ev)(jnp.asarray(sigma)))
+    h = 1e-6 * sigma
+    fd = np.array([(float(ev(sigma + h * e)) - float(ev(sigma - h * e))) / (2 * h[i])
+                   for i, e in enumerate(np.eye(6))])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_map_trajectory_gradient_matches_finite_differences(smoothed):
+    """Implicit differentiation through the optimum: d(MAP heave coordinates)/d(sigma)."""
+    sm = smoothed
+    sigma = np.asarray(sm.prior.sigma)
+    w = np.random.default_rng(2).normal(size=(F,))
+
+    def heave(s):
+        return jnp.sum(sm.resolve(P.ConstantVelocity(sigma=s))[:, 2] * w)
+
+    np.testing.assert_allclose(np.asarray(sm.resolve()), np.asarray(sm.coordinates),
+                               atol=1e-9)
+    g = np.asarray(jax.grad(heave)(jnp.asarray(sigma)))
+    h = 1e-4 * sigma
+    fd = np.array([(float(heave(sigma + h * e)) - float(heave(sigma - h * e))) / (2 * h[i])
+                   for i, e in enumerate(np.eye(6))])
+    np.testing.assert_allclose(g, fd, rtol=2e-3, atol=2e-3 * np.abs(fd).max())
+
+
+def test_smooth_errors_name_the_argument(waves):
+    X, rv, tv, uv, res = waves
+    with pytest.raises(ValueError, match="argument 'fps'"):
+        jr.smooth(CAM, X, uv, fps=0, init=res)
+    with pytest.raises(ValueError, match="argument 'object_points'"):
+        jr.smooth(CAM, X[:5], uv, init=res)
+    with pytest.raises(ValueError, match="argument 'prior'"):
+        jr.smooth(CAM, X, uv, init=res, prior="constant-velocity")
+    with pytest.raises(ValueError, match="learn=False"):
+        jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
