@@ -51,10 +51,10 @@ def machine():
                     break
     except OSError:
         pass
-    import gtsam
+    from importlib.metadata import version
     return (f"{cpu}, {len(os.sched_getaffinity(0))} cores, {platform.system()} "
             f"{platform.release()}, python {platform.python_version()}, jax {jax.__version__}, "
-            f"gtsam {getattr(gtsam, '__version__', '?')}, opencv {cv2.__version__}, "
+            f"gtsam {version('gtsam')}, opencv {cv2.__version__}, "
             f"devices {[str(d) for d in jax.devices()]}")
 
 
@@ -152,11 +152,15 @@ def tune_gtsam(K, X, uv, noise, R_true, t_true, frames, base):
 
 
 # ------------------------------------------------------------------------------------ main
-def run_jaxresect(cam, X, uv, fps):
-    t0 = time.perf_counter()
-    sm = jr.smooth(cam, X, uv, fps=fps)
-    jax.block_until_ready(sm.R)
-    return sm, time.perf_counter() - t0
+def run_jaxresect(cam, X, uv, fps, repeats=1):
+    """``(result, median seconds over repeats)`` of jr.smooth with its defaults."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sm = jr.smooth(cam, X, uv, fps=fps)
+        jax.block_until_ready(sm.R)
+        times.append(time.perf_counter() - t0)
+    return sm, float(np.median(times))
 
 
 def main():
@@ -167,6 +171,8 @@ def main():
     ap.add_argument("--tune-frames", type=int, default=1500,
                     help="frames of the GTSAM sigma grid search")
     ap.add_argument("--noise", type=float, default=0.5)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timed runs of each solver; the median is reported")
     ap.add_argument("--record", action="store_true",
                     help="append the result to experiments/results/smoothing.md")
     args = ap.parse_args()
@@ -176,7 +182,7 @@ def main():
     print(f"{args.frames} frames x {X.shape[0]} targets, {args.noise} px noise, {fps:g} fps")
 
     _, cold = run_jaxresect(cam, X, uv, fps)
-    sm, warm = run_jaxresect(cam, X, uv, fps)
+    sm, warm = run_jaxresect(cam, X, uv, fps, args.repeats)
     raw_err = errors(sm.raw.R, sm.raw.t, R_true, t_true)
     jr_err = errors(sm.R, sm.t, R_true, t_true)
     print(f"jaxresect: cold {cold:.2f} s, warm {warm:.2f} s, prior {sm.prior.describe()}")
@@ -186,7 +192,9 @@ def main():
                                     R_true[:args.tune_frames], t_true[:args.tune_frames]))
     print(f"GTSAM tuned on the truth ({args.tune_frames} frames): sigma_rot {s_rot:g} rad, "
           f"sigma_trans {s_tr:g} m")
-    Rg, tg, t_gtsam = gtsam_smoother(K, X, uv, args.noise, s_rot, s_tr)
+    runs = [gtsam_smoother(K, X, uv, args.noise, s_rot, s_tr) for _ in range(args.repeats)]
+    Rg, tg, _ = runs[0]
+    t_gtsam = float(np.median([r[2] for r in runs]))
     g_err = errors(Rg, tg, R_true, t_true)
 
     lines = [
@@ -225,7 +233,8 @@ def main():
             "`python experiments/bench_smoothing.py --record`; newest last.\n")
         text = (f"{head}\n## {dt.date.today()}: {args.frames} frames x {X.shape[0]} targets, "
                 f"{args.noise} px, {fps:g} fps\n\nmachine: {machine()}\n\n"
-                "| solution | rotation RMSE (deg) | translation RMSE (mm) | time (s) |\n"
+                "| solution | rotation RMSE (deg) | translation RMSE (mm) | "
+                f"time (s), median of {args.repeats} |\n"
                 "|---|---|---|---|\n" + "\n".join(lines) + "\n\n"
                 f"- GTSAM random-walk sigmas tuned on the truth: {s_rot:g} rad, {s_tr:g} m\n"
                 f"- jr.smooth learned prior: {sm.prior.describe().replace(chr(10), '; ')}\n"
