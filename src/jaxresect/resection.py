@@ -372,7 +372,17 @@ def _run(devices, setup, k, opts, mode, has_init, sigma_px, dist, K, shared, pts
         mesh = Mesh(np.array(devices), ("frames",))
         out = _resect_sharded(mesh, setup, k, opts, mode, has_init, sigma_px, dist, K, shared,
                               *args)
-    return jax.tree_util.tree_map(lambda a: a[:F], out)
+    if pad == 0:
+        return out
+
+    def first(a):
+        if isinstance(a, jax.core.Tracer):
+            return a[:F]
+        # concrete: slice on the host (an eager slice of a sharded array is one gather per
+        # field, ~2 ms each)
+        return np.asarray(a)[:F]
+
+    return jax.tree_util.tree_map(first, out)
 
 
 # ------------------------------------------------------------------------- public entry point
@@ -562,8 +572,8 @@ def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup
     out = {key: np.array(a) for key, a in out.items()}
     cost = np.where(status == Status.OK, np.asarray(out["rms_px"]) ** 2 *
                     np.asarray(out["n_points"]), np.inf)
+    rows, rv, tv = [], [], []
     for flag in flags:
-        rows, rv, tv = [], [], []
         for i in idx:
             if (flag == cv2.SOLVEPNP_IPPE) != (geo[i] == 1) and flag != cv2.SOLVEPNP_SQPNP:
                 continue  # planar frames: SQPnP and IPPE; the others: SQPnP, EPnP, ITERATIVE
@@ -582,23 +592,24 @@ def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup
                 rows.append(i)
                 rv.append(np.ravel(r))
                 tv.append(np.ravel(t))
-        if not rows:
-            continue
-        rows = np.asarray(rows)
-        sub = jnp.asarray(np.asarray(x)[rows])
-        vb = jnp.asarray(np.asarray(vis)[rows])
-        x0 = jnp.where(vb[..., None], sub, 0.0)
-        obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
-        pts = None if X.ndim == 2 else jnp.asarray(np.asarray(X)[rows])
-        part = _run(devices, setup, k, opts, mode, True, sigma_px, camera.dist, camera.K,
-                    shared, pts, x0, obs, vb.astype(float), so3_exp(jnp.asarray(np.stack(rv))),
-                    jnp.asarray(np.stack(tv)), jnp.asarray(geo[rows]))
-        part = {key: np.asarray(a) for key, a in part.items()}
-        c_new = np.where(part["status"] == Status.OK, part["rms_px"] ** 2 * part["n_points"],
-                         np.inf)
-        better = c_new < cost[rows] * (1 - 1e-12)
-        take = rows[better]
-        for key in out:
-            out[key][take] = part[key][better]
-        cost[take] = c_new[better]
+    if not rows:
+        return out
+    # every start of every frame in one batch (one compiled solver, one call)
+    rows = np.asarray(rows)
+    sub = jnp.asarray(np.asarray(x)[rows])
+    vb = jnp.asarray(np.asarray(vis)[rows])
+    x0 = jnp.where(vb[..., None], sub, 0.0)
+    obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
+    pts = None if X.ndim == 2 else jnp.asarray(np.asarray(X)[rows])
+    part = _run(devices, setup, k, opts, mode, True, sigma_px, camera.dist, camera.K,
+                shared, pts, x0, obs, vb.astype(float), so3_exp(jnp.asarray(np.stack(rv))),
+                jnp.asarray(np.stack(tv)), jnp.asarray(geo[rows]))
+    part = {key: np.asarray(a) for key, a in part.items()}
+    c_new = np.where(part["status"] == Status.OK, part["rms_px"] ** 2 * part["n_points"],
+                     np.inf)
+    for j, i in enumerate(rows):
+        if c_new[j] < cost[i] * (1 - 1e-12):
+            for key in out:
+                out[key][i] = part[key][j]
+            cost[i] = c_new[j]
     return out
