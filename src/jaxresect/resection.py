@@ -393,7 +393,11 @@ def _geometry_host(points, vis, planar_tol):
 
     F, n = vis.shape
     if points.ndim == 2:
-        patterns, inverse = np.unique(vis, axis=0, return_inverse=True)
+        # distinct visibility patterns: rows packed into bytes, sorted as one key each
+        packed = np.ascontiguousarray(np.packbits(vis, axis=1))
+        keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        patterns = vis[first]
         P = np.broadcast_to(points, (len(patterns), n, 3))
     else:
         patterns, inverse, P = vis, np.arange(F), points
@@ -569,7 +573,6 @@ def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup
     Kc = np.asarray(camera.K, dtype=np.float64)
     dist = camera.dist_opencv()
     flags = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_ITERATIVE, cv2.SOLVEPNP_IPPE]
-    out = {key: np.array(a) for key, a in out.items()}
     cost = np.where(status == Status.OK, np.asarray(out["rms_px"]) ** 2 *
                     np.asarray(out["n_points"]), np.inf)
     rows, rv, tv = [], [], []
@@ -607,9 +610,17 @@ def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup
     part = {key: np.asarray(a) for key, a in part.items()}
     c_new = np.where(part["status"] == Status.OK, part["rms_px"] ** 2 * part["n_points"],
                      np.inf)
+    best = {}
     for j, i in enumerate(rows):
         if c_new[j] < cost[i] * (1 - 1e-12):
-            for key in out:
-                out[key][i] = part[key][j]
+            best[i] = j
             cost[i] = c_new[j]
+    if best:
+        take_i = np.fromiter(best.keys(), int)
+        take_j = np.fromiter(best.values(), int)
+        for key, a in list(out.items()):
+            if isinstance(a, np.ndarray) and a.flags.writeable:
+                a[take_i] = part[key][take_j]     # the long video's host buffers, in place
+            else:  # on the device: no host round trip of the whole result
+                out[key] = jnp.asarray(a).at[take_i].set(jnp.asarray(part[key][take_j]))
     return out
