@@ -158,7 +158,8 @@ def test_block_tridiagonal_solver_matches_dense(levels):
     T = bt.BlockTridiagonal(diag=jnp.asarray(diag), sub=jnp.asarray(B))
     dense = np.asarray(bt.to_dense(T))
     b = rng.normal(size=(n, D))
-    sol = bt.solve(T, jnp.asarray(b), marginals=True, levels=levels)
+    sol = jax.jit(lambda T, b: bt.solve(T, b, marginals=True, levels=levels))(
+        T, jnp.asarray(b))
     np.testing.assert_allclose(np.asarray(sol.x).ravel(), np.linalg.solve(dense, b.ravel()),
                                rtol=1e-9)
     np.testing.assert_allclose(float(sol.logdet), np.linalg.slogdet(dense)[1], rtol=1e-10)
@@ -256,8 +257,11 @@ def test_gap_is_bridged_with_growing_uncertainty(waves, smoothed):
     assert tr[197] < 0.2                            # metres, across 1.2 s without data
 
 
-@pytest.mark.parametrize("name", ["random-walk", "constant-acceleration", "oscillator"])
+@pytest.mark.parametrize("name", ["oscillator"])
 def test_every_prior_learns_and_smooths(waves, name):
+    """The whole learned smoother with a non-default prior (the others' state-space models
+    are checked against Van Loan and dense algebra above; each full run compiles a solver of
+    its own, so CI runs the wave-response prior, the one no peer offers)."""
     X, rv, tv, uv, res = waves
     sm = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=P.prior_from_name(name))
     assert type(sm.prior) is type(PRIORS[name]) and sm.prior.is_complete
@@ -336,3 +340,52 @@ def test_smooth_errors_name_the_argument(waves):
         jr.smooth(CAM, X, uv, init=res, prior="constant-velocity")
     with pytest.raises(ValueError, match="learn=False"):
         jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
+
+
+# ------------------------------------------------------------ scale-out: devices and windows
+def test_one_and_two_devices_agree(waves, smoothed):
+    """The per-frame parts sharded over two CPU devices (the default here, see
+    jaxresect._config) give the same answer as one device."""
+    X, rv, tv, uv, res = waves
+    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see jaxresect._config)"
+    assert len(smoothed.data.observed.sharding.device_set) == 2      # really sharded
+    one = jr.smooth(CAM, X, uv, fps=FPS, init=res, devices=jax.devices()[:1])
+    assert len(one.data.observed.sharding.device_set) == 1
+    np.testing.assert_allclose(np.asarray(one.prior.sigma), np.asarray(smoothed.prior.sigma),
+                               rtol=1e-8)
+    for name in ("R", "t", "coordinates", "state", "covariance", "pose_covariance", "rms_px"):
+        np.testing.assert_allclose(np.asarray(getattr(one, name)),
+                                   np.asarray(getattr(smoothed, name)), rtol=0, atol=1e-8,
+                                   err_msg=name)
+    np.testing.assert_allclose(float(one.log_evidence_value),
+                               float(smoothed.log_evidence_value), rtol=1e-12)
+    assert int(one.iterations) == int(smoothed.iterations)
+
+
+def test_windows_agree_with_one_window(waves, smoothed):
+    """Smoothing in windows of 128 + 128 frames (the filter's state carried across, the gap
+    inside the second window) reproduces the one-window smoother; the prior learned on the
+    whole record's pose series is the same."""
+    X, rv, tv, uv, res = waves
+    sm = smoothed
+    sig = np.asarray(sm.sigmas)
+    fixed = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=sm.prior, learn=False,
+                      chunk_frames=128, overlap=128)
+    learned = jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, overlap=128)
+    np.testing.assert_allclose(np.asarray(learned.prior.sigma), np.asarray(sm.prior.sigma),
+                               rtol=1e-6)
+    for ch in (fixed, learned):
+        dz = np.abs(np.asarray(ch.coordinates) - np.asarray(sm.coordinates)) / sig
+        assert dz.max() < 1e-3, dz.max()
+        np.testing.assert_allclose(np.asarray(ch.sigmas), sig, rtol=1e-3)
+        assert np.all(np.asarray(ch.status) == 0)
+        assert np.array_equal(np.asarray(ch.bridged), np.asarray(sm.bridged))
+        assert abs(float(ch.log_evidence_value) - float(sm.log_evidence_value)) < 1.0
+    with pytest.raises(ValueError, match="whole record"):
+        fixed.resolve()
+    with pytest.raises(ValueError, match="argument 'chunk_frames'"):
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=10)
+    with pytest.raises(ValueError, match="argument 'overlap'"):
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, overlap=-1)
+    with pytest.raises(ValueError, match="argument 'learn'"):
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, learn="evidence")

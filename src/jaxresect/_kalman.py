@@ -35,21 +35,29 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-__all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik"]
+__all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik", "predict"]
 
 
 class Model(eqx.Module):
-    """A time-invariant linear-Gaussian Markov prior with zero mean.
+    """A time-invariant linear-Gaussian Markov prior.
 
     Attributes:
         A: ``(D, D)`` transition; Q: ``(D, D)`` process noise covariance;
-        P0: ``(D, D)`` covariance of the first state; C: ``(6, D)`` pose coordinates.
+        P0: ``(D, D)`` covariance of the first state; C: ``(6, D)`` pose coordinates;
+        m0: ``(D,)`` mean of the first state (``None``: zero).  A long record smoothed in
+            windows starts each window from the filter's prediction of its first state
+            (``m0, P0``) given the frames before it (:func:`predict`).
     """
 
     A: Float[Array, "D D"]
     Q: Float[Array, "D D"]
     P0: Float[Array, "D D"]
     C: Float[Array, "6 D"]
+    m0: Float[Array, " D"] | None = None
+
+    def initial_mean(self):
+        D = self.A.shape[0]
+        return jnp.zeros(D, self.A.dtype) if self.m0 is None else self.m0
 
 
 class Gains(eqx.Module):
@@ -66,6 +74,7 @@ class Smoothed(eqx.Module):
     Attributes:
         mean: ``(F, D)`` posterior means of the states.
         loglik: log marginal likelihood of the whitened measurements (measured frames).
+        frame_loglik: ``(F,)`` its terms per frame (0 where unused).
         ok: every innovation variance was positive.
         pose_cov: ``(F, 6, 6)`` posterior covariance of the pose coordinates ``C x`` (or None).
         state_var: ``(F, D)`` posterior variances of the states (or None).
@@ -75,6 +84,7 @@ class Smoothed(eqx.Module):
     mean: Float[Array, "F D"]
     loglik: Float[Array, ""]
     ok: Bool[Array, ""]
+    frame_loglik: Float[Array, " F"] | None = None
     pose_cov: Float[Array, "F 6 6"] | None = None
     state_var: Float[Array, "F D"] | None = None
     gains: Gains | None = None
@@ -94,7 +104,6 @@ def _prepare(model: Model, L, nu, used):
 
 
 def _filter(model: Model, G, nu, u, unroll):
-    D = model.A.shape[0]
     dtype = model.A.dtype
     A, Q = model.A, model.Q
     log2pi = jnp.log(2.0 * jnp.pi)
@@ -117,9 +126,22 @@ def _filter(model: Model, G, nu, u, unroll):
         P = _sym(P)
         return (A @ x, _sym(A @ P @ A.T + Q)), (x, P, ll * uk, ok)
 
-    init = (jnp.zeros(D, dtype), model.P0)
+    init = (model.initial_mean().astype(dtype), model.P0)
     _, out = jax.lax.scan(step, init, (G, nu, u), unroll=unroll)
     return out
+
+
+def predict(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
+            used: Bool[Array, " F"], k, unroll: int = 1):
+    """``(mean, covariance)`` of the state of frame ``k`` (``1 <= k <= F``, may be traced)
+    given the measurements of frames ``0 .. k-1``: the filter's prediction, the prior
+    (``Model.m0, Model.P0``) of a window that starts at frame ``k``."""
+    G, nu, _, _, u = _prepare(model, L, nu, used)
+    xf, Pf, _, _ = _filter(model, G, nu, u, unroll)
+    A, Q = model.A, model.Q
+    x = jax.lax.dynamic_index_in_dim(xf, k - 1, keepdims=False)
+    P = jax.lax.dynamic_index_in_dim(Pf, k - 1, keepdims=False)
+    return A @ x, _sym(A @ P @ A.T + Q)
 
 
 def loglik(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
@@ -167,9 +189,9 @@ def smooth(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
     ok = jnp.all(oks)
     gains = Gains(P=Pf, Hs=Hs)
     if covariance:
-        return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, pose_cov=outs[1],
-                        state_var=outs[2], gains=gains)
-    return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, gains=gains)
+        return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, frame_loglik=ll,
+                        pose_cov=outs[1], state_var=outs[2], gains=gains)
+    return Smoothed(mean=outs[0], loglik=jnp.sum(ll), ok=ok, frame_loglik=ll, gains=gains)
 
 
 def resolve(model: Model, gains: Gains, b: Float[Array, "F D"],
@@ -185,7 +207,8 @@ def resolve(model: Model, gains: Gains, b: Float[Array, "F D"],
         xf = x + Pk @ (bk - Hk @ x)
         return A @ xf, xf
 
-    _, xf = jax.lax.scan(forward, jnp.zeros(D, A.dtype), (gains.P, gains.Hs, b), unroll=unroll)
+    x0 = model.initial_mean().astype(A.dtype)
+    _, xf = jax.lax.scan(forward, x0, (gains.P, gains.Hs, b), unroll=unroll)
 
     def backward(lh, inp):
         xk, Pk, Hk, bk = inp

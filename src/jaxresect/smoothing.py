@@ -38,6 +38,17 @@ parameters (and the observations) by implicit differentiation through the optimu
 (``jax.lax.custom_root``; the tangent system — the exact Hessian of the objective, block
 tridiagonal — is solved by :mod:`jaxresect._blocktri`).  The evidence
 (:meth:`Smoothed.log_evidence`) is differentiable through the Kalman filter.
+
+**Scale-out.**  ``devices=`` (default: all local devices) shards the frames over a
+``jax.sharding.Mesh`` on a ``"frames"`` axis: the padded per-frame arrays are placed with a
+``NamedSharding`` and every per-frame part (linearisation, reprojection costs and gradients,
+RMS) is constrained to that sharding, so each device computes its own frames; their results
+are gathered (replicated) before the time recursions and the sums over frames, which
+therefore run in the same order whatever the number of devices (the answer agrees to
+rounding, 1e-8 tested).  ``chunk_frames=`` smooths a long video in windows with the Kalman
+filter's state carried from one window to the next (see :func:`smooth`): working memory is
+one window, whatever the video's length.  :meth:`Smoothed.resolve` and
+:meth:`Smoothed.log_evidence` (which may be traced, inside ``jit``/``grad``) use no mesh.
 """
 
 from __future__ import annotations
@@ -46,6 +57,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _blocktri as bt
@@ -149,8 +161,9 @@ class Smoothed(eqx.Module):
         iterations: refinement steps taken after the first Gauss-Newton step.
         converged: whether the refinement met ``tol``.
         learning: how the prior was learned (:class:`~jaxresect._learning.LearnInfo`).
-        linearisation: the :class:`Linearisation` (for :meth:`log_evidence`).
-        data: the padded observations (for :meth:`resolve`).
+        linearisation: the :class:`Linearisation` (for :meth:`log_evidence`); None when
+            smoothed in windows (``chunk_frames``).
+        data: the padded observations (for :meth:`resolve`); None when smoothed in windows.
         fps: frames per second.
         options: the :class:`SmoothOptions` used.
     """
@@ -173,8 +186,8 @@ class Smoothed(eqx.Module):
     log_evidence_value: Float[Array, ""]
     iterations: Int[Array, ""]
     converged: Bool[Array, ""]
-    linearisation: Linearisation
-    data: _Data
+    linearisation: Linearisation | None
+    data: _Data | None
     learning: lrn.LearnInfo | None = eqx.field(static=True)
     fps: float = eqx.field(static=True)
     options: SmoothOptions = eqx.field(static=True, default=SmoothOptions())
@@ -217,6 +230,11 @@ class Smoothed(eqx.Module):
                                "converged": self.learning.converged}
         return out
 
+    def _whole(self, what: str):
+        if self.data is None or self.linearisation is None:
+            raise ValueError(f"argument 'self': {what}() needs the whole record in one window; "
+                             f"this result was smoothed in windows (chunk_frames)")
+
     def resolve(self, prior: Prior | None = None) -> Float[Array, "F 6"]:
         """The MAP pose coordinates (``(F, 6)``, as :attr:`coordinates`) of the same
         observations under ``prior`` (default: the fitted one), without re-learning.
@@ -225,6 +243,7 @@ class Smoothed(eqx.Module):
         through the optimum: ``jax.jacobian(lambda p: sm.resolve(p)[:, 2])(sm.prior)`` is
         the sensitivity of the heave coordinate to every prior parameter.
         """
+        self._whole("resolve")
         prior = self.prior if prior is None else prior
         if not isinstance(prior, Prior) or not prior.is_complete:
             raise ValueError("argument 'prior': expected a jaxresect prior with every "
@@ -237,6 +256,7 @@ class Smoothed(eqx.Module):
         """Log marginal likelihood of the observations (pixels) under ``prior`` (default: the
         fitted one), the measurements linearised at the per-frame poses.  Differentiable
         with respect to the prior's parameters (``jax.grad(sm.log_evidence)(sm.prior)``)."""
+        self._whole("log_evidence")
         prior = self.prior if prior is None else prior
         if not isinstance(prior, Prior):
             raise ValueError(f"argument 'prior': expected a jaxresect prior, got "
@@ -346,10 +366,40 @@ def _vmap_frames(fn, data: _Data):
     return jax.vmap(fn, in_axes=(0, pts_axis, 0, 0))
 
 
-def _measurements(data: _Data, chart: Chart, z):
+def _shardings(mesh: Mesh):
+    """``(frames, replicated)`` shardings of the mesh's ``"frames"`` axis."""
+    return NamedSharding(mesh, PartitionSpec("frames")), NamedSharding(mesh, PartitionSpec())
+
+
+def _replicated(tree, mesh: Mesh | None):
+    """Gather per-frame results onto every device of ``mesh`` (for the sequential scans and the
+    sums over frames, which then run in the same order as on one device)."""
+    if mesh is None:
+        return tree
+    _, rep = _shardings(mesh)
+    return jax.tree_util.tree_map(lambda a: jax.lax.with_sharding_constraint(a, rep), tree)
+
+
+def _per_frame(fn, data: _Data, mesh: Mesh | None, z, w, replicate: bool = True):
+    """``fn(z_k, points_k, observed_k, w_k)`` vmapped over the frames.  With a ``mesh`` the
+    frames are sharded over its devices (each device computes its own frames, no
+    communication) and the outputs gathered afterwards (unless ``replicate`` is False)."""
+    pts, obs = data.points, data.observed
+    if mesh is not None:
+        frames, _ = _shardings(mesh)
+        c = jax.lax.with_sharding_constraint
+        z, obs, w = c(z, frames), c(obs, frames), c(w, frames)
+        if not data.shared_points:
+            pts = c(pts, frames)
+    out = _vmap_frames(fn, data)(z, pts, obs, w)
+    return _replicated(out, mesh) if replicate else out
+
+
+def _measurements(data: _Data, chart: Chart, z, mesh: Mesh | None = None,
+                  replicate: bool = True):
     """``H, g, |v|^2 / sigma^2, m`` of every frame at ``z (F, 6)``."""
-    return _vmap_frames(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data)(
-        z, data.points, data.observed, data.weights)
+    return _per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data, mesh,
+                      z, data.weights, replicate)
 
 
 def _whiten(H, eta, used):
@@ -372,26 +422,44 @@ def _whiten(H, eta, used):
 
 
 @eqx.filter_jit
-def _linearise_initial(data: _Data, chart: Chart, z):
-    H, g, r2, m = _measurements(data, chart, z)
+def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
+    """The whitened measurements at ``z`` and what learning needs: ``L, nu, used``, the
+    log-evidence constant (total and per frame), ``Rbar`` (mean measurement covariance of the
+    used frames), ``y`` (per-frame pose pseudo-measurements) and the number of used frames.
+    Every step is per frame (sharded over ``mesh``) until the sums at the end."""
+    H, g, r2, m = _measurements(data, chart, z, mesh, replicate=False)
     eta = jnp.einsum("fij,fj->fi", H, z) + g
     L, nu, used = _whiten(H, eta, data.used)
     # |rho|^2 / sigma^2 with rho = v + J z: the residual of the linear model at zero
     rho2 = r2 + 2.0 * jnp.einsum("fi,fi->f", g, z) + jnp.einsum("fi,fij,fj->f", z, H, z)
     nu2 = jnp.sum(nu * nu, -1)
-    const = jnp.sum(jnp.where(used, 3.0 * jnp.log(2 * jnp.pi) - 0.5 * m * jnp.log(
-        2 * jnp.pi * data.sigma ** 2) - 0.5 * (rho2 - nu2), 0.0))
+    const_f = jnp.where(used, 3.0 * jnp.log(2 * jnp.pi) - 0.5 * m * jnp.log(
+        2 * jnp.pi * data.sigma ** 2) - 0.5 * (rho2 - nu2), 0.0)
     u = used.astype(H.dtype)
     Hinv = jax.vmap(lambda h: _la.spd_inverse(h)[0])(H + (1.0 - u)[:, None, None] * jnp.eye(6))
-    Rbar = jnp.einsum("f,fij->ij", u, Hinv) / jnp.maximum(jnp.sum(u), 1.0)
-    y = z + jnp.einsum("fij,fj->fi", Hinv, g) * u[:, None]
-    return L, nu, used, const, Rbar, y
+    Hinv = Hinv * u[:, None, None]
+    y = z + jnp.einsum("fij,fj->fi", Hinv, g)
+    L, nu, used, const_f, Hinv, y = _replicated((L, nu, used, const_f, Hinv, y), mesh)
+    n_used = jnp.sum(used.astype(H.dtype))
+    Rbar = jnp.sum(Hinv, 0) / jnp.maximum(n_used, 1.0)
+    return L, nu, used, jnp.sum(const_f), const_f, Rbar, y, n_used
 
 
 # ------------------------------------------------------------------------------- the MAP solve
-def _model(prior: Prior, dt) -> kal.Model:
+class _Start(eqx.Module):
+    """The prior of a window's first state (smoothing in windows): the filter's prediction
+    ``N(m0, P0)`` given the frames before the window; ``P0inv`` its inverse."""
+
+    m0: Float[Array, " D"]
+    P0: Float[Array, "D D"]
+    P0inv: Float[Array, "D D"]
+
+
+def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
     A, Q, P0, C = prior.state_space(dt)
-    return kal.Model(A=A, Q=Q, P0=P0, C=C)
+    if start is None:
+        return kal.Model(A=A, Q=Q, P0=P0, C=C)
+    return kal.Model(A=A, Q=Q, P0=start.P0, C=C, m0=start.m0)
 
 
 def _prior_inverses(prior: Prior, dt):
@@ -407,16 +475,21 @@ def _prior_inverses(prior: Prior, dt):
     return blockdiag(inv(Q)), blockdiag(inv(P0))
 
 
-def _objective(s, prior: Prior, dt, data: _Data, chart: Chart):
-    """The MAP objective of the state trajectory ``s (F, D)``."""
-    model = _model(prior, dt)
+def _objective(s, prior: Prior, dt, data: _Data, chart: Chart, start: _Start | None = None,
+               mesh: Mesh | None = None):
+    """The MAP objective of the state trajectory ``s (F, D)`` (the first state's prior from
+    ``start`` when given)."""
+    model = _model(prior, dt, start)
     Qinv, P0inv = _prior_inverses(prior, dt)
+    r0 = s[0]
+    if start is not None:
+        P0inv, r0 = start.P0inv, s[0] - start.m0
     e = s[1:] - s[:-1] @ model.A.T
-    prior_cost = 0.5 * (s[0] @ P0inv @ s[0] + jnp.sum((e @ Qinv) * e))
+    prior_cost = 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
     z = s @ model.C.T
     w = data.weights * data.used[:, None].astype(s.dtype)
-    meas = _vmap_frames(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data)(
-        z, data.points, data.observed, w)
+    meas = _per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data, mesh,
+                      z, w)
     return prior_cost + jnp.sum(meas)
 
 
@@ -441,21 +514,22 @@ def _tangent_solve(g, y):
     return jax.lax.custom_linear_solve(g, y, solve, symmetric=True)
 
 
-def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts):
+def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
+            start: _Start | None = None, mesh: Mesh | None = None):
     """Quasi-Newton steps from ``s1`` with the exact gradient and the frozen Gauss-Newton
     Hessian of the first step; returns ``(s, steps, converged)``."""
-    model = _model(prior, dt)
+    model = _model(prior, dt, start)
     C = model.C
     Hs = gains.Hs
     used = jnp.any(Hs != 0, axis=(1, 2))
 
     def b_at(s):
-        g = _vmap_frames(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww), data)(
-            s @ C.T, data.points, data.observed, data.weights * used[:, None])
+        g = _per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww), data,
+                       mesh, s @ C.T, data.weights * used[:, None])
         return jnp.einsum("fde,fe->fd", Hs, s) + (g * used[:, None]) @ C
 
     def cost(s):
-        return _objective(s, prior, dt, data, chart)
+        return _objective(s, prior, dt, data, chart, start, mesh)
 
     def cond(state):
         it, _, _, done = state
@@ -495,18 +569,23 @@ def _solve_lower(L, b):
 
 
 @eqx.filter_jit
-def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts):
-    model = _model(prior, dt)
+def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
+                start: _Start | None = None, mesh: Mesh | None = None, keep=None):
+    """The MAP solve.  ``start``: the first state's prior (windows); ``mesh``: shard the
+    per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
+    frames of this window that are kept (windows; then the filter's prediction for the next
+    window's first frame and the evidence of the kept frames are returned too)."""
+    model = _model(prior, dt, start)
     first = kal.smooth(model, lin.L, lin.nu, lin.used, covariance=True)
     gains = jax.lax.stop_gradient(first.gains)
     s1 = jax.lax.stop_gradient(first.mean)
     aux = {}
 
     def f(s):
-        return jax.grad(_objective)(s, prior, dt, data, chart)
+        return jax.grad(lambda ss: _objective(ss, prior, dt, data, chart, start, mesh))(s)
 
     def solve(_, s0):
-        s, it, done = _refine(prior, dt, data, chart, gains, s0, opts)
+        s, it, done = _refine(prior, dt, data, chart, gains, s0, opts, start, mesh)
         # float aux: custom_root's JVP gives aux outputs float tangents
         return s, jnp.stack([it, done]).astype(s.dtype)
 
@@ -518,8 +597,8 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
     Jc = jax.vmap(chart.camera_jacobian)(z)
     pose_cov = jnp.einsum("fij,fjk,flk->fil", Jc, first.pose_cov, Jc)
     # RMS reprojection error at the smoothed poses (all visible targets)
-    proj = _vmap_frames(lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p),
-                        data)(z, data.points, data.observed, data.weights)
+    proj = _per_frame(lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p),
+                      data, mesh, z, data.weights)
     vis = data.weights > 0
     e2 = jnp.where(vis, jnp.sum((data.observed - proj) ** 2, -1), 0.0)
     rms = jnp.sqrt(jnp.sum(e2, -1) / jnp.maximum(jnp.sum(vis, -1), 1))
@@ -527,6 +606,16 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
     finite = jnp.all(jnp.isfinite(z), -1) & jnp.all(jnp.isfinite(first.pose_cov), (-1, -2))
     status = jnp.where(finite & first.ok, Status.OK, Status.DEGENERATE_GEOMETRY)
     logev = first.loglik + lin.constant
+    if keep is not None:
+        # the next window's prior: the filter's prediction of frame `keep` from the kept
+        # frames, their measurements linearised at the MAP trajectory (gradient exact there)
+        H, g, _, _ = _measurements(data, chart, jax.lax.stop_gradient(z), mesh,
+                                   replicate=False)
+        eta = jnp.einsum("fij,fj->fi", H, jax.lax.stop_gradient(z)) + g
+        Lz, nuz, usedz = _replicated(_whiten(H, eta, data.used), mesh)
+        aux["m_next"], aux["P_next"] = kal.predict(model, Lz, nuz, usedz, keep)
+        kept = jnp.arange(z.shape[0]) < keep
+        aux["kept_loglik"] = jnp.sum(jnp.where(kept, first.frame_loglik, 0.0))
     return dict(R=R, t=t, z=z, s=s, cov=first.pose_cov, pose_cov=pose_cov,
                 state_var=first.state_var, rms=rms, status=status.astype(jnp.int32),
                 log_evidence=logev, **aux)
@@ -538,18 +627,43 @@ def _log_evidence(prior: Prior, lin: Linearisation):
 
 
 # ---------------------------------------------------------------------------- public entry
-def _frames_bucket(F: int) -> int:
+def _frames_bucket(F: int, n_dev: int = 1) -> int:
     """Padded frame count: a power of two from 64 up to 1024, then multiples of 1024 (calls of
-    similar length share one compiled solver)."""
+    similar length share one compiled solver), rounded up to a multiple of the number of
+    devices the frames are sharded over."""
     if F <= 1024:
-        return max(64, 1 << max(F - 1, 0).bit_length())
-    return -(-F // 1024) * 1024
+        size = max(64, 1 << max(F - 1, 0).bit_length())
+    else:
+        size = -(-F // 1024) * 1024
+    return -(-size // n_dev) * n_dev
+
+
+def _placement(devices):
+    """``(mesh, put)`` for ``devices`` (default: all local devices): ``mesh`` is None for one
+    device; ``put(a)`` places a per-frame array, sharded over the mesh's ``"frames"`` axis
+    or committed to the one device."""
+    try:
+        devices = jax.local_devices() if devices is None else list(devices)
+    except TypeError:
+        raise ValueError(f"argument 'devices': expected a list of JAX devices, got "
+                         f"{devices!r}") from None
+    if not devices:
+        raise ValueError("argument 'devices': no device given")
+    if len(devices) == 1:
+        d = devices[0]
+        if d == jax.local_devices()[0]:  # the default device: uncommitted, like resect's
+            return None, jnp.asarray
+        return None, (lambda a: jax.device_put(a, d))
+    mesh = Mesh(np.array(devices), ("frames",))
+    frames, _ = _shardings(mesh)
+    return mesh, (lambda a: jax.device_put(a, frames))
 
 
 def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: float = 29.97,
            prior: Prior | None = None, init=None, learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
-           options: SmoothOptions | None = None, progress=None) -> Smoothed:
+           options: SmoothOptions | None = None, devices=None, chunk_frames: int | None = None,
+           overlap: int | None = None, progress=None) -> Smoothed:
     """The MAP trajectory of the structure under a motion prior, with its posterior.
 
     Args:
@@ -565,8 +679,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
             a :class:`~jaxresect.resection.Resection` of these observations, or poses
             ``(rvecs, tvecs)`` to start the per-frame adjustments from.
         learn: ``True``/``"whittle"`` (default: maximise Whittle's frequency-domain evidence),
-            ``"evidence"`` (then refine on the exact Kalman-filter evidence: slower), or
-            ``False`` (use the prior as given; every parameter needs a value).
+            ``"evidence"`` (then refine on the exact Kalman-filter evidence: slower; not with
+            ``chunk_frames``), or ``False`` (use the prior as given; every parameter needs a
+            value).
         robust: ``None``, ``"huber"`` or ``"cauchy"``: a robust loss on each target's
             residual (scale ``options.robust_scale`` px); the per-frame resections then reject
             outliers, which stay out of the smoothing too.
@@ -574,8 +689,29 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         pivot: ``(3,)`` the point of the structure (structure coordinates, m) whose
             displacement the prior models (default: the centroid of the targets).
         options: :class:`SmoothOptions`.
-        progress: optional ``progress(done, total)`` callback over the four stages
-            (per-frame resections, linearisation, learning, MAP solve).
+        devices: the JAX devices to shard the frames over (default: all local devices; also
+            passed to :func:`jaxresect.resect`).  The per-frame parts (linearisation,
+            reprojection costs and gradients) run sharded over a mesh on the ``"frames"``
+            axis; the time recursions (Kalman filter and smoother) run replicated.  The
+            result is the same (to rounding) whatever the number of devices.
+        chunk_frames: smooth a long video in windows of ``chunk_frames + overlap`` frames
+            (see :func:`smooth` notes below), with working memory that does not grow with the
+            video's length; ``None`` (default) or ``>= F``: one window.
+        overlap: look-ahead frames of each window (default 256, ~8.5 s at 30 fps).
+
+    **Windows** (``chunk_frames``).  Window ``j`` starts at frame ``a = j * chunk_frames`` and
+    holds ``chunk_frames + overlap`` frames; its first ``chunk_frames`` are kept, the look-ahead
+    only informs them.  The first state's prior is the Kalman filter's prediction ``N(m, P)``
+    of frame ``a`` given every frame before it (the previous window's kept frames,
+    linearised at their MAP poses), so the past enters exactly (to linearisation) and only
+    the data more than ``overlap`` frames ahead are left out.  The chart (mean of all valid
+    per-frame poses), ``sigma_px`` and the prior are global: the prior is learned once, by
+    Whittle's likelihood on the whole record's per-frame pose series (linearised in
+    windows).  Per-frame results are gathered in host buffers: memory = the inputs, the
+    per-frame resection and the result (all O(F), about 2.5 kB per frame with 12 targets)
+    plus one window.  The result has no ``linearisation``/``data`` (:meth:`Smoothed.resolve`
+    and :meth:`Smoothed.log_evidence` need one window); ``log_evidence_value`` is the sum of
+    the windows' conditional evidences of their kept frames.
 
     Returns:
         A :class:`Smoothed`.
@@ -606,8 +742,22 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         missing = [n for n in prior.parameter_names if getattr(prior, n) is None]
         raise ValueError(f"argument 'prior': learn=False needs every parameter; "
                          f"{', '.join(missing)} missing")
-    X = jnp.asarray(object_points, dtype=float)
-    x = jnp.asarray(image_points, dtype=float)
+    if chunk_frames is not None:
+        if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, (int, np.integer)) \
+                or chunk_frames < 64:
+            raise ValueError(f"argument 'chunk_frames': expected an integer of at least 64 "
+                             f"frames (or None), got {chunk_frames!r}")
+        chunk_frames = int(chunk_frames)
+    if overlap is None:
+        overlap = 256
+    elif isinstance(overlap, bool) or not isinstance(overlap, (int, np.integer)) or overlap < 0:
+        raise ValueError(f"argument 'overlap': expected a non-negative integer (frames), got "
+                         f"{overlap!r}")
+    overlap = int(overlap)
+    mesh, put = _placement(devices)
+    n_dev = 1 if mesh is None else mesh.devices.size
+    X = np.asarray(object_points, dtype=float)
+    x = np.asarray(image_points, dtype=float)
     if x.ndim != 3 or x.shape[-1] != 2:
         raise ValueError(f"argument 'image_points': expected shape (F, n, 2), got {x.shape}")
     F, n = x.shape[:2]
@@ -617,7 +767,11 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
                          f"got {X.shape}")
     if F < 2:
         raise ValueError(f"argument 'image_points': smoothing needs at least 2 frames, got {F}")
-    vis = np.all(np.isfinite(np.asarray(x)), -1)
+    windowed = chunk_frames is not None and chunk_frames < F
+    if windowed and learn == "evidence":
+        raise ValueError("argument 'learn': 'evidence' needs the whole record in one window; "
+                         "with chunk_frames use True ('whittle') or False")
+    vis = np.all(np.isfinite(x), -1)
     if visible is not None:
         v = np.asarray(visible)
         if v.dtype != bool or v.shape not in ((F, n), (n,)):
@@ -631,7 +785,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
                              f"observations {F}")
         raw = init
     else:
-        raw = resect(camera, X, x, visible, robust=robust, init=init)
+        raw = resect(camera, X, x, visible, robust=robust, init=init, devices=devices)
     tick(1)
     status_raw = np.asarray(raw.status)
     valid = status_raw == Status.OK
@@ -650,33 +804,50 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         sigma = float(sigma_px)
         if not np.isfinite(sigma) or sigma <= 0:
             raise ValueError(f"argument 'sigma_px': must be positive, got {sigma_px!r}")
-    Xc = np.asarray(X)
     if pivot is None:
-        pivot = Xc.reshape(-1, 3).mean(0)
+        pivot = X.reshape(-1, 3).mean(0)
     pivot = np.asarray(pivot, dtype=float)
     if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
         raise ValueError(f"argument 'pivot': expected three finite numbers (m), got {pivot!r}")
 
-    # (2) chart and padded data
-    Fb = _frames_bucket(F)
-    pad = Fb - F
-    chart = _chart_of(raw.R, raw.t, jnp.asarray(valid), jnp.asarray(pivot))
-    z0 = np.where(valid[:, None], np.asarray(_from_pose(chart, raw.R, raw.t)), 0.0)
-
-    def padded(a, fill=0.0):
-        a = np.asarray(a)
-        if pad == 0:
-            return a
-        return np.concatenate([a, np.full((pad,) + a.shape[1:], fill, a.dtype)], 0)
-
-    obs = np.where(w[..., None], np.asarray(x), 0.0)
-    data = _Data(points=jnp.asarray(Xc if X.ndim == 2 else padded(Xc)),
-                 observed=jnp.asarray(padded(obs)), weights=jnp.asarray(padded(w.astype(float))),
-                 used=jnp.asarray(padded(valid, False)), camera=camera,
-                 sigma=jnp.asarray(sigma), distorted=_distorted(camera), robust=robust,
-                 robust_scale=float(opts.robust_scale), shared_points=X.ndim == 2)
+    # (2) chart (on the host's default device: the same whatever `devices`) and padded data
+    R_raw, t_raw = np.asarray(raw.R), np.asarray(raw.t)
+    chart = _chart_of(R_raw, t_raw, valid, pivot)
     dt = 1.0 / fps
-    L, nu, used, const, Rbar, y = _linearise_initial(data, chart, jnp.asarray(padded(z0)))
+    distorted = _distorted(camera)
+    shared = X.ndim == 2
+    X_shared = jnp.asarray(X) if shared else None
+
+    def window(a, e, size):
+        """Frames ``a .. e-1`` padded to ``size``: the data and the initial coordinates."""
+        pad = size - (e - a)
+
+        def padded(arr, fill=0.0):
+            arr = np.asarray(arr)
+            if pad == 0:
+                return arr
+            return np.concatenate([arr, np.full((pad,) + arr.shape[1:], fill, arr.dtype)], 0)
+
+        ww = w[a:e]
+        obs = np.where(ww[..., None], x[a:e], 0.0)
+        vk = padded(valid[a:e], False)
+        Rw = np.where(vk[:, None, None], padded(R_raw[a:e]), np.eye(3))
+        tw = np.where(vk[:, None], padded(t_raw[a:e]), 0.0)
+        z0 = np.where(vk[:, None], np.asarray(_from_pose(chart, Rw, tw)), 0.0)
+        data = _Data(points=X_shared if shared else put(padded(X[a:e])),
+                     observed=put(padded(obs)), weights=put(padded(ww.astype(float))),
+                     used=put(vk), camera=camera, sigma=jnp.asarray(sigma),
+                     distorted=distorted, robust=robust,
+                     robust_scale=float(opts.robust_scale), shared_points=shared)
+        return data, put(z0)
+
+    if windowed:
+        return _smooth_windows(window, F, chunk_frames, overlap, n_dev, mesh, prior, learn,
+                               dt, chart, raw, valid, w, sigma, opts, fps, tick)
+
+    Fb = _frames_bucket(F, n_dev)
+    data, z0 = window(0, F, Fb)
+    L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, mesh)
     lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
     tick(2)
 
@@ -690,7 +861,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
     tick(3)
 
     # (4) the MAP solve
-    out = _solve_core(prior, dt, data, chart, lin, opts)
+    out = _solve_core(prior, dt, data, chart, lin, opts, None, mesh)
     jax.block_until_ready(out["R"])
     tick(4)
     sl = slice(0, F)
@@ -704,6 +875,79 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         sigma_px=jnp.asarray(sigma), log_evidence_value=out["log_evidence"],
         iterations=out["iterations"], converged=out["converged"], linearisation=lin,
         data=data, learning=info, fps=fps, options=opts)
+
+
+_WINDOW_KEYS = {"R": "R", "t": "t", "status": "status", "cov": "covariance",
+                "pose_cov": "pose_covariance", "z": "coordinates", "s": "state",
+                "state_var": "state_sigmas", "rms": "rms_px"}
+
+
+def _smooth_windows(window, F, chunk, overlap, n_dev, mesh, prior, learn, dt, chart, raw, valid,
+                    w, sigma, opts, fps, tick) -> Smoothed:
+    """:func:`smooth` in windows of ``chunk + overlap`` frames with the filter's state carried
+    from one window to the next (see :func:`smooth`)."""
+    size = chunk + overlap
+    Wb = _frames_bucket(size, n_dev)
+
+    # (2) + (3): the prior learned once, on the whole record's pose series
+    info = None
+    if learn:
+        y_all = np.zeros((F, 6))
+        R_sum, n_sum = np.zeros((6, 6)), 0.0
+        for a in range(0, F, size):
+            e = min(a + size, F)
+            data, z0 = window(a, e, Wb)
+            *_, Rbar, y, n_used = _linearise_initial(data, chart, z0, mesh)
+            y_all[a:e] = np.asarray(y)[:e - a]
+            R_sum += np.asarray(Rbar) * float(n_used)
+            n_sum += float(n_used)
+            del data, z0, Rbar, y
+        tick(2)
+        prior, info = lrn.learn(prior, y_all, valid, R_sum / max(n_sum, 1.0), dt,
+                                method=learn, rtol=opts.learn_tol, atol=opts.learn_tol,
+                                max_steps=opts.learn_max_steps)
+        del y_all
+    else:
+        tick(2)
+    tick(3)
+
+    # (4) the MAP solve, window by window
+    A, Q, P0, C = (np.asarray(a) for a in prior.state_space(dt))
+    D = A.shape[0]
+    m, P = np.zeros(D), P0
+    out = None
+    logev, iterations, converged = 0.0, 0, True
+    for a in range(0, F, chunk):
+        b, e = min(a + chunk, F), min(a + size, F)
+        data, z0 = window(a, e, Wb)
+        L, nu, used, const, const_f, *_ = _linearise_initial(data, chart, z0, mesh)
+        lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
+        P = 0.5 * (P + P.T)
+        Pinv = np.linalg.inv(P)
+        start = _Start(m0=jnp.asarray(m), P0=jnp.asarray(P),
+                       P0inv=jnp.asarray(0.5 * (Pinv + Pinv.T)))
+        part = _solve_core(prior, dt, data, chart, lin, opts, start, mesh,
+                           jnp.asarray(b - a, jnp.int32))
+        k = b - a
+        if out is None:
+            out = {name: np.empty((F,) + np.shape(part[key])[1:], np.asarray(part[key]).dtype)
+                   for key, name in _WINDOW_KEYS.items()}
+        for key, name in _WINDOW_KEYS.items():
+            out[name][a:b] = np.asarray(part[key])[:k]
+        logev += float(part["kept_loglik"]) + float(np.sum(np.asarray(const_f)[:k]))
+        iterations = max(iterations, int(part["iterations"]))
+        converged = converged and bool(part["converged"])
+        m, P = np.asarray(part["m_next"]), np.asarray(part["P_next"])
+        del part, data, z0, lin, L, nu, used
+    out["state_sigmas"] = np.sqrt(np.clip(out["state_sigmas"], 0.0, None))
+    arrays = {name: jnp.asarray(out.pop(name)) for name in list(out)}
+    tick(4)
+    return Smoothed(
+        bridged=jnp.asarray(~valid), n_points=jnp.asarray(w.sum(1).astype(np.int32)),
+        prior=prior, raw=raw, chart=chart, sigma_px=jnp.asarray(sigma),
+        log_evidence_value=jnp.asarray(logev), iterations=jnp.asarray(iterations),
+        converged=jnp.asarray(converged), linearisation=None, data=None, learning=info,
+        fps=fps, options=opts, **arrays)
 
 
 def _distorted(camera: Camera) -> bool:
@@ -724,12 +968,14 @@ def _from_pose(chart: Chart, R, t):
 
 def smooth_resection(camera: Camera, object_points, image_points, resection: Resection, *,
                      fps: float, prior: Prior | str | None = "auto", times=None, robust=None,
-                     sigma_px=None, progress=None) -> Smoothed:
+                     sigma_px=None, devices=None, chunk_frames=None, overlap=None,
+                     progress=None) -> Smoothed:
     """The smoothing pass of the pipeline and the CLI: :func:`smooth` started from an existing
     per-frame ``resection``; ``prior`` is a :class:`~jaxresect.priors.Prior`, a name of
     :data:`~jaxresect.priors.PRIOR_NAMES` or ``"auto"``/``None`` (the default prior).
     ``times`` (seconds per frame), when given, sets the frame rate from its median step (the
-    prior assumes uniform sampling)."""
+    prior assumes uniform sampling).  ``devices``, ``chunk_frames`` and ``overlap`` are
+    :func:`smooth`'s."""
     from .priors import prior_from_name
 
     if prior is None or prior == "auto":
@@ -742,4 +988,5 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
         if steps.size:
             fps = 1.0 / float(np.median(steps))
     return smooth(camera, object_points, image_points, fps=fps, prior=prior, init=resection,
-                  robust=robust, sigma_px=sigma_px, progress=progress)
+                  robust=robust, sigma_px=sigma_px, devices=devices, chunk_frames=chunk_frames,
+                  overlap=overlap, progress=progress)
