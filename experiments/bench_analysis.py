@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import sys
 import time
 from datetime import datetime, timezone
 
@@ -43,6 +43,9 @@ from jaxresect.synthetic.total_station import (
     simulate_total_station,
 )
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402  (experiments/_machine.py)
+
 FPS = 30.0
 SIG = np.array([3e-4] * 3 + [0.01] * 3)  # per-frame noise: m and deg
 PRISM = np.array([1.5, 0.8, 0.6])
@@ -50,17 +53,7 @@ TS_NOISE = 1e-3
 
 
 def machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, " \
-           f"Python {platform.python_version()}, NumPy {np.__version__}"
+    return _machine.machine("scipy")
 
 
 def table(t, dof_deg, status):

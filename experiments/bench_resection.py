@@ -20,8 +20,8 @@ import argparse
 import datetime as dt
 import json
 import os
-import platform
 import resource
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +30,9 @@ import jax
 import numpy as np
 
 import jaxresect as jr
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402  (experiments/_machine.py)
 
 K = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
 
@@ -65,19 +68,8 @@ def peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def machine():
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (f"{cpu}, {len(os.sched_getaffinity(0))} cores, {platform.system()} "
-            f"{platform.release()}, python {platform.python_version()}, jax {jax.__version__}, "
-            f"opencv {cv2.__version__}, devices {[str(d) for d in jax.devices()]}")
+def machine() -> str:
+    return _machine.machine()
 
 
 def main():

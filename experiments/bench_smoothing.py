@@ -29,7 +29,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -38,24 +38,14 @@ import jax
 import numpy as np
 
 import jaxresect as jr
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402  (experiments/_machine.py)
 from jaxresect import synthetic as syn
 
 
-def machine():
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    from importlib.metadata import version
-    return (f"{cpu}, {len(os.sched_getaffinity(0))} cores, {platform.system()} "
-            f"{platform.release()}, python {platform.python_version()}, jax {jax.__version__}, "
-            f"gtsam {version('gtsam')}, opencv {cv2.__version__}, "
-            f"devices {[str(d) for d in jax.devices()]}")
+def machine() -> str:
+    return _machine.machine("gtsam")
 
 
 def make_data(F, n_targets=13, noise=0.5, fps=30.0, seed=0):

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from datetime import datetime, timezone
@@ -46,6 +45,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxresect as jr
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402  (experiments/_machine.py)
 from jaxresect import design
 from jaxresect._fs import atomic_write, atomic_write_text
 from jaxresect.synthetic import default_scene
@@ -57,18 +59,7 @@ DOFS = jr.DOF_NAMES
 
 
 def machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}, jax {jax.__version__}, NumPy "
-            f"{np.__version__}, OpenCV {cv2.__version__}")
+    return _machine.machine()
 
 
 def _save_fig(fig, name):

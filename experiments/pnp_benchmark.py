@@ -45,7 +45,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from datetime import datetime, timezone
@@ -57,6 +56,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxresect as jr
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402  (experiments/_machine.py)
 from jaxresect import design
 
 HERE = Path(__file__).resolve().parent
@@ -73,18 +75,7 @@ REL_TOL = (1e-6, 1e-3)
 
 
 def machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}, jax {jax.__version__}, OpenCV "
-            f"{cv2.__version__}")
+    return _machine.machine("poselib")
 
 
 def random_rotation(rng):

@@ -1,0 +1,37 @@
+"""The machine line every benchmark prints and records: CPU, cores, OS, Python, package
+versions and JAX devices (the ratios are the evidence; this says where they were measured)."""
+
+from __future__ import annotations
+
+import os
+import platform
+from importlib.metadata import PackageNotFoundError, version
+
+DEFAULT_PACKAGES = ("jax", "jaxlib", "numpy", "opencv-python-headless")
+
+
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine(*extra_packages: str) -> str:
+    """``"<cpu>, N cores, <OS>, python X, jax Y, ..., devices [...]"``."""
+    import jax
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    parts = [cpu_name(), f"{cores} cores", f"{platform.system()} {platform.release()}",
+             f"python {platform.python_version()}"]
+    for name in DEFAULT_PACKAGES + tuple(extra_packages):
+        try:
+            parts.append(f"{name.replace('-python-headless', '')} {version(name)}")
+        except PackageNotFoundError:
+            parts.append(f"{name} (not installed)")
+    parts.append(f"devices {[str(d) for d in jax.devices()]}")
+    return ", ".join(parts)
