@@ -1,12 +1,12 @@
 """Peak memory of jr.smooth in windows (``chunk_frames``) on a long video (issue 9).
 
 A smooth wave-like trajectory of ``--frames`` frames x 12 targets (30 fps, 0.5 px noise, a
-camera without distortion) is smoothed with ``jr.smooth(..., chunk_frames=C, overlap=V)``
-(per-frame resections included, the prior learned on the whole record).  Each length runs in
-its own process, so each peak resident set size (``ru_maxrss``) is that length's alone.
-Printed per length: time, peak RSS, the inputs and the O(F) results (the per-frame
-resection ``raw`` and the smoothed arrays), and the *working* memory = peak - (RSS before the
-call) - results, which must not grow with the length.
+camera without distortion).  Each length runs in its own process: stage 1 ``jr.resect``,
+stage 2 ``jr.smooth(..., init=raw, chunk_frames=C, overlap=V)`` (the prior learned on the
+whole record) — together what ``jr.smooth(..., chunk_frames=C)`` does.  Printed per length:
+the times, the peak resident set size (``ru_maxrss``), and for the smoothing stage its own
+peak (VmHWM, reset between the stages through ``/proc/self/clear_refs``), its O(F) result
+and its *working* memory = peak - RSS before it - result.
 
 ``--compare N`` also smooths N frames in one window and in windows and prints the largest
 difference of the pose coordinates in units of the posterior sigma.
@@ -77,8 +77,28 @@ def nbytes_per_frame(tree, F):
                if np.ndim(a) > 0 and np.shape(a)[0] == F)
 
 
+def _status_kb(field):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return float(line.split()[1]) * 1024.0
+    return float("nan")
+
+
+def _reset_peak():
+    """Reset the kernel's peak RSS (VmHWM) of this process (Linux >= 4.0)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def one(F, chunk, overlap):
-    """Child process: smooth F frames in windows, print one JSON line."""
+    """Child process: resect F frames, then smooth them in windows; print one JSON line.  The
+    two stages are what ``jr.smooth(..., chunk_frames=...)`` does; they are timed and their
+    peaks measured apart (VmHWM reset in between)."""
     import jax
 
     import jaxresect as jr
@@ -86,13 +106,23 @@ def one(F, chunk, overlap):
     cam, X, uv = scene(F)
     base = rss_bytes()
     t0 = time.perf_counter()
-    sm = jr.smooth(cam, X, uv, fps=30.0, chunk_frames=chunk, overlap=overlap)
+    raw = jr.resect(cam, X, uv)
+    jax.block_until_ready(raw.R)
+    t_resect = time.perf_counter() - t0
+    peak_resect = rss_bytes()
+    reset = _reset_peak()
+    before = _status_kb("VmRSS")
+    t0 = time.perf_counter()
+    sm = jr.smooth(cam, X, uv, fps=30.0, init=raw, chunk_frames=chunk, overlap=overlap)
     jax.block_until_ready(sm.R)
-    wall = time.perf_counter() - t0
-    peak = rss_bytes()
-    results = nbytes_per_frame(sm, F)
-    print(json.dumps(dict(frames=F, chunk=chunk, overlap=overlap, seconds=wall, peak=peak,
-                          base=base, inputs=uv.nbytes, results=results,
+    t_smooth = time.perf_counter() - t0
+    peak_smooth = _status_kb("VmHWM") if reset else float("nan")
+    smoothed = nbytes_per_frame(sm, F) - nbytes_per_frame(raw, F)
+    print(json.dumps(dict(frames=F, chunk=chunk, overlap=overlap, seconds_resect=t_resect,
+                          seconds_smooth=t_smooth, base=base, peak_resect=peak_resect,
+                          before_smooth=before, peak_smooth=peak_smooth,
+                          peak=max(rss_bytes(), peak_smooth if reset else 0.0),
+                          inputs=uv.nbytes, raw=nbytes_per_frame(raw, F), smoothed=smoothed,
                           valid=float(np.mean(np.asarray(sm.status) == 0)),
                           converged=bool(sm.converged), prior=type(sm.prior).__name__)))
 
@@ -114,6 +144,10 @@ def compare(F, chunk, overlap):
                          log_evidence_diff=float(sm.log_evidence_value
                                                  - full.log_evidence_value))
     return out
+
+
+def _work(r):
+    return r["peak_smooth"] - r["before_smooth"] - r["smoothed"]
 
 
 def main():
@@ -138,13 +172,14 @@ def main():
             raise SystemExit(f"{F} frames failed")
         r = json.loads(p.stdout.strip().splitlines()[-1])
         rows.append(r)
-        work = r["peak"] - r["base"] - r["results"]
-        print(f"{F} frames x 12 targets, windows {args.chunk} + {args.overlap}: "
-              f"{r['seconds']:.1f} s ({1e6 * r['seconds'] / F:.0f} us/frame), valid "
-              f"{r['valid']:.4f}, converged {r['converged']}; peak RSS {r['peak'] / 2**30:.2f} GB"
-              f" = before {r['base'] / 2**30:.2f} GB (inputs {r['inputs'] / 2**30:.2f} GB) + "
-              f"results {r['results'] / 2**30:.2f} GB ({r['results'] / F:.0f} B/frame) + "
-              f"working {work / 2**30:.2f} GB ({work / F:.0f} B/frame)", flush=True)
+        print(f"{F} frames x 12 targets: resect {r['seconds_resect']:.1f} s, smooth in windows "
+              f"{args.chunk} + {args.overlap}: {r['seconds_smooth']:.1f} s "
+              f"({1e6 * r['seconds_smooth'] / F:.0f} us/frame), valid {r['valid']:.4f}, "
+              f"converged {r['converged']}; peak RSS {r['peak'] / 2**30:.2f} GB; smoothing "
+              f"stage: {r['before_smooth'] / 2**30:.2f} GB before -> peak "
+              f"{r['peak_smooth'] / 2**30:.2f} GB, of which its result "
+              f"{r['smoothed'] / 2**30:.2f} GB ({r['smoothed'] / F:.0f} B/frame) and working "
+              f"{_work(r) / 2**30:.2f} GB ({_work(r) / F:.0f} B/frame)", flush=True)
     cmp = compare(args.compare, min(args.chunk, args.compare // 4) // 64 * 64 or 64,
                   args.overlap) if args.compare else None
     if cmp:
@@ -157,21 +192,26 @@ def main():
                  f"`python experiments/bench_smoothing_memory.py --frames "
                  f"{' '.join(map(str, args.frames))} --chunk {args.chunk} --overlap "
                  f"{args.overlap}{f' --compare {args.compare}' if args.compare else ''}`, on "
-                 f"{mach}.  Wave-like trajectory, 12 targets, 30 fps, 0.5 px noise, per-frame "
-                 f"resections and prior learning included; each length in its own process "
-                 f"(peak RSS = `ru_maxrss`).  *working* = peak - RSS before the call "
-                 f"(inputs, JAX runtime) - the O(F) results (per-frame `raw` resection and "
-                 f"smoothed arrays).\n",
-                 "| frames | time (s) | us/frame | peak RSS (GB) | before (GB) | results "
-                 "(GB) | results B/frame | working (GB) | working B/frame |",
+                 f"{mach}.  Wave-like trajectory, 12 targets, 30 fps, 0.5 px noise; each "
+                 f"length in its own process.  Stage 1 `raw = jr.resect(...)`, stage 2 "
+                 f"`jr.smooth(..., init=raw, chunk_frames={args.chunk}, overlap={args.overlap})`"
+                 f" (prior learned on the whole record) — together what `jr.smooth(..., "
+                 f"chunk_frames=...)` does.  Peak RSS = `ru_maxrss`; the smoothing stage's "
+                 f"own peak = VmHWM after resetting it (`/proc/self/clear_refs`) between the "
+                 f"stages; its *working* memory = that peak - RSS before it - its O(F) result "
+                 f"(smoothed arrays, {rows[0]['smoothed'] / rows[0]['frames']:.0f} B/frame; "
+                 f"the per-frame resection is "
+                 f"{rows[0]['raw'] / rows[0]['frames']:.0f} B/frame).\n",
+                 "| frames | resect (s) | smooth (s) | smooth us/frame | peak RSS (GB) | "
+                 "smoothing: before (GB) | peak (GB) | result (GB) | working (GB) |",
                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in rows:
-            work = r["peak"] - r["base"] - r["results"]
-            lines.append(f"| {r['frames']:,} | {r['seconds']:.1f} | "
-                         f"{1e6 * r['seconds'] / r['frames']:.0f} | {r['peak'] / 2**30:.2f} | "
-                         f"{r['base'] / 2**30:.2f} | {r['results'] / 2**30:.2f} | "
-                         f"{r['results'] / r['frames']:.0f} | {work / 2**30:.2f} | "
-                         f"{work / r['frames']:.0f} |")
+            lines.append(f"| {r['frames']:,} | {r['seconds_resect']:.1f} | "
+                         f"{r['seconds_smooth']:.1f} | "
+                         f"{1e6 * r['seconds_smooth'] / r['frames']:.0f} | "
+                         f"{r['peak'] / 2**30:.2f} | {r['before_smooth'] / 2**30:.2f} | "
+                         f"{r['peak_smooth'] / 2**30:.2f} | {r['smoothed'] / 2**30:.2f} | "
+                         f"{_work(r) / 2**30:.2f} |")
         if cmp:
             lines.append(f"\nWindows vs one window on {args.compare:,} frames "
                          f"(largest |dz| / posterior sigma of the pose coordinates): "
