@@ -206,9 +206,15 @@ class Smoothed(eqx.Module):
         return so3_log(self.R), self.t
 
     def motion(self, reference=None, origin=None) -> Motion:
-        """The structure's 6DOF relative to ``reference`` (default: first valid frame; or a
-        frame index; or a pose ``(rvec, tvec)``) about ``origin`` (structure coordinates),
-        with standard deviations from the posterior (the reference pose counts as exact)."""
+        """The structure's 6DOF relative to ``reference`` (default: the first measured frame,
+        i.e. valid and not bridged — an extrapolated pose before the first observation would
+        make a poor reference; or a frame index; or a pose ``(rvec, tvec)``) about ``origin``
+        (structure coordinates), with standard deviations from the posterior (the reference
+        pose counts as exact)."""
+        if reference is None:
+            measured = np.flatnonzero((np.asarray(self.status) == Status.OK)
+                                      & ~np.asarray(self.bridged))
+            reference = int(measured[0]) if measured.size else None
         return relative_motion(self.R, self.t, self.pose_covariance, self.status, reference,
                                origin)
 
