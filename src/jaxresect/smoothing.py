@@ -972,6 +972,11 @@ def _from_pose(chart: Chart, R, t):
 
 
 
+AUTO_CHUNK_FRAMES = 32768
+"""Window length :func:`smooth_resection` (the pipeline and the CLI) uses for videos of more
+than twice as many frames (about 18 minutes at 30 fps): bounded working memory per window."""
+
+
 def smooth_resection(camera: Camera, object_points, image_points, resection: Resection, *,
                      fps: float, prior: Prior | str | None = "auto", times=None, robust=None,
                      sigma_px=None, devices=None, chunk_frames=None, overlap=None,
@@ -981,7 +986,10 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
     :data:`~jaxresect.priors.PRIOR_NAMES` or ``"auto"``/``None`` (the default prior).
     ``times`` (seconds per frame), when given, sets the frame rate from its median step (the
     prior assumes uniform sampling).  ``devices``, ``chunk_frames`` and ``overlap`` are
-    :func:`smooth`'s."""
+    :func:`smooth`'s; videos longer than :data:`AUTO_CHUNK_FRAMES` frames are smoothed in
+    windows of that many frames unless ``chunk_frames`` says otherwise."""
+    if chunk_frames is None and np.shape(image_points)[0] > 2 * AUTO_CHUNK_FRAMES:
+        chunk_frames = AUTO_CHUNK_FRAMES
     from .priors import prior_from_name
 
     if prior is None or prior == "auto":
