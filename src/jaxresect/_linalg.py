@@ -54,8 +54,8 @@ def cholesky(A: Float[Array, "n n"], jitter: float = 0.0):
     return jnp.stack(rows), ok
 
 
-def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
-    """Solve ``(L L^T) x = b`` given the lower Cholesky factor."""
+def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
+    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled)."""
     n = L.shape[-1]
     z = [None] * n
     for i in range(n):
@@ -63,6 +63,13 @@ def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, 
         for k in range(i):
             s = s - L[i, k] * z[k]
         z[i] = s / L[i, i]
+    return jnp.stack(z)
+
+
+def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
+    """Solve ``(L L^T) x = b`` given the lower Cholesky factor."""
+    n = L.shape[-1]
+    z = solve_lower(L, b)
     x = [None] * n
     for i in reversed(range(n)):
         s = z[i]

@@ -414,13 +414,7 @@ def _whiten(H, eta, used):
     def one(Hk, ek):
         n = Hk.shape[0]
         Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * jnp.eye(n, dtype=Hk.dtype))
-        z = [None] * n
-        for i in range(n):
-            s = ek[i]
-            for j in range(i):
-                s = s - Lk[i, j] * z[j]
-            z[i] = s / Lk[i, i]
-        return Lk, jnp.stack(z), ok
+        return Lk, _la.solve_lower(Lk, ek), ok
 
     L, nu, ok = jax.vmap(one)(H, eta)
     u = used & ok
@@ -561,17 +555,6 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
     state = (jnp.asarray(0), s1, cost(s1), jnp.asarray(False))
     it, s, _, done = jax.lax.while_loop(cond, body, state)
     return s, it, done
-
-
-def _solve_lower(L, b):
-    n = L.shape[0]
-    z = [None] * n
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s = s - L[i, j] * z[j]
-        z[i] = s / L[i, i]
-    return jnp.stack(z)
 
 
 @eqx.filter_jit
