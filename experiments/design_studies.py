@@ -48,6 +48,7 @@ import jaxresect as jr
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
+import pnp_benchmark  # noqa: E402  (its frame generator: the standard PnP benchmark)
 from jaxresect import design
 from jaxresect._fs import atomic_write, atomic_write_text
 from jaxresect.synthetic import default_scene
@@ -76,17 +77,6 @@ def _figure(w, h, rows=1, cols=1):
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
-
-
-def random_rotation(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def scene_poses(scene, distance):
@@ -182,22 +172,9 @@ def dlt_frames(rng, layout, F, sc):
             rv, tv = jr.synthetic.look_at(eye, centre + rng.normal(0, 0.3, 3))
             R[k], t[k] = cv2.Rodrigues(rv)[0], tv
         return X, R, t, sc.camera
-    K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
-    cam = jr.Camera.from_opencv(K, None, (640, 480))
-    n = 10
-    X = np.empty((F, n, 3))
-    R = np.empty((F, 3, 3))
-    t = np.empty((F, 3))
-    for k in range(F):
-        if layout == "planar":
-            X[k] = np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n)]
-            R[k] = cv2.Rodrigues(rng.normal(size=3))[0]
-            t[k] = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(4, 12)]
-        else:
-            Xc = rng.uniform((-2, -2, 4), (2, 2, 8), (n, 3))
-            R[k] = random_rotation(rng)
-            t[k] = rng.normal(size=3)
-            X[k] = (Xc - t[k]) @ R[k]
+    # the standard PnP benchmark's frames (its camera, 10 points)
+    X, R, t = pnp_benchmark.make_frames(rng, layout, 10, F)
+    cam = jr.Camera.from_opencv(pnp_benchmark.K, None, (640, 480))
     return X, R, t, cam
 
 
