@@ -11,14 +11,16 @@ import jaxresect  # noqa: E402,F401  (float64)
 
 
 def central_difference(f, x, h=1e-6):
-    """Jacobian of ``f`` at ``x`` by central differences (NumPy, float64)."""
+    """Jacobian of ``f`` at ``x`` by central differences (NumPy, float64); ``h`` is one step
+    or one per element of ``x``."""
     x = np.asarray(x, dtype=float)
+    h = np.broadcast_to(np.asarray(h, dtype=float), x.shape)
     f0 = np.asarray(f(x))
     J = np.zeros(f0.shape + x.shape)
     for idx in np.ndindex(x.shape):
         e = np.zeros_like(x)
-        e[idx] = h
-        J[(...,) + idx] = (np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h)
+        e[idx] = h[idx]
+        J[(...,) + idx] = (np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h[idx])
     return J
 
 

@@ -18,6 +18,8 @@ from jaxresect import _blocktri as bt
 from jaxresect import _kalman as kal
 from jaxresect import priors as P
 
+from conftest import central_difference
+
 K = np.array([[800.0, 0, 320], [0, 805.0, 240], [0, 0, 1]])
 DIST = np.array([-0.22, 0.06, 0.001, -0.0015, -0.01])
 CAM = jr.Camera.from_opencv(K, DIST, (640, 480))
@@ -306,9 +308,7 @@ def test_evidence_gradient_matches_finite_differences(smoothed):
         return sm.log_evidence(P.ConstantVelocity(sigma=s))
 
     g = np.asarray(jax.grad(ev)(jnp.asarray(sigma)))
-    h = 1e-6 * sigma
-    fd = np.array([(float(ev(sigma + h * e)) - float(ev(sigma - h * e))) / (2 * h[i])
-                   for i, e in enumerate(np.eye(6))])
+    fd = central_difference(ev, sigma, h=1e-6 * sigma)
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
 
@@ -324,9 +324,7 @@ def test_map_trajectory_gradient_matches_finite_differences(smoothed):
     np.testing.assert_allclose(np.asarray(sm.resolve()), np.asarray(sm.coordinates),
                                atol=1e-9)
     g = np.asarray(jax.grad(heave)(jnp.asarray(sigma)))
-    h = 1e-4 * sigma
-    fd = np.array([(float(heave(sigma + h * e)) - float(heave(sigma - h * e))) / (2 * h[i])
-                   for i, e in enumerate(np.eye(6))])
+    fd = central_difference(heave, sigma, h=1e-4 * sigma)
     np.testing.assert_allclose(g, fd, rtol=2e-3, atol=2e-3 * np.abs(fd).max())
 
 
