@@ -41,23 +41,25 @@ def test_demo_writes_every_file_and_meets_the_accuracy(demo_run):
     assert obs_header.startswith("frame,id,x,y")
 
 
-def test_resect_command_on_the_demo_observations(demo_run, tmp_path, capsys):
+def resect_on_demo(demo_run, out, *extra):
+    """``jaxresect resect`` on the demo run's observations, writing ``out``; its exit code."""
     inp = demo_run / "input"
+    return main(["resect", "--camera", str(inp / "camera.json"), "--targets",
+                 str(inp / "targets.csv"), "--observations",
+                 str(demo_run / "run" / "observations.csv"), "--out", str(out),
+                 "--no-progress", *extra])
+
+
+def test_resect_command_on_the_demo_observations(demo_run, tmp_path, capsys):
     out = tmp_path / "poses.csv"
-    rc = main(["resect", "--camera", str(inp / "camera.json"), "--targets",
-               str(inp / "targets.csv"), "--observations", str(demo_run / "run" /
-                                                               "observations.csv"),
-               "--out", str(out), "--no-progress"])
+    rc = resect_on_demo(demo_run, out)
     assert rc == 0
     assert "30 frames, 30 valid" in capsys.readouterr().out
     a = io.read_table(out)
     b = io.read_table(demo_run / "run" / "motion.csv")
     np.testing.assert_allclose(a["heave"], b["heave"], atol=1e-12)
     # an existing output is not overwritten silently
-    assert main(["resect", "--camera", str(inp / "camera.json"), "--targets",
-                 str(inp / "targets.csv"), "--observations", str(demo_run / "run" /
-                                                                 "observations.csv"),
-                 "--out", str(out), "--no-progress"]) == 2
+    assert resect_on_demo(demo_run, out) == 2
     assert "exists (use --force" in capsys.readouterr().err
 
 
@@ -90,12 +92,8 @@ def test_cli_errors_are_one_line(demo_run, tmp_path, capsys):
 
 
 def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys):
-    inp = demo_run / "input"
     out = tmp_path / "smoothed.csv"
-    rc = main(["resect", "--camera", str(inp / "camera.json"), "--targets",
-               str(inp / "targets.csv"), "--observations", str(demo_run / "run" /
-                                                               "observations.csv"),
-               "--out", str(out), "--no-progress", "--smooth", "constant-velocity"])
+    rc = resect_on_demo(demo_run, out, "--smooth", "constant-velocity")
     assert rc == 0
     assert "ConstantVelocity prior learned" in capsys.readouterr().out
     a = io.read_table(out)
