@@ -149,6 +149,27 @@ class Observations:
     def visible(self) -> np.ndarray:
         return np.isfinite(self.xy).all(-1)
 
+    def row_of(self, frame: int | None) -> int | None:
+        """The row of video frame ``frame`` (``None`` stays ``None``): the ``--reference``
+        option's frame number as an index."""
+        if frame is None:
+            return None
+        idx = np.flatnonzero(self.frames == frame)
+        if idx.size == 0:
+            raise ValueError(f"argument --reference: frame {frame} is not in the observations "
+                             f"(frames {self.frames[0]}..{self.frames[-1]})")
+        return int(idx[0])
+
+    def times(self, fps: float) -> np.ndarray:
+        """``(F,)`` seconds per frame: the ``time`` column, frames without rows interpolated
+        from the others; ``frames / fps`` when the file has no (finite) time stamps."""
+        if self.time is None or not np.isfinite(self.time).any():
+            return self.frames / fps
+        ok = np.isfinite(self.time)
+        if ok.all():
+            return self.time
+        return np.interp(self.frames, self.frames[ok], self.time[ok])
+
 
 def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
                       targets_path: str | os.PathLike | None = None) -> Observations:

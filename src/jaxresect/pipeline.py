@@ -119,18 +119,9 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
-    times = obs.time if obs.time is not None else frames / fps_used
-    if np.isnan(times).any():
-        ok = np.isfinite(times)
-        times = np.interp(frames, frames[ok], times[ok]) if ok.any() else frames / fps_used
+    times = obs.times(fps_used)
 
-    reference = None
-    if reference_frame is not None:
-        idx = np.flatnonzero(frames == reference_frame)
-        if idx.size == 0:
-            raise ValueError(f"argument --reference: frame {reference_frame} is not among the "
-                             f"tracked frames ({frames[0]}..{frames[-1]})")
-        reference = int(idx[0])
+    reference = obs.row_of(reference_frame)
 
     # 2. DLT + vmapped adjustment ----------------------------------------------------------
     t0 = time.perf_counter()

@@ -79,7 +79,6 @@ def check_output(path: Path, force: bool):
 
 def solve_observations(args, camera, ids, X, obs, progress=True):
     """Resect every frame of ``obs`` and return ``(resection, motion, columns)``."""
-    import numpy as np
 
     import jaxresect as jr
 
@@ -90,22 +89,11 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
     with progress_bar("resection", progress, total=len(obs.frames)) as update:
         res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
                         sigma_px=args.sigma_px, progress=update)
-    reference = None
-    if args.reference is not None:
-        idx = np.flatnonzero(obs.frames == args.reference)
-        if idx.size == 0:
-            raise ValueError(f"argument --reference: frame {args.reference} is not in the "
-                             f"observations (frames {obs.frames[0]}..{obs.frames[-1]})")
-        reference = int(idx[0])
+    reference = obs.row_of(args.reference)
     motion = res.motion(reference=reference, origin=origin)
     cols = res.columns(motion)
     fps = args.fps or 29.97
-    time = obs.time if obs.time is not None else obs.frames / fps
-    if obs.time is not None and np.isnan(time).any():
-        # frames without rows have no time stamp: interpolate from the others
-        ok = np.isfinite(time)
-        time = np.interp(obs.frames, obs.frames[ok], time[ok])
-    return res, motion, {"frame": obs.frames, "time": time, **cols}
+    return res, motion, {"frame": obs.frames, "time": obs.times(fps), **cols}
 
 
 def run(args) -> int:
