@@ -109,7 +109,7 @@ def test_bad_frames_get_codes_and_do_not_disturb_others(scene, solved):
     res = jr.resect(CAM, X, bad, visible=vis)
     status = np.asarray(res.status)
     assert status[10] == Status.TOO_FEW_POINTS
-    assert status[11] == Status.TOO_FEW_POINTS
+    assert status[11] == Status.NO_OBSERVATIONS
     assert status[12] == Status.DEGENERATE_GEOMETRY
     assert status[13] == Status.OK and int(res.n_points[13]) == 7
     assert np.all(np.isnan(np.asarray(res.residuals[13, :5])))

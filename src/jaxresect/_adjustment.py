@@ -19,6 +19,8 @@ solver, ``throw=False``: every frame keeps its own result code.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -138,9 +140,15 @@ class Solved(eqx.Module):
     """The outcome of one frame's adjustment."""
 
     y: Array
+    """The unknowns at the solution (scaled, see the module docstring)."""
     status: Array
+    """``Status.OK``, ``NO_CONVERGENCE`` (step budget spent) or ``DEGENERATE_GEOMETRY``."""
     steps: Array
+    """Levenberg-Marquardt steps taken."""
     cost: Array
+    """Sum of squared (non-robust) residuals, pixels squared; inf when not finite."""
+    objective: Array
+    """The minimised objective: ``cost``, or the sum of the robust losses."""
 
 
 def solve(setup: Setup, frame: Frame, k: Constants, y0=None) -> Solved:
@@ -159,8 +167,92 @@ def solve(setup: Setup, frame: Frame, k: Constants, y0=None) -> Solved:
     status = jnp.where(~finite, Status.DEGENERATE_GEOMETRY,
                        jnp.where(ok, Status.OK, Status.NO_CONVERGENCE))
     y = jnp.where(finite, y, 0.0)
+    if setup.robust is None:
+        objective = jnp.sum(r * r)
+    else:
+        rr = residuals(setup, y, frame, k, robust=True)
+        objective = jnp.sum(rr * rr)
     return Solved(y=y, status=status.astype(jnp.int32), steps=sol.stats["num_steps"],
-                  cost=jnp.where(finite, jnp.sum(r * r), jnp.inf))
+                  cost=jnp.where(finite, jnp.sum(r * r), jnp.inf),
+                  objective=jnp.where(finite & jnp.isfinite(objective), objective, jnp.inf))
+
+
+def frame_at(R0, t0, points, observed, weights) -> Frame:
+    """The adjustment's frame linearised about the OpenCV pose ``(R0, t0)`` (the approximate
+    values; no derivative flows through them: the solution's derivative comes from
+    :func:`at_optimum`)."""
+    R0 = jax.lax.stop_gradient(R0)
+    t0 = jax.lax.stop_gradient(t0)
+    ok = jnp.all(jnp.isfinite(R0)) & jnp.all(jnp.isfinite(t0))
+    R0 = jnp.where(ok, R0, jnp.eye(3, dtype=R0.dtype))
+    t0 = jnp.where(ok, t0, jnp.array([0.0, 0.0, 1.0], t0.dtype))
+    wsum = jnp.maximum(jnp.sum(weights), 1.0)
+    depth = jax.lax.stop_gradient(
+        jnp.sum(weights * (points @ R0[2] + t0[2])) / wsum)
+    depth = jnp.where(jnp.isfinite(depth) & (depth > 0), depth, 1.0)
+    return Frame(points=points, observed=observed, weights=weights, M0=FLIP_YZ @ R0,
+                 X00=-R0.T @ t0, depth=depth)
+
+
+class Refined(eqx.Module):
+    """One round of :func:`refine`: the pose reached and how."""
+
+    R: Array
+    t: Array
+    status: Array
+    steps: Array
+    objective: Array
+
+
+def refine(setup: Setup, k: Constants, points, observed, weights, R0, t0) -> Refined:
+    """Levenberg-Marquardt for at most ``setup.max_steps`` steps from the OpenCV pose
+    ``(R0, t0)``; returns the OpenCV pose reached.  Called again from that pose, it continues
+    (the whole-video solve runs every frame in short rounds, so a batch never waits for its
+    slowest frame)."""
+    frame = frame_at(R0, t0, points, observed, weights)
+    sol = solve(setup, frame, k)
+    R, t = pose_opencv(setup, sol.y, frame, k)
+    status = jnp.where((sol.status == Status.OK) & ~depth_ok(setup, sol.y, frame, k),
+                       Status.BEHIND_CAMERA, sol.status).astype(jnp.int32)
+    return Refined(R=R, t=t, status=status, steps=sol.steps.astype(jnp.int32),
+                   objective=sol.objective)
+
+
+def _gradient(setup, y, frame, k):
+    """``J^T r``: the gradient of half the sum of squared (non-robust) residuals."""
+    return jax.grad(lambda yy: 0.5 * jnp.sum(residuals(setup, yy, frame, k, robust=False) ** 2)
+                    )(y)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def at_optimum(setup: Setup, frame: Frame, k: Constants, valid):
+    """The unknowns at a frame's solution, ``y = 0`` about the solved pose (``frame`` is built
+    by :func:`frame_at` at the solution), carrying the derivative of the minimum.
+
+    The value is always zero; its derivative with respect to the observations, the targets and
+    the camera constants is the implicit function theorem at the optimum,
+    ``dy = -H^-1 d(J^T r)`` with ``H`` the exact Hessian of half the sum of squares.  It is a
+    ``custom_jvp`` (so ``jvp``, ``jacfwd`` and ``grad`` all work, and a call that is not
+    differentiated pays nothing).  Frames that are not ``valid`` (or whose Hessian is not
+    positive definite) contribute an exact zero, never NaN.
+    """
+    # zero, batched like the frame (a vmapped custom_jvp needs its primal and tangent outputs
+    # batched alike)
+    return jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
+
+
+@at_optimum.defjvp
+def _at_optimum_jvp(setup, primals, tangents):
+    frame, k, valid = primals
+    dframe, dk, _ = tangents
+    y0 = jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
+    H = jax.jacfwd(lambda yy: _gradient(setup, yy, frame, k))(y0)
+    Hinv, ok = _la.spd_inverse(H)
+    use = ok & (valid > 0) & jnp.all(jnp.isfinite(Hinv))
+    Hinv = jnp.where(use, Hinv, 0.0)
+    _, dg = jax.jvp(lambda fr, kk: _gradient(setup, y0, fr, kk), (frame, k), (dframe, dk))
+    dg = jnp.where(use, dg, 0.0)
+    return y0, -(Hinv @ dg)
 
 
 class PixelNorm(eqx.Module):
@@ -177,6 +269,12 @@ class PixelNorm(eqx.Module):
         x = jnp.asarray(x)
         scale = UNIT if x.size == self.n_unknown else 1.0
         return scale * jnp.max(jnp.abs(x))
+
+
+def safe_sqrt(x):
+    """``sqrt(max(x, 0))`` whose derivative is finite at 0 (zero there)."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
 def linearise(setup: Setup, y, frame: Frame, k: Constants):
@@ -201,8 +299,14 @@ def precision(J, r, weights, sigma_px=None):
     """
     N = jnp.sum(J[:, :, None] * J[:, None, :], axis=0)
     redundancy = 2 * jnp.sum(weights) - J.shape[1]
-    sigma0 = jnp.sqrt(jnp.sum(r * r) / jnp.maximum(redundancy, 1))
-    Ninv, ok = _la.spd_inverse(N)
+    sigma0 = safe_sqrt(jnp.sum(r * r) / jnp.maximum(redundancy, 1))
+    # a singular system (too few points, a frame that failed) is replaced by the identity before
+    # the inversion, so that no derivative through it is ever NaN; ``ok`` reports it
+    fin = jnp.all(jnp.isfinite(N))
+    _, regular = _la.cholesky(jnp.where(fin, N, jnp.eye(N.shape[0], dtype=N.dtype)))
+    regular = regular & fin
+    Ninv, ok = _la.spd_inverse(jnp.where(regular, N, jnp.eye(N.shape[0], dtype=N.dtype)))
+    ok = ok & regular
     s2 = sigma0 ** 2 if sigma_px is None else jnp.asarray(sigma_px) ** 2
     # the Gauss-Newton step still open at y, in pixels (0 at an exact minimum)
     gn_step = UNIT * jnp.max(jnp.abs(Ninv @ jnp.sum(J * r[:, None], axis=0)))

@@ -15,6 +15,7 @@ photogrammetric adjustment report: sigma0, covariance, residuals, redundancy.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -25,12 +26,13 @@ from jaxtyping import Array, Bool, Float, Int
 
 from . import _adjustment as adj
 from . import _config  # noqa: F401
+from ._frames import Frames, batched
 from ._validate import concrete
 from .camera import Camera
 from .collinearity import PARAMETER_NAMES
-from .dlt import PLANAR_TOL, initial_pose_kernel
+from .dlt import PLANAR_TOL
 from .motion import Motion, relative_motion
-from .rotations import FLIP_YZ, so3_exp, so3_log
+from .rotations import so3_exp, so3_log
 from .status import Status
 
 __all__ = ["AdjustmentOptions", "Resection", "resect"]
@@ -44,12 +46,16 @@ class AdjustmentOptions(eqx.Module):
     moved every unknown (scaled to pixels) and every residual by less than this."""
     max_steps: int = eqx.field(static=True, default=100)
     """Iteration limit per frame; a frame that reaches it gets ``Status.NO_CONVERGENCE``."""
-    chunk_size: int | None = eqx.field(static=True, default=1024)
-    """Frames solved together (``lax.map`` over chunks of a ``vmap``); a slow frame holds up
-    only its chunk.  ``None`` solves all frames in one batch."""
+    chunk_size: int | None = eqx.field(static=True, default=256)
+    """Frames per compiled batch (eager inputs); a stage that only some frames need runs on
+    those frames alone, in batches of this size (or one batch of 32 when fewer)."""
+    round_steps: int = eqx.field(static=True, default=8)
+    """Levenberg-Marquardt steps per round: every frame gets this many, then only the frames
+    still unconverged go on, round after round, up to ``max_steps`` (rounded up to whole
+    rounds).  A batch pays for its typical frame, not its slowest."""
     block_size: int = eqx.field(static=True, default=65536)
-    """Frames handed to the devices per call: a long video is solved block by block, so the
-    working memory does not grow with its length (and a progress callback can report)."""
+    """Kept for compatibility: results are written to host buffers chunk by chunk, so the
+    working memory does not grow with the video's length whatever this is."""
     planar_tol: float = eqx.field(static=True, default=PLANAR_TOL)
     """Targets whose centred point cloud has ``s3 / s1`` below this are treated as planar."""
     robust_scale: float = eqx.field(static=True, default=2.0)
@@ -60,18 +66,24 @@ class AdjustmentOptions(eqx.Module):
     outlier_min_px: float = eqx.field(static=True, default=1.0)
     """... and this many pixels."""
     retry: bool = eqx.field(static=True, default=True)
-    """Re-solve, from further starts — OpenCV's SQPnP, EPnP and ITERATIVE, or SQPnP and IPPE
-    for planar targets — the frames a careful user would not trust: the DLT start failed (no
-    convergence, targets behind the camera, a singular adjustment), the pose is ambiguous
-    (rotation standard deviation above ``retry_sigma_deg``), the frame fits much worse than
-    the others (``retry_sigma0_ratio``), or the targets are planar (two-fold ambiguity); keep
-    whichever adjustment ends at the lower cost.  Only for concrete (not traced) inputs;
-    costs nothing when no frame qualifies."""
-    retry_sigma_deg: float = eqx.field(static=True, default=2.0)
-    """Rotation standard deviation (degrees) above which a frame's pose counts as ambiguous."""
-    retry_sigma0_ratio: float = eqx.field(static=True, default=1.5)
-    """A frame whose sigma0 exceeds this multiple of the median sigma0 of the valid frames is
-    retried too (a wrong local minimum fits worse than the noise)."""
+    """Refine the further candidates too: the second closed-form start (the other IPPE pose of
+    a planar target; EPnP or the DLT, whichever came second) where it can win, and the
+    neighbouring frames' solutions where a frame failed or its rotation jumps by more than
+    ``neighbour_deg`` from a neighbour's.  Each frame keeps its lowest-cost valid solution.
+    All in JAX, the same eagerly and under ``jit``."""
+    second_ratio: float = eqx.field(static=True, default=4.0)
+    """The second closed-form start is refined when its closed-form cost is within this factor
+    of the first's (or the first failed): otherwise it cannot end lower."""
+    neighbours: bool = eqx.field(static=True, default=True)
+    """The neighbours' sweep (see ``retry``)."""
+    neighbour_deg: float = eqx.field(static=True, default=5.0)
+    """Rotation jump (degrees) from a neighbour's solution that makes it a candidate."""
+    fit_sigma_px: float = eqx.field(static=True, default=2.0)
+    """A-priori pixel sigma of the poor-fit test when ``sigma_px`` is not given: a frame whose
+    residuals fail the chi-square test against it (at ``fit_z`` standard normal quantiles,
+    p = 1e-6) gets ``Status.POOR_FIT``.  Decided per frame, from that frame alone."""
+    fit_z: float = eqx.field(static=True, default=4.753)
+    """Normal quantile of the poor-fit test (4.753: one false alarm in a million frames)."""
 
 
 def _free_indices(interior: str, fix: Sequence[str]) -> tuple[tuple[int, ...], bool]:
@@ -112,8 +124,10 @@ class Resection(eqx.Module):
         covariance: ``(F, 9, 9)`` covariance of ``parameters`` (zero rows for fixed ones).
         pose_covariance: ``(F, 6, 6)`` covariance of the OpenCV pose perturbation
             ``R = exp(eps_r) R^, t = t^ + eps_t`` (camera axes; rad, m).
-        iterations: ``(F,)`` Levenberg-Marquardt steps taken.
+        iterations: ``(F,)`` Levenberg-Marquardt steps taken (over every start refined).
         planar: ``(F,)`` whether the frame was initialised as planar.
+        starts: ``(F,)`` candidate starts refined (1: the best closed form alone; more: the
+            second closed form, the neighbours' solutions).
         camera: the camera used.
     """
 
@@ -131,6 +145,7 @@ class Resection(eqx.Module):
     pose_covariance: Float[Array, "F 6 6"]
     iterations: Int[Array, " F"]
     planar: Bool[Array, " F"]
+    starts: Int[Array, " F"]
     camera: Camera
 
     @property
@@ -191,198 +206,261 @@ class Resection(eqx.Module):
 _log_batch = jax.jit(so3_log)
 
 
-# ------------------------------------------------------------------------- the batched solve
-def _frame_from_pose(R0, t0, pts, obs, w):
-    M0 = FLIP_YZ @ R0
-    X00 = -R0.T @ t0
-    wsum = jnp.maximum(jnp.sum(w), 1.0)
-    depth = jnp.sum(w * (pts @ R0[2] + t0[2])) / wsum
-    depth = jnp.where(jnp.isfinite(depth) & (depth > 0), depth, 1.0)
-    return adj.Frame(points=pts, observed=obs, weights=w, M0=M0, X00=X00, depth=depth)
+# ------------------------------------------------------------------------- per-frame kernels
+class _Statics(eqx.Module):
+    """Everything static about one solve (one compiled kernel set per distinct value)."""
+
+    setup: adj.Setup = eqx.field(static=True)
+    mode: str = eqx.field(static=True)
+    has_init: bool = eqx.field(static=True)
+    planar_tol: float = eqx.field(static=True)
+    outlier_threshold: float = eqx.field(static=True)
+    outlier_min_px: float = eqx.field(static=True)
+    fit_sigma_px: float = eqx.field(static=True)
+    fit_quantile_z: float = eqx.field(static=True)
+
+    @property
+    def plain(self) -> adj.Setup:
+        return dataclasses.replace(self.setup, robust=None)
 
 
-def _one_frame(setup, k, opts, mode, has_init, sigma_px, dist, K, pts, obs_px, obs, w, Ri, ti,
-               geo):
-    """Everything for one frame: start, candidates, adjustment, outliers, precision."""
-    n = pts.shape[0]
-    if has_init:
-        R0, t0 = Ri, ti
-        planar = geo == 1
-        n_vis = jnp.sum(w)
-        st0 = jnp.where(n_vis < 3, Status.TOO_FEW_POINTS, Status.OK).astype(jnp.int32)
-    else:
-        R0, t0, st0, planar = initial_pose_kernel(
-            dist, K, pts, obs_px, w, opts.planar_tol, setup.distorted, "normal",
-            geometry=None if mode == "auto" else geo,
-            branches="both" if mode == "auto" else mode)
-    R0 = jax.lax.stop_gradient(R0)
-    t0 = jax.lax.stop_gradient(t0)
+class _Shared(eqx.Module):
+    """Arrays shared by every frame: the camera constants and the targets (when shared)."""
 
-    plain = dataclasses.replace(setup, robust=None)
+    k: adj.Constants
+    dist: Array
+    K: Array
+    points: Array | None
+    sigma_px: Array | None
 
-    def run(R_start, t_start, weights, robust=True):
-        frame = _frame_from_pose(R_start, t_start, pts, obs, weights)
-        return frame, adj.solve(setup if robust else plain, frame, k)
 
-    frame, sol = run(R0, t0, w)
-    if mode != "general":
-        R1, t1 = jax.lax.stop_gradient(adj.planar_flip(R0, t0, pts, w))
-        frame1, sol1 = run(R1, t1, w)
-        take1 = planar & (sol1.status == Status.OK) & (
-            (sol1.cost < sol.cost) | (sol.status != Status.OK))
-        frame = jax.tree_util.tree_map(lambda a, b: jnp.where(take1, b, a), frame, frame1)
-        sol = jax.tree_util.tree_map(lambda a, b: jnp.where(take1, b, a), sol, sol1)
+class _Report(eqx.Module):
+    """The adjustment report of one frame (the fields of :class:`Resection`)."""
 
-    # outliers: residual norms against a robust scale (Rayleigh median of 2D residual norms)
-    r, J = adj.linearise(plain, sol.y, frame, k)
-    res2 = r.reshape(2, n).T
-    norms = jnp.sqrt(jnp.sum(res2 * res2, -1))
+    R: Array
+    t: Array
+    status: Array
+    rms_px: Array
+    sigma0: Array
+    redundancy: Array
+    residuals: Array
+    outliers: Array
+    n_points: Array
+    parameters: Array
+    covariance: Array
+    pose_covariance: Array
+    iterations: Array
+    planar: Array
+    starts: Array
+
+
+def _points(shared: _Shared, pts):
+    return shared.points if pts is None else pts
+
+
+def _k_candidates(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti):
+    from .candidates import frame_candidates
+
+    # the search for the minimum carries no derivative: that comes from the report's
+    # implicit function theorem at the minimum (jaxresect._adjustment.at_optimum)
+    sh, pts, uv = jax.lax.stop_gradient((sh, pts, uv))
+
+    mode = st.mode
+    return frame_candidates(
+        sh.dist, sh.K, _points(sh, pts), uv, w, planar_tol=st.planar_tol,
+        distorted=st.setup.distorted, geometry=None if mode == "auto" else geo,
+        branches="both" if mode == "auto" else mode,
+        init=(Ri, ti) if st.has_init else None)
+
+
+def _k_refine(setup: adj.Setup, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, start: adj.Refined,
+              weights):
+    sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
+    return adj.refine(setup, sh.k, _points(sh, pts), obs, weights, start.R, start.t)
+
+
+def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t):
+    """Outliers at a pose: residual norms against a robust scale (Rayleigh median)."""
+    n = w.shape[0]
+    sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
+    frame = adj.frame_at(R, t, _points(sh, pts), obs, w)
+    r = adj.residuals(st.plain, jnp.zeros(len(st.setup.free), obs.dtype), frame, sh.k)
+    norms = jnp.sqrt(jnp.sum(r.reshape(2, n).T ** 2, -1))
     scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
-    outliers = (w > 0) & (norms > jnp.maximum(opts.outlier_threshold * scale,
-                                               opts.outlier_min_px))
-    res_all = res2
-    if setup.robust is not None:
-        w_all, w = w, w * (~outliers)
-        R_s, t_s = adj.pose_opencv(setup, sol.y, frame, k)
-        frame, sol2 = run(R_s, t_s, w, robust=False)
-        sol = eqx.tree_at(lambda z: z.steps, sol2, sol.steps + sol2.steps)
-        r, J = adj.linearise(plain, sol.y, frame, k)
-        # residuals of every visible target, the rejected outliers included
-        res_all = adj.residuals(plain, sol.y, eqx.tree_at(lambda z: z.weights, frame, w_all),
-                                k).reshape(2, n).T
-        res2 = r.reshape(2, n).T
+    return (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale, st.outlier_min_px))
+
+
+def _chi2_quantile(nu, z):
+    """Wilson-Hilferty approximation of the chi-square quantile with ``nu`` degrees of freedom
+    at the standard normal quantile ``z``."""
+    nu = jnp.maximum(nu, 1.0)
+    a = 2.0 / (9.0 * nu)
+    return nu * (1.0 - a + z * jnp.sqrt(a)) ** 3
+
+
+def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, status_in, steps,
+              planar, outliers, w_fit, starts):
+    """Everything reported for one frame at its solution, with the derivative of the minimum
+    (:func:`jaxresect._adjustment.at_optimum`)."""
+    setup, plain = st.setup, st.plain
+    k = sh.k
+    pts = _points(sh, pts)
+    n = pts.shape[0]
+    if setup.robust is None:
+        w_fit = w
+    frame = adj.frame_at(R, t, pts, obs, w_fit)
+    valid = (status_in == Status.OK).astype(obs.dtype)
+    y = adj.at_optimum(plain, frame, k, valid)
+    r, J = adj.linearise(plain, y, frame, k)
+    res2 = r.reshape(2, n).T
+    if setup.robust is None:
+        norms = adj.safe_sqrt(jnp.sum(res2 * res2, -1))
+        scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
+        outliers = (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale,
+                                                  st.outlier_min_px))
+        res_all = res2
     else:
-        w_all = w
-    cov_y, sigma0, redundancy, ok, gn_step = adj.precision(J, r, w, sigma_px)
+        res_all = adj.residuals(plain, y, eqx.tree_at(lambda z: z.weights, frame, w),
+                                k).reshape(2, n).T
+    cov_y, sigma0, redundancy, ok, gn_step = adj.precision(J, r, w_fit, sh.sigma_px)
     # Levenberg-Marquardt can run out of steps at the rounding floor when asked for a tolerance
-    # below it (every further step is rejected as noise): a frame whose Gauss-Newton step is
-    # already below max(tol, 1e-6 px) is converged whatever the iteration count says.
+    # below it: a frame whose Gauss-Newton step is below max(tol, 1e-6 px) is converged.
     stationary = gn_step <= max(setup.tol, 1e-6)
-    sol = eqx.tree_at(lambda z: z.status, sol, jnp.where(
-        (sol.status == Status.NO_CONVERGENCE) & stationary, Status.OK, sol.status).astype(
-        jnp.int32))
-    R, t = adj.pose_opencv(setup, sol.y, frame, k)
-    p9, G = adj.parameters_jacobian(setup, sol.y, frame, k)
-    E = adj.pose_tangent_jacobian(setup, sol.y, frame, k)
-    n_vis = jnp.sum(w)
+    status = jnp.where((status_in == Status.NO_CONVERGENCE) & stationary, Status.OK, status_in)
+    R, t = adj.pose_opencv(setup, y, frame, k)
+    p9, G = adj.parameters_jacobian(setup, y, frame, k)
+    E = adj.pose_tangent_jacobian(setup, y, frame, k)
+    n_vis = jnp.sum(w_fit)
     need = (len(setup.free) + 1) // 2 + 1  # at least one redundant observation
-    status = jnp.where(st0 != Status.OK, st0, sol.status)
-    status = jnp.where((status == Status.OK) & ~adj.depth_ok(setup, sol.y, frame, k),
-                       Status.BEHIND_CAMERA, status)
     status = jnp.where((status == Status.OK) & (n_vis < need),
                        jnp.where(jnp.sum(outliers) > 0, Status.TOO_MANY_OUTLIERS,
                                  Status.TOO_FEW_POINTS), status)
     status = jnp.where((status == Status.OK) & ~ok, Status.DEGENERATE_GEOMETRY, status)
-    # observed - model in image pixels: (du, dv) = (dx_pg, -dy_pg)
-    res_px = jnp.where(w_all[:, None] > 0, jnp.stack([res_all[:, 0], -res_all[:, 1]], -1),
-                       jnp.nan)
-    res_pg = res2
-    rms = jnp.sqrt(jnp.sum(jnp.where(w > 0, jnp.sum(res_pg ** 2, -1), 0.0)) /
-                   jnp.maximum(n_vis, 1.0))
-    # covariance of the nine parameters (zeros for the fixed ones), and of the OpenCV tangent
-    cov9 = G @ cov_y @ G.T
-    cov_eps = E @ cov_y @ E.T
-    return dict(R=R, t=t, status=status.astype(jnp.int32), rms_px=rms, sigma0=sigma0,
-                redundancy=redundancy, residuals=res_px, outliers=outliers,
-                n_points=n_vis.astype(jnp.int32), parameters=p9, covariance=cov9,
-                pose_covariance=cov_eps, iterations=sol.steps, planar=planar)
+    # a fit grossly inconsistent with the pixel noise: chi-square test of this frame alone
+    s_fit = st.fit_sigma_px if sh.sigma_px is None else sh.sigma_px
+    chi2 = jnp.sum(r * r) / (s_fit * s_fit)
+    poor = chi2 > _chi2_quantile(redundancy, st.fit_quantile_z)
+    status = jnp.where((status == Status.OK) & poor, Status.POOR_FIT, status)
+    res_px = jnp.where(w[:, None] > 0, jnp.stack([res_all[:, 0], -res_all[:, 1]], -1), jnp.nan)
+    rms = adj.safe_sqrt(jnp.sum(jnp.where(w_fit > 0, jnp.sum(res2 ** 2, -1), 0.0)) /
+                        jnp.maximum(n_vis, 1.0))
+    return _Report(R=R, t=t, status=status.astype(jnp.int32), rms_px=rms, sigma0=sigma0,
+                   redundancy=redundancy, residuals=res_px, outliers=outliers,
+                   n_points=n_vis.astype(jnp.int32), parameters=p9, covariance=G @ cov_y @ G.T,
+                   pose_covariance=E @ cov_y @ E.T, iterations=steps.astype(jnp.int32),
+                   planar=planar, starts=starts.astype(jnp.int32))
 
 
-def _resect_local(setup, k, opts, mode, has_init, sigma_px, dist, K, shared_points, pts,
-                  obs_px, obs, w, Ri, ti, geo):
-    """All frames of one device: ``lax.map`` over chunks of a ``vmap`` of :func:`_one_frame`."""
-    def body(xs):
-        p, o_px, o, wi, r, tt, g = xs
-        p = shared_points if p is None else p
-        return _one_frame(setup, k, opts, mode, has_init, sigma_px, dist, K, p, o_px, o, wi,
-                          r, tt, g)
-
-    xs = (pts, obs_px, obs, w, Ri, ti, geo)
-    if opts.chunk_size is None or opts.chunk_size >= obs.shape[0]:
-        return jax.vmap(body)(xs)
-    return jax.lax.map(body, xs, batch_size=opts.chunk_size)
+_candidates_batch = batched(_k_candidates)
+_refine_batch = batched(_k_refine)
+_outliers_batch = batched(_k_outliers)
+_report_batch = batched(_k_report)
 
 
-_resect_batch = eqx.filter_jit(_resect_local)
+# ------------------------------------------------------------------------- the staged solve
+def _refine_rounds(fr: Frames, setup: adj.Setup, rounds: int, start: adj.Refined, mask,
+                   weights) -> adj.Refined:
+    """Levenberg-Marquardt from ``start`` on the frames of ``mask``, in rounds of
+    ``setup.max_steps`` steps: after each round only the frames still unconverged go on, so a
+    batch never waits for its slowest frame (eager), or are updated (traced)."""
+    kernel = functools.partial(_refine_batch, setup)
+    xp = fr.xp
+    cur = eqx.tree_at(lambda z: z.status, start,
+                      xp.full(start.status.shape, int(Status.NO_CONVERGENCE), np.int32))
+    cur = eqx.tree_at(lambda z: z.steps, cur, xp.zeros(start.steps.shape, np.int32))
+    pending = mask
+
+    def one_round(cur, pending):
+        out = fr.apply(kernel, pending, cur, cur, weights)
+        out = eqx.tree_at(lambda z: z.steps, out,
+                          xp.where(pending, cur.steps + out.steps, cur.steps))
+        return out, pending & (out.status == Status.NO_CONVERGENCE)
+
+    if fr.traced:
+        def body(_, carry):
+            return one_round(*carry)
+        cur, _ = jax.lax.fori_loop(0, rounds, body, (cur, pending))
+        return cur
+    for _ in range(rounds):
+        if not np.any(pending):
+            break
+        cur, pending = one_round(cur, pending)
+    return cur
 
 
-@eqx.filter_jit
-def _resect_sharded(mesh, setup, k, opts, mode, has_init, sigma_px, dist, K, shared_points,
-                    pts, obs_px, obs, w, Ri, ti, geo):
-    """:func:`_resect_local` with the frame axis sharded over the devices of ``mesh``: each
-    device solves its own frames (no communication; the answer does not depend on the number
-    of devices)."""
-    from jax.sharding import PartitionSpec as P
-
-    frames, rep = P("frames"), P()
-
-    def local(k, dist, K, shared_points, pts, obs_px, obs, w, Ri, ti, geo):
-        return _resect_local(setup, k, opts, mode, has_init, sigma_px, dist, K, shared_points,
-                             pts, obs_px, obs, w, Ri, ti, geo)
-
-    in_specs = (rep, rep, rep, None if shared_points is None else rep,
-                None if pts is None else frames, frames, frames, frames, frames, frames, frames)
-    fn = jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=frames, check_vma=False)
-    return fn(k, dist, K, shared_points, pts, obs_px, obs, w, Ri, ti, geo)
+def _better(fr: Frames, a: adj.Refined, b: adj.Refined, consider):
+    """Per frame: ``b`` where it is valid and lower in objective than ``a`` (or ``a`` failed)."""
+    ok_a, ok_b = a.status == Status.OK, b.status == Status.OK
+    take = consider & ok_b & (~ok_a | (b.objective < a.objective * (1 - 1e-12)))
+    return fr.where(take, b, a), take
 
 
-def _bucket(F: int, chunk: int | None, n_dev: int) -> int:
-    """Padded frame count: a power of two up to one chunk per device, then a whole number of
-    chunks per device, so that calls with similar sizes share one compiled solver and
-    ``lax.map`` needs no remainder (which would compile the solver twice)."""
-    per_dev = -(-F // n_dev)
-    if chunk is None or per_dev <= chunk:
-        size = 1 << max(per_dev - 1, 0).bit_length()
-        if chunk is not None:
-            size = min(size, chunk)
-        size = max(size, per_dev)
-    else:
-        size = -(-per_dev // chunk) * chunk
-    return size * n_dev
+def _rotation_angle_deg(xp, Ra, Rb):
+    c = (xp.einsum("fij,fij->f", Ra, Rb) - 1.0) / 2.0
+    return xp.degrees(xp.arccos(xp.clip(c, -1.0, 1.0)))
 
 
-def _run(devices, setup, k, opts, mode, has_init, sigma_px, dist, K, shared, pts, obs_px, obs,
-         w, Ri, ti, geo):
-    """Solve on one device, or shard the frames over several; frames are padded (weight 0,
-    status ``TOO_FEW_POINTS``, dropped afterwards) to a bucketed size (see :func:`_bucket`)."""
-    if devices is None:
-        devices = jax.local_devices()
-    devices = list(devices)
-    if not devices:
-        raise ValueError("argument 'devices': no device given")
-    F = obs.shape[0]
-    n_dev = len(devices)
-    pad = _bucket(F, opts.chunk_size, n_dev) - F
+def _shifted(xp, a, by):
+    """``a`` moved ``by`` frames along its first axis (edge frames repeat)."""
+    if by > 0:
+        return xp.concatenate([a[:1]] * by + [a[:-by]], 0)
+    return xp.concatenate([a[-by:]] + [a[-1:]] * (-by), 0)
 
-    def padded(a):
-        if a is None or pad == 0:
-            return a
-        return jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], axis=0)
 
-    w_p = padded(w)
-    if pad:
-        w_p = w_p.at[F:].set(0.0)
-    args = (padded(pts), padded(obs_px), padded(obs), w_p, padded(Ri), padded(ti), padded(geo))
-    if n_dev == 1:
-        with jax.default_device(devices[0]):
-            out = _resect_batch(setup, k, opts, mode, has_init, sigma_px, dist, K, shared, *args)
-    else:
-        from jax.sharding import Mesh
+def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
+    """The whole-video solve: candidates, refinement in rounds, choice, the neighbours' sweep,
+    the robust re-adjustment, the report.  One algorithm for eager and traced inputs."""
+    xp = fr.xp
+    setup = st.setup
+    round_steps = max(1, min(int(opts.round_steps), int(opts.max_steps)))
+    rounds = -(-int(opts.max_steps) // round_steps)
+    rsetup = dataclasses.replace(setup, max_steps=round_steps)
+    cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
+    ok0 = cand.status == Status.OK
+    inf = xp.full(cand.cost1.shape, np.inf)
+    zero = xp.zeros(cand.cost1.shape, np.int32)
+    w = fr.data[3]
 
-        mesh = Mesh(np.array(devices), ("frames",))
-        out = _resect_sharded(mesh, setup, k, opts, mode, has_init, sigma_px, dist, K, shared,
-                              *args)
-    if pad == 0:
-        return out
+    def start(R, t):
+        return adj.Refined(R=R, t=t, status=zero, steps=zero, objective=inf)
 
-    def first(a):
-        if isinstance(a, jax.core.Tracer):
-            return a[:F]
-        # concrete: slice on the host (an eager slice of a sharded array is one gather per
-        # field, ~2 ms each)
-        return np.asarray(a)[:F]
-
-    return jax.tree_util.tree_map(first, out)
+    best = _refine_rounds(fr, rsetup, rounds, start(cand.R1, cand.t1), ok0, w)
+    # the second candidate, where it can win: the other IPPE pose or EPnP/DLT
+    need2 = ok0 & opts.retry & (cand.cost2 < np.inf) & (
+        (cand.cost2 <= opts.second_ratio * cand.cost1) | (best.status != Status.OK))
+    second = _refine_rounds(fr, rsetup, rounds, start(cand.R2, cand.t2), need2, w)
+    steps = best.steps + xp.where(need2, second.steps, 0)
+    starts = ok0.astype(np.int32) + need2
+    best, _ = _better(fr, best, second, need2)
+    # a video is smooth: a neighbour's solution is a candidate where the frame failed or its
+    # rotation jumps from that neighbour's
+    if opts.retry and opts.neighbours and fr.n > 1:
+        for by in (1, -1):
+            Rn, tn = _shifted(xp, best.R, by), _shifted(xp, best.t, by)
+            okn = _shifted(xp, best.status, by) == Status.OK
+            idx = xp.arange(fr.n)
+            inside = (idx >= 1) if by > 0 else (idx <= fr.n - 2)
+            jump = _rotation_angle_deg(xp, best.R, Rn) > opts.neighbour_deg
+            need = ok0 & okn & inside & ((best.status != Status.OK) | jump)
+            nb = _refine_rounds(fr, rsetup, rounds, start(Rn, tn), need, w)
+            steps = steps + xp.where(need, nb.steps, 0)
+            starts = starts + need
+            best, _ = _better(fr, best, nb, need)
+    status = xp.where(ok0, best.status, cand.status)
+    w_fit = w
+    outliers = xp.zeros(w.shape, bool)
+    if setup.robust is not None:
+        good = status == Status.OK
+        outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best.R,
+                            best.t)
+        w_fit = xp.where(outliers, 0.0, w)
+        plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), rounds, best, good,
+                               w_fit)
+        steps = steps + xp.where(good, plain.steps, 0)
+        best = fr.where(good, plain, best)
+        status = xp.where(good, plain.status, status)
+    return fr.apply(functools.partial(_report_batch, st), None, None, best.R, best.t, status,
+                    steps, cand.planar, outliers, w_fit, starts, progress=progress)
 
 
 # ------------------------------------------------------------------------- public entry point
@@ -498,129 +576,29 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
     k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,
                       robust_scale=jnp.asarray(float(opts.robust_scale)))
-    shared = jnp.asarray(X) if X.ndim == 2 else None
-    if devices is None and traced:
-        # inside jit / grad / vmap: one device (differentiating through shard_map around
-        # optimistix's solve is not supported by this JAX)
-        devices = jax.local_devices()[:1]
-
-    def block_inputs(sl):
-        xb = jnp.asarray(x[sl])
-        vb = jnp.asarray(vis[sl])
-        x0 = jnp.where(vb[..., None], xb, 0.0)
-        # photogrammetric observations relative to the principal point, y up
-        obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
-        m = xb.shape[0]
-        if init is not None:
-            Ri, ti = so3_exp(rv[sl]), tv[sl]
-        else:
-            Ri, ti = jnp.broadcast_to(jnp.eye(3), (m, 3, 3)), jnp.zeros((m, 3))
-        pts = None if X.ndim == 2 else jnp.asarray(X[sl])
-        return pts, x0, obs, vb.astype(float), Ri, ti, jnp.asarray(geo[sl])
-
-    block = max(int(opts.block_size), 1)
-    out = None
-    for start in range(0, F, block):
-        sl = slice(start, min(start + block, F))
-        part = _run(devices, setup, k, opts, mode, init is not None, sigma_px, camera.dist,
-                    camera.K, shared, *block_inputs(sl))
-        if F <= block:
-            out = part
-        else:  # fill host buffers block by block: memory = the result + one block
-            if out is None:
-                out = {key: np.empty((F,) + np.shape(a)[1:], np.asarray(a).dtype)
-                       for key, a in part.items()}
-            for key, a in part.items():
-                out[key][sl] = np.asarray(a)
-            del part
-        if progress is not None:
-            progress(sl.stop, F)
-    if opts.retry and not traced and init is None:
-        out = _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup, k,
-                               shared, mode)
-    if F > block or not isinstance(next(iter(out.values())), jax.Array):
-        out = {key: jnp.asarray(out.pop(key)) for key in list(out)}
-    return Resection(camera=camera, **out)
-
-
-def _retry_ambiguous(out, camera, X, x, vis, geo, opts, sigma_px, devices, setup, k, shared,
-                     mode):
-    """Second pass over the frames a careful user would not trust (see
-    ``AdjustmentOptions.retry``): adjust them again from OpenCV's starts (SQPnP, EPnP and
-    ITERATIVE; SQPnP and IPPE's best solution for planar targets, each taken to the bottom of
-    its basin by ``cv2.solvePnPRefineLM``) and keep the lower-cost valid adjustment of each
-    frame."""
-    import cv2
-
-    status = np.asarray(out["status"])
-    retry_codes = (Status.NO_CONVERGENCE, Status.BEHIND_CAMERA, Status.DEGENERATE_GEOMETRY)
-    need = np.isin(status, retry_codes) & (geo != 2)
-    ok = status == Status.OK
-    if np.any(ok):
-        # ambiguous poses (local minima exist where the rotation is poorly determined), and
-        # frames fitting much worse than the video's typical frame (a wrong minimum)
-        pc = np.asarray(out["pose_covariance"])[:, :3, :3]
-        ev = np.linalg.eigvalsh(np.where(np.isfinite(pc), pc, 0.0))[:, -1]
-        sig = np.degrees(np.sqrt(np.clip(ev, 0.0, None)))
-        s0 = np.asarray(out["sigma0"])
-        need |= ok & ((sig > opts.retry_sigma_deg) |
-                      (s0 > opts.retry_sigma0_ratio * np.median(s0[ok])))
-    # planar targets: the two-fold ambiguity is resolved exactly by IPPE's two solutions
-    need |= (geo == 1) & np.isin(status, (Status.OK,) + retry_codes)
-    idx = np.flatnonzero(need)
-    if idx.size == 0:
-        return out
-    Kc = np.asarray(camera.K, dtype=np.float64)
-    dist = camera.dist_opencv()
-    flags = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_ITERATIVE, cv2.SOLVEPNP_IPPE]
-    cost = np.where(status == Status.OK, np.asarray(out["rms_px"]) ** 2 *
-                    np.asarray(out["n_points"]), np.inf)
-    rows, rv, tv = [], [], []
-    for flag in flags:
-        for i in idx:
-            if (flag == cv2.SOLVEPNP_IPPE) != (geo[i] == 1) and flag != cv2.SOLVEPNP_SQPNP:
-                continue  # planar frames: SQPnP and IPPE; the others: SQPnP, EPnP, ITERATIVE
-            v = np.asarray(vis[i])
-            Xi = np.asarray(X if X.ndim == 2 else X[i], np.float64)[v]
-            xi = np.asarray(x[i], np.float64)[v]
-            if len(xi) < 4:
-                continue
-            try:
-                ok, r, t = cv2.solvePnP(Xi, xi, Kc, dist, flags=flag)
-                if ok:  # start from the bottom of that start's basin
-                    r, t = cv2.solvePnPRefineLM(Xi, xi, Kc, dist, r, t)
-            except cv2.error:
-                ok = False
-            if ok and np.all(np.isfinite(r)) and np.all(np.isfinite(t)):
-                rows.append(i)
-                rv.append(np.ravel(r))
-                tv.append(np.ravel(t))
-    if not rows:
-        return out
-    # every start of every frame in one batch (one compiled solver, one call)
-    rows = np.asarray(rows)
-    sub = jnp.asarray(np.asarray(x)[rows])
-    vb = jnp.asarray(np.asarray(vis)[rows])
-    x0 = jnp.where(vb[..., None], sub, 0.0)
-    obs = jnp.stack([x0[..., 0] - camera.cx, camera.cy - x0[..., 1]], -1)
-    pts = None if X.ndim == 2 else jnp.asarray(np.asarray(X)[rows])
-    part = _run(devices, setup, k, opts, mode, True, sigma_px, camera.dist, camera.K,
-                shared, pts, x0, obs, vb.astype(float), so3_exp(jnp.asarray(np.stack(rv))),
-                jnp.asarray(np.stack(tv)), jnp.asarray(geo[rows]))
-    part = {key: np.asarray(a) for key, a in part.items()}
-    c_new = np.where(part["status"] == Status.OK, part["rms_px"] ** 2 * part["n_points"],
-                     np.inf)
-    best = {}
-    for j, i in enumerate(rows):
-        if c_new[j] < cost[i] * (1 - 1e-12):
-            best[i] = j
-            cost[i] = c_new[j]
-    if best:
-        take_i = np.fromiter(best.keys(), int)
-        take_j = np.fromiter(best.values(), int)
-        for key, a in list(out.items()):
-            if isinstance(a, np.ndarray) and a.flags.writeable:
-                a[take_i] = part[key][take_j]     # the long video's host buffers, in place
-            else:  # on the device: no host round trip of the whole result
-                out[key] = jnp.asarray(a).at[take_i].set(jnp.asarray(part[key][take_j]))
-    return out
+    st = _Statics(setup=setup, mode=mode, has_init=init is not None,
+                  planar_tol=float(opts.planar_tol),
+                  outlier_threshold=float(opts.outlier_threshold),
+                  outlier_min_px=float(opts.outlier_min_px),
+                  fit_sigma_px=float(opts.fit_sigma_px), fit_quantile_z=float(opts.fit_z))
+    if traced:
+        devices = jax.local_devices()[:1] if devices is None else devices
+    sig = None if sigma_px is None else jnp.asarray(sigma_px, dtype=float)
+    shared = _Shared(k=k, dist=camera.dist, K=camera.K,
+                     points=xp.asarray(X) if X.ndim == 2 else None, sigma_px=sig)
+    # per-frame inputs: pixels (0 where not seen), photogrammetric observations relative to the
+    # principal point (y up), visibility weights, geometry class, user starts
+    x0 = xp.where(vis[..., None], x, 0.0)
+    cx, cy = (camera.cx, camera.cy) if traced else (float(camera.cx), float(camera.cy))
+    obs = xp.stack([x0[..., 0] - cx, cy - x0[..., 1]], -1)
+    if init is not None:
+        Ri, ti = so3_exp(rv), tv
+        if not traced:
+            Ri, ti = np.asarray(Ri), np.asarray(ti)
+    else:
+        Ri = ti = None
+    data = (None if X.ndim == 2 else X, x0, obs, vis.astype(float), xp.asarray(geo), Ri, ti)
+    fr = Frames(data, shared, traced=traced, devices=devices, chunk=opts.chunk_size or 256)
+    out = _solve_frames(fr, st, opts, progress=progress)
+    fields = {f.name: jnp.asarray(getattr(out, f.name)) for f in dataclasses.fields(_Report)}
+    return Resection(camera=camera, **fields)

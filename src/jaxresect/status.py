@@ -23,6 +23,7 @@ class Status(enum.IntEnum):
     BEHIND_CAMERA = 5
     TOO_MANY_OUTLIERS = 6
     NO_OBSERVATIONS = 7
+    POOR_FIT = 8
 
     @property
     def message(self) -> str:
@@ -45,4 +46,6 @@ _MESSAGES = {
     Status.BEHIND_CAMERA: "the solved pose puts the targets behind the camera",
     Status.TOO_MANY_OUTLIERS: "too few targets remain after rejecting outliers",
     Status.NO_OBSERVATIONS: "no observations in this frame",
+    Status.POOR_FIT: "the residuals fail the chi-square test against the a-priori pixel sigma "
+                     "(a gross misfit: wrong correspondences, random pixels, a bad camera)",
 }

@@ -1,0 +1,126 @@
+"""The frames layer: run a per-frame kernel over a subset of a video's frames.
+
+One algorithm, two executions, the same answer per frame:
+
+* **eager** (concrete inputs): the frames a stage needs are gathered on the host, cut into
+  chunks of a few fixed sizes (so one compiled kernel serves every video length), handed to the
+  devices round-robin, and the results scattered back into host buffers.  A stage that only a
+  few frames need (the second candidate, a straggler's further steps) costs only those frames.
+* **traced** (inside ``jit``/``grad``/``vmap``): the kernel is ``vmap``-ed over every frame and
+  the results merged with ``where``; nothing is padded, so no frame ever carries a singular
+  system into a derivative.
+
+Each frame's computation is independent of the others under ``vmap``, so the two executions
+agree frame by frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Frames", "batched", "chunk_sizes"]
+
+
+def chunk_sizes(n: int, chunk: int, small: int = 32) -> list[int]:
+    """Padded chunk sizes for ``n`` frames: one ``small`` chunk when ``n <= small``, else chunks
+    of ``chunk`` (two compiled shapes in all)."""
+    if n <= 0:
+        return []
+    if n <= small:
+        return [small]
+    return [chunk] * (-(-n // chunk))
+
+
+class Frames:
+    """Per-frame arrays of one video (leading axis: frames) and how to run kernels over them.
+
+    ``data`` is a tuple of per-frame arrays (``None`` entries allowed), ``shared`` a pytree
+    passed whole to every call (camera constants, shared target coordinates).
+    """
+
+    def __init__(self, data: tuple, shared, *, traced: bool, devices=None, chunk: int = 256):
+        self.data = data
+        self.shared = shared
+        self.traced = traced
+        self.n = next(a for a in data if a is not None).shape[0]
+        self.devices = list(devices) if devices is not None else jax.local_devices()[:1]
+        if not self.devices:
+            raise ValueError("argument 'devices': no device given")
+        self.chunk = max(int(chunk), 1)
+        self.small = min(32, self.chunk)
+        self._shared_on = {}
+        self.xp = jnp if traced else np
+
+    # ------------------------------------------------------------------ helpers
+    def _shared(self, dev):
+        if dev not in self._shared_on:
+            self._shared_on[dev] = jax.device_put(self.shared, dev)
+        return self._shared_on[dev]
+
+    def where(self, mask, new, old):
+        """Per frame: ``new`` where ``mask`` else ``old`` (pytrees of per-frame arrays)."""
+        xp = self.xp
+
+        def pick(a, b):
+            m = mask.reshape(mask.shape + (1,) * (a.ndim - 1))
+            return xp.where(m, a, b)
+        return jax.tree_util.tree_map(pick, new, old)
+
+    def apply(self, kernel: Callable, mask, default, *extra, progress=None):
+        """``kernel(shared, *data_frame, *extra_frame)`` for each frame where ``mask`` (a
+        jitted, ``vmap``-ed function of a batch); ``default`` (a pytree of per-frame arrays)
+        elsewhere.  ``extra`` are further per-frame arrays (pytrees) aligned with the frames."""
+        if self.traced:
+            out = kernel(self.shared, *self.data, *extra)
+            if mask is None:
+                return out
+            return self.where(mask, out, default)
+        idx = np.arange(self.n) if mask is None else np.flatnonzero(np.asarray(mask))
+        if default is None:
+            result = None
+        else:
+            result = jax.tree_util.tree_map(lambda a: np.array(a, copy=True), default)
+        if idx.size == 0:
+            return result
+        pending, start = [], 0
+        for j, size in enumerate(chunk_sizes(idx.size, self.chunk, self.small)):
+            sel = idx[start:start + size]
+            rows = np.concatenate([sel, np.full(size - sel.size, sel[-1])]) \
+                if sel.size < size else sel
+            dev = self.devices[j % len(self.devices)]
+            args = jax.tree_util.tree_map(
+                lambda a: None if a is None else np.asarray(a)[rows], (self.data, extra),
+                is_leaf=lambda a: a is None)
+            args = jax.device_put(args, dev)
+            out = kernel(self._shared(dev), *args[0], *args[1])
+            pending.append((start, sel.size, out))
+            start += sel.size
+        for start, m, out in pending:
+            out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:m], out)
+            if result is None:
+                result = jax.tree_util.tree_map(
+                    lambda a: np.zeros((self.n,) + a.shape[1:], a.dtype), out)
+            rows = idx[start:start + m]
+
+            def put(dst, src):
+                dst[rows] = src
+                return dst
+            result = jax.tree_util.tree_map(put, result, out)
+            if progress is not None:
+                progress(start + m, idx.size)
+        return result
+
+
+def batched(fn: Callable) -> Callable:
+    """``fn(statics, shared, *per_frame)`` -> a jitted function of a batch of frames
+    (``vmap`` over the per-frame arguments, ``None`` entries passed through)."""
+    @eqx.filter_jit
+    def run(statics, shared, *per_frame):
+        axes = tuple(None if a is None else 0 for a in per_frame)
+        return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
+    return run

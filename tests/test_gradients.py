@@ -1,0 +1,130 @@
+"""Gradients through jr.resect at any video length (issue 20), against central differences
+of the eager calls: targets, focal length, observations, sigma_px; grad, jacfwd and jvp; padded
+lengths, invalid and planar frames, a robust loss, the free interior; d sigma / d targets."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import central_difference
+
+import jaxresect as jr
+
+CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.zeros(5), width=640, height=480)
+
+
+def _scene(F, n=9, noise=0.3, seed=0, planar=False):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    if planar:
+        X = np.c_[rng.uniform(-1, 1, (n, 2)), np.zeros(n)]
+    else:
+        X = rng.uniform(-1.0, 1.0, (n, 3))
+    rv = np.c_[np.pi + rng.normal(0, 0.15, F), rng.normal(0, 0.15, (F, 2))]
+    tv = np.c_[rng.uniform(-0.2, 0.2, (F, 2)), rng.uniform(5, 6, F)]
+    uv = np.stack([cv2.projectPoints(X, r, t, np.asarray(CAM.K), None)[0][:, 0]
+                   for r, t in zip(rv, tv)])
+    return X, uv + rng.normal(0, noise, uv.shape)
+
+
+def _rel(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+def _heave_last(X, uv, **kw):
+    return jr.resect(CAM, X, uv, **kw).motion().values[-1, 2]
+
+
+@pytest.mark.parametrize("F", [1, 3, 100])
+def test_grad_wrt_targets_any_length(F):
+    X, uv = _scene(max(F, 2))
+    uv = uv[:F]
+    # the last frame relative to the first (a one-frame video: its own X0 height)
+    f = (lambda XX: jr.resect(CAM, XX, uv).X0[-1, 2]) if F == 1 else \
+        (lambda XX: _heave_last(XX, uv))
+    g = np.asarray(jax.grad(f)(jnp.asarray(X)))
+    fd = central_difference(lambda XX: f(XX), X, h=1e-6)
+    assert np.all(np.isfinite(g))
+    assert _rel(g, fd) < 1e-4, _rel(g, fd)
+
+
+def test_grad_wrt_focal_length_and_jacfwd_jvp_agree():
+    X, uv = _scene(6)
+
+    def f(fx):
+        cam = jr.Camera(fx, fx, 320.0, 240.0, jnp.zeros(5), width=640, height=480)
+        return jr.resect(cam, X, uv).motion().values[-1]
+
+    g = np.asarray(jax.jacrev(f)(800.0))
+    gf = np.asarray(jax.jacfwd(f)(800.0))
+    _, jv = jax.jvp(f, (800.0,), (1.0,))
+    fd = central_difference(lambda v: f(float(v)), np.array(800.0), h=1e-3)
+    assert _rel(g, fd) < 1e-4
+    np.testing.assert_allclose(gf, g, rtol=1e-9, atol=1e-12 * np.max(np.abs(g)))
+    np.testing.assert_allclose(np.asarray(jv), g, rtol=1e-9, atol=1e-12 * np.max(np.abs(g)))
+
+
+def test_invalid_and_planar_frames_contribute_exact_zeros():
+    X, uv = _scene(5, planar=True)
+    uv = uv.copy()
+    uv[2, 3:] = np.nan            # frame 2: 3 points, too few
+    uv[4] = np.nan                # frame 4: no observations
+
+    def f(XX):
+        res = jr.resect(CAM, XX, uv)
+        return jnp.sum(jnp.where(res.valid, res.t[:, 2], 0.0)), res.status
+
+    status = np.asarray(jr.resect(CAM, X, uv).status)
+    assert status[2] == jr.Status.TOO_FEW_POINTS and status[4] == jr.Status.NO_OBSERVATIONS
+    g = np.asarray(jax.grad(lambda XX: f(XX)[0])(jnp.asarray(X)))
+    fd = central_difference(lambda XX: f(XX)[0], X, h=1e-6)
+    assert np.all(np.isfinite(g))
+    assert _rel(g, fd) < 1e-4
+    # a frame with nothing valid in it has an exactly zero derivative
+    g4 = np.asarray(jax.grad(lambda XX: jr.resect(CAM, XX, uv).t[4, 2])(jnp.asarray(X)))
+    assert np.all(g4 == 0.0)
+
+
+def test_grad_of_heave_sigma_wrt_targets():
+    X, uv = _scene(4)
+
+    def f(XX):
+        return jr.resect(CAM, XX, uv).motion().sigmas[-1, 2]
+
+    g = np.asarray(jax.grad(f)(jnp.asarray(X)))
+    fd = central_difference(f, X, h=1e-6)
+    assert _rel(g, fd) < 1e-4
+
+
+def test_grad_robust_free_interior_and_sigma_px():
+    X, uv = _scene(4, n=12)
+    uv = uv.copy()
+    uv[1, 0] += 25.0               # a blunder, rejected by the robust loss
+
+    def f(XX, s):
+        res = jr.resect(CAM, XX, uv, robust="huber", interior="free", sigma_px=s)
+        return res.X0[1, 2] + 10.0 * res.sigmas[1, 2]
+
+    g = np.asarray(jax.grad(f)(jnp.asarray(X), 0.3))
+    fd = central_difference(lambda XX: f(XX, 0.3), X, h=1e-6)
+    assert _rel(g, fd) < 1e-4
+    gs = float(jax.grad(f, argnums=1)(jnp.asarray(X), 0.3))
+    fds = float(central_difference(lambda s: f(X, float(s)), np.array(0.3), h=1e-5))
+    assert abs(gs - fds) < 1e-4 * abs(fds)
+
+
+def test_traced_and_eager_choose_the_same_solution():
+    """One algorithm: under jit the same candidates and the same choice as eagerly, on planar
+    (two-fold), few-point and ordinary frames."""
+    for planar, n in ((True, 5), (False, 6), (False, 12)):
+        X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
+        eager = jr.resect(CAM, X, uv)
+        rv_t, tv_t = jax.jit(lambda XX, xx: jr.resect(CAM, XX, xx).to_opencv())(X, uv)
+        st_t = jax.jit(lambda XX, xx: jr.resect(CAM, XX, xx).status)(X, uv)
+        rv_e, tv_e = eager.to_opencv()
+        np.testing.assert_array_equal(np.asarray(st_t), np.asarray(eager.status))
+        ok = np.asarray(eager.valid)
+        np.testing.assert_allclose(np.asarray(rv_t)[ok], np.asarray(rv_e)[ok], atol=1e-9)
+        np.testing.assert_allclose(np.asarray(tv_t)[ok], np.asarray(tv_e)[ok], atol=1e-9)
