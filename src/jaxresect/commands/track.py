@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import warnings
 
 
 def register(sub):
@@ -85,7 +86,8 @@ def run(args) -> int:
                         seed_radius=args.seed_radius, max_residual=args.max_residual,
                         min_quality=args.min_quality, reacquire=not args.no_reacquire)
     source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps)
-    with _progress(not args.no_progress, "tracking") as progress:
+    with _progress(not args.no_progress, "tracking") as progress, warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # printed below from res.stats
         res = track(source, seeds=args.seeds, pattern=args.pattern, camera=args.camera,
                     targets=args.targets, options=opts, overlay=args.overlay, progress=progress)
     res.write(out)
@@ -103,6 +105,8 @@ def run(args) -> int:
     if res.stats.get("drops"):
         print("dropped target-frames by reason: " + ", ".join(
             f"{k} {v}" for k, v in sorted(res.stats["drops"].items(), key=lambda kv: -kv[1])))
+    for w in res.stats.get("warnings", ()):
+        print(f"warning: {w}")
     if res.overlay is not None:
         print(f"overlay: {res.overlay}")
     return 0

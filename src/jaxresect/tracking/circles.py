@@ -51,6 +51,8 @@ class Drop(enum.IntEnum):
     OUTLIER = 5        # rejected by its residual against the pose from the other targets
     TRACKING = 6       # natural feature: forward-backward or correlation check failed
     NOT_DETECTED = 7   # pattern corner / marker not detected in this frame
+    CORNER = 8         # pattern corner failed the cross-check (cornerSubPix, board model)
+    IDENTITY = 9       # board found, but which end is its first corner could not be told
 
 
 WINDOW = 2.0

@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from .._aruco import aruco_dictionary
+from .chessboard import check_corners, is_symmetric, physical_order, refine_corners
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
            "parse_pattern", "refine_marker_corners", "board_targets"]
@@ -152,7 +153,14 @@ class PatternDetector:
 
 
 class ChessboardDetector(PatternDetector):
-    """Chessboard inner corners ``cols x rows`` (see the module docstring)."""
+    """Chessboard inner corners ``cols x rows``, physically numbered and checked (see
+    :mod:`.chessboard` and the module docstring).
+
+    After :meth:`detect`, ``rejected`` maps the ids of this frame's dropped corners to their
+    :class:`~.circles.Drop` reason, ``repaired`` counts the corners taken from
+    ``cornerSubPix`` instead of the detector, and ``warning`` is set (once per detector) for a
+    symmetric board, whose ids are relative.
+    """
 
     name = "chessboard"
 
@@ -163,31 +171,61 @@ class ChessboardDetector(PatternDetector):
                              f"{cols}x{rows}")
         self.cols, self.rows = int(cols), int(rows)
         self.ids = [f"c{k}" for k in range(cols * rows)]
-        self._prev: np.ndarray | None = None
+        self.symmetric = is_symmetric(self.cols, self.rows)
+        self.warning = None
+        if self.symmetric:
+            self.warning = (
+                f"chessboard {self.cols}x{self.rows}: a half turn maps this board onto itself, "
+                f"colours and all ({self.cols + 1} x {self.rows + 1} squares), so its ids are "
+                "relative (OpenCV's choice in the first frame, then kept from frame to frame); "
+                "use a board with an odd number of squares in all, (cols + 1) + (rows + 1), or "
+                "a ChArUco board for absolute ids")
+        self._prev: np.ndarray | None = None  # the last frame's corners, and how old they are
+        self._prev_age = 0
+        self._classic = False
+        self.rejected: dict[str, int] = {}
+        self.repaired = 0
+        self.numbering = ""  # how this frame's numbering was decided (physical_order's `how`)
 
     def _detect(self, gray):
         size = (self.cols, self.rows)
         ok, corners = cv2.findChessboardCornersSB(
             gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        self._classic = False
         if not ok:
             ok, corners = cv2.findChessboardCorners(
                 gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
             if not ok:
                 return [], np.zeros((0, 2))
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
-                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
+            self._classic = True
         return self.ids, corners.reshape(-1, 2).astype(float)
 
     def detect(self, frame):
+        from .circles import Drop
+
+        self.rejected = {}
+        self.repaired = 0
+        self._prev_age += 1
         ids, xy = super().detect(frame)
-        if ids and self._prev is not None:
-            # keep the corner order of the previous frame (the board may be reported turned)
-            flip = xy[::-1]
-            if np.sum((flip - self._prev) ** 2) < np.sum((xy - self._prev) ** 2):
-                xy = flip
-        if ids:
-            self._prev = xy
-        return ids, xy
+        if not ids:
+            return ids, xy
+        gray = _gray(frame)
+        # the previous frame's corners settle a symmetric board's numbering (or an asymmetric
+        # one's whose colours do not say, if it was seen in the frame just before)
+        prev = self._prev if (self.symmetric or self._prev_age == 1) else None
+        xy, self.numbering = physical_order(gray, xy, self.cols, self.rows, prev)
+        if xy is None:  # an asymmetric board whose square colours do not say which end is c0
+            self.rejected = dict.fromkeys(self.ids, int(Drop.IDENTITY))
+            return [], np.zeros((0, 2))
+        if self._classic:  # the classic detector's corners are pixel-level: refine them first
+            xy = refine_corners(gray, xy, self.cols, self.rows)
+        chk = check_corners(gray, xy, self.cols, self.rows)
+        self._prev = np.where(np.isfinite(chk.xy), chk.xy, xy)
+        self._prev_age = 0
+        self.repaired = int(chk.repaired.sum())
+        self.rejected = {self.ids[i]: int(Drop.CORNER) for i in np.flatnonzero(chk.dropped)}
+        keep = ~chk.dropped
+        return [t for t, k in zip(self.ids, keep) if k], chk.xy[keep]
 
 
 class ArucoDetector(PatternDetector):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from ..io import read_seeds, read_targets, write_observations
 from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc
 from .overlay import Overlay
-from .patterns import parse_pattern
+from .patterns import ChessboardDetector, parse_pattern
 from .pose import Pose, project_points, robust_pose
 from .prediction import ConstantVelocity
 from .video import FrameSource, open_frames
@@ -117,7 +118,9 @@ class TrackResult:
     rvec, tvec : ``(F, 3)`` pose from the tracked targets (with a camera), else NaN.
     source : what was read; fps : its frame rate (``None`` if unknown).
     overlay : the overlay written, if any.
-    stats : ``{"frames", "rows", "drops": {reason: count}}`` for reports.
+    stats : ``{"frames", "rows", "drops": {reason: count}}`` for reports; for a chessboard
+        also ``"repaired"`` (corners taken from ``cornerSubPix`` instead of the detector), and
+        ``"warnings"`` (e.g. a symmetric board's relative ids) when there are any.
     """
 
     frames: np.ndarray
@@ -525,12 +528,15 @@ def _track_pattern(src, detector, cam, t_ids, t_X, opts, ov, progress):
     where = {t: k for k, t in enumerate(t_ids)} if use_pose else {}
     fixed = list(getattr(detector, "ids", []) or [])
     col = {t: j for j, t in enumerate(fixed)}
-    rows = []  # (k, {id: xy})
+    rows = []  # (k, {id: xy}, {id: drop reason})
     poses = []
     prev_pose = None
     total = src.count
+    repaired = 0
     for k, frame in src:
         ids, xy = detector.detect(frame)
+        why = dict(getattr(detector, "rejected", {}))
+        repaired += int(getattr(detector, "repaired", 0))
         found = {}
         for tid, p in zip(ids, xy):
             if np.all(np.isfinite(p)):
@@ -548,8 +554,12 @@ def _track_pattern(src, detector, cam, t_ids, t_X, opts, ov, progress):
                     for t, kk in zip(known, keep):
                         if not kk:
                             found.pop(t)
+                            why[t] = int(Drop.OUTLIER)
             prev_pose = pose
-        rows.append((k, found))
+        for t in why:
+            if t not in col:
+                col[t] = len(col)
+        rows.append((k, found, why))
         poses.append(pose)
         if ov is not None and ov.wants(k):
             order = sorted(col, key=col.get)
@@ -564,11 +574,19 @@ def _track_pattern(src, detector, cam, t_ids, t_X, opts, ov, progress):
     xy = np.full((F, n, 2), np.nan)
     q = np.full((F, n), np.nan)
     reason = np.full((F, n), Drop.NOT_DETECTED, np.int8)
-    for i, (_, found) in enumerate(rows):
+    for i, (_, found, why) in enumerate(rows):
+        for t, r in why.items():
+            reason[i, col[t]] = r
         for t, p in found.items():
             xy[i, col[t]] = p
             q[i, col[t]] = 1.0
             reason[i, col[t]] = Drop.OK
     rv = np.array([p.rvec if p is not None else np.full(3, np.nan) for p in poses]).reshape(F, 3)
     tv = np.array([p.tvec if p is not None else np.full(3, np.nan) for p in poses]).reshape(F, 3)
-    return _finish(src, [r[0] for r in rows], ids, xy, q, reason, rv, tv)
+    result = _finish(src, [r[0] for r in rows], ids, xy, q, reason, rv, tv)
+    if isinstance(detector, ChessboardDetector):
+        result.stats["repaired"] = repaired
+    if getattr(detector, "warning", None):
+        result.stats["warnings"] = [detector.warning]
+        warnings.warn(detector.warning, UserWarning, stacklevel=3)
+    return result
