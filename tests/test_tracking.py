@@ -249,13 +249,10 @@ def test_chessboard_corners():
     ids = [f"c{k}" for k in range(54)]
     sim, frames = _board_clip(tex, (0.5, 0.5 * tex.shape[0] / tex.shape[1]), corners, ids)
     res = track(frames, pattern="chessboard:9x6")
-    # OpenCV numbers a chessboard from either end (180 degree ambiguity): one order fits all
-    # frames, consistently
+    # numbered physically (10 x 7 squares: the colours say which end is c0; see test_boards.py)
     d, seen = _compare(sim, res, ids)
-    d_rev, _ = _compare(sim, res, ids, ids[::-1])
-    best = d if np.sqrt(np.mean(d**2)) < np.sqrt(np.mean(d_rev**2)) else d_rev
     assert seen > 0.95
-    assert np.sqrt(np.mean(best**2)) < 0.1 and best.max() < 0.5
+    assert np.sqrt(np.mean(d**2)) < 0.05 and d.max() < 0.15
 
 
 def test_aruco_corners():

@@ -87,10 +87,10 @@ def _square_levels(gray: np.ndarray, G: np.ndarray) -> np.ndarray:
 
 
 def _first_square_black(gray: np.ndarray, xy: np.ndarray, cols: int, rows: int,
-                        min_votes: float = 0.8) -> bool | None:
+                        min_votes: float = 0.8, min_step: float = 4.0) -> bool | None:
     """``True`` if the first inner square of ``xy``'s numbering is black, ``False`` if white,
-    ``None`` if the image does not say (fewer than ``min_votes`` of the adjacent inner-square
-    pairs agree, or no pair).  Each pair of neighbouring inner squares votes by which is darker,
+    ``None`` if the image does not say (fewer than half of the adjacent inner-square pairs
+    differ by ``min_step`` grey levels, or fewer than ``min_votes`` of those agree).  Each pair of neighbouring inner squares votes by which is darker,
     so a lighting gradient across the board does not matter."""
     L = _square_levels(gray, xy.reshape(rows, cols, 2))
     ii, jj = np.indices(L.shape)
@@ -100,7 +100,8 @@ def _first_square_black(gray: np.ndarray, xy: np.ndarray, cols: int, rows: int,
         # a positive vote: the square of the first square's colour is the darker one
         votes.append(np.where(de, dL, -dL).ravel())
     v = np.concatenate(votes)
-    if v.size == 0:
+    v = v[np.abs(v) >= min_step]  # only pairs whose grey levels clearly differ vote
+    if v.size == 0 or v.size < 0.5 * sum(x.size for x in votes):
         return None
     black = float(np.mean(v > 0))
     if black >= min_votes:

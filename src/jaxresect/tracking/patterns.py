@@ -2,13 +2,14 @@
 
 ``--pattern`` strings (:func:`parse_pattern`):
 
-* ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCornersSB`` counts them.
+* ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCorners`` counts them.
   Ids ``c0 .. c{COLS*ROWS-1}``, row-major in OpenCV's order (corner ``k`` is row ``k // COLS``,
-  column ``k % COLS`` of the board); a board that OpenCV reports turned by 180 degrees is turned
-  back to match the previous frame.  Which end OpenCV starts from in the *first* frame is its
-  own choice: the corner set of a chessboard is symmetric under that half turn, so not even a
-  pose can tell (a turned numbering fits a turned board as well).  Use a ChArUco board where
-  the numbering must be absolute.
+  column ``k % COLS`` of the board), numbered physically in every frame (:mod:`.chessboard`):
+  the board seen from the front, the first inner square (``c0, c1, c{COLS}, c{COLS+1}``)
+  black -- the numbering of OpenCV's classic detector and of calibrations published with
+  OpenCV.  The square colours settle it when ``COLS + ROWS`` is odd (9x6: 10 x 7 squares); a
+  board with ``COLS + ROWS`` even maps onto itself under a half turn, colours and all, so its
+  ids are relative (kept from the previous frame) and the tracker warns: use a ChArUco board.
 * ``aruco:DICT`` (e.g. ``aruco:DICT_4X4_50``) -- every marker's four corners, ids
   ``{marker}:{k}`` with ``k`` = 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left (the
   marker's own corners, as ``cv2.aruco`` returns them).  A marker's outer corners are
@@ -18,9 +19,10 @@
 * ``charuco:DICT:COLSxROWS[:RATIO]`` -- a ChArUco board of COLSxROWS squares, markers RATIO
   (default 0.7) of a square; ids ``c{charuco id}``.
 
-Corners are refined to sub-pixel precision: ``findChessboardCornersSB`` refines its own
-corners (the classic detector, used as a fallback, is followed by ``cv2.cornerSubPix``);
-ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco corners by the detector's own
+Corners are refined to sub-pixel precision: chessboard corners (found by the classic
+detector, or ``findChessboardCornersSB`` where it fails) by ``cornerSubPix`` and then to their
+centre of point symmetry, and cross-checked (:func:`.chessboard.check_corners`; corners that
+fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco corners by the detector's own
 ``cornerSubPix``-style refinement.  Each detector searches first near the previous frame's
 board (a region of interest) and then the whole frame.
 """
@@ -188,16 +190,23 @@ class ChessboardDetector(PatternDetector):
         self.numbering = ""  # how this frame's numbering was decided (physical_order's `how`)
 
     def _detect(self, gray):
+        # the detectors only find and number the board (their corners are refined and checked
+        # in detect): the classic one first (12 ms on a 640x480 photo), then the sector-based
+        # one (~100 ms), then that one exhaustively (~400 ms)
         size = (self.cols, self.rows)
-        ok, corners = cv2.findChessboardCornersSB(
-            gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-        self._classic = False
+        self._classic = True
+        ok, corners = cv2.findChessboardCorners(
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+            | cv2.CALIB_CB_FAST_CHECK)
         if not ok:
-            ok, corners = cv2.findChessboardCorners(
-                gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-            if not ok:
+            self._classic = False
+            for flags in (cv2.CALIB_CB_NORMALIZE_IMAGE,
+                          cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE):
+                ok, corners = cv2.findChessboardCornersSB(gray, size, flags=flags)
+                if ok:
+                    break
+            else:
                 return [], np.zeros((0, 2))
-            self._classic = True
         return self.ids, corners.reshape(-1, 2).astype(float)
 
     def detect(self, frame):

@@ -1,0 +1,241 @@
+"""Chessboards: the physical numbering and the corner checks, on real photographs and on
+rendered boards.
+
+Real photographs: OpenCV's 26 calibration samples (tests/data/chessboard, README there), with
+OpenCV's published calibration of the left camera.  References, all independent of the
+tracker's detector (``findChessboardCornersSB``):
+
+* OpenCV's classic ``findChessboardCorners``, which numbers these boards physically (the
+  published extrinsics refer to its numbering), refined by ``cornerSubPix`` with a 5 x 5 px
+  half window.  (OpenCV's sample used 11 x 11, which on the oblique views reaches the edges
+  of other squares: 4.8 px off at ``c45`` of left02, where the published calibration's
+  residual is 1.18 px.)
+* the published extrinsics, and a calibration recomputed from the classic corners.
+
+Rendered boards: the simulator's ground truth at several roll angles, upside down included.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from jaxresect.camera import Camera
+from jaxresect.synthetic import RegularWaves, RenderOptions, plane_scene, simulate, textures
+from jaxresect.tracking import Drop, board_targets, track
+from jaxresect.tracking.chessboard import check_corners, is_symmetric, physical_order
+
+DATA = Path(__file__).parent / "data" / "chessboard"
+CALIBRATION = DATA / "left_intrinsics.yml"
+IDS = [f"c{k}" for k in range(54)]
+CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3)
+
+
+def _classic(gray, window):
+    ok, c = cv2.findChessboardCorners(
+        gray, (9, 6), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    assert ok
+    return cv2.cornerSubPix(gray, c, (window, window), (-1, -1), CRITERIA).reshape(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def photos():
+    """Per camera: the photos, the classic corners (5 x 5 and OpenCV's 11 x 11 window) and the
+    tracker's result on the photo sequence."""
+    out = {}
+    for cam in ("left", "right"):
+        files = sorted(DATA.glob(f"{cam}*.jpg"))
+        grays = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]
+        out[cam] = dict(files=files, grays=grays,
+                        c5=[_classic(g, 5) for g in grays], c11=[_classic(g, 11) for g in grays],
+                        res=track(str(DATA / f"{cam}*.jpg"), pattern="chessboard:9x6"))
+    return out
+
+
+def _corners(res, i):
+    return res.xy[i, [res.ids.index(t) for t in IDS]]
+
+
+# ------------------------------------------------------------------------ real photographs
+@pytest.mark.parametrize("cam", ["left", "right"])
+def test_photos_numbered_physically_no_corner_missing(photos, cam):
+    p = photos[cam]
+    assert len(p["files"]) == 13
+    assert p["res"].stats["drops"] == {}
+    for i, (gray, ref) in enumerate(zip(p["grays"], p["c5"])):
+        xy = _corners(p["res"], i)
+        assert np.isfinite(xy).all(), p["files"][i].name  # classic finds the board: all 54
+        d = np.linalg.norm(xy - ref, axis=1)
+        # the issue's numbers (measured: medians 0.08-0.17 px, at most 0.44 px)
+        assert np.median(d) <= 0.2 and d.max() <= 2.0, (p["files"][i].name, d.max())
+        # the first inner square (c0, c1, c10, c9) is black: darker than its neighbour
+        def level(a, b, c, e):
+            x, y = (xy[a] + xy[b] + xy[c] + xy[e]) / 4
+            return float(gray[int(round(y)), int(round(x))])
+        assert level(0, 1, 10, 9) + 40 < level(1, 2, 11, 10), p["files"][i].name
+
+
+def test_detector_blunders_on_a_real_photo_are_repaired(photos):
+    """On left02 ``findChessboardCornersSB`` (``CALIB_CB_ACCURACY``) puts corners more than
+    1 px off (the issue's 7.6 px was against an 11 x 11 ``cornerSubPix``): the cross-check
+    repairs them."""
+    p = photos["left"]
+    gray, ref = p["grays"][1], p["c5"][1]
+    ok, sb = cv2.findChessboardCornersSB(gray, (9, 6),
+                                         flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+    sb, how = physical_order(gray, sb.reshape(-1, 2), 9, 6)
+    assert how == "colours"
+    off = np.linalg.norm(sb - ref, axis=1) > 1.0
+    assert off.any()
+    chk = check_corners(gray, sb, 9, 6)
+    assert not chk.dropped.any() and chk.repaired[off].all()
+    assert np.linalg.norm(chk.xy - ref, axis=1).max() < 0.5
+    np.testing.assert_allclose(chk.xy, _corners(p["res"], 1), atol=0.02)
+
+
+def test_photos_poses_against_the_calibrations(photos):
+    """Poses with the published camera and ``board_targets``: none turned; within 0.1 deg of
+    the published extrinsics wherever the published calibration's own corners were sound,
+    and of a calibration recomputed from the classic corners on every photo."""
+    p = photos["left"]
+    fs = cv2.FileStorage(str(CALIBRATION), cv2.FILE_STORAGE_READ)
+    extrinsics = fs.getNode("extrinsic_parameters").mat()
+    per_view = fs.getNode("per_view_reprojection_errors").mat().ravel()
+    fs.release()
+    t_ids, X = board_targets("chessboard:9x6", 0.025)
+    assert t_ids == IDS
+    res = track(str(DATA / "left*.jpg"), pattern="chessboard:9x6", camera=str(CALIBRATION),
+                targets=(t_ids, X))
+
+    def angle(r1, r2):
+        R = cv2.Rodrigues(np.asarray(r1, float))[0].T @ cv2.Rodrigues(np.asarray(r2, float))[0]
+        return np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    published = np.array([angle(res.rvec[i], extrinsics[i, :3]) for i in range(13)])
+    # the published calibration fits its own corners of left02, left09 and left13 poorly
+    # (per-view residuals 1.18, 0.30, 0.38 px; there its 11 x 11 cornerSubPix corners are
+    # 4.8, 1.2 and 2.8 px from the 5 x 5 ones), and its poses of them are off by as much
+    sound = per_view <= 0.25
+    assert sound.sum() == 10
+    assert np.linalg.norm(p["c11"][1] - p["c5"][1], axis=1).max() > 4.0
+    assert published.max() < 1.0  # no pose turned (the issue: 7 of 13 were 179.9 deg off)
+    assert published[sound].max() <= 0.1
+    np.testing.assert_allclose(res.tvec[sound], extrinsics[sound, 3:], atol=5e-4)
+    # the board faces the camera in board_targets' axes: its z axis points away
+    for rv, tv in zip(res.rvec, res.tvec):
+        assert cv2.Rodrigues(rv)[0][2, 2] > 0 and tv[2] > 0
+    # an independent calibration from the classic corners: every pose within 0.1 deg
+    obj = X.astype(np.float32)
+    _, K, dist, rvecs, _ = cv2.calibrateCamera(
+        [obj] * 13, [c.reshape(-1, 1, 2).astype(np.float32) for c in p["c5"]], (640, 480),
+        None, None, flags=cv2.CALIB_FIX_ASPECT_RATIO)
+    for i in range(13):
+        ok, rv, tv = cv2.solvePnP(X, _corners(p["res"], i), K, dist)
+        assert angle(rv.ravel(), rvecs[i].ravel()) <= 0.1
+
+
+# ------------------------------------------------------------------------ rendered boards
+def _rolled_clip(cols, rows, roll_deg, frames=2, size=(480, 360), f=520.0):
+    """A chessboard texture (first inner square black) seen with the camera rolled by
+    ``roll_deg`` about its axis; truth ids ``c{k}`` in the physical numbering."""
+    tex, corners = textures.chessboard_texture(cols, rows, 24)
+    ids = [f"c{k}" for k in range(cols * rows)]
+    cam = Camera(f, f, size[0] / 2 - 3.2, size[1] / 2 + 2.1, [-0.12, 0.03, 0, 0, 0], *size)
+    sc = plane_scene(tex, (0.5, 0.5 * tex.shape[0] / tex.shape[1]), cam, distance=1.3,
+                     tilt_deg=(15.0, -12.0), point_ids=ids, points_texel=corners)
+    th = np.deg2rad(roll_deg)
+    Rz = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1.0]])
+    sc = dataclasses.replace(sc, rvec=cv2.Rodrigues(Rz @ cv2.Rodrigues(sc.rvec)[0])[0].ravel(),
+                             tvec=Rz @ sc.tvec)
+    opts = RenderOptions(noise=1.5, defocus=0.5, jpeg_quality=95, occlusion_rate=0,
+                         lighting=0.05)
+    sim = simulate(sc, RegularWaves(amplitude=(0.03, 0.02, 0.03, 3.0, 3.0, 4.0)),
+                   seconds=frames / 30, fps=30, options=opts)
+    return sim, [sim.render(k) for k in range(sim.n_frames)], ids
+
+
+@pytest.mark.parametrize("cols,rows", [(9, 6), (6, 5)])
+def test_rendered_boards_numbered_physically_at_every_roll(cols, rows):
+    assert not is_symmetric(cols, rows)
+    for roll in (0, 60, 135, 180, 250):
+        sim, frames, ids = _rolled_clip(cols, rows, roll)
+        res = track(frames, pattern=f"chessboard:{cols}x{rows}")
+        xy = res.xy[:, [res.ids.index(t) for t in ids]]
+        e = np.linalg.norm(xy - sim.xy[:, :len(ids)], axis=-1)
+        assert np.isfinite(e).all(), roll
+        # measured: 0.005-0.035 px RMS, at most 0.07 px
+        assert np.sqrt(np.mean(e**2)) < 0.05 and e.max() < 0.15, (roll, e.max())
+
+
+def test_symmetric_board_warns_and_keeps_its_relative_ids():
+    assert is_symmetric(8, 6) and is_symmetric(7, 7) and not is_symmetric(9, 6)
+    for roll in (0, 180):
+        sim, frames, ids = _rolled_clip(8, 6, roll, frames=3)
+        with pytest.warns(UserWarning, match="relative"):
+            res = track(frames, pattern="chessboard:8x6")
+        assert "ChArUco" in res.stats["warnings"][0]
+        xy = res.xy[:, [res.ids.index(t) for t in ids]]
+        truth = sim.xy[:, :len(ids)]
+        e = np.linalg.norm(xy - truth, axis=-1)
+        e_turned = np.linalg.norm(xy - truth[:, ::-1], axis=-1)
+        # one numbering or the other, the same in every frame, to the rendered accuracy
+        best = e if np.median(e) < np.median(e_turned) else e_turned
+        assert np.sqrt(np.mean(best**2)) < 0.05
+
+
+def test_corner_blunders_are_dropped_by_reason():
+    """A speck or a smear on one corner in one frame: that corner is dropped (reason
+    ``corner``), never reported off its place, and the others are untouched."""
+    sim, frames, ids = _rolled_clip(9, 6, 30)
+    for j, mark in ((0, "speck"), (31, "smear")):
+        fr = [f.copy() for f in frames]
+        x, y = sim.xy[1, j]
+        if mark == "speck":
+            cv2.circle(fr[1], (int(x + 3), int(y - 2)), 3, (60, 60, 60), -1, cv2.LINE_AA)
+        else:
+            cv2.line(fr[1], (int(x - 6), int(y + 3)), (int(x + 6), int(y + 1)), (200, 200, 200),
+                     2, cv2.LINE_AA)
+        res = track(fr, pattern="chessboard:9x6")
+        col = res.ids.index(ids[j])
+        assert res.reason[1, col] == Drop.CORNER and not res.observed[1, col]
+        assert res.stats["drops"] == {"corner": 1}
+        xy = res.xy[:, [res.ids.index(t) for t in ids]]
+        e = np.linalg.norm(xy - sim.xy[:, :54], axis=-1)
+        assert np.nanmax(e) < 0.15
+
+
+def test_physical_order_any_detector_numbering():
+    """Whichever of the board's numberings a detector reports (either end, mirrored), the
+    same physical one comes back; a board whose colours do not show is left undecided."""
+    sim, frames, ids = _rolled_clip(9, 6, 100, frames=1)
+    gray = cv2.cvtColor(frames[0], cv2.COLOR_BGR2GRAY)
+    truth = sim.xy[0, :54]
+    G = truth.reshape(6, 9, 2)
+    for given in (truth, truth[::-1], G[:, ::-1].reshape(-1, 2), G[::-1].reshape(-1, 2)):
+        xy, how = physical_order(gray, given, 9, 6)
+        assert how == "colours"
+        np.testing.assert_array_equal(xy, truth)
+    flat = np.full_like(gray, 128)
+    assert physical_order(flat, truth, 9, 6)[1] == "undecided"
+    assert physical_order(flat, truth, 9, 6)[0] is None
+    xy, how = physical_order(flat, truth[::-1], 9, 6, previous=truth + 0.5)
+    assert how == "previous"
+    np.testing.assert_array_equal(xy, truth)
+
+
+def test_track_command_prints_the_symmetric_board_warning(tmp_path, capsys):
+    from jaxresect.cli import main
+
+    sim, frames, _ = _rolled_clip(8, 6, 0, frames=1)
+    cv2.imwrite(str(tmp_path / "f0.png"), frames[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the command prints it, it does not raise it
+        rc = main(["track", str(tmp_path / "*.png"), "--pattern", "chessboard:8x6", "--out",
+                   str(tmp_path / "obs.csv"), "--no-progress"])
+    assert rc == 0
+    assert "warning: chessboard 8x6" in capsys.readouterr().out
