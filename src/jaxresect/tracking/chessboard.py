@@ -90,8 +90,9 @@ def _first_square_black(gray: np.ndarray, xy: np.ndarray, cols: int, rows: int,
                         min_votes: float = 0.8, min_step: float = 4.0) -> bool | None:
     """``True`` if the first inner square of ``xy``'s numbering is black, ``False`` if white,
     ``None`` if the image does not say (fewer than half of the adjacent inner-square pairs
-    differ by ``min_step`` grey levels, or fewer than ``min_votes`` of those agree).  Each pair of neighbouring inner squares votes by which is darker,
-    so a lighting gradient across the board does not matter."""
+    differ by ``min_step`` grey levels, or fewer than ``min_votes`` of those agree).  Each pair
+    of neighbouring inner squares votes by which is darker, so a lighting gradient across the
+    board does not matter."""
     L = _square_levels(gray, xy.reshape(rows, cols, 2))
     ii, jj = np.indices(L.shape)
     even = (ii + jj) % 2 == 0  # the first square's colour

@@ -22,9 +22,9 @@
 Corners are refined to sub-pixel precision: chessboard corners (found by the classic
 detector, or ``findChessboardCornersSB`` where it fails) by ``cornerSubPix`` and then to their
 centre of point symmetry, and cross-checked (:func:`.chessboard.check_corners`; corners that
-fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco corners by the detector's own
-``cornerSubPix``-style refinement.  Each detector searches first near the previous frame's
-board (a region of interest) and then the whole frame.
+fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco
+corners by the detector's own ``cornerSubPix``-style refinement.  Each detector searches first
+near the previous frame's board (a region of interest) and then the whole frame.
 """
 
 from __future__ import annotations
