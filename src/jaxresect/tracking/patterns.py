@@ -141,7 +141,7 @@ class PatternDetector:
         gray = _gray(frame)
         if self._roi is not None:
             x0, y0, x1, y1 = self._roi
-            ids, xy = self._detect(gray[y0:y1, x0:x1])
+            ids, xy = self._detect(gray[y0:y1, x0:x1], near=True)
             if ids:
                 xy = xy + (x0, y0)
                 self._roi_from(xy, gray.shape)
@@ -150,7 +150,10 @@ class PatternDetector:
         self._roi_from(xy, gray.shape)
         return ids, xy
 
-    def _detect(self, gray: np.ndarray) -> tuple[list[str], np.ndarray]:  # pragma: no cover
+    def _detect(self, gray: np.ndarray, near: bool = False
+                ) -> tuple[list[str], np.ndarray]:  # pragma: no cover
+        """Detect in ``gray``; ``near``: a region around the last detection (a detector may
+        then try only its quick search, the whole frame follows if it fails)."""
         raise NotImplementedError
 
 
@@ -189,16 +192,18 @@ class ChessboardDetector(PatternDetector):
         self.repaired = 0
         self.numbering = ""  # how this frame's numbering was decided (physical_order's `how`)
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
         # the detectors only find and number the board (their corners are refined and checked
-        # in detect): the classic one first (12 ms on a 640x480 photo), then the sector-based
-        # one (~100 ms), then that one exhaustively (~400 ms)
+        # in detect): the classic one first (12 ms on a 640x480 photo), then, on the whole
+        # frame, the sector-based one (~100 ms), then that one exhaustively (~400 ms)
         size = (self.cols, self.rows)
         self._classic = True
         ok, corners = cv2.findChessboardCorners(
             gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
             | cv2.CALIB_CB_FAST_CHECK)
         if not ok:
+            if near:
+                return [], np.zeros((0, 2))
             self._classic = False
             for flags in (cv2.CALIB_CB_NORMALIZE_IMAGE,
                           cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE):
@@ -253,7 +258,7 @@ class ArucoDetector(PatternDetector):
         self._det = cv2.aruco.ArucoDetector(self.dictionary, params)
         self.cells = int(self.dictionary.markerSize) + 2  # bits plus the black border
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
         corners, ids, _ = self._det.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return [], np.zeros((0, 2))
@@ -281,7 +286,7 @@ class CharucoDetector(PatternDetector):
                                             aruco_dictionary(dictionary))
         self._det = cv2.aruco.CharucoDetector(self.board)
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
         cc, cid, _, _ = self._det.detectBoard(gray)
         if cid is None or len(cid) == 0:
             return [], np.zeros((0, 2))
@@ -326,9 +331,17 @@ def parse_pattern(spec: str) -> PatternDetector:
 
 def board_targets(spec: str, square: float) -> tuple[list[str], np.ndarray]:
     """The targets ``(ids, XYZ (n, 3))`` of a chessboard or ChArUco ``--pattern``, in board
-    axes (x along the rows, y down the columns, z = 0), metres; ``square`` is the side of a
-    square in metres.  Write them with :func:`jaxresect.io.write_targets` for
-    ``--targets``.  (ArUco markers can be anywhere: measure their corners.)
+    axes, metres; ``square`` is the side of a square in metres.  Write them with
+    :func:`jaxresect.io.write_targets` for ``--targets``.  (ArUco markers can be anywhere:
+    measure their corners.)
+
+    A chessboard's axes follow the tracker's physical numbering (:mod:`.chessboard`): the
+    origin at ``c0``, x from ``c0`` to ``c1`` (along a row), y from ``c0`` to ``c{cols}``
+    (down a column), z = 0 on the board and pointing into it, away from a camera that sees
+    its front; the first inner square (``c0, c1, c{cols}, c{cols+1}``) is black.  These are
+    the object points of OpenCV's calibration samples (``c{k}`` at ``(k % cols, k // cols,
+    0) * square``), so poses compare with calibrations published with OpenCV.  A ChArUco
+    board's axes are OpenCV's ``CharucoBoard.getChessboardCorners``.
     """
     if not (np.isfinite(square) and square > 0):
         raise ValueError(f"argument 'square': must be a positive length in metres, got {square!r}")
