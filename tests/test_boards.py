@@ -239,3 +239,61 @@ def test_track_command_prints_the_symmetric_board_warning(tmp_path, capsys):
                    str(tmp_path / "obs.csv"), "--no-progress"])
     assert rc == 0
     assert "warning: chessboard 8x6" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------ ChArUco photographs
+CHARUCO = Path(__file__).parent / "data" / "charuco"
+CHARUCO_SPEC = "charuco:DICT_6X6_250:5x7:0.5"
+
+
+@pytest.mark.parametrize("name,expect", [("choriginal.jpg", 24),
+                                         ("chocclusion_original.jpg", 16)])
+def test_charuco_photos_ids_from_the_markers_refined_and_checked(name, expect):
+    """Every corner OpenCV's ChArUco detector finds is kept, under the id its markers give
+    (the pose from the tutorial camera's calibration fits them all to 0.32 px, where a wrong
+    id would be a square off), and refined: the corners fit that pose better than the
+    detector's own (RMS 0.14-0.16 px against 0.17-0.22)."""
+    img = cv2.imread(str(CHARUCO / name))
+    fs = cv2.FileStorage(str(CHARUCO / "tutorial_camera_charuco.yml"), cv2.FILE_STORAGE_READ)
+    K, dist = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+    fs.release()
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02,
+                                   cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
+    cc, cid, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(img)
+    raw = {f"c{int(i)}": p for i, p in zip(cid.ravel(), cc.reshape(-1, 2))}
+    res = track([img], pattern=CHARUCO_SPEC)
+    assert len(raw) == expect and res.observed.sum() == expect
+    assert res.stats["drops"] == {}
+    t_ids, X = board_targets(CHARUCO_SPEC, 0.04)
+    seen = [t for j, t in enumerate(res.ids) if res.observed[0, j]]
+    assert set(seen) == set(raw)
+    P = np.array([X[t_ids.index(t)] for t in seen])
+
+    def fit(x):
+        ok, rv, tv = cv2.solvePnP(P, x, K, dist)
+        r = np.linalg.norm(cv2.projectPoints(P, rv, tv, K, dist)[0].reshape(-1, 2) - x, axis=1)
+        return np.sqrt(np.mean(r**2)), r.max()
+
+    ours = np.array([res.xy[0, res.ids.index(t)] for t in seen])
+    theirs = np.array([raw[t] for t in seen])
+    (rms, worst), (rms_raw, _) = fit(ours), fit(theirs)
+    assert worst < 0.4 and rms < rms_raw
+    assert np.linalg.norm(ours - theirs, axis=1).max() < 0.5
+
+
+def test_charuco_corner_blunder_dropped():
+    """A smear across one ChArUco corner of the real photo: that corner is dropped (reason
+    ``corner``), the others stay where they were."""
+    img = cv2.imread(str(CHARUCO / "choriginal.jpg"))
+    base = track([img], pattern=CHARUCO_SPEC)
+    j = base.ids.index("c10")
+    x, y = base.xy[0, j]
+    cv2.line(img, (int(x - 5), int(y + 2)), (int(x + 5), int(y + 1)), (220, 220, 220), 2,
+             cv2.LINE_AA)
+    res = track([img], pattern=CHARUCO_SPEC)
+    assert res.reason[0, res.ids.index("c10")] == Drop.CORNER
+    assert res.stats["drops"] == {"corner": 1}
+    others = [t for t in base.ids if t != "c10"]
+    a = res.xy[0, [res.ids.index(t) for t in others]]
+    b = base.xy[0, [base.ids.index(t) for t in others]]
+    np.testing.assert_allclose(a, b, atol=0.05)

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["is_symmetric", "physical_order", "refine_corners", "check_corners", "CornerCheck",
-           "grid_turns"]
+__all__ = ["is_symmetric", "physical_order", "refine_corners", "check_corners",
+           "check_board_corners", "CornerCheck", "grid_turns", "asymmetry", "refine_symmetric"]
 
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3)
 
@@ -246,12 +246,18 @@ def refine_symmetric(gray: np.ndarray, xy: np.ndarray, half: np.ndarray,
     return p
 
 
-def _board_model(xy: np.ndarray, keep: np.ndarray, cols: int, rows: int,
-                 size: tuple[int, int]) -> np.ndarray | None:
-    """Projections ``(n, 2)`` of all the board's corners by a single-view camera fitted to the
-    corners ``keep`` (see the module docstring); ``None`` if the fit fails."""
+def _grid(cols: int, rows: int) -> np.ndarray:
+    """Board coordinates ``(cols * rows, 2)`` of the corners, in squares."""
     k = np.arange(cols * rows)
-    obj = np.c_[k % cols, k // cols, np.zeros(k.size)].astype(np.float32)
+    return np.c_[k % cols, k // cols].astype(float)
+
+
+def _board_model(xy: np.ndarray, keep: np.ndarray, board: np.ndarray,
+                 size: tuple[int, int]) -> np.ndarray | None:
+    """Projections ``(n, 2)`` of all the corners, at ``board (n, 2)`` on the flat board, by a
+    single-view camera fitted to the corners ``keep`` (see the module docstring); ``None`` if
+    the fit fails."""
+    obj = np.c_[board, np.zeros(len(board))].astype(np.float32)
     W, H = size
     f0 = float(max(W, H))
     K0 = np.array([[f0, 0, (W - 1) / 2], [0, f0, (H - 1) / 2], [0, 0, 1.0]])
@@ -275,13 +281,13 @@ def _board_model(xy: np.ndarray, keep: np.ndarray, cols: int, rows: int,
     return q if np.all(np.isfinite(q)) else None
 
 
-def _robust_model(xy, cols, rows, size, tol):
+def _robust_model(xy, board, size, tol):
     """:func:`_board_model` refitted without its worst corner while that corner is further
     than ``tol`` px from it (at most a quarter of the corners go)."""
     n = xy.shape[0]
     keep = np.isfinite(xy[:, 0])
     for _ in range(max(1, n // 4) + 1):
-        q = _board_model(xy, keep, cols, rows, size)
+        q = _board_model(xy, keep, board, size)
         if q is None:
             return None
         r = np.where(keep, np.linalg.norm(q - xy, axis=1), -1.0)
@@ -316,8 +322,8 @@ class CornerCheck:
 def check_corners(gray: np.ndarray, xy: np.ndarray, cols: int, rows: int, *,
                   agree: float = 0.3, refiners: float = 0.5, model_tol: float = 1.5,
                   max_asymmetry: float = 0.5) -> CornerCheck:
-    """Refine and cross-check a detector's corners ``xy (cols * rows, 2)`` (see the module
-    docstring).
+    """Refine and cross-check a detector's corners ``xy (cols * rows, 2)`` of a chessboard
+    (see the module docstring).
 
     ``agree``: px between the detector's corner and the kept one above which it counts as
     repaired; ``refiners``: px that ``cornerSubPix`` and :func:`refine_symmetric` may differ
@@ -326,10 +332,23 @@ def check_corners(gray: np.ndarray, xy: np.ndarray, cols: int, rows: int, *,
     the image about a corner that is kept.
     """
     xy = np.asarray(xy, float).reshape(-1, 2)
+    return check_board_corners(gray, xy, _grid(cols, rows), _windows(xy, cols, rows),
+                               agree=agree, refiners=refiners, model_tol=model_tol,
+                               max_asymmetry=max_asymmetry)
+
+
+def check_board_corners(gray: np.ndarray, xy: np.ndarray, board: np.ndarray,
+                        half: np.ndarray, *, agree: float = 0.3, refiners: float = 0.5,
+                        model_tol: float = 1.5, max_asymmetry: float = 0.5) -> CornerCheck:
+    """:func:`check_corners` for any flat board's X-corners: ``xy (n, 2)`` pixels at
+    ``board (n, 2)`` (board units, e.g. squares), ``half (n,)`` the refinement windows' half
+    sizes (px; the window must hold only the corner's own edges)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    board = np.asarray(board, float).reshape(-1, 2)
+    win = np.asarray(half, int).reshape(-1)
     H, W = gray.shape[:2]
-    win = _windows(xy, cols, rows)
     sp = _subpix(gray, xy, win)
-    model = _robust_model(sp, cols, rows, (W, H), model_tol)
+    model = _robust_model(sp, board, (W, H), model_tol)
     dropped = np.zeros(xy.shape[0], bool)
     if model is not None:
         # cornerSubPix started from a wrong detector corner can settle on another point:

@@ -35,7 +35,13 @@ import cv2
 import numpy as np
 
 from .._aruco import aruco_dictionary
-from .chessboard import check_corners, is_symmetric, physical_order, refine_corners
+from .chessboard import (
+    check_board_corners,
+    check_corners,
+    is_symmetric,
+    physical_order,
+    refine_corners,
+)
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
            "parse_pattern", "refine_marker_corners", "board_targets"]
@@ -272,7 +278,13 @@ class ArucoDetector(PatternDetector):
 
 
 class CharucoDetector(PatternDetector):
-    """ChArUco board corners; ids ``c{charuco id}``."""
+    """ChArUco board corners; ids ``c{charuco id}`` (from the markers, by OpenCV).
+
+    The detector's corners are refined and cross-checked like a chessboard's
+    (:func:`.chessboard.check_board_corners`, with windows that stay clear of the markers);
+    after :meth:`detect`, ``rejected`` maps the ids of the dropped corners to their
+    :class:`~.circles.Drop` reason and ``repaired`` counts corners moved by more than 0.3 px.
+    """
 
     name = "charuco"
 
@@ -282,15 +294,54 @@ class CharucoDetector(PatternDetector):
             raise ValueError(f"charuco pattern needs at least 2x2 squares, got {cols}x{rows}")
         if not 0 < marker_ratio < 1:
             raise ValueError(f"charuco marker ratio must be between 0 and 1, got {marker_ratio}")
+        self.cols, self.rows = int(cols), int(rows)
+        self.margin = (1.0 - float(marker_ratio)) / 2  # white between marker and corner, squares
         self.board = cv2.aruco.CharucoBoard((int(cols), int(rows)), 1.0, float(marker_ratio),
                                             aruco_dictionary(dictionary))
+        self._corners = np.asarray(self.board.getChessboardCorners(), float)[:, :2]
         self._det = cv2.aruco.CharucoDetector(self.board)
+        self.rejected: dict[str, int] = {}
+        self.repaired = 0
 
     def _detect(self, gray, near=False):
         cc, cid, _, _ = self._det.detectBoard(gray)
         if cid is None or len(cid) == 0:
             return [], np.zeros((0, 2))
         return [f"c{int(i)}" for i in cid.ravel()], np.asarray(cc, float).reshape(-1, 2)
+
+    def _half_windows(self, k: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Refinement half windows: the smaller of 0.3 of a square and 0.9 of the marker's
+        margin, from the image of neighbouring corners (a square's sides, their parallelogram
+        height), 2 to 5 px."""
+        n = self.cols - 1  # corners per row
+        where = {int(i): j for j, i in enumerate(k)}
+        a, b = [], []
+        for j, i in enumerate(k):
+            if (i % n) + 1 < n and int(i) + 1 in where:
+                a.append(xy[where[int(i) + 1]] - xy[j])
+            if int(i) + n in where:
+                b.append(xy[where[int(i) + n]] - xy[j])
+        if not a or not b:
+            return np.full(len(k), 2)
+        a, b = np.median(a, 0), np.median(b, 0)
+        h = abs(a[0] * b[1] - a[1] * b[0]) / max(np.linalg.norm(a), np.linalg.norm(b), 1e-9)
+        w = np.floor(min(0.3, 0.9 * self.margin) * h)
+        return np.full(len(k), int(np.clip(w, 2, 5)))
+
+    def detect(self, frame):
+        from .circles import Drop
+
+        self.rejected, self.repaired = {}, 0
+        ids, xy = super().detect(frame)
+        if not ids:
+            return ids, xy
+        gray = _gray(frame)
+        k = np.array([int(t[1:]) for t in ids])
+        chk = check_board_corners(gray, xy, self._corners[k], self._half_windows(k, xy))
+        self.repaired = int(chk.repaired.sum())
+        self.rejected = {ids[i]: int(Drop.CORNER) for i in np.flatnonzero(chk.dropped)}
+        keep = ~chk.dropped
+        return [t for t, kk in zip(ids, keep) if kk], chk.xy[keep]
 
 
 def parse_pattern(spec: str) -> PatternDetector:

@@ -33,7 +33,7 @@ from ..io import read_seeds, read_targets, write_observations
 from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc
 from .overlay import Overlay
-from .patterns import ChessboardDetector, parse_pattern
+from .patterns import CharucoDetector, ChessboardDetector, parse_pattern
 from .pose import Pose, project_points, robust_pose
 from .prediction import ConstantVelocity
 from .video import FrameSource, open_frames
@@ -584,7 +584,7 @@ def _track_pattern(src, detector, cam, t_ids, t_X, opts, ov, progress):
     rv = np.array([p.rvec if p is not None else np.full(3, np.nan) for p in poses]).reshape(F, 3)
     tv = np.array([p.tvec if p is not None else np.full(3, np.nan) for p in poses]).reshape(F, 3)
     result = _finish(src, [r[0] for r in rows], ids, xy, q, reason, rv, tv)
-    if isinstance(detector, ChessboardDetector):
+    if isinstance(detector, (ChessboardDetector, CharucoDetector)):
         result.stats["repaired"] = repaired
     if getattr(detector, "warning", None):
         result.stats["warnings"] = [detector.warning]
