@@ -17,7 +17,7 @@ Rendered boards: the simulator's truth, 9x6 and 6x5 boards at five roll angles.
 
 Usage::
 
-    python experiments/bench_boards.py [--write experiments/results/tracking.md]
+    python experiments/bench_boards.py [--run] [--write experiments/results/tracking.md]
 
 ``--write`` puts the section "Boards on real photographs" into the results file (replacing the
 one there).
@@ -179,6 +179,74 @@ def photos(lines):
                           for cam, n, tt, tc, ts in timing) + "."]
 
 
+def pipeline(lines):
+    """``jaxresect run --smooth none`` on the left photos with the published calibration."""
+    import csv
+    import tempfile
+
+    from jaxresect.cli import main as cli
+    from jaxresect.io import write_targets
+
+    fs = cv2.FileStorage(str(CAL), cv2.FILE_STORAGE_READ)
+    E = fs.getNode("extrinsic_parameters").mat()
+    per_view = fs.getNode("per_view_reprojection_errors").mat().ravel()
+    fs.release()
+    with tempfile.TemporaryDirectory() as tmp:
+        ids, X = board_targets("chessboard:9x6", 0.025)
+        write_targets(Path(tmp) / "targets.csv", ids, X)
+        t0 = time.perf_counter()
+        rc = cli(["run", str(DATA / "left*.jpg"), "--camera", str(CAL), "--targets",
+                  str(Path(tmp) / "targets.csv"), "--pattern", "chessboard:9x6", "--out",
+                  str(Path(tmp) / "run"), "--smooth", "none", "--fps", "1", "--no-report",
+                  "--no-progress"])
+        dt = time.perf_counter() - t0
+        rows = list(csv.DictReader(open(Path(tmp) / "run" / "motion.csv")))
+    assert rc == 0
+    ang = np.array([angle([float(r[f"rvec_{a}"]) for a in "xyz"], E[i, :3])
+                    for i, r in enumerate(rows)])
+    good = per_view <= 0.25
+    lines += ["", f"`jaxresect run --smooth none` on the 13 left photos with the published "
+              f"calibration ({dt:.0f} s, JIT compilation included): every frame solved, poses "
+              f"within {ang[good].max():.3f} deg of the published extrinsics on the "
+              f"{good.sum()} views it fits to <= 0.25 px, {ang.max():.3f} deg at worst "
+              f"(per view: {', '.join(f'{a:.3f}' for a in ang)} deg)."]
+
+
+def charuco(lines):
+    """OpenCV's ChArUco tutorial photos: corners kept, and how well they fit one pose with the
+    tutorial camera's calibration (the tracker's against OpenCV's ``CharucoDetector``)."""
+    folder = ROOT / "tests" / "data" / "charuco"
+    spec = "charuco:DICT_6X6_250:5x7:0.5"
+    fs = cv2.FileStorage(str(folder / "tutorial_camera_charuco.yml"), cv2.FILE_STORAGE_READ)
+    K, dist = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+    fs.release()
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02,
+                                   cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250))
+    t_ids, X = board_targets(spec, 0.04)
+    lines += ["", "ChArUco (OpenCV's tutorial photos, tests/data/charuco, `" + spec + "`): "
+              "residuals of one `solvePnP` pose with the tutorial camera's calibration:", "",
+              "| photo | corners (OpenCV / kept) | tracker RMS / max | OpenCV's CharucoDetector "
+              "RMS / max | largest move |", "|---|---|---|---|---|"]
+    for name in ("choriginal.jpg", "chocclusion_original.jpg"):
+        img = cv2.imread(str(folder / name))
+        cc, cid, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(img)
+        raw = {f"c{int(i)}": p for i, p in zip(cid.ravel(), cc.reshape(-1, 2))}
+        res = track([img], pattern=spec)
+        seen = [t for j, t in enumerate(res.ids) if res.observed[0, j]]
+        P = np.array([X[t_ids.index(t)] for t in seen])
+        ours = np.array([res.xy[0, res.ids.index(t)] for t in seen])
+        theirs = np.array([raw[t] for t in seen])
+        cells = []
+        for x in (ours, theirs):
+            _, rv, tv = cv2.solvePnP(P, x, K, dist)
+            r = np.linalg.norm(cv2.projectPoints(P, rv, tv, K, dist)[0].reshape(-1, 2) - x,
+                               axis=1)
+            cells.append(f"{np.sqrt(np.mean(r ** 2)):.3f} / {r.max():.3f} px")
+        move = np.linalg.norm(ours - theirs, axis=1).max()
+        lines.append(f"| {name} | {len(raw)} / {len(seen)} | {cells[0]} | {cells[1]} | "
+                     f"{move:.2f} px |")
+
+
 def rendered(lines):
     lines += ["", "Rendered boards (480x360, f = 520 px, noise 1.5 DN, defocus 0.5, JPEG q95, "
               "2 frames each; the camera rolled about its axis), corner error against the "
@@ -216,6 +284,8 @@ def rendered(lines):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--write", type=Path, default=None)
+    ap.add_argument("--run", action="store_true",
+                    help="also run `jaxresect run --smooth none` on the photos (minutes)")
     args = ap.parse_args()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
@@ -228,6 +298,9 @@ def main():
              "window, the reference; 'raw SB': `findChessboardCornersSB` with "
              "`EXHAUSTIVE | ACCURACY` and no check, as the tracker used before.", ""]
     photos(lines)
+    if args.run:
+        pipeline(lines)
+    charuco(lines)
     rendered(lines)
     lines += ["", END]
     text = "\n".join(lines) + "\n"
