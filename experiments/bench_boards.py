@@ -205,8 +205,10 @@ def pipeline(lines):
     ang = np.array([angle([float(r[f"rvec_{a}"]) for a in "xyz"], E[i, :3])
                     for i, r in enumerate(rows)])
     good = per_view <= 0.25
+    solved = sum(int(r["status"]) == 0 for r in rows)
     lines += ["", f"`jaxresect run --smooth none` on the 13 left photos with the published "
-              f"calibration ({dt:.0f} s, JIT compilation included): every frame solved, poses "
+              f"calibration ({dt:.0f} s, JIT compilation included): {solved} of {len(rows)} "
+              f"frames solved, poses "
               f"within {ang[good].max():.3f} deg of the published extrinsics on the "
               f"{good.sum()} views it fits to <= 0.25 px, {ang.max():.3f} deg at worst "
               f"(per view: {', '.join(f'{a:.3f}' for a in ang)} deg)."]
