@@ -297,3 +297,16 @@ def test_charuco_corner_blunder_dropped():
     a = res.xy[0, [res.ids.index(t) for t in others]]
     b = base.xy[0, [base.ids.index(t) for t in others]]
     np.testing.assert_allclose(a, b, atol=0.05)
+
+
+def test_pose_residual_check_applies_to_board_corners():
+    """With ``--camera --targets``, a board corner whose target is wrong (c20 moved by 10 mm)
+    is dropped in every photo as an outlier of the pose; nothing else is."""
+    t_ids, X = board_targets("chessboard:9x6", 0.025)
+    X = X.copy()
+    X[20, 0] += 0.010
+    res = track(str(DATA / "left*.jpg"), pattern="chessboard:9x6", camera=str(CALIBRATION),
+                targets=(t_ids, X))
+    j = res.ids.index("c20")
+    assert (res.reason[:, j] == Drop.OUTLIER).all()
+    assert res.stats["drops"] == {"outlier": 13}
