@@ -172,6 +172,20 @@ def test_rendered_boards_numbered_physically_at_every_roll(cols, rows):
         assert np.sqrt(np.mean(e**2)) < 0.05 and e.max() < 0.15, (roll, e.max())
 
 
+def test_board_lost_and_found_turned_keeps_its_physical_ids():
+    """One video: the board, then a blank frame (lost), then the board upside down (the
+    camera rolled by 180 degrees): the ids stay physical throughout."""
+    sim0, frames0, ids = _rolled_clip(9, 6, 10)
+    sim1, frames1, _ = _rolled_clip(9, 6, 190)
+    blank = np.full_like(frames0[0], 128)
+    res = track(frames0 + [blank] + frames1, pattern="chessboard:9x6")
+    xy = res.xy[:, [res.ids.index(t) for t in ids]]
+    truth = np.concatenate([sim0.xy[:, :54], np.full((1, 54, 2), np.nan), sim1.xy[:, :54]])
+    assert not np.isfinite(xy[2]).any()
+    e = np.linalg.norm(np.delete(xy - truth, 2, axis=0), axis=-1)
+    assert np.isfinite(e).all() and e.max() < 0.15
+
+
 def test_symmetric_board_warns_and_keeps_its_relative_ids():
     assert is_symmetric(8, 6) and is_symmetric(7, 7) and not is_symmetric(9, 6)
     for roll in (0, 180):

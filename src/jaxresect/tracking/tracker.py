@@ -13,7 +13,8 @@ Per frame, for targets started from seeds (a person's first-frame clicks):
 4. update each target's appearance and the predictor.
 
 Coded patterns (``chessboard:``, ``aruco:``, ``charuco:``) are detected anew in every frame
-(:mod:`.patterns`); with a camera and targets their outliers are rejected the same way.
+(:mod:`.patterns`; chessboards numbered physically and board corners cross-checked, see
+:mod:`.chessboard`); with a camera and targets their outliers are rejected the same way.
 """
 
 from __future__ import annotations
