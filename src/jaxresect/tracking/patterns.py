@@ -2,13 +2,14 @@
 
 ``--pattern`` strings (:func:`parse_pattern`):
 
-* ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCornersSB`` counts them.
+* ``chessboard:COLSxROWS`` -- inner corners, as ``cv2.findChessboardCorners`` counts them.
   Ids ``c0 .. c{COLS*ROWS-1}``, row-major in OpenCV's order (corner ``k`` is row ``k // COLS``,
-  column ``k % COLS`` of the board); a board that OpenCV reports turned by 180 degrees is turned
-  back to match the previous frame.  Which end OpenCV starts from in the *first* frame is its
-  own choice: the corner set of a chessboard is symmetric under that half turn, so not even a
-  pose can tell (a turned numbering fits a turned board as well).  Use a ChArUco board where
-  the numbering must be absolute.
+  column ``k % COLS`` of the board), numbered physically in every frame (:mod:`.chessboard`):
+  the board seen from the front, the first inner square (``c0, c1, c{COLS}, c{COLS+1}``)
+  black -- the numbering of OpenCV's classic detector and of calibrations published with
+  OpenCV.  The square colours settle it when ``COLS + ROWS`` is odd (9x6: 10 x 7 squares); a
+  board with ``COLS + ROWS`` even maps onto itself under a half turn, colours and all, so its
+  ids are relative (kept from the previous frame) and the tracker warns: use a ChArUco board.
 * ``aruco:DICT`` (e.g. ``aruco:DICT_4X4_50``) -- every marker's four corners, ids
   ``{marker}:{k}`` with ``k`` = 0 top-left, 1 top-right, 2 bottom-right, 3 bottom-left (the
   marker's own corners, as ``cv2.aruco`` returns them).  A marker's outer corners are
@@ -18,11 +19,12 @@
 * ``charuco:DICT:COLSxROWS[:RATIO]`` -- a ChArUco board of COLSxROWS squares, markers RATIO
   (default 0.7) of a square; ids ``c{charuco id}``.
 
-Corners are refined to sub-pixel precision: ``findChessboardCornersSB`` refines its own
-corners (the classic detector, used as a fallback, is followed by ``cv2.cornerSubPix``);
-ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco corners by the detector's own
-``cornerSubPix``-style refinement.  Each detector searches first near the previous frame's
-board (a region of interest) and then the whole frame.
+Corners are refined to sub-pixel precision: chessboard corners (found by the classic
+detector, or ``findChessboardCornersSB`` where it fails) by ``cornerSubPix`` and then to their
+centre of point symmetry, and cross-checked (:func:`.chessboard.check_corners`; corners that
+fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco
+corners by the detector's own ``cornerSubPix``-style refinement.  Each detector searches first
+near the previous frame's board (a region of interest) and then the whole frame.
 """
 
 from __future__ import annotations
@@ -33,6 +35,13 @@ import cv2
 import numpy as np
 
 from .._aruco import aruco_dictionary
+from .chessboard import (
+    check_board_corners,
+    check_corners,
+    is_symmetric,
+    physical_order,
+    refine_corners,
+)
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
            "parse_pattern", "refine_marker_corners", "board_targets"]
@@ -138,7 +147,7 @@ class PatternDetector:
         gray = _gray(frame)
         if self._roi is not None:
             x0, y0, x1, y1 = self._roi
-            ids, xy = self._detect(gray[y0:y1, x0:x1])
+            ids, xy = self._detect(gray[y0:y1, x0:x1], near=True)
             if ids:
                 xy = xy + (x0, y0)
                 self._roi_from(xy, gray.shape)
@@ -147,12 +156,22 @@ class PatternDetector:
         self._roi_from(xy, gray.shape)
         return ids, xy
 
-    def _detect(self, gray: np.ndarray) -> tuple[list[str], np.ndarray]:  # pragma: no cover
+    def _detect(self, gray: np.ndarray, near: bool = False
+                ) -> tuple[list[str], np.ndarray]:  # pragma: no cover
+        """Detect in ``gray``; ``near``: a region around the last detection (a detector may
+        then try only its quick search, the whole frame follows if it fails)."""
         raise NotImplementedError
 
 
 class ChessboardDetector(PatternDetector):
-    """Chessboard inner corners ``cols x rows`` (see the module docstring)."""
+    """Chessboard inner corners ``cols x rows``, physically numbered and checked (see
+    :mod:`.chessboard` and the module docstring).
+
+    After :meth:`detect`, ``rejected`` maps the ids of this frame's dropped corners to their
+    :class:`~.circles.Drop` reason, ``repaired`` counts the corners taken from
+    ``cornerSubPix`` instead of the detector, and ``warning`` is set (once per detector) for a
+    symmetric board, whose ids are relative.
+    """
 
     name = "chessboard"
 
@@ -163,31 +182,70 @@ class ChessboardDetector(PatternDetector):
                              f"{cols}x{rows}")
         self.cols, self.rows = int(cols), int(rows)
         self.ids = [f"c{k}" for k in range(cols * rows)]
-        self._prev: np.ndarray | None = None
+        self.symmetric = is_symmetric(self.cols, self.rows)
+        self.warning = None
+        if self.symmetric:
+            self.warning = (
+                f"chessboard {self.cols}x{self.rows}: a half turn maps this board onto itself, "
+                f"colours and all ({self.cols + 1} x {self.rows + 1} squares), so its ids are "
+                "relative (OpenCV's choice in the first frame, then kept from frame to frame); "
+                "use a board with an odd number of squares in all, (cols + 1) + (rows + 1), or "
+                "a ChArUco board for absolute ids")
+        self._prev: np.ndarray | None = None  # the last frame's corners, and how old they are
+        self._prev_age = 0
+        self._classic = False
+        self.rejected: dict[str, int] = {}
+        self.repaired = 0
+        self.numbering = ""  # how this frame's numbering was decided (physical_order's `how`)
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
+        # the detectors only find and number the board (their corners are refined and checked
+        # in detect): the classic one first (12 ms on a 640x480 photo), then, on the whole
+        # frame, the sector-based one (~100 ms), then that one exhaustively (~400 ms)
         size = (self.cols, self.rows)
-        ok, corners = cv2.findChessboardCornersSB(
-            gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        self._classic = True
+        ok, corners = cv2.findChessboardCorners(
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+            | cv2.CALIB_CB_FAST_CHECK)
         if not ok:
-            ok, corners = cv2.findChessboardCorners(
-                gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-            if not ok:
+            if near:
                 return [], np.zeros((0, 2))
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
-                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
+            self._classic = False
+            for flags in (cv2.CALIB_CB_NORMALIZE_IMAGE,
+                          cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE):
+                ok, corners = cv2.findChessboardCornersSB(gray, size, flags=flags)
+                if ok:
+                    break
+            else:
+                return [], np.zeros((0, 2))
         return self.ids, corners.reshape(-1, 2).astype(float)
 
     def detect(self, frame):
+        from .circles import Drop
+
+        self.rejected = {}
+        self.repaired = 0
+        self._prev_age += 1
         ids, xy = super().detect(frame)
-        if ids and self._prev is not None:
-            # keep the corner order of the previous frame (the board may be reported turned)
-            flip = xy[::-1]
-            if np.sum((flip - self._prev) ** 2) < np.sum((xy - self._prev) ** 2):
-                xy = flip
-        if ids:
-            self._prev = xy
-        return ids, xy
+        if not ids:
+            return ids, xy
+        gray = _gray(frame)
+        # the previous frame's corners settle a symmetric board's numbering (or an asymmetric
+        # one's whose colours do not say, if it was seen in the frame just before)
+        prev = self._prev if (self.symmetric or self._prev_age == 1) else None
+        xy, self.numbering = physical_order(gray, xy, self.cols, self.rows, prev)
+        if xy is None:  # an asymmetric board whose square colours do not say which end is c0
+            self.rejected = dict.fromkeys(self.ids, int(Drop.IDENTITY))
+            return [], np.zeros((0, 2))
+        if self._classic:  # the classic detector's corners are pixel-level: refine them first
+            xy = refine_corners(gray, xy, self.cols, self.rows)
+        chk = check_corners(gray, xy, self.cols, self.rows)
+        self._prev = np.where(np.isfinite(chk.xy), chk.xy, xy)
+        self._prev_age = 0
+        self.repaired = int(chk.repaired.sum())
+        self.rejected = {self.ids[i]: int(Drop.CORNER) for i in np.flatnonzero(chk.dropped)}
+        keep = ~chk.dropped
+        return [t for t, k in zip(self.ids, keep) if k], chk.xy[keep]
 
 
 class ArucoDetector(PatternDetector):
@@ -206,7 +264,7 @@ class ArucoDetector(PatternDetector):
         self._det = cv2.aruco.ArucoDetector(self.dictionary, params)
         self.cells = int(self.dictionary.markerSize) + 2  # bits plus the black border
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
         corners, ids, _ = self._det.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return [], np.zeros((0, 2))
@@ -220,7 +278,13 @@ class ArucoDetector(PatternDetector):
 
 
 class CharucoDetector(PatternDetector):
-    """ChArUco board corners; ids ``c{charuco id}``."""
+    """ChArUco board corners; ids ``c{charuco id}`` (from the markers, by OpenCV).
+
+    The detector's corners are refined and cross-checked like a chessboard's
+    (:func:`.chessboard.check_board_corners`, with windows that stay clear of the markers);
+    after :meth:`detect`, ``rejected`` maps the ids of the dropped corners to their
+    :class:`~.circles.Drop` reason and ``repaired`` counts corners moved by more than 0.3 px.
+    """
 
     name = "charuco"
 
@@ -230,15 +294,54 @@ class CharucoDetector(PatternDetector):
             raise ValueError(f"charuco pattern needs at least 2x2 squares, got {cols}x{rows}")
         if not 0 < marker_ratio < 1:
             raise ValueError(f"charuco marker ratio must be between 0 and 1, got {marker_ratio}")
+        self.cols, self.rows = int(cols), int(rows)
+        self.margin = (1.0 - float(marker_ratio)) / 2  # white between marker and corner, squares
         self.board = cv2.aruco.CharucoBoard((int(cols), int(rows)), 1.0, float(marker_ratio),
                                             aruco_dictionary(dictionary))
+        self._corners = np.asarray(self.board.getChessboardCorners(), float)[:, :2]
         self._det = cv2.aruco.CharucoDetector(self.board)
+        self.rejected: dict[str, int] = {}
+        self.repaired = 0
 
-    def _detect(self, gray):
+    def _detect(self, gray, near=False):
         cc, cid, _, _ = self._det.detectBoard(gray)
         if cid is None or len(cid) == 0:
             return [], np.zeros((0, 2))
         return [f"c{int(i)}" for i in cid.ravel()], np.asarray(cc, float).reshape(-1, 2)
+
+    def _half_windows(self, k: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Refinement half windows: the smaller of 0.3 of a square and 0.9 of the marker's
+        margin, from the image of neighbouring corners (a square's sides, their parallelogram
+        height), 2 to 5 px."""
+        n = self.cols - 1  # corners per row
+        where = {int(i): j for j, i in enumerate(k)}
+        a, b = [], []
+        for j, i in enumerate(k):
+            if (i % n) + 1 < n and int(i) + 1 in where:
+                a.append(xy[where[int(i) + 1]] - xy[j])
+            if int(i) + n in where:
+                b.append(xy[where[int(i) + n]] - xy[j])
+        if not a or not b:
+            return np.full(len(k), 2)
+        a, b = np.median(a, 0), np.median(b, 0)
+        h = abs(a[0] * b[1] - a[1] * b[0]) / max(np.linalg.norm(a), np.linalg.norm(b), 1e-9)
+        w = np.floor(min(0.3, 0.9 * self.margin) * h)
+        return np.full(len(k), int(np.clip(w, 2, 5)))
+
+    def detect(self, frame):
+        from .circles import Drop
+
+        self.rejected, self.repaired = {}, 0
+        ids, xy = super().detect(frame)
+        if not ids:
+            return ids, xy
+        gray = _gray(frame)
+        k = np.array([int(t[1:]) for t in ids])
+        chk = check_board_corners(gray, xy, self._corners[k], self._half_windows(k, xy))
+        self.repaired = int(chk.repaired.sum())
+        self.rejected = {ids[i]: int(Drop.CORNER) for i in np.flatnonzero(chk.dropped)}
+        keep = ~chk.dropped
+        return [t for t, kk in zip(ids, keep) if kk], chk.xy[keep]
 
 
 def parse_pattern(spec: str) -> PatternDetector:
@@ -279,9 +382,17 @@ def parse_pattern(spec: str) -> PatternDetector:
 
 def board_targets(spec: str, square: float) -> tuple[list[str], np.ndarray]:
     """The targets ``(ids, XYZ (n, 3))`` of a chessboard or ChArUco ``--pattern``, in board
-    axes (x along the rows, y down the columns, z = 0), metres; ``square`` is the side of a
-    square in metres.  Write them with :func:`jaxresect.io.write_targets` for
-    ``--targets``.  (ArUco markers can be anywhere: measure their corners.)
+    axes, metres; ``square`` is the side of a square in metres.  Write them with
+    :func:`jaxresect.io.write_targets` for ``--targets``.  (ArUco markers can be anywhere:
+    measure their corners.)
+
+    A chessboard's axes follow the tracker's physical numbering (:mod:`.chessboard`): the
+    origin at ``c0``, x from ``c0`` to ``c1`` (along a row), y from ``c0`` to ``c{cols}``
+    (down a column), z = 0 on the board and pointing into it, away from a camera that sees
+    its front; the first inner square (``c0, c1, c{cols}, c{cols+1}``) is black.  These are
+    the object points of OpenCV's calibration samples (``c{k}`` at ``(k % cols, k // cols,
+    0) * square``), so poses compare with calibrations published with OpenCV.  A ChArUco
+    board's axes are OpenCV's ``CharucoBoard.getChessboardCorners``.
     """
     if not (np.isfinite(square) and square > 0):
         raise ValueError(f"argument 'square': must be a positive length in metres, got {square!r}")
