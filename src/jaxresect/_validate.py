@@ -60,3 +60,114 @@ def concrete(x) -> np.ndarray | None:
         value = getattr(x, "to_concrete_value", lambda: None)()
         return None if value is None else np.asarray(value)
     return np.asarray(x)
+
+
+def option_number(option: str, value, *, minimum: float | None = None,
+                  maximum: float | None = None, strict: bool = False,
+                  integer: bool = False) -> float | int | None:
+    """A command-line number checked once, before any work: ``None`` stays ``None``; otherwise
+    finite, ``>= minimum`` (``> minimum`` when ``strict``), ``<= maximum``, and whole when
+    ``integer``.  ``ValueError`` names the option (``--fps``) and the range."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"argument {option}: expected a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"argument {option}: must be finite, got {value!r}")
+    if integer and not v.is_integer():
+        raise ValueError(f"argument {option}: must be a whole number, got {value!r}")
+    if minimum is not None and (v <= minimum if strict else v < minimum):
+        rel = "greater than" if strict else "at least"
+        raise ValueError(f"argument {option}: must be {rel} {minimum:g}, got {value!r}")
+    if maximum is not None and v > maximum:
+        raise ValueError(f"argument {option}: must be at most {maximum:g}, got {value!r}")
+    return int(v) if integer else v
+
+
+def check_targets(X, name: str = "targets") -> None:
+    """Up-front sanity of the control points (``(n, 3)`` metres): at least 4, finite, not
+    absurdly far (|X| < 1e6 m), not coincident and not all on one line.  ``ValueError`` says
+    which, naming ``name`` (the file)."""
+    X = np.asarray(X, float)
+    n = X.shape[0] if X.ndim == 2 else 0
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise ValueError(f"{name}: expected (n, 3) target coordinates, got shape {X.shape}")
+    if n < 4:
+        raise ValueError(f"{name}: {n} target(s); a space resection needs at least 4 (6 or more "
+                         f"recommended)")
+    if not np.all(np.isfinite(X)):
+        raise ValueError(f"{name}: non-finite target coordinates")
+    big = np.abs(X).max()
+    if big > 1e6:
+        raise ValueError(f"{name}: target coordinates up to {big:.3g} m; expected metres "
+                         f"(|X| < 1e6 m; subtract a local origin)")
+    centred = X - X.mean(0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    scale = max(float(sv[0]), 1e-300)
+    if sv[0] <= 1e-9 * max(1.0, big):
+        raise ValueError(f"{name}: all {n} targets are at the same point")
+    if sv[1] <= 1e-6 * scale:
+        raise ValueError(f"{name}: all {n} targets lie on one line; the pose is not determined "
+                         f"(spread them over a plane or a volume)")
+
+
+def check_camera(camera, name: str = "camera") -> None:
+    """Up-front sanity of the interior orientation: focal lengths of at least 1 px and at most
+    1e7 px, and (with an image size) the principal point within one image size of the image."""
+    fx, fy = float(camera.fx), float(camera.fy)
+    for label, f in (("fx", fx), ("fy", fy)):
+        if not (1.0 <= f <= 1e7):
+            raise ValueError(f"{name}: {label} = {f:g} px is not a plausible focal length "
+                             f"(expected 1 to 1e7 pixels)")
+    size = camera.image_size
+    if size is not None:
+        w, h = size
+        cx, cy = float(camera.cx), float(camera.cy)
+        if not (-w <= cx <= 2 * w) or not (-h <= cy <= 2 * h):
+            raise ValueError(f"{name}: principal point ({cx:g}, {cy:g}) px is far outside the "
+                             f"{w}x{h} image")
+
+
+def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -> None:
+    """The checks :func:`jaxresect.resect` should make before solving, with ``ValueError``
+    naming the argument and the expected shape or range.
+
+    ``object_points`` ``(n, 3)`` or ``(F, n, 3)`` finite metres, ``n >= 4``; ``image_points``
+    ``(F, n, 2)`` or ``(n, 2)`` real pixels with ``F >= 1``, NaN where a target is not seen
+    (never inf); ``sigma_px`` ``None`` or a positive finite number.  Values that are traced
+    (inside ``jit``/``vmap``) are checked for shape only."""
+    from .camera import Camera
+
+    if not isinstance(camera, Camera):
+        raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
+                         f"{type(camera).__name__}")
+    shapes = {}
+    for name, value, ndims, last, nan in (("object_points", object_points, (2, 3), 3, False),
+                                          ("image_points", image_points, (2, 3), 2, True)):
+        if np.iscomplexobj(value):
+            raise ValueError(f"argument {name!r}: complex values; expected real numbers")
+        known = concrete(value) if hasattr(value, "shape") else value
+        if known is None:  # traced: the shape is all there is
+            shape = tuple(value.shape)
+            if len(shape) not in ndims or shape[-1] != last:
+                raise ValueError(f"argument {name!r}: expected shape (..., {last}) with "
+                                 f"{' or '.join(map(str, ndims))} axes, got {shape}")
+        else:
+            shape = as_float_array(name, known, ndim=ndims, last=last, allow_nan=nan).shape
+        shapes[name] = shape
+    n = shapes["object_points"][-2]
+    if n < 4:
+        raise ValueError(f"argument 'object_points': {n} point(s); a space resection "
+                         f"needs at least 4, shape (n >= 4, 3)")
+    uv = shapes["image_points"]
+    if len(uv) == 3 and uv[0] == 0:
+        raise ValueError("argument 'image_points': no frames (shape (0, n, 2)); expected "
+                         "(F >= 1, n, 2)")
+    if uv[-2] != n:
+        raise ValueError(f"argument 'image_points': {uv[-2]} points per frame but "
+                         f"'object_points' has {n}; expected shape (F, {n}, 2)")
+    if sigma_px is not None and concrete(sigma_px) is not None:
+        sigma = concrete(sigma_px)
+        positive("sigma_px", sigma.item() if sigma.size == 1 else sigma)

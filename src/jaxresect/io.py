@@ -126,17 +126,34 @@ def write_targets(path, ids, xyz) -> Path:
     return atomic_write_text(path, "\n".join(out) + "\n")
 
 
+MAX_FRAME = 2**53
+"""The largest frame number the readers accept (exactly representable as a float)."""
+
+FILL_GAPS_UP_TO = 10_000
+"""Frames missing between observed ones are given empty rows (so the smoother sees a regular
+grid and bridges them) as long as that adds at most ``max(n_frames, FILL_GAPS_UP_TO)`` rows;
+beyond that the observations stay sparse and a gap costs nothing."""
+
+
 @dataclass
 class Observations:
-    """Observations as dense arrays in the order of a target list.
+    """Observations as arrays in the order of a target list, one row per stored frame.
+
+    Only frames that exist are stored: ``frames`` holds their (increasing) video frame numbers,
+    so a stray frame number of 10^9 costs one row, not 10^9.  Short gaps are filled with empty
+    rows by :func:`read_observations` (see :data:`FILL_GAPS_UP_TO`); :meth:`gaps` lists the
+    ones that are not.
 
     Attributes:
-        frames: ``(F,)`` frame indices, consecutive from the first to the last frame in the file.
+        frames: ``(F,)`` increasing frame numbers (int64) of the rows.
         ids: the target ids (columns of ``xy``).
         xy: ``(F, n, 2)`` pixels; NaN where a target has no row in that frame.
         time: ``(F,)`` seconds from the ``time`` column, or ``None`` when the file has none
             (NaN for frames without rows).
         extra: other numeric columns as ``(F, n)`` arrays (e.g. ``quality``).
+        lines: ``(F,)`` the file line of each frame's first row (0 for filled rows), or
+            ``None``; used to name the line in errors.
+        path: the file read, or ``None``.
     """
 
     frames: np.ndarray
@@ -144,6 +161,8 @@ class Observations:
     xy: np.ndarray
     time: np.ndarray | None = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    lines: np.ndarray | None = None
+    path: str | None = None
 
     @property
     def visible(self) -> np.ndarray:
@@ -160,6 +179,27 @@ class Observations:
                              f"(frames {self.frames[0]}..{self.frames[-1]})")
         return int(idx[0])
 
+    def gaps(self) -> list[tuple[int, int]]:
+        """``(row, missing)`` for every place where ``frames`` jumps: ``missing`` frames are
+        absent between row ``row - 1`` and row ``row``."""
+        step = np.diff(self.frames)
+        where = np.flatnonzero(step > 1)
+        return [(int(i + 1), int(step[i] - 1)) for i in where]
+
+    def require_regular(self, why: str = "smoothing") -> None:
+        """``ValueError`` naming the file and line of the largest unfilled gap, when there is
+        one: ``why`` needs one row per frame (the motion prior assumes uniform sampling)."""
+        gaps = self.gaps()
+        if not gaps:
+            return
+        row, missing = max(gaps, key=lambda g: g[1])
+        where = f"{self.path}, line {int(self.lines[row])}" if (
+            self.path and self.lines is not None) else "observations"
+        raise ValueError(
+            f"{where}: frame {int(self.frames[row])} follows frame {int(self.frames[row - 1])}, "
+            f"a gap of {missing} frames ({len(gaps)} gap(s) in all); {why} needs a regular "
+            f"time axis: remove the stray rows, or solve without smoothing")
+
     def times(self, fps: float) -> np.ndarray:
         """``(F,)`` seconds per frame: the ``time`` column, frames without rows interpolated
         from the others; ``frames / fps`` when the file has no (finite) time stamps."""
@@ -168,16 +208,32 @@ class Observations:
         ok = np.isfinite(self.time)
         if ok.all():
             return self.time
+        if ok.sum() == 1:  # one time stamp: the others from the frame rate
+            i = int(np.flatnonzero(ok)[0])
+            return self.time[i] + (self.frames - self.frames[i]) / fps
         return np.interp(self.frames, self.frames[ok], self.time[ok])
 
 
+def _frame_number(path, line, text) -> int:
+    fr = _num(path, line, "frame", text, integer=True)
+    if fr < 0:
+        raise ValueError(f"{path}, line {line}, column 'frame': negative frame {fr}")
+    if fr > MAX_FRAME:
+        raise ValueError(f"{path}, line {line}, column 'frame': frame number {text!r} is too "
+                         f"large (at most 2^53)")
+    return fr
+
+
 def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
-                      targets_path: str | os.PathLike | None = None) -> Observations:
+                      targets_path: str | os.PathLike | None = None,
+                      fill_gaps: bool = True) -> Observations:
     """Read an observations file ``frame,id,x,y[,time,...]``.
 
     ``ids`` (from the targets file, named by ``targets_path`` in errors) fixes the column order;
     a row whose id is not among them is an error.  Without ``ids`` the targets are those in the
-    file, in order of first appearance.
+    file, in order of first appearance.  Memory is proportional to the frames present: missing
+    frames get empty rows only when ``fill_gaps`` and that stays cheap
+    (:data:`FILL_GAPS_UP_TO`).  A ``time`` column must increase with the frame number.
     """
     path = Path(path)
     header, rows = _open_csv(path, ("frame", "id", "x", "y"), "observations")
@@ -188,11 +244,11 @@ def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
     extra_cols = [c for c in header if c not in ("frame", "id", "x", "y", "time")]
     recs = []
     seen: dict[tuple[int, str], int] = {}
-    times: dict[int, float] = {}
+    times: dict[int, tuple[float, int]] = {}
+    first_line: dict[int, int] = {}
     for line, r in rows:
-        fr = _num(path, line, "frame", r["frame"], integer=True)
-        if fr < 0:
-            raise ValueError(f"{path}, line {line}, column 'frame': negative frame {fr}")
+        fr = _frame_number(path, line, r["frame"])
+        first_line.setdefault(fr, line)
         tid = r["id"]
         if known is not None and tid not in known:
             src = f" (not in {targets_path})" if targets_path else ""
@@ -207,7 +263,11 @@ def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
         x = _num(path, line, "x", r["x"])
         y = _num(path, line, "y", r["y"])
         if "time" in r and r["time"] != "":
-            times.setdefault(fr, _num(path, line, "time", r["time"]))
+            t = _num(path, line, "time", r["time"])
+            t0, l0 = times.setdefault(fr, (t, line))
+            if abs(t - t0) > 1e-9 * max(1.0, abs(t0)):
+                raise ValueError(f"{path}, line {line}, column 'time': {r['time']!r} differs from "
+                                 f"frame {fr}'s time {t0:g} on line {l0}")
         ex = {}
         for c in extra_cols:
             if r[c] != "":
@@ -217,23 +277,49 @@ def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
                     ex[c] = math.nan
         recs.append((fr, order[tid], x, y, ex))
     ids_out = list(ids) if ids is not None else list(order)
-    f0 = min(r[0] for r in recs)
-    f1 = max(r[0] for r in recs)
-    frames = np.arange(f0, f1 + 1)
+    present = np.array(sorted(first_line), dtype=np.int64)
+    _check_time_increases(path, present, times)
+    span = int(present[-1] - present[0]) + 1
+    if fill_gaps and span - len(present) <= max(len(present), FILL_GAPS_UP_TO):
+        frames = np.arange(present[0], present[-1] + 1, dtype=np.int64)
+    else:
+        frames = present
+    row = {int(f): i for i, f in enumerate(frames)} if frames is present else None
+    f0 = int(frames[0])
+
+    def index(fr):
+        return fr - f0 if row is None else row[fr]
+
     n = len(ids_out)
     xy = np.full((len(frames), n, 2), np.nan)
     extra = {c: np.full((len(frames), n), np.nan) for c in extra_cols}
     for fr, j, x, y, ex in recs:
-        xy[fr - f0, j] = (x, y)
+        i = index(fr)
+        xy[i, j] = (x, y)
         for c, v in ex.items():
-            extra[c][fr - f0, j] = v
+            extra[c][i, j] = v
     extra = {c: a for c, a in extra.items() if np.isfinite(a).any()}
     time = None
     if times:
         time = np.full(len(frames), np.nan)
-        for fr, t in times.items():
-            time[fr - f0] = t
-    return Observations(frames=frames, ids=ids_out, xy=xy, time=time, extra=extra)
+        for fr, (t, _) in times.items():
+            time[index(fr)] = t
+    lines = np.zeros(len(frames), dtype=np.int64)
+    for fr, ln in first_line.items():
+        lines[index(fr)] = ln
+    return Observations(frames=frames, ids=ids_out, xy=xy, time=time, extra=extra,
+                        lines=lines, path=str(path))
+
+
+def _check_time_increases(path, frames, times):
+    """The time stamps must increase strictly with the frame number."""
+    stamped = [(int(f), *times[int(f)]) for f in frames if int(f) in times]
+    for (f0, t0, l0), (f1, t1, l1) in zip(stamped, stamped[1:]):
+        if not t1 > t0:
+            how = "the same as" if t1 == t0 else "earlier than"
+            raise ValueError(f"{path}, line {l1}, column 'time': frame {f1}'s time {t1:g} is "
+                             f"{how} frame {f0}'s ({t0:g}, line {l0}); the time column must "
+                             f"increase with the frame number")
 
 
 def write_observations(path, frames, ids, xy, time=None, extra: dict | None = None) -> Path:

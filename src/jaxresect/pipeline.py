@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from ._fs import atomic_write_text, prepare_output_dir
+from ._fs import atomic_write_text
 from ._progress import progress_bar
 
 __all__ = ["PIPELINE_FILES", "RunResult", "run_pipeline", "write_residuals"]
@@ -97,18 +97,99 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 
     import jaxresect as jr
 
-    from .tracking import TrackOptions, open_frames, track
+    from ._fs import staged_dir
+    from .tracking import TrackOptions, track
 
-    out = prepare_output_dir(out_dir, force)
+    # 0. every argument and input file, before the first stage ------------------------------
+    checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
+                               smooth=smooth, reference_frame=reference_frame, origin=origin,
+                               fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
+                               report=report, report_kwargs=report_kwargs, force=force)
+    cam, ids, X, source, origin = checked
+    with staged_dir(out_dir, force) as stage:
+        result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
+                             seeds=seeds, pattern=pattern, smooth=smooth,
+                             reference_frame=reference_frame, origin=origin, fps=fps,
+                             interior=interior, robust=robust, sigma_px=sigma_px,
+                             track_options=track_options, report=report,
+                             report_kwargs=report_kwargs, progress=progress,
+                             shown_as=out_dir)
+    final = Path(out_dir)
+    result.out_dir = final
+    result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
+                        Path(v).is_relative_to(stage) else v) for k, v in result.paths.items()}
+    return result
+
+
+def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=None,
+                     smooth="auto", reference_frame=None, origin=None, fps=None,
+                     interior="fixed", robust=None, sigma_px=None, report=True,
+                     report_kwargs=None, force=False):
+    """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
+    the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
+    the reference frame within it), the smoothing prior and the report's arguments and files.
+    Returns ``(camera, ids, X, frame source, origin)``."""
+    import jaxresect as jr
+
+    from ._fs import check_output_dir
+    from ._validate import check_camera, check_targets, option_number
+    from .tracking import open_frames, parse_pattern
+
+    option_number("--fps", fps, minimum=0, strict=True)
+    option_number("--sigma-px", sigma_px, minimum=0, strict=True)
+    option_number("--reference", reference_frame, minimum=0, integer=True)
+    if origin is not None:
+        try:
+            origin = [float(v) for v in origin]
+        except (TypeError, ValueError):
+            raise ValueError(f"argument --origin: expected X,Y,Z in metres, got {origin!r}"
+                             ) from None
+        if len(origin) != 3 or not np.all(np.isfinite(origin)):
+            raise ValueError(f"argument --origin: expected three finite numbers X,Y,Z in "
+                             f"metres, got {origin!r}")
+    if interior not in ("fixed", "free"):
+        raise ValueError(f"argument --interior: expected 'fixed' or 'free', got {interior!r}")
+    if robust not in (None, "huber", "cauchy"):
+        raise ValueError(f"argument --robust: expected 'huber' or 'cauchy', got {robust!r}")
+    if smooth not in (None, "none", "auto"):
+        from .priors import prior_from_name
+
+        prior_from_name(smooth)
+    if (seeds is None) == (pattern is None):
+        raise ValueError("give exactly one of --seeds (first-frame clicks) or --pattern")
+    check_output_dir(out_dir, force)
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
+    check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
     ids, X = io.read_targets(targets)
-    origin = None if origin is None else [float(v) for v in origin]
+    check_targets(X, str(targets))
+    if seeds is not None and isinstance(seeds, (str, Path)):
+        io.read_seeds(seeds, ids, targets)
+    if pattern is not None:
+        parse_pattern(pattern)
+    source = open_frames(video, fps=fps)
+    if (reference_frame is not None and source.count is not None
+            and not source.start <= reference_frame < source.start + source.count):
+        raise ValueError(f"argument --reference: frame {reference_frame} is not in the video "
+                         f"(frames {source.start}..{source.start + source.count - 1})")
+    if report:
+        from .report import check_report_inputs
+
+        check_report_inputs(**(report_kwargs or {}))
+    return cam, ids, X, source, origin
+
+
+def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
+                pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
+                track_options, report, report_kwargs, progress, shown_as) -> RunResult:
+    """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
+    from .commands.resect import status_breakdown
+
     timings = {}
     paths = {}
+    warnings = []
 
     # 1. tracking -------------------------------------------------------------------------
     t0 = time.perf_counter()
-    source = open_frames(video, fps=fps)
     with progress_bar("tracking", progress) as update:
         tr = track(source, seeds=seeds, pattern=pattern, camera=cam, targets=(ids, X),
                    options=track_options or TrackOptions(), overlay=out / "overlay.png",
@@ -116,12 +197,18 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
+    decoded = int(tr.stats.get("frames", len(tr.frames)))
+    if source.count is not None and decoded < source.count:
+        warnings.append(f"{video}: the container says {source.count} frames but only "
+                        f"{decoded} could be decoded and tracked (a truncated file?)")
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
     times = obs.times(fps_used)
 
     reference = obs.row_of(reference_frame)
+    if smooth not in (None, "none"):
+        obs.require_regular("smoothing")
 
     # 2. DLT + vmapped adjustment ----------------------------------------------------------
     t0 = time.perf_counter()
@@ -130,6 +217,8 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                         progress=update)
         jax.block_until_ready(res.R)
     timings["resection_s"] = time.perf_counter() - t0
+    if not np.any(np.asarray(res.status) == 0):
+        raise ValueError(f"{video}: no frame has a valid pose ({status_breakdown(res.status)})")
     raw_motion = res.motion(reference=reference, origin=origin)
     raw_cols = res.columns(raw_motion)
     paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
@@ -184,6 +273,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                      "drops": tr.stats.get("drops", {})},
         "status_counts": {jr.Status(int(c)).name.lower(): int(n)
                           for c, n in zip(*np.unique(status, return_counts=True))},
+        "warnings": warnings,
         "timings": timings,
         "devices": [str(d) for d in jax.devices()],
     }
@@ -196,7 +286,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 
         t0 = time.perf_counter()
         with progress_bar("report", progress, total=1) as update:
-            paths["report"] = build_report(out, **(report_kwargs or {}))
+            paths["report"] = build_report(out, **{"shown_as": shown_as, **(report_kwargs or {})})
             update(1, 1)
         timings["report_s"] = time.perf_counter() - t0
         summary["timings"] = timings

@@ -146,6 +146,8 @@ def load_run(run_dir: str | os.PathLike, *, fps: float | None = None) -> RunData
     if fps is None and isinstance(summary.get("fps"), (int, float)):
         fps = float(summary["fps"])
     table = _io.read_table(motion)
+    if len(table["frame"]) == 0:
+        raise ValueError(f"{motion}: no rows (only a header); nothing to report")
     series = motion_series(table, fps=fps)
     raw = motion_series(table, raw=True, fps=fps) if has_raw(table) else None
     rp = run_dir / "residuals.csv"
@@ -262,10 +264,10 @@ def _disp(dof: str) -> tuple[float, str]:
 
 # ----------------------------------------------------------------------------- sections
 
-def _summary_section(page: _Page, run: RunData, results: dict, window=None):
+def _summary_section(page: _Page, run: RunData, results: dict, window=None, shown=None):
     s, summ = run.series, run.summary
     facts = [
-        ("run directory", html.escape(str(run.run_dir))),
+        ("run directory", html.escape(str(shown or run.run_dir))),
         ("frames", f"{len(s)} ({_f(s.time[0])} s to {_f(s.time[-1])} s)"),
         ("frame rate", f"{_f(1 / s.dt)} fps" if s.dt > 0 else "—"),
         ("valid poses", f"{int(s.valid.sum())} of {len(s)} ({100 * s.valid_fraction:.2f} %)"),
@@ -617,6 +619,50 @@ def _sensor_section(page: _Page, run: RunData, results: dict, rec, *, prism, tra
 
 # ----------------------------------------------------------------------------- entry point
 
+MAX_HARMONICS = 50
+"""The most harmonics :func:`build_report` fits."""
+
+
+def check_report_inputs(waves=None, sensor=None, *, sensor_transform=None, **kwargs) -> None:
+    """What :func:`build_report` would refuse, checked before a run starts (the pipeline calls
+    this before tracking): the numeric arguments and the wave, sensor and transform files."""
+    known = ("period", "wave_amplitude", "wave_phase_deg", "t_ref", "n_harmonics",
+             "clock_offset", "max_offset", "sensor_sigma", "decay_start", "window", "fps")
+    _check_report_arguments(**{k: kwargs.get(k) for k in known})
+    if waves is not None:
+        read_wave_record(waves)
+    if sensor is not None:
+        read_sensor(sensor)
+    if isinstance(sensor_transform, (str, os.PathLike)):
+        read_transform(sensor_transform)
+
+
+def _check_report_arguments(*, period=None, wave_amplitude=None, wave_phase_deg=None,
+                            t_ref=None, n_harmonics=None, clock_offset=None, max_offset=None,
+                            sensor_sigma=None, decay_start=None, window=None, fps=None):
+    """Every numeric argument of :func:`build_report`, checked before anything is read or
+    written (one-line ``ValueError`` naming the argument)."""
+    from ._validate import option_number
+
+    option_number("'period'", period, minimum=0, strict=True)
+    option_number("'wave_amplitude'", wave_amplitude, minimum=0, strict=True)
+    option_number("'wave_phase_deg'", wave_phase_deg)
+    option_number("'t_ref'", t_ref)
+    option_number("'n_harmonics'", n_harmonics, minimum=1, maximum=MAX_HARMONICS, integer=True)
+    option_number("'clock_offset'", clock_offset)
+    option_number("'max_offset'", max_offset, minimum=0, strict=True)
+    option_number("'sensor_sigma'", sensor_sigma, minimum=0, strict=True)
+    option_number("'decay_start'", decay_start)
+    option_number("'fps'", fps, minimum=0, strict=True)
+    if window is not None:
+        lo, hi = window
+        option_number("'window' start", lo)
+        option_number("'window' end", hi)
+        if lo is not None and hi is not None and not hi > lo:
+            raise ValueError(f"argument 'window': the end {hi:g} s must be after the start "
+                             f"{lo:g} s")
+
+
 def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = None,
                  sensor: str | os.PathLike | None = None, *, period: float | None = None,
                  wave_amplitude: float | None = None, wave_phase_deg: float = 0.0,
@@ -626,7 +672,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                  decay=(), decay_start: float | None = None, export=(),
                  window: tuple[float | None, float | None] | None = None,
                  out: str | os.PathLike | None = None, fps: float | None = None,
-                 title: str | None = None) -> Path:
+                 title: str | None = None, shown_as: str | os.PathLike | None = None) -> Path:
     """Build ``report.html`` (+ ``figures/*.png``, ``analysis.json``) for a run directory.
 
     Parameters
@@ -663,12 +709,20 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
         Output directory (default: ``run_dir``).
     fps
         Frame rate when ``motion.csv`` has no time column and ``summary.json`` no ``fps``.
+    shown_as
+        The run directory's name on the page when it is built aside (the pipeline's staging
+        directory; default ``run_dir``).
 
     Returns
     -------
     Path
         The written ``report.html``.
     """
+    _check_report_arguments(period=period, wave_amplitude=wave_amplitude,
+                            wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics,
+                            clock_offset=clock_offset, max_offset=max_offset,
+                            sensor_sigma=sensor_sigma, decay_start=decay_start, window=window,
+                            fps=fps)
     if wave_amplitude is not None and period is None and waves is None:
         raise ValueError("argument 'wave_amplitude': a regular wave needs its 'period' too")
     if waves is not None and wave_amplitude is not None:
@@ -705,7 +759,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
             page.section(key, title, f'<p class="warn">Not available: '
                                      f"{html.escape(str(exc))}</p>")
 
-    _summary_section(page, full, results, window)
+    _summary_section(page, full, results, window, shown=shown_as)
     _motion_section(page, full, results, window)
     guarded("statistics", "Statistics", _statistics_section, page, run, results)
     guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
@@ -737,6 +791,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     stamp = results["generated"]
     from . import __version__
 
-    html_text = page.render(title or f"jaxresect report — {run.run_dir.name}",
+    name = Path(shown_as).name if shown_as is not None else run.run_dir.name
+    html_text = page.render(title or f"jaxresect report — {name}",
                             f"jaxresect {__version__}, generated {stamp}")
     return atomic_write_text(out / "report.html", html_text)

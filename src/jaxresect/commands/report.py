@@ -92,8 +92,39 @@ def register(sub):
     p.set_defaults(func=run)
 
 
+def check_report_options(args) -> None:
+    """The numeric options, checked before anything is read or written."""
+    from .._validate import option_number
+    from ..report import MAX_HARMONICS
+
+    option_number("--period", args.period, minimum=0, strict=True)
+    option_number("--wave-amplitude", args.wave_amplitude, minimum=0, strict=True)
+    option_number("--wave-phase", args.wave_phase)
+    option_number("--t-ref", args.t_ref)
+    option_number("--harmonics", args.harmonics, minimum=1, maximum=MAX_HARMONICS, integer=True)
+    option_number("--decay-start", args.decay_start)
+    option_number("--clock-offset", args.clock_offset)
+    option_number("--max-offset", args.max_offset, minimum=0, strict=True)
+    option_number("--sensor-sigma", args.sensor_sigma, minimum=0, strict=True)
+    option_number("--fps", args.fps, minimum=0, strict=True)
+    if args.window is not None:
+        lo, hi = args.window
+        option_number("--window", lo)
+        option_number("--window", hi)
+        if lo is not None and hi is not None and not hi > lo:
+            raise ValueError(f"argument --window: the end {hi:g} s must be after the start "
+                             f"{lo:g} s")
+    if args.prism is not None:
+        for v in args.prism:
+            option_number("--prism", v)
+
+
 def run(args) -> int:
+    from .._fs import check_output_dir
     from ..report import build_report
+
+    check_report_options(args)
+    check_output_dir(args.out if args.out is not None else args.run_dir, force=True)
 
     path = build_report(
         args.run_dir, waves=args.waves, sensor=args.sensor, period=args.period,

@@ -3,7 +3,10 @@ file (the poses / motion table of CONVENTIONS.md)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+from .._validate import option_number
 
 
 def register(sub):
@@ -66,19 +69,50 @@ def parse_origin(text):
         vals = []
     if len(vals) != 3:
         raise ValueError(f"argument --origin: expected X,Y,Z in metres, got {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"argument --origin: expected finite X,Y,Z in metres, got {text!r}")
     return vals
 
 
+def check_solver_arguments(args) -> None:
+    """The solver options' values, checked before any file is read (one-line ``ValueError``)."""
+    option_number("--fps", args.fps, minimum=0, strict=True)
+    option_number("--sigma-px", getattr(args, "sigma_px", None), minimum=0, strict=True)
+    if args.reference is not None and args.reference < 0:
+        raise ValueError(f"argument --reference: a frame number, at least 0, got {args.reference}")
+    parse_origin(args.origin)
+
+
 def check_output(path: Path, force: bool):
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ValueError(f"{path}: directory {parent} does not exist")
-    if path.exists() and not force:
-        raise ValueError(f"{path}: exists (use --force to overwrite)")
+    from .._fs import check_writable
+
+    check_writable(path, force)
+
+
+def status_breakdown(status) -> str:
+    """``"30 frames: 24 x too_few_points, 6 x diverged"``: why frames have no valid pose."""
+    import numpy as np
+
+    import jaxresect as jr
+
+    status = np.asarray(status)
+    codes, counts = np.unique(status, return_counts=True)
+    parts = []
+    for c, n in zip(codes, counts):
+        try:
+            name = jr.Status(int(c)).name.lower()
+        except ValueError:
+            name = f"status {int(c)}"
+        parts.append(f"{n} x {name}")
+    worst = jr.Status(int(codes[np.argmax(counts)])) if int(codes[np.argmax(counts)]) in set(
+        int(s) for s in jr.Status) else None
+    why = f"; mostly {worst.message}" if worst is not None and worst != 0 else ""
+    return f"{len(status)} frames: " + ", ".join(parts) + why
 
 
 def solve_observations(args, camera, ids, X, obs, progress=True):
     """Resect every frame of ``obs`` and return ``(resection, motion, columns)``."""
+    import numpy as np
 
     import jaxresect as jr
 
@@ -90,6 +124,10 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
         res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
                         sigma_px=args.sigma_px, progress=update)
     reference = obs.row_of(args.reference)
+    status = np.asarray(res.status)
+    if not (status == 0).any():
+        raise ValueError(f"{args.observations}: no frame has a valid pose "
+                         f"({status_breakdown(status)})")
     motion = res.motion(reference=reference, origin=origin)
     cols = res.columns(motion)
     fps = args.fps or 29.97
@@ -102,11 +140,19 @@ def run(args) -> int:
     import jaxresect as jr
     from jaxresect import io
 
+    from .._validate import check_camera, check_targets
+
     out = Path(args.out)
+    check_solver_arguments(args)
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
+    check_camera(camera, args.camera)
     ids, X = io.read_targets(args.targets)
+    check_targets(X, args.targets)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
+    obs.row_of(args.reference)
+    if args.smooth != "none":
+        obs.require_regular("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
                                             progress=not args.no_progress)
     if args.smooth != "none":

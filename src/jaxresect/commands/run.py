@@ -47,6 +47,7 @@ def register(sub):
 
 
 def run(args) -> int:
+    import sys
     from pathlib import Path
 
     from ..pipeline import run_pipeline
@@ -55,7 +56,7 @@ def run(args) -> int:
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
     report_kwargs = {}
-    if args.period:
+    if args.period is not None:
         report_kwargs["period"] = args.period
     if args.sensor:
         report_kwargs["sensor"] = args.sensor
@@ -66,6 +67,8 @@ def run(args) -> int:
                           report=not args.no_report, report_kwargs=report_kwargs,
                           force=args.force, progress=not args.no_progress)
     s = result.summary
+    for w in s.get("warnings", []):
+        print(f"warning: {w}", file=sys.stderr)
     print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
           f"valid pose; motion table {result.paths['motion']}")
     if "report" in result.paths:
