@@ -158,9 +158,13 @@ class Camera(eqx.Module):
         w = h = None
         if image_size is not None:
             try:
-                w, h = (int(v) for v in image_size)
+                w, h = (float(v) for v in image_size)
             except (TypeError, ValueError):
                 raise ValueError("argument 'image_size': expected (width, height)") from None
+            if not all(v.is_integer() and 1 <= v <= MAX_IMAGE_SIDE for v in (w, h)):
+                raise ValueError(f"argument 'image_size': expected whole numbers of pixels from 1 "
+                                 f"to {MAX_IMAGE_SIDE}, got {tuple(image_size)!r}")
+            w, h = int(w), int(h)
         return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, w, h)
 
     @classmethod
@@ -348,7 +352,22 @@ def _field(path: Path, doc: dict, name: str):
     return doc[name]
 
 
+MAX_IMAGE_SIDE = 100_000
+"""The largest image width or height (pixels) a camera file may give."""
+
+
+def _image_dimension(path: Path, name: str, value) -> int:
+    """A width or height: a whole number of pixels from 1 to :data:`MAX_IMAGE_SIDE`."""
+    v = _number(path, name, value)
+    if not v.is_integer() or not 1 <= v <= MAX_IMAGE_SIDE:
+        raise ValueError(f"{path}: field {name!r} must be a whole number of pixels from 1 to "
+                         f"{MAX_IMAGE_SIDE}, got {value!r}")
+    return int(v)
+
+
 def _number(path: Path, name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"{path}: field {name!r} must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -378,11 +397,77 @@ def _load_json(path: Path) -> Camera:
         raise ValueError(f"{path}: give both 'width' and 'height' or neither")
     try:
         K = np.array([[vals["fx"], 0, vals["cx"]], [0, vals["fy"], vals["cy"]], [0, 0, 1]])
-        size = None if w is None else (int(_number(path, "width", w)),
-                                       int(_number(path, "height", h)))
+        size = None if w is None else (_image_dimension(path, "width", w),
+                                       _image_dimension(path, "height", h))
         return Camera.from_opencv(K, dist, size)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+def _fs_seq(path: Path, name: str, node) -> list:
+    """A FileStorage sequence of numbers (or of sequences of numbers) as nested lists."""
+    out = []
+    for k in range(node.size()):
+        item = node.at(k)
+        if item.isSeq():
+            out.append(_fs_seq(path, name, item))
+        elif item.isInt() or item.isReal():
+            out.append(float(item.real()))
+        else:
+            raise ValueError(f"{path}: field {name!r}: element {k} is not a number")
+    return out
+
+
+def _fs_matrix(path: Path, name: str, node) -> np.ndarray:
+    """A matrix field of an OpenCV FileStorage file: an ``!!opencv-matrix``, or plain YAML (a
+    mapping ``rows, cols, data`` without the tag, a list of numbers, or a list of rows)."""
+    import cv2
+
+    if node.empty() or node.isNone():
+        raise ValueError(f"{path}: missing field {name!r}")
+    if node.isSeq():
+        try:
+            return np.asarray(_fs_seq(path, name, node), dtype=float)
+        except ValueError as exc:
+            if str(exc).startswith(str(path)):
+                raise
+            raise ValueError(f"{path}: field {name!r}: rows of different lengths") from None
+    if not node.isMap():
+        raise ValueError(f"{path}: field {name!r} must be a matrix (rows, cols, data) or a list "
+                         f"of numbers")
+    try:
+        mat = node.mat()
+    except cv2.error:
+        mat = None
+    if mat is not None:
+        return np.asarray(mat, dtype=float)
+    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
+    if data.empty() or not data.isSeq():
+        raise ValueError(f"{path}: field {name!r}: no 'data' list (truncated file?)")
+    values = np.asarray(_fs_seq(path, name, data), dtype=float).ravel()
+    r = int(rows.real()) if (rows.isInt() or rows.isReal()) else None
+    c = int(cols.real()) if (cols.isInt() or cols.isReal()) else None
+    if r is None or c is None or r * c != values.size:
+        raise ValueError(f"{path}: field {name!r}: {values.size} data values do not fill "
+                         f"rows x cols = {r} x {c} (truncated file?)")
+    return values.reshape(r, c)
+
+
+def _fs_size(path: Path, fs):
+    """``(image_width, image_height)`` when both are present (positive whole numbers)."""
+    wn, hn = fs.getNode("image_width"), fs.getNode("image_height")
+    if wn.empty() and hn.empty():
+        return None
+    if wn.empty() != hn.empty():
+        raise ValueError(f"{path}: give both 'image_width' and 'image_height' or neither")
+    size = []
+    for label, node in (("image_width", wn), ("image_height", hn)):
+        if not (node.isInt() or node.isReal()):
+            raise ValueError(f"{path}: field {label!r} must be a number, got "
+                             f"{node.string()!r}" if node.isString() else
+                             f"{path}: field {label!r} must be a number")
+        size.append(_image_dimension(path, label, node.real()))
+    return tuple(size)
 
 
 def _load_filestorage(path: Path) -> Camera:
@@ -397,25 +482,24 @@ def _load_filestorage(path: Path) -> Camera:
     if not fs.isOpened():
         raise ValueError(f"{path}: not a readable OpenCV FileStorage file")
     try:
-        node = fs.getNode("camera_matrix")
-        if node.empty():
-            raise ValueError(f"{path}: missing field 'camera_matrix'")
-        K = node.mat()
-        if K is None or np.asarray(K).shape != (3, 3):
-            raise ValueError(f"{path}: field 'camera_matrix' must be a 3x3 matrix")
-        dnode = fs.getNode("distortion_coefficients")
-        if dnode.empty():
-            raise ValueError(f"{path}: missing field 'distortion_coefficients'")
-        dist = dnode.mat()
-        if dist is None:
-            raise ValueError(f"{path}: field 'distortion_coefficients' must be a matrix")
-        size = None
-        wn, hn = fs.getNode("image_width"), fs.getNode("image_height")
-        if not wn.empty() and not hn.empty():
-            size = (int(wn.real()), int(hn.real()))
+        if not fs.root().isMap():
+            raise ValueError(f"{path}: expected a mapping with camera_matrix and "
+                             f"distortion_coefficients")
+        K = _fs_matrix(path, "camera_matrix", fs.getNode("camera_matrix"))
+        if K.shape != (3, 3) and K.size == 9:
+            K = K.reshape(3, 3)
+        if K.shape != (3, 3):
+            raise ValueError(f"{path}: field 'camera_matrix' must be a 3x3 matrix, got shape "
+                             f"{K.shape}")
+        dist = _fs_matrix(path, "distortion_coefficients",
+                          fs.getNode("distortion_coefficients"))
+        size = _fs_size(path, fs)
+    except cv2.error as exc:
+        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "parse error"
+        raise ValueError(f"{path}: not a readable camera file ({msg})") from None
     finally:
         fs.release()
     try:
-        return Camera.from_opencv(np.asarray(K, float), np.asarray(dist, float).ravel(), size)
+        return Camera.from_opencv(K, dist.ravel(), size)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None

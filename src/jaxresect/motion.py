@@ -97,6 +97,23 @@ class Motion(eqx.Module):
         return out
 
 
+def _origin(origin) -> jax.Array:
+    """The reference point: shape ``(3,)``, finite (when concrete), or ``ValueError``."""
+    if np.iscomplexobj(origin):
+        raise ValueError("argument 'origin': complex values; expected 3 real numbers (m)")
+    try:
+        p0 = jnp.asarray(origin, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"argument 'origin': expected 3 numbers (m), got {origin!r}") from None
+    if p0.shape != (3,):
+        raise ValueError(f"argument 'origin': expected shape (3,) (X, Y, Z in metres), got "
+                         f"shape {p0.shape}")
+    known = concrete(p0)
+    if known is not None and not np.all(np.isfinite(known)):
+        raise ValueError(f"argument 'origin': non-finite value {known.tolist()}")
+    return p0
+
+
 def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
                     cov_eps: Float[Array, "F 6 6"], status: Int[Array, " F"],
                     reference=None, origin=None) -> Motion:
@@ -120,10 +137,9 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
         R_ref, t_ref = R[ref], t[ref]
     elif isinstance(reference, (int, np.integer)):
         ref_index = int(reference)
-        if not -n_frames <= ref_index < n_frames:
+        if not 0 <= ref_index < n_frames:
             raise ValueError(f"argument 'reference': frame index {ref_index} is out of range "
                              f"(0..{n_frames - 1})")
-        ref_index %= n_frames
         if status_np is not None and status_np[ref_index] != 0:
             raise ValueError(f"argument 'reference': frame index {ref_index} has no valid pose "
                              f"(status {int(status_np[ref_index])})")
@@ -139,7 +155,7 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
                              "(rvec, tvec)") from None
         ref_index, ref = -1, None
         R_ref, t_ref = so3_exp(rvec), tvec
-    p0 = jnp.zeros(3) if origin is None else jnp.asarray(origin, dtype=float).reshape(3)
+    p0 = jnp.zeros(3) if origin is None else _origin(origin)
     values, cov = _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status,
                                -1 if ref is None else ref)
     return Motion(values=values, covariance=cov, status=status, reference=ref_index, origin=p0)

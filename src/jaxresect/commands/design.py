@@ -139,6 +139,29 @@ def parse_motion(text: str | None) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------ the command
+MAX_MONTE_CARLO = 100_000
+"""The most noisy frames ``--monte-carlo`` simulates (memory grows with the number)."""
+
+
+def check_rest_pose(camera, X, R, t) -> None:
+    """The rest pose must see the targets: in front of the camera (positive depth) and, with
+    an image size, at least 4 of them inside the image."""
+    import jax.numpy as jnp
+
+    from ..design import visibility
+
+    depth = (np.asarray(X) @ np.asarray(R).T + np.asarray(t))[:, 2]
+    if not np.any(depth > 0):
+        raise ValueError(f"argument '--pose': every target is behind the camera at the rest "
+                         f"pose (depths {depth.min():.3g} to {depth.max():.3g} m); the "
+                         f"translation is object -> camera (OpenCV: tvec_z > 0 in front)")
+    vis = np.asarray(visibility(camera, X, jnp.asarray(R)[None], jnp.asarray(t)[None]))[0]
+    if vis.sum() < 4:
+        raise ValueError(f"argument '--pose': only {int(vis.sum())} of {len(X)} targets are in "
+                         f"front of the camera and inside the image at the rest pose (at "
+                         f"least 4 needed)")
+
+
 def _sigma_rows(layout_name, pred, offsets, n_visible, interior):
     from ..collinearity import PARAMETER_NAMES
     from ..motion import DOF_NAMES
@@ -174,8 +197,8 @@ def run(args) -> int:
     import jax.numpy as jnp
 
     from .. import design
-    from .._fs import atomic_write_text, prepare_output_dir
-    from .._validate import positive
+    from .._fs import atomic_write_text, staged_dir
+    from .._validate import check_camera, check_targets, positive
     from ..camera import Camera
     from ..design.figures import plot_layouts, plot_placement_map
     from ..io import read_targets, write_targets
@@ -185,7 +208,9 @@ def run(args) -> int:
 
     sigma = positive("--sigma-px", args.sigma_px)
     camera = Camera.load(args.camera)
+    check_camera(camera, args.camera)
     ids, X = read_targets(args.targets)
+    check_targets(X, args.targets)
     R_rest, t_rest = parse_pose(args.pose)
     amplitudes = parse_motion(args.motion)
     origin = None if args.origin is None else _numbers(args.origin, 3, "--origin")
@@ -193,116 +218,118 @@ def run(args) -> int:
     if args.optimise:
         regions, settings = design.read_regions(args.optimise)
         _movable(settings["move"], ids, args.optimise)      # unknown ids: fail before any work
-    if args.monte_carlo < 0 or args.monte_carlo == 1:
-        raise ValueError(f"argument '--monte-carlo': expected 0 or at least 2 frames, got "
-                         f"{args.monte_carlo}")
-    out = prepare_output_dir(args.out, args.force)
+    if args.monte_carlo < 0 or args.monte_carlo == 1 or args.monte_carlo > MAX_MONTE_CARLO:
+        raise ValueError(f"argument '--monte-carlo': expected 0 or 2 to {MAX_MONTE_CARLO} "
+                         f"frames, got {args.monte_carlo}")
+    check_rest_pose(camera, X, R_rest[0], t_rest[0])
+    with staged_dir(args.out, args.force) as out:  # built aside: a failure leaves nothing
 
-    # the expected poses: the given ones, and the rest pose moved by the expected motion
-    R_ref, t_ref = jnp.asarray(R_rest[0]), jnp.asarray(t_rest[0])
-    offsets = design.motion_poses(amplitudes)
-    Rm, tm = design.pose_from_sixdof(offsets[1:], R_ref, t_ref, origin)
-    R = np.concatenate([R_rest, np.asarray(Rm)])
-    t = np.concatenate([t_rest, np.asarray(tm)])
-    if len(R_rest) > 1:
-        from ..motion import sixdof
+        # the expected poses: the given ones, and the rest pose moved by the expected motion
+        R_ref, t_ref = jnp.asarray(R_rest[0]), jnp.asarray(t_rest[0])
+        offsets = design.motion_poses(amplitudes)
+        Rm, tm = design.pose_from_sixdof(offsets[1:], R_ref, t_ref, origin)
+        R = np.concatenate([R_rest, np.asarray(Rm)])
+        t = np.concatenate([t_rest, np.asarray(tm)])
+        if len(R_rest) > 1:
+            from ..motion import sixdof
 
-        extra = np.stack([np.asarray(sixdof(jnp.asarray(Ri), jnp.asarray(ti), R_ref, t_ref,
-                                            jnp.zeros(3) if origin is None else
-                                            jnp.asarray(origin)))
-                          for Ri, ti in zip(R_rest[1:], t_rest[1:])])
-        offsets = np.concatenate([offsets[:1], extra, offsets[1:]])
-    reference = (R_ref, t_ref)
-    vis = np.asarray(design.visibility(camera, X, jnp.asarray(R), jnp.asarray(t)))
-    hidden = int((~vis).sum())
-    pred = design.predict(camera, X, R, t, sigma, reference=reference, origin=origin,
-                          visible=vis, interior=args.interior)
-    regular = np.asarray(pred.regular)
-    rows = _sigma_rows("given", pred, offsets, vis.sum(1), args.interior)
-    summary = {"camera": str(args.camera), "targets": str(args.targets), "sigma_px": sigma,
-               "interior": args.interior, "poses": len(R),
-               "rest_pose": {"rvec": [float(v) for v in np.asarray(so3_log(R_ref))],
-                             "tvec": [float(v) for v in np.asarray(t_ref)]},
-               "motion_amplitudes": amplitudes,
-               "origin": None if origin is None else [float(v) for v in origin],
-               "units": "sigmas in m (surge, sway, heave, X0, Y0, Z0), deg (roll, pitch, yaw, "
-                        "omega, phi, kappa), px (f, x0, y0)",
-               "hidden_target_poses": hidden}
-    worst_given = np.where(regular.all(), np.asarray(pred.sigmas).max(0), np.inf)
-    summary["given"] = {"n_targets": len(ids), "regular": bool(regular.all()),
-                        "worst_sigmas": {d: float(worst_given[i]) for i, d in enumerate(DOF_NAMES)}}
-    print(f"{len(ids)} targets, {len(R)} expected pose(s), sigma {sigma:g} px"
-          + (f"; {hidden} target-pose(s) outside the image or behind the camera are left out"
-             if hidden else ""))
-    if not regular.all():
-        print("the given layout is singular in some pose (too few or degenerate targets)")
-    else:
-        print("worst predicted sigmas (given): " + _fmt_sigmas(worst_given))
+            extra = np.stack([np.asarray(sixdof(jnp.asarray(Ri), jnp.asarray(ti), R_ref, t_ref,
+                                                jnp.zeros(3) if origin is None else
+                                                jnp.asarray(origin)))
+                              for Ri, ti in zip(R_rest[1:], t_rest[1:])])
+            offsets = np.concatenate([offsets[:1], extra, offsets[1:]])
+        reference = (R_ref, t_ref)
+        vis = np.asarray(design.visibility(camera, X, jnp.asarray(R), jnp.asarray(t)))
+        hidden = int((~vis).sum())
+        pred = design.predict(camera, X, R, t, sigma, reference=reference, origin=origin,
+                              visible=vis, interior=args.interior)
+        regular = np.asarray(pred.regular)
+        rows = _sigma_rows("given", pred, offsets, vis.sum(1), args.interior)
+        summary = {"camera": str(args.camera), "targets": str(args.targets), "sigma_px": sigma,
+                   "interior": args.interior, "poses": len(R),
+                   "rest_pose": {"rvec": [float(v) for v in np.asarray(so3_log(R_ref))],
+                                 "tvec": [float(v) for v in np.asarray(t_ref)]},
+                   "motion_amplitudes": amplitudes,
+                   "origin": None if origin is None else [float(v) for v in origin],
+                   "units": "sigmas in m (surge, sway, heave, X0, Y0, Z0), deg (roll, pitch, yaw, "
+                            "omega, phi, kappa), px (f, x0, y0)",
+                   "hidden_target_poses": hidden}
+        worst_given = np.where(regular.all(), np.asarray(pred.sigmas).max(0), np.inf)
+        summary["given"] = {"n_targets": len(ids), "regular": bool(regular.all()),
+                            "worst_sigmas": {d: float(worst_given[i])
+                                             for i, d in enumerate(DOF_NAMES)}}
+        print(f"{len(ids)} targets, {len(R)} expected pose(s), sigma {sigma:g} px"
+              + (f"; {hidden} target-pose(s) outside the image or behind the camera are left out"
+                 if hidden else ""))
+        if not regular.all():
+            print("the given layout is singular in some pose (too few or degenerate targets)")
+        else:
+            print("worst predicted sigmas (given): " + _fmt_sigmas(worst_given))
 
-    layout = None
-    if regions is not None:
-        crit = settings["criterion"]
-        opts = design.LayoutOptions(min_spacing=settings["min_spacing"],
-                                    edge_margin=settings["edge_margin"],
-                                    margin_px=settings["margin_px"],
-                                    max_view_angle=settings["max_view_angle"],
-                                    steps=settings["steps"], grid=settings["grid"])
-        movable = _movable(settings["move"], ids, args.optimise)
-        pmap = design.placement_map(camera, regions, R, t, sigma, points=X, criterion=crit,
-                                    options=opts, reference=reference, origin=origin,
-                                    interior=args.interior)
-        save_png(plot_placement_map(camera, R_ref, t_ref, pmap, X, regions), out / "map.png")
-        layout = design.optimise_layout(camera, regions, R, t, sigma, points=X, ids=ids,
-                                        movable=movable, n_add=settings["add"], criterion=crit,
+        layout = None
+        if regions is not None:
+            crit = settings["criterion"]
+            opts = design.LayoutOptions(min_spacing=settings["min_spacing"],
+                                        edge_margin=settings["edge_margin"],
+                                        margin_px=settings["margin_px"],
+                                        max_view_angle=settings["max_view_angle"],
+                                        steps=settings["steps"], grid=settings["grid"])
+            movable = _movable(settings["move"], ids, args.optimise)
+            pmap = design.placement_map(camera, regions, R, t, sigma, points=X, criterion=crit,
                                         options=opts, reference=reference, origin=origin,
                                         interior=args.interior)
-        Xo = np.asarray(layout.points)
-        write_targets(out / "targets_optimised.csv", layout.ids, Xo)
-        pred_o = design.predict(camera, Xo, R, t, sigma, reference=reference, origin=origin,
-                                interior=args.interior)
-        rows += _sigma_rows("optimised", pred_o, offsets,
-                            np.full(len(R), len(Xo)), args.interior)
-        worst_o = np.asarray(pred_o.sigmas).max(0)
-        summary["optimised"] = {
-            "n_targets": len(layout.ids), "criterion": {"kind": crit.kind,
-                                                        "dofs": list(crit.dofs),
-                                                        "units": crit.units},
-            "before": _num(layout.before), "start": _num(layout.initial),
-            "after": _num(layout.after), "improvement": _num(layout.improvement),
-            "feasible": bool(layout.feasible), "violation": float(layout.violation),
-            "worst_sigmas": {d: float(worst_o[i]) for i, d in enumerate(DOF_NAMES)},
-            "settings": {k: v for k, v in settings.items() if k != "criterion"}}
-        save_png(plot_layouts(camera, R_ref, t_ref, X, Xo, worst_given, worst_o, regions),
-                 out / "layout.png")
-        met = "met" if layout.feasible else f"NOT met (violation {layout.violation:.3g})"
-        print(f"optimised {len(layout.ids)} targets: criterion ({crit.kind} of "
-              f"{', '.join(crit.dofs)}, {crit.units}) {layout.before:.4g} -> {layout.after:.4g}"
-              f" ({layout.improvement:.3g}x); constraints {met}")
-        print("worst predicted sigmas (optimised): " + _fmt_sigmas(worst_o))
-    else:
-        save_png(plot_layouts(camera, R_ref, t_ref, X, None, worst_given, None, None,
-                              labels=("given", "")), out / "layout.png")
+            save_png(plot_placement_map(camera, R_ref, t_ref, pmap, X, regions), out / "map.png")
+            layout = design.optimise_layout(camera, regions, R, t, sigma, points=X, ids=ids,
+                                            movable=movable, n_add=settings["add"], criterion=crit,
+                                            options=opts, reference=reference, origin=origin,
+                                            interior=args.interior)
+            Xo = np.asarray(layout.points)
+            write_targets(out / "targets_optimised.csv", layout.ids, Xo)
+            pred_o = design.predict(camera, Xo, R, t, sigma, reference=reference, origin=origin,
+                                    interior=args.interior)
+            rows += _sigma_rows("optimised", pred_o, offsets,
+                                np.full(len(R), len(Xo)), args.interior)
+            worst_o = np.asarray(pred_o.sigmas).max(0)
+            summary["optimised"] = {
+                "n_targets": len(layout.ids), "criterion": {"kind": crit.kind,
+                                                            "dofs": list(crit.dofs),
+                                                            "units": crit.units},
+                "before": _num(layout.before), "start": _num(layout.initial),
+                "after": _num(layout.after), "improvement": _num(layout.improvement),
+                "feasible": bool(layout.feasible), "violation": float(layout.violation),
+                "worst_sigmas": {d: float(worst_o[i]) for i, d in enumerate(DOF_NAMES)},
+                "settings": {k: v for k, v in settings.items() if k != "criterion"}}
+            save_png(plot_layouts(camera, R_ref, t_ref, X, Xo, worst_given, worst_o, regions),
+                     out / "layout.png")
+            met = "met" if layout.feasible else f"NOT met (violation {layout.violation:.3g})"
+            print(f"optimised {len(layout.ids)} targets: criterion ({crit.kind} of "
+                  f"{', '.join(crit.dofs)}, {crit.units}) {layout.before:.4g} -> {layout.after:.4g}"
+                  f" ({layout.improvement:.3g}x); constraints {met}")
+            print("worst predicted sigmas (optimised): " + _fmt_sigmas(worst_o))
+        else:
+            save_png(plot_layouts(camera, R_ref, t_ref, X, None, worst_given, None, None,
+                                  labels=("given", "")), out / "layout.png")
 
-    if args.monte_carlo:
-        rv, tv = np.asarray(so3_log(R_ref)), np.asarray(t_ref)
-        checks = {"given": X}
-        if layout is not None:
-            checks["optimised"] = np.asarray(layout.points)
-        summary["monte_carlo"] = {}
-        for name, pts in checks.items():
-            mc = design.monte_carlo(camera, pts, rv, tv, sigma, args.monte_carlo,
-                                    origin=origin, interior=args.interior)
-            summary["monte_carlo"][name] = {
-                "n_trials": mc.n_trials, "n_valid": mc.n_valid,
-                "ratio_empirical_to_predicted": {d: float(mc.ratio[i])
-                                                 for i, d in enumerate(DOF_NAMES)},
-                "standard_error": mc.standard_error}
-            print(f"Monte Carlo ({name}, {mc.n_valid} of {mc.n_trials} frames): empirical / "
-                  f"predicted sigma " + ", ".join(f"{d} {mc.ratio[i]:.3f}"
-                                                  for i, d in enumerate(DOF_NAMES)))
-    _write_csv(out / "sigmas.csv", rows)
-    atomic_write_text(out / "design.json", json.dumps(summary, indent=2) + "\n")
-    print(f"wrote {out}/sigmas.csv, design.json, layout.png"
+        if args.monte_carlo:
+            rv, tv = np.asarray(so3_log(R_ref)), np.asarray(t_ref)
+            checks = {"given": X}
+            if layout is not None:
+                checks["optimised"] = np.asarray(layout.points)
+            summary["monte_carlo"] = {}
+            for name, pts in checks.items():
+                mc = design.monte_carlo(camera, pts, rv, tv, sigma, args.monte_carlo,
+                                        origin=origin, interior=args.interior)
+                summary["monte_carlo"][name] = {
+                    "n_trials": mc.n_trials, "n_valid": mc.n_valid,
+                    "ratio_empirical_to_predicted": {d: float(mc.ratio[i])
+                                                     for i, d in enumerate(DOF_NAMES)},
+                    "standard_error": mc.standard_error}
+                print(f"Monte Carlo ({name}, {mc.n_valid} of {mc.n_trials} frames): empirical / "
+                      f"predicted sigma " + ", ".join(f"{d} {mc.ratio[i]:.3f}"
+                                                      for i, d in enumerate(DOF_NAMES)))
+        _write_csv(out / "sigmas.csv", rows)
+        atomic_write_text(out / "design.json", json.dumps(summary, indent=2) + "\n")
+    print(f"wrote {args.out}/sigmas.csv, design.json, layout.png"
           + (", map.png, targets_optimised.csv" if layout is not None else ""))
     return 0
 
