@@ -201,17 +201,22 @@ class Observations:
             f"time axis: remove the stray rows, or solve without smoothing")
 
     def times(self, fps: float) -> np.ndarray:
-        """``(F,)`` seconds per frame: the ``time`` column, frames without rows interpolated
-        from the others; ``frames / fps`` when the file has no (finite) time stamps."""
+        """``(F,)`` seconds per frame: the ``time`` column, frames without a time stamp
+        interpolated between the others (extrapolated at ``fps`` beyond them); ``frames / fps``
+        when the file has no (finite) time stamps."""
         if self.time is None or not np.isfinite(self.time).any():
             return self.frames / fps
         ok = np.isfinite(self.time)
         if ok.all():
             return self.time
-        if ok.sum() == 1:  # one time stamp: the others from the frame rate
-            i = int(np.flatnonzero(ok)[0])
-            return self.time[i] + (self.frames - self.frames[i]) / fps
-        return np.interp(self.frames, self.frames[ok], self.time[ok])
+        # between time stamps: interpolated; before the first and after the last: from the
+        # nearest one at the frame rate
+        f, t = self.frames[ok], self.time[ok]
+        out = np.interp(self.frames, f, t)
+        before, after = self.frames < f[0], self.frames > f[-1]
+        out[before] = t[0] + (self.frames[before] - f[0]) / fps
+        out[after] = t[-1] + (self.frames[after] - f[-1]) / fps
+        return out
 
 
 def _frame_number(path, line, text) -> int:

@@ -207,6 +207,9 @@ def run(args) -> int:
     from ..rotations import so3_log
 
     sigma = positive("--sigma-px", args.sigma_px)
+    if args.monte_carlo < 0 or args.monte_carlo == 1 or args.monte_carlo > MAX_MONTE_CARLO:
+        raise ValueError(f"argument '--monte-carlo': expected 0 or 2 to {MAX_MONTE_CARLO} "
+                         f"frames, got {args.monte_carlo}")
     camera = Camera.load(args.camera)
     check_camera(camera, args.camera)
     ids, X = read_targets(args.targets)
@@ -218,9 +221,6 @@ def run(args) -> int:
     if args.optimise:
         regions, settings = design.read_regions(args.optimise)
         _movable(settings["move"], ids, args.optimise)      # unknown ids: fail before any work
-    if args.monte_carlo < 0 or args.monte_carlo == 1 or args.monte_carlo > MAX_MONTE_CARLO:
-        raise ValueError(f"argument '--monte-carlo': expected 0 or 2 to {MAX_MONTE_CARLO} "
-                         f"frames, got {args.monte_carlo}")
     check_rest_pose(camera, X, R_rest[0], t_rest[0])
     with staged_dir(args.out, args.force) as out:  # built aside: a failure leaves nothing
 

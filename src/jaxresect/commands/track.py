@@ -71,14 +71,20 @@ def _progress(enabled: bool, label: str):
 
 
 def run(args) -> int:
+    import sys
     from pathlib import Path
 
     from ..tracking import TrackOptions, open_frames, track
+
+    from .._fs import check_writable
 
     out = Path(args.out)
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"argument '--out': {out}: directory {parent} does not exist")
+    check_writable(out)
+    if args.overlay:
+        check_writable(args.overlay)
     if args.pattern and args.kind != "circle":
         raise ValueError("argument '--kind': applies to --seeds only, not to --pattern")
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
@@ -89,6 +95,10 @@ def run(args) -> int:
         res = track(source, seeds=args.seeds, pattern=args.pattern, camera=args.camera,
                     targets=args.targets, options=opts, overlay=args.overlay, progress=progress)
     res.write(out)
+    decoded = int(res.stats.get("frames", len(res.frames)))
+    if source.count is not None and decoded < source.count:
+        print(f"warning: {args.video}: the container says {source.count} frames but only "
+              f"{decoded} could be decoded and tracked (a truncated file?)", file=sys.stderr)
     summary = res.summary()
     rows = sum(s[1] for s in summary)
     F = len(res.frames)

@@ -1,0 +1,350 @@
+"""Hostile inputs (issue 18): every case must end with exit status 2 and one line
+``jaxresect: error: ...`` naming the problem, no traceback, no output created and no old output
+changed.  The CLI runs in-process (``jaxresect.cli.main``); every case here is refused before
+any solving, so the table stays fast."""
+
+import hashlib
+import json
+import math
+import os
+import stat
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from jaxresect import io
+from jaxresect.cli import main
+
+W, H = 640, 480
+
+
+def _snapshot(root: Path) -> dict:
+    """Every file under ``root``: type, size and content hash (mtime-independent)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        st = p.lstat()
+        if stat.S_ISREG(st.st_mode):
+            out[str(p.relative_to(root))] = ("f", hashlib.sha1(p.read_bytes()).hexdigest())
+        else:
+            out[str(p.relative_to(root))] = (stat.S_IFMT(st.st_mode),)
+    return out
+
+
+def _write(path: Path, text: str) -> str:
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A small consistent scene: camera, 8 targets, 4 frames of observations, a tiny video,
+    a run directory with a motion table, and an old output of each kind (to check that a
+    refused command leaves it alone)."""
+    root = tmp_path_factory.mktemp("fuzz")
+    cam = {"fx": 800.0, "fy": 800.0, "cx": 320.0, "cy": 240.0, "dist": [0, 0, 0, 0, 0],
+           "width": W, "height": H}
+    (root / "camera.json").write_text(json.dumps(cam))
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (8, 3))
+    ids = [f"P{i}" for i in range(8)]
+    io.write_targets(root / "targets.csv", ids, X)
+    K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    lines = ["frame,id,x,y,time"]
+    for f in range(4):
+        uv, _ = cv2.projectPoints(X, np.array([0.01 * f, 0, 0]), np.array([0, 0, 6.0]), K,
+                                  np.zeros(5))
+        lines += [f"{f},{i},{u:.4f},{v:.4f},{f / 30:.6f}" for i, (u, v) in
+                  zip(ids, uv.reshape(-1, 2))]
+    (root / "obs.csv").write_text("\n".join(lines) + "\n")
+    io.write_seeds(root / "seeds.csv", ids, uv.reshape(-1, 2))
+    vw = cv2.VideoWriter(str(root / "video.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (W, H))
+    for _ in range(3):
+        vw.write(np.zeros((H, W, 3), np.uint8))
+    vw.release()
+    run = root / "run"
+    run.mkdir()
+    t = np.arange(60) / 30
+    table = {"frame": np.arange(60), "time": t, "status": np.zeros(60, int),
+             "heave": 0.1 * np.sin(2 * np.pi * t)}
+    for d in ("surge", "sway", "roll", "pitch", "yaw"):
+        table[d] = np.zeros(60)
+    io.write_table(run / "motion.csv", table)
+    (run / "summary.json").write_text(json.dumps({"fps": 30}))
+    (root / "old.csv").write_text("old poses\n")
+    old_dir = root / "oldrun"
+    old_dir.mkdir()
+    (old_dir / "motion.csv").write_text("old run\n")
+    return root
+
+
+def _camera(root, name, **fields):
+    doc = {"fx": 800.0, "fy": 800.0, "cx": 320.0, "cy": 240.0, "dist": [0] * 5,
+           "width": W, "height": H}
+    doc.update(fields)
+    p = root / "bad" / name
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(json.dumps(doc))
+    return str(p)
+
+
+def _file(root, name, text):
+    p = root / "bad" / name
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(text)
+    return str(p)
+
+
+def _targets(root, name, X):
+    return _file(root, name, "id,X,Y,Z\n" + "".join(
+        f"P{i},{float(x)!r},{float(y)!r},{float(z)!r}\n" for i, (x, y, z) in enumerate(X)))
+
+
+def _obs_with(root, name, extra_rows, header="frame,id,x,y,time"):
+    base = (root / "obs.csv").read_text().splitlines()[1:]
+    return _file(root, name, "\n".join([header, *base, *extra_rows]) + "\n")
+
+
+YAML_OK = """%YAML:1.0
+---
+image_width: 640
+image_height: 480
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 800., 0., 320., 0., 800., 240., 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 1
+   cols: 5
+   dt: d
+   data: [ 0., 0., 0., 0., 0. ]
+"""
+
+
+def resect_argv(root, *extra, camera=None, targets=None, obs=None, out=None):
+    return ["resect", "--camera", camera or str(root / "camera.json"),
+            "--targets", targets or str(root / "targets.csv"),
+            "--observations", obs or str(root / "obs.csv"),
+            "--out", out or str(root / "old.csv"), "--force", "--no-progress", *extra]
+
+
+def run_argv(root, *extra, camera=None, targets=None, seeds=None):
+    return ["run", str(root / "video.avi"), "--camera", camera or str(root / "camera.json"),
+            "--targets", targets or str(root / "targets.csv"),
+            "--seeds", seeds or str(root / "seeds.csv"), "--out", str(root / "oldrun"),
+            "--force", "--no-progress", *extra]
+
+
+def design_argv(root, *extra, pose="0,0,0,0,0,6", targets=None):
+    return ["design", "--camera", str(root / "camera.json"),
+            "--targets", targets or str(root / "targets.csv"), "--pose", pose,
+            "--sigma-px", "0.3", "--out", str(root / "oldrun"), "--force", *extra]
+
+
+def report_argv(root, *extra, run=None):
+    return ["report", run or str(root / "run"), *extra]
+
+
+# (case id, argv builder(root), expected part of the message)
+CASES = [
+    # resect: option values
+    *[(f"resect-fps-{v}", lambda r, v=v: resect_argv(r, "--fps", v), "argument --fps")
+      for v in ("0", "-1", "nan", "inf")],
+    *[(f"resect-sigma-{v}", lambda r, v=v: resect_argv(r, "--sigma-px", v),
+       "argument --sigma-px") for v in ("0", "-1", "nan")],
+    ("resect-origin-nan", lambda r: resect_argv(r, "--origin", "nan,0,0"), "argument --origin"),
+    ("resect-origin-2", lambda r: resect_argv(r, "--origin", "1,2"), "argument --origin"),
+    ("resect-reference-neg", lambda r: resect_argv(r, "--reference", "-1"),
+     "argument --reference"),
+    ("resect-reference-999", lambda r: resect_argv(r, "--reference", "999"),
+     "frame 999 is not in the observations"),
+    # resect: observations
+    ("obs-frame-1e23", lambda r: resect_argv(r, obs=_obs_with(r, "o1.csv", ["1e23,P0,1,2,"])),
+     "o1.csv, line 34, column 'frame': frame number '1e23' is too large"),
+    ("obs-frame-neg", lambda r: resect_argv(r, obs=_obs_with(r, "o2.csv", ["-3,P0,1,2,"])),
+     "o2.csv, line 34, column 'frame': negative frame"),
+    ("obs-time-backwards", lambda r: resect_argv(r, obs=_obs_with(
+        r, "o3.csv", ["4,P0,1,2,0.05"])), "o3.csv, line 34, column 'time'"),
+    ("obs-time-constant", lambda r: resect_argv(r, obs=_file(
+        r, "o4.csv", "frame,id,x,y,time\n0,P0,1,2,0\n1,P0,1,2,0\n")), "is the same as"),
+    ("obs-time-inconsistent", lambda r: resect_argv(r, obs=_file(
+        r, "o5.csv", "frame,id,x,y,time\n0,P0,1,2,0\n0,P1,1,2,0.5\n")),
+     "differs from frame 0's time"),
+    ("obs-stray-frame-smooth", lambda r: resect_argv(
+        r, "--smooth", obs=_obs_with(r, "o6.csv", ["1000000000,P0,300,200,"])),
+     "o6.csv, line 34: frame 1000000000 follows frame 3, a gap of 999999996 frames"),
+    # resect: camera files
+    ("cam-fx-bool", lambda r: resect_argv(r, camera=_camera(r, "c1.json", fx=True)),
+     "field 'fx' must be a number, got True"),
+    *[(f"cam-width-{w}", lambda r, w=w: resect_argv(r, camera=_camera(r, f"cw{w}.json", width=w)),
+       "field 'width' must be a whole number of pixels") for w in (-640, 1e12, 640.9)],
+    ("cam-height-0", lambda r: resect_argv(r, camera=_camera(r, "c2.json", height=0)),
+     "field 'height' must be a whole number of pixels"),
+    ("cam-width-abc", lambda r: resect_argv(r, camera=_camera(r, "c3.json", width="abc")),
+     "field 'width' must be a number"),
+    ("cam-cx-far", lambda r: resect_argv(r, camera=_camera(r, "c4.json", cx=-5000)),
+     "principal point (-5000, 240) px is far outside the 640x480 image"),
+    ("cam-fx-tiny", lambda r: resect_argv(r, camera=_camera(r, "c5.json", fx=1e-300)),
+     "fx = 1e-300 px is not a plausible focal length"),
+    ("yaml-width-abc", lambda r: resect_argv(r, camera=_file(
+        r, "c6.yml", YAML_OK.replace("image_width: 640", "image_width: abc"))),
+     "field 'image_width' must be a number"),
+    ("yaml-truncated", lambda r: resect_argv(r, camera=_file(r, "c7.yml", YAML_OK[:230])),
+     "c7.yml: field 'distortion_coefficients': no 'data' list (truncated file?)"),
+    ("yaml-truncated-in-list", lambda r: resect_argv(r, camera=_file(
+        r, "c7b.yml", YAML_OK[:140])), "c7b.yml"),
+    ("yaml-no-matrix", lambda r: resect_argv(r, camera=_file(
+        r, "c8.yml", "%YAML:1.0\n---\ncamera_matrix: 5\n")), "c8.yml: field 'camera_matrix'"),
+    ("yaml-garbage", lambda r: resect_argv(r, camera=_file(r, "c9.yml", "{{{ : : [\n")),
+     "c9.yml"),
+    # resect: target geometry
+    ("targets-3", lambda r: resect_argv(r, targets=_targets(r, "t1.csv", np.eye(3))),
+     "3 target(s); a space resection needs at least 4"),
+    ("targets-collinear", lambda r: resect_argv(r, targets=_targets(
+        r, "t2.csv", np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)])), "lie on one line"),
+    ("targets-coincident", lambda r: resect_argv(r, targets=_targets(
+        r, "t3.csv", np.ones((8, 3)))), "are at the same point"),
+    ("targets-huge", lambda r: resect_argv(r, targets=_targets(
+        r, "t4.csv", np.random.default_rng(1).uniform(-1, 1, (8, 3)) * 1e30)),
+     "expected metres"),
+    # resect: the output
+    ("out-device", lambda r: resect_argv(r, out="/dev/full"), "/dev/full: is a device"),
+    ("out-directory", lambda r: resect_argv(r, out=str(r / "oldrun")), "is a directory"),
+    ("out-no-parent", lambda r: resect_argv(r, out=str(r / "nowhere" / "p.csv")),
+     "does not exist"),
+    ("out-exists", lambda r: resect_argv(r)[:-2] + ["--no-progress"],
+     "exists (use --force to overwrite)"),
+    # report
+    *[(f"report-period-{v}", lambda r, v=v: report_argv(r, "--period", v), "argument --period")
+      for v in ("0", "-2", "nan")],
+    *[(f"report-harmonics-{v}", lambda r, v=v: report_argv(r, "--period", "1", "--harmonics", v),
+       "argument --harmonics") for v in ("-1", "0", "100000")],
+    ("report-wave-amplitude-nan", lambda r: report_argv(r, "--period", "1", "--wave-amplitude",
+                                                        "nan"), "argument --wave-amplitude"),
+    ("report-window-backwards", lambda r: report_argv(r, "--window", "5,1"),
+     "argument --window"),
+    ("report-empty-motion", lambda r: report_argv(r, run=str(_empty_run(r))),
+     "motion.csv: no rows (only a header)"),
+    # design
+    ("design-monte-carlo-1e9", lambda r: design_argv(r, "--monte-carlo", "1000000000"),
+     "argument '--monte-carlo'"),
+    ("design-pose-behind", lambda r: design_argv(r, pose="0,0,0,0,0,-5"),
+     "every target is behind the camera"),
+    ("design-collinear", lambda r: design_argv(r, targets=_targets(
+        r, "t5.csv", np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)])), "lie on one line"),
+    # run: everything checked before tracking
+    ("run-reference-neg", lambda r: run_argv(r, "--reference", "-1"), "argument --reference"),
+    ("run-reference-999", lambda r: run_argv(r, "--reference", "999"),
+     "frame 999 is not in the video"),
+    ("run-fps-0", lambda r: run_argv(r, "--fps", "0"), "argument --fps"),
+    ("run-origin-nan", lambda r: run_argv(r, "--origin", "nan,0,0"), "argument --origin"),
+    ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument 'period'"),
+    ("run-bad-sensor", lambda r: run_argv(r, "--sensor", _file(r, "ts.csv", "time,X,Y\n1,2,3\n")),
+     "ts.csv"),
+    ("run-bad-seeds", lambda r: run_argv(r, seeds=_file(r, "s.csv", "id,x,y\nQ9,1,2\n")),
+     "unknown target id 'Q9'"),
+    ("run-bad-camera", lambda r: run_argv(r, camera=_camera(r, "c10.json", cx=1e9)),
+     "principal point"),
+    ("run-not-empty", lambda r: run_argv(r)[:-2] + ["--no-progress"],
+     "directory exists and is not empty"),
+]
+
+
+def _empty_run(root):
+    d = root / "bad" / "emptyrun"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "motion.csv").write_text(",".join(io.MOTION_COLUMNS) + "\n")
+    return d
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_hostile_input_is_refused_in_one_line(world, case, capsys):
+    name, build, message = case
+    argv = build(world)                       # writes the case's bad input file first
+    before = _snapshot(world)
+    dev_full = os.stat("/dev/full").st_mode if os.path.exists("/dev/full") else None
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, (name, err)
+    assert len(err.splitlines()) == 1 and err.startswith("jaxresect: error: "), (name, err)
+    assert "Traceback" not in err
+    assert message in err, (name, err)
+    assert _snapshot(world) == before, name   # nothing created, nothing changed
+    if dev_full is not None:
+        assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_plain_yaml_camera_is_read(tmp_path):
+    """A hand-written YAML camera without ``!!opencv-matrix`` (rows of numbers, or
+    rows/cols/data without the tag) reads as the tagged one does."""
+    from jaxresect import Camera
+
+    ref = Camera.load(_write(tmp_path / "ok.yml", YAML_OK))
+    plain = ("%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"
+             "camera_matrix: [[800, 0, 320], [0, 800, 240], [0, 0, 1]]\n"
+             "distortion_coefficients: [0, 0, 0, 0, 0]\n")
+    untagged = YAML_OK.replace(" !!opencv-matrix", "").replace("   dt: d\n", "")
+    for text in (plain, untagged):
+        cam = Camera.load(_write(tmp_path / "c.yml", text))
+        np.testing.assert_array_equal(np.asarray(cam.K), np.asarray(ref.K))
+        assert cam.image_size == (640, 480)
+
+
+def test_sparse_frames_cost_rows_not_memory(tmp_path):
+    """A stray frame number of 10^9 is one row; the reader runs under a 300 MB address-space
+    allowance (the dense array over the frame range would need 16 GB)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    obs = tmp_path / "o.csv"
+    obs.write_text("frame,id,x,y,time\n0,A,1,2,0\n0,B,3,4,0\n1,A,1,2,0.04\n"
+                   "3000000,B,5,6,100000\n1000000000,A,7,8,\n")
+    huge = tmp_path / "h.csv"
+    huge.write_text("frame,id,x,y\n0,A,1,2\n1e23,A,1,2\n")
+    code = textwrap.dedent(f"""
+        import json, resource
+        from jaxresect import io
+        def vm():
+            for line in open("/proc/self/status"):
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+        allowance = vm() + 300 * 2**20
+        resource.setrlimit(resource.RLIMIT_AS, (allowance, allowance))
+        obs = io.read_observations({str(obs)!r})
+        print(json.dumps([obs.frames.tolist(), obs.xy.shape, obs.times(25.0).tolist(),
+                          obs.gaps()]))
+        try:
+            io.read_observations({str(huge)!r})
+        except ValueError as exc:
+            print(exc)
+    """)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src"),
+           "JAX_PLATFORMS": "cpu"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    frames, shape, times, gaps = json.loads(lines[0])
+    assert frames == [0, 1, 3_000_000, 1_000_000_000] and shape == [4, 2, 2]
+    # the time stamps as given; beyond the last one, extrapolated at the frame rate
+    np.testing.assert_allclose(times, [0, 0.04, 1e5, 1e5 + (1e9 - 3e6) / 25.0])
+    assert gaps == [[2, 2_999_998], [3, 996_999_999]]
+    assert lines[1] == f"{huge}, line 3, column 'frame': frame number '1e23' is too large " \
+                       f"(at most 2^53)"
+
+
+def test_short_gaps_are_filled_and_times_interpolated(tmp_path):
+    p = tmp_path / "o.csv"
+    p.write_text("frame,id,x,y,time\n10,A,1,2,1.0\n13,A,1,2,1.3\n")
+    obs = io.read_observations(p)
+    assert list(obs.frames) == [10, 11, 12, 13] and obs.gaps() == []
+    np.testing.assert_allclose(obs.times(30.0), [1.0, 1.1, 1.2, 1.3])
+    assert np.isnan(obs.xy[1:3]).all()
+    assert obs.row_of(13) == 3
+    # one time stamp only: the others from the frame rate
+    p.write_text("frame,id,x,y,time\n10,A,1,2,1.0\n12,A,1,2,\n")
+    np.testing.assert_allclose(io.read_observations(p).times(10.0), [1.0, 1.1, 1.2])
+    assert math.isclose(io.read_observations(p).times(10.0)[-1], 1.2)
