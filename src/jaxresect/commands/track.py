@@ -74,9 +74,8 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from ..tracking import TrackOptions, open_frames, track
-
     from .._fs import check_writable
+    from ..tracking import TrackOptions, open_frames, track
 
     out = Path(args.out)
     parent = out.parent if str(out.parent) else Path(".")
