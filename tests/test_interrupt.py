@@ -1,0 +1,163 @@
+"""Interrupted and failed runs leave the old output or nothing (issue 18): atomic files written
+through symlinks with the umask's permissions, run directories built aside, and ``jaxresect
+run`` interrupted at several stages (in-process, and by a real SIGINT)."""
+
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from jaxresect import pipeline
+from jaxresect._fs import OutputError, atomic_write_text, check_writable, staged_dir
+
+
+def _tree(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() if p.is_file() else None
+            for p in sorted(root.rglob("*"))}
+
+
+def _old_run(parent: Path) -> Path:
+    old = parent / "run"
+    (old / "figures").mkdir(parents=True)
+    for name in ("motion.csv", "summary.json", "report.html", "analysis.json"):
+        (old / name).write_text(f"old {name}\n")
+    (old / "figures" / "heave.png").write_bytes(b"old png")
+    return old
+
+
+# ------------------------------------------------------------------------------ files
+def test_atomic_write_through_symlink_with_umask(tmp_path):
+    real = tmp_path / "real.csv"
+    real.write_text("old\n")
+    os.chmod(real, 0o640)
+    link = tmp_path / "link.csv"
+    link.symlink_to(real)
+    atomic_write_text(link, "new\n")
+    assert link.is_symlink() and real.read_text() == "new\n"
+    assert stat.S_IMODE(real.stat().st_mode) == 0o640          # the old file's mode is kept
+    old = os.umask(0o027)
+    try:
+        atomic_write_text(tmp_path / "fresh.csv", "x\n")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "fresh.csv").stat().st_mode) == 0o640  # 0666 & ~027
+    atomic_write_text(tmp_path / "fresh2.csv", "x\n")
+    assert stat.S_IMODE((tmp_path / "fresh2.csv").stat().st_mode) == 0o666 & ~old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fresh.csv", "fresh2.csv",
+                                                          "link.csv", "real.csv"]
+
+
+def test_non_regular_outputs_are_refused(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for target, what in ((fifo, "a FIFO"), (tmp_path, "a directory")):
+        with pytest.raises(OutputError, match=f"{target}: is {what}, not a regular file"):
+            atomic_write_text(target, "x\n")
+        with pytest.raises(ValueError, match="not a regular file"):
+            check_writable(target)
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    with pytest.raises(OutputError, match="exists .use --force"):
+        (tmp_path / "a.csv").write_text("a")
+        check_writable(tmp_path / "a.csv", force=False)
+
+
+# ------------------------------------------------------------------------ directories
+@pytest.mark.parametrize("error", [RuntimeError("boom"), KeyboardInterrupt()])
+def test_staged_dir_leaves_the_old_directory_on_failure(tmp_path, error):
+    old = _old_run(tmp_path)
+    before = _tree(old)
+    with pytest.raises(type(error)):
+        with staged_dir(old, force=True) as stage:
+            (stage / "motion.csv").write_text("half\n")
+            raise error
+    assert _tree(old) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]    # no staging left
+    with pytest.raises(type(error)):
+        with staged_dir(tmp_path / "new", force=False) as stage:
+            (stage / "x").write_text("x")
+            raise error
+    assert not (tmp_path / "new").exists()
+
+
+def test_staged_dir_replaces_the_whole_old_run(tmp_path):
+    old = _old_run(tmp_path)
+    with staged_dir(old, force=True) as stage:
+        (stage / "motion.csv").write_text("new\n")
+    assert _tree(old) == {"motion.csv": b"new\n"}                   # no stale report/figures
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    with pytest.raises(ValueError, match="not empty .use --force"):
+        with staged_dir(old, force=False):
+            pass
+
+
+# ------------------------------------------------------------------------ jaxresect run
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    from jaxresect.synthetic import RegularWaves, default_scene, simulate
+
+    sim = simulate(default_scene(320, 180), RegularWaves(), seconds=0.3, fps=30, seed=3)
+    return sim.write(tmp_path_factory.mktemp("clip"))
+
+
+def _argv(clip, out):
+    return ["run", str(clip["video"]), "--camera", str(clip["camera"]), "--targets",
+            str(clip["targets"]), "--seeds", str(clip["seeds"]), "--out", str(out), "--force",
+            "--no-progress"]
+
+
+@pytest.mark.parametrize("stage", ["tracking", "resection"])
+def test_run_interrupted_at_a_stage_leaves_the_old_run(clip, tmp_path, monkeypatch, capsys,
+                                                       stage):
+    """An interrupt (Ctrl-C) at the start of a stage: exit 130, one line, the old run as it
+    was and no staging directory left (the earlier stages' files were written aside)."""
+    import contextlib
+
+    from jaxresect.cli import main
+
+    real_bar = pipeline.progress_bar
+    seen = []
+
+    @contextlib.contextmanager
+    def interrupting_bar(label, enabled=True, total=None):
+        if label == stage:
+            seen.append(sorted(p.name for d in tmp_path.glob(".run.new-*") for p in d.iterdir()))
+            raise KeyboardInterrupt
+        with real_bar(label, enabled, total) as update:
+            yield update
+
+    monkeypatch.setattr(pipeline, "progress_bar", interrupting_bar)
+    old = _old_run(tmp_path)
+    before = _tree(old)
+    assert main(_argv(clip, old)) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == "jaxresect: interrupted"
+    assert _tree(old) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    if stage == "resection":   # tracking had written its files, into the staging directory
+        assert seen == [["observations.csv", "overlay.png"]]
+
+
+def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
+    """A real SIGINT while ``jaxresect run`` solves (tracking done: its files are in the
+    staging directory)."""
+    old = _old_run(tmp_path)
+    before = _tree(old)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    proc = subprocess.Popen([sys.executable, "-m", "jaxresect.cli", *_argv(clip, old)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".run.new-*/observations.csv")) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1] == "jaxresect: interrupted" and "Traceback" not in err
+    assert _tree(old) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
