@@ -348,3 +348,66 @@ def test_short_gaps_are_filled_and_times_interpolated(tmp_path):
     p.write_text("frame,id,x,y,time\n10,A,1,2,1.0\n12,A,1,2,\n")
     np.testing.assert_allclose(io.read_observations(p).times(10.0), [1.0, 1.1, 1.2])
     assert math.isclose(io.read_observations(p).times(10.0)[-1], 1.2)
+
+
+# ------------------------------------------------------------------- library entry points
+def _resect_inputs():
+    from jaxresect import Camera
+
+    cam = Camera(800.0, 800.0, 320.0, 240.0, width=W, height=H)
+    X = np.random.default_rng(2).uniform(-1, 1, (6, 3))
+    uv = np.full((3, 6, 2), 100.0)
+    return cam, X, uv
+
+
+LIBRARY_CASES = [
+    ("no-frames", lambda c, X, uv: (c, X, uv[:0]), {}, r"'image_points': no frames"),
+    ("no-points", lambda c, X, uv: (c, X[:0], uv[:, :0]), {}, r"'object_points': 0 point"),
+    ("three-points", lambda c, X, uv: (c, X[:3], uv[:, :3]), {}, r"'object_points': 3 point"),
+    ("inf-pixel", lambda c, X, uv: (c, X, np.where(np.arange(6)[:, None] == 2, np.inf, uv)), {},
+     r"'image_points': infinite value at index \(0, 2, 0\)"),
+    ("nan-target", lambda c, X, uv: (c, np.where(X > 0.9, np.nan, X), uv), {},
+     r"'object_points': non-finite value"),
+    ("complex", lambda c, X, uv: (c, X, uv + 1j), {}, r"'image_points': complex values"),
+    ("mismatch", lambda c, X, uv: (c, X, uv[:, :5]), {}, r"5 points per frame but"),
+    ("shape", lambda c, X, uv: (c, X, uv[..., :1]), {}, r"last axis must have length 2"),
+    ("sigma-negative", lambda c, X, uv: (c, X, uv), {"sigma_px": -1.0},
+     r"'sigma_px': must be a positive number"),
+    ("sigma-nan", lambda c, X, uv: (c, X, uv), {"sigma_px": float("nan")}, r"'sigma_px'"),
+    ("camera", lambda c, X, uv: ("cam.json", X, uv), {}, r"'camera': expected a jaxresect"),
+]
+
+
+@pytest.mark.parametrize("case", LIBRARY_CASES, ids=[c[0] for c in LIBRARY_CASES])
+def test_check_resect_inputs_names_the_argument(case):
+    """The checks :func:`jaxresect.resect` is to make first (``_validate.check_resect_inputs``),
+    on each bad input; the good input passes."""
+    from jaxresect._validate import check_resect_inputs
+
+    _, make, kw, message = case
+    cam, X, uv = _resect_inputs()
+    check_resect_inputs(cam, X, uv)
+    check_resect_inputs(cam, X, np.where(np.eye(6, dtype=bool)[:3, :, None], np.nan, uv))
+    with pytest.raises(ValueError, match=message):
+        check_resect_inputs(*make(cam, X, uv), **kw)
+
+
+def test_relative_motion_checks_origin_and_reference():
+    import jax.numpy as jnp
+
+    from jaxresect.motion import relative_motion
+
+    R = jnp.broadcast_to(jnp.eye(3), (3, 3, 3))
+    t = jnp.zeros((3, 3)) + jnp.arange(3.0)[:, None]
+    cov = jnp.zeros((3, 6, 6))
+    status = jnp.zeros(3, int)
+    m = relative_motion(R, t, cov, status, reference=2, origin=[0.0, 0.0, 1.0])
+    np.testing.assert_allclose(np.asarray(m.values)[0, :3], [-2, -2, -2])
+    for origin, message in (([1, 2], r"'origin': expected shape \(3,\)"),
+                            ([np.nan, 0, 0], r"'origin': non-finite"),
+                            ("abc", r"'origin'")):
+        with pytest.raises(ValueError, match=message):
+            relative_motion(R, t, cov, status, origin=origin)
+    for ref in (-1, 3):
+        with pytest.raises(ValueError, match=rf"'reference': frame index {ref} is out of range"):
+            relative_motion(R, t, cov, status, reference=ref)

@@ -161,3 +161,18 @@ def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
     assert err.strip().splitlines()[-1] == "jaxresect: interrupted" and "Traceback" not in err
     assert _tree(old) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_truncated_video_is_reported(clip, tmp_path, capsys):
+    """The container says 9 frames; a file cut in half decodes fewer: a warning says so."""
+    from jaxresect.cli import main
+
+    cut = tmp_path / "cut.avi"
+    data = Path(clip["video"]).read_bytes()
+    cut.write_bytes(data[:len(data) // 2])
+    rc = main(["track", str(cut), "--seeds", str(clip["seeds"]), "--out",
+               str(tmp_path / "obs.csv"), "--no-progress"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert f"warning: {cut}: the container says 9 frames but only " in err
+    assert "(a truncated file?)" in err
