@@ -106,3 +106,26 @@ def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys)
     errs = truth_errors(a, truth, 0, [0.0, 0.0, 0.0])
     np.testing.assert_array_less(errs["smoothed"]["rms"][:3], 1.0e-3)
     np.testing.assert_array_less(errs["smoothed"]["rms"][3:], 0.04)
+
+
+def test_resect_command_keeps_a_stray_frame_sparse(demo_run, tmp_path, capsys):
+    """A stray row numbered 10^9 is one more row of the table, not 10^9 (issue 18); the other
+    frames' answers do not change; with --smooth it is refused, naming the line."""
+    inp = demo_run / "input"
+    text = (demo_run / "run" / "observations.csv").read_text()
+    first = text.splitlines()[1].split(",")
+    stray = ",".join(["1000000000", *first[1:4], "", *first[5:]])   # no time stamp
+    obs = tmp_path / "obs.csv"
+    obs.write_text(text + stray + "\n")
+    argv = ["resect", "--camera", str(inp / "camera.json"), "--targets",
+            str(inp / "targets.csv"), "--observations", str(obs), "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "p.csv")]) == 0
+    a = io.read_table(tmp_path / "p.csv")
+    b = io.read_table(demo_run / "run" / "motion.csv")
+    assert a["frame"][-1] == 1e9 and len(a["frame"]) == len(b["frame"]) + 1
+    np.testing.assert_allclose(a["heave"][:-1], b["heave"], atol=1e-12)
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "s.csv"), "--smooth"]) == 2
+    n_lines = len(text.splitlines()) + 1
+    assert f"obs.csv, line {n_lines}: frame 1000000000 follows frame 29" in capsys.readouterr().err
+    assert not (tmp_path / "s.csv").exists()

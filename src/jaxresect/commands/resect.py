@@ -175,6 +175,10 @@ def run(args) -> int:
     io.write_table(out, table)
     status = np.asarray(res.status)
     valid = status == 0
+    ref = motion.reference
+    if args.reference is None and ref > 0:
+        print(f"note: reference frame {int(obs.frames[ref])} (the first with a valid pose; "
+              f"frame {int(obs.frames[0])} has status {int(status[0])})")
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS "
           f"{np.nanmedian(np.asarray(res.rms_px)[valid]) if valid.any() else float('nan'):.3f} px")

@@ -69,6 +69,9 @@ def run(args) -> int:
     s = result.summary
     for w in s.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)
+    if args.reference is None and s.get("reference_frame") not in (None, s["first_frame"]):
+        print(f"note: reference frame {s['reference_frame']} (the first with a valid pose; "
+              f"frame {s['first_frame']} has none)")
     print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
           f"valid pose; motion table {result.paths['motion']}")
     if "report" in result.paths:
