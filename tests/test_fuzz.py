@@ -202,6 +202,8 @@ CASES = [
     # resect: target geometry
     ("targets-3", lambda r: resect_argv(r, targets=_targets(r, "t1.csv", np.eye(3))),
      "3 target(s); a space resection needs at least 4"),
+    ("targets-4-interior-free", lambda r: resect_argv(r, "--interior", "free", targets=_targets(
+        r, "t6.csv", np.r_[np.eye(3), np.ones((1, 3))])), "needs at least 5 targets"),
     ("targets-collinear", lambda r: resect_argv(r, targets=_targets(
         r, "t2.csv", np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)])), "lie on one line"),
     ("targets-coincident", lambda r: resect_argv(r, targets=_targets(

@@ -86,10 +86,10 @@ def option_number(option: str, value, *, minimum: float | None = None,
     return int(v) if integer else v
 
 
-def check_targets(X, name: str = "targets") -> None:
-    """Up-front sanity of the control points (``(n, 3)`` metres): at least 4, finite, not
-    absurdly far (|X| < 1e6 m), not coincident and not all on one line.  ``ValueError`` says
-    which, naming ``name`` (the file)."""
+def check_targets(X, name: str = "targets", interior: str = "fixed") -> None:
+    """Up-front sanity of the control points (``(n, 3)`` metres): at least 4 (5 with
+    ``interior="free"``: nine unknowns), finite, not absurdly far (|X| < 1e6 m), not coincident
+    and not all on one line.  ``ValueError`` says which, naming ``name`` (the file)."""
     X = np.asarray(X, float)
     n = X.shape[0] if X.ndim == 2 else 0
     if X.ndim != 2 or X.shape[1] != 3:
@@ -97,6 +97,9 @@ def check_targets(X, name: str = "targets") -> None:
     if n < 4:
         raise ValueError(f"{name}: {n} target(s); a space resection needs at least 4 (6 or more "
                          f"recommended)")
+    if interior == "free" and n < 5:
+        raise ValueError(f"{name}: {n} targets; --interior free adjusts 9 parameters and needs "
+                         f"at least 5 targets (more than 9 / 2)")
     if not np.all(np.isfinite(X)):
         raise ValueError(f"{name}: non-finite target coordinates")
     big = np.abs(X).max()

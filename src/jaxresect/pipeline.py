@@ -161,7 +161,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
     ids, X = io.read_targets(targets)
-    check_targets(X, str(targets))
+    check_targets(X, str(targets), interior)
     if seeds is not None and isinstance(seeds, (str, Path)):
         io.read_seeds(seeds, ids, targets)
     if pattern is not None:

@@ -213,7 +213,7 @@ def run(args) -> int:
     camera = Camera.load(args.camera)
     check_camera(camera, args.camera)
     ids, X = read_targets(args.targets)
-    check_targets(X, args.targets)
+    check_targets(X, args.targets, args.interior)
     R_rest, t_rest = parse_pose(args.pose)
     amplitudes = parse_motion(args.motion)
     origin = None if args.origin is None else _numbers(args.origin, 3, "--origin")

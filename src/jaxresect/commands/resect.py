@@ -148,7 +148,7 @@ def run(args) -> int:
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
     ids, X = io.read_targets(args.targets)
-    check_targets(X, args.targets)
+    check_targets(X, args.targets, args.interior)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
     obs.row_of(args.reference)
     if args.smooth != "none":
