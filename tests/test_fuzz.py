@@ -188,6 +188,9 @@ CASES = [
      "principal point (-5000, 240) px is far outside the 640x480 image"),
     ("cam-fx-tiny", lambda r: resect_argv(r, camera=_camera(r, "c5.json", fx=1e-300)),
      "fx = 1e-300 px is not a plausible focal length"),
+    *[(f"cam-dist-{k}", lambda r, k=k: resect_argv(r, camera=_camera(
+        r, f"cd{k}.json", dist=[k, 0, 0, 0, 0])), "are not a lens inside the image")
+      for k in (1e6, 1e9, -20.0)],
     ("yaml-width-abc", lambda r: resect_argv(r, camera=_file(
         r, "c6.yml", YAML_OK.replace("image_width: 640", "image_width: abc"))),
      "field 'image_width' must be a number"),

@@ -131,6 +131,37 @@ def check_camera(camera, name: str = "camera") -> None:
         if not (-w <= cx <= 2 * w) or not (-h <= cy <= 2 * h):
             raise ValueError(f"{name}: principal point ({cx:g}, {cy:g}) px is far outside the "
                              f"{w}x{h} image")
+        _check_radial_distortion(camera, name)
+
+
+def _check_radial_distortion(camera, name: str) -> None:
+    """Within the image (normalised radius up to the farthest corner) the radial distortion
+    factor ``(1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)`` must stay within
+    1/20 to 20 and the distorted radius must grow with the radius: otherwise the coefficients
+    are not a lens (e.g. k1 = 1e6) and every fit would be garbage."""
+    d = np.zeros(8)
+    dist = np.asarray(camera.dist_opencv(), float)[:8]
+    d[:dist.size] = dist
+    if not np.any(d):
+        return
+    k1, k2, _, _, k3, k4, k5, k6 = d
+    w, h = camera.image_size
+    fx, fy, cx, cy = (float(v) for v in (camera.fx, camera.fy, camera.cx, camera.cy))
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+    r_max = float(np.max(np.hypot((corners[:, 0] - cx) / fx, (corners[:, 1] - cy) / fy)))
+    r = np.linspace(0.0, r_max, 257)[1:]
+    r2 = r * r
+    with np.errstate(all="ignore"):
+        factor = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        rd = r * factor
+    ok = np.isfinite(factor) & (factor > 1 / 20) & (factor < 20)
+    grows = np.all(np.diff(np.r_[0.0, rd]) > 0)
+    if not ok.all() or not grows:
+        bad = r[~ok][0] if not ok.all() else r[np.argmax(np.diff(np.r_[0.0, rd]) <= 0)]
+        raise ValueError(f"{name}: the distortion coefficients {dist.tolist()} are not a lens "
+                         f"inside the image (at normalised radius {bad:.3g} the radial factor "
+                         f"is {factor[r == bad][0]:.3g} and the distorted radius must grow with "
+                         f"the radius)")
 
 
 def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -> None:
