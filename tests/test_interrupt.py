@@ -78,10 +78,10 @@ def test_staged_dir_leaves_the_old_directory_on_failure(tmp_path, error):
     assert _tree(old) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]    # no staging left
     with pytest.raises(type(error)):
-        with staged_dir(tmp_path / "new", force=False) as stage:
+        with staged_dir(tmp_path / "a" / "b" / "new", force=False) as stage:
             (stage / "x").write_text("x")
             raise error
-    assert not (tmp_path / "new").exists()
+    assert not (tmp_path / "a").exists()                            # nothing at all
 
 
 def test_staged_dir_replaces_the_whole_old_run(tmp_path):

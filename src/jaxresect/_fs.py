@@ -180,6 +180,11 @@ def staged_dir(path: str | os.PathLike, force: bool) -> Iterator[Path]:
     out = check_output_dir(path, force)
     final = Path(os.path.realpath(out))
     parent = final.parent
+    created = []                        # parents made here, removed again on failure
+    p = parent
+    while not p.exists():
+        created.append(p)
+        p = p.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
         stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.new-", dir=parent))
@@ -205,6 +210,9 @@ def staged_dir(path: str | os.PathLike, force: bool) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException as exc:
         shutil.rmtree(stage, ignore_errors=True)
+        for d in created:               # innermost first; only while empty
+            with contextlib.suppress(OSError):
+                d.rmdir()
         if isinstance(exc, OSError) and not isinstance(exc, OutputError):
             raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
         raise
