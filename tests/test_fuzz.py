@@ -239,6 +239,19 @@ CASES = [
      "every target is behind the camera"),
     ("design-collinear", lambda r: design_argv(r, targets=_targets(
         r, "t5.csv", np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)])), "lie on one line"),
+    ("design-motion-huge", lambda r: design_argv(r, "--motion", "heave=1e9"),
+     "heave amplitude 1e+09 m is beyond 1000 m"),
+    # simulate / demo: recordings that cannot be rendered
+    *[(f"simulate-{'-'.join(a)}", lambda r, a=a: ["simulate", "--out", str(r / "oldrun"),
+                                                  "--force", "--no-progress", *a], m)
+      for a, m in ((("--seconds", "nan"), "argument --seconds: must be finite"),
+                   (("--seconds", "1e9"), "at most 216000 are simulated"),
+                   (("--fps", "1e9"), "argument --fps: must be at most 1000"),
+                   (("--size", "100000x100000"), "argument '--size'"),
+                   (("--jpeg-quality", "0"), "argument --jpeg-quality"),
+                   (("--reference-point", "nan,0,0"), "argument '--reference-point'"))],
+    ("demo-seconds-nan", lambda r: ["demo", "--out", str(r / "oldrun"), "--seconds", "nan",
+                                    "--no-progress"], "argument --seconds: must be finite"),
     # run: everything checked before tracking
     ("run-reference-neg", lambda r: run_argv(r, "--reference", "-1"), "argument --reference"),
     ("run-reference-999", lambda r: run_argv(r, "--reference", "999"),

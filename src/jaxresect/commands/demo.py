@@ -81,7 +81,9 @@ def run(args) -> int:
     from ..pipeline import run_pipeline
     from ..synthetic import RegularWaves, default_scene, simulate
     from ..synthetic.total_station import TotalStation, simulate_total_station
+    from .simulate import check_recording
 
+    check_recording(args.seconds, args.fps)
     out = Path(args.out)
     _prepare(out, args.force)
     inputs = out / "input"

@@ -134,6 +134,11 @@ def parse_motion(text: str | None) -> dict[str, float]:
             a = math.nan
         if not math.isfinite(a):
             raise ValueError(f"argument '--motion': expected {name}=NUMBER, got {item!r}")
+        limit = 90.0 if name in ("roll", "pitch", "yaw") else 1000.0
+        if abs(a) > limit:
+            unit = "deg" if limit == 90.0 else "m"
+            raise ValueError(f"argument '--motion': {name} amplitude {a:g} {unit} is beyond "
+                             f"{limit:g} {unit}")
         out[name] = a
     return out
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 
 
 def register(sub):
@@ -47,13 +48,35 @@ def register(sub):
     p.set_defaults(func=run)
 
 
+MAX_SIDE = 8192
+"""The largest simulated image width or height (pixels)."""
+
+MAX_FRAMES = 216_000
+"""The most frames a simulation renders (two hours at 30 fps)."""
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ValueError(f"argument '--size': expected WxH such as 1280x720, "
                          f"got {text!r}") from None
+    if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
+        raise ValueError(f"argument '--size': width and height from 64 to {MAX_SIDE} pixels, "
+                         f"got {text!r}")
     return w, h
+
+
+def check_recording(seconds, fps) -> None:
+    """``--seconds`` and ``--fps`` of a simulated recording (``simulate``, ``demo``): finite,
+    positive, at most 1000 fps and :data:`MAX_FRAMES` frames, before any work."""
+    from .._validate import option_number
+
+    option_number("--seconds", seconds, minimum=0, strict=True)
+    option_number("--fps", fps, minimum=0, maximum=1000, strict=True)
+    if seconds * fps > MAX_FRAMES:
+        raise ValueError(f"argument --seconds: {seconds:g} s at {fps:g} fps is "
+                         f"{seconds * fps:.3g} frames; at most {MAX_FRAMES} are simulated")
 
 
 def _point(text: str):
@@ -61,7 +84,7 @@ def _point(text: str):
         vals = [float(v) for v in text.split(",")]
     except ValueError:
         vals = []
-    if len(vals) != 3:
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"argument '--reference-point': expected X,Y,Z in metres, got {text!r}")
     return vals
 
@@ -90,14 +113,24 @@ def run(args) -> int:
     import dataclasses
 
     from .._fs import prepare_output_dir
+    from .._validate import option_number
     from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
     from ..synthetic.simulation import drift_out_of_view
 
-    prepare_output_dir(args.out, args.force)  # refuse early, before any work
+    check_recording(args.seconds, args.fps)
     w, h = _size(args.size)
+    for name, value in (("--hs", args.hs), ("--tp", args.tp), ("--gamma", args.gamma)):
+        option_number(name, value, minimum=0, strict=True)
+    for name, value in (("--noise", args.noise), ("--exposure", args.exposure),
+                        ("--defocus", args.defocus), ("--occlusion-rate", args.occlusion_rate),
+                        ("--lighting", args.lighting)):
+        option_number(name, value, minimum=0)
+    option_number("--jpeg-quality", args.jpeg_quality, minimum=1, maximum=100, integer=True)
+    ref_point = _point(args.reference_point) if args.reference_point else None
+    prepare_output_dir(args.out, args.force)  # refuse early, before any work
     scene = default_scene(w, h, polarity=args.polarity, seed=args.seed)
     if args.reference_point:
-        scene = scene.with_reference_point(_point(args.reference_point))
+        scene = scene.with_reference_point(ref_point)
     if args.waves == "regular":
         motion = RegularWaves()
     else:
