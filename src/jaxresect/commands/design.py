@@ -155,6 +155,9 @@ def check_rest_pose(camera, X, R, t) -> None:
 
     from ..design import visibility
 
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise ValueError("argument '--pose': the rest pose is not finite (a rotation vector "
+                         "of absurd size?)")
     depth = (np.asarray(X) @ np.asarray(R).T + np.asarray(t))[:, 2]
     if not np.any(depth > 0):
         raise ValueError(f"argument '--pose': every target is behind the camera at the rest "
