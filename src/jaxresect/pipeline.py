@@ -211,6 +211,9 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         obs.require_regular("smoothing")
 
     # 2. DLT + vmapped adjustment ----------------------------------------------------------
+    from ._validate import check_resect_inputs
+
+    check_resect_inputs(cam, X, obs.xy, sigma_px=sigma_px)
     t0 = time.perf_counter()
     with progress_bar("resection", progress, total=len(frames)) as update:
         res = jr.resect(cam, X, obs.xy, interior=interior, robust=robust, sigma_px=sigma_px,

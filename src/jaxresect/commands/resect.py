@@ -117,7 +117,9 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
     import jaxresect as jr
 
     from .._progress import progress_bar
+    from .._validate import check_resect_inputs
 
+    check_resect_inputs(camera, X, obs.xy, sigma_px=args.sigma_px)
     fix = tuple(f.strip() for f in args.fix.split(",") if f.strip())
     origin = parse_origin(args.origin)
     with progress_bar("resection", progress, total=len(obs.frames)) as update:
