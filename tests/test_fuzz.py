@@ -426,6 +426,10 @@ def test_relative_motion_checks_origin_and_reference():
                             ("abc", r"'origin'")):
         with pytest.raises(ValueError, match=message):
             relative_motion(R, t, cov, status, origin=origin)
+    with pytest.raises(ValueError, match=r"no frame has a valid pose: there is no reference for "
+                                         r"the 6DOF \(3 frames: 2 x too_few_points, 1 x "
+                                         r"behind_camera; mostly too few visible targets"):
+        relative_motion(R, t, cov, jnp.array([1, 5, 1]))
     for ref in (-1, 3):
         with pytest.raises(ValueError, match=rf"'reference': frame index {ref} is out of range"):
             relative_motion(R, t, cov, status, reference=ref)

@@ -205,3 +205,23 @@ def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -
     if sigma_px is not None and concrete(sigma_px) is not None:
         sigma = concrete(sigma_px)
         positive("sigma_px", sigma.item() if sigma.size == 1 else sigma)
+
+
+def status_breakdown(status) -> str:
+    """``"30 frames: 24 x too_few_points, 6 x no_convergence; mostly too few visible ..."``:
+    why frames have no valid pose, from their status codes."""
+    from .status import Status
+
+    status = np.asarray(status)
+    codes, counts = np.unique(status, return_counts=True)
+    parts = []
+    for c, n in zip(codes, counts):
+        try:
+            name = Status(int(c)).name.lower()
+        except ValueError:
+            name = f"status {int(c)}"
+        parts.append(f"{n} x {name}")
+    common = int(codes[np.argmax(counts)])
+    known = {int(s) for s in Status}
+    why = f"; mostly {Status(common).message}" if common in known and common != 0 else ""
+    return f"{len(status)} frames: " + ", ".join(parts) + why

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._validate import concrete
+from ._validate import concrete, status_breakdown
 from .rotations import matrix_to_rpy, so3_exp
 
 __all__ = ["DOF_NAMES", "Motion", "sixdof", "relative_motion"]
@@ -131,7 +131,8 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
     n_frames = status.shape[0]
     if reference is None:
         if status_np is not None and not np.any(status_np == 0):
-            raise ValueError("no frame has a valid pose: there is no reference for the 6DOF")
+            raise ValueError(f"no frame has a valid pose: there is no reference for the 6DOF "
+                             f"({status_breakdown(status_np)})")
         ref = jnp.argmax(status == 0)
         ref_index = int(ref) if status_np is not None else -2
         R_ref, t_ref = R[ref], t[ref]

@@ -182,7 +182,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
                 pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
                 track_options, report, report_kwargs, progress, shown_as) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
-    from .commands.resect import status_breakdown
+    from ._validate import status_breakdown
 
     timings = {}
     paths = {}

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .._validate import option_number
+from .._validate import option_number, status_breakdown
 
 
 def register(sub):
@@ -87,27 +87,6 @@ def check_output(path: Path, force: bool):
     from .._fs import check_writable
 
     check_writable(path, force)
-
-
-def status_breakdown(status) -> str:
-    """``"30 frames: 24 x too_few_points, 6 x diverged"``: why frames have no valid pose."""
-    import numpy as np
-
-    import jaxresect as jr
-
-    status = np.asarray(status)
-    codes, counts = np.unique(status, return_counts=True)
-    parts = []
-    for c, n in zip(codes, counts):
-        try:
-            name = jr.Status(int(c)).name.lower()
-        except ValueError:
-            name = f"status {int(c)}"
-        parts.append(f"{n} x {name}")
-    worst = jr.Status(int(codes[np.argmax(counts)])) if int(codes[np.argmax(counts)]) in set(
-        int(s) for s in jr.Status) else None
-    why = f"; mostly {worst.message}" if worst is not None and worst != 0 else ""
-    return f"{len(status)} frames: " + ", ".join(parts) + why
 
 
 def solve_observations(args, camera, ids, X, obs, progress=True):
