@@ -176,3 +176,37 @@ def test_truncated_video_is_reported(clip, tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"warning: {cut}: the container says 9 frames but only " in err
     assert "(a truncated file?)" in err
+
+
+# ------------------------------------------------------------------------------ report
+def test_report_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
+    """``build_report`` writes aside: an interrupt leaves the previous report as it was, and a
+    new report leaves no figure of the previous one behind."""
+    import numpy as np
+
+    from jaxresect import io, report
+
+    run = tmp_path / "run"
+    run.mkdir()
+    t = np.arange(90) / 30
+    table = {"frame": np.arange(90), "time": t, "status": np.zeros(90, int),
+             **{d: np.zeros(90) for d in ("surge", "sway", "roll", "pitch", "yaw")},
+             "heave": 0.1 * np.sin(2 * np.pi * t)}
+    io.write_table(run / "motion.csv", table)
+    report.build_report(run, period=1.0)
+    before = _tree(run)
+    assert "report.html" in before and any(k.startswith("figures/") for k in before)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(report, "_residuals_section", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            report.build_report(run)
+    assert _tree(run) == before
+    report.build_report(run)                      # no --period: no harmonic figures
+    after = _tree(run)
+    harmonic = {k for k in before if k.startswith("figures/") and k not in after}
+    assert harmonic and not any(k.startswith("figures/") and k not in before for k in after)
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]

@@ -17,10 +17,13 @@ Everything is written atomically, the page last.
 
 from __future__ import annotations
 
+import contextlib
 import html
 import json
 import math
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -28,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io as _io
-from ._fs import atomic_write_text
+from ._fs import OutputError, atomic_write_text
 from .analysis import (
     DOF_UNITS,
     DOFS,
@@ -746,52 +749,85 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                       raw=full.raw.window(*window) if full.raw is not None else None,
                       summary=full.summary, residuals=full.residuals, overlay=full.overlay)
     out = Path(out) if out is not None else run.run_dir
-    out.mkdir(parents=True, exist_ok=True)
-    page = _Page(out)
-    results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    made = [] if out.exists() else [p for p in (out, *out.parents) if not p.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".report.new-", dir=out))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write the report here ({exc.strerror})") from None
+    # everything is written aside and moved into place at the end: a failure or an interrupt
+    # leaves the previous report (or nothing), never a mixture
+    try:
+        page = _Page(stage)
+        results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
-    def guarded(key, title, fn, *a, **kw):
-        """A section whose data do not allow the analysis says so instead of failing."""
-        try:
-            fn(*a, **kw)
-        except ValueError as exc:
-            results.setdefault("failed", {})[key] = str(exc)
-            page.section(key, title, f'<p class="warn">Not available: '
-                                     f"{html.escape(str(exc))}</p>")
+        def guarded(key, title, fn, *a, **kw):
+            """A section whose data do not allow the analysis says so instead of failing."""
+            try:
+                fn(*a, **kw)
+            except ValueError as exc:
+                results.setdefault("failed", {})[key] = str(exc)
+                page.section(key, title, f'<p class="warn">Not available: '
+                                         f"{html.escape(str(exc))}</p>")
 
-    _summary_section(page, full, results, window, shown=shown_as)
-    _motion_section(page, full, results, window)
-    guarded("statistics", "Statistics", _statistics_section, page, run, results)
-    guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
-    if wave is not None or period is not None:
-        guarded("harmonics", "Harmonic analysis", _harmonic_section, page, run, results,
-                waves=wave, period=period, wave_amplitude=wave_amplitude,
-                wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics)
-    if decay:
-        guarded("decay", "Free decay", _decay_section, page, run, results, list(decay),
-                decay_start)
-    if rec is not None:
-        guarded("sensor", "Comparison with the independent sensor", _sensor_section, page, full,
-                results, rec, prism=prism, transform=T, clock_offset=clock_offset,
-                max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
-    _residuals_section(page, run, results)
-    if run.overlay is not None:
-        _overlay_section(page, run, out)
-    files = []
-    for fmt in export:
-        p = export_motion(run.table, out / f"motion.{fmt}", fmt)
-        files.append(p.name)
-    atomic_write_text(out / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
-    links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
-    mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
-    links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')
-    links += [f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files]
-    page.section("files", "Files", "<ul>" + "".join(f"<li>{x}</li>" for x in links) + "</ul>"
-                 '<p class="note">Column documentation: docs/analysis.md.</p>')
-    stamp = results["generated"]
-    from . import __version__
+        _summary_section(page, full, results, window, shown=shown_as)
+        _motion_section(page, full, results, window)
+        guarded("statistics", "Statistics", _statistics_section, page, run, results)
+        guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
+        if wave is not None or period is not None:
+            guarded("harmonics", "Harmonic analysis", _harmonic_section, page, run, results,
+                    waves=wave, period=period, wave_amplitude=wave_amplitude,
+                    wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics)
+        if decay:
+            guarded("decay", "Free decay", _decay_section, page, run, results, list(decay),
+                    decay_start)
+        if rec is not None:
+            guarded("sensor", "Comparison with the independent sensor", _sensor_section, page, full,
+                    results, rec, prism=prism, transform=T, clock_offset=clock_offset,
+                    max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
+        _residuals_section(page, run, results)
+        if run.overlay is not None:
+            _overlay_section(page, run, out)
+        files = []
+        for fmt in export:
+            p = export_motion(run.table, stage / f"motion.{fmt}", fmt)
+            files.append(p.name)
+        atomic_write_text(stage / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
+        links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
+        mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
+        links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')
+        links += [f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files]
+        page.section("files", "Files", "<ul>" + "".join(f"<li>{x}</li>" for x in links) + "</ul>"
+                     '<p class="note">Column documentation: docs/analysis.md.</p>')
+        stamp = results["generated"]
+        from . import __version__
 
-    name = Path(shown_as).name if shown_as is not None else run.run_dir.name
-    html_text = page.render(title or f"jaxresect report — {name}",
-                            f"jaxresect {__version__}, generated {stamp}")
-    return atomic_write_text(out / "report.html", html_text)
+        name = Path(shown_as).name if shown_as is not None else run.run_dir.name
+        html_text = page.render(title or f"jaxresect report — {name}",
+                                f"jaxresect {__version__}, generated {stamp}")
+        atomic_write_text(stage / "report.html", html_text)
+        _publish(stage, out)
+        return out / "report.html"
+    except BaseException:
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _publish(stage: Path, out: Path) -> None:
+    """Move a report built in ``stage`` into ``out``: ``figures/`` replaced whole (no stale
+    figures of an earlier report), then the files, ``report.html`` last."""
+    figs = stage / "figures"
+    old = out / "figures"
+    if old.is_dir():
+        trash = Path(tempfile.mkdtemp(prefix=".figures.old-", dir=out))
+        os.replace(old, trash / "figures")
+        shutil.rmtree(trash, ignore_errors=True)
+    if figs.is_dir():
+        os.replace(figs, old)
+    names = sorted(p.name for p in stage.iterdir() if p.is_file())
+    for name in sorted(names, key=lambda n: n == "report.html"):
+        os.replace(stage / name, out / name)
