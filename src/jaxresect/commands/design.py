@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -273,6 +274,12 @@ def run(args) -> int:
             print("the given layout is singular in some pose (too few or degenerate targets)")
         else:
             print("worst predicted sigmas (given): " + _fmt_sigmas(worst_given))
+            extent = float(np.ptp(np.asarray(X), axis=0).max())
+            if worst_given[3:].max() > 45 or worst_given[:3].max() > 10 * extent:
+                print("warning: these sigmas are huge: the layout is nearly singular (targets "
+                      "almost on one line, or too few seen); the prediction is meaningless",
+                      file=sys.stderr)
+                summary["given"]["nearly_singular"] = True
 
         layout = None
         if regions is not None:
