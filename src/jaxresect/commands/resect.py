@@ -6,8 +6,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .._validate import option_number, status_breakdown
-
 
 def register(sub):
     p = sub.add_parser(
@@ -76,6 +74,8 @@ def parse_origin(text):
 
 def check_solver_arguments(args) -> None:
     """The solver options' values, checked before any file is read (one-line ``ValueError``)."""
+    from .._validate import option_number
+
     option_number("--fps", args.fps, minimum=0, strict=True)
     option_number("--sigma-px", getattr(args, "sigma_px", None), minimum=0, strict=True)
     if args.reference is not None and args.reference < 0:
@@ -105,6 +105,8 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
         res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
                         sigma_px=args.sigma_px, progress=update)
     reference = obs.row_of(args.reference)
+    from .._validate import status_breakdown
+
     status = np.asarray(res.status)
     if not (status == 0).any():
         raise ValueError(f"{args.observations}: no frame has a valid pose "
