@@ -80,6 +80,10 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         camera: camera file or :class:`~jaxresect.camera.Camera`.
         targets: targets file ``id,X,Y,Z`` (metres).
         out_dir: the run directory (refused if it exists and is not empty, unless ``force``).
+            It is built aside (a hidden directory beside it) and moved into place at the end:
+            a failure or an interrupt leaves the old directory, or nothing, and ``force``
+            replaces an old run whole (no stale files).  Every argument and input file is
+            checked first (:func:`check_run_inputs`), before tracking starts.
         seeds / pattern: where the targets are (first-frame clicks, or a coded pattern).
         smooth: ``None``/``"none"`` for per-frame values only, ``"auto"`` (default: the
             smoother's default learned prior) or a prior name (see
