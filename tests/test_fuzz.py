@@ -241,6 +241,14 @@ CASES = [
         r, "t5.csv", np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)])), "lie on one line"),
     ("design-motion-huge", lambda r: design_argv(r, "--motion", "heave=1e9"),
      "heave amplitude 1e+09 m is beyond 1000 m"),
+    # track
+    *[(f"track-{'-'.join(a)}", lambda r, a=a: ["track", str(r / "video.avi"), "--seeds",
+                                               str(r / "seeds.csv"), "--out", str(r / "old.csv"),
+                                               "--no-progress", *a], m)
+      for a, m in ((("--start", "-1"), "argument 'start'"), (("--fps", "nan"), "argument 'fps'"),
+                   (("--min-quality", "2"), "argument 'min_quality'"),
+                   (("--search", "nan"), "argument 'search'"),
+                   (("--overlay", "/dev/full"), "/dev/full: is a device"))],
     # simulate / demo: recordings that cannot be rendered
     *[(f"simulate-{'-'.join(a)}", lambda r, a=a: ["simulate", "--out", str(r / "oldrun"),
                                                   "--force", "--no-progress", *a], m)
@@ -366,6 +374,29 @@ def test_short_gaps_are_filled_and_times_interpolated(tmp_path):
     p.write_text("frame,id,x,y,time\n10,A,1,2,1.0\n12,A,1,2,\n")
     np.testing.assert_allclose(io.read_observations(p).times(10.0), [1.0, 1.1, 1.2])
     assert math.isclose(io.read_observations(p).times(10.0)[-1], 1.2)
+
+
+# ----------------------------------------------------------------------------- readers
+READERS = [("targets", lambda p: io.read_targets(p)), ("observations", io.read_observations),
+           ("seeds", io.read_seeds), ("table", io.read_table)]
+GARBAGE = [("binary", bytes(range(256)) * 4, "cannot be read as text"),
+           ("empty", b"", "empty"), ("nul", b"\x00" * 64, "not a text file .contains NUL bytes."),
+           ("header-only-spaces", b"   \n  \n", "empty"),
+           ("bom-and-junk", "\ufeffa,b\n1,2\n".encode(), "missing column")]
+
+
+@pytest.mark.parametrize("reader", READERS, ids=[r[0] for r in READERS])
+@pytest.mark.parametrize("garbage", GARBAGE, ids=[g[0] for g in GARBAGE])
+def test_readers_refuse_garbage_in_one_line(tmp_path, reader, garbage):
+    _, read = reader
+    name, data, message = garbage
+    p = tmp_path / "f.csv"
+    p.write_bytes(data)
+    with pytest.raises(ValueError, match=message) as info:
+        read(p)
+    assert str(p) in str(info.value) and "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="cannot be read|not found"):
+        read(tmp_path)                                    # a directory
 
 
 # ------------------------------------------------------------------- library entry points

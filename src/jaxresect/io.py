@@ -52,6 +52,9 @@ def _open_csv(path: Path, required: tuple[str, ...], kind: str):
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot be read as text ({exc})") from None
+    if "\x00" in text:
+        raise ValueError(f"{path}: not a text file (contains NUL bytes); expected a CSV "
+                         f"{','.join(required)}")
     lines = [ln for ln in text.splitlines()]
     if not any(ln.strip() for ln in lines):
         raise ValueError(f"{path}: empty {kind} file (expected a header {','.join(required)})")
