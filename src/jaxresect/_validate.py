@@ -88,7 +88,7 @@ def option_number(option: str, value, *, minimum: float | None = None,
 
 def check_targets(X, name: str = "targets", interior: str = "fixed") -> None:
     """Up-front sanity of the control points (``(n, 3)`` metres): at least 4 (5 with
-    ``interior="free"``: nine unknowns), finite, not absurdly far (|X| < 1e6 m), not coincident
+    ``interior="free"``: nine unknowns), finite, not absurdly far (|X| < 1e8 m), not coincident
     and not all on one line.  ``ValueError`` says which, naming ``name`` (the file)."""
     X = np.asarray(X, float)
     n = X.shape[0] if X.ndim == 2 else 0
@@ -103,9 +103,9 @@ def check_targets(X, name: str = "targets", interior: str = "fixed") -> None:
     if not np.all(np.isfinite(X)):
         raise ValueError(f"{name}: non-finite target coordinates")
     big = np.abs(X).max()
-    if big > 1e6:
+    if big > 1e8:  # beyond the Earth (national grid coordinates, ~1e7 m, are fine)
         raise ValueError(f"{name}: target coordinates up to {big:.3g} m; expected metres "
-                         f"(|X| < 1e6 m; subtract a local origin)")
+                         f"(|X| < 1e8 m)")
     centred = X - X.mean(0)
     sv = np.linalg.svd(centred, compute_uv=False)
     scale = max(float(sv[0]), 1e-300)
