@@ -137,8 +137,9 @@ def check_camera(camera, name: str = "camera") -> None:
 def _check_radial_distortion(camera, name: str) -> None:
     """Within the image (normalised radius up to the farthest corner) the radial distortion
     factor ``(1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)`` must stay within
-    1/20 to 20 and the distorted radius must grow with the radius: otherwise the coefficients
-    are not a lens (e.g. k1 = 1e6) and every fit would be garbage."""
+    1/20 to 20 and, over the inner 70 % of that radius, the distorted radius must grow with the
+    radius: otherwise the coefficients are not a lens (e.g. k1 = 1e6) and every fit would be
+    garbage."""
     d = np.zeros(8)
     dist = np.asarray(camera.dist_opencv(), float)[:8]
     d[:dist.size] = dist
@@ -155,9 +156,13 @@ def _check_radial_distortion(camera, name: str) -> None:
         factor = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
         rd = r * factor
     ok = np.isfinite(factor) & (factor > 1 / 20) & (factor < 20)
-    grows = np.all(np.diff(np.r_[0.0, rd]) > 0)
+    # a fold near the corners is common in real calibrations (high-order terms poorly
+    # constrained where the chart never was); only a fold in the inner 70 % is refused
+    step = np.diff(np.r_[0.0, rd])
+    inner = r <= 0.7 * r_max
+    grows = np.all(step[inner] > 0)
     if not ok.all() or not grows:
-        bad = r[~ok][0] if not ok.all() else r[np.argmax(np.diff(np.r_[0.0, rd]) <= 0)]
+        bad = r[~ok][0] if not ok.all() else r[inner][np.argmax(step[inner] <= 0)]
         raise ValueError(f"{name}: the distortion coefficients {dist.tolist()} are not a lens "
                          f"inside the image (at normalised radius {bad:.3g} the radial factor "
                          f"is {factor[r == bad][0]:.3g} and the distorted radius must grow with "
