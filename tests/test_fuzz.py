@@ -275,6 +275,13 @@ CASES = [
      "principal point"),
     ("run-not-empty", lambda r: run_argv(r)[:-2] + ["--no-progress"],
      "directory exists and is not empty"),
+    ("run-force-over-user-files", lambda r: run_argv(r)[:-3] + [str(r / "bad"), "--force"],
+     "that this command does not write"),
+    ("run-force-over-cwd", lambda r: run_argv(r)[:-3] + [".", "--force"],
+     "is the current directory"),
+    ("design-force-over-user-files", lambda r: design_argv(r)[:-2] + [str(r / "bad"),
+                                                                     "--force"],
+     "that this command does not write"),
 ]
 
 

@@ -19,7 +19,7 @@ import signal
 import stat
 import tempfile
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 
 
@@ -139,15 +139,28 @@ def prepare_output_dir(path: str | os.PathLike, force: bool) -> Path:
     return out
 
 
-def check_output_dir(path: str | os.PathLike, force: bool) -> Path:
+def check_output_dir(path: str | os.PathLike, force: bool,
+                     owned: Callable[[str], bool] | None = None) -> Path:
     """The checks of :func:`prepare_output_dir` without creating anything: ``path`` is a
     directory or absent, empty unless ``force``, and its parent (or nearest existing ancestor)
-    is writable."""
+    is writable.  With ``owned`` (a test of an entry's name: is it one of the files this
+    command writes?) an existing directory holding anything else is refused even with
+    ``force``: replacing it whole would delete the user's other files."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
     if out.exists() and any(out.iterdir()) and not force:
         raise OutputError(f"{out}: directory exists and is not empty (use --force to overwrite)")
+    if owned is not None and out.is_dir():
+        real, cwd = Path(os.path.realpath(out)), Path(os.getcwd()).resolve()
+        if real == cwd or real in cwd.parents:
+            raise OutputError(f"{out}: is the current directory (or holds it); give a new or "
+                              f"run directory")
+        others = sorted(p.name for p in out.iterdir() if not owned(p.name))
+        if others:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise OutputError(f"{out}: holds {len(others)} file(s) that this command does not "
+                              f"write ({shown}); refusing to replace it: give a new directory")
     base = Path(os.path.realpath(out))
     while not base.exists():
         base = base.parent
@@ -155,6 +168,21 @@ def check_output_dir(path: str | os.PathLike, force: bool) -> Path:
         raise OutputError(f"{out}: {base} is not a directory")
     _probe(base if base != Path(os.path.realpath(out)) else base.parent, str(out))
     return out
+
+
+def names(*fixed: str, suffixes: Collection[str] = ()) -> Callable[[str], bool]:
+    """An ``owned`` test for :func:`staged_dir`: these names, names ending in ``suffixes``,
+    and the hidden leftovers of a killed run (``.NAME.*`` temporary files of these names, the
+    report's and the probe's staging)."""
+    ours = (".report.new-", ".figures.old-", ".jaxresect-probe.",
+            *(f".{n}." for n in fixed))
+
+    def owned(name: str) -> bool:
+        if name.startswith("."):
+            return name.startswith(ours)
+        return name in fixed or name.endswith(tuple(suffixes))
+
+    return owned
 
 
 @contextlib.contextmanager
@@ -172,12 +200,14 @@ def _signals_blocked() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def staged_dir(path: str | os.PathLike, force: bool) -> Iterator[Path]:
+def staged_dir(path: str | os.PathLike, force: bool,
+               owned: Callable[[str], bool] | None = None) -> Iterator[Path]:
     """Build the directory ``path`` aside: yields a new hidden directory beside it; when the
     block ends normally that directory replaces ``path`` (an old one, allowed only with
-    ``force`` unless empty, is removed whole: no stale files); when it raises (or is
+    ``force`` unless empty, is removed whole: no stale files; ``owned`` as in
+    :func:`check_output_dir` keeps that from deleting anything else); when it raises (or is
     interrupted) the staging directory is removed and ``path`` is left as it was."""
-    out = check_output_dir(path, force)
+    out = check_output_dir(path, force, owned)
     final = Path(os.path.realpath(out))
     parent = final.parent
     created = []                        # parents made here, removed again on failure

@@ -32,6 +32,10 @@ PIPELINE_FILES = ("observations.csv", "motion.csv", "residuals.csv", "summary.js
                   "overlay.png", "report.html")
 """The files a run directory holds (plus ``figures/`` and ``analysis.json`` of the report)."""
 
+RUN_DIR_NAMES = (*PIPELINE_FILES, "figures", "analysis.json", "motion.npz", "motion.mat")
+"""Everything a run directory may hold: ``--force`` replaces a directory of only these whole,
+and refuses one that holds anything else (the user's own files)."""
+
 
 @dataclass
 class RunResult:
@@ -101,7 +105,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 
     import jaxresect as jr
 
-    from ._fs import staged_dir
+    from ._fs import names, staged_dir
     from .tracking import TrackOptions, track
 
     # 0. every argument and input file, before the first stage ------------------------------
@@ -110,7 +114,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                                fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
                                report=report, report_kwargs=report_kwargs, force=force)
     cam, ids, X, source, origin = checked
-    with staged_dir(out_dir, force) as stage:
+    with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
         result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
                              seeds=seeds, pattern=pattern, smooth=smooth,
                              reference_frame=reference_frame, origin=origin, fps=fps,
@@ -135,7 +139,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     Returns ``(camera, ids, X, frame source, origin)``."""
     import jaxresect as jr
 
-    from ._fs import check_output_dir
+    from ._fs import check_output_dir, names
     from ._validate import check_camera, check_targets, option_number
     from .tracking import open_frames, parse_pattern
 
@@ -161,7 +165,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
         prior_from_name(smooth)
     if (seeds is None) == (pattern is None):
         raise ValueError("give exactly one of --seeds (first-frame clicks) or --pattern")
-    check_output_dir(out_dir, force)
+    check_output_dir(out_dir, force, names(*RUN_DIR_NAMES))
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
     ids, X = io.read_targets(targets)

@@ -206,7 +206,7 @@ def run(args) -> int:
     import jax.numpy as jnp
 
     from .. import design
-    from .._fs import atomic_write_text, staged_dir
+    from .._fs import atomic_write_text, names, staged_dir
     from .._validate import check_camera, check_targets, positive
     from ..camera import Camera
     from ..design.figures import plot_layouts, plot_placement_map
@@ -231,7 +231,8 @@ def run(args) -> int:
         regions, settings = design.read_regions(args.optimise)
         _movable(settings["move"], ids, args.optimise)      # unknown ids: fail before any work
     check_rest_pose(camera, X, R_rest[0], t_rest[0])
-    with staged_dir(args.out, args.force) as out:  # built aside: a failure leaves nothing
+    owned = names("sigmas.csv", "design.json", "layout.png", "map.png", "targets_optimised.csv")
+    with staged_dir(args.out, args.force, owned) as out:  # built aside: a failure leaves nothing
 
         # the expected poses: the given ones, and the rest pose moved by the expected motion
         R_ref, t_ref = jnp.asarray(R_rest[0]), jnp.asarray(t_rest[0])

@@ -112,7 +112,7 @@ def _progress(enabled: bool):
 def run(args) -> int:
     import dataclasses
 
-    from .._fs import check_output_dir, staged_dir
+    from .._fs import check_output_dir, names, staged_dir
     from .._validate import option_number
     from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
     from ..synthetic.simulation import drift_out_of_view
@@ -127,7 +127,9 @@ def run(args) -> int:
         option_number(name, value, minimum=0)
     option_number("--jpeg-quality", args.jpeg_quality, minimum=1, maximum=100, integer=True)
     ref_point = _point(args.reference_point) if args.reference_point else None
-    check_output_dir(args.out, args.force)  # refuse early, before any work
+    owned = names("camera.json", "targets.csv", "seeds.csv", "truth.csv",
+                  "true_observations.csv", "hidden.csv", "scene.json", suffixes=(".avi", ".mp4"))
+    check_output_dir(args.out, args.force, owned)  # refuse early, before any work
     scene = default_scene(w, h, polarity=args.polarity, seed=args.seed)
     if args.reference_point:
         scene = scene.with_reference_point(ref_point)
@@ -143,7 +145,7 @@ def run(args) -> int:
     with _progress(not args.no_progress) as progress:
         sim = simulate(scene, motion, seconds=args.seconds, fps=args.fps, options=options,
                        seed=args.seed, progress=progress)
-        with staged_dir(args.out, args.force) as stage:  # an interrupt leaves nothing half-done
+        with staged_dir(args.out, args.force, owned) as stage:  # interrupted: nothing half-done
             paths = sim.write(stage, force=True, progress=progress)
     hidden = int((~sim.visible[:, :len(scene.target_ids)]).sum())
     print(f"wrote {sim.n_frames} frames ({w}x{h}, {args.fps:g} fps) and the ground truth to "
