@@ -818,16 +818,21 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
 
 
 def _publish(stage: Path, out: Path) -> None:
-    """Move a report built in ``stage`` into ``out``: ``figures/`` replaced whole (no stale
-    figures of an earlier report), then the files, ``report.html`` last."""
+    """Move a report built in ``stage`` into ``out``: ``figures/`` replaced whole when it holds
+    only PNG figures (no stale figures of an earlier report; otherwise figure by figure), then
+    the files, ``report.html`` last."""
     figs = stage / "figures"
     old = out / "figures"
-    if old.is_dir():
+    ours = old.is_dir() and all(p.is_file() and p.suffix == ".png" for p in old.iterdir())
+    if old.is_dir() and ours:          # an earlier report's figures only: replaced whole
         trash = Path(tempfile.mkdtemp(prefix=".figures.old-", dir=out))
         os.replace(old, trash / "figures")
         shutil.rmtree(trash, ignore_errors=True)
-    if figs.is_dir():
+    if figs.is_dir() and not old.exists():
         os.replace(figs, old)
+    elif figs.is_dir():                # the user keeps other things there: figure by figure
+        for f in figs.iterdir():
+            os.replace(f, old / f.name)
     names = sorted(p.name for p in stage.iterdir() if p.is_file())
     for name in sorted(names, key=lambda n: n == "report.html"):
         os.replace(stage / name, out / name)
