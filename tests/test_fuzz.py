@@ -471,3 +471,60 @@ def test_relative_motion_checks_origin_and_reference():
     for ref in (-1, 3):
         with pytest.raises(ValueError, match=rf"'reference': frame index {ref} is out of range"):
             relative_motion(R, t, cov, status, reference=ref)
+
+
+# ------------------------------------------------------------------- random files (seeded)
+CELLS = ["0", "1", "-1", "1e23", "nan", "inf", "", "1.5", "abc", "9007199254740993", "P0", "P1",
+         " ", "#", '"', "1e-300", "-0", "1e308", "\u00e9", "0x10", "1_0", "3.", ".5", ";"]
+HEADERS = ["frame,id,x,y", "frame,id,x,y,time", "frame,id,x,y,time,quality", "id,X,Y,Z",
+           "id,x,y", "frame", "frame,frame", ""]
+
+
+def _random_csv(rng) -> str:
+    rows = [HEADERS[rng.integers(len(HEADERS))]]
+    for _ in range(rng.integers(0, 9)):
+        rows.append(",".join(CELLS[k] for k in rng.integers(0, len(CELLS), rng.integers(0, 7))))
+    return "\n".join(rows) + ("\n" if rng.random() < 0.8 else "")
+
+
+def test_readers_raise_only_one_line_value_errors(tmp_path):
+    """300 random small CSV files (seeded): a reader returns or raises a one-line
+    ``ValueError`` naming the file; never an IndexError, OverflowError, MemoryError..."""
+    rng = np.random.default_rng(18)
+    p = tmp_path / "f.csv"
+    for _ in range(300):
+        text = _random_csv(rng)
+        p.write_text(text)
+        for read in (io.read_observations, io.read_targets, io.read_seeds, io.read_table):
+            try:
+                read(p)
+            except ValueError as exc:
+                assert str(p) in str(exc) and "\n" not in str(exc), (text, exc)
+
+
+JSON_VALUES = [None, True, False, 0, 1, -640, 640, 640.9, 1e12, -1e-300, 1e300, "abc", "640",
+               float("nan"), float("inf"), [], [0.1, 0.0, 0.0, 0.0], [0.0] * 5, [1e9] * 5,
+               [0.0] * 7, {"a": 1}]
+
+
+def test_camera_json_raises_only_one_line_value_errors(tmp_path):
+    """300 random camera JSON files (seeded): loaded with finite numbers and a sane size, or
+    refused in one line naming the file."""
+    from jaxresect import Camera
+
+    rng = np.random.default_rng(18)
+    keys = ["fx", "fy", "cx", "cy", "dist", "width", "height"]
+    p = tmp_path / "cam.json"
+    for _ in range(300):
+        doc = {"fx": 800.0, "fy": 800.0, "cx": 320.0, "cy": 240.0}
+        for k in rng.choice(keys, rng.integers(0, 4), replace=False):
+            doc[str(k)] = JSON_VALUES[rng.integers(len(JSON_VALUES))]
+        p.write_text(json.dumps(doc))
+        try:
+            cam = Camera.load(p)
+        except ValueError as exc:
+            assert str(p) in str(exc) and "\n" not in str(exc), (doc, exc)
+            continue
+        assert all(math.isfinite(float(v)) for v in (cam.fx, cam.fy, cam.cx, cam.cy)), doc
+        assert cam.image_size is None or all(isinstance(v, int) and v >= 1
+                                             for v in cam.image_size), doc

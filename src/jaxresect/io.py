@@ -45,6 +45,11 @@ MOTION_COLUMNS = (
 """The leading columns of the poses / motion table, in order."""
 
 
+def _one_line(text: str) -> str:
+    """A cell as it can appear in a one-line message (a quoted cell may hold line breaks)."""
+    return text if text.isprintable() else repr(text)
+
+
 def _open_csv(path: Path, required: tuple[str, ...], kind: str):
     if not path.exists():
         raise ValueError(f"{path}: {kind} file not found")
@@ -69,10 +74,11 @@ def _open_csv(path: Path, required: tuple[str, ...], kind: str):
     if header is None:
         raise ValueError(f"{path}: no header line (expected {','.join(required)})")
     missing = [c for c in required if c not in header]
+    shown = ",".join(_one_line(c) for c in header)
     if missing:
         raise ValueError(f"{path}, line {line_no}: missing column(s) {', '.join(missing)} "
-                         f"(header is {','.join(header)}; expected {','.join(required)})")
-    dup = sorted({c for c in header if header.count(c) > 1})
+                         f"(header is {shown}; expected {','.join(required)})")
+    dup = sorted({_one_line(c) for c in header if header.count(c) > 1})
     if dup:
         raise ValueError(f"{path}, line {line_no}: duplicate column(s) {', '.join(dup)}")
     rows = []
