@@ -17,10 +17,13 @@ Everything is written atomically, the page last.
 
 from __future__ import annotations
 
+import contextlib
 import html
 import json
 import math
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -28,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import io as _io
-from ._fs import atomic_write_text
+from ._fs import OutputError, atomic_write_text
 from .analysis import (
     DOF_UNITS,
     DOFS,
@@ -146,6 +149,8 @@ def load_run(run_dir: str | os.PathLike, *, fps: float | None = None) -> RunData
     if fps is None and isinstance(summary.get("fps"), (int, float)):
         fps = float(summary["fps"])
     table = _io.read_table(motion)
+    if len(table["frame"]) == 0:
+        raise ValueError(f"{motion}: no rows (only a header); nothing to report")
     series = motion_series(table, fps=fps)
     raw = motion_series(table, raw=True, fps=fps) if has_raw(table) else None
     rp = run_dir / "residuals.csv"
@@ -262,10 +267,10 @@ def _disp(dof: str) -> tuple[float, str]:
 
 # ----------------------------------------------------------------------------- sections
 
-def _summary_section(page: _Page, run: RunData, results: dict, window=None):
+def _summary_section(page: _Page, run: RunData, results: dict, window=None, shown=None):
     s, summ = run.series, run.summary
     facts = [
-        ("run directory", html.escape(str(run.run_dir))),
+        ("run directory", html.escape(str(shown or run.run_dir))),
         ("frames", f"{len(s)} ({_f(s.time[0])} s to {_f(s.time[-1])} s)"),
         ("frame rate", f"{_f(1 / s.dt)} fps" if s.dt > 0 else "—"),
         ("valid poses", f"{int(s.valid.sum())} of {len(s)} ({100 * s.valid_fraction:.2f} %)"),
@@ -617,6 +622,50 @@ def _sensor_section(page: _Page, run: RunData, results: dict, rec, *, prism, tra
 
 # ----------------------------------------------------------------------------- entry point
 
+MAX_HARMONICS = 50
+"""The most harmonics :func:`build_report` fits."""
+
+
+def check_report_inputs(waves=None, sensor=None, *, sensor_transform=None, **kwargs) -> None:
+    """What :func:`build_report` would refuse, checked before a run starts (the pipeline calls
+    this before tracking): the numeric arguments and the wave, sensor and transform files."""
+    known = ("period", "wave_amplitude", "wave_phase_deg", "t_ref", "n_harmonics",
+             "clock_offset", "max_offset", "sensor_sigma", "decay_start", "window", "fps")
+    _check_report_arguments(**{k: kwargs.get(k) for k in known})
+    if waves is not None:
+        read_wave_record(waves)
+    if sensor is not None:
+        read_sensor(sensor)
+    if isinstance(sensor_transform, (str, os.PathLike)):
+        read_transform(sensor_transform)
+
+
+def _check_report_arguments(*, period=None, wave_amplitude=None, wave_phase_deg=None,
+                            t_ref=None, n_harmonics=None, clock_offset=None, max_offset=None,
+                            sensor_sigma=None, decay_start=None, window=None, fps=None):
+    """Every numeric argument of :func:`build_report`, checked before anything is read or
+    written (one-line ``ValueError`` naming the argument)."""
+    from ._validate import option_number
+
+    option_number("'period'", period, minimum=0, strict=True)
+    option_number("'wave_amplitude'", wave_amplitude, minimum=0, strict=True)
+    option_number("'wave_phase_deg'", wave_phase_deg)
+    option_number("'t_ref'", t_ref)
+    option_number("'n_harmonics'", n_harmonics, minimum=1, maximum=MAX_HARMONICS, integer=True)
+    option_number("'clock_offset'", clock_offset)
+    option_number("'max_offset'", max_offset, minimum=0, strict=True)
+    option_number("'sensor_sigma'", sensor_sigma, minimum=0, strict=True)
+    option_number("'decay_start'", decay_start)
+    option_number("'fps'", fps, minimum=0, strict=True)
+    if window is not None:
+        lo, hi = window
+        option_number("'window' start", lo)
+        option_number("'window' end", hi)
+        if lo is not None and hi is not None and not hi > lo:
+            raise ValueError(f"argument 'window': the end {hi:g} s must be after the start "
+                             f"{lo:g} s")
+
+
 def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = None,
                  sensor: str | os.PathLike | None = None, *, period: float | None = None,
                  wave_amplitude: float | None = None, wave_phase_deg: float = 0.0,
@@ -626,7 +675,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                  decay=(), decay_start: float | None = None, export=(),
                  window: tuple[float | None, float | None] | None = None,
                  out: str | os.PathLike | None = None, fps: float | None = None,
-                 title: str | None = None) -> Path:
+                 title: str | None = None, shown_as: str | os.PathLike | None = None) -> Path:
     """Build ``report.html`` (+ ``figures/*.png``, ``analysis.json``) for a run directory.
 
     Parameters
@@ -663,12 +712,20 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
         Output directory (default: ``run_dir``).
     fps
         Frame rate when ``motion.csv`` has no time column and ``summary.json`` no ``fps``.
+    shown_as
+        The run directory's name on the page when it is built aside (the pipeline's staging
+        directory; default ``run_dir``).
 
     Returns
     -------
     Path
         The written ``report.html``.
     """
+    _check_report_arguments(period=period, wave_amplitude=wave_amplitude,
+                            wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics,
+                            clock_offset=clock_offset, max_offset=max_offset,
+                            sensor_sigma=sensor_sigma, decay_start=decay_start, window=window,
+                            fps=fps)
     if wave_amplitude is not None and period is None and waves is None:
         raise ValueError("argument 'wave_amplitude': a regular wave needs its 'period' too")
     if waves is not None and wave_amplitude is not None:
@@ -692,51 +749,90 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                       raw=full.raw.window(*window) if full.raw is not None else None,
                       summary=full.summary, residuals=full.residuals, overlay=full.overlay)
     out = Path(out) if out is not None else run.run_dir
-    out.mkdir(parents=True, exist_ok=True)
-    page = _Page(out)
-    results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    made = [] if out.exists() else [p for p in (out, *out.parents) if not p.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".report.new-", dir=out))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write the report here ({exc.strerror})") from None
+    # everything is written aside and moved into place at the end: a failure or an interrupt
+    # leaves the previous report (or nothing), never a mixture
+    try:
+        page = _Page(stage)
+        results: dict = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
-    def guarded(key, title, fn, *a, **kw):
-        """A section whose data do not allow the analysis says so instead of failing."""
-        try:
-            fn(*a, **kw)
-        except ValueError as exc:
-            results.setdefault("failed", {})[key] = str(exc)
-            page.section(key, title, f'<p class="warn">Not available: '
-                                     f"{html.escape(str(exc))}</p>")
+        def guarded(key, title, fn, *a, **kw):
+            """A section whose data do not allow the analysis says so instead of failing."""
+            try:
+                fn(*a, **kw)
+            except ValueError as exc:
+                results.setdefault("failed", {})[key] = str(exc)
+                page.section(key, title, f'<p class="warn">Not available: '
+                                         f"{html.escape(str(exc))}</p>")
 
-    _summary_section(page, full, results, window)
-    _motion_section(page, full, results, window)
-    guarded("statistics", "Statistics", _statistics_section, page, run, results)
-    guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
-    if wave is not None or period is not None:
-        guarded("harmonics", "Harmonic analysis", _harmonic_section, page, run, results,
-                waves=wave, period=period, wave_amplitude=wave_amplitude,
-                wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics)
-    if decay:
-        guarded("decay", "Free decay", _decay_section, page, run, results, list(decay),
-                decay_start)
-    if rec is not None:
-        guarded("sensor", "Comparison with the independent sensor", _sensor_section, page, full,
-                results, rec, prism=prism, transform=T, clock_offset=clock_offset,
-                max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
-    _residuals_section(page, run, results)
-    if run.overlay is not None:
-        _overlay_section(page, run, out)
-    files = []
-    for fmt in export:
-        p = export_motion(run.table, out / f"motion.{fmt}", fmt)
-        files.append(p.name)
-    atomic_write_text(out / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
-    links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
-    mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
-    links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')
-    links += [f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files]
-    page.section("files", "Files", "<ul>" + "".join(f"<li>{x}</li>" for x in links) + "</ul>"
-                 '<p class="note">Column documentation: docs/analysis.md.</p>')
-    stamp = results["generated"]
-    from . import __version__
+        _summary_section(page, full, results, window, shown=shown_as)
+        _motion_section(page, full, results, window)
+        guarded("statistics", "Statistics", _statistics_section, page, run, results)
+        guarded("spectra", "Spectra and dominant periods", _spectra_section, page, run, results)
+        if wave is not None or period is not None:
+            guarded("harmonics", "Harmonic analysis", _harmonic_section, page, run, results,
+                    waves=wave, period=period, wave_amplitude=wave_amplitude,
+                    wave_phase_deg=wave_phase_deg, t_ref=t_ref, n_harmonics=n_harmonics)
+        if decay:
+            guarded("decay", "Free decay", _decay_section, page, run, results, list(decay),
+                    decay_start)
+        if rec is not None:
+            guarded("sensor", "Comparison with the independent sensor", _sensor_section, page, full,
+                    results, rec, prism=prism, transform=T, clock_offset=clock_offset,
+                    max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
+        _residuals_section(page, run, results)
+        if run.overlay is not None:
+            _overlay_section(page, run, out)
+        files = []
+        for fmt in export:
+            p = export_motion(run.table, stage / f"motion.{fmt}", fmt)
+            files.append(p.name)
+        atomic_write_text(stage / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
+        links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
+        mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
+        links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')
+        links += [f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files]
+        page.section("files", "Files", "<ul>" + "".join(f"<li>{x}</li>" for x in links) + "</ul>"
+                     '<p class="note">Column documentation: docs/analysis.md.</p>')
+        stamp = results["generated"]
+        from . import __version__
 
-    html_text = page.render(title or f"jaxresect report — {run.run_dir.name}",
-                            f"jaxresect {__version__}, generated {stamp}")
-    return atomic_write_text(out / "report.html", html_text)
+        name = Path(shown_as).name if shown_as is not None else run.run_dir.name
+        html_text = page.render(title or f"jaxresect report — {name}",
+                                f"jaxresect {__version__}, generated {stamp}")
+        atomic_write_text(stage / "report.html", html_text)
+        _publish(stage, out)
+        return out / "report.html"
+    except BaseException:
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _publish(stage: Path, out: Path) -> None:
+    """Move a report built in ``stage`` into ``out``: ``figures/`` replaced whole when it holds
+    only PNG figures (no stale figures of an earlier report; otherwise figure by figure), then
+    the files, ``report.html`` last."""
+    figs = stage / "figures"
+    old = out / "figures"
+    ours = old.is_dir() and all(p.is_file() and p.suffix == ".png" for p in old.iterdir())
+    if old.is_dir() and ours:          # an earlier report's figures only: replaced whole
+        trash = Path(tempfile.mkdtemp(prefix=".figures.old-", dir=out))
+        os.replace(old, trash / "figures")
+        shutil.rmtree(trash, ignore_errors=True)
+    if figs.is_dir() and not old.exists():
+        os.replace(figs, old)
+    elif figs.is_dir():                # the user keeps other things there: figure by figure
+        for f in figs.iterdir():
+            os.replace(f, old / f.name)
+    names = sorted(p.name for p in stage.iterdir() if p.is_file())
+    for name in sorted(names, key=lambda n: n == "report.html"):
+        os.replace(stage / name, out / name)

@@ -3,6 +3,7 @@ file (the poses / motion table of CONVENTIONS.md)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 
@@ -66,30 +67,50 @@ def parse_origin(text):
         vals = []
     if len(vals) != 3:
         raise ValueError(f"argument --origin: expected X,Y,Z in metres, got {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"argument --origin: expected finite X,Y,Z in metres, got {text!r}")
     return vals
 
 
+def check_solver_arguments(args) -> None:
+    """The solver options' values, checked before any file is read (one-line ``ValueError``)."""
+    from .._validate import option_number
+
+    option_number("--fps", args.fps, minimum=0, strict=True)
+    option_number("--sigma-px", getattr(args, "sigma_px", None), minimum=0, strict=True)
+    if args.reference is not None and args.reference < 0:
+        raise ValueError(f"argument --reference: a frame number, at least 0, got {args.reference}")
+    parse_origin(args.origin)
+
+
 def check_output(path: Path, force: bool):
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ValueError(f"{path}: directory {parent} does not exist")
-    if path.exists() and not force:
-        raise ValueError(f"{path}: exists (use --force to overwrite)")
+    from .._fs import check_writable
+
+    check_writable(path, force)
 
 
 def solve_observations(args, camera, ids, X, obs, progress=True):
     """Resect every frame of ``obs`` and return ``(resection, motion, columns)``."""
+    import numpy as np
 
     import jaxresect as jr
 
     from .._progress import progress_bar
+    from .._validate import check_resect_inputs
 
+    check_resect_inputs(camera, X, obs.xy, sigma_px=args.sigma_px)
     fix = tuple(f.strip() for f in args.fix.split(",") if f.strip())
     origin = parse_origin(args.origin)
     with progress_bar("resection", progress, total=len(obs.frames)) as update:
         res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
                         sigma_px=args.sigma_px, progress=update)
     reference = obs.row_of(args.reference)
+    from .._validate import status_breakdown
+
+    status = np.asarray(res.status)
+    if not (status == 0).any():
+        raise ValueError(f"{args.observations}: no frame has a valid pose "
+                         f"({status_breakdown(status)})")
     motion = res.motion(reference=reference, origin=origin)
     cols = res.columns(motion)
     fps = args.fps or 29.97
@@ -102,11 +123,19 @@ def run(args) -> int:
     import jaxresect as jr
     from jaxresect import io
 
+    from .._validate import check_camera, check_targets
+
     out = Path(args.out)
+    check_solver_arguments(args)
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
+    check_camera(camera, args.camera)
     ids, X = io.read_targets(args.targets)
+    check_targets(X, args.targets, args.interior)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
+    obs.row_of(args.reference)
+    if args.smooth != "none":
+        obs.require_regular("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
                                             progress=not args.no_progress)
     if args.smooth != "none":
@@ -129,6 +158,10 @@ def run(args) -> int:
     io.write_table(out, table)
     status = np.asarray(res.status)
     valid = status == 0
+    ref = motion.reference
+    if args.reference is None and ref > 0:
+        print(f"note: reference frame {int(obs.frames[ref])} (the first with a valid pose; "
+              f"frame {int(obs.frames[0])} has status {int(status[0])})")
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS "
           f"{np.nanmedian(np.asarray(res.rms_px)[valid]) if valid.any() else float('nan'):.3f} px")
