@@ -64,6 +64,8 @@ class Frame(eqx.Module):
     M0: Float[Array, "3 3"]
     X00: Float[Array, 3]
     depth: Float[Array, ""]
+    interior0: Float[Array, 3]
+    """Approximate interior corrections ``(df, dx0, dy0)`` (px) the unknowns start from."""
 
 
 class Constants(eqx.Module):
@@ -106,7 +108,8 @@ def orientation(setup: Setup, y, frame: Frame, k: Constants):
         M = opk_to_matrix(matrix_to_opk(frame.M0) + drot)
     else:
         M = _cayley(0.5 * drot) @ frame.M0
-    return M, frame.X00 + dX0, (k.f0 + dint[0], dint[1], dint[2])
+    i0 = frame.interior0
+    return M, frame.X00 + dX0, (k.f0 + i0[0] + dint[0], i0[1] + dint[1], i0[2] + dint[2])
 
 
 def _robust_rescale(kind, r, w, scale):
@@ -177,7 +180,7 @@ def solve(setup: Setup, frame: Frame, k: Constants, y0=None) -> Solved:
                   objective=jnp.where(finite & jnp.isfinite(objective), objective, jnp.inf))
 
 
-def frame_at(R0, t0, points, observed, weights) -> Frame:
+def frame_at(R0, t0, points, observed, weights, interior0=None) -> Frame:
     """The adjustment's frame linearised about the OpenCV pose ``(R0, t0)`` (the approximate
     values; no derivative flows through them: the solution's derivative comes from
     :func:`at_optimum`)."""
@@ -190,8 +193,11 @@ def frame_at(R0, t0, points, observed, weights) -> Frame:
     depth = jax.lax.stop_gradient(
         jnp.sum(weights * (points @ R0[2] + t0[2])) / wsum)
     depth = jnp.where(jnp.isfinite(depth) & (depth > 0), depth, 1.0)
+    if interior0 is None:
+        interior0 = jnp.zeros(3, points.dtype)
+    interior0 = jax.lax.stop_gradient(jnp.where(jnp.isfinite(interior0), interior0, 0.0))
     return Frame(points=points, observed=observed, weights=weights, M0=FLIP_YZ @ R0,
-                 X00=-R0.T @ t0, depth=depth)
+                 X00=-R0.T @ t0, depth=depth, interior0=interior0)
 
 
 class Refined(eqx.Module):
@@ -199,22 +205,27 @@ class Refined(eqx.Module):
 
     R: Array
     t: Array
+    interior: Array
+    """Interior corrections ``(df, dx0, dy0)`` (px; zero unless the interior is free)."""
     status: Array
     steps: Array
     objective: Array
 
 
-def refine(setup: Setup, k: Constants, points, observed, weights, R0, t0) -> Refined:
+def refine(setup: Setup, k: Constants, points, observed, weights, R0, t0,
+           interior0=None) -> Refined:
     """Levenberg-Marquardt for at most ``setup.max_steps`` steps from the OpenCV pose
     ``(R0, t0)``; returns the OpenCV pose reached.  Called again from that pose, it continues
     (the whole-video solve runs every frame in short rounds, so a batch never waits for its
     slowest frame)."""
-    frame = frame_at(R0, t0, points, observed, weights)
+    frame = frame_at(R0, t0, points, observed, weights, interior0)
     sol = solve(setup, frame, k)
     R, t = pose_opencv(setup, sol.y, frame, k)
+    _, _, (f, x0, y0) = orientation(setup, sol.y, frame, k)
     status = jnp.where((sol.status == Status.OK) & ~depth_ok(setup, sol.y, frame, k),
                        Status.BEHIND_CAMERA, sol.status).astype(jnp.int32)
-    return Refined(R=R, t=t, status=status, steps=sol.steps.astype(jnp.int32),
+    return Refined(R=R, t=t, interior=jnp.stack([f - k.f0, x0, y0]), status=status,
+                   steps=sol.steps.astype(jnp.int32),
                    objective=sol.objective)
 
 

@@ -27,7 +27,7 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _adjustment as adj
 from . import _config  # noqa: F401
 from ._frames import Frames, batched
-from ._validate import concrete
+from ._validate import check_resect_inputs, concrete
 from .camera import Camera
 from .collinearity import PARAMETER_NAMES
 from .dlt import PLANAR_TOL
@@ -276,14 +276,15 @@ def _k_candidates(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti):
 def _k_refine(setup: adj.Setup, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, start: adj.Refined,
               weights):
     sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
-    return adj.refine(setup, sh.k, _points(sh, pts), obs, weights, start.R, start.t)
+    return adj.refine(setup, sh.k, _points(sh, pts), obs, weights, start.R, start.t,
+                      start.interior)
 
 
-def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t):
+def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior):
     """Outliers at a pose: residual norms against a robust scale (Rayleigh median)."""
     n = w.shape[0]
     sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
-    frame = adj.frame_at(R, t, _points(sh, pts), obs, w)
+    frame = adj.frame_at(R, t, _points(sh, pts), obs, w, interior)
     r = adj.residuals(st.plain, jnp.zeros(len(st.setup.free), obs.dtype), frame, sh.k)
     norms = jnp.sqrt(jnp.sum(r.reshape(2, n).T ** 2, -1))
     scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
@@ -298,8 +299,8 @@ def _chi2_quantile(nu, z):
     return nu * (1.0 - a + z * jnp.sqrt(a)) ** 3
 
 
-def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, status_in, steps,
-              planar, outliers, w_fit, starts):
+def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior,
+              status_in, steps, planar, outliers, w_fit, starts):
     """Everything reported for one frame at its solution, with the derivative of the minimum
     (:func:`jaxresect._adjustment.at_optimum`)."""
     setup, plain = st.setup, st.plain
@@ -308,7 +309,7 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, sta
     n = pts.shape[0]
     if setup.robust is None:
         w_fit = w
-    frame = adj.frame_at(R, t, pts, obs, w_fit)
+    frame = adj.frame_at(R, t, pts, obs, w_fit, interior)
     valid = (status_in == Status.OK).astype(obs.dtype)
     y = adj.at_optimum(plain, frame, k, valid)
     r, J = adj.linearise(plain, y, frame, k)
@@ -421,8 +422,9 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     zero = xp.zeros(cand.cost1.shape, np.int32)
     w = fr.data[3]
 
-    def start(R, t):
-        return adj.Refined(R=R, t=t, status=zero, steps=zero, objective=inf)
+    def start(R, t, interior=None):
+        interior = xp.zeros(R.shape[:1] + (3,)) if interior is None else interior
+        return adj.Refined(R=R, t=t, interior=interior, status=zero, steps=zero, objective=inf)
 
     best = _refine_rounds(fr, rsetup, rounds, start(cand.R1, cand.t1), ok0, w)
     # the second candidate, where it can win: the other IPPE pose or EPnP/DLT
@@ -437,12 +439,13 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     if opts.retry and opts.neighbours and fr.n > 1:
         for by in (1, -1):
             Rn, tn = _shifted(xp, best.R, by), _shifted(xp, best.t, by)
+            i_n = _shifted(xp, best.interior, by)
             okn = _shifted(xp, best.status, by) == Status.OK
             idx = xp.arange(fr.n)
             inside = (idx >= 1) if by > 0 else (idx <= fr.n - 2)
             jump = _rotation_angle_deg(xp, best.R, Rn) > opts.neighbour_deg
             need = ok0 & okn & inside & ((best.status != Status.OK) | jump)
-            nb = _refine_rounds(fr, rsetup, rounds, start(Rn, tn), need, w)
+            nb = _refine_rounds(fr, rsetup, rounds, start(Rn, tn, i_n), need, w)
             steps = steps + xp.where(need, nb.steps, 0)
             starts = starts + need
             best, _ = _better(fr, best, nb, need)
@@ -452,14 +455,15 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     if setup.robust is not None:
         good = status == Status.OK
         outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best.R,
-                            best.t)
+                            best.t, best.interior)
         w_fit = xp.where(outliers, 0.0, w)
         plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), rounds, best, good,
                                w_fit)
         steps = steps + xp.where(good, plain.steps, 0)
         best = fr.where(good, plain, best)
         status = xp.where(good, plain.status, status)
-    return fr.apply(functools.partial(_report_batch, st), None, None, best.R, best.t, status,
+    return fr.apply(functools.partial(_report_batch, st), None, None, best.R, best.t,
+                    best.interior, status,
                     steps, cand.planar, outliers, w_fit, starts, progress=progress)
 
 
@@ -525,6 +529,7 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                          f"{type(camera).__name__}")
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
+    check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
     free, use_opk = _free_indices(interior, fix)
     traced = any(isinstance(a, jax.core.Tracer) for a in
                  jax.tree_util.tree_leaves((object_points, image_points, camera, visible, init)))
