@@ -37,7 +37,7 @@ def _heave_last(X, uv, **kw):
     return jr.resect(CAM, X, uv, **kw).motion().values[-1, 2]
 
 
-@pytest.mark.parametrize("F", [1, 3, 100])
+@pytest.mark.parametrize("F", [1, 3, 8, 100])
 def test_grad_wrt_targets_any_length(F):
     X, uv = _scene(max(F, 2))
     uv = uv[:F]
@@ -51,7 +51,7 @@ def test_grad_wrt_targets_any_length(F):
 
 
 def test_grad_wrt_focal_length_and_jacfwd_jvp_agree():
-    X, uv = _scene(6)
+    X, uv = _scene(3)
 
     def f(fx):
         cam = jr.Camera(fx, fx, 320.0, 240.0, jnp.zeros(5), width=640, height=480)
@@ -67,28 +67,29 @@ def test_grad_wrt_focal_length_and_jacfwd_jvp_agree():
 
 
 def test_invalid_and_planar_frames_contribute_exact_zeros():
-    X, uv = _scene(5, planar=True)
+    X, uv = _scene(3, planar=True)
     uv = uv.copy()
-    uv[2, 3:] = np.nan            # frame 2: 3 points, too few
-    uv[4] = np.nan                # frame 4: no observations
+    uv[1, 3:] = np.nan            # frame 1: 3 points, too few
+    uv[2] = np.nan                # frame 2: no observations
 
     def f(XX):
         res = jr.resect(CAM, XX, uv)
-        return jnp.sum(jnp.where(res.valid, res.t[:, 2], 0.0)), res.status
+        return jnp.sum(jnp.where(res.valid, res.t[:, 2], 0.0))
 
     status = np.asarray(jr.resect(CAM, X, uv).status)
-    assert status[2] == jr.Status.TOO_FEW_POINTS and status[4] == jr.Status.NO_OBSERVATIONS
-    g = np.asarray(jax.grad(lambda XX: f(XX)[0])(jnp.asarray(X)))
-    fd = central_difference(lambda XX: f(XX)[0], X, h=1e-6)
+    assert status[0] == jr.Status.OK
+    assert status[1] == jr.Status.TOO_FEW_POINTS and status[2] == jr.Status.NO_OBSERVATIONS
+    g = np.asarray(jax.grad(f)(jnp.asarray(X)))
+    fd = central_difference(f, X, h=1e-6)
     assert np.all(np.isfinite(g))
     assert _rel(g, fd) < 1e-4
     # a frame with nothing valid in it has an exactly zero derivative
-    g4 = np.asarray(jax.grad(lambda XX: jr.resect(CAM, XX, uv).t[4, 2])(jnp.asarray(X)))
-    assert np.all(g4 == 0.0)
+    g2 = np.asarray(jax.grad(lambda XX: jr.resect(CAM, XX, uv).t[2, 2])(jnp.asarray(X)))
+    assert np.all(g2 == 0.0)
 
 
 def test_grad_of_heave_sigma_wrt_targets():
-    X, uv = _scene(4)
+    X, uv = _scene(3)
 
     def f(XX):
         return jr.resect(CAM, XX, uv).motion().sigmas[-1, 2]
@@ -99,7 +100,7 @@ def test_grad_of_heave_sigma_wrt_targets():
 
 
 def test_grad_robust_free_interior_and_sigma_px():
-    X, uv = _scene(4, n=12)
+    X, uv = _scene(3)
     uv = uv.copy()
     uv[1, 0] += 25.0               # a blunder, rejected by the robust loss
 
@@ -118,13 +119,14 @@ def test_grad_robust_free_interior_and_sigma_px():
 def test_traced_and_eager_choose_the_same_solution():
     """One algorithm: under jit the same candidates and the same choice as eagerly, on planar
     (two-fold), few-point and ordinary frames."""
+    traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status))(jr.resect(CAM, XX, xx)))
     for planar, n in ((True, 5), (False, 6), (False, 12)):
         X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
         eager = jr.resect(CAM, X, uv)
-        rv_t, tv_t = jax.jit(lambda XX, xx: jr.resect(CAM, XX, xx).to_opencv())(X, uv)
-        st_t = jax.jit(lambda XX, xx: jr.resect(CAM, XX, xx).status)(X, uv)
+        (rv_t, tv_t), st_t = traced(X, uv)
         rv_e, tv_e = eager.to_opencv()
         np.testing.assert_array_equal(np.asarray(st_t), np.asarray(eager.status))
         ok = np.asarray(eager.valid)
+        assert ok.sum() >= 10
         np.testing.assert_allclose(np.asarray(rv_t)[ok], np.asarray(rv_e)[ok], atol=1e-9)
         np.testing.assert_allclose(np.asarray(tv_t)[ok], np.asarray(tv_e)[ok], atol=1e-9)

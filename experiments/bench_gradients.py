@@ -1,0 +1,94 @@
+"""Benchmark (issue 20): the cost of one gradient through jr.resect against one forward solve.
+
+Scene: 9 targets in a 2 x 2 x 0.6 m field at ~6 m (f = 800 px), 0.3 px noise, smooth motion,
+``--frames`` frames (default 10,000).  Quantity: the last frame's heave relative to the first,
+and its standard deviation.  Timed in one process, warm (median of repeats) and cold (the first
+call, compile included):
+
+* forward, eager: ``jr.resect(...)`` (the answer path users call);
+* forward, traced: the same under ``jax.jit``;
+* gradient: ``jax.jit(jax.grad(...))`` with respect to the target coordinates, for the heave
+  and for its sigma.
+
+The ratio gradient / forward is the issue's measure (goal at most 3x on 10,000 frames).
+
+    python experiments/bench_gradients.py [--frames 10000] [--record]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxresect as jr
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402
+import scenes  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results" / "gradients.md"
+
+
+def timed(fn, repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    cold = time.perf_counter() - t0
+    warm = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        warm.append(time.perf_counter() - t0)
+    return cold, float(np.median(warm))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=10000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--record", action="store_true")
+    a = ap.parse_args()
+    K, X, _, _, uv = scenes.narrow_field(a.frames, noise=0.3, n=9, f=800.0)
+    cam = jr.Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.zeros(5), width=1280, height=720)
+    X = jnp.asarray(X)
+
+    def heave(XX):
+        return jr.resect(cam, XX, uv).motion().values[-1, 2]
+
+    def sigma(XX):
+        return jr.resect(cam, XX, uv).motion().sigmas[-1, 2]
+
+    rows = [("forward, eager", *timed(lambda: heave(X), a.repeats))]
+    fwd_jit = jax.jit(heave)
+    rows.append(("forward, jit", *timed(lambda: fwd_jit(X), a.repeats)))
+    g = jax.jit(jax.grad(heave))
+    rows.append(("grad heave, jit", *timed(lambda: g(X), a.repeats)))
+    gs = jax.jit(jax.grad(sigma))
+    rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
+    base = rows[0][2]
+    machine = _machine.machine()
+    for name, cold, warm in rows:
+        print(f"{name:24s} cold {cold:7.2f} s  warm {warm:7.3f} s  = {warm / base:5.2f}x the "
+              f"eager forward", flush=True)
+    print(machine)
+    if a.record:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=Path(__file__).parent).stdout.strip()
+        lines = [f"\n## {dt.date.today()}: {a.frames} frames x 9 targets, 0.3 px "
+                 f"(code at {commit})\n", f"Machine: {machine}\n",
+                 "| call | cold (s) | warm (s) | warm / eager forward |", "|---|---|---|---|"]
+        lines += [f"| {n} | {c:.2f} | {w:.3f} | {w / base:.2f}x |" for n, c, w in rows]
+        with open(RESULTS, "a") as fh:
+            fh.write("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
