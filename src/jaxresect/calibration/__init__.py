@@ -1,0 +1,23 @@
+"""Camera calibration from board views: a JAX bundle adjustment with OpenCV's camera model.
+
+* :func:`calibrate` -- intrinsics, their covariance and per-view errors from board corners;
+* :func:`detect_views` / :func:`select_views` -- corners from photos or a video, and a
+  well-spread subset of many views;
+* :func:`write_calibration` / :func:`read_covariance` -- the OpenCV FileStorage camera file;
+* :func:`plot_calibration` -- corner coverage of the image and per-view errors.
+
+See ``docs/calibration.md``.
+"""
+
+from .adjustment import Adjusted as Adjusted
+from .adjustment import adjust as adjust
+from .model import INTRINSIC_NAMES as INTRINSIC_NAMES
+from .model import Model as Model
+from .result import Calibration as Calibration
+from .result import RejectedView as RejectedView
+from .solve import calibrate as calibrate
+from .storage import read_covariance as read_covariance
+from .storage import write_calibration as write_calibration
+
+__all__ = ["Adjusted", "Calibration", "INTRINSIC_NAMES", "Model", "RejectedView", "adjust",
+           "calibrate", "read_covariance", "write_calibration"]

@@ -1,0 +1,79 @@
+"""Synthetic board views: a planar board seen from spread poses by a known camera.
+
+The corners are projected with :func:`cv2.projectPoints` (independent of jaxresect's own
+projection) and Gaussian noise is added; the tests and benchmarks calibrate from them and
+compare with OpenCV and with the truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+__all__ = ["BoardViews", "board_points", "synthetic_views", "DEFAULT_K", "DEFAULT_DIST"]
+
+DEFAULT_K = np.array([[820.0, 0.0, 643.0], [0.0, 815.0, 358.0], [0.0, 0.0, 1.0]])
+DEFAULT_DIST = np.array([-0.28, 0.11, 0.0008, -0.0005, -0.02])
+
+
+@dataclasses.dataclass(frozen=True)
+class BoardViews:
+    """Corners of a board in several views, and the truth they were made from."""
+
+    object_points: list[np.ndarray]  # per view (n, 3), board axes, metres
+    image_points: list[np.ndarray]  # per view (n, 2), pixels
+    image_size: tuple[int, int]  # (width, height)
+    K: np.ndarray
+    dist: np.ndarray
+    rvecs: np.ndarray  # (V, 3)
+    tvecs: np.ndarray  # (V, 3)
+    noise_px: float
+
+
+def board_points(cols: int, rows: int, square: float) -> np.ndarray:
+    """Inner corners of a ``cols x rows`` chessboard, row-major, z = 0, ``(cols*rows, 3)``."""
+    k = np.arange(cols * rows)
+    return np.c_[(k % cols) * square, (k // cols) * square, np.zeros(k.size)]
+
+
+def synthetic_views(rng: np.random.Generator, n_views: int = 20, cols: int = 9, rows: int = 6,
+                    square: float = 0.025, noise_px: float = 0.3, K=DEFAULT_K, dist=DEFAULT_DIST,
+                    image_size=(1280, 720), max_tilt_deg: float = 45.0) -> BoardViews:
+    """``n_views`` views of a ``cols x rows`` board whose corners all lie inside the image.
+
+    The board is placed at random distances (filling 25-70 % of the image width), positions
+    across the image and tilts up to ``max_tilt_deg``; poses whose corners leave the image
+    are drawn again.
+    """
+    K = np.asarray(K, float)
+    dist = np.asarray(dist, float)
+    W, H = image_size
+    P = board_points(cols, rows, square)
+    centre = P.mean(0)
+    span = np.ptp(P[:, 0])
+    objs, imgs, rv, tv = [], [], [], []
+    while len(objs) < n_views:
+        frac = rng.uniform(0.25, 0.7)
+        z = K[0, 0] * span / (frac * W)
+        u, v = rng.uniform(0.15 * W, 0.85 * W), rng.uniform(0.15 * H, 0.85 * H)
+        c_cam = np.array([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+        axis = rng.normal(size=3)
+        axis[2] *= 0.3
+        axis /= np.linalg.norm(axis)
+        R = cv2.Rodrigues(axis * np.deg2rad(rng.uniform(5.0, max_tilt_deg)))[0]
+        R = R @ cv2.Rodrigues(np.array([0.0, 0.0, rng.uniform(-0.4, 0.4)]))[0]
+        t = c_cam - R @ centre
+        rvec = cv2.Rodrigues(R)[0].ravel()
+        uv = cv2.projectPoints(P, rvec, t, K, dist)[0].reshape(-1, 2)
+        if not (np.all(uv > 5) and np.all(uv[:, 0] < W - 5) and np.all(uv[:, 1] < H - 5)):
+            continue
+        if np.any((P @ R.T + t)[:, 2] <= 0):
+            continue
+        objs.append(P.copy())
+        imgs.append(uv + rng.normal(scale=noise_px, size=uv.shape))
+        rv.append(rvec)
+        tv.append(t)
+    return BoardViews(objs, imgs, (int(W), int(H)), K, dist, np.array(rv), np.array(tv),
+                      float(noise_px))
