@@ -19,6 +19,7 @@ COMMANDS = (
     "demo",
     "run",
     "track",
+    "calibrate",
     "resect",
     "design",
     "report",

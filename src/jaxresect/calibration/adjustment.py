@@ -86,7 +86,6 @@ def normal_blocks(model, z, poses, points, observed, weights, scale, length_scal
 
 def _schur_step(U, W, Vb, gz, gp, lam, active):
     """Solve the damped normal equations ``(N + lam diag(N)) d = -g`` by the Schur complement."""
-    m = U.shape[0]
     eye6 = jnp.eye(6)
     Ud = U + lam * jnp.diag(jnp.maximum(jnp.diag(U), 1e-12))
     Vd = Vb + lam * jax.vmap(jnp.diag)(jnp.maximum(jnp.diagonal(Vb, axis1=1, axis2=2), 1e-12))
@@ -104,7 +103,6 @@ def _schur_step(U, W, Vb, gz, gp, lam, active):
     dz = lx.linear_solve(op, rhs, lx.Cholesky(), throw=False).value
     dp = -Vig - jnp.einsum("vmi,i->vm", ViWt, dz)
     dp = jnp.where(active[:, None], dp, 0.0)
-    del m
     return dz, dp, Ud, Vd
 
 
@@ -153,7 +151,6 @@ def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, l
     s = jax.lax.while_loop(cond, body, s0)
     z, p = s["z"], s["p"]
     r, U, W, Vb, gz, gp = blocks(z, p)
-    _, _, _, _ = None, None, None, None
     eye6 = jnp.eye(6)
     Vd = jnp.where(active[:, None, None], Vb, eye6)
     Wm = jnp.where(active[:, None, None], W, 0.0)

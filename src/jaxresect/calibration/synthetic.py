@@ -77,3 +77,39 @@ def synthetic_views(rng: np.random.Generator, n_views: int = 20, cols: int = 9, 
         tv.append(t)
     return BoardViews(objs, imgs, (int(W), int(H)), K, dist, np.array(rv), np.array(tv),
                       float(noise_px))
+
+
+def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec, tvec,
+                 square_px: int = 40, blur: float = 0.7) -> np.ndarray:
+    """A grey image of a ``cols x rows`` (inner corners) chessboard seen with pose
+    ``(rvec, tvec)`` through the camera ``K, dist``: every pixel's ray (undistorted with
+    :func:`cv2.undistortPoints`) is cut with the board plane and the board texture is sampled
+    there (bilinear), then blurred by ``blur`` px (Gaussian sigma)."""
+    from ..synthetic.textures import chessboard_texture
+
+    tex, corners = chessboard_texture(cols, rows, square_px)
+    tex = cv2.cvtColor(tex, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    W, H = image_size
+    uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    uv = np.stack([uu.ravel(), vv.ravel()], -1).reshape(-1, 1, 2)
+    xn = cv2.undistortPoints(uv, np.asarray(K, float), np.asarray(dist, float),
+                             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
+                             ).reshape(-1, 2)
+    R = cv2.Rodrigues(np.asarray(rvec, float))[0]
+    t = np.asarray(tvec, float)
+    rays = np.c_[xn, np.ones(len(xn))]
+    # board coordinates X = R^T (s ray - t); Z = 0 -> s = (R^T t)_z / (R^T ray)_z
+    Rt_ray = rays @ R
+    Rt_t = R.T @ t
+    s = Rt_t[2] / Rt_ray[:, 2]
+    X = s[:, None] * Rt_ray - Rt_t
+    scale = square_px / square
+    mx = (corners[0, 0] + X[:, 0] * scale - 0.5).reshape(H, W).astype(np.float32)
+    my = (corners[0, 1] + X[:, 1] * scale - 0.5).reshape(H, W).astype(np.float32)
+    behind = (s <= 0).reshape(H, W)
+    mx[behind] = -1e6
+    img = cv2.remap(tex, mx, my, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=200.0)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
