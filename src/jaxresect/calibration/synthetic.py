@@ -79,6 +79,22 @@ def synthetic_views(rng: np.random.Generator, n_views: int = 20, cols: int = 9, 
                       float(noise_px))
 
 
+_RAYS: dict = {}
+
+
+def _pixel_rays(K, dist, size):
+    """Undistorted normalised coordinates of every pixel centre (cached for the last camera)."""
+    key = (K.tobytes(), dist.tobytes(), size)
+    if key not in _RAYS:
+        W, H = size
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        uv = np.stack([uu.ravel(), vv.ravel()], -1).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
+        _RAYS.clear()
+        _RAYS[key] = cv2.undistortPoints(uv, K, dist, criteria=crit).reshape(-1, 2)
+    return _RAYS[key]
+
+
 def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec, tvec,
                  square_px: int = 40, blur: float = 0.7) -> np.ndarray:
     """A grey image of a ``cols x rows`` (inner corners) chessboard seen with pose
@@ -90,11 +106,7 @@ def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec,
     tex, corners = chessboard_texture(cols, rows, square_px)
     tex = cv2.cvtColor(tex, cv2.COLOR_BGR2GRAY).astype(np.float32)
     W, H = image_size
-    uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    uv = np.stack([uu.ravel(), vv.ravel()], -1).reshape(-1, 1, 2)
-    xn = cv2.undistortPoints(uv, np.asarray(K, float), np.asarray(dist, float),
-                             criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
-                             ).reshape(-1, 2)
+    xn = _pixel_rays(np.asarray(K, float), np.asarray(dist, float), (int(W), int(H)))
     R = cv2.Rodrigues(np.asarray(rvec, float))[0]
     t = np.asarray(tvec, float)
     rays = np.c_[xn, np.ones(len(xn))]

@@ -1,0 +1,248 @@
+"""Camera calibration against OpenCV's calibrateCamera(Extended) on the same corners."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import jaxresect as jr
+from jaxresect.calibration import calibrate, read_covariance
+from jaxresect.calibration.synthetic import render_board, synthetic_views
+from jaxresect.calibration.views import coverage_cells, select_views
+from jaxresect.cli import main
+
+CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 300, 1e-15)
+DATA = Path(__file__).parent / "data"
+
+
+def opencv(views, flags=0, K=None, which=None):
+    """cv2.calibrateCameraExtended, converged tightly; returns (rms, K, dist, std, per_view)."""
+    which = range(len(views.image_points)) if which is None else which
+    obj = [views.object_points[i] for i in which]
+    img = [views.image_points[i].reshape(-1, 1, 2) for i in which]
+    K = np.eye(3) if K is None else K
+    out = cv2.calibrateCameraExtended(obj, img, views.image_size, K.copy(), None, flags=flags,
+                                      criteria=CRIT)
+    rms, K, dist, _, _, std, _, per_view = out
+    return rms, K, dist.ravel(), std.ravel(), per_view.ravel()
+
+
+def ours_vector(K, dist, n):
+    return np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist][:n]
+
+
+@pytest.fixture(scope="module")
+def views():
+    return synthetic_views(np.random.default_rng(7), n_views=8, noise_px=0.3)
+
+
+@pytest.fixture(scope="module")
+def cal(views):
+    return calibrate(views.object_points, views.image_points, views.image_size)
+
+
+def test_same_intrinsics_rms_and_sigmas_as_opencv(views, cal):
+    rms, K, dist, std, per_view = opencv(views)
+    ref = ours_vector(K, dist, 9)
+    # the same minimum, to the solvers' tolerance
+    np.testing.assert_allclose(cal.values[:4], ref[:4], rtol=0, atol=2e-6)
+    np.testing.assert_allclose(cal.values[4:], ref[4:], rtol=0, atol=2e-9)
+    assert abs(cal.rms - rms) < 1e-10
+    np.testing.assert_allclose(cal.per_view_rms, per_view, atol=1e-8)
+    # sigmas: the intrinsics block of sigma0^2 (J^T J)^-1, poses marginalised, as OpenCV's
+    np.testing.assert_allclose(cal.std, std[:9], rtol=2e-6)
+    assert cal.rejected == ()
+    # and the truth is within 4 sigma (the noise is the only error)
+    truth = ours_vector(views.K, views.dist, 9)
+    assert np.all(np.abs(cal.values - truth) < 4 * cal.std)
+
+
+def test_options_match_opencv_flags(views):
+    flags = cv2.CALIB_FIX_ASPECT_RATIO | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_RATIONAL_MODEL
+    ours = calibrate(views.object_points, views.image_points, views.image_size,
+                     fix_aspect=True, zero_tangent=True, rational=True)
+    rms, K, dist, std, _ = opencv(views, flags)
+    ref = ours_vector(K, dist, 12)
+    assert ours.names == ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+    # k1..k6 of the rational model trade off against each other (a flat minimum): both
+    # solvers stop within 2e-6 relative of each other
+    np.testing.assert_allclose(ours.values[:4], ref[:4], atol=2e-5)
+    np.testing.assert_allclose(ours.values[4:], ref[4:], rtol=1e-5, atol=1e-8)
+    assert ours.values[0] == ours.values[1] and np.all(ours.values[6:8] == 0)
+    assert abs(ours.rms - rms) < 1e-9
+    # OpenCV reports the free parameters' sigmas (fx fixed through fy = fx, p1 p2 zero)
+    free = [1, 2, 3, 4, 5, 8, 9, 10, 11]
+    np.testing.assert_allclose(ours.std[free], std[free], rtol=1e-4)
+    # fy follows fx exactly, and the fixed tangential terms have no variance
+    assert ours.std[0] == pytest.approx(ours.std[1], rel=1e-12)
+    assert np.all(ours.covariance[6:8] == 0)
+    assert ours.dist.shape == (8,)
+
+
+def test_view_far_above_the_others_is_rejected(views):
+    img = [p.copy() for p in views.image_points]
+    img[3] += np.random.default_rng(1).normal(scale=3.0, size=img[3].shape)
+    ours = calibrate(views.object_points, img, views.image_size,
+                     view_names=[f"v{i}" for i in range(8)])
+    assert [r.name for r in ours.rejected] == ["v3"]
+    assert ours.rejected[0].rms > ours.rejected[0].threshold
+    assert list(ours.used) == [i != 3 for i in range(8)]
+    keep = [i for i in range(8) if i != 3]
+    rms, K, dist, std, _ = opencv(views, which=keep)
+    np.testing.assert_allclose(ours.values[:4], ours_vector(K, dist, 4), atol=2e-6)
+    assert abs(ours.rms - rms) < 1e-10
+    np.testing.assert_allclose(ours.std, std[:9], rtol=1e-5)
+    # without rejection the bad view stays in and pulls the RMS up
+    kept = calibrate(views.object_points, img, views.image_size, reject=None)
+    assert kept.used.all() and kept.rms > 2 * ours.rms
+
+
+def test_camera_file_read_by_opencv_and_camera_load(cal, tmp_path):
+    path = cal.save(tmp_path / "camera.yml", pattern="chessboard:9x6", square_size=0.025)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    np.testing.assert_allclose(fs.getNode("camera_matrix").mat(), cal.K, rtol=1e-15)
+    np.testing.assert_allclose(fs.getNode("distortion_coefficients").mat().ravel(), cal.dist,
+                               rtol=1e-15)
+    assert int(fs.getNode("image_width").real()) == 1280
+    assert int(fs.getNode("image_height").real()) == 720
+    assert fs.getNode("avg_reprojection_error").real() == pytest.approx(cal.rms, rel=1e-15)
+    Ks = fs.getNode("camera_matrix_std").mat()
+    np.testing.assert_allclose([Ks[0, 0], Ks[1, 1], Ks[0, 2], Ks[1, 2]], cal.std[:4],
+                               rtol=1e-15)
+    np.testing.assert_allclose(fs.getNode("distortion_std").mat().ravel(), cal.std[4:],
+                               rtol=1e-15)
+    cov = fs.getNode("intrinsics_covariance").mat()
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), cal.std, rtol=1e-14)
+    assert fs.getNode("intrinsics_names").string() == "fx fy cx cy k1 k2 p1 p2 k3"
+    np.testing.assert_allclose(fs.getNode("per_view_reprojection_errors").mat().ravel(),
+                               cal.per_view_rms, rtol=1e-15)
+    names = fs.getNode("view_names")
+    assert [names.at(i).string() for i in range(names.size())] == list(cal.view_names)
+    fs.release()
+    cam = jr.Camera.load(path)
+    np.testing.assert_allclose(np.asarray(cam.K), cal.K, rtol=1e-15)
+    np.testing.assert_allclose(cam.dist_opencv(), cal.dist, rtol=1e-15)
+    assert cam.image_size == (1280, 720)
+    got_names, got_cov = read_covariance(path)
+    assert got_names == cal.names
+    np.testing.assert_allclose(got_cov, cal.covariance, rtol=1e-15)
+
+
+def test_bad_input_is_one_line_value_error(views):
+    o, i, s = views.object_points, views.image_points, views.image_size
+    with pytest.raises(ValueError, match="at least 3"):
+        calibrate(o[:2], i[:2], s)
+    with pytest.raises(ValueError, match="view view1: 54 board points but 53 corners"):
+        calibrate(o, [i[0], i[1][:-1]] + list(i[2:]), s)
+    bent = [p.copy() for p in o]
+    bent[2][0, 2] = 0.01
+    with pytest.raises(ValueError, match="view view2: board points must lie on the plane"):
+        calibrate(bent, i, s)
+    with pytest.raises(ValueError, match="argument 'image_size'"):
+        calibrate(o, i, (0, 720))
+    with pytest.raises(ValueError, match="argument 'reject'"):
+        calibrate(o, i, s, reject=0.5)
+    with pytest.raises(ValueError, match="view view0: the corners lie on one line"):
+        line = [np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)]] + list(o[1:])
+        calibrate(line, [np.c_[np.arange(8.0), np.zeros(8)]] + list(i[1:]), s)
+
+
+def test_selection_spreads_views_over_the_image():
+    # a "video": most views in one corner of the image, a few elsewhere
+    rng = np.random.default_rng(3)
+    many = synthetic_views(rng, n_views=60, noise_px=0.3)
+    centre_u = np.array([p[:, 0].mean() for p in many.image_points])
+    ranked = np.argsort(centre_u)  # first views: all on the left
+    obj = [many.object_points[i] for i in ranked]
+    img = [many.image_points[i] for i in ranked]
+    chosen = select_views(obj, img, many.image_size, 10)
+    assert len(chosen) == 10 and len(set(chosen.tolist())) == 10
+    cells = lambda idx: set().union(*(coverage_cells(img[i], many.image_size) for i in idx))  # noqa: E731
+    assert len(cells(chosen)) > 1.3 * len(cells(range(10)))
+    # better spread -> smaller sigmas (OpenCV's own, on the same corners)
+    sel = calibrate([obj[i] for i in chosen], [img[i] for i in chosen], many.image_size,
+                    reject=None)
+    fx_first = cv2.calibrateCameraExtended(obj[:10], [p.reshape(-1, 1, 2) for p in img[:10]],
+                                           many.image_size, None, None)[5].ravel()
+    assert sel.std[4] < fx_first[4] and sel.std[2] < fx_first[2]
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    return _render_views(tmp_path_factory.mktemp("boards"))
+
+
+def _render_views(tmp_path, n=6):
+    K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
+    dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
+    truth = synthetic_views(np.random.default_rng(11), n_views=n, K=K, dist=dist,
+                            image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
+    files = []
+    for v in range(n):
+        img = render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[v], truth.tvecs[v])
+        files.append(tmp_path / f"board{v:02d}.png")
+        cv2.imwrite(str(files[-1]), img)
+    return files, truth
+
+
+def test_cli_calibrates_rendered_photos(rendered, tmp_path):
+    files, truth = rendered
+    out = tmp_path / "camera.yml"
+    rc = main(["calibrate", *map(str, files), "--pattern", "chessboard:9x6", "--square",
+               "0.025", "--out", str(out), "--quiet"])
+    assert rc == 0 and out.exists() and out.with_suffix(".png").exists()
+    cam = jr.Camera.load(out)
+    # OpenCV on corners found by OpenCV's own detector (same flags) in the same images
+    obj, img = [], []
+    P = np.c_[np.mgrid[0:9, 0:6].T.reshape(-1, 2) * 0.025, np.zeros(54)]
+    for f in files:
+        ok, c = cv2.findChessboardCornersSB(cv2.imread(str(f), 0), (9, 6),
+                                            flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        assert ok
+        obj.append(P)
+        img.append(c)
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, (640, 480), None, None, criteria=CRIT)
+    np.testing.assert_allclose(np.asarray(cam.K), K, atol=1e-5)
+    np.testing.assert_allclose(cam.dist_opencv(), dist.ravel(), atol=1e-8)
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
+    assert int(fs.getNode("nr_of_frames").real()) == len(files)
+    assert fs.getNode("avg_reprojection_error").real() == pytest.approx(rms, rel=1e-8)
+    fs.release()
+    # and the rendering's truth within 1 % (fx) and 2 px (principal point)
+    assert float(cam.fx) == pytest.approx(600.0, rel=0.01)
+    assert abs(float(cam.cx) - 322) < 2 and abs(float(cam.cy) - 236) < 2
+
+
+def test_cli_bad_input_one_line(rendered, tmp_path, capsys):
+    files, _ = rendered
+    rc = main(["calibrate", str(files[0]), "--pattern", "chessboard:7x5", "--square",
+               "0.025", "--out", str(tmp_path / "c.yml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err[-1].startswith("jaxresect: error: ") and "found in 0 frames" in err[-1]
+    rc = main(["calibrate", str(files[0]), "--pattern", "aruco:DICT_4X4_50", "--square",
+               "0.025", "--out", str(tmp_path / "c.yml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "fixed layout" in err[-1]
+    rc = main(["calibrate", str(tmp_path / "missing.png"), "--pattern", "chessboard:9x6",
+               "--square", "0.025", "--out", str(tmp_path / "c.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "argument '--out'" in err[-1]
+
+
+@pytest.mark.skipif(not list(DATA.glob("left*.jpg")),
+                    reason="OpenCV's sample photos left*.jpg are not in tests/data")
+def test_real_photos_against_opencv(tmp_path):
+    files = sorted(DATA.glob("left*.jpg"))
+    from jaxresect.calibration.views import detect_views
+
+    views, size, _ = detect_views(files, "chessboard:9x6", 0.025)
+    obj = [v.object_points for v in views]
+    img = [v.image_points for v in views]
+    ours = calibrate(obj, img, size, reject=None)
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, [p.reshape(-1, 1, 2) for p in img], size,
+                                             None, None, criteria=CRIT)
+    assert float(ours.camera.fx) == pytest.approx(K[0, 0], rel=0.005)
+    assert float(ours.camera.fy) == pytest.approx(K[1, 1], rel=0.005)
+    assert abs(float(ours.camera.cx) - K[0, 2]) < 2 and abs(float(ours.camera.cy) - K[1, 2]) < 2
+    assert ours.rms == pytest.approx(rms, rel=0.02)
