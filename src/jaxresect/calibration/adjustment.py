@@ -168,11 +168,12 @@ def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, l
 def solve_dense(model: Model, z0, poses0, points, observed, weights, scale, length_scale,
                 max_steps: int = 300, tol: float = 1e-12):
     """The same least-squares problem, stacked whole, solved by ``optimistix``'s
-    Levenberg-Marquardt (dense; a cross-check of :func:`adjust`).  Returns ``(z, poses)``."""
+    Levenberg-Marquardt (dense; a cross-check of :func:`adjust`).  Returns
+    ``((z, poses), steps)``."""
     import optimistix as optx
 
     fn = lambda y, args: _residuals_all(model, y[0], y[1], points, observed, weights,  # noqa: E731
                                         scale, length_scale)
     solver = optx.LevenbergMarquardt(rtol=tol, atol=tol)
     sol = optx.least_squares(fn, solver, (z0, poses0), None, max_steps=max_steps, throw=False)
-    return sol.value
+    return sol.value, sol.stats["num_steps"]

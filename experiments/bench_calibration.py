@@ -1,0 +1,238 @@
+"""Benchmark and checks of ``jaxresect.calibration`` against OpenCV (issue 16).
+
+1. **Speed**: 40 views of a 9x6 board (1280x720, 0.3 px noise), ``calibrate`` (start,
+   adjustment, covariance, rejection test) warm, against ``cv2.calibrateCamera`` (default
+   criteria) on the same corners, median of 7 runs each; also optimistix's dense
+   Levenberg-Marquardt on the same stacked problem (the cross-check, not the default solver).
+2. **Sigmas by Monte Carlo**: one geometry (20 views), the corners re-noised ``--mc`` times;
+   the spread of each estimated parameter over the predicted sigma (should be 0.9-1.1), and the
+   predicted sigmas against ``cv2.calibrateCameraExtended``'s.
+3. **Coverage over seeds**: ``--seeds`` geometries with known intrinsics; for each parameter,
+   the fraction of seeds whose error is within 2 predicted sigmas (issue: >= 95 %).  Synthetic
+   corners (projected with cv2.projectPoints + noise), and ``--rendered`` seeds of rendered
+   board images through the board detector.
+4. **Real photos** (``--photos DIR``, OpenCV's samples/data/left*.jpg): fx, fy, principal point,
+   RMS and sigmas against ``cv2.calibrateCamera(Extended)`` on the same corners.
+
+    python experiments/bench_calibration.py [--mc 200] [--seeds 40] [--rendered 6]
+        [--photos /tmp/calib_photos] [--record]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import glob
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402
+from jaxresect.calibration import calibrate  # noqa: E402
+from jaxresect.calibration.adjustment import solve_dense  # noqa: E402
+from jaxresect.calibration.synthetic import render_board, synthetic_views  # noqa: E402
+from jaxresect.calibration.views import detect_views  # noqa: E402
+
+NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 300, 1e-15)
+
+
+def vec(K, dist):
+    return np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.ravel(dist)[:5]]
+
+
+def median_time(fn, n=7):
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def speed(out):
+    bv = synthetic_views(np.random.default_rng(0), n_views=40, noise_px=0.3)
+    obj, img, size = bv.object_points, bv.image_points, bv.image_size
+    obj32 = [o.astype(np.float32) for o in obj]
+    img32 = [i.astype(np.float32).reshape(-1, 1, 2) for i in img]
+    t = time.perf_counter()
+    cal = calibrate(obj, img, size)
+    cold = time.perf_counter() - t
+    ours = median_time(lambda: calibrate(obj, img, size))
+    cv = median_time(lambda: cv2.calibrateCamera(obj32, img32, size, None, None))
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj32, img32, size, None, None)
+    # the dense optimistix LM on the same problem, from the same start
+    m = cal.model
+    K0 = cv2.initCameraMatrix2D(obj32, img32, size, 1.0)
+    s, L = float(K0[0, 0]), float(np.ptp(obj[0][:, :2], 0).max())
+    poses = np.array([np.r_[r.ravel(), t.ravel() / L] for r, t in
+                      (cv2.solvePnP(o, i, K0, None)[1:] for o, i in zip(obj, img))])
+    args = (jnp.asarray(m.pack(np.r_[K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2], np.zeros(5)], s)),
+            jnp.asarray(poses), jnp.asarray(np.stack(obj)), jnp.asarray(np.stack(img)),
+            jnp.ones((40, 54)), s, L)
+    import jax
+
+    dense = jax.jit(lambda *a: solve_dense(m, *a))
+    jax.block_until_ready(dense(*args))
+    t_dense = median_time(lambda: jax.block_until_ready(dense(*args)), 3)
+    (z, _), dense_steps = dense(*args)
+    z = np.asarray(z)
+    out["speed"] = {
+        "views": 40, "corners_per_view": 54, "image": "1280x720", "noise_px": 0.3,
+        "jaxresect_warm_s": ours, "jaxresect_cold_s": cold, "opencv_s": cv,
+        "difference_s": ours - cv, "ratio_jaxresect_over_opencv": ours / cv,
+        "lm_steps": cal.steps, "optimistix_dense_lm_warm_s": t_dense,
+        "optimistix_dense_lm_steps": int(dense_steps),
+        "max_abs_diff_vs_opencv_default_fx_fy_cx_cy_px": float(
+            np.max(np.abs(cal.values[:4] - vec(K, dist)[:4]))),
+        "rms_ours_opencv": [cal.rms, rms],
+        "dense_vs_schur_max_abs_diff_fx_px": float(abs(z[0] * s - cal.values[0])),
+    }
+    print("speed:", out["speed"])
+
+
+def monte_carlo(out, n):
+    rng = np.random.default_rng(5)
+    bv = synthetic_views(rng, n_views=20, noise_px=0.0)
+    clean = bv.image_points
+    est, pred = [], []
+    for _ in range(n):
+        noisy = [p + rng.normal(scale=0.5, size=p.shape) for p in clean]
+        c = calibrate(bv.object_points, noisy, bv.image_size, reject=None)
+        est.append(c.values)
+        pred.append(c.std)
+    est, pred = np.array(est), np.array(pred)
+    spread = est.std(0, ddof=1)
+    ratio = spread / pred.mean(0)
+    noisy = [p + rng.normal(scale=0.5, size=p.shape) for p in clean]
+    c = calibrate(bv.object_points, noisy, bv.image_size, reject=None)
+    std_cv = cv2.calibrateCameraExtended(bv.object_points, [p.reshape(-1, 1, 2) for p in noisy],
+                                         bv.image_size, None, None, criteria=CRIT)[5].ravel()[:9]
+    out["monte_carlo"] = {
+        "views": 20, "noise_px": 0.5, "draws": n,
+        "spread_over_predicted": dict(zip(NAMES, np.round(ratio, 3).tolist())),
+        "all_within_0.9_1.1": bool(np.all((ratio > 0.9) & (ratio < 1.1))),
+        "predicted_over_opencv_std": dict(zip(NAMES, np.round(c.std / std_cv, 6).tolist())),
+    }
+    print("monte carlo:", out["monte_carlo"])
+
+
+def seeds(out, n, n_rendered):
+    inside = []
+    for seed in range(n):
+        bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.3)
+        c = calibrate(bv.object_points, bv.image_points, bv.image_size, reject=None)
+        inside.append(np.abs(c.values - vec(bv.K, bv.dist)) <= 2 * c.std)
+    frac = np.mean(inside, 0)
+    out["seeds_synthetic"] = {"seeds": n, "views": 15, "noise_px": 0.3,
+                              "within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
+                              "all_params_ge_0.95": bool(np.all(frac >= 0.95)),
+                              "mean_over_params": float(frac.mean())}
+    print("seeds (synthetic corners):", out["seeds_synthetic"])
+    if not n_rendered:
+        return
+    K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
+    dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
+    inside, zs = [], []
+    import tempfile
+
+    for seed in range(n_rendered):
+        tv = synthetic_views(np.random.default_rng(200 + seed), n_views=12, K=K, dist=dist,
+                             image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
+        frames = [render_board(9, 6, 0.025, K, dist, (640, 480), tv.rvecs[v], tv.tvecs[v])
+                  for v in range(12)]
+        rng = np.random.default_rng(seed)
+        frames = [np.clip(f + rng.normal(scale=2.0, size=f.shape), 0, 255).astype(np.uint8)
+                  for f in frames]  # sensor noise, 2 grey levels
+        with tempfile.TemporaryDirectory() as d:
+            for v, f in enumerate(frames):
+                cv2.imwrite(f"{d}/b{v:02d}.png", f)
+            views, size, _ = detect_views(d, "chessboard:9x6", 0.025)
+        c = calibrate([v.object_points for v in views], [v.image_points for v in views], size)
+        err = c.values - vec(K, dist)
+        inside.append(np.abs(err) <= 2 * c.std)
+        zs.append(err / c.std)
+    frac = np.mean(inside, 0)
+    out["seeds_rendered"] = {"seeds": n_rendered, "views": 12, "image": "640x480",
+                             "within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
+                             "rms_error_over_sigma": dict(zip(NAMES, np.sqrt(np.mean(
+                                 np.square(zs), 0)).round(2).tolist()))}
+    print("seeds (rendered images):", out["seeds_rendered"])
+
+
+def photos(out, folder):
+    files = sorted(glob.glob(os.path.join(folder, "left*.jpg")))
+    files = [f for f in files if cv2.imread(f, 0).shape == (480, 640)]  # OpenCV's samples
+    views, size, looked = detect_views(files, "chessboard:9x6", 0.025)
+    obj = [v.object_points for v in views]
+    img = [v.image_points for v in views]
+    c = calibrate(obj, img, size, reject=None, view_names=[v.name for v in views])
+    res = cv2.calibrateCameraExtended(obj, [p.reshape(-1, 1, 2) for p in img], size, None,
+                                      None, criteria=CRIT)
+    rms, K, std = res[0], res[1], res[5].ravel()[:9]
+    rms_d = cv2.calibrateCamera([o.astype(np.float32) for o in obj],
+                                [p.astype(np.float32).reshape(-1, 1, 2) for p in img], size,
+                                None, None)
+    out["photos"] = {
+        "files": [v.name for v in views], "views_with_board": len(views), "looked": looked,
+        "fx_rel_diff": float(c.values[0] / K[0, 0] - 1), "fy_rel_diff": float(
+            c.values[1] / K[1, 1] - 1),
+        "cx_diff_px": float(c.values[2] - K[0, 2]), "cy_diff_px": float(c.values[3] - K[1, 2]),
+        "rms_ours_opencv": [c.rms, rms], "rms_rel_diff": float(c.rms / rms - 1),
+        "opencv_default_criteria_fx_fy_cx_cy": vec(rms_d[1], rms_d[2])[:4].round(4).tolist(),
+        "ours_fx_fy_cx_cy": c.values[:4].round(4).tolist(),
+        "sigma_ratio_ours_over_opencv": dict(zip(NAMES, np.round(c.std / std, 6).tolist())),
+        "ours_std": dict(zip(NAMES, c.std.tolist())),
+    }
+    print("photos:", out["photos"])
+
+
+def record(out, path):
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, cwd=os.path.dirname(__file__)).stdout.strip()
+    lines = [f"\n## {dt.date.today().isoformat()}: code at {commit}\n",
+             f"- machine: {out['machine']}"]
+    for section, vals in out.items():
+        if section == "machine":
+            continue
+        lines.append(f"- **{section}**")
+        for k, v in vals.items():
+            lines.append(f"  - {k}: {v}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
+    print(f"appended to {path}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mc", type=int, default=200)
+    ap.add_argument("--seeds", type=int, default=40)
+    ap.add_argument("--rendered", type=int, default=6)
+    ap.add_argument("--photos", default="")
+    ap.add_argument("--skip", default="", help="comma-separated sections to skip")
+    ap.add_argument("--record", action="store_true")
+    a = ap.parse_args()
+    out = {"machine": _machine.machine()}
+    skip = set(a.skip.split(","))
+    if "speed" not in skip:
+        speed(out)
+    if "mc" not in skip:
+        monte_carlo(out, a.mc)
+    if "seeds" not in skip:
+        seeds(out, a.seeds, a.rendered)
+    if a.photos:
+        photos(out, a.photos)
+    if a.record:
+        record(out, Path(__file__).parent / "results" / "calibration.md")
+
+
+if __name__ == "__main__":
+    main()
