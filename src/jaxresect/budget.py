@@ -1,0 +1,280 @@
+"""The uncertainty budget of the 6DOF: pixels (random), intrinsics and targets (systematic).
+
+A frame's 6DOF sigma from :func:`jaxresect.resect` counts only the pixel noise of that frame.
+Two more sources are *common to all frames of a video*: the error of the camera's intrinsics
+(their covariance from ``jaxresect calibrate``) and the error of the surveyed target
+coordinates (``sX, sY, sZ`` per target, or a full covariance).  They are propagated here to the
+motion relative to the reference frame (``shared/CONVENTIONS.md``), where much of them cancels.
+
+For every frame, the pose ``y`` (the perturbation ``R = exp(eps_r) R^, t = t^ + eps_t`` of
+jr.resect's solution) minimises ``|r(y, theta, X)|^2`` with ``r`` the reprojection residuals,
+``theta`` the intrinsics and ``X`` the targets.  By the implicit-function theorem (Gauss-Newton
+form)::
+
+    dy/dtheta = -(J^T J)^-1 J^T dr/dtheta,    dy/dX = -(J^T J)^-1 J^T dr/dX
+
+with ``J = dr/dy``; all three Jacobians come from :func:`jax.jacfwd` of the residuals, vmapped
+over the frames (jr.resect is not differentiated: its ``R, t, status`` are the linearisation
+point).  The 6DOF of frame ``k`` depends on the poses of ``k`` and of the reference frame, so::
+
+    d6dof_k/dtheta = A_k dy_k/dtheta + B_k dy_ref/dtheta
+
+(``A_k, B_k`` the 6DOF's derivatives with respect to the two poses), and the systematic
+covariance of frame ``k`` is ``S_theta Sigma_theta S_theta^T + S_X Sigma_X S_X^T``.  The
+random part is jr.resect's own per-frame covariance through
+:func:`jaxresect.motion.relative_motion` (the reference pose counted exact).
+
+Call :func:`uncertainty_budget`; ``Budget.columns()`` gives motion-table columns and
+``Budget.table()`` a per-DOF budget for a report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _config  # noqa: F401  (float64)
+from .camera import N_DIST, Camera, distort
+from .motion import DOF_NAMES, relative_motion, sixdof
+from .rotations import so3_exp
+
+__all__ = ["Budget", "uncertainty_budget", "INTRINSIC_NAMES"]
+
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+def camera_vector(camera: Camera, names) -> np.ndarray:
+    """The camera's intrinsics in the order ``names`` (from ``INTRINSIC_NAMES``)."""
+    full = np.r_[float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                 np.asarray(camera.dist, float)[:8]]
+    return np.array([full[INTRINSIC_NAMES.index(n)] for n in names])
+
+
+def _project(theta_full, R, t, X):
+    Xc = X @ R.T + t
+    xn = Xc[:, :2] / Xc[:, 2:3]
+    xd = distort(theta_full[4:], xn)
+    return jnp.stack([theta_full[0] * xd[:, 0] + theta_full[2],
+                      theta_full[1] * xd[:, 1] + theta_full[3]], -1)
+
+
+def _frame_gains(theta, base, index, X, R, t, obs, w):
+    """``dy/dtheta (6, m)`` and ``dy/dX (6, 3n)`` of one frame."""
+    def res(y, th, Xf):
+        full = base.at[index].set(th)
+        uv = _project(full, so3_exp(y[:3]) @ R, t + y[3:], Xf.reshape(-1, 3))
+        return ((uv - obs) * w[:, None]).reshape(-1)
+
+    y0 = jnp.zeros(6, R.dtype)
+    Xf = X.reshape(-1)
+    J = jax.jacfwd(res, 0)(y0, theta, Xf)
+    Jt = jax.jacfwd(res, 1)(y0, theta, Xf)
+    JX = jax.jacfwd(res, 2)(y0, theta, Xf)
+    N = J.T @ J
+    G_theta = -jnp.linalg.solve(N, J.T @ Jt)
+    G_X = -jnp.linalg.solve(N, J.T @ JX)
+    return G_theta, G_X
+
+
+def _motion_gains(R, t, R_ref, t_ref, origin):
+    """``A = d6dof/dy_frame``, ``B = d6dof/dy_ref`` (6 x 6 each)."""
+    def f(y, y_ref):
+        return sixdof(so3_exp(y[:3]) @ R, t + y[3:], so3_exp(y_ref[:3]) @ R_ref,
+                      t_ref + y_ref[3:], origin)
+
+    z = jnp.zeros(6, R.dtype)
+    return jax.jacfwd(f, 0)(z, z), jax.jacfwd(f, 1)(z, z)
+
+
+@jax.jit
+def _sensitivities(theta, base, index, X, R, t, obs, w, ref, origin):
+    G_theta, G_X = jax.vmap(_frame_gains, (None, None, None, None, 0, 0, 0, 0))(
+        theta, base, index, X, R, t, obs, w)
+    A, B = jax.vmap(_motion_gains, (0, 0, None, None, None))(R, t, R[ref], t[ref], origin)
+    S_theta = A @ G_theta + B @ G_theta[ref][None]
+    S_X = A @ G_X + B @ G_X[ref][None]
+    is_ref = (jnp.arange(R.shape[0]) == ref)[:, None, None]
+    return jnp.where(is_ref, 0.0, S_theta), jnp.where(is_ref, 0.0, S_X)
+
+
+def _sig(cov):
+    return np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0.0, None))
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """Per-frame standard deviations of the 6DOF by source (NaN for invalid frames).
+
+    Attributes:
+        sigma_pixels: ``(F, 6)`` random part (the frame's own pixel noise).
+        sigma_intrinsics, sigma_targets: ``(F, 6)`` systematic parts.
+        sigma_systematic: ``(F, 6)`` both systematic parts together.
+        sigma_total: ``(F, 6)`` random and systematic together.
+        cov_systematic: ``(F, 6, 6)``.
+        sens_intrinsics: ``(F, 6, m)`` d6dof/dtheta (theta in the order ``intrinsics_names``).
+        sens_targets: ``(F, 6, 3n)`` d6dof/dX (``X`` flattened target by target).
+        intrinsics_names, reference (frame index), dof_names.
+    Units: metres (surge, sway, heave) and degrees (roll, pitch, yaw), as the motion table.
+    """
+
+    sigma_pixels: np.ndarray
+    sigma_intrinsics: np.ndarray
+    sigma_targets: np.ndarray
+    sigma_systematic: np.ndarray
+    sigma_total: np.ndarray
+    cov_systematic: np.ndarray
+    sens_intrinsics: np.ndarray
+    sens_targets: np.ndarray
+    intrinsics_names: tuple[str, ...]
+    reference: int
+    dof_names: tuple[str, ...] = DOF_NAMES
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Motion-table columns ``sigma_sys_<dof>``, ``sigma_intr_<dof>``, ``sigma_targ_<dof>``,
+        ``sigma_total_<dof>``."""
+        out = {}
+        for key, arr in (("sys", self.sigma_systematic), ("intr", self.sigma_intrinsics),
+                         ("targ", self.sigma_targets), ("total", self.sigma_total)):
+            out.update({f"sigma_{key}_{d}": arr[:, i] for i, d in enumerate(self.dof_names)})
+        return out
+
+    def table(self) -> dict[str, dict[str, float]]:
+        """Per DOF, the RMS over valid frames (reference excluded) of each contribution:
+        ``{dof: {"pixels", "intrinsics", "targets", "systematic", "total"}}``."""
+        keep = np.all(np.isfinite(self.sigma_total), 1)
+        keep[self.reference] = False
+        rms = lambda a: float(np.sqrt(np.mean(a[keep] ** 2))) if keep.any() else float("nan")  # noqa: E731
+        return {d: {"pixels": rms(self.sigma_pixels[:, i]),
+                    "intrinsics": rms(self.sigma_intrinsics[:, i]),
+                    "targets": rms(self.sigma_targets[:, i]),
+                    "systematic": rms(self.sigma_systematic[:, i]),
+                    "total": rms(self.sigma_total[:, i])} for i, d in enumerate(self.dof_names)}
+
+
+def uncertainty_budget(camera: Camera, object_points, image_points, resection, *,
+                       intrinsics_cov=None, intrinsics_names=INTRINSIC_NAMES[:9],
+                       target_sigmas=None, target_cov=None, visible=None, reference=None,
+                       origin=None) -> Budget:
+    """The 6DOF uncertainty budget of a resected video.
+
+    Args:
+        camera: the camera the video was resected with.
+        object_points: ``(n, 3)`` target coordinates (m).
+        image_points: ``(F, n, 2)`` observations (px; NaN where not seen), as given to resect.
+        resection: the :class:`~jaxresect.Resection` (its ``R, t, status`` and
+            ``pose_covariance`` are used; its ``outliers`` are left out), or poses solved
+            elsewhere as a tuple ``(R (F, 3, 3), t (F, 3), status (F,)[, pose_covariance
+            (F, 6, 6)])`` (without a pose covariance the pixel part is NaN).
+        intrinsics_cov: ``(m, m)`` covariance of the intrinsics ``intrinsics_names`` (e.g. from
+            :func:`jaxresect.calibration.read_covariance`); ``None``: no intrinsics part.
+        target_sigmas: ``(n, 3)`` standard deviations ``sX, sY, sZ`` (m) of the targets, or
+            ``target_cov`` ``(3n, 3n)``; neither: no target part.
+        visible: optional ``(F, n)`` mask, as given to resect.
+        reference: the reference frame index (default: the first valid frame).
+        origin: reference point ``p0`` of the 6DOF (m).
+    """
+    X = np.asarray(object_points, float)
+    obs = np.asarray(image_points, float)
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise ValueError(f"argument 'object_points': expected (n, 3), got shape {X.shape}")
+    n = X.shape[0]
+    if obs.ndim != 3 or obs.shape[1:] != (n, 2):
+        raise ValueError(f"argument 'image_points': expected (F, {n}, 2), got shape {obs.shape}")
+    F = obs.shape[0]
+    names = tuple(intrinsics_names)
+    bad = [nm for nm in names if nm not in INTRINSIC_NAMES]
+    if bad:
+        raise ValueError(f"argument 'intrinsics_names': unknown {bad} (expected names from "
+                         f"{' '.join(INTRINSIC_NAMES)})")
+    m = len(names)
+    cov_t = np.zeros((m, m)) if intrinsics_cov is None else np.asarray(intrinsics_cov, float)
+    if cov_t.shape != (m, m):
+        raise ValueError(f"argument 'intrinsics_cov': expected ({m}, {m}) for {' '.join(names)},"
+                         f" got shape {cov_t.shape}")
+    if target_cov is not None:
+        cov_X = np.asarray(target_cov, float)
+        if cov_X.shape != (3 * n, 3 * n):
+            raise ValueError(f"argument 'target_cov': expected ({3 * n}, {3 * n}), got shape "
+                             f"{cov_X.shape}")
+    elif target_sigmas is not None:
+        s = np.asarray(target_sigmas, float)
+        if s.shape != (n, 3) or np.any(~np.isfinite(s)) or np.any(s < 0):
+            raise ValueError(f"argument 'target_sigmas': expected ({n}, 3) non-negative sX, sY, "
+                             f"sZ (m), got shape {s.shape}")
+        cov_X = np.diag((s ** 2).ravel())
+    else:
+        cov_X = np.zeros((3 * n, 3 * n))
+    if isinstance(resection, tuple):
+        if len(resection) not in (3, 4):
+            raise ValueError("argument 'resection': expected a Resection or a tuple (R, t, "
+                             "status[, pose_covariance])")
+        R_in, t_in, status = (np.asarray(a, float) for a in resection[:3])
+        status = status.astype(int)
+        pose_cov = None if len(resection) == 3 else np.asarray(resection[3], float)
+        outl = None
+    else:
+        R_in, t_in = np.asarray(resection.R, float), np.asarray(resection.t, float)
+        status = np.asarray(resection.status)
+        pose_cov = np.asarray(resection.pose_covariance, float)
+        outl = getattr(resection, "outliers", None)
+    if R_in.shape != (F, 3, 3) or t_in.shape != (F, 3):
+        raise ValueError(f"argument 'resection': poses of shape {R_in.shape}, {t_in.shape}; "
+                         f"expected ({F}, 3, 3), ({F}, 3)")
+    if status.shape != (F,):
+        raise ValueError(f"argument 'resection': {status.shape[0]} frames, the observations have"
+                         f" {F}")
+    valid = status == 0
+    if reference is None:
+        if not valid.any():
+            raise ValueError("no frame has a valid pose: there is no reference for the 6DOF")
+        ref = int(np.argmax(valid))
+    else:
+        ref = int(reference) % F
+        if not valid[ref]:
+            raise ValueError(f"argument 'reference': frame {ref} has no valid pose")
+    w = np.isfinite(obs).all(-1)
+    if visible is not None:
+        w &= np.asarray(visible, bool)
+    if outl is not None:
+        w &= ~np.asarray(outl, bool)
+    w &= valid[:, None]
+    obs0 = np.where(w[..., None], obs, 0.0)
+    R, t = R_in.copy(), t_in.copy()
+    # invalid frames get the reference frame's well-posed system (their results are masked)
+    R[~valid], t[~valid], obs0[~valid], w[~valid] = R[ref], t[ref], obs0[ref], w[ref]
+    theta = camera_vector(camera, names)
+    index = np.array([INTRINSIC_NAMES.index(nm) for nm in names])
+    p0 = np.zeros(3) if origin is None else np.asarray(origin, float).reshape(3)
+    S_t, S_X = _sensitivities(jnp.asarray(theta), jnp.asarray(_base(camera)), jnp.asarray(index),
+                              jnp.asarray(X), jnp.asarray(R), jnp.asarray(t), jnp.asarray(obs0),
+                              jnp.asarray(w, float), ref, jnp.asarray(p0))
+    S_t, S_X = np.array(S_t), np.array(S_X)
+    cov_i = S_t @ cov_t @ np.swapaxes(S_t, 1, 2)
+    cov_x = S_X @ cov_X @ np.swapaxes(S_X, 1, 2)
+    cov_sys = cov_i + cov_x
+    if pose_cov is None:
+        sig_pix = np.full((F, 6), np.nan)
+    else:
+        motion = relative_motion(jnp.asarray(R_in), jnp.asarray(t_in), jnp.asarray(pose_cov),
+                                 jnp.asarray(status), ref, jnp.asarray(p0))
+        sig_pix = np.array(motion.sigmas)
+    nan = ~valid
+    out = [_sig(cov_i), _sig(cov_x), _sig(cov_sys)]
+    for a in out:
+        a[nan] = np.nan
+    sig_tot = np.sqrt(sig_pix ** 2 + out[2] ** 2)
+    cov_sys[nan] = np.nan
+    S_t[nan] = np.nan
+    S_X[nan] = np.nan
+    return Budget(sigma_pixels=sig_pix, sigma_intrinsics=out[0], sigma_targets=out[1],
+                  sigma_systematic=out[2], sigma_total=sig_tot, cov_systematic=cov_sys,
+                  sens_intrinsics=S_t, sens_targets=S_X, intrinsics_names=names, reference=ref)
+
+
+def _base(camera: Camera) -> np.ndarray:
+    """``fx fy cx cy`` and the 12 distortion coefficients (the projection's full vector)."""
+    return np.r_[float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                 np.asarray(camera.dist, float)[:N_DIST]]
