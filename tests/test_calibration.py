@@ -214,6 +214,27 @@ def test_cli_calibrates_rendered_photos(rendered, tmp_path):
     assert abs(float(cam.cx) - 322) < 2 and abs(float(cam.cy) - 236) < 2
 
 
+def test_cli_calibrates_from_a_video(rendered, tmp_path):
+    files, _ = rendered
+    video = tmp_path / "boards.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480))
+    for f in files:
+        writer.write(cv2.imread(str(f)))
+    writer.release()
+    out = tmp_path / "camera.xml"
+    rc = main(["calibrate", str(video), "--pattern", "chessboard:9x6", "--square", "0.025",
+               "--out", str(out), "--step", "2", "--quiet"])
+    assert rc == 0
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
+    names = fs.getNode("view_names")
+    assert [names.at(i).string() for i in range(names.size())] == [
+        "boards.avi#0", "boards.avi#2", "boards.avi#4"]
+    assert fs.getNode("flags").string() == "none"
+    assert int(fs.getNode("nr_of_frames").real()) == 3
+    fs.release()
+    assert jr.Camera.load(out).image_size == (640, 480)
+
+
 def test_cli_bad_input_one_line(rendered, tmp_path, capsys):
     files, _ = rendered
     rc = main(["calibrate", str(files[0]), "--pattern", "chessboard:7x5", "--square",

@@ -12,7 +12,8 @@ import dataclasses
 import cv2
 import numpy as np
 
-__all__ = ["BoardViews", "board_points", "synthetic_views", "DEFAULT_K", "DEFAULT_DIST"]
+__all__ = ["BoardViews", "board_points", "synthetic_views", "render_board", "write_board_video",
+           "DEFAULT_K", "DEFAULT_DIST"]
 
 DEFAULT_K = np.array([[820.0, 0.0, 643.0], [0.0, 815.0, 358.0], [0.0, 0.0, 1.0]])
 DEFAULT_DIST = np.array([-0.28, 0.11, 0.0008, -0.0005, -0.02])
@@ -125,3 +126,36 @@ def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec,
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur)
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+
+def write_board_video(path, n_frames: int = 60, *, cols: int = 9, rows: int = 6,
+                      square: float = 0.025, K=DEFAULT_K, dist=DEFAULT_DIST,
+                      image_size=(1280, 720), fps: float = 10.0, seed: int = 0,
+                      keyframes: int = 6) -> BoardViews:
+    """A calibration video: the board waved in front of the camera (poses interpolated
+    between ``keyframes`` random views of :func:`synthetic_views`), rendered by
+    :func:`render_board` and written with OpenCV (MJPG ``.avi``).  Returns the truth, one
+    entry per frame (``image_points`` noise-free)."""
+    keys = synthetic_views(np.random.default_rng(seed), keyframes, cols, rows, square, 0.0, K,
+                           dist, image_size)
+    s = np.linspace(0, keyframes - 1, n_frames)
+    i0 = np.minimum(s.astype(int), keyframes - 2)
+    a = (s - i0)[:, None]
+    rv = (1 - a) * keys.rvecs[i0] + a * keys.rvecs[i0 + 1]
+    tv = (1 - a) * keys.tvecs[i0] + a * keys.tvecs[i0 + 1]
+    P = board_points(cols, rows, square)
+    W, H = image_size
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (W, H))
+    if not writer.isOpened():
+        raise ValueError(f"{path}: OpenCV cannot write an MJPG video here")
+    imgs = []
+    try:
+        for r, t in zip(rv, tv):
+            img = render_board(cols, rows, square, K, dist, image_size, r, t)
+            writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+            imgs.append(cv2.projectPoints(P, r, t, np.asarray(K, float),
+                                          np.asarray(dist, float))[0].reshape(-1, 2))
+    finally:
+        writer.release()
+    return BoardViews([P] * n_frames, imgs, (int(W), int(H)), np.asarray(K, float),
+                      np.asarray(dist, float), rv, tv, 0.0)
