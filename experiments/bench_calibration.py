@@ -134,7 +134,11 @@ def seeds(out, n, n_rendered):
     out["seeds_synthetic"] = {"seeds": n, "views": 15, "noise_px": 0.3,
                               "within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
                               "all_params_ge_0.95": bool(np.all(frac >= 0.95)),
-                              "mean_over_params": float(frac.mean())}
+                              "mean_over_params": float(frac.mean()),
+                              "expected_for_exact_sigmas": 0.9545}
+    if n > 40:
+        f40 = np.mean(inside[:40], 0)
+        out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, f40.round(3).tolist()))
     print("seeds (synthetic corners):", out["seeds_synthetic"])
     if not n_rendered:
         return
