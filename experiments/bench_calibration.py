@@ -177,7 +177,8 @@ def photos(out, folder):
     views, size, looked = detect_views(files, "chessboard:9x6", 0.025)
     obj = [v.object_points for v in views]
     img = [v.image_points for v in views]
-    c = calibrate(obj, img, size, reject=None, view_names=[v.name for v in views])
+    c = calibrate(obj, img, size, reject=None, blunder=None, view_names=[v.name for v in views])
+    c_default = calibrate(obj, img, size, view_names=[v.name for v in views])
     res = cv2.calibrateCameraExtended(obj, [p.reshape(-1, 1, 2) for p in img], size, None,
                                       None, criteria=CRIT)
     rms, K, std = res[0], res[1], res[5].ravel()[:9]
@@ -194,6 +195,10 @@ def photos(out, folder):
         "ours_fx_fy_cx_cy": c.values[:4].round(4).tolist(),
         "sigma_ratio_ours_over_opencv": dict(zip(NAMES, np.round(c.std / std, 6).tolist())),
         "ours_std": dict(zip(NAMES, c.std.tolist())),
+        "with_default_rejection": {"rejected": [str(r) for r in c_default.rejected],
+                                   "blunders": list(c_default.blunders),
+                                   "fx_fy_cx_cy": c_default.values[:4].round(4).tolist(),
+                                   "rms": c_default.rms},
     }
     print("photos:", out["photos"])
 

@@ -94,8 +94,27 @@ def test_view_far_above_the_others_is_rejected(views):
     assert abs(ours.rms - rms) < 1e-10
     np.testing.assert_allclose(ours.std, std[:9], rtol=1e-5)
     # without rejection the bad view stays in and pulls the RMS up
-    kept = calibrate(views.object_points, img, views.image_size, reject=None)
+    kept = calibrate(views.object_points, img, views.image_size, reject=None, blunder=None)
     assert kept.used.all() and kept.rms > 2 * ours.rms
+
+
+def test_blunder_corner_is_left_out(views, tmp_path):
+    img = [p.copy() for p in views.image_points]
+    img[2][17] += (4.0, -3.0)  # 5 px off: about 17 sigma0
+    ours = calibrate(views.object_points, img, views.image_size)
+    assert ours.blunders == ((2, 17),) and ours.rejected == ()
+    # the same as OpenCV on the views without that corner
+    obj = [o.copy() for o in views.object_points]
+    obj[2], img[2] = np.delete(obj[2], 17, 0), np.delete(img[2], 17, 0)
+    rms, K, dist, _, _, std, _, per_view = cv2.calibrateCameraExtended(
+        obj, [p.reshape(-1, 1, 2) for p in img], views.image_size, None, None, criteria=CRIT)
+    np.testing.assert_allclose(ours.values[:4], ours_vector(K, dist.ravel(), 4), atol=2e-6)
+    assert abs(ours.rms - rms) < 1e-10
+    np.testing.assert_allclose(ours.per_view_rms, per_view.ravel(), atol=1e-8)
+    np.testing.assert_allclose(ours.std, std.ravel()[:9], rtol=1e-5)
+    fs = cv2.FileStorage(str(ours.save(tmp_path / "c.yml")), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("blunder_corners").mat().tolist() == [[2, 17]]
+    fs.release()
 
 
 def test_camera_file_read_by_opencv_and_camera_load(cal, tmp_path):
@@ -143,6 +162,8 @@ def test_bad_input_is_one_line_value_error(views):
         calibrate(o, i, (0, 720))
     with pytest.raises(ValueError, match="argument 'reject'"):
         calibrate(o, i, s, reject=0.5)
+    with pytest.raises(ValueError, match="argument 'blunder'"):
+        calibrate(o, i, s, blunder=1.0)
     with pytest.raises(ValueError, match="view view0: the corners lie on one line"):
         line = [np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)]] + list(o[1:])
         calibrate(line, [np.c_[np.arange(8.0), np.zeros(8)]] + list(i[1:]), s)
@@ -260,7 +281,7 @@ def test_real_photos_against_opencv(tmp_path):
     views, size, _ = detect_views(files, "chessboard:9x6", 0.025)
     obj = [v.object_points for v in views]
     img = [v.image_points for v in views]
-    ours = calibrate(obj, img, size, reject=None)
+    ours = calibrate(obj, img, size, reject=None, blunder=None)
     rms, K, dist, _, _ = cv2.calibrateCamera(obj, [p.reshape(-1, 1, 2) for p in img], size,
                                              None, None, criteria=CRIT)
     assert float(ours.camera.fx) == pytest.approx(K[0, 0], rel=0.005)

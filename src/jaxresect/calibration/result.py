@@ -47,6 +47,7 @@ class Calibration:
         view_names, per_view_rms, used: per input view (a rejected view's RMS is that of the
             last adjustment it took part in).
         rejected: the rejected views, in the order they were rejected.
+        blunders: ``(view, corner)`` indices of single corners left out as blunders.
         rvecs, tvecs: the board pose per view (OpenCV form; metres).
         image_points, object_points: the corners each view was calibrated from.
         steps: Levenberg-Marquardt iterations of the last adjustment.
@@ -65,6 +66,7 @@ class Calibration:
     per_view_rms: np.ndarray
     used: np.ndarray
     rejected: tuple[RejectedView, ...]
+    blunders: tuple[tuple[int, int], ...]
     rvecs: np.ndarray
     tvecs: np.ndarray
     image_points: tuple[np.ndarray, ...]
@@ -95,7 +97,8 @@ class Calibration:
     def summary(self) -> str:
         """A few lines for the terminal."""
         lines = [f"views: {int(self.used.sum())} used of {len(self.used)}, "
-                 f"{len(self.rejected)} rejected; RMS {self.rms:.4f} px; "
+                 f"{len(self.rejected)} rejected, {len(self.blunders)} blunder corners left "
+                 f"out; RMS {self.rms:.4f} px; "
                  f"{self.steps} LM steps"]
         for n, v, s in zip(self.names, self.values, self.std):
             lines.append(f"  {n:>3} = {v: .6g} +- {s:.3g}")

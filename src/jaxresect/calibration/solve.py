@@ -7,6 +7,11 @@
 3. Views whose RMS is far above the others (``reject`` times the median RMS) are taken out
    and the adjustment is repeated, until none is (at most ``max_rounds`` rounds, never below
    three views).  They are reported in :attr:`Calibration.rejected`.
+4. Then single corners whose residual exceeds ``blunder`` times ``sigma0`` and at least
+   ``BLUNDER_MIN_PX`` (a blunder of the detector; for Gaussian corner noise a 5-sigma residual
+   norm has probability 4e-6, and the floor keeps the small, structured errors of a sharp
+   detector) are taken out and the adjustment repeated; they are listed in
+   :attr:`Calibration.blunders`.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ __all__ = ["calibrate", "MIN_VIEWS", "MIN_CORNERS"]
 
 MIN_VIEWS = 3
 MIN_CORNERS = 6
+BLUNDER_MIN_PX = 0.5
 
 
 def _bucket(n: int, step: int = 8) -> int:
@@ -61,7 +67,7 @@ def _check_views(object_points, image_points, view_names):
 def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.ndarray],
               image_size: tuple[int, int], *, fix_aspect: bool = False,
               zero_tangent: bool = False, rational: bool = False,
-              reject: float | None = 3.0, max_rounds: int = 5,
+              reject: float | None = 3.0, blunder: float | None = 5.0, max_rounds: int = 5,
               view_names: Sequence[str] | None = None, max_steps: int = 100) -> Calibration:
     """Calibrate a camera from board corners.
 
@@ -72,6 +78,8 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
         fix_aspect, zero_tangent, rational: see :class:`.model.Model`.
         reject: views whose RMS exceeds ``reject`` times the median view RMS are rejected
             (``None`` or 0: keep every view).
+        blunder: corners whose residual norm exceeds ``blunder * sigma0`` (and 0.5 px) are left out
+            (``None`` or 0: keep every corner).
         view_names: names for messages and the camera file (default ``view0 ...``).
 
     Returns a :class:`Calibration`.  Raises ``ValueError`` (one line) for bad input.
@@ -90,6 +98,8 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
         raise ValueError(f"{n_views} views with a board; at least {MIN_VIEWS} are needed")
     if reject is not None and reject and not reject > 1:
         raise ValueError(f"argument 'reject': must be > 1 (times the median RMS), got {reject}")
+    if blunder is not None and blunder and not blunder > 2:
+        raise ValueError(f"argument 'blunder': must be > 2 (times sigma0), got {blunder}")
     objs, imgs = _check_views(object_points, image_points, names)
 
     # -- start: Zhang / initCameraMatrix2D and one PnP per view
@@ -132,7 +142,7 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
     z = model.pack(full0, scale)
 
     rejected: list[RejectedView] = []
-    counts = w.sum(1)
+    blunders: list[tuple[int, int]] = []
     last_rms = np.full(n_views, np.nan)
     rounds = 0
     while True:
@@ -140,19 +150,30 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
                      jnp.asarray(w), jnp.asarray(active), scale, length, max_steps=max_steps)
         z, poses = np.asarray(res.z), np.asarray(res.poses)
         r = np.asarray(res.residuals)
+        counts = w.sum(1)
         view_rms = np.sqrt(np.sum(r ** 2, axis=(1, 2)) / np.maximum(counts, 1))[:n_views]
         used = active[:n_views]
         last_rms[used] = view_rms[used]
         rounds += 1
-        if not reject or rounds > max_rounds:
+        if rounds > max_rounds or not (reject or blunder):
             break
         med = float(np.median(view_rms[used]))
-        bad = used & (view_rms > reject * med)
-        if not bad.any() or used.sum() - bad.sum() < MIN_VIEWS:
+        bad = used & (view_rms > reject * med) if reject else np.zeros(n_views, bool)
+        if bad.any() and used.sum() - bad.sum() >= MIN_VIEWS:
+            for v in np.flatnonzero(bad):
+                rejected.append(RejectedView(int(v), names[v], float(view_rms[v]), reject * med))
+            active[:n_views] &= ~bad
+            continue
+        if not blunder:
             break
-        for v in np.flatnonzero(bad):
-            rejected.append(RejectedView(int(v), names[v], float(view_rms[v]), reject * med))
-        active[:n_views] &= ~bad
+        norm = np.sqrt(np.sum(r ** 2, -1)) * active[:, None]
+        out = norm > max(blunder * float(res.sigma0), BLUNDER_MIN_PX)
+        # never below MIN_CORNERS in a view
+        out &= (counts - out.sum(1) >= MIN_CORNERS)[:, None]
+        if not out.any():
+            break
+        blunders.extend((int(v), int(k)) for v, k in zip(*np.nonzero(out)))
+        w[out] = 0.0
 
     used = active[:n_views]
     if not np.all(np.isfinite(z)) or not bool(res.converged):
@@ -162,12 +183,13 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
     cov = model.full_covariance(np.asarray(res.cov_z), scale)
     dist = full[4:]
     camera = Camera(full[0], full[1], full[2], full[3], dist, W, H, n_dist=model.n_dist)
+    counts = w.sum(1)
     n_used = int(counts[:n_views][used].sum())
     rms = float(np.sqrt(np.sum(r[:n_views][used] ** 2) / n_used))
     return Calibration(
         camera=camera, model=model, names=model.names, values=full, covariance=cov,
         std=np.sqrt(np.clip(np.diag(cov), 0, None)), rms=rms, sigma0=float(res.sigma0),
         view_names=tuple(names), per_view_rms=last_rms, used=used.copy(),
-        rejected=tuple(rejected), rvecs=poses[:n_views, :3].copy(),
+        rejected=tuple(rejected), blunders=tuple(blunders), rvecs=poses[:n_views, :3].copy(),
         tvecs=poses[:n_views, 3:] * length, image_points=tuple(imgs), object_points=tuple(objs),
         steps=int(res.steps), image_size=(W, H))

@@ -13,7 +13,7 @@ Fields (``cv2.FileStorage`` and :meth:`jaxresect.Camera.load` read them as they 
 * ``sigma0`` (px), ``nr_of_frames`` (used views), ``flags`` (the options, as text);
 * ``view_names``, ``per_view_reprojection_errors`` (RMS px of each view, rejected ones too),
   ``view_used`` (1 used, 0 rejected), ``extrinsic_parameters`` (one row ``rvec, tvec`` per view,
-  metres).
+  metres); ``blunder_corners`` (rows ``view, corner index``) when corners were left out.
 
 :func:`read_covariance` reads the covariance back (for the uncertainty budget).
 """
@@ -80,6 +80,8 @@ def write_calibration(path: str | os.PathLike, cal, **meta) -> Path:
                  np.nan_to_num(np.asarray(cal.per_view_rms, np.float64)).reshape(-1, 1))
         fs.write("view_used", np.asarray(cal.used, np.int32).reshape(-1, 1))
         fs.write("extrinsic_parameters", np.c_[cal.rvecs, cal.tvecs].astype(np.float64))
+        if cal.blunders:
+            fs.write("blunder_corners", np.asarray(cal.blunders, np.int32).reshape(-1, 2))
         fs.release()
 
     return atomic_write(path, write)

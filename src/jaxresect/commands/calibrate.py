@@ -38,6 +38,9 @@ def register(sub):
     p.add_argument("--reject", type=float, default=3.0,
                    help="reject views whose RMS is above this times the median (default 3; "
                         "0 keeps all)")
+    p.add_argument("--blunder", type=float, default=5.0,
+                   help="leave out single corners whose residual is above this times sigma0 "
+                        "(default 5; 0 keeps all)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -57,6 +60,8 @@ def _check(args):
         raise ValueError(f"argument '--step': must be >= 1, got {args.step}")
     if args.reject and not args.reject > 1:
         raise ValueError(f"argument '--reject': must be 0 or > 1, got {args.reject}")
+    if args.blunder and not args.blunder > 2:
+        raise ValueError(f"argument '--blunder': must be 0 or > 2, got {args.blunder}")
     kind = args.pattern.partition(":")[0].strip().lower()
     if kind not in ("chessboard", "charuco"):
         raise ValueError(f"argument '--pattern': {args.pattern!r}: calibration needs a board "
@@ -103,6 +108,7 @@ def run(args) -> int:
     cal = calibrate([obj[i] for i in keep], [img[i] for i in keep], size,
                     fix_aspect=args.fix_aspect, zero_tangent=args.zero_tangent,
                     rational=args.rational, reject=args.reject or None,
+                    blunder=args.blunder or None,
                     view_names=[views[i].name for i in keep])
     out = cal.save(args.out, pattern=args.pattern, square_size=args.square)
     fig_path = Path(args.figure) if args.figure else out.with_suffix(".png")
