@@ -8,10 +8,11 @@
    and the adjustment is repeated, until none is (at most ``max_rounds`` rounds, never below
    three views).  They are reported in :attr:`Calibration.rejected`.
 4. Then single corners whose residual exceeds ``blunder`` times ``sigma0`` and at least
-   ``BLUNDER_MIN_PX`` (a blunder of the detector; for Gaussian corner noise a 5-sigma residual
-   norm has probability 4e-6, and the floor keeps the small, structured errors of a sharp
-   detector) are taken out and the adjustment repeated; they are listed in
-   :attr:`Calibration.blunders`.
+   ``BLUNDER_MIN_PX`` = 2 px (a blunder of the detector) are taken out and the adjustment
+   repeated; they are listed in :attr:`Calibration.blunders`.  For Gaussian corner noise a
+   5-sigma residual norm has probability 4e-6, but real corner errors have heavier tails (on
+   OpenCV's sample photos 1 % of the corners lie beyond 5 sigma0, all below 1 px): the floor
+   keeps those, so a calibration of good photos equals ``cv2.calibrateCamera``'s.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ __all__ = ["calibrate", "MIN_VIEWS", "MIN_CORNERS"]
 
 MIN_VIEWS = 3
 MIN_CORNERS = 6
-BLUNDER_MIN_PX = 0.5
+BLUNDER_MIN_PX = 2.0
 
 
 def _bucket(n: int, step: int = 8) -> int:
@@ -78,7 +79,7 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
         fix_aspect, zero_tangent, rational: see :class:`.model.Model`.
         reject: views whose RMS exceeds ``reject`` times the median view RMS are rejected
             (``None`` or 0: keep every view).
-        blunder: corners whose residual norm exceeds ``blunder * sigma0`` (and 0.5 px) are left out
+        blunder: corners whose residual norm exceeds ``blunder * sigma0`` (and 2 px) are left out
             (``None`` or 0: keep every corner).
         view_names: names for messages and the camera file (default ``view0 ...``).
 

@@ -40,7 +40,7 @@ def register(sub):
                         "0 keeps all)")
     p.add_argument("--blunder", type=float, default=5.0,
                    help="leave out single corners whose residual is above this times sigma0 "
-                        "(default 5; 0 keeps all)")
+                        "and 2 px (default 5; 0 keeps all)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
