@@ -13,7 +13,7 @@ from jaxresect.calibration.views import coverage_cells, select_views
 from jaxresect.cli import main
 
 CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 300, 1e-15)
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parent / "data" / "chessboard"  # OpenCV's samples/data left*.jpg
 
 
 def opencv(views, flags=0, K=None, which=None):
@@ -273,18 +273,20 @@ def test_cli_bad_input_one_line(rendered, tmp_path, capsys):
 
 
 @pytest.mark.skipif(not list(DATA.glob("left*.jpg")),
-                    reason="OpenCV's sample photos left*.jpg are not in tests/data")
-def test_real_photos_against_opencv(tmp_path):
-    files = sorted(DATA.glob("left*.jpg"))
+                    reason="OpenCV's sample photos left*.jpg are not in tests/data/chessboard")
+def test_real_photos_against_opencv():
     from jaxresect.calibration.views import detect_views
 
-    views, size, _ = detect_views(files, "chessboard:9x6", 0.025)
+    files = [f for f in sorted(DATA.glob("left*.jpg")) if cv2.imread(str(f), 0).shape == (480, 640)]
+    views, size, _ = detect_views(files[:8], "chessboard:9x6", 0.025)
+    assert len(views) >= 6
     obj = [v.object_points for v in views]
     img = [v.image_points for v in views]
-    ours = calibrate(obj, img, size, reject=None, blunder=None)
-    rms, K, dist, _, _ = cv2.calibrateCamera(obj, [p.reshape(-1, 1, 2) for p in img], size,
-                                             None, None, criteria=CRIT)
-    assert float(ours.camera.fx) == pytest.approx(K[0, 0], rel=0.005)
-    assert float(ours.camera.fy) == pytest.approx(K[1, 1], rel=0.005)
-    assert abs(float(ours.camera.cx) - K[0, 2]) < 2 and abs(float(ours.camera.cy) - K[1, 2]) < 2
-    assert ours.rms == pytest.approx(rms, rel=0.02)
+    ours = calibrate(obj, img, size)  # the default rejection rules keep every corner here
+    assert ours.rejected == () and ours.blunders == ()
+    rms, K, dist, _, _, std, _, _ = cv2.calibrateCameraExtended(
+        obj, [p.reshape(-1, 1, 2) for p in img], size, None, None, criteria=CRIT)
+    np.testing.assert_allclose(ours.values[:4], ours_vector(K, dist.ravel(), 4), atol=1e-6)
+    np.testing.assert_allclose(ours.values[4:], dist.ravel(), atol=1e-8)
+    assert ours.rms == pytest.approx(rms, rel=1e-10)
+    np.testing.assert_allclose(ours.std, std.ravel()[:9], rtol=1e-5)
