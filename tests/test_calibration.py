@@ -80,6 +80,21 @@ def test_options_match_opencv_flags(views):
     assert ours.dist.shape == (8,)
 
 
+def test_partly_seen_boards(views):
+    # views with different corner subsets (a ChArUco board partly covered): padded, weight 0
+    rng = np.random.default_rng(2)
+    keep = [np.sort(rng.choice(54, size=rng.integers(20, 55), replace=False)) for _ in range(8)]
+    obj = [o[k] for o, k in zip(views.object_points, keep)]
+    img = [p[k] for p, k in zip(views.image_points, keep)]
+    ours = calibrate(obj, img, views.image_size)
+    rms, K, dist, _, _, std, _, per_view = cv2.calibrateCameraExtended(
+        obj, [p.reshape(-1, 1, 2) for p in img], views.image_size, None, None, criteria=CRIT)
+    np.testing.assert_allclose(ours.values[:4], ours_vector(K, dist.ravel(), 4), atol=2e-6)
+    assert abs(ours.rms - rms) < 1e-10
+    np.testing.assert_allclose(ours.per_view_rms, per_view.ravel(), atol=1e-8)
+    np.testing.assert_allclose(ours.std, std.ravel()[:9], rtol=1e-5)
+
+
 def test_view_far_above_the_others_is_rejected(views):
     img = [p.copy() for p in views.image_points]
     img[3] += np.random.default_rng(1).normal(scale=3.0, size=img[3].shape)
@@ -261,7 +276,7 @@ def test_cli_bad_input_one_line(rendered, tmp_path, capsys):
     rc = main(["calibrate", str(files[0]), "--pattern", "chessboard:7x5", "--square",
                "0.025", "--out", str(tmp_path / "c.yml")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and err[-1].startswith("jaxresect: error: ") and "found in 0 frames" in err[-1]
+    assert rc == 2 and err[-1].startswith("jaxresect: error: ") and "found in none of" in err[-1]
     rc = main(["calibrate", str(files[0]), "--pattern", "aruco:DICT_4X4_50", "--square",
                "0.025", "--out", str(tmp_path / "c.yml")])
     err = capsys.readouterr().err.strip().splitlines()

@@ -96,10 +96,14 @@ def run(args) -> int:
     views, size, looked = detect_views(args.inputs, args.pattern, args.square, step=step)
     say(f"board found in {len(views)} of {looked} frames"
         + (f" (every {step}th frame)" if step > 1 else ""))
+    if not views:
+        raise ValueError(f"{args.inputs[0]}: the board {args.pattern} was found in none of "
+                         f"the {looked} frames (check --pattern: chessboard COLSxROWS counts "
+                         "inner corners, charuco COLSxROWS squares)")
     if len(views) < 3:
-        raise ValueError(f"{args.inputs[0]}: the board {args.pattern} was found in "
-                         f"{len(views)} frames; at least 3 are needed (check --pattern: "
-                         "COLSxROWS counts inner corners)")
+        raise ValueError(f"{args.inputs[0]}: the board {args.pattern} was found in only "
+                         f"{len(views)} of {looked} frames; at least 3 views are needed "
+                         "(photograph it from several angles)")
     obj = [v.object_points for v in views]
     img = [v.image_points for v in views]
     keep = select_views(obj, img, size, args.max_views)
