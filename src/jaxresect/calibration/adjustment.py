@@ -140,7 +140,9 @@ def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, l
         step = jnp.maximum(jnp.max(jnp.abs(dz) / (jnp.abs(z) + 1e-3)),
                            jnp.max(jnp.abs(dp) / (jnp.abs(p) + 1e-3)))
         small = step < tol
-        flat = ok & (cost - new <= 1e-15 * cost)
+        # at the minimum the Gauss-Newton model predicts no decrease beyond rounding: stop
+        # there rather than reject rounding-level steps until the damping blows up
+        flat = (ok & (cost - new <= 1e-15 * cost)) | (pred <= 1e-15 * cost)
         return {"z": jnp.where(ok, zn, z), "p": jnp.where(ok, pn, p),
                 "lam": jnp.where(ok, lam_ok, lam * nu), "nu": jnp.where(ok, 2.0, 2.0 * nu),
                 "k": s["k"] + 1, "done": small | flat | (lam > 1e16),
