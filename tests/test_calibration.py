@@ -65,10 +65,14 @@ def test_options_match_opencv_flags(views):
     rms, K, dist, std, _ = opencv(views, flags)
     ref = ours_vector(K, dist, 12)
     assert ours.names == ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
-    # k1..k6 of the rational model trade off against each other (a flat minimum): both
-    # solvers stop within 2e-6 relative of each other
+    # k1..k6 of the rational model trade off against each other (a flat minimum, where the
+    # two solvers stop at slightly different coefficients): compare the camera's projection
     np.testing.assert_allclose(ours.values[:4], ref[:4], atol=2e-5)
-    np.testing.assert_allclose(ours.values[4:], ref[4:], rtol=1e-5, atol=1e-8)
+    g = np.mgrid[-0.7:0.71:0.1, -0.4:0.41:0.1].reshape(2, -1).T
+    rays = np.c_[g, np.ones(len(g))]
+    uv = [cv2.projectPoints(rays, np.zeros(3), np.zeros(3), Kx, dx)[0].reshape(-1, 2)
+          for Kx, dx in ((ours.K, ours.dist), (K, dist))]
+    assert np.abs(uv[0] - uv[1]).max() < 1e-5  # px, over the whole image
     assert ours.values[0] == ours.values[1] and np.all(ours.values[6:8] == 0)
     assert abs(ours.rms - rms) < 1e-9
     # OpenCV reports the free parameters' sigmas (fx fixed through fy = fx, p1 p2 zero)

@@ -2,7 +2,8 @@
 
 1. Start: :func:`cv2.initCameraMatrix2D` (Zhang's closed form for the focal lengths from the
    views' homographies, the principal point at the image centre) and one
-   :func:`cv2.solvePnP` per view -- the same start ``cv2.calibrateCamera`` takes.
+   :func:`cv2.solvePnP` (IPPE, the planar case) per view -- the start ``cv2.calibrateCamera``
+   takes, up to its PnP method.
 2. The JAX bundle adjustment of :mod:`.adjustment` (shared intrinsics, a pose per view).
 3. Views whose RMS is far above the others (``reject`` times the median RMS) are taken out
    and the adjustment is repeated, until none is (at most ``max_rounds`` rounds, never below
@@ -121,7 +122,7 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
     full0[:4] = K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2]
     poses0 = np.zeros((n_views, 6))
     for v in range(n_views):
-        ok, rv, tv = cv2.solvePnP(objs[v], imgs[v], K0, None)
+        ok, rv, tv = cv2.solvePnP(objs[v], imgs[v], K0, None, flags=cv2.SOLVEPNP_IPPE)
         if not ok or not np.all(np.isfinite(tv)):
             raise ValueError(f"view {names[v]}: no initial pose of the board")
         poses0[v] = np.r_[rv.ravel(), tv.ravel() / length]
