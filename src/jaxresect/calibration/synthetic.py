@@ -1,0 +1,161 @@
+"""Synthetic board views: a planar board seen from spread poses by a known camera.
+
+The corners are projected with :func:`cv2.projectPoints` (independent of jaxresect's own
+projection) and Gaussian noise is added; the tests and benchmarks calibrate from them and
+compare with OpenCV and with the truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+__all__ = ["BoardViews", "board_points", "synthetic_views", "render_board", "write_board_video",
+           "DEFAULT_K", "DEFAULT_DIST"]
+
+DEFAULT_K = np.array([[820.0, 0.0, 643.0], [0.0, 815.0, 358.0], [0.0, 0.0, 1.0]])
+DEFAULT_DIST = np.array([-0.28, 0.11, 0.0008, -0.0005, -0.02])
+
+
+@dataclasses.dataclass(frozen=True)
+class BoardViews:
+    """Corners of a board in several views, and the truth they were made from."""
+
+    object_points: list[np.ndarray]  # per view (n, 3), board axes, metres
+    image_points: list[np.ndarray]  # per view (n, 2), pixels
+    image_size: tuple[int, int]  # (width, height)
+    K: np.ndarray
+    dist: np.ndarray
+    rvecs: np.ndarray  # (V, 3)
+    tvecs: np.ndarray  # (V, 3)
+    noise_px: float
+
+
+def board_points(cols: int, rows: int, square: float) -> np.ndarray:
+    """Inner corners of a ``cols x rows`` chessboard, row-major, z = 0, ``(cols*rows, 3)``."""
+    k = np.arange(cols * rows)
+    return np.c_[(k % cols) * square, (k // cols) * square, np.zeros(k.size)]
+
+
+def synthetic_views(rng: np.random.Generator, n_views: int = 20, cols: int = 9, rows: int = 6,
+                    square: float = 0.025, noise_px: float = 0.3, K=DEFAULT_K, dist=DEFAULT_DIST,
+                    image_size=(1280, 720), max_tilt_deg: float = 45.0) -> BoardViews:
+    """``n_views`` views of a ``cols x rows`` board whose corners all lie inside the image.
+
+    The board is placed at random distances (filling 25-70 % of the image width), positions
+    across the image and tilts up to ``max_tilt_deg``; poses whose corners leave the image
+    are drawn again.
+    """
+    K = np.asarray(K, float)
+    dist = np.asarray(dist, float)
+    W, H = image_size
+    P = board_points(cols, rows, square)
+    centre = P.mean(0)
+    span = np.ptp(P[:, 0])
+    objs, imgs, rv, tv = [], [], [], []
+    while len(objs) < n_views:
+        frac = rng.uniform(0.25, 0.7)
+        z = K[0, 0] * span / (frac * W)
+        u, v = rng.uniform(0.15 * W, 0.85 * W), rng.uniform(0.15 * H, 0.85 * H)
+        c_cam = np.array([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+        axis = rng.normal(size=3)
+        axis[2] *= 0.3
+        axis /= np.linalg.norm(axis)
+        R = cv2.Rodrigues(axis * np.deg2rad(rng.uniform(5.0, max_tilt_deg)))[0]
+        R = R @ cv2.Rodrigues(np.array([0.0, 0.0, rng.uniform(-0.4, 0.4)]))[0]
+        t = c_cam - R @ centre
+        rvec = cv2.Rodrigues(R)[0].ravel()
+        uv = cv2.projectPoints(P, rvec, t, K, dist)[0].reshape(-1, 2)
+        if not (np.all(uv > 5) and np.all(uv[:, 0] < W - 5) and np.all(uv[:, 1] < H - 5)):
+            continue
+        if np.any((P @ R.T + t)[:, 2] <= 0):
+            continue
+        objs.append(P.copy())
+        imgs.append(uv + rng.normal(scale=noise_px, size=uv.shape))
+        rv.append(rvec)
+        tv.append(t)
+    return BoardViews(objs, imgs, (int(W), int(H)), K, dist, np.array(rv), np.array(tv),
+                      float(noise_px))
+
+
+_RAYS: dict = {}
+
+
+def _pixel_rays(K, dist, size):
+    """Undistorted normalised coordinates of every pixel centre (cached for the last camera)."""
+    key = (K.tobytes(), dist.tobytes(), size)
+    if key not in _RAYS:
+        W, H = size
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        uv = np.stack([uu.ravel(), vv.ravel()], -1).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-12)
+        _RAYS.clear()
+        _RAYS[key] = cv2.undistortPoints(uv, K, dist, criteria=crit).reshape(-1, 2)
+    return _RAYS[key]
+
+
+def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec, tvec,
+                 square_px: int = 40, blur: float = 0.7) -> np.ndarray:
+    """A grey image of a ``cols x rows`` (inner corners) chessboard seen with pose
+    ``(rvec, tvec)`` through the camera ``K, dist``: every pixel's ray (undistorted with
+    :func:`cv2.undistortPoints`) is cut with the board plane and the board texture is sampled
+    there (bilinear), then blurred by ``blur`` px (Gaussian sigma)."""
+    from ..synthetic.textures import chessboard_texture
+
+    tex, corners = chessboard_texture(cols, rows, square_px)
+    tex = cv2.cvtColor(tex, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    W, H = image_size
+    xn = _pixel_rays(np.asarray(K, float), np.asarray(dist, float), (int(W), int(H)))
+    R = cv2.Rodrigues(np.asarray(rvec, float))[0]
+    t = np.asarray(tvec, float)
+    rays = np.c_[xn, np.ones(len(xn))]
+    # board coordinates X = R^T (s ray - t); Z = 0 -> s = (R^T t)_z / (R^T ray)_z
+    Rt_ray = rays @ R
+    Rt_t = R.T @ t
+    s = Rt_t[2] / Rt_ray[:, 2]
+    X = s[:, None] * Rt_ray - Rt_t
+    scale = square_px / square
+    mx = (corners[0, 0] + X[:, 0] * scale - 0.5).reshape(H, W).astype(np.float32)
+    my = (corners[0, 1] + X[:, 1] * scale - 0.5).reshape(H, W).astype(np.float32)
+    behind = (s <= 0).reshape(H, W)
+    mx[behind] = -1e6
+    img = cv2.remap(tex, mx, my, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=200.0)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+
+def write_board_video(path, n_frames: int = 60, *, cols: int = 9, rows: int = 6,
+                      square: float = 0.025, K=DEFAULT_K, dist=DEFAULT_DIST,
+                      image_size=(1280, 720), fps: float = 10.0, seed: int = 0,
+                      keyframes: int = 6) -> BoardViews:
+    """A calibration video: the board waved in front of the camera (poses interpolated
+    between ``keyframes`` random views of :func:`synthetic_views`), rendered by
+    :func:`render_board` and written with OpenCV (MJPG ``.avi``).  Returns the truth, one
+    entry per frame (``image_points`` noise-free)."""
+    keys = synthetic_views(np.random.default_rng(seed), keyframes, cols, rows, square, 0.0, K,
+                           dist, image_size)
+    s = np.linspace(0, keyframes - 1, n_frames)
+    i0 = np.minimum(s.astype(int), keyframes - 2)
+    a = (s - i0)[:, None]
+    rv = (1 - a) * keys.rvecs[i0] + a * keys.rvecs[i0 + 1]
+    tv = (1 - a) * keys.tvecs[i0] + a * keys.tvecs[i0 + 1]
+    P = board_points(cols, rows, square)
+    W, H = image_size
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (W, H))
+    if not writer.isOpened():
+        raise ValueError(f"{path}: OpenCV cannot write an MJPG video here")
+    imgs = []
+    try:
+        for r, t in zip(rv, tv):
+            img = render_board(cols, rows, square, K, dist, image_size, r, t)
+            writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+            imgs.append(cv2.projectPoints(P, r, t, np.asarray(K, float),
+                                          np.asarray(dist, float))[0].reshape(-1, 2))
+    finally:
+        writer.release()
+    return BoardViews([P] * n_frames, imgs, (int(W), int(H)), np.asarray(K, float),
+                      np.asarray(dist, float), rv, tv, 0.0)
