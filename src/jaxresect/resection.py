@@ -378,9 +378,15 @@ def _refine_rounds(fr: Frames, setup: adj.Setup, rounds: int, start: adj.Refined
         return out, pending & (out.status == Status.NO_CONVERGENCE)
 
     if fr.traced:
-        def body(_, carry):
-            return one_round(*carry)
-        cur, _ = jax.lax.fori_loop(0, rounds, body, (cur, pending))
+        # rounds until no frame is pending (a stage no frame needs costs nothing)
+        def cond(carry):
+            i, _, pend = carry
+            return (i < rounds) & jnp.any(pend)
+
+        def body(carry):
+            i, c, pend = carry
+            return (i + 1,) + one_round(c, pend)
+        _, cur, _ = jax.lax.while_loop(cond, body, (0, cur, pending))
         return cur
     for _ in range(rounds):
         if not np.any(pending):
