@@ -29,7 +29,16 @@ def register(sub):
                    help="circular targets: light on dark, dark on light, or auto (default)")
     p.add_argument("--start", type=int, default=0, help="first frame (0-based, default 0)")
     p.add_argument("--stop", type=int, default=None, help="stop before this frame")
-    p.add_argument("--fps", type=float, default=None, help="frame rate (default: the file's)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate: times index/fps (default: the container's time stamps)")
+    p.add_argument("--times", metavar="TIMES.csv",
+                   help="frame times frame,time (seconds), e.g. for an image sequence")
+    p.add_argument("--sync-led", metavar="X,Y,R",
+                   help="find the switches of a sync LED in this disc (pixels), to a fraction "
+                        "of a frame; written to OBS.timing.json")
+    p.add_argument("--readout", type=float, default=0.0, metavar="SECONDS",
+                   help="rolling-shutter readout time top to bottom (the sync LED's row time; "
+                        "default 0)")
     p.add_argument("--overlay", metavar="PATH",
                    help="annotated video (.avi, .mp4) or contact sheet (.png, .jpg)")
     p.add_argument("--search", type=float, default=6.0,
@@ -84,7 +93,16 @@ def run(args) -> int:
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
                         seed_radius=args.seed_radius, max_residual=args.max_residual,
                         min_quality=args.min_quality, reacquire=not args.no_reacquire)
-    source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps)
+    if args.fps is not None and args.times is not None:
+        raise ValueError("argument '--times': not with --fps (give one)")
+    source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps,
+                         times=args.times)
+    led = None
+    if args.sync_led:
+        from ..tracking.sync import LedSampler, parse_led_spec
+
+        led = LedSampler(*parse_led_spec(args.sync_led))
+        source.add_tap(led)
     with _progress(not args.no_progress, "tracking") as progress:
         res = track(source, seeds=args.seeds, pattern=args.pattern, camera=args.camera,
                     targets=args.targets, options=opts, overlay=args.overlay, progress=progress)
@@ -105,4 +123,24 @@ def run(args) -> int:
             f"{k} {v}" for k, v in sorted(res.stats["drops"].items(), key=lambda kv: -kv[1])))
     if res.overlay is not None:
         print(f"overlay: {res.overlay}")
+    _report_time(source, led, out, args.readout)
     return 0
+
+
+def _report_time(source, led, out, readout: float) -> None:
+    """Warnings on the frame times, the sync LED's switches, and ``OBS.timing.json``."""
+    import json
+
+    from .._fs import atomic_write_text
+
+    timing = source.timing()
+    for line in timing.warnings():
+        print(f"warning: {line}")
+    doc = {"timing": timing.as_dict()}
+    if led is not None:
+        sync = led.result(source, readout=readout)
+        for line in sync.lines():
+            print(line)
+        doc["sync_led"] = sync.as_dict()
+    path = out.with_name(out.stem + ".timing.json")
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")

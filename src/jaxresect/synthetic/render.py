@@ -17,6 +17,14 @@ Pixel convention (CONVENTIONS.md): pixel ``(row i, column j)`` is the unit squar
 * **Motion blur** averages the targets and passing objects over ``subframes`` poses spread
   over the exposure; faces and background are drawn at mid-exposure (the target plates cover
   what is near a target).
+* **Rolling shutter** (``readout > 0``): row ``r`` is exposed ``readout * r / height`` seconds
+  after row 0 (the frame's time).  The targets are drawn at a ladder of row times (every
+  ``rs_rows`` rows) and each row blends the two ladder steps around it linearly, so a target is
+  sheared as the rows see it; faces, background and passing objects are drawn at the time of
+  the middle row.
+* **Sync LED** (``led = (x, y, r)``): a disc whose every row integrates the LED's on/off state
+  (toggled at ``led_switches`` seconds, off before the first) over that row's exposure window
+  (``exposure`` of the frame interval, or an instant without motion blur).
 * Then: a slow lighting change (global gain and a moving horizontal gradient), optical defocus
   (Gaussian PSF), sensor noise (read noise plus shot noise), rounding to 8 bits.  JPEG (MJPG)
   compression is the video writer's.
@@ -34,7 +42,7 @@ from .geometry import SceneGeometry, rotation
 from .scene import Scene
 from .textures import smooth_noise
 
-__all__ = ["RenderOptions", "Renderer"]
+__all__ = ["RenderOptions", "Renderer", "led_on_fraction"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,11 @@ class RenderOptions:
     occlusion_frames : frames each passing object hides its target for.
     supersample : sub-samples per pixel and axis for the targets' coverage.
     water : animate the water (ripples drifting) in the ``"shore"`` background.
+    readout : rolling-shutter readout time, seconds from the top row to the bottom (0: global).
+    rs_rows : rows between the steps of the rolling-shutter ladder of target poses.
+    led : ``(x, y, radius)`` pixels of a sync LED (``None``: none).
+    led_switches : times (s) at which the LED toggles; it is off before the first.
+    led_levels : the LED's (off, on) level, 8-bit.
     """
 
     noise: float = 2.0
@@ -69,8 +82,21 @@ class RenderOptions:
     occlusion_frames: int = 3
     supersample: int = 16
     water: bool = True
+    readout: float = 0.0
+    rs_rows: int = 48
+    led: tuple | None = None
+    led_switches: tuple = ()
+    led_levels: tuple = (40.0, 250.0)
 
     def __post_init__(self):
+        if not (np.isfinite(self.readout) and self.readout >= 0):
+            raise ValueError(f"argument 'readout': seconds >= 0, got {self.readout!r}")
+        if int(self.rs_rows) < 1:
+            raise ValueError("argument 'rs_rows': must be at least 1")
+        if self.led is not None and (len(self.led) != 3 or not self.led[2] > 0):
+            raise ValueError(f"argument 'led': (x, y, radius) pixels, got {self.led!r}")
+        if list(self.led_switches) != sorted(self.led_switches):
+            raise ValueError("argument 'led_switches': times must increase")
         for name in ("noise", "shot_noise", "defocus", "exposure", "lighting",
                      "occlusion_rate"):
             v = getattr(self, name)
@@ -92,6 +118,23 @@ class RenderOptions:
     def n_sub(self) -> int:
         """Poses per frame: ``subframes`` with motion blur, else 1."""
         return int(self.subframes) if self.exposure > 0 else 1
+
+
+def led_on_fraction(a, b, switches) -> np.ndarray:
+    """Fraction of each window ``[a, b]`` (arrays, seconds) during which an LED toggled at
+    ``switches`` (increasing; off before the first) is on; the state at ``a`` for ``a == b``."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    sw = np.asarray(switches, float)
+
+    def on_time(t):  # integral of the on state from -inf to t
+        starts = sw[0::2]
+        ends = np.r_[sw[1::2], np.full(len(starts) - len(sw[1::2]), np.inf)]
+        return np.sum(np.clip(t[..., None] - starts, 0, None)
+                      - np.clip(t[..., None] - ends, 0, None), -1) if sw.size else 0 * t
+
+    span = b - a
+    state = (np.searchsorted(sw, a, side="right") % 2).astype(float)
+    return np.where(span > 0, (on_time(b) - on_time(a)) / np.where(span > 0, span, 1), state)
 
 
 @jax.jit
@@ -289,11 +332,22 @@ class Renderer:
         patch += a * (col * np.float32(shade) - patch)
 
     # ------------------------------------------------------------------ targets
-    def _draw_targets(self, img: np.ndarray, js, projs: list[dict], shades: np.ndarray):
+    def _draw_targets(self, img: np.ndarray, js, projs: list[dict], shades: np.ndarray,
+                      ladder=None):
+        """``ladder = (rows (L,), [projs at each row time])`` for a rolling shutter."""
         w, h = self.size
         s = int(self.options.supersample)
         for j in js:
-            plates = np.stack([p["plate"][j] for p in projs])
+            if ladder is None:
+                steps, rows = [projs], None
+            else:
+                rows, lprojs = ladder
+                yc = float(projs[len(projs) // 2]["centre"][j, 1])
+                lo = int(np.clip(np.searchsorted(rows, yc) - 2, 0, len(rows) - 1))
+                hi = int(np.clip(np.searchsorted(rows, yc) + 2, 0, len(rows) - 1))
+                steps, rows = lprojs[lo:hi + 1], rows[lo:hi + 1]
+            allp = [p for st in steps for p in st]
+            plates = np.stack([p["plate"][j] for p in allp])
             if projs[len(projs) // 2]["cos"][j] <= 0 or projs[len(projs) // 2]["depth"][j] <= 0:
                 continue
             x0, y0, x1, y1 = _bbox(plates, w, h, pad=1)
@@ -304,15 +358,45 @@ class Renderer:
                 continue
             patch = img[y0:y1, x0:x1]
             bg = patch.copy()
-            acc = np.zeros_like(patch)
             plate_col = np.float32(self.plate_level * shades[j])
             disc_col = np.float32(self.disc_level * shades[j])
-            for p in projs:
-                ap = _coverage(p["plate"][j], x0, y0, bw, bh, max(1, s // 4))[..., None]
-                ad = _coverage(p["outline"][j], x0, y0, bw, bh, s)[..., None]
-                c = bg + ap * (plate_col - bg)
-                acc += c + ad * (disc_col - c)
-            patch[...] = acc / len(projs)
+            out = np.zeros_like(patch)
+            if rows is None or len(rows) == 1:
+                weights = [np.ones(bh, np.float32)]
+            else:  # linear interpolation between the ladder's row times, row by row
+                yy = np.arange(y0, y1, dtype=float)
+                eye = np.eye(len(rows))
+                weights = [np.interp(yy, rows, eye[i]).astype(np.float32)
+                           for i in range(len(rows))]
+            for st, wt in zip(steps, weights):
+                if not wt.any():
+                    continue
+                acc = np.zeros_like(patch)
+                for p in st:
+                    ap = _coverage(p["plate"][j], x0, y0, bw, bh, max(1, s // 4))[..., None]
+                    ad = _coverage(p["outline"][j], x0, y0, bw, bh, s)[..., None]
+                    c = bg + ap * (plate_col - bg)
+                    acc += c + ad * (disc_col - c)
+                out += acc * (wt / len(st))[:, None, None]
+            patch[...] = out
+
+    def _draw_led(self, img: np.ndarray, time: float, interval: float):
+        """The sync LED: each row integrates the on/off state over its exposure window."""
+        opt = self.options
+        x, y, r = (float(v) for v in opt.led)
+        w, h = self.size
+        x0, y0, x1, y1 = _bbox(np.array([[x - r, y - r], [x + r, y + r]]), w, h, pad=1)
+        th = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+        a = _coverage(np.c_[x + r * np.cos(th), y + r * np.sin(th)], x0, y0, x1 - x0, y1 - y0,
+                      8)
+        rows = np.arange(y0, y1, dtype=float)
+        t_row = time + opt.readout * rows / h
+        e = opt.exposure * interval
+        frac = led_on_fraction(t_row - e / 2, t_row + e / 2, opt.led_switches)
+        off, on = opt.led_levels
+        level = (off + frac * (on - off)).astype(np.float32)[:, None, None]
+        patch = img[y0:y1, x0:x1]
+        patch += a[..., None] * (level - patch)
 
     def _draw_occluders(self, img: np.ndarray, occluders, frames: np.ndarray):
         w, h = self.size
@@ -339,7 +423,7 @@ class Renderer:
 
     # ------------------------------------------------------------------ frame
     def render(self, frame: int, time: float, poses, occluders=(), *,
-               noise_seed: int = 0) -> np.ndarray:
+               noise_seed: int = 0, ladder=None, interval: float | None = None) -> np.ndarray:
         """One frame, uint8 BGR ``(h, w, 3)``, before compression.
 
         Parameters
@@ -351,6 +435,10 @@ class Renderer:
             frame's pose.
         occluders : :class:`~.occlusion.Occluder` s.
         noise_seed : seed of the sensor noise (frame ``k`` uses ``[noise_seed, k]``).
+        ladder : rolling shutter: ``(rows (L,), [poses at row time rows[l]] per l)``, the
+            targets' poses (sub-frames as ``poses``) at a ladder of rows; ``poses`` are then
+            the middle row's, used for faces and passing objects.
+        interval : the nominal frame interval, seconds (the LED's exposure window).
         """
         opt = self.options
         sc = self.scene
@@ -361,6 +449,10 @@ class Renderer:
         R_ref = rotation(sc.rvec)
         R_rel = R_ref.T @ R
         projs = [self.geometry.project_targets(r, t) for r, t in poses]
+        lad = None
+        if ladder is not None:
+            lad = (np.asarray(ladder[0], float),
+                   [[self.geometry.project_targets(r, t) for r, t in ps] for ps in ladder[1]])
         t_shade = np.array([self._shade(R_rel @ n) for n in np.asarray(sc.normals).reshape(-1, 3)])
         facing = self.geometry.face_facing(rv, tv)
         C = self.geometry.camera_centre(rv, tv)
@@ -370,8 +462,8 @@ class Renderer:
         tf = np.asarray(sc.target_face)
         for k in order:
             self._draw_face(img, k, rv, R, tv, self._shade(R_rel @ sc.faces[k].normal))
-            self._draw_targets(img, np.flatnonzero(tf == k), projs, t_shade)
-        self._draw_targets(img, np.flatnonzero(tf < 0), projs, t_shade)
+            self._draw_targets(img, np.flatnonzero(tf == k), projs, t_shade, lad)
+        self._draw_targets(img, np.flatnonzero(tf < 0), projs, t_shade, lad)
         if occluders:
             n = len(poses)
             sub = frame + (np.arange(n) - (n - 1) / 2) / max(n - 1, 1) * opt.exposure \
@@ -384,6 +476,8 @@ class Renderer:
             grad = 1 + 0.5 * opt.lighting * x * np.sin(
                 2 * np.pi * time / (1.9 * opt.lighting_period))
             img *= (np.float32(g) * grad)[None, :, None]
+        if opt.led is not None:
+            self._draw_led(img, time, interval if interval else 1.0 / 30)
         if opt.defocus > 0:
             img = cv2.GaussianBlur(img, (0, 0), opt.defocus)
         np.maximum(img, 0, out=img)

@@ -4,7 +4,9 @@
 one frame and :meth:`Simulation.write` renders the whole video into a folder:
 
 ============================  =================================================================
-``video.avi``                 MJPG video (``cv2.VideoWriter_fourcc(*"MJPG")``)
+``video.avi``                 MJPG video (``cv2.VideoWriter_fourcc(*"MJPG")``); a ``.mp4`` or
+                              ``.mkv`` name is written with PyAV (MJPEG) with each frame's true
+                              time as its presentation time stamp (variable frame rate)
 ``camera.json``               the camera (:meth:`Camera.save`)
 ``targets.csv``               ``id,X,Y,Z`` of the targets (circle centres) and other truth points
 ``seeds.csv``                 ``id,x,y``: "clicks" on the targets in frame 0, a few px off
@@ -13,6 +15,12 @@ one frame and :meth:`Simulation.write` renders the whole video into a folder:
 ``hidden.csv``                ``frame,id,reason`` for every target-frame that is not visible
 ``scene.json``                fps, reference point, rest pose, motion, render options, occluders
 ============================  =================================================================
+
+Time: frame ``k`` is at ``time[k]`` -- ``k / fps`` unless ``jitter`` / ``drop_rate`` make the
+rate variable (frames dropped from the nominal grid keep no index; ``scene.json`` lists them).
+With a rolling shutter (``options.readout``) ``time[k]`` is the top row's time and the truth
+``x, y`` of a point is its projection at its own row's time ``time[k] + readout * y / height``
+(``truth.csv``'s pose is the pose at ``time[k]``).
 
 Truth conventions: ``x, y`` are the projection of the 3D circle centre at mid-exposure (not the
 area centroid; ``bias = centroid - centre``, see :mod:`.geometry`).  ``truth.csv``'s 6DOF are
@@ -66,6 +74,8 @@ class Simulation:
     radius_px : ``(F, n)`` largest semi-axis of each projected target (0 for points).
     occluders : the passing objects.
     seed_ids, seed_xy : the first-frame clicks.
+    jitter : standard deviation of the frame times about the nominal grid, seconds.
+    dropped : indices on the nominal grid ``k / fps`` of the frames dropped.
     """
 
     scene: Scene
@@ -87,6 +97,8 @@ class Simulation:
     occluders: list
     seed_ids: list
     seed_xy: np.ndarray
+    jitter: float = 0.0
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     _renderer: Renderer | None = field(default=None, repr=False)
 
     @property
@@ -104,13 +116,35 @@ class Simulation:
             self._renderer = Renderer(self.scene, self.options)
         return self._renderer
 
+    def poses_at(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's object -> camera pose ``(rvec, tvec)``, each ``(..., 3)``, at times
+        ``t`` (seconds, any shape)."""
+        t = np.asarray(t, float)
+        six = np.asarray(self.motion.sixdof(t.ravel()), float).reshape(t.shape + (6,))
+        return sixdof_to_pose(six, self.scene.rvec, self.scene.tvec, self.scene.reference_point)
+
+    def _sub_offsets(self) -> np.ndarray:
+        S = self.sub_rvec.shape[1]
+        return ((np.arange(S) - (S - 1) / 2) / max(S - 1, 1) * self.options.exposure / self.fps
+                if S > 1 else np.zeros(1))
+
     def render(self, k: int) -> np.ndarray:
         """Frame ``k`` as uint8 BGR ``(h, w, 3)``, before compression."""
         if not 0 <= k < self.n_frames:
             raise ValueError(f"argument 'k': frame {k} is outside 0..{self.n_frames - 1}")
         poses = list(zip(self.sub_rvec[k], self.sub_tvec[k]))
+        ladder = None
+        ro = float(self.options.readout)
+        if ro > 0:  # rolling shutter: targets at a ladder of row times, the rest mid-frame
+            h = self.scene.camera.height
+            rows = np.unique(np.r_[np.arange(0, h, int(self.options.rs_rows)), h - 1])
+            offs = self._sub_offsets()
+            rv, tv = self.poses_at(self.time[k] + ro * rows[:, None] / h + offs[None, :])
+            ladder = (rows, [list(zip(rv[i], tv[i])) for i in range(len(rows))])
+            rv, tv = self.poses_at(self.time[k] + ro * 0.5 + offs)
+            poses = list(zip(rv, tv))
         return self.renderer.render(k, float(self.time[k]), poses, self.occluders,
-                                    noise_seed=self.seed)
+                                    noise_seed=self.seed, ladder=ladder, interval=1 / self.fps)
 
     def frames(self) -> Iterator[np.ndarray]:
         """All frames in order (uncompressed)."""
@@ -149,6 +183,12 @@ class Simulation:
         w, h = cam.width, cam.height
         q = int(self.options.jpeg_quality)
 
+        def write_pts_video(tmp: Path):
+            write_video_pts(tmp, (self.render(k) for k in range(self.n_frames)), self.time,
+                            self.fps, q,
+                            progress=(lambda k: progress("render", k, self.n_frames))
+                            if progress else None)
+
         def write_video(tmp: Path):
             vw = cv2.VideoWriter(str(tmp), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"),
                                  float(self.fps), (w, h))
@@ -163,7 +203,8 @@ class Simulation:
             finally:
                 vw.release()
 
-        atomic_write(paths["video"], write_video)
+        pts = Path(video_name).suffix.lower() in (".mp4", ".mkv", ".mov")
+        atomic_write(paths["video"], write_pts_video if pts else write_video)
         paths["camera"] = cam.save(out / "camera.json")
         paths["targets"] = write_targets(out / "targets.csv", self.ids, self.scene.all_points)
         paths["seeds"] = write_seeds(out / "seeds.csv", self.seed_ids, self.seed_xy)
@@ -201,6 +242,10 @@ class Simulation:
             "motion": motion,
             "render": dataclasses.asdict(self.options),
             "occluders": [dataclasses.asdict(o) for o in self.occluders],
+            "timing": {"jitter_s": float(self.jitter),
+                       "dropped_nominal_frames": [int(i) for i in self.dropped],
+                       "readout_s": float(self.options.readout),
+                       "time": "top row (row 0) at mid-exposure"},
         }
 
 
@@ -227,7 +272,8 @@ def drift_out_of_view(scene: Scene, seconds: float, fraction: float = 0.6) -> np
 
 def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, fps: float = 30.0,
              options: RenderOptions = RenderOptions(), seed: int = 0, seed_error: float = 3.0,
-             progress: Progress | None = None) -> Simulation:
+             progress: Progress | None = None, jitter: float = 0.0,
+             drop_rate: float = 0.0) -> Simulation:
     """Simulate a recording: motion, poses, ground truth and occluders (no pixels yet).
 
     Parameters
@@ -241,6 +287,9 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
     seed_error : the clicks on circular targets in ``seeds.csv`` are off by up to this many
         pixels (truth points -- natural features, corners -- are seeded exactly).
     progress : optional ``progress(stage, done, total)`` callback.
+    jitter : variable frame rate: each frame's time is ``k / fps`` plus a Gaussian of this
+        standard deviation (seconds, clipped to 0.3 frame intervals; frame 0 stays at 0).
+    drop_rate : fraction of the nominal frames dropped (never the first or the last).
     """
     scene = default_scene() if scene is None else scene
     motion = RegularWaves() if motion is None else motion
@@ -249,8 +298,22 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
     n_frames = int(round(seconds * fps))
     if n_frames < 1:
         raise ValueError(f"argument 'seconds': {seconds} s at {fps} fps gives no frame")
+    if not (np.isfinite(jitter) and jitter >= 0) or not 0 <= drop_rate < 0.5:
+        raise ValueError(f"arguments 'jitter' (s, >= 0) and 'drop_rate' (0..0.5): got {jitter!r}"
+                         f", {drop_rate!r}")
     rng = np.random.default_rng([int(seed), 4242])
     time = np.arange(n_frames) / fps
+    rng_t = np.random.default_rng([int(seed), 5151])  # its own stream: the rest is unchanged
+    dropped = np.zeros(0, int)
+    if jitter > 0:
+        jit = np.clip(rng_t.normal(0.0, jitter, n_frames), -0.3 / fps, 0.3 / fps)
+        jit[0] = 0.0
+        time = time + jit
+    if drop_rate > 0 and n_frames > 2:
+        n_drop = int(round(drop_rate * n_frames))
+        dropped = np.sort(rng_t.choice(np.arange(1, n_frames - 1), n_drop, replace=False))
+        time = np.delete(time, dropped)
+        n_frames = time.size
     S = options.n_sub
     offs = (np.arange(S) - (S - 1) / 2) / max(S - 1, 1) * options.exposure / fps if S > 1 \
         else np.zeros(1)
@@ -301,6 +364,8 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
                     hp = occluded_by(occluders, f, xy[k, n_t:, None, :], margin=6.0)
                     vis[k, n_t:] = np.where(hp & (vis[k, n_t:] == 0), Visibility.OCCLUDER,
                                             vis[k, n_t:])
+    if options.readout > 0:
+        xy = _rolling_shutter_xy(scene, motion, time, xy, float(options.readout))
     visible = vis == Visibility.VISIBLE
     xy_out = np.where(visible[..., None], xy, np.nan)
     bias_out = np.where(visible[..., None], bias, np.nan)
@@ -313,5 +378,74 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
                       time=time, sixdof=six, rvec=rvec, tvec=tvec, sub_rvec=rv_all,
                       sub_tvec=tv_all, ids=ids, xy=xy_out, bias=bias_out, visibility=vis,
                       radius_px=rad, occluders=occluders, seed_ids=[ids[j] for j in j0],
-                      seed_xy=seed_xy)
+                      seed_xy=seed_xy, jitter=float(jitter), dropped=dropped)
+
+
+def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
+                        readout: float, iterations: int = 4) -> np.ndarray:
+    """Each point's projection at its own row's time ``time + readout * y / height`` (a fixed
+    point in ``y``; the row moves by well under a pixel per iteration)."""
+    import jax.numpy as jnp
+
+    from ..rotations import so3_exp
+
+    cam = scene.camera
+    h = cam.height
+    X = np.asarray(scene.all_points, float)  # (n, 3): target centres then truth points
+    out = xy.copy()
+    ok = np.isfinite(xy[..., 1])
+    y = np.where(ok, xy[..., 1], 0.0)
+    for _ in range(iterations):
+        t = time[:, None] + readout * y / h
+        six = np.asarray(motion.sixdof(t.ravel()), float).reshape(t.shape + (6,))
+        rv, tv = sixdof_to_pose(six, scene.rvec, scene.tvec, scene.reference_point)
+        R = np.asarray(so3_exp(jnp.asarray(rv)))
+        Xc = np.einsum("fnij,nj->fni", R, X) + tv
+        uv = np.asarray(cam.project_camera(jnp.asarray(Xc)))
+        y = np.where(ok, uv[..., 1], 0.0)
+    out[ok] = uv[ok]
+    return out
+
+
+def write_video_pts(path, frames, times, fps: float, quality: int = 90, progress=None) -> None:
+    """Write BGR frames as MJPEG in an MP4 / MKV container with presentation time stamps
+    ``times`` (seconds; MP4 ticks of 1/90000 s, MKV of 1 ms), using PyAV."""
+    import fractions
+
+    try:
+        import av
+    except ImportError:
+        raise ValueError(f"{path}: PyAV is needed to write time stamps (pip install av)") \
+            from None
+    times = np.asarray(times, float)
+    mkv = Path(path).suffix.lower() == ".mkv"
+    tb = fractions.Fraction(1, 1000) if mkv else fractions.Fraction(1, 90000)
+    pts = np.round((times - times[0]) / float(tb)).astype(np.int64)
+    if np.any(np.diff(pts) <= 0):
+        raise ValueError(f"{path}: frame times must increase by at least one tick ({tb} s)")
+    container = av.open(str(path), "w", format="matroska" if mkv else "mp4")
+    try:
+        stream = None
+        for k, img in enumerate(frames):
+            if stream is None:
+                rate = fractions.Fraction(fps).limit_denominator(1001)
+                stream = container.add_stream("mjpeg", rate=rate)
+                stream.width, stream.height = img.shape[1], img.shape[0]
+                stream.pix_fmt = "yuvj420p"
+                stream.time_base = tb
+                stream.codec_context.time_base = tb
+                # MJPEG qscale (1 best .. 31): 90 -> 2, about OpenCV's MJPG writer at 90
+                qs = int(np.clip(round(2 + (90 - int(quality)) * 0.3), 1, 31))
+                stream.codec_context.qmin = stream.codec_context.qmax = qs
+            fr = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="bgr24")
+            fr.pts, fr.time_base = int(pts[k]), tb
+            for packet in stream.encode(fr):
+                container.mux(packet)
+            if progress:
+                progress(k + 1)
+        if stream is not None:
+            for packet in stream.encode():
+                container.mux(packet)
+    finally:
+        container.close()
 

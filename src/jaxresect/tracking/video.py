@@ -1,7 +1,12 @@
 """Frames in: a video file, a folder or glob of images, or frames in memory.
 
 Frame indices are the 0-based index in the whole video (or sorted image list), also when a
-frame range is asked for; times are ``index / fps`` seconds.
+frame range is asked for.  A frame's time (:meth:`FrameSource.time`) is, in order of precedence:
+``index / fps`` with an explicit ``fps``; the ``times`` given (an array or a ``frame,time`` CSV);
+the container's presentation time stamp (PyAV; OpenCV's ``CAP_PROP_POS_MSEC`` without PyAV),
+seconds from the first frame; ``index / fps`` with the file's rate.  :meth:`FrameSource.timing`
+reports dropped / duplicated frames, variable frame rate and truncation
+(:mod:`.timestamps`).
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from .timestamps import TimingReport, analyse_times, container_times, have_pyav, read_times_csv
 
 __all__ = ["FrameSource", "open_frames", "IMAGE_EXTENSIONS"]
 
@@ -34,7 +41,10 @@ class FrameSource:
     source : a video file (anything ``cv2.VideoCapture`` reads), a folder of images, a glob
         pattern (``"frames/*.png"``), or a sequence of arrays.
     start, stop : the frame range ``start <= index < stop`` (``stop=None``: to the end).
-    fps : frames per second; overrides the file's (image sequences have none).
+    fps : frames per second; overrides the file's (image sequences have none) and its time
+        stamps: times are then ``index / fps``.
+    times : per-frame times in seconds, an array over the whole video (or image list) or a
+        ``frame,time`` CSV path (:func:`.timestamps.read_times_csv`); excludes ``fps``.
     prefetch : decode in a background thread (OpenCV releases the GIL while decoding), so
         decoding overlaps the tracking of the previous frame.
 
@@ -43,14 +53,24 @@ class FrameSource:
     """
 
     def __init__(self, source, start: int = 0, stop: int | None = None, fps: float | None = None,
-                 prefetch: bool = True):
+                 prefetch: bool = True, times=None):
         if start < 0:
             raise ValueError(f"argument 'start': must be >= 0, got {start}")
         if stop is not None and stop <= start:
             raise ValueError(f"argument 'stop': must be greater than start ({start}), got {stop}")
         if fps is not None and not (np.isfinite(fps) and fps > 0):
             raise ValueError(f"argument 'fps': must be positive, got {fps!r}")
+        if fps is not None and times is not None:
+            raise ValueError("arguments 'fps' and 'times' exclude each other (give one)")
         self.start, self.stop, self.prefetch = int(start), stop, bool(prefetch)
+        self._table: np.ndarray | None = None  # seconds per frame index (NaN: unknown)
+        self._time_source = "none"
+        self._resolution = 0.0
+        self._declared: int | None = None
+        self._pos_msec: dict[int, float] | None = None
+        self._decoded: int | None = None  # one past the last frame decoded, at the end
+        self._taps: list = []
+        self._container_fps = None
         self._arrays: Sequence | None = None
         self._files: list[str] | None = None
         self.path: str = "<frames>"
@@ -90,6 +110,8 @@ class FrameSource:
                 n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
                 self._n_total = n if n > 0 else None
                 cap.release()
+                if fps is None and times is None:
+                    self._container_clock()
         else:
             arrays = source
             if isinstance(arrays, np.ndarray) and arrays.ndim in (2, 3) and arrays.dtype != object:
@@ -105,7 +127,13 @@ class FrameSource:
                 raise ValueError(f"{self._files[0]}: cannot be read as an image")
             self._first_shape = first.shape
             self._n_total = len(self._files)
-        self.fps = float(fps) if fps is not None else file_fps
+        if times is not None:
+            self._set_times(times)
+        if fps is not None:
+            self._time_source = "fps"
+        elif self._table is None and self._pos_msec is None and file_fps:
+            self._time_source = "fps"
+        self.fps = float(fps) if fps is not None else (file_fps or self._table_fps())
         if self._n_total is not None and self.start >= self._n_total:
             raise ValueError(f"{self.path}: start frame {self.start} is beyond the last frame "
                              f"({self._n_total - 1})")
@@ -124,8 +152,86 @@ class FrameSource:
         return max(0, end - self.start)
 
     def time(self, index: int) -> float:
-        """Seconds of frame ``index`` (NaN without a frame rate)."""
-        return index / self.fps if self.fps else float("nan")
+        """Seconds of frame ``index`` (NaN when unknown; see the module docstring)."""
+        if self._time_source == "fps":
+            return index / self.fps if self.fps else float("nan")
+        if self._table is not None:
+            return float(self._table[index]) if 0 <= index < len(self._table) else float("nan")
+        if self._pos_msec is not None:  # seconds from frame 0 (decoded by now)
+            return self._pos_msec.get(index, float("nan")) - self._pos_msec.get(0, float("nan"))
+        return float("nan")
+
+    @property
+    def time_source(self) -> str:
+        """``"fps"``, ``"file"``, ``"pts"``, ``"pos_msec"`` or ``"none"``."""
+        return self._time_source
+
+    def add_tap(self, tap) -> None:
+        """Call ``tap(index, frame)`` for every frame decoded (e.g. a sync-LED sampler), in the
+        decoding thread, before the frame is handed on."""
+        self._taps.append(tap)
+
+    def timing(self) -> TimingReport:
+        """Dropped / duplicated frames, variable frame rate and truncation of the frame range,
+        from the frame times; after an iteration to the end, also whether fewer frames were
+        decoded than the container declares."""
+        end = self._decoded
+        if end is None:
+            end = self._n_total if self.stop is None or self._n_total is None \
+                else min(self.stop, self._n_total)
+        end = end if end is not None else self.start
+        ks = np.arange(self.start, end)
+        t = np.array([self.time(int(k)) for k in ks])
+        declared = decoded = None
+        if self._declared is not None and self._decoded is not None:
+            declared = (self._declared if self.stop is None
+                        else min(self.stop, self._declared)) - self.start
+            decoded = self._decoded - self.start
+        nominal = self.fps if self._time_source == "fps" else self._container_fps
+        return analyse_times(t, ks, source=self._time_source, nominal_fps=nominal,
+                             resolution=self._resolution, declared_frames=declared,
+                             decoded_frames=decoded)
+
+    # ------------------------------------------------------------------ times
+    def _container_clock(self):
+        if not have_pyav():
+            self._pos_msec = {}
+            self._time_source = "pos_msec"
+            return
+        ct = container_times(self.path)
+        self._table = ct.times
+        self._time_source = "pts"
+        self._resolution = ct.time_base
+        self._container_fps = ct.nominal_fps
+        self._declared = max(ct.declared_frames or 0, len(ct.times))
+
+    def _set_times(self, times):
+        if isinstance(times, (str, os.PathLike)):
+            frames, t = read_times_csv(times)
+            name = str(times)
+            n = max(int(frames[-1]) + 1, self._n_total or 0)
+            table = np.full(n, np.nan)
+            table[frames] = t
+        else:
+            name = "argument 'times'"
+            table = np.asarray(times, float).ravel()
+        end = self._n_total if self.stop is None or self._n_total is None \
+            else min(self.stop, self._n_total)
+        if end is not None:
+            missing = [k for k in range(self.start, end) if k >= len(table)
+                       or not np.isfinite(table[k])]
+            if missing:
+                raise ValueError(f"{name}: no time for frame {missing[0]} (the times must cover "
+                                 f"frames {self.start}..{end - 1})")
+        self._table = table
+        self._time_source = "file"
+
+    def _table_fps(self) -> float | None:
+        if self._table is None:
+            return None
+        dt = np.diff(self._table[np.isfinite(self._table)])
+        med = float(np.median(dt)) if dt.size else 0.0
+        return 1.0 / med if med > 0 else None
 
     # ------------------------------------------------------------------ iteration
     def _frames(self) -> Iterator[tuple[int, np.ndarray]]:
@@ -144,24 +250,36 @@ class FrameSource:
                 yield k, _as_image(img, self._files[k])
             return
         cap = cv2.VideoCapture(self.path)
+        pos = self._pos_msec
+        k = 0
         try:
-            k = 0
             while k < self.start:  # grab() is exact for every codec, unlike seeking
                 if not cap.grab():
                     return
+                if pos is not None:
+                    pos[k] = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
                 k += 1
             while stop is None or k < stop:
                 ok, frame = cap.read()
                 if not ok or frame is None:
-                    return
+                    break
+                if pos is not None:
+                    pos[k] = cap.get(cv2.CAP_PROP_POS_MSEC) / 1e3
                 yield k, frame
                 k += 1
+            self._decoded = k
         finally:
             cap.release()
 
+    def _tapped(self) -> Iterator[tuple[int, np.ndarray]]:
+        for k, frame in self._frames():
+            for tap in self._taps:
+                tap(k, frame)
+            yield k, frame
+
     def __iter__(self) -> Iterator[tuple[int, np.ndarray]]:
         if not self.prefetch or self._arrays is not None:
-            yield from self._frames()
+            yield from self._tapped()
             return
         q: queue.Queue = queue.Queue(maxsize=6)
         stop = threading.Event()
@@ -169,7 +287,7 @@ class FrameSource:
 
         def worker():
             try:
-                for item in self._frames():
+                for item in self._tapped():
                     while not stop.is_set():
                         try:
                             q.put(item, timeout=0.1)
@@ -217,8 +335,8 @@ def _as_image(img: np.ndarray, name: str) -> np.ndarray:
 
 
 def open_frames(source, start: int = 0, stop: int | None = None, fps: float | None = None,
-                prefetch: bool = True) -> FrameSource:
+                prefetch: bool = True, times=None) -> FrameSource:
     """A :class:`FrameSource` (returned unchanged if ``source`` already is one)."""
     if isinstance(source, FrameSource):
         return source
-    return FrameSource(source, start=start, stop=stop, fps=fps, prefetch=prefetch)
+    return FrameSource(source, start=start, stop=stop, fps=fps, prefetch=prefetch, times=times)

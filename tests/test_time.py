@@ -1,0 +1,227 @@
+"""Frame times from the container, dropped frames, the sync LED, rolling shutter (issue 19).
+
+Independent references: the simulator's true frame times and LED switching times, frames
+constructed with known gaps, the containers PyAV writes with chosen time stamps, OpenCV's
+own ``CAP_PROP_POS_MSEC``.
+"""
+
+from __future__ import annotations
+
+import fractions
+
+import cv2
+import numpy as np
+import pytest
+
+from jaxresect.synthetic import RenderOptions, default_scene, simulate
+from jaxresect.tracking import video as video_mod
+from jaxresect.tracking.sync import LedSampler, find_switches, parse_led_spec
+from jaxresect.tracking.timestamps import analyse_times, container_times, read_times_csv
+from jaxresect.tracking.video import FrameSource
+
+av = pytest.importorskip("av")
+
+QUIET = RenderOptions(occlusion_rate=0.0, lighting=0.0, water=False)
+
+
+@pytest.fixture(scope="module")
+def vfr(tmp_path_factory):
+    """A 2.5 s, 30 fps variable-frame-rate recording: 2 ms jitter, 2 % of the frames dropped,
+    written with PyAV as MJPEG in MP4 with the true times as time stamps."""
+    sim = simulate(default_scene(320, 180), seconds=2.5, fps=30.0, options=QUIET, seed=3,
+                   jitter=0.002, drop_rate=0.02)
+    out = tmp_path_factory.mktemp("vfr")
+    paths = sim.write(out, force=True, video_name="video.mp4")
+    return sim, paths["video"]
+
+
+# ------------------------------------------------------------------ analysis of times
+def test_analyse_times_finds_drops_duplicates_and_variable_rate():
+    t = np.arange(100) / 30.0
+    t = np.delete(t, [10, 40, 41])  # one gap of 1 frame and one of 2
+    t = np.insert(t, 60, t[59])  # a duplicated frame (same time stamp)
+    rep = analyse_times(t, nominal_fps=30.0, resolution=1e-5)
+    assert rep.dropped == [(10, 1), (39, 2)]
+    assert rep.n_dropped == 3
+    assert rep.duplicated == [60]
+    assert rep.variable_frame_rate
+    d = rep.as_dict()
+    assert d["n_dropped"] == 3 and d["n_duplicated"] == 1
+    assert len(rep.warnings()) == 2
+    clean = analyse_times(np.arange(50) / 25.0, nominal_fps=25.0, resolution=1e-3)
+    assert not clean.variable_frame_rate and clean.warnings() == []
+    assert clean.median_fps == pytest.approx(25.0)
+    # jitter beyond 2 % of the interval is variable frame rate, without any drop
+    rng = np.random.default_rng(1)
+    jit = np.arange(50) / 30.0 + rng.normal(0, 0.003, 50)
+    rep = analyse_times(jit, nominal_fps=30.0, resolution=1e-5)
+    assert rep.variable_frame_rate and not rep.dropped
+    assert "variable frame rate" in rep.warnings()[0]
+
+
+def test_read_times_csv_and_errors(tmp_path):
+    p = tmp_path / "times.csv"
+    p.write_text("frame,time\n1,0.05\n0,0.0\n2,0.09\n")
+    frames, times = read_times_csv(p)
+    np.testing.assert_array_equal(frames, [0, 1, 2])
+    np.testing.assert_allclose(times, [0.0, 0.05, 0.09])
+    p.write_text("frame,t\n0,0\n")
+    with pytest.raises(ValueError, match=r"times.csv, line 1: missing column 'time'"):
+        read_times_csv(p)
+    p.write_text("frame,time\n0,0\n1,abc\n")
+    with pytest.raises(ValueError, match=r"times.csv, line 3: expected"):
+        read_times_csv(p)
+    p.write_text("frame,time\n0,0.1\n1,0.0\n")
+    with pytest.raises(ValueError, match="time goes backwards at frame 1"):
+        read_times_csv(p)
+
+
+def test_image_sequence_takes_times_file(tmp_path):
+    for k in range(4):
+        cv2.imwrite(str(tmp_path / f"f{k:02d}.png"), np.full((20, 30), 40 * k, np.uint8))
+    times = tmp_path / "times.csv"
+    times.write_text("frame,time\n0,0\n1,0.04\n2,0.12\n3,0.16\n")
+    src = FrameSource(str(tmp_path), times=str(times))
+    assert [k for k, _ in src] == [0, 1, 2, 3]
+    assert src.time(2) == pytest.approx(0.12) and src.time_source == "file"
+    assert src.fps == pytest.approx(25.0)  # from the median interval
+    rep = src.timing()
+    assert rep.dropped == [(2, 1)]
+    short = tmp_path / "short.csv"
+    short.write_text("frame,time\n0,0\n1,0.04\n")
+    with pytest.raises(ValueError, match="short.csv: no time for frame 2"):
+        FrameSource(str(tmp_path), times=str(short))
+    with pytest.raises(ValueError, match="exclude each other"):
+        FrameSource(str(tmp_path), times=str(times), fps=25.0)
+    plain = FrameSource(str(tmp_path), fps=10.0)
+    assert plain.time(3) == pytest.approx(0.3) and plain.time_source == "fps"
+
+
+# ------------------------------------------------------------------ container time stamps
+def test_container_times_equal_the_truth_and_drops_are_reported(vfr):
+    sim, path = vfr
+    assert sim.dropped.size == 2 and np.ptp(np.diff(sim.time)) > 0.005
+    src = FrameSource(path)
+    decoded = [k for k, _ in src]
+    assert len(decoded) == sim.n_frames and src.time_source == "pts"
+    t = np.array([src.time(k) for k in decoded])
+    assert np.abs(t - sim.time).max() < 1e-3  # the requirement: 1 ms (MP4 ticks: 11 us)
+    assert np.abs(t - sim.time).max() < 2e-5
+    rep = src.timing()
+    # each nominal frame dropped -> a gap before the recorded frame that followed it
+    expected = [(int(d) - i, 1) for i, d in enumerate(sim.dropped)]
+    assert rep.dropped == expected
+    assert rep.variable_frame_rate and not rep.truncated
+    assert rep.decoded_frames == rep.declared_frames == sim.n_frames
+    # --fps stays an explicit override
+    over = FrameSource(path, fps=30.0)
+    assert over.time(10) == pytest.approx(10 / 30.0) and over.time_source == "fps"
+
+
+def test_opencv_pos_msec_fallback_agrees(vfr, monkeypatch):
+    """Without PyAV, OpenCV's CAP_PROP_POS_MSEC after each read gives the same times here."""
+    sim, path = vfr
+    monkeypatch.setattr(video_mod, "have_pyav", lambda: False)
+    src = FrameSource(path)
+    decoded = [k for k, _ in src]
+    assert src.time_source == "pos_msec"
+    t = np.array([src.time(k) for k in decoded])
+    assert np.abs(t - sim.time).max() < 2e-5
+
+
+def test_truncated_video_is_reported(tmp_path):
+    """An MP4 with its index first (faststart), cut to 60 %: fewer frames decode than the
+    index declares."""
+    path = tmp_path / "full.mp4"
+    c = av.open(str(path), "w", options={"movflags": "faststart"})
+    s = c.add_stream("mjpeg", rate=30)
+    s.width, s.height, s.pix_fmt = 64, 48, "yuvj420p"
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        f = av.VideoFrame.from_ndarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8),
+                                       format="bgr24")
+        f.pts, f.time_base = k, fractions.Fraction(1, 30)
+        for p in s.encode(f):
+            c.mux(p)
+    for p in s.encode():
+        c.mux(p)
+    c.close()
+    cut = tmp_path / "cut.mp4"
+    data = path.read_bytes()
+    cut.write_bytes(data[: int(0.6 * len(data))])
+    full = FrameSource(path)
+    list(full)
+    assert not full.timing().truncated
+    src = FrameSource(cut)
+    n = len(list(src))
+    rep = src.timing()
+    assert rep.truncated and rep.declared_frames == 40 and rep.decoded_frames == n < 40
+    assert "truncated video" in rep.warnings()[-1]
+    assert container_times(path).declared_frames == 40
+
+
+# ------------------------------------------------------------------ sync LED
+def test_sync_led_switch_times_within_a_fraction_of_a_frame(tmp_path):
+    """A 30 fps video with a full-interval exposure; the LED switches on and off at known
+    times.  The issue asks for 2 ms; this reaches ~0.05 ms through MJPEG and sensor noise."""
+    on, off = 0.4137, 1.0421
+    opt = RenderOptions(occlusion_rate=0.0, lighting=0.0, water=False, exposure=1.0,
+                        subframes=1, led=(20.0, 80.0, 5.0), led_switches=(on, off))
+    sim = simulate(default_scene(160, 96), seconds=1.5, fps=30.0, options=opt, seed=1)
+    paths = sim.write(tmp_path / "led", video_name="video.mp4")
+    src = FrameSource(paths["video"])
+    sampler = LedSampler(*parse_led_spec("20,80,5"))
+    src.add_tap(sampler)
+    list(src)
+    res = sampler.result(src)
+    assert [s.direction for s in res.switches] == ["on", "off"]
+    got = np.array([s.time for s in res.switches])
+    assert np.abs(got - [on, off]).max() < 5e-4
+    assert all(s.partial and 0 < s.sigma < 5e-4 for s in res.switches)
+    d = res.as_dict()
+    assert d["switches"][0]["direction"] == "on" and d["exposure_s"] == pytest.approx(1 / 30)
+
+
+def test_sync_led_rolling_shutter_row_time_and_gap():
+    """find_switches on constructed levels: a 20 ms readout delays the LED's row; a switch
+    between short exposures is placed mid-gap."""
+    t = np.arange(20) / 30.0
+    e, ro, y, h = 0.5 / 30, 0.02, 60.0, 120
+    ts = 0.3105  # inside frame 9's window [0.3017, 0.3183]
+    t_row = t + ro * y / h
+    frac = np.clip((t_row + e / 2 - ts) / e, 0, 1)
+    res = find_switches(np.arange(20), t, 30 + 200 * frac, y=y, height=h, exposure=e, readout=ro)
+    (sw,) = res.switches
+    assert sw.partial and sw.time == pytest.approx(ts, abs=1e-9)
+    frac = (t_row > 0.325).astype(float)  # between exposures 9 and 10
+    res = find_switches(np.arange(20), t, 30 + 200 * frac, y=y, height=h, exposure=e, readout=ro)
+    (sw,) = res.switches
+    a, b = t_row[9] + e / 2, t_row[10] - e / 2
+    assert not sw.partial and sw.time == pytest.approx(0.5 * (a + b))
+    assert sw.sigma == pytest.approx((b - a) / np.sqrt(12))
+    with pytest.raises(ValueError, match="--sync-led"):
+        parse_led_spec("1,2")
+
+
+def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
+    import json
+
+    from jaxresect.cli import main
+
+    sim, path = vfr
+    out = tmp_path / "obs.csv"
+    rc = main(["track", str(path), "--seeds", str(path.parent / "seeds.csv"), "--out", str(out),
+               "--no-progress", "--sync-led", "10,10,3"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "warning: 2 dropped frame(s)" in text and "no switch found" in text
+    doc = json.loads((tmp_path / "obs.timing.json").read_text())
+    assert doc["timing"]["n_dropped"] == 2 and doc["sync_led"]["switches"] == []
+    import csv
+
+    rows = list(csv.DictReader(out.open()))
+    t = {int(r["frame"]): float(r["time"]) for r in rows}
+    assert max(abs(t[k] - sim.time[k]) for k in t) < 1e-5
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--sync-led",
+                 "a,b,c"]) == 2
+    assert "argument '--sync-led'" in capsys.readouterr().err
