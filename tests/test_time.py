@@ -7,13 +7,14 @@ own ``CAP_PROP_POS_MSEC``.
 
 from __future__ import annotations
 
+import dataclasses
 import fractions
 
 import cv2
 import numpy as np
 import pytest
 
-from jaxresect.synthetic import RenderOptions, default_scene, simulate
+from jaxresect.synthetic import RegularWaves, RenderOptions, default_scene, simulate
 from jaxresect.tracking import video as video_mod
 from jaxresect.tracking.sync import LedSampler, find_switches, parse_led_spec
 from jaxresect.tracking.timestamps import analyse_times, container_times, read_times_csv
@@ -225,3 +226,143 @@ def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
     assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--sync-led",
                  "a,b,c"]) == 2
     assert "argument '--sync-led'" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ rolling shutter
+def _centroid(img, x, y, r):
+    """Intensity centroid of a light disc on its dark plate, in a window of radius ``r``."""
+    g = img.mean(-1) if img.ndim == 3 else img.astype(float)
+    x0, y0 = int(round(x - r)), int(round(y - r))
+    p = g[y0:y0 + 2 * int(r) + 1, x0:x0 + 2 * int(r) + 1].astype(float)
+    w = np.clip(p - 0.5 * (np.percentile(p, 5) + np.percentile(p, 95)), 0, None)
+    yy, xx = np.mgrid[0:p.shape[0], 0:p.shape[1]]
+    return np.array([(w * xx).sum() / w.sum() + x0, (w * yy).sum() / w.sum() + y0])
+
+
+def test_rolling_shutter_rendering_matches_its_truth():
+    """Each target is drawn where its own row's time puts it: in the rolling-shutter frame it
+    looks as in a global-shutter frame rendered at that row's time, and its truth is the
+    projection at that time (a fixed point in the row)."""
+    clean = RenderOptions(noise=0.0, shot_noise=0.0, defocus=0.0, lighting=0.0, water=False,
+                          occlusion_rate=0.0)
+    motion = RegularWaves(amplitude=(0, 0, 0.05, 0, 0, 0), period=(1, 1, 1.0, 1, 1, 1),
+                          phase=(0, 0, 90.0, 0, 0, 0))  # heave 0.31 m/s at t = 0.25 s
+    sc = default_scene(640, 360)
+    ro, k = 0.1, 2  # frame 2 at t = 0.2 s
+    gs, rs = (simulate(sc, motion, seconds=0.3, fps=10.0, seed=0,
+                       options=dataclasses.replace(clean, readout=r)) for r in (0.0, ro))
+    img = rs.render(k)
+    geo = gs.renderer.geometry
+    checked = 0
+    for j in range(len(sc.target_ids)):
+        if not rs.visible[k, j] or checked >= 5:
+            continue
+        t_row = rs.time[k] + ro * rs.xy[k, j, 1] / sc.camera.height
+        rv, tv = rs.poses_at(np.array([t_row]))
+        np.testing.assert_allclose(geo.project_targets(rv[0], tv[0])["centre"][j], rs.xy[k, j],
+                                   atol=1e-6)
+        ref = gs.renderer.render(k, float(t_row), [(rv[0], tv[0])])
+        r = 1.6 * gs.radius_px[k, j]
+        shift = _centroid(img, *rs.xy[k, j], r) - _centroid(ref, *rs.xy[k, j], r)
+        assert np.abs(shift).max() < 0.05  # the shear within a target: ~0.02 px here
+        assert np.abs(rs.xy[k, j] - gs.xy[k, j]).max() > 0.5  # the rolling shutter shows
+        checked += 1
+    assert checked == 5
+
+
+@pytest.fixture(scope="module")
+def rs_record():
+    """Projected centres of a 1.5 s, 30 fps record with a 25 ms readout, 0.3 m/s heave, plus
+    0.05 px noise, and the global-shutter solution of every frame by ``cv2.solvePnP``."""
+    motion = RegularWaves(amplitude=(0.02, 0.015, 0.3 / (2 * np.pi), 1.0, 0.8, 0.5),
+                          period=(4.1, 3.6, 1.0, 3.3, 2.7, 4.6))
+    sc = default_scene()
+    sim = simulate(sc, motion, seconds=1.5, fps=30.0, seed=0,
+                   options=RenderOptions(occlusion_rate=0.0, readout=0.025))
+    nt = len(sc.target_ids)
+    X = np.asarray(sc.all_points)[:nt]
+    xy = sim.xy[:, :nt] + np.random.default_rng(0).normal(0, 0.05, sim.xy[:, :nt].shape)
+    cam = sc.camera
+    K, dist = np.asarray(cam.K), cam.dist_opencv()
+    R, t = [], []
+    for k in range(sim.n_frames):
+        vis = np.isfinite(xy[k, :, 0])
+        ok, rv, tv = cv2.solvePnP(X[vis], xy[k, vis], K, dist, sim.rvec[k].copy(),
+                                  sim.tvec[k].copy(), True, cv2.SOLVEPNP_ITERATIVE)
+        assert ok
+        R.append(cv2.Rodrigues(rv)[0])
+        t.append(tv.ravel())
+    return sim, X, xy, np.array(R), np.array(t)
+
+
+def _pose_errors(sim, R, t):
+    from jaxresect.synthetic.motion import pose_to_sixdof
+
+    sc = sim.scene
+    rv = np.array([cv2.Rodrigues(np.asarray(r, float))[0].ravel() for r in np.asarray(R)])
+    e = pose_to_sixdof(rv, np.asarray(t), sc.rvec, sc.tvec, sc.reference_point) - sim.sixdof
+    return np.sqrt((e[:, :3] ** 2).sum(1).mean()), np.sqrt((e[:, 3:] ** 2).sum(1).mean())
+
+
+def test_pose_velocity_against_the_motion(rs_record):
+    from jaxresect.rolling_shutter import pose_velocity
+
+    sim = rs_record[0]
+
+    def rot(rv):
+        return np.array([cv2.Rodrigues(r)[0] for r in rv])
+
+    omega, v = pose_velocity(rot(sim.rvec), sim.tvec, sim.time)
+    h = 1e-5
+    rp, tp = sim.poses_at(sim.time + h)
+    rm, tm = sim.poses_at(sim.time - h)
+    dR = np.einsum("fij,fkj->fik", rot(rp), rot(rm))
+    a = 0.5 * (dR - np.swapaxes(dR, 1, 2))  # the skew part: [w 2h]x to O(h^3)
+    w_true = np.stack([a[:, 2, 1], a[:, 0, 2], a[:, 1, 0]], -1) / (2 * h)
+    v_true = (tp - tm) / (2 * h)
+    inner = slice(1, -1)  # central differences: O(dt^2) at 30 fps, ~1 % of the velocity
+    assert np.abs(np.asarray(v)[inner] - v_true[inner]).max() < 0.02 * np.abs(v_true).max()
+    assert np.abs(np.asarray(omega)[inner] - w_true[inner]).max() < 0.02 * np.abs(w_true).max()
+
+
+def test_rolling_shutter_solve_and_readout_estimate(rs_record):
+    """On a rolling-shutter record the RS model's error is a fraction of the global-shutter
+    model's (OpenCV's solvePnP); the readout is recovered from the record with a consistent
+    sigma; with readout 0 the model is the global-shutter one."""
+    from jaxresect.rolling_shutter import estimate_readout, rs_resect
+
+    sim, X, xy, R, t = rs_record
+    cam = sim.scene.camera
+    e_gs = _pose_errors(sim, R, t)
+    g0 = rs_resect(cam, X, xy, R, t, sim.time, 0.0)
+    np.testing.assert_allclose(np.asarray(g0.t), t, atol=2e-6)  # the same least squares
+    rs = rs_resect(cam, X, xy, R, t, sim.time, 0.025)
+    e_rs = _pose_errors(sim, rs.R, rs.t)
+    assert e_rs[0] < 0.3 * e_gs[0] and e_rs[1] < 0.3 * e_gs[1]
+    assert float(np.median(rs.rms_px)) < 0.08  # the noise is 0.05 px per coordinate
+    est = estimate_readout(cam, X, xy, R, t, sim.time)
+    assert abs(est.readout - 0.025) < 0.05 * 0.025
+    assert 0 < est.sigma < 0.05 * 0.025  # 0.6 ms from 45 frames
+    assert abs(est.readout - 0.025) < 4 * est.sigma
+    assert est.sigma0 == pytest.approx(0.05, rel=0.2)
+
+
+def test_rolling_shutter_solve_is_differentiable_in_readout(rs_record):
+    """Forward-mode derivative of the refined heave with respect to ``readout`` (implicit
+    differentiation through the solver) against central differences."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxresect.rolling_shutter import rs_resect
+
+    sim, X, xy, R, t = rs_record
+
+    def heave_sum(ro):
+        r = rs_resect(sim.scene.camera, X, xy, R, t, sim.time, ro)
+        return jnp.sum(r.t[:, 2])
+
+    _, d = jax.jvp(heave_sum, (jnp.asarray(0.025),), (jnp.asarray(1.0),))
+    h = 1e-4
+    fd = (heave_sum(0.025 + h) - heave_sum(0.025 - h)) / (2 * h)
+    assert np.isfinite(d) and abs(float(d)) > 1e-3
+    assert float(d) == pytest.approx(float(fd), rel=1e-4)

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .._fs import atomic_write, atomic_write_text, prepare_output_dir
@@ -385,10 +387,6 @@ def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
                         readout: float, iterations: int = 4) -> np.ndarray:
     """Each point's projection at its own row's time ``time + readout * y / height`` (a fixed
     point in ``y``; the row moves by well under a pixel per iteration)."""
-    import jax.numpy as jnp
-
-    from ..rotations import so3_exp
-
     cam = scene.camera
     h = cam.height
     X = np.asarray(scene.all_points, float)  # (n, 3): target centres then truth points
@@ -399,12 +397,21 @@ def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
         t = time[:, None] + readout * y / h
         six = np.asarray(motion.sixdof(t.ravel()), float).reshape(t.shape + (6,))
         rv, tv = sixdof_to_pose(six, scene.rvec, scene.tvec, scene.reference_point)
-        R = np.asarray(so3_exp(jnp.asarray(rv)))
-        Xc = np.einsum("fnij,nj->fni", R, X) + tv
-        uv = np.asarray(cam.project_camera(jnp.asarray(Xc)))
+        uv = np.asarray(_project_posed(cam, rv.reshape(-1, 3), tv.reshape(-1, 3),
+                                       np.broadcast_to(X, rv.shape).reshape(-1, 3)))
+        uv = uv.reshape(rv.shape[:-1] + (2,))
         y = np.where(ok, uv[..., 1], 0.0)
     out[ok] = uv[ok]
     return out
+
+
+@jax.jit
+def _project_posed(camera, rvec, tvec, X):
+    """Pixels of points ``X (m, 3)`` each with its own pose ``(rvec, tvec) (m, 3)``."""
+    from ..rotations import so3_exp
+
+    Xc = jnp.einsum("mij,mj->mi", so3_exp(rvec), X) + tvec
+    return camera.project_camera(Xc)
 
 
 def write_video_pts(path, frames, times, fps: float, quality: int = 90, progress=None) -> None:

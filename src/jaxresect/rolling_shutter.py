@@ -1,0 +1,253 @@
+"""Rolling shutter in the per-frame solve: each observation at its own row's time.
+
+A CMOS sensor reads its rows one after the other over ``readout`` seconds, so an observation
+in row ``y`` of frame ``k`` was seen at ``t_k + readout * y / height`` (rows top to bottom,
+``t_k`` the top row's time).  At 0.3 m/s a 25 ms readout shears the structure by ~8 mm.
+
+This module refines per-frame poses (from :func:`jaxresect.resect`) with the first-order
+rolling-shutter collinearity model.  For frame ``k`` with pose ``(R_k, t_k)`` (object ->
+camera, OpenCV form) and a pose velocity ``(omega_k, v_k)`` (rad/s about the camera axes,
+m/s), observation ``i`` with ``delta_i = readout * y_i / height`` is modelled as the
+projection of ``X_i`` through
+
+    R(delta_i) = exp([omega_k delta_i]x) R_k,     t(delta_i) = t_k + v_k delta_i
+
+The velocity comes from the neighbouring frames' poses by central differences on the
+tangent (``log(R_{k+1} R_{k-1}^T) / (t_{k+1} - t_{k-1})``; one-sided at the ends and next to
+invalid frames) and is re-estimated from the refined poses (``passes``).  Each frame's 6
+pose parameters are then re-solved by a vmapped ``optimistix`` Levenberg-Marquardt.
+
+:func:`estimate_readout` finds ``readout`` by least squares over the whole record (Gauss-Newton
+on the profile cost: the per-frame poses re-solved at each step, the Hessian the Schur
+complement of the frames' pose blocks), with its standard deviation.
+
+Everything is JAX: :func:`rs_resect` is differentiable, including with respect to ``readout``
+(implicit differentiation through the solver).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from . import _linalg as _la
+from .camera import Camera
+from .rotations import so3_exp, so3_log
+
+__all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
+           "ReadoutEstimate"]
+
+
+class RollingShutterResult(eqx.Module):
+    """Per-frame poses at each frame's time (its top row), with the rolling-shutter model.
+
+    Attributes:
+        R, t: ``(F, 3, 3)``, ``(F, 3)`` object -> camera pose at ``t_k``.
+        omega, v: ``(F, 3)`` the pose velocity used (rad/s, m/s; camera axes).
+        rms_px: ``(F,)`` RMS reprojection error of the visible targets.
+        cost: ``()`` sum of squared residuals over all frames (px^2).
+        readout: ``()`` the readout time used, seconds.
+    """
+
+    R: Float[Array, "F 3 3"]
+    t: Float[Array, "F 3"]
+    omega: Float[Array, "F 3"]
+    v: Float[Array, "F 3"]
+    rms_px: Float[Array, " F"]
+    cost: Float[Array, ""]
+    readout: Float[Array, ""]
+
+
+class ReadoutEstimate(eqx.Module):
+    """:func:`estimate_readout`'s answer: ``readout`` and ``sigma`` (seconds), the final
+    :class:`RollingShutterResult`, the a-posteriori pixel ``sigma0`` and the Newton steps."""
+
+    readout: float
+    sigma: float
+    result: RollingShutterResult
+    sigma0: float
+    steps: int
+
+
+def _velocity(R, t, times, valid):
+    """Central differences of the pose on its tangent; one-sided where a neighbour is missing."""
+    F = R.shape[0]
+    idx = jnp.arange(F)
+    prev_ok = jnp.concatenate([jnp.array([False]), valid[:-1]])
+    next_ok = jnp.concatenate([valid[1:], jnp.array([False])])
+    lo = jnp.where(prev_ok, idx - 1, idx)
+    hi = jnp.where(next_ok, idx + 1, idx)
+    lo, hi = jnp.clip(lo, 0, F - 1), jnp.clip(hi, 0, F - 1)
+    dt = times[hi] - times[lo]
+    dR = jnp.einsum("fij,fkj->fik", R[hi], R[lo])
+    ok = valid & (hi != lo) & (dt > 0)
+    dts = jnp.where(ok, dt, 1.0)[:, None]
+    omega = jnp.where(ok[:, None], so3_log(dR) / dts, 0.0)
+    v = jnp.where(ok[:, None], (t[hi] - t[lo]) / dts, 0.0)
+    return omega, v
+
+
+_velocity_jit = jax.jit(_velocity)
+
+
+def pose_velocity(R, t, times, valid=None):
+    """``(omega, v)``, each ``(F, 3)``: the pose velocity of every frame from its neighbours
+    (rad/s about the camera axes, left-multiplied: ``R(t + d) ~ exp([omega d]x) R(t)``; m/s).
+
+    ``valid`` ``(F,)`` marks the frames whose pose may be used (default all); a frame with no
+    valid neighbour gets zero velocity.
+    """
+    R, t, times = jnp.asarray(R), jnp.asarray(t), jnp.asarray(times)
+    valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    return _velocity_jit(R, t, times, valid)
+
+
+def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
+    """Pixels ``(n, 2)`` of points ``X`` seen ``delta (n,)`` s after the frame time, pose
+    correction ``y = (rotation (3), translation (3))`` applied to ``(R0, t0)``."""
+    R = so3_exp(y[:3]) @ R0
+    Rd = so3_exp(omega[None, :] * delta[:, None]) @ R  # (n, 3, 3)
+    td = t0 + y[3:] + v[None, :] * delta[:, None]
+    Xc = jnp.einsum("nij,nj->ni", Rd, X) + td
+    return camera.project_camera(Xc)
+
+
+def _frame_residuals(y, args):
+    camera, R0, t0, omega, v, X, uv, w, readout = args
+    delta = readout * uv[:, 1] / camera.height
+    model = _project(camera, R0, t0, omega, v, y, X, delta)
+    return ((uv - model) * w[:, None]).reshape(-1)
+
+
+def _solve_frame(camera, R0, t0, omega, v, X, uv, w, readout, max_steps):
+    solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12,
+                                     linear_solver=_la.NormalCholesky())
+    args = (camera, R0, t0, omega, v, X, uv, w, readout)
+    sol = optx.least_squares(_frame_residuals, solver, jnp.zeros(6, t0.dtype), args=args,
+                             max_steps=max_steps, throw=False)
+    y = sol.value
+    R = so3_exp(y[:3]) @ R0
+    t = t0 + y[3:]
+    r = _frame_residuals(jnp.zeros(6, t0.dtype), (camera, R, t, omega, v, X, uv, w, readout))
+    return R, t, jnp.sum(r * r)
+
+
+def _inputs(X, xy):
+    xy = jnp.asarray(xy)
+    vis = jnp.all(jnp.isfinite(xy), -1)
+    uv = jnp.where(vis[..., None], xy, 0.0)
+    X = jnp.asarray(X)
+    Xf = jnp.broadcast_to(X, xy.shape[:-1] + (3,)) if X.ndim == 2 else X
+    return Xf, uv, vis.astype(uv.dtype)
+
+
+def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes: int = 2,
+              max_steps: int = 50) -> RollingShutterResult:
+    """Per-frame poses with the first-order rolling-shutter model (module docstring).
+
+    Args:
+        camera: the camera (its ``height`` sets the row fraction).
+        X: ``(n, 3)`` or ``(F, n, 3)`` target coordinates (m).
+        xy: ``(F, n, 2)`` observed pixels, NaN where not visible.
+        R, t: ``(F, 3, 3)``, ``(F, 3)`` starting poses (e.g. ``jr.resect(...).R, .t``, the
+            global-shutter solution).
+        times: ``(F,)`` frame times (top row), seconds.
+        readout: readout time top to bottom, seconds (a JAX scalar to differentiate).
+        valid: ``(F,)`` frames with a usable pose (default all); others keep ``R, t``.
+        passes: velocity estimates (from the input poses, then from the refined ones).
+    """
+    if camera.height is None:
+        raise ValueError("argument 'camera': the camera must have an image height (rows)")
+    Xf, uv, w = _inputs(X, xy)
+    R, t = jnp.asarray(R), jnp.asarray(t)
+    times = jnp.asarray(times, R.dtype)
+    valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    readout = jnp.asarray(readout, R.dtype)
+    return _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, max(1, int(passes)),
+                    int(max_steps))
+
+
+@eqx.filter_jit
+def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int):
+    valid = valid & (jnp.sum(w, -1) >= 3)
+    solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
+
+    def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
+        Rk, tk, _o, _v, _c = carry
+        omega, v = _velocity(Rk, tk, times, valid)
+        Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
+        Rk = jnp.where(valid[:, None, None], Rn, R)
+        tk = jnp.where(valid[:, None], tn, t)
+        return Rk, tk, omega, v, cost
+
+    z = jnp.zeros_like(t)
+    Rk, tk, omega, v, cost = jax.lax.fori_loop(
+        0, passes, one_pass, (R, t, z, z, jnp.zeros(t.shape[0], t.dtype)))
+    n = jnp.maximum(jnp.sum(w, -1), 1.0)
+    cost = jnp.where(valid, cost, 0.0)
+    return RollingShutterResult(R=Rk, t=tk, omega=omega, v=v, rms_px=jnp.sqrt(cost / n),
+                                cost=jnp.sum(cost), readout=readout)
+
+
+def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
+    """Per frame: ``(g, h)`` with ``g = J_rho^T r`` and ``h`` the Schur complement
+    ``J_rho^T J_rho - J_rho^T J_p (J_p^T J_p)^-1 J_p^T J_rho`` at the solved pose."""
+    def res(y, rho):
+        return _frame_residuals(y, (camera, R, t, omega, v, X, uv, w, rho))
+
+    y0 = jnp.zeros(6, t.dtype)
+    r = res(y0, readout)
+    Jp = jax.jacfwd(res, 0)(y0, readout)
+    Jr = jax.jacfwd(res, 1)(y0, readout)
+    N = Jp.T @ Jp + 1e-18 * jnp.eye(6, dtype=t.dtype)
+    b = Jp.T @ Jr
+    h = Jr @ Jr - b @ jnp.linalg.solve(N, b)
+    return Jr @ r, h
+
+
+_schur_all = eqx.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+
+
+def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.0,
+                     valid=None, iterations: int = 6, tol: float = 1e-6) -> ReadoutEstimate:
+    """The readout time by least squares over the record, with its standard deviation.
+
+    Gauss-Newton on the profile cost ``C(rho) = sum_k min_pose_k |r_k(pose_k, rho)|^2``: at
+    each step the poses are re-solved (:func:`rs_resect`), the gradient ``2 sum J_rho^T r``
+    and Hessian ``2 sum S_k`` (``S_k`` the Schur complement of frame ``k``'s pose block) give
+    the step.  ``sigma = sigma0 / sqrt(sum S_k)`` with ``sigma0^2 = C / (m - 6 F - 1)``.  The
+    record needs motion: without it the readout is not observable (sigma grows without bound).
+    """
+    Xf, uv, w = _inputs(X, xy)
+    terms = _schur_all
+
+    def run(rho):
+        return rs_resect(camera, X, xy, R, t, times, rho, valid=valid)
+
+    rho = float(readout0)
+    res = run(rho)
+    steps = 0
+    for steps in range(1, iterations + 1):
+        g, h = terms(camera, res.R, res.t, res.omega, res.v, Xf, uv, w, jnp.asarray(rho))
+        ok = np.asarray(jnp.sum(w, -1) >= 3)
+        G, H = float(np.sum(np.asarray(g)[ok])), float(np.sum(np.asarray(h)[ok]))
+        if not H > 0:
+            break
+        step = -G / H
+        rho += step
+        res = run(rho)
+        if abs(step) < tol:
+            break
+    g, h = terms(camera, res.R, res.t, res.omega, res.v, Xf, uv, w, jnp.asarray(rho))
+    ok = np.asarray(jnp.sum(w, -1) >= 3)
+    H = float(np.sum(np.asarray(h)[ok]))
+    m = float(np.sum(np.asarray(w)[ok])) * 2
+    dof = max(m - 6 * int(ok.sum()) - 1, 1.0)
+    sigma0 = float(np.sqrt(float(res.cost) / dof))
+    sigma = sigma0 / np.sqrt(H) if H > 0 else float("inf")
+    return ReadoutEstimate(readout=rho, sigma=float(sigma), result=res, sigma0=sigma0,
+                           steps=steps)
