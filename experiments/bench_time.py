@@ -138,7 +138,11 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     rsm = out["rolling-shutter model, true readout, 2 pass(es)"]
     rse = out["rolling-shutter model, estimated readout"]
     ref = out["global-shutter model, global-shutter record"]
+    ratio_gs = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rsm[0], gsm[0]))
+    ratio_ref = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rsm[0], ref[0]))
     lines += ["",
+              f"- per DOF, RS-aware / GS model: {ratio_gs}",
+              f"- per DOF, RS-aware / global-shutter record: {ratio_ref}",
               f"- RS-aware / GS model (translation RMS): {rsm[1] / gsm[1]:.3f} "
               f"(rotation {rsm[2] / gsm[2]:.3f}); issue: at most 0.2",
               f"- RS-aware / global-shutter record (translation RMS): {rsm[1] / ref[1]:.3f} "

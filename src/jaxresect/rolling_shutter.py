@@ -146,7 +146,7 @@ def _inputs(X, xy):
 
 
 def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes: int = 2,
-              max_steps: int = 50) -> RollingShutterResult:
+              max_steps: int = 50, velocity=None) -> RollingShutterResult:
     """Per-frame poses with the first-order rolling-shutter model (module docstring).
 
     Args:
@@ -159,6 +159,8 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
         readout: readout time top to bottom, seconds (a JAX scalar to differentiate).
         valid: ``(F,)`` frames with a usable pose (default all); others keep ``R, t``.
         passes: velocity estimates (from the input poses, then from the refined ones).
+        velocity: optional ``(omega, v)`` ``(F, 3)`` each, e.g. :func:`pose_velocity` of a
+            smoothed trajectory, used instead of the neighbouring frames' (one pass).
     """
     if camera.height is None:
         raise ValueError("argument 'camera': the camera must have an image height (rows)")
@@ -167,18 +169,22 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
     times = jnp.asarray(times, R.dtype)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
     readout = jnp.asarray(readout, R.dtype)
+    if velocity is not None:
+        velocity = tuple(jnp.asarray(a, R.dtype) for a in velocity)
+        passes = 1
     return _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, max(1, int(passes)),
-                    int(max_steps))
+                    int(max_steps), velocity)
 
 
 @eqx.filter_jit
-def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int):
+def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int,
+             velocity=None):
     valid = valid & (jnp.sum(w, -1) >= 3)
     solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
 
     def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
         Rk, tk, _o, _v, _c = carry
-        omega, v = _velocity(Rk, tk, times, valid)
+        omega, v = _velocity(Rk, tk, times, valid) if velocity is None else velocity
         Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
         Rk = jnp.where(valid[:, None, None], Rn, R)
         tk = jnp.where(valid[:, None], tn, t)

@@ -132,15 +132,15 @@ def _report_time(source, led, out, readout: float) -> None:
     import json
 
     from .._fs import atomic_write_text
+    from ..tracking.timestamps import time_summary
 
-    timing = source.timing()
-    for line in timing.warnings():
+    doc = time_summary(source, led, readout=readout)
+    for line in doc.pop("warnings"):
         print(f"warning: {line}")
-    doc = {"timing": timing.as_dict()}
-    if led is not None:
-        sync = led.result(source, readout=readout)
-        for line in sync.lines():
-            print(line)
-        doc["sync_led"] = sync.as_dict()
+    for s in doc.get("sync_led", {}).get("switches", []):
+        print(f"sync LED {s['direction']} at {s['time']:.4f} s (+- {s['sigma'] * 1e3:.2f} ms, "
+              f"frame {s['frame']})")
+    if led is not None and not doc["sync_led"]["switches"]:
+        print(f"sync LED at ({led.x:g}, {led.y:g}): no switch found")
     path = out.with_name(out.stem + ".timing.json")
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ContainerTimes", "TimingReport", "analyse_times", "container_times",
+__all__ = ["ContainerTimes", "TimingReport", "analyse_times", "container_times", "time_summary",
            "read_times_csv", "have_pyav"]
 
 
@@ -273,3 +273,17 @@ def analyse_times(times, frames=None, *, source: str = "pts", nominal_fps: float
                         interval_ms=(float(dt.min() * 1e3), med * 1e3, float(dt.max() * 1e3)),
                         jitter_ms=jitter * 1e3, dropped=dropped, duplicated=duplicated,
                         variable_frame_rate=variable, **base)
+
+
+def time_summary(source, led=None, *, readout: float = 0.0,
+                 exposure: float | None = None) -> dict:
+    """``summary.json``'s time section after the frames were read: ``{"timing": ...}`` from
+    ``source.timing()`` (a :class:`~.video.FrameSource`), plus ``"sync_led"`` when ``led`` (a
+    :class:`~.sync.LedSampler` added to the source with ``source.add_tap(led)`` before
+    tracking) is given; and ``"warnings"``, the lines to print."""
+    timing = source.timing()
+    out = {"timing": timing.as_dict(), "warnings": timing.warnings()}
+    if led is not None:
+        sync = led.result(source, exposure=exposure, readout=readout)
+        out["sync_led"] = sync.as_dict()
+    return out
