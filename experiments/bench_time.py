@@ -111,11 +111,29 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
         timings[passes] = time.perf_counter() - t0
         out[f"rolling-shutter model, true readout, {passes} pass(es)"] = errors(
             so3_log(rs.R), rs.t, sim, ok)
+    rs2 = rs_resect(sc.camera, X, xy, gs.R, gs.t, sim.time, READOUT, valid=ok, order=2)
+    out["rolling-shutter model, true readout, 2nd order (acceleration), 2 passes"] = errors(
+        so3_log(rs2.R), rs2.t, sim, ok)
+    try:  # velocity from the smoothed (global-shutter) trajectory instead of the neighbours
+        from jaxresect import smoothing
+        from jaxresect.rolling_shutter import pose_velocity
+
+        sm = smoothing.smooth_resection(sc.camera, X, xy, gs, fps=FPS, times=sim.time)
+        vel = pose_velocity(sm.R, sm.t, sim.time)
+        rs3 = rs_resect(sc.camera, X, xy, gs.R, gs.t, sim.time, READOUT, valid=ok,
+                        velocity=vel)
+        out["rolling-shutter model, true readout, velocity of the smoothed trajectory"] = \
+            errors(so3_log(rs3.R), rs3.t, sim, ok)
+    except Exception as exc:  # the smoother is being rewritten by the lead
+        print(f"smoothed-velocity variant skipped: {exc}")
     t0 = time.perf_counter()
     est = estimate_readout(sc.camera, X, xy, gs.R, gs.t, sim.time, valid=ok)
     t_est = time.perf_counter() - t0
     out["rolling-shutter model, estimated readout"] = errors(so3_log(est.result.R),
                                                              est.result.t, sim, ok)
+    est2 = estimate_readout(sc.camera, X, xy, gs.R, gs.t, sim.time, valid=ok, order=2)
+    out["rolling-shutter model, estimated readout, 2nd order"] = errors(
+        so3_log(est2.result.R), est2.result.t, sim, ok)
     sim_g, Xg, xyg = sims["gs"]
     g2 = jr.resect(sc.camera, Xg, xyg)
     rv2, tv2 = g2.to_opencv()
@@ -138,11 +156,20 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     rsm = out["rolling-shutter model, true readout, 2 pass(es)"]
     rse = out["rolling-shutter model, estimated readout"]
     ref = out["global-shutter model, global-shutter record"]
+    rs2m = out["rolling-shutter model, true readout, 2nd order (acceleration), 2 passes"]
+    ratio2_gs = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rs2m[0], gsm[0]))
+    ratio2_ref = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rs2m[0], ref[0]))
     ratio_gs = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rsm[0], gsm[0]))
     ratio_ref = " ".join(f"{n} {a / b:.3f}" for n, a, b in zip(DOF_NAMES, rsm[0], ref[0]))
     lines += ["",
               f"- per DOF, RS-aware / GS model: {ratio_gs}",
               f"- per DOF, RS-aware / global-shutter record: {ratio_ref}",
+              f"- per DOF, 2nd order / GS model: {ratio2_gs}",
+              f"- per DOF, 2nd order / global-shutter record: {ratio2_ref}",
+              f"- 2nd order: translation {rs2m[1] / gsm[1]:.3f} / rotation "
+              f"{rs2m[2] / gsm[2]:.3f} of the GS model, {rs2m[1] / ref[1]:.3f} / "
+              f"{rs2m[2] / ref[2]:.3f} of the global-shutter record; estimated readout "
+              f"{est2.readout * 1e3:.3f} +- {est2.sigma * 1e3:.3f} ms",
               f"- RS-aware / GS model (translation RMS): {rsm[1] / gsm[1]:.3f} "
               f"(rotation {rsm[2] / gsm[2]:.3f}); issue: at most 0.2",
               f"- RS-aware / global-shutter record (translation RMS): {rsm[1] / ref[1]:.3f} "

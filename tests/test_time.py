@@ -226,6 +226,9 @@ def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
     assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--sync-led",
                  "a,b,c"]) == 2
     assert "argument '--sync-led'" in capsys.readouterr().err
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--fps", "30",
+                 "--times", "t.csv"]) == 2
+    assert "argument '--times': not with --fps" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ rolling shutter

@@ -48,6 +48,7 @@ class RollingShutterResult(eqx.Module):
     Attributes:
         R, t: ``(F, 3, 3)``, ``(F, 3)`` object -> camera pose at ``t_k``.
         omega, v: ``(F, 3)`` the pose velocity used (rad/s, m/s; camera axes).
+        alpha, accel: ``(F, 3)`` the pose acceleration used (rad/s^2, m/s^2; 0 at order 1).
         rms_px: ``(F,)`` RMS reprojection error of the visible targets.
         cost: ``()`` sum of squared residuals over all frames (px^2).
         readout: ``()`` the readout time used, seconds.
@@ -57,6 +58,8 @@ class RollingShutterResult(eqx.Module):
     t: Float[Array, "F 3"]
     omega: Float[Array, "F 3"]
     v: Float[Array, "F 3"]
+    alpha: Float[Array, "F 3"]
+    accel: Float[Array, "F 3"]
     rms_px: Float[Array, " F"]
     cost: Float[Array, ""]
     readout: Float[Array, ""]
@@ -91,6 +94,28 @@ def _velocity(R, t, times, valid):
     return omega, v
 
 
+def _derivatives(R, t, times, valid, order: int):
+    """``(W, V)`` each ``(F, 2, 3)``: ``[rate, acceleration]`` of the rotation (rad/s, rad/s^2)
+    and of the translation (m/s, m/s^2).  The acceleration (``order == 2``) is the three-point
+    second difference where both neighbours are valid, else 0."""
+    omega, v = _velocity(R, t, times, valid)
+    z = jnp.zeros_like(omega)
+    if order < 2:
+        return jnp.stack([omega, z], 1), jnp.stack([v, z], 1)
+    F = R.shape[0]
+    both = valid & jnp.concatenate([jnp.array([False]), valid[:-1]]) \
+        & jnp.concatenate([valid[1:], jnp.array([False])])
+    im, ip = jnp.clip(jnp.arange(F) - 1, 0, F - 1), jnp.clip(jnp.arange(F) + 1, 0, F - 1)
+    h1, h2 = times - times[im], times[ip] - times
+    ok = both & (h1 > 0) & (h2 > 0)
+    h1s, h2s = jnp.where(ok, h1, 1.0)[:, None], jnp.where(ok, h2, 1.0)[:, None]
+    w1 = so3_log(jnp.einsum("fij,fkj->fik", R, R[im])) / h1s
+    w2 = so3_log(jnp.einsum("fij,fkj->fik", R[ip], R)) / h2s
+    alpha = jnp.where(ok[:, None], 2 * (w2 - w1) / (h1s + h2s), 0.0)
+    acc = jnp.where(ok[:, None], 2 * ((t[ip] - t) / h2s - (t - t[im]) / h1s) / (h1s + h2s), 0.0)
+    return jnp.stack([omega, alpha], 1), jnp.stack([v, acc], 1)
+
+
 _velocity_jit = jax.jit(_velocity)
 
 
@@ -108,10 +133,12 @@ def pose_velocity(R, t, times, valid=None):
 
 def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
     """Pixels ``(n, 2)`` of points ``X`` seen ``delta (n,)`` s after the frame time, pose
-    correction ``y = (rotation (3), translation (3))`` applied to ``(R0, t0)``."""
+    correction ``y = (rotation (3), translation (3))`` applied to ``(R0, t0)``; ``omega, v``
+    ``(2, 3)``: rate and acceleration of the rotation and the translation."""
     R = so3_exp(y[:3]) @ R0
-    Rd = so3_exp(omega[None, :] * delta[:, None]) @ R  # (n, 3, 3)
-    td = t0 + y[3:] + v[None, :] * delta[:, None]
+    d1, d2 = delta[:, None], 0.5 * delta[:, None] ** 2
+    Rd = so3_exp(omega[0] * d1 + omega[1] * d2) @ R  # (n, 3, 3)
+    td = t0 + y[3:] + v[0] * d1 + v[1] * d2
     Xc = jnp.einsum("nij,nj->ni", Rd, X) + td
     return camera.project_camera(Xc)
 
@@ -146,7 +173,7 @@ def _inputs(X, xy):
 
 
 def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes: int = 2,
-              max_steps: int = 50, velocity=None) -> RollingShutterResult:
+              max_steps: int = 50, velocity=None, order: int = 1) -> RollingShutterResult:
     """Per-frame poses with the first-order rolling-shutter model (module docstring).
 
     Args:
@@ -161,6 +188,8 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
         passes: velocity estimates (from the input poses, then from the refined ones).
         velocity: optional ``(omega, v)`` ``(F, 3)`` each, e.g. :func:`pose_velocity` of a
             smoothed trajectory, used instead of the neighbouring frames' (one pass).
+        order: 1 (first-order pose motion over the readout) or 2 (also the acceleration,
+            from the second differences of the neighbouring frames' poses).
     """
     if camera.height is None:
         raise ValueError("argument 'camera': the camera must have an image height (rows)")
@@ -169,33 +198,39 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
     times = jnp.asarray(times, R.dtype)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
     readout = jnp.asarray(readout, R.dtype)
+    if order not in (1, 2):
+        raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
     if velocity is not None:
         velocity = tuple(jnp.asarray(a, R.dtype) for a in velocity)
+        velocity = tuple(a if a.ndim == 3 else jnp.stack([a, jnp.zeros_like(a)], 1)
+                         for a in velocity)
         passes = 1
     return _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, max(1, int(passes)),
-                    int(max_steps), velocity)
+                    int(max_steps), velocity, int(order))
 
 
 @eqx.filter_jit
 def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int,
-             velocity=None):
+             velocity=None, order: int = 1):
     valid = valid & (jnp.sum(w, -1) >= 3)
     solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
 
     def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
         Rk, tk, _o, _v, _c = carry
-        omega, v = _velocity(Rk, tk, times, valid) if velocity is None else velocity
+        omega, v = (_derivatives(Rk, tk, times, valid, order) if velocity is None
+                    else velocity)
         Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
         Rk = jnp.where(valid[:, None, None], Rn, R)
         tk = jnp.where(valid[:, None], tn, t)
         return Rk, tk, omega, v, cost
 
-    z = jnp.zeros_like(t)
+    z = jnp.zeros((t.shape[0], 2, 3), t.dtype)
     Rk, tk, omega, v, cost = jax.lax.fori_loop(
         0, passes, one_pass, (R, t, z, z, jnp.zeros(t.shape[0], t.dtype)))
     n = jnp.maximum(jnp.sum(w, -1), 1.0)
     cost = jnp.where(valid, cost, 0.0)
-    return RollingShutterResult(R=Rk, t=tk, omega=omega, v=v, rms_px=jnp.sqrt(cost / n),
+    return RollingShutterResult(R=Rk, t=tk, omega=omega[:, 0], v=v[:, 0],
+                                alpha=omega[:, 1], accel=v[:, 1], rms_px=jnp.sqrt(cost / n),
                                 cost=jnp.sum(cost), readout=readout)
 
 
@@ -218,8 +253,13 @@ def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
 _schur_all = eqx.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
 
 
+def _packed(rate, acc):
+    return jnp.stack([rate, acc], 1)
+
+
 def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.0,
-                     valid=None, iterations: int = 6, tol: float = 1e-6) -> ReadoutEstimate:
+                     valid=None, iterations: int = 6, tol: float = 1e-6,
+                     order: int = 1) -> ReadoutEstimate:
     """The readout time by least squares over the record, with its standard deviation.
 
     Gauss-Newton on the profile cost ``C(rho) = sum_k min_pose_k |r_k(pose_k, rho)|^2``: at
@@ -232,13 +272,14 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     terms = _schur_all
 
     def run(rho):
-        return rs_resect(camera, X, xy, R, t, times, rho, valid=valid)
+        return rs_resect(camera, X, xy, R, t, times, rho, valid=valid, order=order)
 
     rho = float(readout0)
     res = run(rho)
     steps = 0
     for steps in range(1, iterations + 1):
-        g, h = terms(camera, res.R, res.t, res.omega, res.v, Xf, uv, w, jnp.asarray(rho))
+        g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
+                     _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
         ok = np.asarray(jnp.sum(w, -1) >= 3)
         G, H = float(np.sum(np.asarray(g)[ok])), float(np.sum(np.asarray(h)[ok]))
         if not H > 0:
@@ -248,7 +289,8 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
         res = run(rho)
         if abs(step) < tol:
             break
-    g, h = terms(camera, res.R, res.t, res.omega, res.v, Xf, uv, w, jnp.asarray(rho))
+    g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
+                 _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
     ok = np.asarray(jnp.sum(w, -1) >= 3)
     H = float(np.sum(np.asarray(h)[ok]))
     m = float(np.sum(np.asarray(w)[ok])) * 2
