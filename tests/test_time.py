@@ -326,6 +326,20 @@ def test_pose_velocity_against_the_motion(rs_record):
     inner = slice(1, -1)  # central differences: O(dt^2) at 30 fps, ~1 % of the velocity
     assert np.abs(np.asarray(v)[inner] - v_true[inner]).max() < 0.02 * np.abs(v_true).max()
     assert np.abs(np.asarray(omega)[inner] - w_true[inner]).max() < 0.02 * np.abs(w_true).max()
+    # order 2: the translation's acceleration by three-point second differences
+    import functools
+
+    import jax
+
+    from jaxresect.rolling_shutter import _derivatives
+
+    h = 1e-4
+    a_true = (sim.poses_at(sim.time + h)[1] - 2 * sim.tvec + sim.poses_at(sim.time - h)[1]) / h**2
+    deriv = jax.jit(functools.partial(_derivatives, order=2))
+    _, V = deriv(rot(sim.rvec), sim.tvec, sim.time, np.ones(sim.n_frames, bool))
+    acc = np.asarray(V)[:, 1]
+    assert np.abs(acc[inner] - a_true[inner]).max() < 0.02 * np.abs(a_true).max()
+    assert np.all(acc[[0, -1]] == 0)  # no three-point stencil at the ends
 
 
 def test_rolling_shutter_solve_and_readout_estimate(rs_record):

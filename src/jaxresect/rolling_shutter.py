@@ -14,8 +14,10 @@ projection of ``X_i`` through
 
 The velocity comes from the neighbouring frames' poses by central differences on the
 tangent (``log(R_{k+1} R_{k-1}^T) / (t_{k+1} - t_{k-1})``; one-sided at the ends and next to
-invalid frames) and is re-estimated from the refined poses (``passes``).  Each frame's 6
-pose parameters are then re-solved by a vmapped ``optimistix`` Levenberg-Marquardt.
+invalid frames) and is re-estimated from the refined poses (``passes``).  ``order=2`` adds
+the pose acceleration from three-point second differences (``+ 1/2 alpha delta^2`` and
+``+ 1/2 a delta^2``): better with low tracking noise, worse with high (docs/time.md).  Each
+frame's 6 pose parameters are then re-solved by a vmapped ``optimistix`` Levenberg-Marquardt.
 
 :func:`estimate_readout` finds ``readout`` by least squares over the whole record (Gauss-Newton
 on the profile cost: the per-frame poses re-solved at each step, the Hessian the Schur
