@@ -194,11 +194,16 @@ class FrameSource:
 
     # ------------------------------------------------------------------ times
     def _container_clock(self):
-        if not have_pyav():
+        ct = None
+        if have_pyav():
+            try:
+                ct = container_times(self.path)
+            except ValueError:  # PyAV cannot parse what OpenCV decodes: OpenCV's clock
+                ct = None
+        if ct is None:
             self._pos_msec = {}
             self._time_source = "pos_msec"
             return
-        ct = container_times(self.path)
         self._table = ct.times
         self._time_source = "pts"
         self._resolution = ct.time_base
