@@ -229,6 +229,9 @@ def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
     assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--fps", "30",
                  "--times", "t.csv"]) == 2
     assert "argument '--times': not with --fps" in capsys.readouterr().err
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--readout",
+                 "-0.01"]) == 2
+    assert "argument '--readout'" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ rolling shutter

@@ -93,6 +93,8 @@ def run(args) -> int:
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
                         seed_radius=args.seed_radius, max_residual=args.max_residual,
                         min_quality=args.min_quality, reacquire=not args.no_reacquire)
+    if not (args.readout >= 0 and args.readout < 1):
+        raise ValueError(f"argument '--readout': seconds in [0, 1), got {args.readout}")
     if args.fps is not None and args.times is not None:
         raise ValueError("argument '--times': not with --fps (give one)")
     source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps,
