@@ -53,6 +53,7 @@ MOTION = RegularWaves(amplitude=(0.02, 0.015, 0.3 / (2 * np.pi), 1.0, 0.8, 0.5),
                       period=(4.1, 3.6, 1.0, 3.3, 2.7, 4.6))
 READOUT = 0.025
 FPS = 30.0
+DEBIAS = False
 
 
 def errors(rvec, tvec, sim, ok=None):
@@ -80,7 +81,10 @@ def observations(sim, mode, work: Path, name: str, rng):
     tr = track(str(paths["video"]), seeds=str(paths["seeds"]), camera=sim.scene.camera,
                targets=(list(sim.scene.target_ids), X))
     order = [tr.ids.index(i) for i in sim.scene.target_ids]
-    return X, tr.xy[:, order]
+    xy = tr.xy[:, order]
+    if DEBIAS:  # oracle: remove the perspective bias (area centroid - centre) of the targets
+        xy = xy - np.nan_to_num(sim.bias[:, :nt])
+    return X, xy
 
 
 def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
@@ -263,11 +267,19 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--vfr-seconds", type=float, default=6.0)
     ap.add_argument("--parts", default="ABC")
+    ap.add_argument("--debias", action="store_true",
+                    help="rendered mode: subtract the simulator's perspective bias (area "
+                         "centroid minus projected centre) from the tracked centres, to see the "
+                         "rolling shutter without the centroid trackers' floor")
     ap.add_argument("--write", metavar="MD", help="append the results to this markdown file")
     args = ap.parse_args(argv)
+    global DEBIAS
+    DEBIAS = bool(args.debias)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=Path(__file__).parent).stdout.strip()
-    lines = [f"## bench_time.py --mode {args.mode} ({datetime.date.today()}, commit {commit})",
+    flag = " --debias" if args.debias else ""
+    lines = [f"## bench_time.py --mode {args.mode}{flag} ({datetime.date.today()}, commit "
+             f"{commit})",
              "", f"machine: {machine('av', 'optimistix')}", ""]
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
