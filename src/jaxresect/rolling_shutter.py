@@ -98,9 +98,8 @@ def _velocity(R, t, times, valid):
 
 def _derivatives(R, t, times, valid, order: int):
     """``(W, V)`` each ``(F, 2, 3)``: ``[rate, acceleration]`` of the rotation (rad/s, rad/s^2)
-    and of the translation (m/s, m/s^2).  With ``order == 2`` the acceleration is the
-    three-point second difference where both neighbours are valid (else 0), and the rate is
-    the five-point (Richardson) one where frames ``k +- 2`` are valid too."""
+    and of the translation (m/s, m/s^2).  The acceleration (``order == 2``) is the three-point
+    second difference where both neighbours are valid, else 0."""
     omega, v = _velocity(R, t, times, valid)
     z = jnp.zeros_like(omega)
     if order < 2:
@@ -116,22 +115,6 @@ def _derivatives(R, t, times, valid, order: int):
     w2 = so3_log(jnp.einsum("fij,fkj->fik", R[ip], R)) / h2s
     alpha = jnp.where(ok[:, None], 2 * (w2 - w1) / (h1s + h2s), 0.0)
     acc = jnp.where(ok[:, None], 2 * ((t[ip] - t) / h2s - (t - t[im]) / h1s) / (h1s + h2s), 0.0)
-    # the rate to O(dt^4) where frames k +- 2 are valid too: Richardson extrapolation of the
-    # central differences over spans s1 = t[k+1] - t[k-1] and s2 = t[k+2] - t[k-2]
-    im2, ip2 = jnp.clip(jnp.arange(F) - 2, 0, F - 1), jnp.clip(jnp.arange(F) + 2, 0, F - 1)
-    ok2 = ok & valid[im2] & valid[ip2] & (jnp.arange(F) >= 2) & (jnp.arange(F) < F - 2)
-    s1, s2 = times[ip] - times[im], times[ip2] - times[im2]
-    ok2 = ok2 & (s2 > s1) & (s1 > 0)
-    s1s, s2s = jnp.where(ok2, s1, 1.0)[:, None], jnp.where(ok2, s2, 2.0)[:, None]
-    den = s2s ** 2 - s1s ** 2
-
-    def richardson(d1, d2):
-        return (s2s ** 2 * d1 - s1s ** 2 * d2) / den
-
-    w_c1 = so3_log(jnp.einsum("fij,fkj->fik", R[ip], R[im])) / s1s
-    w_c2 = so3_log(jnp.einsum("fij,fkj->fik", R[ip2], R[im2])) / s2s
-    omega = jnp.where(ok2[:, None], richardson(w_c1, w_c2), omega)
-    v = jnp.where(ok2[:, None], richardson((t[ip] - t[im]) / s1s, (t[ip2] - t[im2]) / s2s), v)
     return jnp.stack([omega, alpha], 1), jnp.stack([v, acc], 1)
 
 
