@@ -173,9 +173,8 @@ def test_truncated_video_is_reported(clip, tmp_path, capsys):
     rc = main(["track", str(cut), "--seeds", str(clip["seeds"]), "--out",
                str(tmp_path / "obs.csv"), "--no-progress"])
     assert rc == 0
-    err = capsys.readouterr().err
-    assert f"warning: {cut}: the container says 9 frames but only " in err
-    assert "(a truncated file?)" in err
+    out = capsys.readouterr().out
+    assert "warning: " in out and "truncated video" in out
 
 
 # ------------------------------------------------------------------------------ report

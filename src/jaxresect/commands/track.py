@@ -30,7 +30,16 @@ def register(sub):
                    help="circular targets: light on dark, dark on light, or auto (default)")
     p.add_argument("--start", type=int, default=0, help="first frame (0-based, default 0)")
     p.add_argument("--stop", type=int, default=None, help="stop before this frame")
-    p.add_argument("--fps", type=float, default=None, help="frame rate (default: the file's)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate: times index/fps (default: the container's time stamps)")
+    p.add_argument("--times", metavar="TIMES.csv",
+                   help="frame times frame,time (seconds), e.g. for an image sequence")
+    p.add_argument("--sync-led", metavar="X,Y,R",
+                   help="find the switches of a sync LED in this disc (pixels), to a fraction "
+                        "of a frame; written to OBS.timing.json")
+    p.add_argument("--readout", type=float, default=0.0, metavar="SECONDS",
+                   help="rolling-shutter readout time top to bottom (the sync LED's row time; "
+                        "default 0)")
     p.add_argument("--overlay", metavar="PATH",
                    help="annotated video (.avi, .mp4) or contact sheet (.png, .jpg)")
     p.add_argument("--search", type=float, default=6.0,
@@ -72,7 +81,6 @@ def _progress(enabled: bool, label: str):
 
 
 def run(args) -> int:
-    import sys
     from pathlib import Path
 
     from .._fs import check_writable
@@ -90,16 +98,23 @@ def run(args) -> int:
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
                         seed_radius=args.seed_radius, max_residual=args.max_residual,
                         min_quality=args.min_quality, reacquire=not args.no_reacquire)
-    source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps)
+    if not (args.readout >= 0 and args.readout < 1):
+        raise ValueError(f"argument '--readout': seconds in [0, 1), got {args.readout}")
+    if args.fps is not None and args.times is not None:
+        raise ValueError("argument '--times': not with --fps (give one)")
+    source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps,
+                         times=args.times)
+    led = None
+    if args.sync_led:
+        from ..tracking.sync import LedSampler, parse_led_spec
+
+        led = LedSampler(*parse_led_spec(args.sync_led))
+        source.add_tap(led)
     with _progress(not args.no_progress, "tracking") as progress, warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # printed below from res.stats
         res = track(source, seeds=args.seeds, pattern=args.pattern, camera=args.camera,
                     targets=args.targets, options=opts, overlay=args.overlay, progress=progress)
     res.write(out)
-    decoded = int(res.stats.get("frames", len(res.frames)))
-    if source.count is not None and decoded < source.count:
-        print(f"warning: {args.video}: the container says {source.count} frames but only "
-              f"{decoded} could be decoded and tracked (a truncated file?)", file=sys.stderr)
     summary = res.summary()
     rows = sum(s[1] for s in summary)
     F = len(res.frames)
@@ -118,4 +133,24 @@ def run(args) -> int:
         print(f"warning: {w}")
     if res.overlay is not None:
         print(f"overlay: {res.overlay}")
+    _report_time(source, led, out, args.readout)
     return 0
+
+
+def _report_time(source, led, out, readout: float) -> None:
+    """Warnings on the frame times, the sync LED's switches, and ``OBS.timing.json``."""
+    import json
+
+    from .._fs import atomic_write_text
+    from ..tracking.timestamps import time_summary
+
+    doc = time_summary(source, led, readout=readout)
+    for line in doc.pop("warnings"):
+        print(f"warning: {line}")
+    for s in doc.get("sync_led", {}).get("switches", []):
+        print(f"sync LED {s['direction']} at {s['time']:.4f} s (+- {s['sigma'] * 1e3:.2f} ms, "
+              f"frame {s['frame']})")
+    if led is not None and not doc["sync_led"]["switches"]:
+        print(f"sync LED at ({led.x:g}, {led.y:g}): no switch found")
+    path = out.with_name(out.stem + ".timing.json")
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")

@@ -1,0 +1,303 @@
+"""Rolling shutter in the per-frame solve: each observation at its own row's time.
+
+A CMOS sensor reads its rows one after the other over ``readout`` seconds, so an observation
+in row ``y`` of frame ``k`` was seen at ``t_k + readout * y / height`` (rows top to bottom,
+``t_k`` the top row's time).  At 0.3 m/s a 25 ms readout shears the structure by ~8 mm.
+
+This module refines per-frame poses (from :func:`jaxresect.resect`) with the first-order
+rolling-shutter collinearity model.  For frame ``k`` with pose ``(R_k, t_k)`` (object ->
+camera, OpenCV form) and a pose velocity ``(omega_k, v_k)`` (rad/s about the camera axes,
+m/s), observation ``i`` with ``delta_i = readout * y_i / height`` is modelled as the
+projection of ``X_i`` through
+
+    R(delta_i) = exp([omega_k delta_i]x) R_k,     t(delta_i) = t_k + v_k delta_i
+
+The velocity comes from the neighbouring frames' poses by central differences on the
+tangent (``log(R_{k+1} R_{k-1}^T) / (t_{k+1} - t_{k-1})``; one-sided at the ends and next to
+invalid frames) and is re-estimated from the refined poses (``passes``).  ``order=2`` adds
+the pose acceleration from three-point second differences (``+ 1/2 alpha delta^2`` and
+``+ 1/2 a delta^2``): better with low tracking noise, worse with high (docs/time.md).  Each
+frame's 6 pose parameters are then re-solved by a vmapped ``optimistix`` Levenberg-Marquardt.
+
+:func:`estimate_readout` finds ``readout`` by least squares over the whole record (Gauss-Newton
+on the profile cost: the per-frame poses re-solved at each step, the Hessian the Schur
+complement of the frames' pose blocks), with its standard deviation.
+
+Everything is JAX: :func:`rs_resect` is differentiable, including with respect to ``readout``
+(implicit differentiation through the solver).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from . import _linalg as _la
+from .camera import Camera
+from .rotations import so3_exp, so3_log
+
+__all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
+           "ReadoutEstimate"]
+
+
+class RollingShutterResult(eqx.Module):
+    """Per-frame poses at each frame's time (its top row), with the rolling-shutter model.
+
+    Attributes:
+        R, t: ``(F, 3, 3)``, ``(F, 3)`` object -> camera pose at ``t_k``.
+        omega, v: ``(F, 3)`` the pose velocity used (rad/s, m/s; camera axes).
+        alpha, accel: ``(F, 3)`` the pose acceleration used (rad/s^2, m/s^2; 0 at order 1).
+        rms_px: ``(F,)`` RMS reprojection error of the visible targets.
+        cost: ``()`` sum of squared residuals over all frames (px^2).
+        readout: ``()`` the readout time used, seconds.
+    """
+
+    R: Float[Array, "F 3 3"]
+    t: Float[Array, "F 3"]
+    omega: Float[Array, "F 3"]
+    v: Float[Array, "F 3"]
+    alpha: Float[Array, "F 3"]
+    accel: Float[Array, "F 3"]
+    rms_px: Float[Array, " F"]
+    cost: Float[Array, ""]
+    readout: Float[Array, ""]
+
+
+class ReadoutEstimate(eqx.Module):
+    """:func:`estimate_readout`'s answer: ``readout`` and ``sigma`` (seconds), the final
+    :class:`RollingShutterResult`, the a-posteriori pixel ``sigma0`` and the Newton steps."""
+
+    readout: float
+    sigma: float
+    result: RollingShutterResult
+    sigma0: float
+    steps: int
+
+
+def _velocity(R, t, times, valid):
+    """Central differences of the pose on its tangent; one-sided where a neighbour is missing."""
+    F = R.shape[0]
+    idx = jnp.arange(F)
+    prev_ok = jnp.concatenate([jnp.array([False]), valid[:-1]])
+    next_ok = jnp.concatenate([valid[1:], jnp.array([False])])
+    lo = jnp.where(prev_ok, idx - 1, idx)
+    hi = jnp.where(next_ok, idx + 1, idx)
+    lo, hi = jnp.clip(lo, 0, F - 1), jnp.clip(hi, 0, F - 1)
+    dt = times[hi] - times[lo]
+    dR = jnp.einsum("fij,fkj->fik", R[hi], R[lo])
+    ok = valid & (hi != lo) & (dt > 0)
+    dts = jnp.where(ok, dt, 1.0)[:, None]
+    omega = jnp.where(ok[:, None], so3_log(dR) / dts, 0.0)
+    v = jnp.where(ok[:, None], (t[hi] - t[lo]) / dts, 0.0)
+    return omega, v
+
+
+def _derivatives(R, t, times, valid, order: int):
+    """``(W, V)`` each ``(F, 2, 3)``: ``[rate, acceleration]`` of the rotation (rad/s, rad/s^2)
+    and of the translation (m/s, m/s^2).  The acceleration (``order == 2``) is the three-point
+    second difference where both neighbours are valid, else 0."""
+    omega, v = _velocity(R, t, times, valid)
+    z = jnp.zeros_like(omega)
+    if order < 2:
+        return jnp.stack([omega, z], 1), jnp.stack([v, z], 1)
+    F = R.shape[0]
+    both = valid & jnp.concatenate([jnp.array([False]), valid[:-1]]) \
+        & jnp.concatenate([valid[1:], jnp.array([False])])
+    im, ip = jnp.clip(jnp.arange(F) - 1, 0, F - 1), jnp.clip(jnp.arange(F) + 1, 0, F - 1)
+    h1, h2 = times - times[im], times[ip] - times
+    ok = both & (h1 > 0) & (h2 > 0)
+    h1s, h2s = jnp.where(ok, h1, 1.0)[:, None], jnp.where(ok, h2, 1.0)[:, None]
+    w1 = so3_log(jnp.einsum("fij,fkj->fik", R, R[im])) / h1s
+    w2 = so3_log(jnp.einsum("fij,fkj->fik", R[ip], R)) / h2s
+    alpha = jnp.where(ok[:, None], 2 * (w2 - w1) / (h1s + h2s), 0.0)
+    acc = jnp.where(ok[:, None], 2 * ((t[ip] - t) / h2s - (t - t[im]) / h1s) / (h1s + h2s), 0.0)
+    return jnp.stack([omega, alpha], 1), jnp.stack([v, acc], 1)
+
+
+_velocity_jit = jax.jit(_velocity)
+
+
+def pose_velocity(R, t, times, valid=None):
+    """``(omega, v)``, each ``(F, 3)``: the pose velocity of every frame from its neighbours
+    (rad/s about the camera axes, left-multiplied: ``R(t + d) ~ exp([omega d]x) R(t)``; m/s).
+
+    ``valid`` ``(F,)`` marks the frames whose pose may be used (default all); a frame with no
+    valid neighbour gets zero velocity.
+    """
+    R, t, times = jnp.asarray(R), jnp.asarray(t), jnp.asarray(times)
+    valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    return _velocity_jit(R, t, times, valid)
+
+
+def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
+    """Pixels ``(n, 2)`` of points ``X`` seen ``delta (n,)`` s after the frame time, pose
+    correction ``y = (rotation (3), translation (3))`` applied to ``(R0, t0)``; ``omega, v``
+    ``(2, 3)``: rate and acceleration of the rotation and the translation."""
+    R = so3_exp(y[:3]) @ R0
+    d1, d2 = delta[:, None], 0.5 * delta[:, None] ** 2
+    Rd = so3_exp(omega[0] * d1 + omega[1] * d2) @ R  # (n, 3, 3)
+    td = t0 + y[3:] + v[0] * d1 + v[1] * d2
+    Xc = jnp.einsum("nij,nj->ni", Rd, X) + td
+    return camera.project_camera(Xc)
+
+
+def _frame_residuals(y, args):
+    camera, R0, t0, omega, v, X, uv, w, readout = args
+    delta = readout * uv[:, 1] / camera.height
+    model = _project(camera, R0, t0, omega, v, y, X, delta)
+    return ((uv - model) * w[:, None]).reshape(-1)
+
+
+def _solve_frame(camera, R0, t0, omega, v, X, uv, w, readout, max_steps):
+    solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12,
+                                     linear_solver=_la.NormalCholesky())
+    args = (camera, R0, t0, omega, v, X, uv, w, readout)
+    sol = optx.least_squares(_frame_residuals, solver, jnp.zeros(6, t0.dtype), args=args,
+                             max_steps=max_steps, throw=False)
+    y = sol.value
+    R = so3_exp(y[:3]) @ R0
+    t = t0 + y[3:]
+    r = _frame_residuals(jnp.zeros(6, t0.dtype), (camera, R, t, omega, v, X, uv, w, readout))
+    return R, t, jnp.sum(r * r)
+
+
+def _inputs(X, xy):
+    xy = jnp.asarray(xy)
+    vis = jnp.all(jnp.isfinite(xy), -1)
+    uv = jnp.where(vis[..., None], xy, 0.0)
+    X = jnp.asarray(X)
+    Xf = jnp.broadcast_to(X, xy.shape[:-1] + (3,)) if X.ndim == 2 else X
+    return Xf, uv, vis.astype(uv.dtype)
+
+
+def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes: int = 2,
+              max_steps: int = 50, velocity=None, order: int = 1) -> RollingShutterResult:
+    """Per-frame poses with the first-order rolling-shutter model (module docstring).
+
+    Args:
+        camera: the camera (its ``height`` sets the row fraction).
+        X: ``(n, 3)`` or ``(F, n, 3)`` target coordinates (m).
+        xy: ``(F, n, 2)`` observed pixels, NaN where not visible.
+        R, t: ``(F, 3, 3)``, ``(F, 3)`` starting poses (e.g. ``jr.resect(...).R, .t``, the
+            global-shutter solution).
+        times: ``(F,)`` frame times (top row), seconds.
+        readout: readout time top to bottom, seconds (a JAX scalar to differentiate).
+        valid: ``(F,)`` frames with a usable pose (default all); others keep ``R, t``.
+        passes: velocity estimates (from the input poses, then from the refined ones).
+        velocity: optional ``(omega, v)`` ``(F, 3)`` each, e.g. :func:`pose_velocity` of a
+            smoothed trajectory, used instead of the neighbouring frames' (one pass).
+        order: 1 (first-order pose motion over the readout) or 2 (also the acceleration,
+            from the second differences of the neighbouring frames' poses).
+    """
+    if camera.height is None:
+        raise ValueError("argument 'camera': the camera must have an image height (rows)")
+    Xf, uv, w = _inputs(X, xy)
+    R, t = jnp.asarray(R), jnp.asarray(t)
+    times = jnp.asarray(times, R.dtype)
+    valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    readout = jnp.asarray(readout, R.dtype)
+    if order not in (1, 2):
+        raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
+    if velocity is not None:
+        velocity = tuple(jnp.asarray(a, R.dtype) for a in velocity)
+        velocity = tuple(a if a.ndim == 3 else jnp.stack([a, jnp.zeros_like(a)], 1)
+                         for a in velocity)
+        passes = 1
+    return _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, max(1, int(passes)),
+                    int(max_steps), velocity, int(order))
+
+
+@eqx.filter_jit
+def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int,
+             velocity=None, order: int = 1):
+    valid = valid & (jnp.sum(w, -1) >= 3)
+    solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
+
+    def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
+        Rk, tk, _o, _v, _c = carry
+        omega, v = (_derivatives(Rk, tk, times, valid, order) if velocity is None
+                    else velocity)
+        Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
+        Rk = jnp.where(valid[:, None, None], Rn, R)
+        tk = jnp.where(valid[:, None], tn, t)
+        return Rk, tk, omega, v, cost
+
+    z = jnp.zeros((t.shape[0], 2, 3), t.dtype)
+    Rk, tk, omega, v, cost = jax.lax.fori_loop(
+        0, passes, one_pass, (R, t, z, z, jnp.zeros(t.shape[0], t.dtype)))
+    n = jnp.maximum(jnp.sum(w, -1), 1.0)
+    cost = jnp.where(valid, cost, 0.0)
+    return RollingShutterResult(R=Rk, t=tk, omega=omega[:, 0], v=v[:, 0],
+                                alpha=omega[:, 1], accel=v[:, 1], rms_px=jnp.sqrt(cost / n),
+                                cost=jnp.sum(cost), readout=readout)
+
+
+def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
+    """Per frame: ``(g, h)`` with ``g = J_rho^T r`` and ``h`` the Schur complement
+    ``J_rho^T J_rho - J_rho^T J_p (J_p^T J_p)^-1 J_p^T J_rho`` at the solved pose."""
+    def res(y, rho):
+        return _frame_residuals(y, (camera, R, t, omega, v, X, uv, w, rho))
+
+    y0 = jnp.zeros(6, t.dtype)
+    r = res(y0, readout)
+    Jp = jax.jacfwd(res, 0)(y0, readout)
+    Jr = jax.jacfwd(res, 1)(y0, readout)
+    N = Jp.T @ Jp + 1e-18 * jnp.eye(6, dtype=t.dtype)
+    b = Jp.T @ Jr
+    h = Jr @ Jr - b @ jnp.linalg.solve(N, b)
+    return Jr @ r, h
+
+
+_schur_all = eqx.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+
+
+def _packed(rate, acc):
+    return jnp.stack([rate, acc], 1)
+
+
+def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.0,
+                     valid=None, iterations: int = 6, tol: float = 1e-6,
+                     order: int = 1) -> ReadoutEstimate:
+    """The readout time by least squares over the record, with its standard deviation.
+
+    Gauss-Newton on the profile cost ``C(rho) = sum_k min_pose_k |r_k(pose_k, rho)|^2``: at
+    each step the poses are re-solved (:func:`rs_resect`), the gradient ``2 sum J_rho^T r``
+    and Hessian ``2 sum S_k`` (``S_k`` the Schur complement of frame ``k``'s pose block) give
+    the step.  ``sigma = sigma0 / sqrt(sum S_k)`` with ``sigma0^2 = C / (m - 6 F - 1)``.  The
+    record needs motion: without it the readout is not observable (sigma grows without bound).
+    """
+    Xf, uv, w = _inputs(X, xy)
+    terms = _schur_all
+
+    def run(rho):
+        return rs_resect(camera, X, xy, R, t, times, rho, valid=valid, order=order)
+
+    rho = float(readout0)
+    res = run(rho)
+    steps = 0
+    for steps in range(1, iterations + 1):
+        g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
+                     _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
+        ok = np.asarray(jnp.sum(w, -1) >= 3)
+        G, H = float(np.sum(np.asarray(g)[ok])), float(np.sum(np.asarray(h)[ok]))
+        if not H > 0:
+            break
+        step = -G / H
+        rho += step
+        res = run(rho)
+        if abs(step) < tol:
+            break
+    g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
+                 _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
+    ok = np.asarray(jnp.sum(w, -1) >= 3)
+    H = float(np.sum(np.asarray(h)[ok]))
+    m = float(np.sum(np.asarray(w)[ok])) * 2
+    dof = max(m - 6 * int(ok.sum()) - 1, 1.0)
+    sigma0 = float(np.sqrt(float(res.cost) / dof))
+    sigma = sigma0 / np.sqrt(H) if H > 0 else float("inf")
+    return ReadoutEstimate(readout=rho, sigma=float(sigma), result=res, sigma0=sigma0,
+                           steps=steps)
