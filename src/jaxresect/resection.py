@@ -74,9 +74,12 @@ class AdjustmentOptions(eqx.Module):
     second_ratio: float = eqx.field(static=True, default=4.0)
     """The second closed-form start is refined when its closed-form cost is within this factor
     of the first's (or the first failed): otherwise it cannot end lower."""
+    same_deg: float = eqx.field(static=True, default=2.0)
+    """Two closed-form starts closer than this (degrees of rotation, and the same fraction of a
+    radian in translation relative to the range) lie in one basin: the second is skipped."""
     neighbours: bool = eqx.field(static=True, default=True)
     """The neighbours' sweep (see ``retry``)."""
-    neighbour_deg: float = eqx.field(static=True, default=5.0)
+    neighbour_deg: float = eqx.field(static=True, default=10.0)
     """Rotation jump (degrees) from a neighbour's solution that makes it a candidate."""
     fit_sigma_px: float = eqx.field(static=True, default=2.0)
     """A-priori pixel sigma of the poor-fit test when ``sigma_px`` is not given: a frame whose
@@ -434,8 +437,12 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
 
     best = _refine_rounds(fr, rsetup, rounds, start(cand.R1, cand.t1), ok0, w)
     # the second candidate, where it can win: the other IPPE pose or EPnP/DLT
+    # (two starts in the same basin -- DLT and EPnP usually agree -- are refined once)
+    same = (_rotation_angle_deg(xp, cand.R1, cand.R2) < opts.same_deg) & (
+        xp.linalg.norm(cand.t1 - cand.t2, axis=-1) <
+        opts.same_deg * np.pi / 180 * xp.linalg.norm(cand.t1, axis=-1))
     need2 = ok0 & opts.retry & (cand.cost2 < np.inf) & (
-        (cand.cost2 <= opts.second_ratio * cand.cost1) | (best.status != Status.OK))
+        ((cand.cost2 <= opts.second_ratio * cand.cost1) & ~same) | (best.status != Status.OK))
     second = _refine_rounds(fr, rsetup, rounds, start(cand.R2, cand.t2), need2, w)
     steps = best.steps + xp.where(need2, second.steps, 0)
     starts = ok0.astype(np.int32) + need2
