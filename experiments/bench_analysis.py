@@ -29,6 +29,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+import jaxresect
 from jaxresect.analysis import (
     DOFS,
     SensorRecord,
@@ -45,6 +46,8 @@ from jaxresect.synthetic.total_station import (
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
+
+jaxresect.configure()  # float64, one CPU device per core, the compilation cache
 
 FPS = 30.0
 SIG = np.array([3e-4] * 3 + [0.01] * 3)  # per-frame noise: m and deg

@@ -20,11 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+import jaxresect
 from jaxresect import io
 from jaxresect.commands.demo import truth_errors
 from jaxresect.motion import DOF_NAMES
 from jaxresect.pipeline import run_pipeline
 from jaxresect.synthetic import JonswapWaves, RegularWaves, default_scene, simulate
+
+jaxresect.configure()  # float64, one CPU device per core, the compilation cache
 
 TARGET = np.array([1e-3, 1e-3, 1e-3, 0.04, 0.04, 0.04])
 

@@ -27,6 +27,7 @@ import json, sys, time
 import numpy as np
 import jax
 import jaxresect as jr
+jr.configure()
 batches = [int(b) for b in sys.argv[1].split(",")]
 with_smoother = sys.argv[2] == "1"
 n = 12

@@ -18,6 +18,8 @@ import numpy as np
 
 import jaxresect as jr
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 
 def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -31,6 +31,8 @@ import numpy as np
 
 import jaxresect as jr
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
 

@@ -43,6 +43,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
 from jaxresect import synthetic as syn
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 
 def machine() -> str:
     return _machine.machine("gtsam")

@@ -49,6 +49,8 @@ def rss_bytes():
 def scene(F, n=12, seed=0):
     import jaxresect as jr
 
+    jr.configure()
+
     rng = np.random.default_rng(seed)
     cam = jr.Camera.from_opencv(np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]]), None,
                                 (640, 480))
@@ -103,6 +105,8 @@ def one(F, chunk, overlap):
 
     import jaxresect as jr
 
+    jr.configure()
+
     cam, X, uv = scene(F)
     base = rss_bytes()
     t0 = time.perf_counter()
@@ -129,6 +133,8 @@ def one(F, chunk, overlap):
 
 def compare(F, chunk, overlap):
     import jaxresect as jr
+
+    jr.configure()
 
     cam, X, uv = scene(F, seed=1)
     full = jr.smooth(cam, X, uv, fps=30.0)

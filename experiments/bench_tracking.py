@@ -34,6 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import jaxresect
 from jaxresect.synthetic import (
     JonswapWaves,
     RegularWaves,
@@ -44,6 +45,8 @@ from jaxresect.synthetic import (
 )
 from jaxresect.synthetic.simulation import drift_out_of_view
 from jaxresect.tracking import TrackOptions, track
+
+jaxresect.configure()  # float64, one CPU device per core, the compilation cache
 
 TARGETS = {"rms": 0.05, "max": 0.5, "tracked": 0.99, "hidden_rows": 0, "reacquire": 3,
            "speed": 0.5}

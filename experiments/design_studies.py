@@ -53,6 +53,8 @@ from jaxresect import design
 from jaxresect._fs import atomic_write, atomic_write_text
 from jaxresect.synthetic import default_scene
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 STUDIES = ("mc", "dlt", "layout", "optimiser")

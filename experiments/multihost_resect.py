@@ -41,11 +41,13 @@ def main():
     os.environ.setdefault("JAXRESECT_CPU_DEVICES", str(args.cpu_devices))
     import jax
 
+    import jaxresect as jr
+
+    jr.configure()
     jax.distributed.initialize(coordinator_address=args.coordinator,
                                num_processes=args.num_processes, process_id=args.process_id)
     import numpy as np
 
-    import jaxresect as jr
     from jaxresect import io
 
     cam = jr.Camera.load(args.camera)

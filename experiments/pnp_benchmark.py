@@ -61,6 +61,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
 from jaxresect import design
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])

@@ -1,13 +1,16 @@
-"""Shared fixtures and helpers.  Importing jaxresect enables float64 for the whole suite."""
+"""Shared fixtures and helpers.
 
-import os
+The suite configures JAX once, before any test module runs: float64, and two CPU devices whatever
+the number of cores (so the sharded paths are exercised, and compared with one device, on every
+machine; a device count chosen through ``XLA_FLAGS`` is kept).
+"""
 
-os.environ.setdefault("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+import numpy as np
+import pytest
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import jaxresect
 
-import jaxresect  # noqa: E402,F401  (float64)
+jaxresect.configure(x64=True, cpu_devices=2)
 
 
 def central_difference(f, x, h=1e-6):

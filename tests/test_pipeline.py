@@ -34,7 +34,7 @@ def test_demo_writes_every_file_and_meets_the_accuracy(demo_run):
     assert e["valid"] >= 0.99
     np.testing.assert_array_less(e["rms"][:3], 1.0e-3)   # metres: <= 1 mm
     np.testing.assert_array_less(e["rms"][3:], 0.04)     # degrees
-    # the motion table has the CONVENTIONS.md columns first, in order
+    # the motion table has the docs/conventions.md columns first, in order
     header = (run / "motion.csv").read_text().splitlines()[0].split(",")
     assert tuple(header[:len(io.MOTION_COLUMNS)]) == io.MOTION_COLUMNS
     obs_header = (run / "observations.csv").read_text().splitlines()[0]

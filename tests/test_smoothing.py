@@ -342,11 +342,11 @@ def test_smooth_errors_name_the_argument(waves):
 
 # ------------------------------------------------------------ scale-out: devices and windows
 def test_one_and_two_devices_agree(waves, smoothed):
-    """The per-frame parts sharded over two CPU devices (the default here, see
-    jaxresect._config) give the same answer as one device."""
+    """The per-frame parts sharded over all devices (two CPU devices here, see conftest.py)
+    give the same answer as one device."""
     X, rv, tv, uv, res = waves
-    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see jaxresect._config)"
-    assert len(smoothed.data.observed.sharding.device_set) == 2      # really sharded
+    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see conftest.py)"
+    assert len(smoothed.data.observed.sharding.device_set) == len(jax.devices())  # sharded
     one = jr.smooth(CAM, X, uv, fps=FPS, init=res, devices=jax.devices()[:1])
     assert len(one.data.observed.sharding.device_set) == 1
     np.testing.assert_allclose(np.asarray(one.prior.sigma), np.asarray(smoothed.prior.sigma),

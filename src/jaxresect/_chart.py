@@ -10,7 +10,7 @@ middle of the record, by default the mean of the per-frame poses), about a **piv
 * ``phi`` (rad): the rotation vector of ``R_rel`` (``R_rel = exp([phi]x)``), the structure's
   rotation in its own (chart-centre) axes — roll, pitch, yaw to first order,
 
-so that (CONVENTIONS.md: ``T_rel = T_c^-1 T_co``, a point ``p`` moves to ``R_rel p + d``)::
+so that (docs/conventions.md: ``T_rel = T_c^-1 T_co``, a point ``p`` moves to ``R_rel p + d``)::
 
     R_co = R_c exp([phi]x),   t_co = R_c d + t_c,   d = a + p0 - exp([phi]x) p0.
 

@@ -35,7 +35,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _config  # noqa: F401  (float64)
 from ._fs import atomic_write, atomic_write_text
 from .rotations import so3_exp
 
@@ -241,7 +240,7 @@ class Camera(eqx.Module):
     def photogrammetric(self, origin: str = "principal_point") -> dict[str, float]:
         """The seeds' interior orientation: principal distance ``f`` and principal point.
 
-        ``origin="principal_point"`` (CONVENTIONS.md: ``x_pg = u - cx``, ``y_pg = -(v - cy)``)
+        ``origin="principal_point"`` (docs/conventions.md: ``x_pg = u - cx``, ``y_pg = -(v - cy)``)
         gives ``x0 = y0 = 0``; ``origin="image_centre"`` measures the principal point from the
         centre of the image (pixel ``((w - 1) / 2, (h - 1) / 2)``), y up, as a photogrammetrist's
         fiducial frame would.  ``aspect = fy / fx`` scales the y collinearity equation.

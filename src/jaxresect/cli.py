@@ -1,9 +1,15 @@
 """The ``jaxresect`` command line.
 
 Each subcommand lives in :mod:`jaxresect.commands` (one module per command, with a
-``register(subparsers)`` function).  Any ``ValueError`` — bad input files, arguments — ends the
-program with one line ``jaxresect: error: ...`` and exit status 2; never a traceback from inside
-JAX.
+``register(subparsers)`` function that imports nothing heavy: a command imports NumPy, OpenCV or
+JAX only when it runs).  So ``--help`` and argument errors answer without loading JAX.  Before a
+command that uses JAX runs, the command line calls :func:`jaxresect.configure` (float64, one CPU
+device per core, the compilation cache); ``jaxresect track`` without ``--camera``/``--targets`` is
+OpenCV work and never imports JAX.
+
+Any ``ValueError`` (bad input files, arguments) ends the program with one line
+``jaxresect: error: ...`` and exit status 2; never a traceback from inside JAX.
+``JAXRESECT_DEBUG=1`` shows the traceback instead.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import importlib
 import os
 import sys
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "build_parser", "COMMANDS"]
 
 COMMANDS = (
     "demo",
@@ -28,10 +34,6 @@ COMMANDS = (
 """Subcommand modules under :mod:`jaxresect.commands`, in the order ``--help`` lists them."""
 
 
-class JaxresectError(Exception):
-    """An error to report as one line to the user (in addition to ``ValueError``)."""
-
-
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -44,14 +46,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jaxresect {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            mod = importlib.import_module(f".commands.{name}", __package__)
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.endswith(f"commands.{name}"):
-                continue  # command not built (yet)
-            raise
-        mod.register(sub)
+        importlib.import_module(f".commands.{name}", __package__).register(sub)
     return parser
+
+
+def uses_jax(args: argparse.Namespace) -> bool:
+    """Whether the parsed command will compute with JAX (and so needs :func:`configure` first).
+
+    ``info`` configures JAX itself, after printing what needs no JAX; ``track`` uses JAX only
+    for the pose of the targets (``--camera`` and ``--targets``).
+    """
+    if args.command == "info":
+        return False
+    if args.command == "track":
+        return bool(getattr(args, "camera", None) or getattr(args, "targets", None))
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,8 +71,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     debug = os.environ.get("JAXRESECT_DEBUG", "") not in ("", "0")
     try:
+        if uses_jax(args):
+            from ._config import configure
+
+            configure()
         rc = args.func(args)
-    except (ValueError, JaxresectError, FileNotFoundError, FileExistsError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
         if debug:
             raise
         msg = " ".join(str(exc).split())

@@ -29,7 +29,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from . import _config  # noqa: F401
 from . import _linalg as _la
 from ._validate import as_float_array
 from .camera import Camera

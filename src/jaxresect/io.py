@@ -1,4 +1,4 @@
-"""Reading and writing the project's files (``shared/CONVENTIONS.md``).
+"""Reading and writing the project's files (``docs/conventions.md``).
 
 * Targets: CSV ``id,X,Y,Z`` (id is text; metres).
 * Observations: CSV ``frame,id,x,y`` (+ optional ``time``, ``quality``, ...); a target not
@@ -305,7 +305,7 @@ def write_table(path, columns: dict[str, np.ndarray], order: tuple[str, ...] = M
     """Write a per-frame table atomically: ``order`` first, then any other columns.
 
     Rows with non-zero ``status`` have every column but ``frame``, ``time`` and ``status`` (and
-    integer bookkeeping such as ``n_points``) left empty, as CONVENTIONS.md requires.
+    integer bookkeeping such as ``n_points``) left empty, as docs/conventions.md requires.
     """
     names = [c for c in order if c in columns] + [c for c in columns if c not in order]
     n = len(next(iter(columns.values())))

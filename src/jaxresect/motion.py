@@ -2,7 +2,7 @@
 
 With the camera fixed on shore and the targets fixed on the structure, each frame's
 object -> camera pose ``T_co(t)`` (the seeds' ``x' = R^-1 (X - X0)``: the structure in the camera
-system) gives the structure's motion relative to a reference (``shared/CONVENTIONS.md``)::
+system) gives the structure's motion relative to a reference (``docs/conventions.md``)::
 
     T_rel(t) = T_co(ref)^-1 @ T_co(t)
     R_rel = R_ref^T R(t),   d = R_ref^T (t(t) - t_ref)
@@ -54,7 +54,14 @@ def _sixdof_and_cov(R, t, cov_eps, R_ref, t_ref, origin):
 
 
 @jax.jit
-def _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status, ref):
+def _motion_core(R, t, cov_eps, ref_rvec, ref_tvec, p0, status, ref):
+    # the reference pose: frame ``ref``, or (ref < 0) the pose (ref_rvec, ref_tvec); chosen in
+    # here so that a call compiles once and runs no eager operations
+    has_frame = ref >= 0
+    i = jnp.maximum(ref, 0)
+    R_ref = jnp.where(has_frame, R[i], so3_exp(ref_rvec.reshape(3).astype(R.dtype)))
+    t_ref = jnp.where(has_frame, t[i], ref_tvec.reshape(3).astype(t.dtype))
+    p0 = p0.reshape(3)
     values, cov = jax.vmap(_sixdof_and_cov, in_axes=(0, 0, 0, None, None, None))(
         R, t, cov_eps, R_ref, t_ref, p0)
     # the reference pose counts as exact
@@ -63,7 +70,7 @@ def _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status, ref):
     bad = status != 0
     values = jnp.where(bad[:, None], jnp.nan, values)
     cov = jnp.where(bad[:, None, None], jnp.nan, cov)
-    return values, cov
+    return values, cov, p0.astype(values.dtype)
 
 
 class Motion(eqx.Module):
@@ -91,7 +98,8 @@ class Motion(eqx.Module):
 
     def columns(self) -> dict[str, np.ndarray]:
         """Table columns ``surge ... yaw, sigma_surge ... sigma_yaw`` (NumPy)."""
-        v, s = np.asarray(self.values), np.asarray(self.sigmas)
+        v = np.asarray(self.values)
+        s = np.sqrt(np.clip(np.diagonal(np.asarray(self.covariance), axis1=-2, axis2=-1), 0, None))
         out = {name: v[:, i] for i, name in enumerate(DOF_NAMES)}
         out.update({f"sigma_{name}": s[:, i] for i, name in enumerate(DOF_NAMES)})
         return out
@@ -112,12 +120,15 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
     status = jnp.asarray(status)
     status_np = concrete(status)
     n_frames = status.shape[0]
+    ref_rvec = ref_tvec = np.zeros(3)
     if reference is None:
-        if status_np is not None and not np.any(status_np == 0):
-            raise ValueError("no frame has a valid pose: there is no reference for the 6DOF")
-        ref = jnp.argmax(status == 0)
-        ref_index = int(ref) if status_np is not None else -2
-        R_ref, t_ref = R[ref], t[ref]
+        if status_np is not None:
+            valid = status_np == 0
+            if not np.any(valid):
+                raise ValueError("no frame has a valid pose: there is no reference for the 6DOF")
+            ref = ref_index = int(np.argmax(valid))
+        else:
+            ref, ref_index = jnp.argmax(status == 0), -2
     elif isinstance(reference, (int, np.integer)):
         ref_index = int(reference)
         if not -n_frames <= ref_index < n_frames:
@@ -128,18 +139,19 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
             raise ValueError(f"argument 'reference': frame index {ref_index} has no valid pose "
                              f"(status {int(status_np[ref_index])})")
         ref = ref_index
-        R_ref, t_ref = R[ref_index], t[ref_index]
     else:
         try:
-            rvec, tvec = reference
-            rvec = jnp.asarray(rvec, dtype=float).reshape(3)
-            tvec = jnp.asarray(tvec, dtype=float).reshape(3)
+            ref_rvec, ref_tvec = reference
+            if np.size(ref_rvec) != 3 or np.size(ref_tvec) != 3:
+                raise ValueError
+            ref_rvec = jnp.asarray(ref_rvec, dtype=float)
+            ref_tvec = jnp.asarray(ref_tvec, dtype=float)
         except (TypeError, ValueError):
             raise ValueError("argument 'reference': expected None, a frame index or a pose "
                              "(rvec, tvec)") from None
-        ref_index, ref = -1, None
-        R_ref, t_ref = so3_exp(rvec), tvec
-    p0 = jnp.zeros(3) if origin is None else jnp.asarray(origin, dtype=float).reshape(3)
-    values, cov = _motion_core(R, t, cov_eps, R_ref, t_ref, p0, status,
-                               -1 if ref is None else ref)
+        ref = ref_index = -1
+    p0 = np.zeros(3) if origin is None else jnp.asarray(origin, dtype=float)
+    if np.size(p0) != 3:
+        raise ValueError(f"argument 'origin': expected 3 coordinates, got {np.size(p0)}")
+    values, cov, p0 = _motion_core(R, t, cov_eps, ref_rvec, ref_tvec, p0, status, ref)
     return Motion(values=values, covariance=cov, status=status, reference=ref_index, origin=p0)

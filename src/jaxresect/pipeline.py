@@ -3,7 +3,7 @@
 :func:`run_pipeline` is what ``jaxresect run`` (and ``jaxresect demo``) executes.  It writes into
 the run directory
 
-* ``observations.csv`` — the tracked targets (CONVENTIONS.md; plus ``time``, ``quality``);
+* ``observations.csv`` — the tracked targets (docs/conventions.md; plus ``time``, ``quality``);
 * ``motion.csv`` — the motion table (smoothed values and posterior sigmas when smoothing, with
   the per-frame values as ``raw_*`` columns);
 * ``residuals.csv`` — ``frame,id,res_x,res_y,outlier``: reprojection residuals (pixels,
@@ -15,7 +15,6 @@ the run directory
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from . import io
 from ._fs import atomic_write_text, prepare_output_dir
+from ._json import write_json
 from ._progress import progress_bar
 
 __all__ = ["PIPELINE_FILES", "RunResult", "run_pipeline", "write_residuals"]
@@ -57,14 +57,6 @@ def write_residuals(path, frames, ids, residuals, outliers):
             if np.isfinite(dx) and np.isfinite(dy):
                 lines.append(f"{int(fr)},{tid},{dx:.5f},{dy:.5f},{int(out[fi, j])}")
     return atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
@@ -187,8 +179,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         "timings": timings,
         "devices": [str(d) for d in jax.devices()],
     }
-    paths["summary"] = atomic_write_text(
-        out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    paths["summary"] = write_json(out / "summary.json", summary)
 
     # 5. report ----------------------------------------------------------------------------
     if report:
@@ -200,8 +191,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
             update(1, 1)
         timings["report_s"] = time.perf_counter() - t0
         summary["timings"] = timings
-        atomic_write_text(out / "summary.json",
-                          json.dumps(summary, indent=2, default=_json_default) + "\n")
+        write_json(out / "summary.json", summary)
     return RunResult(out_dir=out, table=table, summary=summary, resection=res,
                      smoothed=smoothed, tracking=tr, paths=paths)
 

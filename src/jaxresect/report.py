@@ -29,6 +29,7 @@ import numpy as np
 
 from . import io as _io
 from ._fs import atomic_write_text
+from ._json import write_json
 from .analysis import (
     DOF_UNITS,
     DOFS,
@@ -187,26 +188,6 @@ def _table(header: list[str] | None, rows: list[list[str]], cls: str = "") -> st
             if header else "")
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
     return f'<table class="{cls}">{head}<tbody>{body}</tbody></table>'
-
-
-def _jsonable(obj):
-    if hasattr(obj, "as_dict"):
-        return _jsonable(obj.as_dict())
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer, int)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
 
 
 _CSS = """
@@ -727,7 +708,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
     for fmt in export:
         p = export_motion(run.table, out / f"motion.{fmt}", fmt)
         files.append(p.name)
-    atomic_write_text(out / "analysis.json", json.dumps(_jsonable(results), indent=1) + "\n")
+    write_json(out / "analysis.json", results, indent=1)
     links = ['<a href="analysis.json">analysis.json</a> (every number on this page)']
     mrel = os.path.relpath(run.run_dir / "motion.csv", out).replace(os.sep, "/")
     links.append(f'<a href="{html.escape(mrel)}">motion.csv</a>')

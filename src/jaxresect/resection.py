@@ -24,7 +24,6 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _adjustment as adj
-from . import _config  # noqa: F401
 from ._validate import concrete
 from .camera import Camera
 from .collinearity import PARAMETER_NAMES
@@ -168,7 +167,7 @@ class Resection(eqx.Module):
                                origin)
 
     def columns(self, motion: Motion | None = None) -> dict[str, np.ndarray]:
-        """The per-frame table columns of CONVENTIONS.md (without ``frame``/``time``) as NumPy,
+        """The per-frame table columns of docs/conventions.md (without ``frame``/``time``) as NumPy,
         plus ``X0, Y0, Z0, omega, phi, kappa`` (degrees), ``f, x0, y0``, ``n_points``,
         ``sigma0``, ``iterations``."""
         motion = self.motion() if motion is None else motion

@@ -4,7 +4,7 @@ Every conversion comes as a round-trip pair and is safe (no NaN value or gradien
 and near 180 degrees.  Functions take a single item (``(3,)`` vector, ``(3, 3)`` matrix, ``(4,)``
 quaternion) and broadcast over any leading axes.  Angles are radians.
 
-Conventions (``shared/CONVENTIONS.md``):
+Conventions (``docs/conventions.md``):
 
 * **Rodrigues / axis-angle** ``rvec``: ``R = exp([rvec]x)``, exactly ``cv2.Rodrigues``.
 * **Quaternion** ``q = (w, x, y, z)``, scalar first, unit norm; ``q`` and ``-q`` are the same
@@ -26,6 +26,7 @@ Conventions (``shared/CONVENTIONS.md``):
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 __all__ = [
@@ -48,7 +49,7 @@ __all__ = [
     "FLIP_YZ",
 ]
 
-FLIP_YZ = jnp.diag(jnp.array([1.0, -1.0, -1.0]))
+FLIP_YZ = np.diag([1.0, -1.0, -1.0])  # NumPy: no JAX array (or backend) at import
 """``diag(1, -1, -1)``: photogrammetric camera axes (y up, looking along -W) -> OpenCV axes
 (y down, looking along +z)."""
 

@@ -61,7 +61,6 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _blocktri as bt
-from . import _config  # noqa: F401
 from . import _kalman as kal
 from . import _learning as lrn
 from . import _linalg as _la
@@ -273,7 +272,7 @@ class Smoothed(eqx.Module):
 
     def columns(self, motion: Motion | None = None, *, reference=None, origin=None,
                 raw: bool = True) -> dict[str, np.ndarray]:
-        """Per-frame table columns as NumPy (without ``frame``/``time``): CONVENTIONS.md's
+        """Per-frame table columns as NumPy (without ``frame``/``time``): docs/conventions.md's
         ``status, rms_px, rvec_*, tvec_*, surge ... yaw, sigma_surge ... sigma_yaw`` from the
         smoothed poses and the posterior, then ``bridged`` (0/1) and ``n_points``; with
         ``raw`` also the per-frame resection's ``raw_status, raw_rms_px, raw_surge ...

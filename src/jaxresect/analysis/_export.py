@@ -1,6 +1,6 @@
 """Export of the motion table: CSV (default), NumPy ``.npz`` and MATLAB ``.mat``.
 
-All three hold the same columns (CONVENTIONS.md; see ``docs/analysis.md`` for each column and
+All three hold the same columns (docs/conventions.md; see ``docs/analysis.md`` for each column and
 its unit); invalid frames (``status != 0``) have empty cells in CSV and NaN in NPZ / MAT.
 
 * ``.csv``: exactly :func:`jaxresect.io.write_table`.

@@ -1,6 +1,6 @@
 """The track of one structure point (a prism, an accelerometer) from the 6DOF.
 
-CONVENTIONS.md: a structure point ``p`` is at ``R_rel p + d`` in the reference structure axes,
+docs/conventions.md: a structure point ``p`` is at ``R_rel p + d`` in the reference structure axes,
 ``R_rel = Rz(yaw) Ry(pitch) Rx(roll)``, and the table's ``surge, sway, heave`` are
 ``d + (R_rel - I) p0`` for the reference point ``p0`` (the run's ``origin``; 0 by default).  So
 the point is at ``P(t) = p0 + (surge, sway, heave) + R_rel (p - p0)``.

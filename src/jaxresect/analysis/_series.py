@@ -1,6 +1,6 @@
 """A motion table as time series: the six degrees of freedom, their sigmas, and the gaps.
 
-The motion table (``shared/CONVENTIONS.md``) has one row per video frame; rows whose ``status`` is
+The motion table (``docs/conventions.md``) has one row per video frame; rows whose ``status`` is
 not 0 have empty numbers, which :func:`jaxresect.io.read_table` reads as NaN.  Every analysis in
 this package takes those NaN samples as *gaps*: least-squares fits simply leave them out, and the
 spectral estimates fill short gaps by linear interpolation and split the record at long ones.

@@ -1,31 +1,53 @@
-"""``jaxresect info``: versions, devices, dtype, and the status codes."""
+"""``jaxresect info``: versions, the status codes, then JAX's devices and dtype.
+
+The versions come from the installed packages' metadata and the status codes from
+:mod:`jaxresect.status`, so they are printed before JAX is imported; the last line (devices and
+the default float) needs JAX, configured as every other command configures it.
+"""
 
 from __future__ import annotations
 
 import platform
 
+_PACKAGES = ("jax", "jaxlib", "optimistix", "equinox", "lineax", "opencv-python-headless",
+             "opencv-python", "opencv-contrib-python", "numpy")
+
 
 def register(sub):
-    p = sub.add_parser("info", help="show versions, JAX devices and the status codes")
+    p = sub.add_parser("info", help="show versions, the status codes and JAX's devices")
+    p.add_argument("--no-devices", action="store_true",
+                   help="do not start JAX to list its devices")
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    import cv2
-    import equinox
-    import jax
-    import lineax
-    import optimistix
+def _versions() -> str:
+    from importlib import metadata
 
+    parts = []
+    for name in _PACKAGES:
+        try:
+            parts.append(f"{name.removesuffix('-python-headless').removesuffix('-python')} "
+                         f"{metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            continue
+    return "  ".join(parts)
+
+
+def run(args) -> int:
     from .. import __version__
-    from .._config import float_dtype
     from ..status import Status
 
-    print(f"jaxresect {__version__}  python {platform.python_version()}  "
-          f"jax {jax.__version__}  optimistix {optimistix.__version__}  "
-          f"equinox {equinox.__version__}  lineax {lineax.__version__}  opencv {cv2.__version__}")
-    print(f"devices: {', '.join(str(d) for d in jax.devices())}   "
-          f"default float: {float_dtype().__name__}")
+    print(f"jaxresect {__version__}  python {platform.python_version()}  {_versions()}")
     print("status codes:")
-    print(Status.describe())
+    print(Status.describe(), flush=True)
+    if args.no_devices:
+        return 0
+    from .._config import configure
+
+    config = configure()
+    import jax
+
+    cache = config.cache_dir or "off"
+    print(f"devices: {', '.join(str(d) for d in jax.devices())}   default float: "
+          f"{'float64' if config.x64 else 'float32'}   compilation cache: {cache}")
     return 0

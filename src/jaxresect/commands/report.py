@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from ..analysis import DOFS
-
 
 def _triple(text: str) -> tuple[float, float, float]:
     try:
@@ -32,6 +30,8 @@ def _window(text: str) -> tuple[float | None, float | None]:
 
 
 def _dofs(text: str) -> list[str]:
+    from ..analysis import DOFS  # here, not at the top: --help must not load the analysis
+
     items = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in items if t not in DOFS]
     if bad or not items:

@@ -1,5 +1,5 @@
 """``jaxresect resect``: the exterior orientation and 6DOF of every frame from an observations
-file (the poses / motion table of CONVENTIONS.md)."""
+file (the poses / motion table of docs/conventions.md)."""
 
 from __future__ import annotations
 

@@ -39,7 +39,7 @@ from .regions import Region, region_grid
 __all__ = ["LayoutOptions", "Layout", "PlacementMap", "optimise_layout", "placement_map",
            "layout_criterion"]
 
-_WEAK_PRIOR = jnp.diag(jnp.array([1.0, 1.0, 1.0, 1e-2, 1e-2, 1e-2, 1e-6, 1e-6, 1e-6]))
+_WEAK_PRIOR = np.diag([1.0, 1.0, 1.0, 1e-2, 1e-2, 1e-2, 1e-6, 1e-6, 1e-6])  # no JAX at import
 """Prior information of the greedy placement: sigma 1 rad, 10 m, 1000 px."""
 
 

@@ -16,7 +16,7 @@ interior orientation ``f, x0, y0`` (pixels, photogrammetric: ``fx = f``, ``cx +=
 * the nine photogrammetric parameters ``X0, Y0, Z0, omega, phi, kappa, f, x0, y0`` (m, rad, px;
   :data:`jaxresect.PARAMETER_NAMES`, the layout of :attr:`jaxresect.Resection.covariance`);
 * the structure's 6DOF relative to a reference pose that counts as exact (surge, sway, heave
-  in m; roll, pitch, yaw in degrees; :func:`jaxresect.motion.sixdof`, CONVENTIONS.md).
+  in m; roll, pitch, yaw in degrees; :func:`jaxresect.motion.sixdof`, docs/conventions.md).
 
 Everything is plain JAX: differentiate any of it with respect to the target coordinates, the
 camera's intrinsics or its placement (see :mod:`jaxresect.design.sensitivity`).
@@ -30,7 +30,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from .. import _config  # noqa: F401  (float64)
 from .. import _linalg as _la
 from .._validate import concrete
 from ..camera import Camera, distort
@@ -111,7 +110,7 @@ def pose_from_sixdof(values: Float[Array, "*b 6"], R_ref: Float[Array, "3 3"],
     """Object -> camera poses ``(R (..., 3, 3), t (..., 3))`` of the structure moved by
     ``values`` (surge, sway, heave in m; roll, pitch, yaw in **degrees**) from the reference pose.
 
-    The inverse of :func:`jaxresect.motion.sixdof` (CONVENTIONS.md): ``R_rel = Rz Ry Rx``,
+    The inverse of :func:`jaxresect.motion.sixdof` (docs/conventions.md): ``R_rel = Rz Ry Rx``,
     ``d = pos - (R_rel - I) p0``, ``R = R_ref R_rel``, ``t = R_ref d + t_ref``.
     """
     values = jnp.asarray(values, dtype=float)

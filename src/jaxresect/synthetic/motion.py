@@ -1,6 +1,6 @@
 """Wave-driven 6DOF motion of a floating structure, and 6DOF <-> camera-pose conversions.
 
-Conventions (``shared/CONVENTIONS.md``, stated once here and used everywhere in the simulator):
+Conventions (``docs/conventions.md``, stated once here and used everywhere in the simulator):
 
 * The camera's object -> camera pose at time ``t`` is ``T_co(t) = [R_co | t_co]`` (OpenCV form,
   ``X_cam = R_co X + t_co``); the reference pose is ``T_co(ref)`` (the structure at rest).
@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 import jax
 import numpy as np
 
-from .. import _config  # noqa: F401  (float64)
 from ..rotations import matrix_to_rpy as _matrix_to_rpy
 from ..rotations import rpy_to_matrix as _rpy_to_matrix
 from ..rotations import so3_exp as _so3_exp
@@ -222,7 +221,7 @@ def sixdof_about_point(sixdof, point, from_point=(0.0, 0.0, 0.0)) -> np.ndarray:
 
     The rotation is the same about any point; the translation of a point ``p`` is
     ``d + (R_rel - I) p``, so moving the reference from ``p1`` to ``p2`` adds
-    ``(R_rel - I) (p2 - p1)``.  With ``from_point`` the origin this is CONVENTIONS.md's
+    ``(R_rel - I) (p2 - p1)``.  With ``from_point`` the origin this is docs/conventions.md's
     ``d + (R_rel - I) p0``.
 
     Parameters
@@ -279,7 +278,7 @@ def sixdof_relative_to(sixdof, ref_index: int, point=(0.0, 0.0, 0.0)) -> np.ndar
     """6DOF re-referenced to the pose of frame ``ref_index`` instead of the rest pose.
 
     ``T_rel'(t) = T_rel(ref)^-1 T_rel(t)``: what a pipeline that takes frame ``ref_index`` as
-    its reference (CONVENTIONS.md's default: the first valid frame) reports, expressed in the
+    its reference (docs/conventions.md's default: the first valid frame) reports, expressed in the
     structure axes at that frame.  ``sixdof`` is ``(F, 6)`` about ``point``.
     """
     s = _np(sixdof)

@@ -1,6 +1,6 @@
 """Rendering a scene to a video frame with OpenCV: anti-aliased and sub-pixel exact.
 
-Pixel convention (CONVENTIONS.md): pixel ``(row i, column j)`` is the unit square centred on
+Pixel convention (docs/conventions.md): pixel ``(row i, column j)`` is the unit square centred on
 ``(x, y) = (j, i)``, so the image spans ``[-0.5, w - 0.5] x [-0.5, h - 0.5]``.
 
 * **Targets** are drawn from their *true* projected outline: a dense polygon of the 3D circle's

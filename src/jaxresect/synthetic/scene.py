@@ -1,6 +1,6 @@
 """Scenes: a floating structure with circular targets, textured faces and a camera on shore.
 
-Structure axes (CONVENTIONS.md's recommendation): x forward (surge), y to port (sway), z up
+Structure axes (docs/conventions.md's recommendation): x forward (surge), y to port (sway), z up
 (heave), metres; the default structure's origin is the centre of its waterplane.  The camera's
 pose at rest is the OpenCV object -> camera pose ``X_cam = R(rvec) X + tvec``.
 """

@@ -8,7 +8,7 @@ one frame and :meth:`Simulation.write` renders the whole video into a folder:
 ``camera.json``               the camera (:meth:`Camera.save`)
 ``targets.csv``               ``id,X,Y,Z`` of the targets (circle centres) and other truth points
 ``seeds.csv``                 ``id,x,y``: "clicks" on the targets in frame 0, a few px off
-``truth.csv``                 the motion table of CONVENTIONS.md: pose and 6DOF per frame
+``truth.csv``                 the motion table of docs/conventions.md: pose and 6DOF per frame
 ``true_observations.csv``     ``frame,id,x,y,time,bias_x,bias_y`` for visible targets only
 ``hidden.csv``                ``frame,id,reason`` for every target-frame that is not visible
 ``scene.json``                fps, reference point, rest pose, motion, render options, occluders
@@ -119,7 +119,7 @@ class Simulation:
 
     # ------------------------------------------------------------------ files
     def truth_table(self) -> dict[str, np.ndarray]:
-        """The columns of ``truth.csv`` (CONVENTIONS.md's motion table)."""
+        """The columns of ``truth.csv`` (docs/conventions.md's motion table)."""
         F = self.n_frames
         cols: dict[str, np.ndarray] = {
             "frame": np.arange(F), "time": self.time, "status": np.zeros(F, int),

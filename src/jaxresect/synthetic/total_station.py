@@ -8,7 +8,7 @@ The instrument tracks one prism fixed on the structure and records its 3D positi
 * on its own clock: ``t_sensor = t_true + clock_offset`` (the video's clock is the true one),
 * in its own frame: ``q = R p_ref + t``, ``p_ref`` the prism in the structure reference axes.
 
-The structure motion follows CONVENTIONS.md: a structure point ``p`` is at ``R_rel p + d`` with
+The structure motion follows docs/conventions.md: a structure point ``p`` is at ``R_rel p + d`` with
 ``R_rel = Rz(yaw) Ry(pitch) Rx(roll)``; the translations ``surge, sway, heave`` are those of the
 reference point ``origin`` (``d + (R_rel - I) origin``), so the prism is at
 ``origin + (surge, sway, heave) + R_rel (prism - origin)``.  The output is written as the CSV

@@ -12,7 +12,7 @@ white on black, or retro-reflective -- or dark on light).  It images as a small 
    the centroid of ``I - bg`` (not clipped, so noise does not bias it) over the ellipse grown by
    2 px.
 
-Pixel ``(row i, column j)`` has its centre at ``(x, y) = (j, i)`` (CONVENTIONS.md).  The
+Pixel ``(row i, column j)`` has its centre at ``(x, y) = (j, i)`` (docs/conventions.md).  The
 result estimates the *area centroid* of the imaged disc, which differs from the projection of
 the 3D circle centre by the perspective bias (:mod:`jaxresect.synthetic.geometry`: a few
 hundredths of a pixel for 10-20 px targets seen obliquely).

@@ -2,17 +2,19 @@
 
 One small function, :func:`solve_pose`, computes the pose; it uses OpenCV's ``solvePnP`` for
 now and is the single place to swap in :func:`jaxresect.resection.resect`.
-Poses are OpenCV's object -> camera form ``X_cam = R(rvec) X + tvec`` (CONVENTIONS.md).
+Poses are OpenCV's object -> camera form ``X_cam = R(rvec) X + tvec`` (docs/conventions.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from ..camera import Camera
+if TYPE_CHECKING:  # the camera is a JAX pytree: tracking without a pose must not load JAX
+    from ..camera import Camera
 
 __all__ = ["Pose", "solve_pose", "project_points", "robust_pose"]
 

@@ -23,11 +23,11 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from ..camera import Camera
 from ..io import read_seeds, read_targets, write_observations
 from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc
@@ -36,6 +36,9 @@ from .patterns import parse_pattern
 from .pose import Pose, project_points, robust_pose
 from .prediction import ConstantVelocity
 from .video import FrameSource, open_frames
+
+if TYPE_CHECKING:
+    from ..camera import Camera
 
 __all__ = ["TrackOptions", "TrackResult", "track"]
 
@@ -139,7 +142,7 @@ class TrackResult:
         return np.isfinite(self.xy).all(-1)
 
     def write(self, path: str | os.PathLike) -> Path:
-        """The observations file of CONVENTIONS.md (``frame,id,x,y[,time],quality``),
+        """The observations file of docs/conventions.md (``frame,id,x,y[,time],quality``),
         atomically."""
         return write_observations(path, self.frames, self.ids, self.xy, time=self.time,
                                   extra={"quality": self.quality})
@@ -152,7 +155,11 @@ class TrackResult:
 
 # ---------------------------------------------------------------------------- inputs
 def _load_camera(camera) -> Camera | None:
-    if camera is None or isinstance(camera, Camera):
+    if camera is None:
+        return None
+    from ..camera import Camera  # JAX: loaded only when the pose is used
+
+    if isinstance(camera, Camera):
         return camera
     return Camera.load(camera)
 

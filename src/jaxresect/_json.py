@@ -1,0 +1,60 @@
+"""The one JSON writer: valid JSON always, with ``null`` where a number is not finite.
+
+Python's :mod:`json` writes ``NaN`` and ``Infinity``, which are not JSON (a browser, ``jq`` or a
+strict reader refuses the file).  :func:`jsonable` turns a result into plain JSON values first:
+NumPy and JAX scalars and arrays become numbers and lists, a non-finite float becomes ``None``,
+a dataclass or an object with ``as_dict()`` becomes a dict, a path or anything else its string.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ._fs import atomic_write_text
+
+__all__ = ["dumps", "jsonable", "write_json"]
+
+
+def jsonable(obj):
+    """``obj`` as plain JSON values (dict, list, str, int, float, bool, None); NaN/inf -> None."""
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, enum.Enum):
+        return jsonable(obj.value) if isinstance(obj, int) else str(obj.name)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return [jsonable(v) for v in obj]
+    if hasattr(obj, "as_dict"):
+        return jsonable(obj.as_dict())
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return jsonable({f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)})
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if hasattr(obj, "__array__") and hasattr(obj, "shape"):  # NumPy and JAX arrays
+        a = np.asarray(obj)
+        return jsonable(a.item() if a.ndim == 0 else a.tolist())
+    return str(obj)
+
+
+def dumps(obj, indent: int | None = 2) -> str:
+    """The JSON text of ``obj`` (see :func:`jsonable`), ending with a newline."""
+    return json.dumps(jsonable(obj), indent=indent, allow_nan=False) + "\n"
+
+
+def write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> Path:
+    """Write ``obj`` as JSON (see :func:`jsonable`) to ``path``, atomically."""
+    return atomic_write_text(path, dumps(obj, indent=indent))

@@ -1,0 +1,64 @@
+"""Importing jaxresect changes nothing global; :func:`jaxresect.configure` does, when called.
+
+Checked in a fresh interpreter (this process was configured by conftest.py), against JAX's own
+view of its state: the config values, whether the backend has started, the device list.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+CHILD = r"""
+import json, sys
+out = {}
+import jaxresect as jr
+from jaxresect.cli import main
+try:
+    main(["--help"])
+except SystemExit:
+    pass
+out["jax_after_help"] = "jax" in sys.modules
+import jaxresect.resection, jaxresect.smoothing, jaxresect.design, jaxresect.synthetic
+import jaxresect.camera, jaxresect.tracking, jaxresect.report
+import jax
+from jax._src import xla_bridge
+out["backend_started_on_import"] = xla_bridge.backends_are_initialized()
+out["x64_on_import"] = bool(jax.config.jax_enable_x64)
+out["cache_on_import"] = jax.config.jax_compilation_cache_dir
+out["cpu_devices_on_import"] = jax.config.jax_num_cpu_devices
+try:
+    jr._config.require_x64("jaxresect.resect")
+except ValueError as e:
+    out["error"] = str(e)
+out["config"] = list(vars(jr.configure(cpu_devices=3, cache=sys.argv[1])).values())
+jr._config.require_x64("jaxresect.resect")
+out["devices"] = len(jax.devices("cpu"))
+out["dtype"] = str(jax.numpy.asarray(1.0).dtype)
+print(json.dumps(out))
+"""
+
+
+def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("JAX_", "JAXRESECT_", "XLA_"))}
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    cache = tmp_path / "cache"
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(cache)], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["jax_after_help"] is False                       # --help loads no JAX
+    assert out["backend_started_on_import"] is False            # no array made at import
+    assert out["x64_on_import"] is False
+    assert out["cache_on_import"] in (None, "")
+    assert out["cpu_devices_on_import"] == -1                   # JAX's default left alone
+    assert "jaxresect.resect needs float64" in out["error"]
+    assert "jaxresect.configure()" in out["error"]
+    assert out["config"] == [True, 3, str(cache)]
+    assert cache.is_dir()
+    assert out["devices"] == 3
+    assert out["dtype"] == "float64"
