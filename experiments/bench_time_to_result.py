@@ -193,6 +193,7 @@ def main():
                                           for _ in range(max(3, args.repeats))]))
 
     machine = _machine.machine()
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     lines = [f"| run | seconds (median of {args.repeats}; all) | ratio to the OpenCV script |",
              "|---|---|---|"]
     for label, times in rows:
@@ -204,7 +205,8 @@ def main():
                      f"{ratio} |")
     table = "\n".join(lines)
     print(table)
-    print(f"\nmachine: {machine}\ncommit: {commit()}")
+    print(f"\nmachine: {machine}\nload average at the end (1, 5, 15 min): {load}\n"
+          f"commit: {commit()}")
     if args.record:
         doc = f"""# Time to result: the one-minute job (issue 14)
 
@@ -217,6 +219,8 @@ imports included; "first run" starts from an empty `JAXRESECT_CACHE_DIR`, "later
 {table}
 
 - machine: {machine}
+- load average at the end (1, 5, 15 min): {load} (other jobs shared the cores: the ratios,
+  measured in the same minutes, are the evidence, not the seconds)
 - commit measured: {commit()}
 - The ratios are to the peer's median in the same run.  Issue 14 asks for at most 12x (goal 5x)
   on later runs, at most 30x on the first run, at most 20x for `--smooth auto` later runs, and

@@ -15,7 +15,9 @@ suite, a notebook) calls :func:`jaxresect.configure` once, before its first JAX 
   --xla_force_host_platform_device_count`` or ``jax_num_cpu_devices``).  GPUs, when present, are
   used instead and are unaffected.
 * **Compilation cache** (``cache``).  Compiled solvers are kept on disk (JAX's persistent
-  compilation cache) in ``~/.cache/jaxresect/xla``, so a second run starts in seconds.  A cache
+  compilation cache) in ``~/.cache/jaxresect/xla``, so a second run starts in seconds.  Every
+  executable is kept, small ones too (a job adds ~2 MB; JAX's cache has no size limit unless
+  you set ``jax_compilation_cache_max_size``, which needs the ``filelock`` package).  A cache
   directory you configured for JAX yourself is left alone.
 
 Environment variables override the arguments, so that a command-line run can be steered:
@@ -117,7 +119,9 @@ def _configure_cache(jax, cache) -> str | None:
     except OSError:
         return None  # no writable cache: compile every time
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # every executable, however quick to compile: a later run reads the ~100 small ones of a
+    # job (each 10-100 ms to compile) from disk too (issue 14: 25 % less CPU time warm)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return str(path)
 
 
