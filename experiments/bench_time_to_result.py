@@ -12,8 +12,10 @@ fresh process, as a user meets it:
   ``cv2.solvePnP`` per frame, write a CSV of poses);
 * ``jaxresect --help``.
 
-The script prints one row per measurement with the ratio to the peer, the machine line and the
-commit; ``--record`` writes experiments/results/time_to_result.md.
+Each jaxresect run is paired with a peer run just before it (the ratio is to that run, so both
+meet the same load on a shared machine); wall-clock and CPU seconds are both reported.  The
+script prints one row per measurement, the machine line and the commit; ``--record`` writes
+experiments/results/time_to_result.md.
 
     python experiments/bench_time_to_result.py [--frames 1800] [--repeats 2] [--record]
 """
@@ -24,6 +26,7 @@ import argparse
 import datetime as dt
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -126,13 +129,17 @@ def write_job(folder: Path, frames: int, targets: int, noise: float, seed: int =
     return folder / "camera.yml", folder / "targets.csv", folder / "observations.csv"
 
 
-def timed(cmd: list[str], env: dict) -> float:
+def timed(cmd: list[str], env: dict) -> tuple[float, float]:
+    """Wall-clock and CPU (user + system) seconds of one process running ``cmd``."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    dt_s = time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
-    return dt_s
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def commit() -> str:
@@ -152,7 +159,7 @@ def main():
     ap.add_argument("--targets", type=int, default=12)
     ap.add_argument("--noise", type=float, default=0.5, help="pixel noise (default 0.5)")
     ap.add_argument("--repeats", type=int, default=2,
-                    help="runs per row (the first-run rows each get a new cache; default 2)")
+                    help="runs per row (each first run gets a new cache; default 2)")
     ap.add_argument("--record", action="store_true", help=f"write {RESULTS.relative_to(ROOT)}")
     args = ap.parse_args()
 
@@ -168,16 +175,18 @@ def main():
         peer_script = tmp / "peer.py"
         peer_script.write_text(PEER)
 
-        peer = [timed([py, str(peer_script), str(cam), str(targets), str(obs),
-                       str(tmp / "peer.csv")], env) for _ in range(args.repeats)]
-        peer_s = statistics.median(peer)
-        rows.append(("plain Python + OpenCV script (solvePnP per frame)", peer))
+        def peer():
+            return timed([py, str(peer_script), str(cam), str(targets), str(obs),
+                          str(tmp / "peer.csv")], env)
 
         def resect(smooth: str, cache: Path):
+            """One jaxresect run and a peer run just before it (the same minute's load)."""
+            p = peer()
             e = dict(env, JAXRESECT_CACHE_DIR=str(cache))
-            return timed(cli + ["resect", "--camera", str(cam), "--targets", str(targets),
-                                "--observations", str(obs), "--out", str(tmp / "poses.csv"),
-                                "--force", "--no-progress", "--smooth", smooth], e)
+            j = timed(cli + ["resect", "--camera", str(cam), "--targets", str(targets),
+                             "--observations", str(obs), "--out", str(tmp / "poses.csv"),
+                             "--force", "--no-progress", "--smooth", smooth], e)
+            return j, p
 
         for smooth in ("none", "auto"):
             first, later = [], []
@@ -185,24 +194,40 @@ def main():
                 cache = tmp / f"cache-{smooth}-{r}"
                 first.append(resect(smooth, cache))         # empty cache
                 later.append(resect(smooth, cache))         # the same cache, warm
-            later += [resect(smooth, tmp / f"cache-{smooth}-0") for _ in range(args.repeats - 1)]
             label = "" if smooth == "none" else " --smooth auto"
             rows.append((f"jaxresect resect{label}, first run (empty cache)", first))
             rows.append((f"jaxresect resect{label}, later run (warm cache)", later))
-        rows.append(("jaxresect --help", [timed(cli + ["--help"], env)
-                                          for _ in range(max(3, args.repeats))]))
+        helps = [timed(cli + ["--help"], env) for _ in range(3)]
 
+    sys.path.insert(0, str(ROOT / "src"))  # the jaxresect the command line runs
+    import jaxresect
+
+    jaxresect.configure(cache=False)  # the devices the command line uses
     machine = _machine.machine()
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    lines = [f"| run | seconds (median of {args.repeats}; all) | ratio to the OpenCV script |",
-             "|---|---|---|"]
-    for label, times in rows:
-        med = statistics.median(times)
-        ratio = "1" if label.startswith("plain") else f"{med / peer_s:.1f}x"
-        if label.endswith("--help"):
-            ratio = ""
-        lines.append(f"| {label} | {med:.2f} ({', '.join(f'{t:.2f}' for t in times)}) | "
-                     f"{ratio} |")
+    med = statistics.median
+    peers = [p for _, runs in rows for _, p in runs]
+    lines = ["| run | wall s (each run) | CPU s | wall ratio to the OpenCV script (each run's "
+             "own peer run) | CPU ratio |", "|---|---|---|---|---|"]
+    lines.append(f"| plain Python + OpenCV script (solvePnP per frame) | "
+                 f"{med([w for w, _ in peers]):.2f} "
+                 f"({', '.join(f'{w:.2f}' for w, _ in peers)}) | {med([c for _, c in peers]):.2f}"
+                 f" | 1 | 1 |")
+    results = {}
+    for label, runs in rows:
+        wall = [j[0] for j, _ in runs]
+        cpu = [j[1] for j, _ in runs]
+        ratio = med([j[0] / p[0] for j, p in runs])
+        cpu_ratio = med([j[1] / p[1] for j, p in runs])
+        results[label] = {"wall_s": wall, "cpu_s": cpu, "peer_wall_s": [p[0] for _, p in runs],
+                          "peer_cpu_s": [p[1] for _, p in runs], "wall_ratio": ratio,
+                          "cpu_ratio": cpu_ratio}
+        lines.append(f"| {label} | {med(wall):.2f} ({', '.join(f'{w:.2f}' for w in wall)}) | "
+                     f"{med(cpu):.2f} | {ratio:.1f}x | {cpu_ratio:.1f}x |")
+    results["help"] = {"wall_s": [w for w, _ in helps], "cpu_s": [c for _, c in helps]}
+    lines.append(f"| `jaxresect --help` | {med([w for w, _ in helps]):.2f} "
+                 f"({', '.join(f'{w:.2f}' for w, _ in helps)}) | "
+                 f"{med([c for _, c in helps]):.2f} | | |")
     table = "\n".join(lines)
     print(table)
     print(f"\nmachine: {machine}\nload average at the end (1, 5, 15 min): {load}\n"
@@ -222,11 +247,14 @@ imports included; "first run" starts from an empty `JAXRESECT_CACHE_DIR`, "later
 - load average at the end (1, 5, 15 min): {load} (other jobs shared the cores: the ratios,
   measured in the same minutes, are the evidence, not the seconds)
 - commit measured: {commit()}
-- The ratios are to the peer's median in the same run.  Issue 14 asks for at most 12x (goal 5x)
-  on later runs, at most 30x on the first run, at most 20x for `--smooth auto` later runs, and
-  `--help` under 0.5 s.
+- Each jaxresect run is paired with a run of the peer script just before it, and its ratio is
+  to that run (then the median over the repeats), so that both meet the same load.  CPU s is
+  user + system time of the process (jaxresect uses both cores; the peer one): it is less
+  sensitive to other jobs than the wall-clock time.
+- Issue 14 asks for at most 12x (goal 5x) on later runs, at most 30x on the first run, at most
+  20x for `--smooth auto` later runs, and `--help` under 0.5 s.
 
-Raw: `{json.dumps({label: times for label, times in rows})}`
+Raw: `{json.dumps(results)}`
 """
         RESULTS.write_text(doc)
         print(f"recorded in {RESULTS.relative_to(ROOT)}")
