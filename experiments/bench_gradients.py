@@ -31,6 +31,8 @@ import numpy as np
 
 import jaxresect as jr
 
+jr.configure()
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402
 import scenes  # noqa: E402

@@ -30,6 +30,7 @@ import numpy as np
 
 import jaxresect as jr
 
+jr.configure()
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402
 import scenes  # noqa: E402
@@ -95,7 +96,8 @@ def run_scene(name, K, X, uv, planar, repeats):
     c_cv = best_opencv_cost(X, uv, K, planar)
     above = int(np.sum(c_jr > c_cv * (1 + 1e-6) + 1e-9))
     row = dict(scene=name, frames=len(uv), points=len(X), us=us, cold=cold, peers=peers,
-               it=np.percentile(it, [50, 99, 100]), multi=float(np.mean(np.asarray(res.starts) > 1)),
+               it=np.percentile(it, [50, 99, 100]),
+               multi=float(np.mean(np.asarray(res.starts) > 1)),
                valid=float(np.mean(ok)), above=above)
     ratios = ", ".join(f"{k} {v:.1f} us = {v / us:.2f}x" for k, v in peers.items())
     print(f"{name}: jr {us:.1f} us/frame warm, cold {cold:.1f} s; {ratios}; iterations "

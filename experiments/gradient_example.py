@@ -28,6 +28,8 @@ import numpy as np  # noqa: E402
 import jaxresect as jr  # noqa: E402
 from jaxresect import io  # noqa: E402
 
+jr.configure()
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

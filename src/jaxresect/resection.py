@@ -25,7 +25,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _adjustment as adj
-from . import _config  # noqa: F401
+from ._config import require_x64
 from ._frames import Frames, batched
 from ._validate import check_resect_inputs, concrete
 from .camera import Camera
@@ -186,7 +186,7 @@ class Resection(eqx.Module):
                                origin)
 
     def columns(self, motion: Motion | None = None) -> dict[str, np.ndarray]:
-        """The per-frame table columns of CONVENTIONS.md (without ``frame``/``time``) as NumPy,
+        """The per-frame table columns of docs/conventions.md (without ``frame``/``time``) as NumPy,
         plus ``X0, Y0, Z0, omega, phi, kappa`` (degrees), ``f, x0, y0``, ``n_points``,
         ``sigma0``, ``iterations``."""
         motion = self.motion() if motion is None else motion
@@ -542,6 +542,7 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                          f"{type(camera).__name__}")
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
+    require_x64("jaxresect.resect")
     check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
     free, use_opk = _free_indices(interior, fix)
     traced = any(isinstance(a, jax.core.Tracer) for a in

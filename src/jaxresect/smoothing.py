@@ -61,7 +61,6 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _blocktri as bt
-from . import _config  # noqa: F401
 from . import _kalman as kal
 from . import _learning as lrn
 from . import _linalg as _la
@@ -273,7 +272,7 @@ class Smoothed(eqx.Module):
 
     def columns(self, motion: Motion | None = None, *, reference=None, origin=None,
                 raw: bool = True) -> dict[str, np.ndarray]:
-        """Per-frame table columns as NumPy (without ``frame``/``time``): CONVENTIONS.md's
+        """Per-frame table columns as NumPy (without ``frame``/``time``): docs/conventions.md's
         ``status, rms_px, rvec_*, tvec_*, surge ... yaw, sigma_surge ... sigma_yaw`` from the
         smoothed poses and the posterior, then ``bridged`` (0/1) and ``n_points``; with
         ``raw`` also the per-frame resection's ``raw_status, raw_rms_px, raw_surge ...
@@ -705,6 +704,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
     Returns:
         A :class:`Smoothed`.
     """
+    from ._config import require_x64
+
+    require_x64("jaxresect.smooth")
     tick = (lambda done: progress(done, 4)) if progress is not None else (lambda done: None)
     opts = SmoothOptions() if options is None else options
     if not isinstance(camera, Camera):
