@@ -5,12 +5,19 @@ the number of cores (so the sharded paths are exercised, and compared with one d
 machine; a device count chosen through ``XLA_FLAGS`` is kept).
 """
 
+import os
+
 import numpy as np
 import pytest
 
 import jaxresect
 
-jaxresect.configure(x64=True, cpu_devices=2)
+# no persistent compilation cache in the suite: with it, XLA's CPU compiler crashed
+# (segfault / abort in backend_compile_and_load) on the large traced-gradient programs of
+# test_gradients after earlier compilations in the same process (jaxlib 0.10.2)
+# (the CLI's configure() inside in-process command tests too: JAXRESECT_CACHE=0)
+os.environ["JAXRESECT_CACHE"] = "0"
+jaxresect.configure(x64=True, cpu_devices=2, cache=False)
 
 
 def central_difference(f, x, h=1e-6):

@@ -110,7 +110,9 @@ def test_grad_robust_free_interior_and_sigma_px():
         return res.X0[1, 2] + 10.0 * res.sigmas[1, 2]
 
     g = np.asarray(jax.grad(f)(jnp.asarray(X), 0.3))
-    fd = central_difference(lambda XX: f(XX, 0.3), X, h=1e-6)
+    # nine unknowns are less well conditioned: a step of 0.1 mm keeps the differences above the
+    # minimum's convergence tolerance (3e-3 px)
+    fd = central_difference(lambda XX: f(XX, 0.3), X, h=1e-4)
     assert _rel(g, fd) < 1e-4
     gs = float(jax.grad(f, argnums=1)(jnp.asarray(X), 0.3))
     fds = float(central_difference(lambda s: f(X, float(s)), np.array(0.3), h=1e-5))
