@@ -2,6 +2,10 @@
 of the eager calls: targets, focal length, observations, sigma_px; grad, jacfwd and jvp; padded
 lengths, invalid and planar frames, a robust loss, the free interior; d sigma / d targets."""
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -34,12 +38,31 @@ def _rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
+def _in_fresh_process(request) -> bool:
+    """Run this test in a fresh interpreter (and return True there was one to run it).
+
+    jaxlib 0.10.2's CPU compiler crashed (segfault or abort in ``backend_compile_and_load``)
+    when one process compiled several of these large traced-gradient programs after others,
+    never on the first; each check therefore gets its own process."""
+    if os.environ.get("JAXRESECT_FRESH_PROCESS") == "1":
+        return False
+    env = dict(os.environ, JAXRESECT_FRESH_PROCESS="1")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                           "no:cacheprovider", request.node.nodeid],
+                          cwd=str(request.config.rootpath), env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    return True
+
+
 def _heave_last(X, uv, **kw):
     return jr.resect(CAM, X, uv, **kw).motion().values[-1, 2]
 
 
 @pytest.mark.parametrize("F", [1, 3, 8, 100])
-def test_grad_wrt_targets_any_length(F):
+def test_grad_wrt_targets_any_length(F, request):
+    if _in_fresh_process(request):
+        return
     X, uv = _scene(max(F, 2))
     uv = uv[:F]
     # the last frame relative to the first (a one-frame video: its own X0 height)
@@ -51,7 +74,9 @@ def test_grad_wrt_targets_any_length(F):
     assert _rel(g, fd) < 1e-4, _rel(g, fd)
 
 
-def test_grad_wrt_focal_length_and_jacfwd_jvp_agree():
+def test_grad_wrt_focal_length_and_jacfwd_jvp_agree(request):
+    if _in_fresh_process(request):
+        return
     X, uv = _scene(3)
 
     def f(fx):
@@ -67,7 +92,9 @@ def test_grad_wrt_focal_length_and_jacfwd_jvp_agree():
     np.testing.assert_allclose(np.asarray(jv), g, rtol=1e-9, atol=1e-12 * np.max(np.abs(g)))
 
 
-def test_invalid_and_planar_frames_contribute_exact_zeros():
+def test_invalid_and_planar_frames_contribute_exact_zeros(request):
+    if _in_fresh_process(request):
+        return
     X, uv = _scene(3, planar=True)
     uv = uv.copy()
     uv[1, 3:] = np.nan            # frame 1: 3 points, too few
@@ -89,7 +116,9 @@ def test_invalid_and_planar_frames_contribute_exact_zeros():
     assert np.all(g2 == 0.0)
 
 
-def test_grad_of_heave_sigma_wrt_targets():
+def test_grad_of_heave_sigma_wrt_targets(request):
+    if _in_fresh_process(request):
+        return
     X, uv = _scene(3)
 
     def f(XX):
@@ -100,7 +129,9 @@ def test_grad_of_heave_sigma_wrt_targets():
     assert _rel(g, fd) < 1e-4
 
 
-def test_grad_robust_free_interior_and_sigma_px():
+def test_grad_robust_free_interior_and_sigma_px(request):
+    if _in_fresh_process(request):
+        return
     X, uv = _scene(3)
     uv = uv.copy()
     uv[1, 0] += 25.0               # a blunder, rejected by the robust loss
@@ -119,9 +150,11 @@ def test_grad_robust_free_interior_and_sigma_px():
     assert abs(gs - fds) < 1e-4 * abs(fds)
 
 
-def test_traced_and_eager_choose_the_same_solution():
+def test_traced_and_eager_choose_the_same_solution(request):
     """One algorithm: under jit the same candidates and the same choice as eagerly, on planar
     (two-fold), few-point and ordinary frames."""
+    if _in_fresh_process(request):
+        return
     traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status))(jr.resect(CAM, XX, xx)))
     for planar, n in ((True, 5), (False, 6), (False, 12)):
         X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
