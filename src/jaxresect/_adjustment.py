@@ -64,7 +64,7 @@ class Frame(eqx.Module):
     M0: Float[Array, "3 3"]
     X00: Float[Array, 3]
     depth: Float[Array, ""]
-    interior0: Float[Array, 3]
+    interior0: Float[Array, 3] | None = None
     """Approximate interior corrections ``(df, dx0, dy0)`` (px) the unknowns start from."""
 
 
@@ -108,7 +108,7 @@ def orientation(setup: Setup, y, frame: Frame, k: Constants):
         M = opk_to_matrix(matrix_to_opk(frame.M0) + drot)
     else:
         M = _cayley(0.5 * drot) @ frame.M0
-    i0 = frame.interior0
+    i0 = jnp.zeros(3) if frame.interior0 is None else frame.interior0
     return M, frame.X00 + dX0, (k.f0 + i0[0] + dint[0], i0[1] + dint[1], i0[2] + dint[2])
 
 
