@@ -8,7 +8,9 @@ call, compile included):
 * forward, eager: ``jr.resect(...)`` (the answer path users call);
 * forward, traced: the same under ``jax.jit``;
 * gradient: ``jax.jit(jax.grad(...))`` with respect to the target coordinates, for the heave
-  and for its sigma.
+  and for its sigma;
+* the smoother: ``jr.smooth(...)`` eagerly, and ``jax.grad`` of its heave (eager: the smoother
+  is differentiated at its eager answer), against the smoother's own forward call.
 
 The ratio gradient / forward is the issue's measure (goal at most 3x on 10,000 frames).
 
@@ -57,6 +59,7 @@ def main():
     ap.add_argument("--frames", type=int, default=10000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--record", action="store_true")
+    ap.add_argument("--no-smooth", action="store_true", help="leave out jr.smooth's rows")
     a = ap.parse_args()
     K, X, _, _, uv = scenes.narrow_field(a.frames, noise=0.3, n=9, f=800.0)
     cam = jr.Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.zeros(5), width=1280, height=720)
@@ -75,19 +78,36 @@ def main():
     rows.append(("grad heave, jit", *timed(lambda: g(X), a.repeats)))
     gs = jax.jit(jax.grad(sigma))
     rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
+    if not a.no_smooth:
+        # the smoother: eager forward, and its gradient (eager: jr.smooth is differentiated at
+        # the eager answer, not under jit), the learned prior's response included
+        def s_heave(XX):
+            return jr.smooth(cam, XX, uv, fps=30.0).motion().values[-1, 2]
+
+        rows.append(("smooth forward, eager", *timed(lambda: s_heave(X), a.repeats)))
+        rows.append(("grad smooth heave, eager",
+                     *timed(lambda: jax.grad(s_heave)(X), a.repeats)))
     base = rows[0][2]
     machine = _machine.machine()
+    sbase = next((w for n, _, w in rows if n == "smooth forward, eager"), None)
+
+    def ratio(name, warm):
+        if "smooth" in name:
+            return f"{warm / sbase:5.2f}x the smoother's forward"
+        return f"{warm / base:5.2f}x the eager forward"
+
     for name, cold, warm in rows:
-        print(f"{name:24s} cold {cold:7.2f} s  warm {warm:7.3f} s  = {warm / base:5.2f}x the "
-              f"eager forward", flush=True)
+        print(f"{name:26s} cold {cold:7.2f} s  warm {warm:7.3f} s  = {ratio(name, warm)}",
+              flush=True)
     print(machine)
     if a.record:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=Path(__file__).parent).stdout.strip()
         lines = [f"\n## {dt.date.today()}: {a.frames} frames x 9 targets, 0.3 px "
                  f"(code at {commit})\n", f"Machine: {machine}\n",
-                 "| call | cold (s) | warm (s) | warm / eager forward |", "|---|---|---|---|"]
-        lines += [f"| {n} | {c:.2f} | {w:.3f} | {w / base:.2f}x |" for n, c, w in rows]
+                 "| call | cold (s) | warm (s) | warm / its forward |", "|---|---|---|---|"]
+        lines += [f"| {n} | {c:.2f} | {w:.3f} | {ratio(n, w).split('x')[0].strip()}x |"
+                  for n, c, w in rows]
         with open(RESULTS, "a") as fh:
             fh.write("\n".join(lines) + "\n")
 

@@ -20,6 +20,16 @@ os.environ["JAXRESECT_CACHE"] = "0"
 jaxresect.configure(x64=True, cpu_devices=2, cache=False)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Scheduling over the two xdist workers (``--dist loadgroup``): a test file is one group
+    (its module fixtures and compiled solvers stay shared), except test_gradients.py, whose
+    checks each run in a fresh interpreter and so spread over both workers one by one."""
+    for item in items:
+        name = item.path.name
+        group = item.nodeid if name == "test_gradients.py" else name
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
 def central_difference(f, x, h=1e-6):
     """Jacobian of ``f`` at ``x`` by central differences (NumPy, float64); ``h`` is one step
     or one per element of ``x``."""

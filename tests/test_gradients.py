@@ -1,6 +1,7 @@
-"""Gradients through jr.resect at any video length (issue 20), against central differences
-of the eager calls: targets, focal length, observations, sigma_px; grad, jacfwd and jvp; padded
-lengths, invalid and planar frames, a robust loss, the free interior; d sigma / d targets."""
+"""Gradients through jr.resect and jr.smooth at any video length (issue 20), against central
+differences of the eager calls: targets, focal length, observations, sigma_px; grad, jacfwd and
+jvp; padded lengths, invalid and planar frames, a robust loss, the free interior; d sigma /
+d targets; the smoother (learned prior included)."""
 
 import os
 import subprocess
@@ -92,7 +93,6 @@ def test_grad_wrt_focal_length_and_jacfwd_jvp_agree(request):
     np.testing.assert_allclose(np.asarray(jv), g, rtol=1e-9, atol=1e-12 * np.max(np.abs(g)))
 
 
-@pytest.mark.xfail(reason="fails after the merge of stop 12; see its note", strict=False)
 def test_invalid_and_planar_frames_contribute_exact_zeros(request):
     if _in_fresh_process(request):
         return
@@ -130,7 +130,6 @@ def test_grad_of_heave_sigma_wrt_targets(request):
     assert _rel(g, fd) < 1e-4
 
 
-@pytest.mark.xfail(reason="fails after the merge of stop 12; see its note", strict=False)
 def test_grad_robust_free_interior_and_sigma_px(request):
     if _in_fresh_process(request):
         return
@@ -160,6 +159,9 @@ def test_traced_and_eager_choose_the_same_solution(request):
     traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status))(jr.resect(CAM, XX, xx)))
     for planar, n in ((True, 5), (False, 6), (False, 12)):
         X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
+        # one compiled program for the three: padded to 12 targets, the extra ones unseen
+        X = np.concatenate([X, np.repeat(X[:1], 12 - n, 0)])
+        uv = np.concatenate([uv, np.full((12, 12 - n, 2), np.nan)], 1)
         eager = jr.resect(CAM, X, uv)
         (rv_t, tv_t), st_t = traced(X, uv)
         rv_e, tv_e = eager.to_opencv()
@@ -168,3 +170,61 @@ def test_traced_and_eager_choose_the_same_solution(request):
         assert ok.sum() >= 10
         np.testing.assert_allclose(np.asarray(rv_t)[ok], np.asarray(rv_e)[ok], atol=1e-9)
         np.testing.assert_allclose(np.asarray(tv_t)[ok], np.asarray(tv_e)[ok], atol=1e-9)
+
+
+def _wave_scene(F, n=9, noise=0.3, seed=0):
+    """A 9-target field seen through a slow heave, sway and roll (smooth motion: what the
+    smoother's prior is for), 0.3 px noise."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1.0, 1.0, (n, 3))
+    k = np.arange(F)
+    rv = np.c_[np.pi + 0.1 * np.sin(k / 10), 0.05 * np.cos(k / 7), 0.03 * np.sin(k / 5)]
+    tv = np.c_[0.1 * np.sin(k / 9), 0.05 * np.cos(k / 11), 5.5 + 0.1 * np.sin(k / 13)]
+    uv = np.stack([cv2.projectPoints(X, r, t, np.asarray(CAM.K), None)[0][:, 0]
+                   for r, t in zip(rv, tv)])
+    return X, uv + rng.normal(0, noise, uv.shape)
+
+
+def test_grad_through_smooth_targets_focal_length_and_sigma(request):
+    """jr.smooth at F = 100 (padded to 128): the heave of the last frame w.r.t. the targets
+    with the prior learned (its response to the targets included), its sigma w.r.t. the
+    targets, and the 6DOF w.r.t. fx (forward mode), against central differences of eager
+    calls."""
+    if _in_fresh_process(request):
+        return
+    from jaxresect.smoothing import SmoothOptions
+
+    X, uv = _wave_scene(100)
+    opts = SmoothOptions(tol=1e-7, max_iterations=50)   # converged well below the steps
+
+    def heave(XX):
+        return jr.smooth(CAM, XX, uv, fps=30, options=opts).motion().values[-1, 2]
+
+    g = np.asarray(jax.grad(heave)(jnp.asarray(X)))
+    fd = central_difference(heave, X, h=1e-6)
+    assert np.all(np.isfinite(g))
+    assert _rel(g, fd) < 1e-4, _rel(g, fd)
+
+    sigma = jr.smooth(CAM, X, uv, fps=30, options=opts)
+    prior = sigma.prior
+
+    def heave_sigma(XX):
+        sm = jr.smooth(CAM, XX, uv, fps=30, options=opts, prior=prior, learn=False)
+        return sm.motion().sigmas[-1, 2]
+
+    gs = np.asarray(jax.grad(heave_sigma)(jnp.asarray(X)))
+    fds = central_difference(heave_sigma, X, h=1e-6)
+    assert _rel(gs, fds) < 1e-4, _rel(gs, fds)
+
+    def six_dof(fx):
+        cam = jr.Camera(fx, fx, 320.0, 240.0, jnp.zeros(5), width=640, height=480)
+        return jr.smooth(cam, X, uv, fps=30, options=opts, prior=prior,
+                         learn=False).motion().values[-1]
+
+    gx = np.asarray(jax.jacfwd(six_dof)(800.0))
+    fdx = central_difference(lambda v: six_dof(float(v)), np.array(800.0), h=1e-3)
+    assert _rel(gx, fdx) < 1e-4, _rel(gx, fdx)
+    with pytest.raises(ValueError, match="outside jax.jit"):
+        jax.jit(heave_sigma)(jnp.asarray(X))

@@ -142,6 +142,39 @@ def test_run_interrupted_at_a_stage_leaves_the_old_run(clip, tmp_path, monkeypat
         assert seen == [["observations.csv", "overlay.png"]]
 
 
+def test_a_swallowed_interrupt_still_stops_every_commit(tmp_path):
+    """Python may raise the ``KeyboardInterrupt`` of a SIGINT inside a callback that swallows it
+    (JAX's garbage-collector hook printed "Exception ignored" and the run went on to exit 0):
+    the latch makes the next commit raise instead of writing the interrupted run."""
+    from jaxresect import _fs
+
+    f = tmp_path / "out.txt"
+    f.write_text("old")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "poses.csv").write_text("old")
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        _fs.catch_interrupts()
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass                                    # swallowed, as in a gc callback
+        assert _fs.interrupted()
+        with pytest.raises(KeyboardInterrupt):
+            atomic_write_text(f, "new")
+        with pytest.raises(KeyboardInterrupt):
+            with staged_dir(run, force=True) as stage:
+                (stage / "poses.csv").write_text("new")
+    finally:
+        signal.signal(signal.SIGINT, old)
+        _fs._interrupted.clear()
+    assert f.read_text() == "old"
+    assert (run / "poses.csv").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt", "run"]
+
+
 def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
     """A real SIGINT while ``jaxresect run`` solves (tracking done: its files are in the
     staging directory)."""

@@ -8,6 +8,10 @@
 * :func:`check_writable` is the same check made before any work.
 * :func:`staged_dir` builds a run directory beside its final place and moves it there only at
   the end: on a failure or an interrupt the old directory (or nothing) is left.
+* :func:`catch_interrupts` (the CLI's) latches SIGINT: Python may deliver the
+  ``KeyboardInterrupt`` where it is swallowed (inside a garbage-collector callback of JAX, for
+  one), so every commit (:func:`atomic_write`, :func:`staged_dir`) first checks the latch and
+  raises ``KeyboardInterrupt`` again rather than write the output of an interrupted run.
 """
 
 from __future__ import annotations
@@ -21,6 +25,32 @@ import tempfile
 import threading
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
+
+_interrupted = threading.Event()
+
+
+def _on_sigint(signum, frame):  # noqa: ARG001
+    _interrupted.set()
+    raise KeyboardInterrupt
+
+
+def catch_interrupts() -> None:
+    """Install the latching SIGINT handler (the command line calls this; a library import
+    never does).  Main thread only; elsewhere a no-op."""
+    if threading.current_thread() is threading.main_thread():
+        _interrupted.clear()
+        signal.signal(signal.SIGINT, _on_sigint)
+
+
+def interrupted() -> bool:
+    """Whether a SIGINT arrived since :func:`catch_interrupts` (even one whose
+    ``KeyboardInterrupt`` was swallowed)."""
+    return _interrupted.is_set()
+
+
+def _check_interrupt() -> None:
+    if _interrupted.is_set():
+        raise KeyboardInterrupt
 
 
 class OutputError(OSError, ValueError):
@@ -112,7 +142,9 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     try:
         write(tmp_path)
         os.chmod(tmp_path, old_mode)
-        os.replace(tmp_path, real)
+        with _signals_blocked():
+            _check_interrupt()
+            os.replace(tmp_path, real)
     except BaseException as exc:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
@@ -226,6 +258,7 @@ def staged_dir(path: str | os.PathLike, force: bool,
         yield stage
         old = None
         with _signals_blocked():
+            _check_interrupt()
             if final.is_dir():
                 old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=parent))
                 os.replace(final, old / final.name)

@@ -85,33 +85,51 @@ class Spectrum(eqx.Module):
     n: jax.Array
 
 
-def _fill_gaps(y: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def _gap_weights(valid: np.ndarray):
+    """Linear interpolation over the gaps of a series as ``(i0, i1, a)``: the filled series is
+    ``(1 - a) y[i0] + a y[i1]`` (``np.interp``'s: constant beyond the ends), for NumPy and
+    JAX (traced) series alike."""
     idx = np.flatnonzero(valid)
-    out = y.copy()
-    if idx.size < len(y):
-        t = np.arange(len(y))
-        for i in range(y.shape[1]):
-            out[:, i] = np.interp(t, idx, y[idx, i])
-    return out
+    t = np.arange(len(valid))
+    p = np.searchsorted(idx, t)
+    i0 = idx[np.clip(p - 1, 0, idx.size - 1)]
+    i1 = idx[np.clip(p, 0, idx.size - 1)]
+    i0 = np.where(p == 0, i1, i0)
+    span = i1 - i0
+    a = np.where(span > 0, (t - i0) / np.maximum(span, 1), 0.0)
+    return i0, i1, a
 
 
-def periodogram(y: np.ndarray, valid: np.ndarray, d: int, bins: int = N_BINS) -> Spectrum:
+def _fill_gaps(y, valid: np.ndarray):
+    if np.all(valid):
+        return y
+    i0, i1, a = _gap_weights(np.asarray(valid, bool))
+    return (1.0 - a)[:, None] * y[i0] + a[:, None] * y[i1]
+
+
+def periodogram(y, valid: np.ndarray, d: int, bins: int = N_BINS) -> Spectrum:
     """Binned cross-periodogram of the ``d``-times differenced series ``y (F, 6)`` (gaps
-    filled by linear interpolation)."""
-    x = np.diff(_fill_gaps(np.asarray(y, float), np.asarray(valid, bool)), n=d, axis=0)
+    filled by linear interpolation).  ``y`` may be a JAX array, traced (the spectrum is then
+    differentiable with respect to it: see :mod:`jaxresect._smooth_gradients`)."""
+    xp = jnp if isinstance(y, jax.Array) else np
+    y = y if xp is jnp else np.asarray(y, float)
+    x = xp.diff(_fill_gaps(y, np.asarray(valid, bool)), n=d, axis=0)
     N = x.shape[0]
     M = (N - 1) // 2
     if M < 1:
         raise ValueError(f"argument 'image_points': {N + d} frames are too few to learn a prior")
-    Y = np.fft.fft(x, axis=0)[1:M + 1]
+    Y = xp.fft.fft(x, axis=0)[1:M + 1]
     edges = np.unique(np.round(np.geomspace(1, M + 1, bins + 1)).astype(int))
     edges[0], edges[-1] = 1, M + 1
     j = np.arange(1, M + 1)
     which = np.searchsorted(edges, j, side="right") - 1
     K = len(edges) - 1
     cross = (Y.real[:, :, None] * Y.real[:, None, :] + Y.imag[:, :, None] * Y.imag[:, None, :])
-    P = np.zeros((bins, 6, 6))
-    np.add.at(P, which, cross / N)
+    if xp is jnp:
+        P = jax.ops.segment_sum(cross / N, jnp.asarray(which), num_segments=bins)
+    else:
+        P = np.zeros((bins, 6, 6))
+        np.add.at(P, which, cross / N)
     count = np.zeros(bins)
     np.add.at(count, which, 1.0)
     omega = np.full(bins, np.pi / 2)

@@ -9,7 +9,9 @@ OpenCV work and never imports JAX.
 
 Any ``ValueError`` (bad input files, arguments) ends the program with one line
 ``jaxresect: error: ...`` and exit status 2; never a traceback from inside JAX.
-``JAXRESECT_DEBUG=1`` shows the traceback instead.
+``JAXRESECT_DEBUG=1`` shows the traceback instead.  Ctrl-C ends it with ``jaxresect:
+interrupted`` and status 130, leaving the old outputs (a latched SIGINT: see
+:func:`jaxresect._fs.catch_interrupts`).
 """
 
 from __future__ import annotations
@@ -65,6 +67,9 @@ def uses_jax(args: argparse.Namespace) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ._fs import catch_interrupts, interrupted
+
+    catch_interrupts()
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -81,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
 
             configure()
         rc = args.func(args)
+        if interrupted():   # a KeyboardInterrupt swallowed where Python delivered it
+            raise KeyboardInterrupt
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         if debug:
             raise

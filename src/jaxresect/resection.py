@@ -590,7 +590,8 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     else:
         geo = np.zeros(F, np.int32)
         mode = "auto"
-    distorted = camera.has_distortion if concrete(camera.dist) is not None else True
+    dist_c = concrete(camera.dist)
+    distorted = bool(np.any(dist_c != 0)) if dist_c is not None else True
     setup = adj.Setup(free=free, opk=use_opk, distorted=distorted, robust=robust,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
     k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,

@@ -33,7 +33,10 @@ contributes no measurement: its pose is the prior's interpolation (or extrapolat
 ends) between the measured frames, and its posterior uncertainty grows with the distance to
 them.  It keeps ``status`` 0 with ``bridged`` True.
 
-**Derivatives.**  The MAP trajectory is differentiable with respect to the prior's
+**Derivatives.**  ``jax.grad``/``jacfwd``/``jvp`` of :func:`smooth` itself, with respect to
+the targets, the camera, the observations, ``sigma_px`` and (``learn=False``) the prior, go
+through :mod:`jaxresect._smooth_gradients` (the eager answer, with the tangent of the same
+solve).  The MAP trajectory is differentiable with respect to the prior's
 parameters (and the observations) by implicit differentiation through the optimum
 (``jax.lax.custom_root``; the tangent system — the exact Hessian of the objective, block
 tridiagonal — is solved by :mod:`jaxresect._blocktri`).  The evidence
@@ -355,9 +358,9 @@ def _frame_linear(data: _Data, chart: Chart, z, pts, obs, w):
     s = jnp.sum(v * v, -1)
     _, drho = _rho(data.robust, s, data.robust_scale)
     wi = w * drho / data.sigma ** 2
-    Jw = (J * jnp.sqrt(wi)[:, None, None]).reshape(-1, 6)
-    H = Jw.T @ Jw
-    g = Jw.T @ (v * jnp.sqrt(wi)[:, None]).reshape(-1)
+    # no sqrt(w): its derivative at a weight of 0 (a target not seen) is infinite
+    H = jnp.einsum("nki,n,nkj->ij", J, wi, J)
+    g = jnp.einsum("nki,n,nk->i", J, wi, v)
     return H, g, jnp.sum(wi * s), 2.0 * jnp.sum(w)
 
 
@@ -410,12 +413,16 @@ def _measurements(data: _Data, chart: Chart, z, mesh: Mesh | None = None,
 def _whiten(H, eta, used):
     """``L`` (``H = L L^T``, unrolled Cholesky) and ``nu = L^-1 eta`` per frame; unused frames
     get zeros."""
-    def one(Hk, ek):
+    def one(Hk, ek, uk):
         n = Hk.shape[0]
-        Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * jnp.eye(n, dtype=Hk.dtype))
-        return Lk, _la.solve_lower(Lk, ek), ok
+        eye = jnp.eye(n, dtype=Hk.dtype)
+        # an unused (padded, invalid) frame factors the identity: no zero pivots, whose
+        # derivatives would put inf * 0 = NaN into the backward pass
+        Hk = jnp.where(uk, Hk, eye)
+        Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * eye)
+        return Lk, _la.solve_lower(Lk, jnp.where(uk, ek, 0.0)), ok
 
-    L, nu, ok = jax.vmap(one)(H, eta)
+    L, nu, ok = jax.vmap(one)(H, eta, used)
     u = used & ok
     return L * u[:, None, None], nu * u[:, None], u
 
@@ -745,6 +752,13 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         raise ValueError(f"argument 'overlap': expected a non-negative integer (frames), got "
                          f"{overlap!r}")
     overlap = int(overlap)
+    from ._smooth_gradients import is_traced, smooth_traced
+
+    if is_traced(camera, object_points, image_points, sigma_px, prior, pivot, visible, init):
+        return smooth_traced(camera, object_points, image_points, visible, dict(
+            fps=fps, prior=prior, init=init, learn=learn, robust=robust, sigma_px=sigma_px,
+            pivot=pivot, options=opts, devices=devices, chunk_frames=chunk_frames,
+            overlap=overlap, progress=progress))
     mesh, put = _placement(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
     X = np.asarray(object_points, dtype=float)

@@ -1,0 +1,208 @@
+"""Derivatives of :func:`jaxresect.smooth` with respect to its inputs.
+
+:func:`~jaxresect.smooth` makes discrete choices on the host: which frames have a valid
+per-frame pose, which targets are outliers, the frame bucket, and (``learn=True``) the prior's
+parameters, fitted by BFGS.  So a call whose inputs are traced (``jax.grad``, ``jax.jacfwd``,
+``jax.jvp``, with respect to the targets, the camera, the observations, ``sigma_px``, the
+``pivot``, or with ``learn=False`` the prior's parameters) goes through one
+:func:`jax.custom_jvp`:
+
+* the **answer** is the eager call's, on the inputs' values (the differentiated path is the
+  answer path: the derivative is taken at the minimum the eager call returns);
+* the **tangent** is the forward derivative of the same solve, written in JAX with the host's
+  discrete choices held: the per-frame resections (:func:`jaxresect.resect`'s traced path
+  started at the eager solutions, differentiated through their optimum), the pooled
+  ``sigma_px``, the chart, the linearisation, the Kalman smoother (covariances, evidence) and
+  the MAP refinement (implicit differentiation through its optimum, ``jax.lax.custom_root``).
+  Reverse mode transposes that tangent.
+
+With ``learn=True`` (Whittle's likelihood, the default) the learned prior's response to the
+data is part of the derivative: the implicit function theorem at Whittle's optimum
+(:func:`_learned_prior`).  With ``learn="evidence"`` the learned prior is held at its fitted
+value (the derivative of the MAP trajectory under that prior).  With ``learn=False`` the
+prior's parameters are inputs like the others.  Not supported under :func:`jax.jit` or
+:func:`jax.vmap` (the host's choices need the inputs' values) nor with windows
+(``chunk_frames`` shorter than the video).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._chart import mean_chart
+from .status import Status
+
+__all__ = ["is_traced", "smooth_traced"]
+
+_FIELDS = ("R", "t", "covariance", "pose_covariance", "coordinates", "state", "state_sigmas",
+           "rms_px", "sigma_px", "log_evidence_value")
+"""The fields of :class:`~jaxresect.smoothing.Smoothed` that carry derivatives."""
+
+_NOT_EAGER = ("jaxresect.smooth: derivatives are taken at the eager solution, outside jax.jit "
+              "and jax.vmap (its frame selection and learned prior are host decisions); call "
+              "jax.grad / jax.jacfwd / jax.jvp on it directly")
+
+
+def is_traced(*trees) -> bool:
+    """Whether any leaf of ``trees`` is a JAX tracer."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(trees))
+
+
+def smooth_traced(camera, object_points, image_points, visible, kw: dict):
+    """:func:`jaxresect.smooth` (keyword arguments ``kw``) on traced inputs; see the module."""
+    from .smoothing import smooth
+
+    if kw["chunk_frames"] is not None and kw["chunk_frames"] < np.shape(image_points)[0]:
+        raise ValueError("argument 'chunk_frames': derivatives of jaxresect.smooth need the "
+                         "whole record in one window (chunk_frames=None)")
+    if is_traced(visible, kw["init"]):
+        raise ValueError("arguments 'visible' and 'init' cannot be traced (they select and "
+                         "start; they have no derivative)")
+    learn = kw["learn"]
+    theta = (camera, object_points, image_points, kw["sigma_px"],
+             kw["prior"] if learn is False else None, kw["pivot"])
+    dyn, static = eqx.partition(theta, eqx.is_inexact_array)
+    box = {}
+
+    def host(values):
+        cam, X, x, sig, prior, pivot = eqx.combine(values, static)
+        args = {**kw, "prior": kw["prior"] if prior is None else prior, "sigma_px": sig,
+                "pivot": pivot}
+        return smooth(cam, X, x, visible, **args)
+
+    @jax.custom_jvp
+    def fields(values):
+        raise ValueError(_NOT_EAGER)
+
+    @fields.defjvp
+    def _jvp(primals, tangents):
+        (values,), (dvalues,) = primals, tangents
+        if is_traced(values):
+            raise ValueError(_NOT_EAGER)
+        # the eager call, in a thread of its own: JAX's trace state is per thread, and under
+        # jax.grad this rule runs inside a partial-evaluation trace that would stage out the
+        # effectful parts of the solve (equinox's runtime checks) instead of running them
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            sm = pool.submit(host, values).result()
+        box["sm"] = sm
+        x_c = np.asarray(eqx.combine(values, static)[2], dtype=float)
+        vis, w = _weights(sm, x_c, visible, kw["robust"])
+
+        def resolved(v):
+            return _resolve(eqx.combine(v, static), sm, vis, w, kw)
+
+        _, dout = jax.jvp(resolved, (values,), (dvalues,))
+        return {k: jnp.asarray(getattr(sm, k)) for k in _FIELDS}, dout
+
+    out = fields(dyn)
+    return eqx.tree_at(lambda s: [getattr(s, k) for k in _FIELDS], box["sm"],
+                       [out[k] for k in _FIELDS])
+
+
+def _weights(sm, x, visible, robust) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, n)`` the visible targets, and the measurements :func:`~jaxresect.smooth` used
+    (visible targets of frames with a valid per-frame pose, outliers out, as eagerly)."""
+    F, n = x.shape[:2]
+    valid = np.asarray(sm.raw.status) == Status.OK
+    vis = np.all(np.isfinite(x), -1)
+    if visible is not None:
+        vis = vis & np.broadcast_to(np.asarray(visible), (F, n))
+    w = vis & valid[:, None]
+    if robust is not None:
+        w = w & ~np.asarray(sm.raw.outliers)
+    return vis, w
+
+
+def _resolve(theta, sm, vis, w, kw) -> dict:
+    """The smoothing solve in JAX as a function of ``theta`` with ``sm``'s (the eager
+    answer's) discrete choices held: what the tangents are taken of."""
+    from . import smoothing as smo
+    from .resection import resect
+
+    camera, X, x, sig, prior, pivot = theta
+    learned = prior is None and sm.learning is not None and sm.learning.method == "whittle"
+    prior = sm.prior if prior is None else prior
+    opts = sm.options
+    X = jnp.asarray(X, dtype=float)
+    x = jnp.asarray(x, dtype=float)
+    F, n = x.shape[:2]
+    valid = np.asarray(sm.raw.status) == Status.OK
+    robust = kw["robust"]
+    raw = resect(camera, X, x, vis, robust=robust, init=sm.raw.to_opencv())
+    if sig is None:
+        red = jnp.where(valid, raw.redundancy, 0.0)
+        s0 = jnp.where(valid, raw.sigma0, 0.0)
+        sigma = jnp.sqrt(jnp.sum(s0 ** 2 * red) / jnp.maximum(jnp.sum(red), 1.0))
+    else:
+        sigma = jnp.asarray(sig, dtype=float)
+    pivot = X.reshape(-1, 3).mean(0) if pivot is None else jnp.asarray(pivot, dtype=float)
+    vR = jnp.asarray(valid)
+    chart = mean_chart(jnp.where(vR[:, None, None], raw.R, jnp.eye(3)),
+                       jnp.where(vR[:, None], raw.t, 0.0), vR, pivot)
+    # one device: the tangent program is not sharded (the answer was, with ``devices``)
+    mesh, put = None, jnp.asarray
+    Fb = smo._frames_bucket(F)
+    pad = Fb - F
+
+    def padded(a, fill=0.0):
+        if pad == 0:
+            return a
+        return jnp.concatenate([a, jnp.full((pad,) + a.shape[1:], fill, a.dtype)], 0)
+
+    # frames without a pose (invalid, padded) stand at the chart's centre: coordinates 0, where
+    # every derivative is finite (the identity would be ~180 degrees from a camera's pose, where
+    # the rotation's logarithm is singular: NaN times a zero cotangent is still NaN)
+    vk = np.concatenate([valid, np.zeros(pad, bool)])
+    Rc = jax.lax.stop_gradient(chart.R_c)
+    tc = jax.lax.stop_gradient(chart.t_c)
+    Rw = jnp.where(vk[:, None, None], padded(jnp.where(vR[:, None, None], raw.R, Rc)), Rc)
+    tw = jnp.where(vk[:, None], padded(jnp.where(vR[:, None], raw.t, tc)), tc)
+    z0 = jnp.where(vk[:, None], jax.vmap(chart.from_pose)(Rw, tw), 0.0)
+    obs = jnp.where(jnp.asarray(w)[..., None], x, 0.0)
+    shared = X.ndim == 2
+    data = smo._Data(points=X if shared else put(padded(X)), observed=put(padded(obs)),
+                     weights=put(padded(jnp.asarray(w, dtype=float))), used=put(jnp.asarray(vk)),
+                     camera=camera, sigma=sigma, distorted=sm.data.distorted, robust=robust,
+                     robust_scale=float(opts.robust_scale), shared_points=shared)
+    L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
+    dt = 1.0 / sm.fps
+    lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
+    if learned:
+        prior = _learned_prior(sm.prior, y[:F], valid, Rbar, dt)
+    out = smo._solve_core(prior, dt, data, chart, lin, opts, None, mesh)
+    sl = slice(0, F)
+    return {"R": out["R"][sl], "t": out["t"][sl], "covariance": out["cov"][sl],
+            "pose_covariance": out["pose_cov"][sl], "coordinates": out["z"][sl],
+            "state": out["s"][sl],
+            "state_sigmas": jnp.sqrt(jnp.clip(out["state_var"][sl], 0.0)),
+            "rms_px": out["rms"][sl], "sigma_px": sigma,
+            "log_evidence_value": out["log_evidence"]}
+
+
+def _learned_prior(prior, y, valid, R, dt):
+    """The learned ``prior`` (Whittle's optimum ``u*`` over the logarithms of its free
+    parameters) as a function of the pose series ``y`` and its mean covariance ``R``, by the
+    implicit function theorem: ``du = -H^-1 d(grad_u W)``, with ``H`` the Hessian of Whittle's
+    objective ``W`` at ``u*``.  Written as one Newton step from ``u*`` whose primal change is
+    removed, so the value stays the eager call's."""
+    from jax.flatten_util import ravel_pytree
+
+    from . import _learning as lrn
+
+    if not prior.free:
+        return prior
+    u0, unravel = ravel_pytree(lrn._pack(prior))
+    spec = lrn.periodogram(y, valid, prior.differences)
+
+    def objective(u, spec, R):
+        return lrn.whittle(lrn._unpack(prior, unravel(u)), spec, R, dt)
+
+    g = jax.grad(objective)(u0, spec, R)
+    H = jax.hessian(objective)(u0, jax.lax.stop_gradient(spec), jax.lax.stop_gradient(R))
+    du = -jnp.linalg.solve(jax.lax.stop_gradient(H), g - jax.lax.stop_gradient(g))
+    return lrn._unpack(prior, unravel(u0 + du))
