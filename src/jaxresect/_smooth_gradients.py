@@ -167,7 +167,8 @@ def _resolve(theta, sm, vis, w, kw) -> dict:
     shared = X.ndim == 2
     data = smo._Data(points=X if shared else put(padded(X)), observed=put(padded(obs)),
                      weights=put(padded(jnp.asarray(w, dtype=float))), used=put(jnp.asarray(vk)),
-                     camera=camera, sigma=sigma, distorted=sm.data.distorted, robust=robust,
+                     camera=camera, sigma=sigma, robust=robust,
+                     distorted=sm.data.distorted or is_traced(camera.dist),
                      robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
     dt = 1.0 / sm.fps

@@ -330,6 +330,12 @@ class Camera(eqx.Module):
 def _normalise_dist(dist) -> jax.Array:
     if isinstance(dist, jax.Array) and dist.shape == (N_DIST,):
         return dist.astype(float)
+    if isinstance(dist, jax.core.Tracer):       # differentiated: zero-padded in JAX
+        d = jnp.ravel(dist).astype(float)
+        if d.size not in _VALID_N or d.size == 14:
+            raise ValueError(f"argument 'dist': expected 0, 4, 5, 8 or 12 distortion "
+                             f"coefficients when traced, got {d.size}")
+        return jnp.concatenate([d, jnp.zeros(N_DIST - d.size, d.dtype)])
     d = np.ravel(np.asarray(dist, dtype=float))
     if d.size not in _VALID_N:
         raise ValueError(f"argument 'dist': expected 0, 4, 5, 8, 12 or 14 distortion coefficients "

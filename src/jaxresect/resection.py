@@ -546,7 +546,8 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
     free, use_opk = _free_indices(interior, fix)
     traced = any(isinstance(a, jax.core.Tracer) for a in
-                 jax.tree_util.tree_leaves((object_points, image_points, camera, visible, init)))
+                 jax.tree_util.tree_leaves((object_points, image_points, camera, visible, init,
+                                            sigma_px)))
     # concrete inputs stay NumPy until each block is handed to the devices (no full-size JAX
     # copies of a long video); traced ones (jit / grad / vmap) stay JAX
     xp = jnp if traced else np
@@ -590,7 +591,9 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     else:
         geo = np.zeros(F, np.int32)
         mode = "auto"
-    dist_c = concrete(camera.dist)
+    # a traced distortion (differentiated: grad / jacfwd w.r.t. the coefficients) keeps the
+    # distortion model even at zero, where its derivative is not zero
+    dist_c = None if isinstance(camera.dist, jax.core.Tracer) else concrete(camera.dist)
     distorted = bool(np.any(dist_c != 0)) if dist_c is not None else True
     setup = adj.Setup(free=free, opk=use_opk, distorted=distorted, robust=robust,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
