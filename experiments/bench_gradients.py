@@ -60,6 +60,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--record", action="store_true")
     ap.add_argument("--no-smooth", action="store_true", help="leave out jr.smooth's rows")
+    ap.add_argument("--only-smooth", action="store_true", help="only jr.smooth's rows")
     a = ap.parse_args()
     K, X, _, _, uv = scenes.narrow_field(a.frames, noise=0.3, n=9, f=800.0)
     cam = jr.Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.zeros(5), width=1280, height=720)
@@ -71,13 +72,15 @@ def main():
     def sigma(XX):
         return jr.resect(cam, XX, uv).motion().sigmas[-1, 2]
 
-    rows = [("forward, eager", *timed(lambda: heave(X), a.repeats))]
-    fwd_jit = jax.jit(heave)
-    rows.append(("forward, jit", *timed(lambda: fwd_jit(X), a.repeats)))
-    g = jax.jit(jax.grad(heave))
-    rows.append(("grad heave, jit", *timed(lambda: g(X), a.repeats)))
-    gs = jax.jit(jax.grad(sigma))
-    rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
+    rows = []
+    if not a.only_smooth:
+        rows.append(("forward, eager", *timed(lambda: heave(X), a.repeats)))
+        fwd_jit = jax.jit(heave)
+        rows.append(("forward, jit", *timed(lambda: fwd_jit(X), a.repeats)))
+        g = jax.jit(jax.grad(heave))
+        rows.append(("grad heave, jit", *timed(lambda: g(X), a.repeats)))
+        gs = jax.jit(jax.grad(sigma))
+        rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
     if not a.no_smooth:
         # the smoother: eager forward, and its gradient (eager: jr.smooth is differentiated at
         # the eager answer, not under jit), the learned prior's response included
@@ -87,7 +90,7 @@ def main():
         rows.append(("smooth forward, eager", *timed(lambda: s_heave(X), a.repeats)))
         rows.append(("grad smooth heave, eager",
                      *timed(lambda: jax.grad(s_heave)(X), a.repeats)))
-    base = rows[0][2]
+    base = rows[0][2] if rows else None
     machine = _machine.machine()
     sbase = next((w for n, _, w in rows if n == "smooth forward, eager"), None)
 

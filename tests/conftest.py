@@ -28,6 +28,9 @@ def pytest_collection_modifyitems(config, items):
         name = item.path.name
         group = item.nodeid if name == "test_gradients.py" else name
         item.add_marker(pytest.mark.xdist_group(group))
+    # the longest first (the smoother's gradient check, then the other gradient checks: each a
+    # few minutes on one core), so the suite does not end waiting on one of them
+    items.sort(key=lambda it: (it.path.name != "test_gradients.py", "smooth" not in it.name))
 
 
 def central_difference(f, x, h=1e-6):
