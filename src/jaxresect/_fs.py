@@ -48,7 +48,9 @@ def interrupted() -> bool:
     return _interrupted.is_set()
 
 
-def _check_interrupt() -> None:
+def raise_if_interrupted() -> None:
+    """Raise ``KeyboardInterrupt`` if :func:`interrupted`: before every commit, and when a
+    command returns."""
     if _interrupted.is_set():
         raise KeyboardInterrupt
 
@@ -143,7 +145,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
         write(tmp_path)
         os.chmod(tmp_path, old_mode)
         with _signals_blocked():
-            _check_interrupt()
+            raise_if_interrupted()
             os.replace(tmp_path, real)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -258,7 +260,7 @@ def staged_dir(path: str | os.PathLike, force: bool,
         yield stage
         old = None
         with _signals_blocked():
-            _check_interrupt()
+            raise_if_interrupted()
             if final.is_dir():
                 old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=parent))
                 os.replace(final, old / final.name)

@@ -67,7 +67,7 @@ def uses_jax(args: argparse.Namespace) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ._fs import catch_interrupts, interrupted
+    from ._fs import catch_interrupts, raise_if_interrupted
 
     catch_interrupts()
     try:
@@ -86,8 +86,7 @@ def main(argv: list[str] | None = None) -> int:
 
             configure()
         rc = args.func(args)
-        if interrupted():   # a KeyboardInterrupt swallowed where Python delivered it
-            raise KeyboardInterrupt
+        raise_if_interrupted()   # a KeyboardInterrupt swallowed where Python delivered it
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         if debug:
             raise
