@@ -175,6 +175,33 @@ def test_a_swallowed_interrupt_still_stops_every_commit(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt", "run"]
 
 
+def test_an_interrupt_swallowed_in_a_gc_callback_prints_no_traceback(tmp_path):
+    """The CI failure of stop 13: SIGINT landed in JAX's gc callback, Python printed
+    "Exception ignored ... Traceback" on stderr.  Reproduced with a gc callback of our own."""
+    code = (
+        "import gc, os, signal, sys, time\n"
+        "from jaxresect import _fs\n"
+        "_fs.catch_interrupts()\n"
+        "def cb(phase, info):\n"
+        "    if phase == 'start':\n"
+        "        os.kill(os.getpid(), signal.SIGINT); time.sleep(0.5)\n"
+        "gc.callbacks.append(cb)\n"
+        "gc.collect()\n"
+        "gc.callbacks.remove(cb)\n"
+        "print('latched' if _fs.interrupted() else 'lost')\n"
+        "def bad(phase, info):\n"
+        "    raise ValueError('x')\n"
+        "gc.callbacks.append(bad); gc.collect(); gc.callbacks.remove(bad)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "latched"
+    assert "KeyboardInterrupt" not in proc.stderr, proc.stderr
+    assert "ValueError: x" in proc.stderr          # other unraisables are still reported
+
+
 def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
     """A real SIGINT while ``jaxresect run`` solves (tracking done: its files are in the
     staging directory)."""

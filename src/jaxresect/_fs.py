@@ -21,6 +21,7 @@ import os
 import shutil
 import signal
 import stat
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Collection, Iterator
@@ -34,12 +35,30 @@ def _on_sigint(signum, frame):  # noqa: ARG001
     raise KeyboardInterrupt
 
 
+def _quiet_unraisable(unraisable) -> None:
+    """``sys.unraisablehook`` while the latch is installed: a ``KeyboardInterrupt`` that
+    Python could not raise (it landed in a garbage-collector callback) is latched already,
+    so it is not printed as an "Exception ignored" traceback; anything else goes to the
+    previous hook."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _interrupted.is_set():
+        return
+    _previous_unraisablehook(unraisable)
+
+
+_previous_unraisablehook = sys.unraisablehook
+
+
 def catch_interrupts() -> None:
     """Install the latching SIGINT handler (the command line calls this; a library import
-    never does).  Main thread only; elsewhere a no-op."""
+    never does).  Main thread only; elsewhere a no-op.  A swallowed interrupt is not printed
+    (:func:`_quiet_unraisable`): the latch re-raises it at the next commit."""
+    global _previous_unraisablehook
     if threading.current_thread() is threading.main_thread():
         _interrupted.clear()
         signal.signal(signal.SIGINT, _on_sigint)
+        if sys.unraisablehook is not _quiet_unraisable:
+            _previous_unraisablehook = sys.unraisablehook
+            sys.unraisablehook = _quiet_unraisable
 
 
 def interrupted() -> bool:
