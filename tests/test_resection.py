@@ -168,6 +168,33 @@ def test_six_dof_against_known_motion():
         res.motion(reference=10_000)
 
 
+def test_motion_derivatives_wrt_origin():
+    """Issue 20: ``Motion`` w.r.t. ``origin``: the position's Jacobian is ``R_rel - I`` (closed
+    form), the angles do not move, and the sigmas' gradient matches central differences."""
+    from conftest import central_difference
+
+    rng = np.random.default_rng(5)
+    X = make_targets(rng)
+    rv, tv = random_poses(rng, 6)
+    uv = project(X, rv, tv)
+    res = jr.resect(CAM, X, uv + rng.normal(0, 0.3, uv.shape))
+    p0 = np.array([0.3, -0.2, 0.5])
+    J = np.asarray(jax.jacfwd(lambda o: res.motion(origin=o).values)(jnp.asarray(p0)))
+    R = np.asarray(res.R)
+    R_rel = np.einsum("ji,fjk->fik", R[0], R)
+    np.testing.assert_allclose(J[:, :3], R_rel - np.eye(3), atol=1e-12)
+    np.testing.assert_array_equal(J[:, 3:], 0.0)
+
+    def heave_sigma(o):
+        return res.motion(origin=o).sigmas[-1, 2]
+
+    g = np.asarray(jax.grad(heave_sigma)(jnp.asarray(p0)))
+    fd = central_difference(heave_sigma, p0, h=1e-6)
+    # measured 2.7e-10 relative (central differences' own error)
+    assert np.max(np.abs(g - fd)) < 3e-9 * np.max(np.abs(fd)), (g, fd)
+    assert np.max(np.abs(fd)) > 1e-6                  # the sigma does depend on the origin
+
+
 def test_self_calibrating_resection_recovers_interior():
     rng = np.random.default_rng(9)
     X = rng.uniform(-1.5, 1.5, (14, 3))

@@ -92,9 +92,14 @@ def smooth_traced(camera, object_points, image_points, visible, kw: dict):
         box["sm"] = sm
         x_c = np.asarray(eqx.combine(values, static)[2], dtype=float)
         vis, w = _weights(sm, x_c, visible, kw["robust"])
+        held = _Held(init=sm.raw.to_opencv(), vis=vis, w=w, prior=sm.prior)
+        cfg = _Config(valid=_Mask(np.asarray(sm.raw.status) == Status.OK),
+                      learned=sm.learning is not None and sm.learning.method == "whittle",
+                      fps=sm.fps, options=sm.options, distorted=bool(sm.data.distorted),
+                      robust=kw["robust"])
 
         def resolved(v):
-            return _resolve(eqx.combine(v, static), sm, vis, w, kw)
+            return _resolve(eqx.combine(v, static), held, cfg)
 
         _, dout = jax.jvp(resolved, (values,), (dvalues,))
         return {k: jnp.asarray(getattr(sm, k)) for k in _FIELDS}, dout
@@ -118,22 +123,64 @@ def _weights(sm, x, visible, robust) -> tuple[np.ndarray, np.ndarray]:
     return vis, w
 
 
-def _resolve(theta, sm, vis, w, kw) -> dict:
-    """The smoothing solve in JAX as a function of ``theta`` with ``sm``'s (the eager
-    answer's) discrete choices held: what the tangents are taken of."""
+class _Mask:
+    """A boolean array held static under :func:`equinox.filter_jit` (hashed by value): the
+    frames with a valid per-frame pose select host-side gap filling in the learned prior."""
+
+    def __init__(self, a):
+        self.a = np.asarray(a, bool)
+        self._hash = hash((self.a.shape, self.a.tobytes()))
+
+    def __hash__(self):
+        return self._hash
+
+    def __eq__(self, other):
+        return isinstance(other, _Mask) and np.array_equal(self.a, other.a)
+
+
+class _Held(eqx.Module):
+    """The eager answer's choices that enter the tangent program as arrays (traced: a new
+    call with new values reuses the compiled program)."""
+
+    init: tuple
+    """``(rvecs, tvecs)`` the eager per-frame poses (the traced resection starts there)."""
+    vis: np.ndarray
+    w: np.ndarray
+    prior: object
+    """The prior the eager call used (learned, or the given one)."""
+
+
+class _Config(eqx.Module):
+    """The eager answer's choices that shape the tangent program (static)."""
+
+    valid: _Mask = eqx.field(static=True)
+    learned: bool = eqx.field(static=True)
+    fps: float = eqx.field(static=True)
+    options: object = eqx.field(static=True)
+    distorted: bool = eqx.field(static=True)
+    robust: str | None = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def _resolve(theta, held: _Held, cfg: _Config) -> dict:
+    """The smoothing solve in JAX as a function of ``theta`` with the eager answer's discrete
+    choices held (``held``, ``cfg``): what the tangents are taken of.  Compiled once per
+    shape and set of choices, so repeated derivatives (an optimisation over the targets, a
+    sensitivity study) reuse it."""
     from . import smoothing as smo
     from .resection import resect
 
     camera, X, x, sig, prior, pivot = theta
-    learned = prior is None and sm.learning is not None and sm.learning.method == "whittle"
-    prior = sm.prior if prior is None else prior
-    opts = sm.options
+    learned = prior is None and cfg.learned
+    prior = held.prior if prior is None else prior
+    opts = cfg.options
+    vis, w = held.vis, held.w
     X = jnp.asarray(X, dtype=float)
     x = jnp.asarray(x, dtype=float)
     F, n = x.shape[:2]
-    valid = np.asarray(sm.raw.status) == Status.OK
-    robust = kw["robust"]
-    raw = resect(camera, X, x, vis, robust=robust, init=sm.raw.to_opencv())
+    valid = cfg.valid.a
+    robust = cfg.robust
+    raw = resect(camera, X, x, vis, robust=robust, init=held.init)
     if sig is None:
         red = jnp.where(valid, raw.redundancy, 0.0)
         s0 = jnp.where(valid, raw.sigma0, 0.0)
@@ -168,13 +215,13 @@ def _resolve(theta, sm, vis, w, kw) -> dict:
     data = smo._Data(points=X if shared else put(padded(X)), observed=put(padded(obs)),
                      weights=put(padded(jnp.asarray(w, dtype=float))), used=put(jnp.asarray(vk)),
                      camera=camera, sigma=sigma, robust=robust,
-                     distorted=sm.data.distorted or is_traced(camera.dist),
+                     distorted=cfg.distorted or is_traced(camera.dist),
                      robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
-    dt = 1.0 / sm.fps
+    dt = 1.0 / cfg.fps
     lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
     if learned:
-        prior = _learned_prior(sm.prior, y[:F], valid, Rbar, dt)
+        prior = _learned_prior(prior, y[:F], valid, Rbar, dt)
     out = smo._solve_core(prior, dt, data, chart, lin, opts, None, mesh)
     sl = slice(0, F)
     return {"R": out["R"][sl], "t": out["t"][sl], "covariance": out["cov"][sl],
