@@ -110,3 +110,51 @@ def test_budget_bad_input(video):
     with pytest.raises(ValueError, match="intrinsics_names"):
         uncertainty_budget(cam, X, obs, res, intrinsics_names=("fx", "f"),
                            intrinsics_cov=np.eye(2))
+
+
+def test_budget_derivatives_match_central_differences(video):
+    """Issue 20: the budget's sigmas are differentiable w.r.t. the targets' survey sigmas, the
+    intrinsics' covariance, the targets and the camera (poses held; through a traced jr.resect
+    in tests/test_gradients.py), with grad, jacfwd and jvp; the reference frame and an invalid
+    frame give exact zeros, never NaN."""
+    import jax
+    import jax.numpy as jnp
+
+    from conftest import central_difference
+
+    cam, X, obs, res = video
+    rng = np.random.default_rng(11)
+    obs = obs + rng.normal(0, 0.3, obs.shape)
+    status = np.array([0, 0, 3, 0, 0])
+    poses = (res[0], res[1], status, np.tile(np.diag([1e-6, 2e-6, 1e-6, 1e-6, 4e-6, 1e-5]),
+                                             (5, 1, 1)))
+    cov = np.diag(np.r_[0.5, 0.5, 0.6, 0.5, 1e-3, 2e-3, 1e-4, 1e-4, 2e-3] ** 2)
+    s0 = np.full((8, 3), 0.002) * (1 + np.arange(8))[:, None] / 4
+
+    def total(s, c, XX, fx):
+        camera = jr.Camera(fx, cam.fy, cam.cx, cam.cy, cam.dist, width=1280, height=720)
+        b = uncertainty_budget(camera, XX, obs, poses, intrinsics_cov=c, target_sigmas=s)
+        return b.sigma_total[[0, 1, 3, 4], 2]          # heave; frame 2 invalid
+
+    args = (jnp.asarray(s0), jnp.asarray(cov), jnp.asarray(X), jnp.asarray(float(cam.fx)))
+    for i, (h, x0) in enumerate(((1e-6, s0), (1e-9, cov), (1e-6, X), (1e-3, float(cam.fx)))):
+        def f(v, i=i):
+            a = list(args)
+            a[i] = v
+            return total(*a)
+
+        J = np.asarray(jax.jacfwd(f)(args[i]))
+        Jr = np.asarray(jax.jacrev(f)(args[i]))
+        fd = central_difference(lambda v: f(jnp.asarray(v)), np.asarray(x0), h=h)
+        assert np.all(np.isfinite(J)) and np.all(J[0] == 0)   # the reference: exactly zero
+        scale = np.max(np.abs(fd))
+        assert scale > 0
+        # measured 1.1e-10 (intrinsics' covariance) to 1.2e-8 (fx) relative
+        assert np.max(np.abs(J - fd)) < 1e-7 * scale, (i, np.max(np.abs(J - fd)) / scale)
+        np.testing.assert_allclose(Jr, J, rtol=0, atol=1e-12 * scale)
+    # jvp: the invalid frame is NaN in the value and has a zero tangent; the others finite
+    value, tangent = jax.jvp(lambda s: uncertainty_budget(cam, X, obs, poses, target_sigmas=s)
+                             .sigma_targets, (args[0],), (jnp.ones_like(args[0]),))
+    value, tangent = np.asarray(value), np.asarray(tangent)
+    assert np.all(np.isnan(value[2])) and np.all(tangent[2] == 0)
+    assert np.all(np.isfinite(tangent)) and np.all(tangent[[1, 3, 4]] > 0)

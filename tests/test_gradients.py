@@ -153,6 +153,20 @@ def test_grad_of_heave_sigma_wrt_targets(request):
     fd = central_difference(f, X, h=1e-6)
     assert _rel(g, fd) < 1e-4
 
+    # the uncertainty budget through the same traced resection: the total heave sigma (pixels
+    # and the targets' survey error) w.r.t. the targets, the poses re-solved
+    from jaxresect.budget import uncertainty_budget
+
+    def total(XX):
+        res = jr.resect(CAM, XX, uv)
+        return uncertainty_budget(CAM, XX, uv, res, target_sigmas=jnp.full((9, 3), 0.002)
+                                  ).sigma_total[-1, 2]
+
+    gb = np.asarray(jax.grad(total)(jnp.asarray(X)))
+    fdb = central_difference(total, X, h=1e-6)
+    assert np.all(np.isfinite(gb))
+    assert _rel(gb, fdb) < 1e-4, _rel(gb, fdb)
+
 
 def test_grad_robust_free_interior_and_sigma_px(request):
     if _in_fresh_process(request):

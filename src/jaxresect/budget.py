@@ -46,11 +46,10 @@ __all__ = ["Budget", "uncertainty_budget", "INTRINSIC_NAMES"]
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
 
-def camera_vector(camera: Camera, names) -> np.ndarray:
+def camera_vector(camera: Camera, names) -> jax.Array:
     """The camera's intrinsics in the order ``names`` (from ``INTRINSIC_NAMES``)."""
-    full = np.r_[float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-                 np.asarray(camera.dist, float)[:8]]
-    return np.array([full[INTRINSIC_NAMES.index(n)] for n in names])
+    full = _base(camera)
+    return full[np.array([INTRINSIC_NAMES.index(n) for n in names], dtype=int)]
 
 
 def _project(theta_full, R, t, X):
@@ -175,9 +174,25 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         visible: optional ``(F, n)`` mask, as given to resect.
         reference: the reference frame index (default: the first valid frame).
         origin: reference point ``p0`` of the 6DOF (m).
+
+    **Derivatives.**  The budget is differentiable (:func:`jax.grad`, :func:`jax.jacfwd`,
+    :func:`jax.jvp`) with respect to the camera, the targets, the observations, the poses
+    (``resection``: a traced :func:`jaxresect.resect` inside the differentiated function
+    carries the targets' effect on the poses), ``intrinsics_cov``, ``target_sigmas`` /
+    ``target_cov`` and ``origin``; the arrays of the :class:`Budget` are then JAX arrays.
+    The frames' validity, the visibility and the reference frame are selections: they need
+    concrete values (not under :func:`jax.jit`).
     """
-    X = np.asarray(object_points, float)
-    obs = np.asarray(image_points, float)
+    from ._smooth_gradients import is_traced
+    from ._validate import concrete
+
+    res_arrays = resection if isinstance(resection, tuple) else (
+        resection.R, resection.t, resection.status, resection.pose_covariance)
+    traced = is_traced(camera, object_points, image_points, res_arrays, intrinsics_cov,
+                       target_sigmas, target_cov, origin)
+    xp = jnp if traced else np
+    X = xp.asarray(object_points, dtype=float)
+    obs = xp.asarray(image_points, dtype=float)
     if X.ndim != 2 or X.shape[1] != 3:
         raise ValueError(f"argument 'object_points': expected (n, 3), got shape {X.shape}")
     n = X.shape[0]
@@ -190,36 +205,45 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         raise ValueError(f"argument 'intrinsics_names': unknown {bad} (expected names from "
                          f"{' '.join(INTRINSIC_NAMES)})")
     m = len(names)
-    cov_t = np.zeros((m, m)) if intrinsics_cov is None else np.asarray(intrinsics_cov, float)
+    cov_t = xp.zeros((m, m)) if intrinsics_cov is None else xp.asarray(intrinsics_cov, float)
     if cov_t.shape != (m, m):
         raise ValueError(f"argument 'intrinsics_cov': expected ({m}, {m}) for {' '.join(names)},"
                          f" got shape {cov_t.shape}")
     if target_cov is not None:
-        cov_X = np.asarray(target_cov, float)
+        cov_X = xp.asarray(target_cov, float)
         if cov_X.shape != (3 * n, 3 * n):
             raise ValueError(f"argument 'target_cov': expected ({3 * n}, {3 * n}), got shape "
                              f"{cov_X.shape}")
     elif target_sigmas is not None:
-        s = np.asarray(target_sigmas, float)
-        if s.shape != (n, 3) or np.any(~np.isfinite(s)) or np.any(s < 0):
+        s = xp.asarray(target_sigmas, float)
+        s_c = concrete(s)
+        if s.shape != (n, 3) or (s_c is not None and (np.any(~np.isfinite(s_c))
+                                                      or np.any(s_c < 0))):
             raise ValueError(f"argument 'target_sigmas': expected ({n}, 3) non-negative sX, sY, "
                              f"sZ (m), got shape {s.shape}")
-        cov_X = np.diag((s ** 2).ravel())
+        cov_X = xp.diag((s ** 2).ravel())
     else:
-        cov_X = np.zeros((3 * n, 3 * n))
+        cov_X = xp.zeros((3 * n, 3 * n))
     if isinstance(resection, tuple):
         if len(resection) not in (3, 4):
             raise ValueError("argument 'resection': expected a Resection or a tuple (R, t, "
                              "status[, pose_covariance])")
-        R_in, t_in, status = (np.asarray(a, float) for a in resection[:3])
-        status = status.astype(int)
-        pose_cov = None if len(resection) == 3 else np.asarray(resection[3], float)
+        R_in, t_in = (xp.asarray(a, dtype=float) for a in resection[:2])
+        status = resection[2]
+        pose_cov = None if len(resection) == 3 else xp.asarray(resection[3], dtype=float)
         outl = None
     else:
-        R_in, t_in = np.asarray(resection.R, float), np.asarray(resection.t, float)
-        status = np.asarray(resection.status)
-        pose_cov = np.asarray(resection.pose_covariance, float)
+        R_in, t_in = xp.asarray(resection.R, dtype=float), xp.asarray(resection.t, dtype=float)
+        status = resection.status
+        pose_cov = xp.asarray(resection.pose_covariance, dtype=float)
         outl = getattr(resection, "outliers", None)
+    status_c = concrete(status)
+    if status_c is None:
+        raise ValueError("argument 'resection': the frames' status selects the reference and "
+                         "the valid frames; it must be concrete (differentiate "
+                         "uncertainty_budget with jax.grad / jax.jacfwd / jax.jvp, outside "
+                         "jax.jit)")
+    status = np.asarray(status_c, float).astype(int)
     if R_in.shape != (F, 3, 3) or t_in.shape != (F, 3):
         raise ValueError(f"argument 'resection': poses of shape {R_in.shape}, {t_in.shape}; "
                          f"expected ({F}, 3, 3), ({F}, 3)")
@@ -235,46 +259,61 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         ref = int(reference) % F
         if not valid[ref]:
             raise ValueError(f"argument 'reference': frame {ref} has no valid pose")
-    w = np.isfinite(obs).all(-1)
+    obs_c = concrete(obs)
+    if obs_c is None:
+        raise ValueError("argument 'image_points': which targets were seen is a selection; the "
+                         "observations must be concrete (not under jax.jit)")
+    w = np.isfinite(obs_c).all(-1)
     if visible is not None:
         w &= np.asarray(visible, bool)
     if outl is not None:
         w &= ~np.asarray(outl, bool)
     w &= valid[:, None]
-    obs0 = np.where(w[..., None], obs, 0.0)
-    R, t = R_in.copy(), t_in.copy()
     # invalid frames get the reference frame's well-posed system (their results are masked)
-    R[~valid], t[~valid], obs0[~valid], w[~valid] = R[ref], t[ref], obs0[ref], w[ref]
+    take = np.where(valid, np.arange(F), ref)
+    obs0 = xp.where(w[..., None], obs, 0.0)[take]
+    R, t, w = R_in[take], t_in[take], w[take]
     theta = camera_vector(camera, names)
     index = np.array([INTRINSIC_NAMES.index(nm) for nm in names])
-    p0 = np.zeros(3) if origin is None else np.asarray(origin, float).reshape(3)
+    p0 = xp.zeros(3) if origin is None else xp.asarray(origin, dtype=float).reshape(3)
     S_t, S_X = _sensitivities(jnp.asarray(theta), jnp.asarray(_base(camera)), jnp.asarray(index),
                               jnp.asarray(X), jnp.asarray(R), jnp.asarray(t), jnp.asarray(obs0),
                               jnp.asarray(w, float), ref, jnp.asarray(p0))
-    S_t, S_X = np.array(S_t), np.array(S_X)
-    cov_i = S_t @ cov_t @ np.swapaxes(S_t, 1, 2)
-    cov_x = S_X @ cov_X @ np.swapaxes(S_X, 1, 2)
+    cov_i = S_t @ cov_t @ jnp.swapaxes(S_t, 1, 2)
+    cov_x = S_X @ cov_X @ jnp.swapaxes(S_X, 1, 2)
     cov_sys = cov_i + cov_x
     if pose_cov is None:
-        sig_pix = np.full((F, 6), np.nan)
+        var_pix = jnp.full((F, 6), jnp.nan)
     else:
         motion = relative_motion(jnp.asarray(R_in), jnp.asarray(t_in), jnp.asarray(pose_cov),
                                  jnp.asarray(status), ref, jnp.asarray(p0))
-        sig_pix = np.array(motion.sigmas)
-    nan = ~valid
-    out = [_sig(cov_i), _sig(cov_x), _sig(cov_sys)]
-    for a in out:
-        a[nan] = np.nan
-    sig_tot = np.sqrt(sig_pix ** 2 + out[2] ** 2)
-    cov_sys[nan] = np.nan
-    S_t[nan] = np.nan
-    S_X[nan] = np.nan
-    return Budget(sigma_pixels=sig_pix, sigma_intrinsics=out[0], sigma_targets=out[1],
-                  sigma_systematic=out[2], sigma_total=sig_tot, cov_systematic=cov_sys,
-                  sens_intrinsics=S_t, sens_targets=S_X, intrinsics_names=names, reference=ref)
+        var_pix = jnp.diagonal(motion.covariance, axis1=-2, axis2=-1)
+    var = [jnp.diagonal(c, axis1=-2, axis2=-1) for c in (cov_i, cov_x, cov_sys)]
+    nan = jnp.asarray(~valid)
+    sig_pix, sig_i, sig_x, sig_sys = (jnp.where(nan[:, None], jnp.nan, _safe_sqrt(v))
+                                      for v in (var_pix, *var))
+    sig_tot = jnp.where(nan[:, None], jnp.nan, _safe_sqrt(var_pix + var[2]))
+    if pose_cov is None:
+        sig_pix = sig_tot = jnp.full((F, 6), jnp.nan)
+    cov_sys, S_t, S_X = (jnp.where(nan[:, None, None], jnp.nan, a) for a in (cov_sys, S_t, S_X))
+    out = (sig_pix, sig_i, sig_x, sig_sys, sig_tot, cov_sys, S_t, S_X)
+    if not traced:
+        out = tuple(np.array(a) for a in out)
+    return Budget(*out, intrinsics_names=names, reference=ref)
 
 
-def _base(camera: Camera) -> np.ndarray:
-    """``fx fy cx cy`` and the 12 distortion coefficients (the projection's full vector)."""
-    return np.r_[float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-                 np.asarray(camera.dist, float)[:N_DIST]]
+def _safe_sqrt(v):
+    """``sqrt(max(v, 0))`` whose derivative is 0 (not infinite) where ``v <= 0`` (the reference
+    frame, exact by definition): NaN-free gradients."""
+    pos = v > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, v, 1.0)), 0.0)
+
+
+def _base(camera: Camera) -> jax.Array:
+    """``fx fy cx cy`` and the 12 distortion coefficients (the projection's full vector; JAX,
+    differentiable w.r.t. the camera's fields)."""
+    head = jnp.stack([jnp.asarray(v, dtype=float) for v in
+                      (camera.fx, camera.fy, camera.cx, camera.cy)])
+    dist = jnp.zeros(N_DIST).at[:jnp.size(camera.dist)].set(
+        jnp.ravel(jnp.asarray(camera.dist, dtype=float))[:N_DIST])
+    return jnp.concatenate([head, dist])
