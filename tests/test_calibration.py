@@ -136,6 +136,48 @@ def test_blunder_corner_is_left_out(views, tmp_path):
     fs.release()
 
 
+def test_calibration_derivatives(views):
+    """Issue 20: calibrate is differentiable w.r.t. the corners (jacrev == jacfwd), against
+    central differences of eager calls (fx, its sigma, the RMS, a board distance); a blunder
+    left out has an exactly zero derivative; w.r.t. the board's square size the intrinsics,
+    their sigmas and the RMS do not change and the board distances scale (closed form)."""
+    import jax
+    import jax.numpy as jnp
+
+    objs, imgs = list(views.object_points), [i.copy() for i in views.image_points]
+    imgs[0][5] += (4.0, -3.0)                          # a blunder: left out, held out
+    size = views.image_size
+
+    def f(i0):
+        c = calibrate(objs, [i0] + imgs[1:], size)
+        return jnp.stack([c.camera.fx, c.std[0], c.rms, c.tvecs[2, 2]])
+
+    assert calibrate(objs, imgs, size).blunders == ((0, 5),)
+    J = np.asarray(jax.jacrev(f)(jnp.asarray(imgs[0])))
+    np.testing.assert_allclose(np.asarray(jax.jacfwd(f)(jnp.asarray(imgs[0]))), J, rtol=0,
+                               atol=1e-12 * np.abs(J).max())
+    assert np.all(J[:, 5] == 0.0)
+    scale = np.abs(J).reshape(4, -1).max(1)
+    # the eager minimum's own convergence error (~1e-6 px in fx) makes smaller steps noisy
+    h = 3e-2
+    for idx in ((0, 0), (3, 1), (20, 0), (53, 1)):
+        e = np.zeros_like(imgs[0])
+        e[idx] = h
+        fd = (np.asarray(f(imgs[0] + e)) - np.asarray(f(imgs[0] - e))) / (2 * h)
+        err = np.abs(J[:, idx[0], idx[1]] - fd) / scale
+        assert np.all(err < 1e-4), (idx, err)          # measured 1e-7 to 3.8e-5
+
+    def by_square(s):
+        c = calibrate([o * s for o in objs], imgs, size)
+        return jnp.concatenate([c.values, c.std, c.rms[None]]), c.tvecs
+
+    (v, t), (dv, dt) = jax.jvp(by_square, (1.0,), (1.0,))
+    assert np.max(np.abs(np.asarray(dv))) < 1e-9 * np.max(np.abs(np.asarray(v)))  # 3e-11
+    np.testing.assert_allclose(np.asarray(dt), np.asarray(t), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="outside jax.jit"):
+        jax.jit(f)(jnp.asarray(imgs[0]))
+
+
 def test_camera_file_read_by_opencv_and_camera_load(cal, tmp_path):
     path = cal.save(tmp_path / "camera.yml", pattern="chessboard:9x6", square_size=0.025)
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)

@@ -85,7 +85,22 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
         view_names: names for messages and the camera file (default ``view0 ...``).
 
     Returns a :class:`Calibration`.  Raises ``ValueError`` (one line) for bad input.
+
+    **Derivatives.**  With traced board points or corners (:func:`jax.grad`,
+    :func:`jax.jacfwd`, :func:`jax.jvp`) the intrinsics, their covariance and standard
+    deviations, ``rms``, ``sigma0``, the per-view RMS and the board poses carry derivatives:
+    the implicit function theorem at the adjustment's minimum, the rejected views and the
+    blunders held (:mod:`.gradients`).
     """
+    from .._smooth_gradients import is_traced
+
+    if is_traced(object_points, image_points):
+        from .gradients import calibrate_traced
+
+        return calibrate_traced(object_points, image_points, image_size, dict(
+            fix_aspect=fix_aspect, zero_tangent=zero_tangent, rational=rational, reject=reject,
+            blunder=blunder, max_rounds=max_rounds, view_names=view_names,
+            max_steps=max_steps))
     n_views = len(image_points)
     names = [f"view{v}" for v in range(n_views)] if view_names is None else list(view_names)
     if len(names) != n_views:

@@ -1,0 +1,190 @@
+"""Derivatives of :func:`jaxresect.calibration.calibrate` with respect to its corners.
+
+``calibrate`` makes discrete choices on the host (the start from OpenCV, the rejected views,
+the blunder corners), so a call whose board points or image corners are traced
+(:func:`jax.grad`, :func:`jax.jacfwd`, :func:`jax.jvp`) goes through one
+:func:`jax.custom_jvp`, as :mod:`jaxresect._smooth_gradients` does for the smoother:
+
+* the **answer** is the eager call's, on the inputs' values;
+* the **tangent** is the implicit function theorem at the bundle adjustment's minimum, with
+  the host's choices held: the unknowns ``u = (z, poses)`` (free intrinsics, one pose per used
+  view) satisfy ``grad_u Phi(u, theta) = 0`` for the sum of squared reprojection errors
+  ``Phi``, so ``du = -H^-1 d(grad_u Phi)`` with ``H`` its exact Hessian.  Written as one
+  Newton step from ``u*`` whose primal change is removed, so the value stays the eager
+  call's; then the intrinsics, their covariance and standard deviations (``sigma0^2`` times
+  the intrinsics block of the inverse normal matrix), ``sigma0``, the RMS and the board poses
+  are computed from ``u`` in JAX.
+
+Not under :func:`jax.jit` or :func:`jax.vmap` (the choices need the inputs' values).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..camera import Camera
+from .adjustment import _residuals_all, normal_blocks
+
+__all__ = ["calibrate_traced"]
+
+_FIELDS = ("values", "covariance", "std", "rms", "sigma0", "per_view_rms", "rvecs", "tvecs")
+
+_NOT_EAGER = ("jaxresect.calibration.calibrate: derivatives are taken at the eager solution, "
+              "outside jax.jit and jax.vmap (its rejected views and blunders are host "
+              "decisions); call jax.grad / jax.jacfwd / jax.jvp on it directly")
+
+
+def calibrate_traced(object_points, image_points, image_size, kw: dict):
+    """:func:`~jaxresect.calibration.calibrate` (keyword arguments ``kw``) on traced corners."""
+    from .._smooth_gradients import is_traced
+    from .solve import calibrate
+
+    theta = (list(object_points), list(image_points))
+    dyn, static = eqx.partition(theta, eqx.is_inexact_array)
+    box = {}
+
+    def host(values):
+        objs, imgs = eqx.combine(values, static)
+        return calibrate([np.asarray(o, float) for o in objs],
+                         [np.asarray(i, float) for i in imgs], image_size, **kw)
+
+    @jax.custom_jvp
+    def fields(values):
+        raise ValueError(_NOT_EAGER)
+
+    @fields.defjvp
+    def _jvp(primals, tangents):
+        (values,), (dvalues,) = primals, tangents
+        if is_traced(values):
+            raise ValueError(_NOT_EAGER)
+        # the eager call in a thread of its own (JAX's trace state is per thread): see
+        # jaxresect._smooth_gradients
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            cal = pool.submit(host, values).result()
+        box["cal"] = cal
+        _, dout = jax.jvp(lambda v: _resolve(eqx.combine(v, static), cal), (values,),
+                          (dvalues,))
+        return {k: jnp.asarray(getattr(cal, k), dtype=float) for k in _FIELDS}, dout
+
+    out = fields(dyn)
+    cal = box["cal"]
+    v = out["values"]
+    W, H = cal.image_size
+    camera = Camera(v[0], v[1], v[2], v[3], v[4:], W, H, n_dist=cal.model.n_dist)
+    return dataclasses.replace(cal, camera=camera, **out)
+
+
+def _layout(cal, n_views: int):
+    """Corner weights ``(V, N)`` (0: padding or a blunder) and the corner counts."""
+    counts = [len(p) for p in cal.image_points]
+    N = max(counts)
+    w = np.zeros((n_views, N))
+    for v, c in enumerate(counts):
+        w[v, :c] = 1.0
+    for v, k in cal.blunders:
+        w[v, k] = 0.0
+    return w, N
+
+
+def _padded(arrays, N):
+    return jnp.stack([jnp.concatenate([a, jnp.broadcast_to(a[:1], (N - a.shape[0],) + a.shape[1:])])
+                      for a in arrays])
+
+
+class _Held(eqx.Module):
+    """The eager minimum (arrays: a new call with new values reuses the compiled program)."""
+
+    values: jax.Array
+    rvecs: jax.Array
+    tvecs: jax.Array
+    per_view_rms: jax.Array
+    weights: np.ndarray
+    scale: jax.Array
+    """The units of ``z`` (any positive constant: the eager focal length)."""
+    length: jax.Array
+    """The units of the board translations (any positive constant: the board's extent)."""
+
+
+class _Config(eqx.Module):
+    """The eager answer's choices that shape the program (static)."""
+
+    model: object = eqx.field(static=True)
+    used: tuple = eqx.field(static=True)
+
+
+def _resolve(theta, cal) -> dict:
+    """The calibration's outputs as functions of the corners ``theta``, at the eager minimum."""
+    V = len(cal.image_points)
+    w_np, _ = _layout(cal, V)
+    length = float(max(np.ptp(np.concatenate([np.asarray(o) for o in cal.object_points])[:, :2],
+                              axis=0).max(), 1e-9))
+    held = _Held(values=jnp.asarray(cal.values), rvecs=jnp.asarray(cal.rvecs),
+                 tvecs=jnp.asarray(cal.tvecs), per_view_rms=jnp.asarray(cal.per_view_rms),
+                 weights=w_np, scale=jnp.asarray(float(cal.values[0])),
+                 length=jnp.asarray(length))
+    cfg = _Config(model=cal.model, used=tuple(bool(u) for u in cal.used))
+    return _resolve_core(theta, held, cfg)
+
+
+@eqx.filter_jit
+def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
+    objs, imgs = theta
+    objs = [jnp.asarray(o, dtype=float) for o in objs]
+    imgs = [jnp.asarray(i, dtype=float) for i in imgs]
+    model = cfg.model
+    scale, length = jax.lax.stop_gradient((held.scale, held.length))
+    V = len(imgs)
+    N = held.weights.shape[1]
+    used = np.asarray(cfg.used, bool)
+    w = held.weights * jnp.asarray(used, float)[:, None]
+    P, O = _padded(objs, N), _padded(imgs, N)
+    sel = np.array(model.free)
+    z0 = held.values[sel] / jnp.where(sel < 4, scale, 1.0)
+    poses0 = jnp.concatenate([held.rvecs, held.tvecs / length], 1)
+    m = z0.shape[0]
+    u0 = jnp.concatenate([z0, poses0.ravel()])
+    fixed = jnp.asarray(np.r_[np.zeros(m, bool), np.repeat(~used, 6)])  # unused views' poses
+
+    def cost(u, P, O):
+        r = _residuals_all(model, u[:m], u[m:].reshape(V, 6), P, O, w, scale, length)
+        return 0.5 * jnp.sum(r * r)
+
+    g = jax.grad(cost)(u0, P, O)
+    Hm = jax.hessian(cost)(u0, jax.lax.stop_gradient(P), jax.lax.stop_gradient(O))
+    Hm = jnp.where(fixed[:, None] | fixed[None, :], 0.0, Hm) + jnp.diag(fixed.astype(float))
+    g = jnp.where(fixed, 0.0, g)
+    du = -jnp.linalg.solve(jax.lax.stop_gradient(Hm), g - jax.lax.stop_gradient(g))
+    u = u0 + du
+    z, poses = u[:m], u[m:].reshape(V, 6)
+
+    # what adjust() reports at its minimum, as functions of u and the corners
+    r, U, Wb, Vb, _, _ = normal_blocks(model, z, poses, P, O, w, scale, length)
+    act = jnp.asarray(used)
+    Vd = jnp.where(act[:, None, None], Vb, jnp.eye(6))
+    Wm = jnp.where(act[:, None, None], Wb, 0.0)
+    ViWt = jax.vmap(jnp.linalg.solve)(Vd, jnp.swapaxes(Wm, 1, 2))
+    S = U - jnp.einsum("vim,vmj->ij", Wm, ViWt)
+    S = 0.5 * (S + S.T)
+    dof = 2 * jnp.sum(w) - m - 6 * int(used.sum())
+    r2 = jnp.sum(r * r, axis=(1, 2))
+    sigma0 = jnp.sqrt(jnp.sum(r2) / jnp.maximum(dof, 1))
+    cov_z = sigma0 ** 2 * jnp.linalg.inv(S)
+    rows = jnp.concatenate([jnp.full(4, scale), jnp.ones(model.n_full - 4)])
+    A = rows[:, None] * jnp.asarray(model.design(1.0))
+    cov = A @ (0.5 * (cov_z + cov_z.T)) @ A.T
+    var = jnp.diagonal(cov)
+    pos = var > 0
+    std = jnp.where(pos, jnp.sqrt(jnp.where(pos, var, 1.0)), 0.0)
+    counts = jnp.sum(held.weights, 1)
+    rms = jnp.sqrt(jnp.sum(jnp.where(act, r2, 0.0)) / jnp.sum(jnp.where(act, counts, 0.0)))
+    view_rms = jnp.sqrt(r2 / jnp.maximum(counts, 1))
+    per_view = jnp.where(act, view_rms, held.per_view_rms)
+    full = model.expand(z, scale)
+    return {"values": full, "covariance": cov, "std": std, "rms": rms, "sigma0": sigma0,
+            "per_view_rms": per_view, "rvecs": poses[:, :3], "tvecs": poses[:, 3:] * length}
