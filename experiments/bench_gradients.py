@@ -10,7 +10,11 @@ call, compile included):
 * gradient: ``jax.jit(jax.grad(...))`` with respect to the target coordinates, for the heave
   and for its sigma;
 * the smoother: ``jr.smooth(...)`` eagerly, and ``jax.grad`` of its heave (eager: the smoother
-  is differentiated at its eager answer), against the smoother's own forward call.
+  is differentiated at its eager answer), against the smoother's own forward call;
+* the uncertainty budget (poses from jr.resect held, 2 mm target sigmas): ``jax.grad`` of the
+  last frame's total heave sigma w.r.t. the targets' sigmas, against the budget's forward;
+* the calibration (20 synthetic chessboard views, 9 x 6 corners, 0.3 px): ``jax.grad`` of
+  fx w.r.t. every corner, against ``calibrate``'s forward.
 
 The ratio gradient / forward is the issue's measure (goal at most 3x on 10,000 frames).
 
@@ -90,13 +94,38 @@ def main():
         rows.append(("smooth forward, eager", *timed(lambda: s_heave(X), a.repeats)))
         rows.append(("grad smooth heave, eager",
                      *timed(lambda: jax.grad(s_heave)(X), a.repeats)))
+    if not a.only_smooth:
+        from jaxresect.budget import uncertainty_budget
+        from jaxresect.calibration import calibrate
+        from jaxresect.calibration.synthetic import synthetic_views
+
+        res = jr.resect(cam, X, uv)
+        s0 = jnp.full((X.shape[0], 3), 0.002)
+
+        def total(s):
+            return uncertainty_budget(cam, X, uv, res, target_sigmas=s).sigma_total[-1, 2]
+
+        rows.append(("budget forward, eager", *timed(lambda: total(s0), a.repeats)))
+        rows.append(("grad budget sigma, eager", *timed(lambda: jax.grad(total)(s0),
+                                                        a.repeats)))
+        views = synthetic_views(np.random.default_rng(7), n_views=20, noise_px=0.3)
+        objs, imgs = list(views.object_points), [jnp.asarray(i) for i in views.image_points]
+
+        def fx(ii):
+            return calibrate(objs, ii, views.image_size).camera.fx
+
+        rows.append(("calibrate forward, eager", *timed(lambda: fx(imgs), a.repeats)))
+        rows.append(("grad calibrate fx, eager", *timed(lambda: jax.grad(fx)(imgs),
+                                                        a.repeats)))
     base = rows[0][2] if rows else None
     machine = _machine.machine()
-    sbase = next((w for n, _, w in rows if n == "smooth forward, eager"), None)
 
     def ratio(name, warm):
-        if "smooth" in name:
-            return f"{warm / sbase:5.2f}x the smoother's forward"
+        for key, what in (("smooth", "the smoother's"), ("budget", "the budget's"),
+                          ("calibrate", "calibrate's")):
+            if key in name:
+                fwd = next(w for n, _, w in rows if n == f"{key} forward, eager")
+                return f"{warm / fwd:5.2f}x {what} forward"
         return f"{warm / base:5.2f}x the eager forward"
 
     for name, cold, warm in rows:
