@@ -10,11 +10,12 @@ parameters, fitted by BFGS.  So a call whose inputs are traced (``jax.grad``, ``
 * the **answer** is the eager call's, on the inputs' values (the differentiated path is the
   answer path: the derivative is taken at the minimum the eager call returns);
 * the **tangent** is the forward derivative of the same solve, written in JAX with the host's
-  discrete choices held: the per-frame resections (:func:`jaxresect.resect`'s traced path
-  started at the eager solutions, differentiated through their optimum), the pooled
-  ``sigma_px``, the chart, the linearisation, the Kalman smoother (covariances, evidence) and
-  the MAP refinement (implicit differentiation through its optimum, ``jax.lax.custom_root``).
-  Reverse mode transposes that tangent.
+  discrete choices held: the per-frame resections (:func:`jaxresect.resection.report_at`: the
+  report at the eager per-frame minima, differentiated through the implicit function theorem
+  there, no search), the pooled ``sigma_px``, the chart, the linearisation, the Kalman
+  smoother (covariances, evidence) and the MAP refinement (started at the eager MAP states;
+  implicit differentiation through its optimum, ``jax.lax.custom_root``).  Reverse mode
+  transposes that tangent.
 
 With ``learn=True`` (Whittle's likelihood, the default) the learned prior's response to the
 data is part of the derivative: the implicit function theorem at Whittle's optimum
@@ -92,7 +93,8 @@ def smooth_traced(camera, object_points, image_points, visible, kw: dict):
         box["sm"] = sm
         x_c = np.asarray(eqx.combine(values, static)[2], dtype=float)
         vis, w = _weights(sm, x_c, visible, kw["robust"])
-        held = _Held(init=sm.raw.to_opencv(), vis=vis, w=w, prior=sm.prior)
+        fit = vis if kw["robust"] is None else vis & ~np.asarray(sm.raw.outliers)
+        held = _Held(init=sm.raw.to_opencv(), fit=fit, w=w, prior=sm.prior, state=sm.state)
         cfg = _Config(valid=_Mask(np.asarray(sm.raw.status) == Status.OK),
                       learned=sm.learning is not None and sm.learning.method == "whittle",
                       fps=sm.fps, options=sm.options, distorted=bool(sm.data.distorted),
@@ -143,11 +145,14 @@ class _Held(eqx.Module):
     call with new values reuses the compiled program)."""
 
     init: tuple
-    """``(rvecs, tvecs)`` the eager per-frame poses (the traced resection starts there)."""
-    vis: np.ndarray
+    """``(rvecs, tvecs)`` the eager per-frame poses: the minima the report is taken at."""
+    fit: np.ndarray
+    """``(F, n)`` the targets each per-frame pose was fitted to (visible, outliers out)."""
     w: np.ndarray
     prior: object
     """The prior the eager call used (learned, or the given one)."""
+    state: jax.Array
+    """``(F, D)`` the eager MAP states (the refinement starts there)."""
 
 
 class _Config(eqx.Module):
@@ -168,19 +173,21 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     shape and set of choices, so repeated derivatives (an optimisation over the targets, a
     sensitivity study) reuse it."""
     from . import smoothing as smo
-    from .resection import resect
+    from .resection import report_at
 
     camera, X, x, sig, prior, pivot = theta
     learned = prior is None and cfg.learned
     prior = held.prior if prior is None else prior
     opts = cfg.options
-    vis, w = held.vis, held.w
+    w = held.w
     X = jnp.asarray(X, dtype=float)
     x = jnp.asarray(x, dtype=float)
     F, n = x.shape[:2]
     valid = cfg.valid.a
     robust = cfg.robust
-    raw = resect(camera, X, x, vis, robust=robust, init=held.init)
+    # the per-frame minima: the eager poses, differentiated through the implicit function
+    # theorem there (the final eager adjustment is plain least squares on the fitted targets)
+    raw = report_at(camera, X, x, held.fit, held.init)
     if sig is None:
         red = jnp.where(valid, raw.redundancy, 0.0)
         s0 = jnp.where(valid, raw.sigma0, 0.0)
@@ -222,7 +229,8 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
     if learned:
         prior = _learned_prior(prior, y[:F], valid, Rbar, dt)
-    out = smo._solve_core(prior, dt, data, chart, lin, opts, None, mesh)
+    # the refinement starts at the eager MAP states (the minimum under the prior's value)
+    out = smo._solve_core(prior, dt, data, chart, lin, opts, None, mesh, s_known=held.state)
     sl = slice(0, F)
     return {"R": out["R"][sl], "t": out["t"][sl], "covariance": out["cov"][sl],
             "pose_covariance": out["pose_cov"][sl], "coordinates": out["z"][sl],

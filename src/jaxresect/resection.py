@@ -216,6 +216,8 @@ class _Statics(eqx.Module):
     setup: adj.Setup = eqx.field(static=True)
     mode: str = eqx.field(static=True)
     has_init: bool = eqx.field(static=True)
+    at_init: bool = eqx.field(static=True)
+    """The starts are the minimum (a derivative at an eager solution): report there."""
     planar_tol: float = eqx.field(static=True)
     outlier_threshold: float = eqx.field(static=True)
     outlier_min_px: float = eqx.field(static=True)
@@ -430,6 +432,12 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     inf = xp.full(cand.cost1.shape, np.inf)
     zero = xp.zeros(cand.cost1.shape, np.int32)
     w = fr.data[3]
+    if st.at_init:
+        # the starts are the minima: only the report (its derivative is the implicit
+        # function theorem's there)
+        return fr.apply(functools.partial(_report_batch, st), None, None, cand.R1, cand.t1,
+                        xp.zeros(cand.R1.shape[:1] + (3,)), cand.status, zero, cand.planar,
+                        xp.zeros(w.shape, bool), w, ok0.astype(np.int32), progress=progress)
 
     def start(R, t, interior=None):
         interior = xp.zeros(R.shape[:1] + (3,)) if interior is None else interior
@@ -536,6 +544,24 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     Returns:
         A :class:`Resection`.  One bad frame never changes another frame's answer.
     """
+    return _resect(camera, object_points, image_points, visible, interior=interior, fix=fix,
+                   robust=robust, sigma_px=sigma_px, init=init, options=options,
+                   devices=devices, progress=progress)
+
+
+def report_at(camera: Camera, object_points, image_points, visible, poses) -> Resection:
+    """The :class:`Resection` report (pose, sigma0, covariances) at given poses ``(rvecs,
+    tvecs)`` that are the per-frame minima of a plain (non-robust) adjustment of these
+    observations -- e.g. an eager :func:`resect`'s answer, its outliers left out of
+    ``visible``: no search, only the report, differentiable through the implicit function
+    theorem at those minima (what :mod:`jaxresect._smooth_gradients` differentiates)."""
+    return _resect(camera, object_points, image_points, visible, interior="fixed", fix=(),
+                   robust=None, sigma_px=None, init=poses, options=None, devices=None,
+                   progress=None, at_init=True)
+
+
+def _resect(camera, object_points, image_points, visible, *, interior, fix, robust, sigma_px,
+            init, options, devices, progress, at_init: bool = False) -> Resection:
     opts = AdjustmentOptions() if options is None else options
     if not isinstance(camera, Camera):
         raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
@@ -599,7 +625,7 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
     k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,
                       robust_scale=jnp.asarray(float(opts.robust_scale)))
-    st = _Statics(setup=setup, mode=mode, has_init=init is not None,
+    st = _Statics(setup=setup, mode=mode, has_init=init is not None, at_init=at_init,
                   planar_tol=float(opts.planar_tol),
                   outlier_threshold=float(opts.outlier_threshold),
                   outlier_min_px=float(opts.outlier_min_px),

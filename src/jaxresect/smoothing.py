@@ -565,15 +565,22 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
 
 @eqx.filter_jit
 def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
-                start: _Start | None = None, mesh: Mesh | None = None, keep=None):
+                start: _Start | None = None, mesh: Mesh | None = None, keep=None,
+                s_known=None):
     """The MAP solve.  ``start``: the first state's prior (windows); ``mesh``: shard the
     per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
     frames of this window that are kept (windows; then the filter's prediction for the next
-    window's first frame and the evidence of the kept frames are returned too)."""
+    window's first frame and the evidence of the kept frames are returned too);
+    ``s_known``: ``(F, D)`` the MAP states already found (an eager answer being
+    differentiated), where the refinement starts instead of the Kalman smoother's mean
+    (padded frames beyond them start there still)."""
     model = _model(prior, dt, start)
     first = kal.smooth(model, lin.L, lin.nu, lin.used, covariance=True)
     gains = jax.lax.stop_gradient(first.gains)
     s1 = jax.lax.stop_gradient(first.mean)
+    if s_known is not None:
+        n_known = s_known.shape[0]
+        s1 = s1.at[:n_known].set(jax.lax.stop_gradient(s_known))
     aux = {}
 
     def f(s):
