@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _config  # noqa: F401  (float64)
+from . import _linalg as _la
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, relative_motion, sixdof
 from .rotations import so3_exp
@@ -72,9 +73,11 @@ def _frame_gains(theta, base, index, X, R, t, obs, w):
     J = jax.jacfwd(res, 0)(y0, theta, Xf)
     Jt = jax.jacfwd(res, 1)(y0, theta, Xf)
     JX = jax.jacfwd(res, 2)(y0, theta, Xf)
-    N = J.T @ J
-    G_theta = -jnp.linalg.solve(N, J.T @ Jt)
-    G_X = -jnp.linalg.solve(N, J.T @ JX)
+    # unrolled Cholesky (jaxresect._linalg), not LAPACK: batched LAPACK kernels running
+    # concurrently deadlock jaxlib 0.10's CPU backend (10,000 frames hung in block_until_ready)
+    L, _ = _la.cholesky(J.T @ J)
+    G_theta = -_la.cho_solve(L, J.T @ Jt)
+    G_X = -_la.cho_solve(L, J.T @ JX)
     return G_theta, G_X
 
 

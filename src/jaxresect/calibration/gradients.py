@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _linalg as _la
 from ..camera import Camera
 from .adjustment import _residuals_all, normal_blocks
 
@@ -168,7 +169,8 @@ def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
     act = jnp.asarray(used)
     Vd = jnp.where(act[:, None, None], Vb, jnp.eye(6))
     Wm = jnp.where(act[:, None, None], Wb, 0.0)
-    ViWt = jax.vmap(jnp.linalg.solve)(Vd, jnp.swapaxes(Wm, 1, 2))
+    ViWt = jax.vmap(lambda A, B: _la.cho_solve(_la.cholesky(A)[0], B))(
+        Vd, jnp.swapaxes(Wm, 1, 2))
     S = U - jnp.einsum("vim,vmj->ij", Wm, ViWt)
     S = 0.5 * (S + S.T)
     dof = 2 * jnp.sum(w) - m - 6 * int(used.sum())
