@@ -13,7 +13,8 @@ For the non-planar cases the object frame is a random rotation and translation o
 frame.  Gaussian noise of 1 to 5 px on both coordinates; 6 to 50 points; ``--frames`` frames per
 configuration (default 1000).  Points are not clipped to the image (the literature's convention).
 
-Methods: ``jr.resect`` (defaults), OpenCV ``SOLVEPNP_ITERATIVE``, ``SQPNP``, ``EPNP`` and, for
+Methods: ``jr.resect`` (defaults, told the noise: ``sigma_px=sigma``, against which its
+per-frame chi-square fit check flags POOR_FIT), OpenCV ``SOLVEPNP_ITERATIVE``, ``SQPNP``, ``EPNP`` and, for
 planar targets, ``IPPE`` — each refined by ``solvePnPRefineLM`` — PoseLib's
 ``estimate_absolute_pose`` (LO-RANSAC with P3P, threshold 5 sigma, then least-squares
 refinement: loss ``TRIVIAL``), and the Cramér-Rao bound: 64 draws per frame from
@@ -80,8 +81,8 @@ as right as the eager one); the results then go to ``pnp_benchmark_traced.*``.""
 
 
 @jax.jit
-def _resect_traced(X, uv):
-    return jr.resect(CAM, X, uv)
+def _resect_traced(X, uv, sigma):
+    return jr.resect(CAM, X, uv, sigma_px=sigma)
 
 
 def machine() -> str:
@@ -205,7 +206,9 @@ def run_config(layout, n, sigma, F, seed, failures):
     planar = layout == "planar"
     res = {}
     t0 = time.perf_counter()
-    sol = _resect_traced(X, uv) if TAG else jr.resect(CAM, X, uv)
+    # jr.resect is told the protocol's pixel noise: its per-frame chi-square check (status
+    # POOR_FIT) tests the fit against it (default 2 px, below this protocol's 3-5 px)
+    sol = _resect_traced(X, uv, sigma) if TAG else jr.resect(CAM, X, uv, sigma_px=sigma)
     jax.block_until_ready(sol.R)
     t_jax = time.perf_counter() - t0
     Rj, tj = np.asarray(sol.R), np.asarray(sol.t)
