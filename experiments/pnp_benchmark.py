@@ -14,8 +14,8 @@ frame.  Gaussian noise of 1 to 5 px on both coordinates; 6 to 50 points; ``--fra
 configuration (default 1000).  Points are not clipped to the image (the literature's convention).
 
 Methods: ``jr.resect`` (defaults, told the noise: ``sigma_px=sigma``, against which its
-per-frame chi-square fit check flags POOR_FIT), OpenCV ``SOLVEPNP_ITERATIVE``, ``SQPNP``, ``EPNP`` and, for
-planar targets, ``IPPE`` — each refined by ``solvePnPRefineLM`` — PoseLib's
+per-frame chi-square fit check flags POOR_FIT), OpenCV ``SOLVEPNP_ITERATIVE``, ``SQPNP``,
+``EPNP`` and, for planar targets, ``IPPE`` — each refined by ``solvePnPRefineLM`` — PoseLib's
 ``estimate_absolute_pose`` (LO-RANSAC with P3P, threshold 5 sigma, then least-squares
 refinement: loss ``TRIVIAL``), and the Cramér-Rao bound: 64 draws per frame from
 ``N(0, design.predict(...).pose_covariance)`` at the true pose, i.e. the errors of an efficient
