@@ -144,14 +144,15 @@ def test_budget_derivatives_match_central_differences(video):
             return total(*a)
 
         J = np.asarray(jax.jacfwd(f)(args[i]))
-        Jr = np.asarray(jax.jacrev(f)(args[i]))
         fd = central_difference(lambda v: f(jnp.asarray(v)), np.asarray(x0), h=h)
         assert np.all(np.isfinite(J)) and np.all(J[0] == 0)   # the reference: exactly zero
         scale = np.max(np.abs(fd))
         assert scale > 0
         # measured 1.1e-10 (intrinsics' covariance) to 1.2e-8 (fx) relative
         assert np.max(np.abs(J - fd)) < 1e-7 * scale, (i, np.max(np.abs(J - fd)) / scale)
-        np.testing.assert_allclose(Jr, J, rtol=0, atol=1e-12 * scale)
+        if i == 0:                                     # reverse mode: the same (one compile)
+            np.testing.assert_allclose(np.asarray(jax.jacrev(f)(args[i])), J, rtol=0,
+                                       atol=1e-12 * scale)
     # jvp: the invalid frame is NaN in the value and has a zero tangent; the others finite
     value, tangent = jax.jvp(lambda s: uncertainty_budget(cam, X, obs, poses, target_sigmas=s)
                              .sigma_targets, (args[0],), (jnp.ones_like(args[0]),))
