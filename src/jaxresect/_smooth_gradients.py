@@ -28,17 +28,16 @@ prior's parameters are inputs like the others.  Not supported under :func:`jax.j
 
 from __future__ import annotations
 
-import concurrent.futures
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._chart import mean_chart
+from ._eager_derivative import at_eager_answer, is_traced
 from .status import Status
 
-__all__ = ["is_traced", "smooth_traced"]
+__all__ = ["smooth_traced"]
 
 _FIELDS = ("R", "t", "covariance", "pose_covariance", "coordinates", "state", "state_sigmas",
            "rms_px", "sigma_px", "log_evidence_value")
@@ -47,11 +46,6 @@ _FIELDS = ("R", "t", "covariance", "pose_covariance", "coordinates", "state", "s
 _NOT_EAGER = ("jaxresect.smooth: derivatives are taken at the eager solution, outside jax.jit "
               "and jax.vmap (its frame selection and learned prior are host decisions); call "
               "jax.grad / jax.jacfwd / jax.jvp on it directly")
-
-
-def is_traced(*trees) -> bool:
-    """Whether any leaf of ``trees`` is a JAX tracer."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(trees))
 
 
 def smooth_traced(camera, object_points, image_points, visible, kw: dict):
@@ -67,47 +61,25 @@ def smooth_traced(camera, object_points, image_points, visible, kw: dict):
     learn = kw["learn"]
     theta = (camera, object_points, image_points, kw["sigma_px"],
              kw["prior"] if learn is False else None, kw["pivot"])
-    dyn, static = eqx.partition(theta, eqx.is_inexact_array)
-    box = {}
 
     def host(values):
-        cam, X, x, sig, prior, pivot = eqx.combine(values, static)
+        cam, X, x, sig, prior, pivot = values
         args = {**kw, "prior": kw["prior"] if prior is None else prior, "sigma_px": sig,
                 "pivot": pivot}
         return smooth(cam, X, x, visible, **args)
 
-    @jax.custom_jvp
-    def fields(values):
-        raise ValueError(_NOT_EAGER)
-
-    @fields.defjvp
-    def _jvp(primals, tangents):
-        (values,), (dvalues,) = primals, tangents
-        if is_traced(values):
-            raise ValueError(_NOT_EAGER)
-        # the eager call, in a thread of its own: JAX's trace state is per thread, and under
-        # jax.grad this rule runs inside a partial-evaluation trace that would stage out the
-        # effectful parts of the solve (equinox's runtime checks) instead of running them
-        with concurrent.futures.ThreadPoolExecutor(1) as pool:
-            sm = pool.submit(host, values).result()
-        box["sm"] = sm
-        x_c = np.asarray(eqx.combine(values, static)[2], dtype=float)
-        vis, w = _weights(sm, x_c, visible, kw["robust"])
+    def resolve(sm, values):
+        vis, w = _weights(sm, np.asarray(values[2], dtype=float), visible, kw["robust"])
         fit = vis if kw["robust"] is None else vis & ~np.asarray(sm.raw.outliers)
         held = _Held(init=sm.raw.to_opencv(), fit=fit, w=w, prior=sm.prior, state=sm.state)
         cfg = _Config(valid=_Mask(np.asarray(sm.raw.status) == Status.OK),
                       learned=sm.learning is not None and sm.learning.method == "whittle",
                       fps=sm.fps, options=sm.options, distorted=bool(sm.data.distorted),
                       robust=kw["robust"])
+        return lambda th: _resolve(th, held, cfg)
 
-        def resolved(v):
-            return _resolve(eqx.combine(v, static), held, cfg)
-
-        _, dout = jax.jvp(resolved, (values,), (dvalues,))
-        return {k: jnp.asarray(getattr(sm, k)) for k in _FIELDS}, dout
-
-    out = fields(dyn)
-    return eqx.tree_at(lambda s: [getattr(s, k) for k in _FIELDS], box["sm"],
+    sm, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
+    return eqx.tree_at(lambda s: [getattr(s, k) for k in _FIELDS], sm,
                        [out[k] for k in _FIELDS])
 
 

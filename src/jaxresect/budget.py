@@ -186,7 +186,7 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     The frames' validity, the visibility and the reference frame are selections: they need
     concrete values (not under :func:`jax.jit`).
     """
-    from ._smooth_gradients import is_traced
+    from ._eager_derivative import is_traced
     from ._validate import concrete
 
     res_arrays = resection if isinstance(resection, tuple) else (

@@ -759,7 +759,8 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         raise ValueError(f"argument 'overlap': expected a non-negative integer (frames), got "
                          f"{overlap!r}")
     overlap = int(overlap)
-    from ._smooth_gradients import is_traced, smooth_traced
+    from ._eager_derivative import is_traced
+    from ._smooth_gradients import smooth_traced
 
     if is_traced(camera, object_points, image_points, sigma_px, prior, pivot, visible, init):
         return smooth_traced(camera, object_points, image_points, visible, dict(

@@ -38,9 +38,10 @@ import jax.scipy.linalg as jsl
 import lineax as lx
 
 from .. import _config  # noqa: F401  (float64)
+from .. import _linalg as _la
 from .model import Model, view_residuals
 
-__all__ = ["Adjusted", "adjust", "solve_dense", "normal_blocks"]
+__all__ = ["Adjusted", "adjust", "solve_dense", "normal_blocks", "precision"]
 
 
 class Adjusted(eqx.Module):
@@ -152,19 +153,28 @@ def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, l
           "k": jnp.asarray(0), "done": jnp.asarray(False), "conv": jnp.asarray(False)}
     s = jax.lax.while_loop(cond, body, s0)
     z, p = s["z"], s["p"]
-    r, U, W, Vb, gz, gp = blocks(z, p)
-    eye6 = jnp.eye(6)
-    Vd = jnp.where(active[:, None, None], Vb, eye6)
+    r, U, W, Vb, _, _ = blocks(z, p)
+    cov_z, sigma0 = precision(r, U, W, Vb, weights, active)
+    return Adjusted(z=z, poses=p, residuals=r, cov_z=cov_z, sigma0=sigma0, steps=s["k"],
+                    converged=s["conv"])
+
+
+def precision(r, U, W, Vb, weights, active):
+    """``(cov_z, sigma0)`` at a minimum: ``sigma0^2 S^-1`` with ``S`` the Schur complement of
+    the poses (undamped), ``sigma0^2 = |r|^2 / (2 N - m - 6 V)``; ``weights`` already zero for
+    inactive views (whose pose blocks are replaced by the identity)."""
+    Vd = jnp.where(active[:, None, None], Vb, jnp.eye(6))
     Wm = jnp.where(active[:, None, None], W, 0.0)
-    ViWt = jax.vmap(jnp.linalg.solve)(Vd, jnp.swapaxes(Wm, 1, 2))
+    # unrolled Cholesky of the 6x6 blocks (jaxresect._linalg), not batched LAPACK: see
+    # jaxresect.budget
+    ViWt = jax.vmap(lambda A, B: _la.cho_solve(_la.cholesky(A)[0], B))(
+        Vd, jnp.swapaxes(Wm, 1, 2))
     S = U - jnp.einsum("vim,vmj->ij", Wm, ViWt)
     S = 0.5 * (S + S.T)
-    n_obs = 2 * jnp.sum(weights)
-    dof = n_obs - z.shape[0] - 6 * jnp.sum(active)
+    dof = 2 * jnp.sum(weights) - U.shape[0] - 6 * jnp.sum(active)
     sigma0 = jnp.sqrt(jnp.sum(r * r) / jnp.maximum(dof, 1))
     cov_z = sigma0 ** 2 * jnp.linalg.inv(S)
-    return Adjusted(z=z, poses=p, residuals=r, cov_z=0.5 * (cov_z + cov_z.T), sigma0=sigma0,
-                    steps=s["k"], converged=s["conv"])
+    return 0.5 * (cov_z + cov_z.T), sigma0
 
 
 def solve_dense(model: Model, z0, poses0, points, observed, weights, scale, length_scale,

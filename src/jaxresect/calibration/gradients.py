@@ -20,7 +20,6 @@ Not under :func:`jax.jit` or :func:`jax.vmap` (the choices need the inputs' valu
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 
 import equinox as eqx
@@ -28,9 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _linalg as _la
+from .._eager_derivative import at_eager_answer
 from ..camera import Camera
-from .adjustment import _residuals_all, normal_blocks
+from .adjustment import _residuals_all, normal_blocks, precision
 
 __all__ = ["calibrate_traced"]
 
@@ -43,38 +42,19 @@ _NOT_EAGER = ("jaxresect.calibration.calibrate: derivatives are taken at the eag
 
 def calibrate_traced(object_points, image_points, image_size, kw: dict):
     """:func:`~jaxresect.calibration.calibrate` (keyword arguments ``kw``) on traced corners."""
-    from .._smooth_gradients import is_traced
     from .solve import calibrate
 
     theta = (list(object_points), list(image_points))
-    dyn, static = eqx.partition(theta, eqx.is_inexact_array)
-    box = {}
 
     def host(values):
-        objs, imgs = eqx.combine(values, static)
+        objs, imgs = values
         return calibrate([np.asarray(o, float) for o in objs],
                          [np.asarray(i, float) for i in imgs], image_size, **kw)
 
-    @jax.custom_jvp
-    def fields(values):
-        raise ValueError(_NOT_EAGER)
+    def resolve(cal, values):
+        return lambda th: _resolve(th, cal)
 
-    @fields.defjvp
-    def _jvp(primals, tangents):
-        (values,), (dvalues,) = primals, tangents
-        if is_traced(values):
-            raise ValueError(_NOT_EAGER)
-        # the eager call in a thread of its own (JAX's trace state is per thread): see
-        # jaxresect._smooth_gradients
-        with concurrent.futures.ThreadPoolExecutor(1) as pool:
-            cal = pool.submit(host, values).result()
-        box["cal"] = cal
-        _, dout = jax.jvp(lambda v: _resolve(eqx.combine(v, static), cal), (values,),
-                          (dvalues,))
-        return {k: jnp.asarray(getattr(cal, k), dtype=float) for k in _FIELDS}, dout
-
-    out = fields(dyn)
-    cal = box["cal"]
+    cal, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
     v = out["values"]
     W, H = cal.image_size
     camera = Camera(v[0], v[1], v[2], v[3], v[4:], W, H, n_dist=cal.model.n_dist)
@@ -167,19 +147,11 @@ def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
     # what adjust() reports at its minimum, as functions of u and the corners
     r, U, Wb, Vb, _, _ = normal_blocks(model, z, poses, P, O, w, scale, length)
     act = jnp.asarray(used)
-    Vd = jnp.where(act[:, None, None], Vb, jnp.eye(6))
-    Wm = jnp.where(act[:, None, None], Wb, 0.0)
-    ViWt = jax.vmap(lambda A, B: _la.cho_solve(_la.cholesky(A)[0], B))(
-        Vd, jnp.swapaxes(Wm, 1, 2))
-    S = U - jnp.einsum("vim,vmj->ij", Wm, ViWt)
-    S = 0.5 * (S + S.T)
-    dof = 2 * jnp.sum(w) - m - 6 * int(used.sum())
+    cov_z, sigma0 = precision(r, U, Wb, Vb, w, act)
     r2 = jnp.sum(r * r, axis=(1, 2))
-    sigma0 = jnp.sqrt(jnp.sum(r2) / jnp.maximum(dof, 1))
-    cov_z = sigma0 ** 2 * jnp.linalg.inv(S)
     rows = jnp.concatenate([jnp.full(4, scale), jnp.ones(model.n_full - 4)])
     A = rows[:, None] * jnp.asarray(model.design(1.0))
-    cov = A @ (0.5 * (cov_z + cov_z.T)) @ A.T
+    cov = A @ cov_z @ A.T
     var = jnp.diagonal(cov)
     pos = var > 0
     std = jnp.where(pos, jnp.sqrt(jnp.where(pos, var, 1.0)), 0.0)

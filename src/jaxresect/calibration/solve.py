@@ -92,7 +92,7 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
     the implicit function theorem at the adjustment's minimum, the rejected views and the
     blunders held (:mod:`.gradients`).
     """
-    from .._smooth_gradients import is_traced
+    from .._eager_derivative import is_traced
 
     if is_traced(object_points, image_points):
         from .gradients import calibrate_traced
