@@ -38,6 +38,7 @@ import numpy as np
 
 from . import _config  # noqa: F401  (float64)
 from . import _linalg as _la
+from ._adjustment import safe_sqrt
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, relative_motion, sixdof
 from .rotations import so3_exp
@@ -100,10 +101,6 @@ def _sensitivities(theta, base, index, X, R, t, obs, w, ref, origin):
     S_X = A @ G_X + B @ G_X[ref][None]
     is_ref = (jnp.arange(R.shape[0]) == ref)[:, None, None]
     return jnp.where(is_ref, 0.0, S_theta), jnp.where(is_ref, 0.0, S_X)
-
-
-def _sig(cov):
-    return np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0.0, None))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,9 +290,9 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         var_pix = jnp.diagonal(motion.covariance, axis1=-2, axis2=-1)
     var = [jnp.diagonal(c, axis1=-2, axis2=-1) for c in (cov_i, cov_x, cov_sys)]
     nan = jnp.asarray(~valid)
-    sig_pix, sig_i, sig_x, sig_sys = (jnp.where(nan[:, None], jnp.nan, _safe_sqrt(v))
+    sig_pix, sig_i, sig_x, sig_sys = (jnp.where(nan[:, None], jnp.nan, safe_sqrt(v))
                                       for v in (var_pix, *var))
-    sig_tot = jnp.where(nan[:, None], jnp.nan, _safe_sqrt(var_pix + var[2]))
+    sig_tot = jnp.where(nan[:, None], jnp.nan, safe_sqrt(var_pix + var[2]))
     if pose_cov is None:
         sig_pix = sig_tot = jnp.full((F, 6), jnp.nan)
     cov_sys, S_t, S_X = (jnp.where(nan[:, None, None], jnp.nan, a) for a in (cov_sys, S_t, S_X))
@@ -303,13 +300,6 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     if not traced:
         out = tuple(np.array(a) for a in out)
     return Budget(*out, intrinsics_names=names, reference=ref)
-
-
-def _safe_sqrt(v):
-    """``sqrt(max(v, 0))`` whose derivative is 0 (not infinite) where ``v <= 0`` (the reference
-    frame, exact by definition): NaN-free gradients."""
-    pos = v > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, v, 1.0)), 0.0)
 
 
 def _base(camera: Camera) -> jax.Array:

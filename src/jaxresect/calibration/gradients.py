@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._adjustment import safe_sqrt
 from .._eager_derivative import at_eager_answer
 from ..camera import Camera
 from .adjustment import _residuals_all, normal_blocks, precision
@@ -152,9 +153,7 @@ def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
     rows = jnp.concatenate([jnp.full(4, scale), jnp.ones(model.n_full - 4)])
     A = rows[:, None] * jnp.asarray(model.design(1.0))
     cov = A @ cov_z @ A.T
-    var = jnp.diagonal(cov)
-    pos = var > 0
-    std = jnp.where(pos, jnp.sqrt(jnp.where(pos, var, 1.0)), 0.0)
+    std = safe_sqrt(jnp.diagonal(cov))
     counts = jnp.sum(held.weights, 1)
     rms = jnp.sqrt(jnp.sum(jnp.where(act, r2, 0.0)) / jnp.sum(jnp.where(act, counts, 0.0)))
     view_rms = jnp.sqrt(r2 / jnp.maximum(counts, 1))
