@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxresect as jr
+from jaxresect import Status
 
 from conftest import central_difference
 
@@ -193,19 +194,39 @@ def test_grad_robust_free_interior_and_sigma_px(request):
 
 def test_traced_and_eager_choose_the_same_solution(request):
     """One algorithm: under jit the same candidates and the same choice as eagerly, on planar
-    (two-fold), few-point and ordinary frames."""
+    (two-fold), few-point and ordinary frames, and on few points with much noise, where the
+    closed forms end behind the camera and the rotation search finds the pose."""
     if _in_fresh_process(request):
         return
-    traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status))(jr.resect(CAM, XX, xx)))
-    for planar, n in ((True, 5), (False, 6), (False, 12)):
-        X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
-        # one compiled program for the three: padded to 12 targets, the extra ones unseen
-        X = np.concatenate([X, np.repeat(X[:1], 12 - n, 0)])
+    import cv2
+
+    from conftest import random_frame
+    from jaxresect.resection import AdjustmentOptions
+
+    traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status, r.starts))(
+        jr.resect(CAM, XX, xx)))
+    rng = np.random.default_rng(8)    # 4 of its 12 frames lost without the search
+    hard = [random_frame(rng, n=6, box=((1, 1, 4), (2, 2, 8))) for _ in range(12)]
+    X_hard = np.stack([f[0] for f in hard])
+    uv_hard = np.stack([cv2.projectPoints(f[0], f[1], f[2], np.asarray(CAM.K), None)[0][:, 0]
+                        for f in hard])
+    uv_hard = uv_hard + rng.normal(0, 4.0, uv_hard.shape)
+    for planar, n in ((True, 5), (False, 6), (False, 12), (None, 6)):
+        if planar is None:
+            X, uv = X_hard, uv_hard
+            lost = jr.resect(CAM, X, uv, options=AdjustmentOptions(search=False)).status
+            assert np.sum(np.asarray(lost) == Status.BEHIND_CAMERA) >= 4
+        else:
+            X, uv = _scene(12, n=n, noise=1.0, planar=planar, seed=3)
+            X = np.broadcast_to(X, (12,) + X.shape)
+        # one compiled program for all: per-frame targets padded to 12, the extra ones unseen
+        X = np.concatenate([X, np.repeat(X[:, :1], 12 - n, 1)], 1)
         uv = np.concatenate([uv, np.full((12, 12 - n, 2), np.nan)], 1)
         eager = jr.resect(CAM, X, uv)
-        (rv_t, tv_t), st_t = traced(X, uv)
+        (rv_t, tv_t), st_t, starts_t = traced(X, uv)
         rv_e, tv_e = eager.to_opencv()
         np.testing.assert_array_equal(np.asarray(st_t), np.asarray(eager.status))
+        np.testing.assert_array_equal(np.asarray(starts_t), np.asarray(eager.starts))
         ok = np.asarray(eager.valid)
         assert ok.sum() >= 10
         np.testing.assert_allclose(np.asarray(rv_t)[ok], np.asarray(rv_e)[ok], atol=1e-9)

@@ -224,6 +224,54 @@ def test_fixed_angle_and_given_start():
         jr.resect(CAM, X, uv, fix=("theta",))
 
 
+def _front_cost(X, uv, r, t):
+    """Reprojection cost (px^2) of an OpenCV pose; inf when a point is behind the camera."""
+    R = cv2.Rodrigues(np.asarray(r, float))[0]
+    if np.any((X @ R.T + np.ravel(t))[:, 2] <= 0):
+        return np.inf
+    return float(np.sum((cv2.projectPoints(X, np.asarray(r, float), np.asarray(t, float), K,
+                                           DIST)[0][:, 0] - uv) ** 2))
+
+
+def test_few_points_and_much_noise_lose_no_frame_behind_the_camera():
+    """Six targets off the optical axis, 4 px of noise (the PnP benchmark's uncentred case):
+    the DLT and EPnP both end behind the camera on about a quarter of the frames; the rotation
+    search (jaxresect.rotation_search) finds every frame's best minimum, no higher than the
+    best of OpenCV's refined ITERATIVE, SQPNP and EPNP."""
+    from conftest import random_frame
+    from jaxresect.resection import AdjustmentOptions
+
+    rng = np.random.default_rng(0)
+    frames = [random_frame(rng, n=6, box=((1, 1, 4), (2, 2, 8))) for _ in range(100)]
+    X = np.stack([f[0] for f in frames])
+    uv = np.stack([cv2.projectPoints(f[0], f[1], f[2], K, DIST)[0][:, 0] for f in frames])
+    uv = uv + rng.normal(0, 4.0, uv.shape)
+    best = []
+    for k in range(len(X)):
+        costs = [np.inf]
+        for flag in (cv2.SOLVEPNP_ITERATIVE, cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
+            ok, r, t = cv2.solvePnP(X[k], uv[k], K, DIST, flags=flag)
+            if ok:
+                r, t = cv2.solvePnPRefineLM(X[k], uv[k], K, DIST, r, t)
+                costs.append(_front_cost(X[k], uv[k], r, t))
+        best.append(min(costs))
+    best = np.array(best)
+    assert np.all(np.isfinite(best))
+
+    def excess(res):
+        rv, tv = (np.asarray(a) for a in res.to_opencv())
+        c = np.array([_front_cost(X[k], uv[k], rv[k], tv[k]) if res.status[k] == Status.OK
+                      else np.inf for k in range(len(X))])
+        return c > best * (1 + 1e-6)
+
+    without = jr.resect(CAM, X, uv, sigma_px=4.0, options=AdjustmentOptions(search=False))
+    lost = np.asarray(without.status) == Status.BEHIND_CAMERA
+    assert lost.sum() >= 10 and excess(without).sum() >= lost.sum()   # the scene is hard
+    res = jr.resect(CAM, X, uv, sigma_px=4.0)
+    np.testing.assert_array_equal(np.asarray(res.status), Status.OK)
+    assert not np.any(excess(res))
+
+
 def test_robust_loss_rejects_blunders(scene, solved):
     X, rv, tv, uv = scene
     blunder = uv[:16].copy()

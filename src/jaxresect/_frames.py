@@ -6,9 +6,14 @@ One algorithm, two executions, the same answer per frame:
   chunks of a few fixed sizes (so one compiled kernel serves every video length), handed to the
   devices round-robin, and the results scattered back into host buffers.  A stage that only a
   few frames need (the second candidate, a straggler's further steps) costs only those frames.
-* **traced** (inside ``jit``/``grad``/``vmap``): the kernel is ``vmap``-ed over every frame and
-  the results merged with ``where``; nothing is padded, so no frame ever carries a singular
-  system into a derivative.
+* **traced** (inside ``jit``/``grad``/``vmap``): a stage every frame needs (the candidates, the
+  report) is ``vmap``-ed over every frame, unpadded, so no frame ever carries a singular system
+  into a derivative.  A stage that only some frames need is *compacted*: the indices of those
+  frames are gathered (``jnp.nonzero`` with a static size), and a ``while_loop`` runs the kernel
+  on batches of ``chunk`` of them only and scatters the results back.  Its cost follows the
+  number of frames that need it, as eagerly.  Such stages are searches (refinement rounds, the
+  rotation search): they carry no derivative (the report's implicit function theorem does), so
+  their results are ``stop_gradient``-ed.
 
 Each frame's computation is independent of the others under ``vmap``, so the two executions
 agree frame by frame.
@@ -76,10 +81,9 @@ class Frames:
         jitted, ``vmap``-ed function of a batch); ``default`` (a pytree of per-frame arrays)
         elsewhere.  ``extra`` are further per-frame arrays (pytrees) aligned with the frames."""
         if self.traced:
-            out = kernel(self.shared, *self.data, *extra)
             if mask is None:
-                return out
-            return self.where(mask, out, default)
+                return kernel(self.shared, *self.data, *extra)
+            return self._apply_compacted(kernel, mask, default, extra)
         idx = np.arange(self.n) if mask is None else np.flatnonzero(np.asarray(mask))
         if default is None:
             result = None
@@ -114,6 +118,31 @@ class Frames:
             if progress is not None:
                 progress(start + m, idx.size)
         return result
+
+
+    def _apply_compacted(self, kernel, mask, default, extra):
+        """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
+        ``while_loop`` over ``ceil(count / chunk)`` batches), ``default`` elsewhere."""
+        n = self.n
+        size = min(self.chunk, n)
+        stop = jax.lax.stop_gradient
+        mask = stop(mask)
+        count = jnp.sum(mask.astype(jnp.int32))
+        padded = -(-n // size) * size
+        idx = jnp.nonzero(mask, size=padded, fill_value=0)[0]
+        data, extra, default = stop((self.data, extra, default))
+
+        def body(i, result):
+            slot = i * size + jnp.arange(size)
+            rows = jax.lax.dynamic_slice(idx, (i * size,), (size,))
+            args = jax.tree_util.tree_map(lambda a: a[rows], (data, extra))
+            out = kernel(self.shared, *args[0], *args[1])
+            # padding slots write nowhere (an index past the end is dropped)
+            dest = jnp.where(slot < count, rows, n)
+            return jax.tree_util.tree_map(
+                lambda r, o: r.at[dest].set(o.astype(r.dtype), mode="drop"), result, out)
+
+        return jax.lax.fori_loop(0, (count + size - 1) // size, body, default)
 
 
 def batched(fn: Callable) -> Callable:

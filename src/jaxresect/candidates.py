@@ -10,6 +10,9 @@ same batch; the frame keeps its lowest-cost valid solution:
   ambiguity of a plane solved exactly;
 * **user starts** (``init=``): that pose alone.
 
+Where every closed-form start of a non-coplanar frame fails (few points and much noise), the
+whole-video solve falls back on :mod:`jaxresect.rotation_search`, which needs no closed form.
+
 Each candidate carries its closed-form reprojection cost (normalised image units, squared), so
 the solver can skip a second candidate that cannot win.  Never raises: the initialisation's
 :class:`~jaxresect.status.Status` is returned per frame.

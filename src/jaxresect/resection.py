@@ -77,6 +77,11 @@ class AdjustmentOptions(eqx.Module):
     same_deg: float = eqx.field(static=True, default=2.0)
     """Two closed-form starts closer than this (degrees of rotation, and the same fraction of a
     radian in translation relative to the range) lie in one basin: the second is skipped."""
+    search: bool = eqx.field(static=True, default=True)
+    """The rotation search (:mod:`jaxresect.rotation_search`) for non-coplanar frames whose
+    closed-form starts all end behind the camera, unconverged, or at a fit that fails the
+    poor-fit test (few points, much noise: the DLT and EPnP degrade there).  It costs only the
+    frames that need it, eagerly and under ``jit``."""
     neighbours: bool = eqx.field(static=True, default=True)
     """The neighbours' sweep (see ``retry``)."""
     neighbour_deg: float = eqx.field(static=True, default=10.0)
@@ -278,6 +283,18 @@ def _k_candidates(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti):
         init=(Ri, ti) if st.has_init else None)
 
 
+def _k_search(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R1, R2):
+    """The rotation search's start (:mod:`jaxresect.rotation_search`), the closed forms'
+    rotations among its starts: ``(R, t, ok)``."""
+    from .candidates import normalised
+    from .rotation_search import search_pose
+
+    sh, pts, uv = jax.lax.stop_gradient((sh, pts, uv))
+    xn = normalised(sh.dist, sh.K, uv, w, st.setup.distorted)
+    R, t, cost = search_pose(_points(sh, pts), xn, w, extra_starts=jnp.stack([R1, R2]))
+    return R, t, jnp.isfinite(cost)
+
+
 def _k_refine(setup: adj.Setup, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, start: adj.Refined,
               weights):
     sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
@@ -296,12 +313,22 @@ def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, i
     return (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale, st.outlier_min_px))
 
 
-def _chi2_quantile(nu, z):
+def _chi2_quantile(nu, z, xp=jnp):
     """Wilson-Hilferty approximation of the chi-square quantile with ``nu`` degrees of freedom
     at the standard normal quantile ``z``."""
-    nu = jnp.maximum(nu, 1.0)
+    nu = xp.maximum(nu, 1.0)
     a = 2.0 / (9.0 * nu)
-    return nu * (1.0 - a + z * jnp.sqrt(a)) ** 3
+    return nu * (1.0 - a + z * xp.sqrt(a)) ** 3
+
+
+def _poor(fr: Frames, st: _Statics, sol: adj.Refined, w):
+    """Per frame: the report's chi-square fit test failed at ``sol`` (a local minimum far
+    above the pixel noise; the robust objective, when robust, is a lower bound)."""
+    xp = fr.xp
+    sig = fr.shared.sigma_px
+    s_fit = st.fit_sigma_px if sig is None else (sig if fr.traced else np.asarray(sig))
+    nu = 2.0 * xp.sum(w, -1) - len(st.setup.free)
+    return sol.objective / (s_fit * s_fit) > _chi2_quantile(nu, st.fit_quantile_z, xp)
 
 
 def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior,
@@ -358,6 +385,7 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, int
 
 
 _candidates_batch = batched(_k_candidates)
+_search_batch = batched(_k_search)
 _refine_batch = batched(_k_refine)
 _outliers_batch = batched(_k_outliers)
 _report_batch = batched(_k_report)
@@ -455,6 +483,21 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     steps = best.steps + xp.where(need2, second.steps, 0)
     starts = ok0.astype(np.int32) + need2
     best, _ = _better(fr, best, second, need2)
+    # few points and much noise: where the closed forms' starts end behind the camera, never
+    # converge or fit far worse than the noise, the rotation search from the cube's rotations
+    if opts.retry and opts.search and not st.has_init:
+        need_s = ~cand.planar & ((cand.status == Status.BEHIND_CAMERA) |
+                                 (ok0 & ((best.status != Status.OK) | _poor(fr, st, best, w))))
+        eye = xp.broadcast_to(xp.eye(3), cand.R1.shape)
+        Rs, ts, oks = fr.apply(functools.partial(_search_batch, st), need_s,
+                               (eye, xp.zeros(cand.t1.shape), xp.zeros(need_s.shape, bool)),
+                               cand.R1, cand.R2)
+        need_s = need_s & oks
+        found = _refine_rounds(fr, rsetup, rounds, start(Rs, ts), need_s, w)
+        steps = steps + xp.where(need_s, found.steps, 0)
+        starts = starts + need_s
+        best, _ = _better(fr, best, found, need_s)
+        ok0 = ok0 | need_s
     # a video is smooth: a neighbour's solution is a candidate where the frame failed or its
     # rotation jumps from that neighbour's
     if opts.retry and opts.neighbours and fr.n > 1:
