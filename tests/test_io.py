@@ -34,6 +34,24 @@ def test_targets_roundtrip_and_errors(tmp_path):
         io.read_targets(tmp_path / "missing.csv")
 
 
+def test_target_sigmas_roundtrip_and_errors(tmp_path):
+    p = tmp_path / "t.csv"
+    assert io.read_target_sigmas(io.write_targets(p, ["A"], [[0, 0, 0]])) is None
+    io.write_targets(p, ["A", "B"], [[0, 0, 0], [1, 2, 3]],
+                     sigmas=[[0.001, 0.002, 0.003], [0, 0, 0.0005]])
+    ids, X = io.read_targets(p)
+    assert ids == ["A", "B"]
+    np.testing.assert_allclose(io.read_target_sigmas(p), [[0.001, 0.002, 0.003], [0, 0, 5e-4]])
+    for name, text, msg in (
+            ("s1.csv", "id,X,Y,Z,sX,sZ\nA,0,0,0,1,1\n", r"s1\.csv: column\(s\) sX, sZ without sY"),
+            ("s2.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,-0.1,0\n",
+             r"s2\.csv, line 2, column 'sY': '-0.1' is negative"),
+            ("s3.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,,0\n", r"line 2, column 'sY': empty"),
+            ("s4.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,x,0\n", r"column 'sY': 'x' is not a number")):
+        with pytest.raises(ValueError, match=msg):
+            io.read_target_sigmas(write(tmp_path, name, text))
+
+
 def test_observations_dense_arrays_and_errors(tmp_path):
     p = write(tmp_path, "o.csv", "frame,id,x,y,time,quality\n3,B,10,20,0.1,0.9\n3,A,1,2,0.1,0.8\n"
               "5,A,3,4,0.17,1\n")

@@ -129,3 +129,89 @@ def test_resect_command_keeps_a_stray_frame_sparse(demo_run, tmp_path, capsys):
     n_lines = len(text.splitlines()) + 1
     assert f"obs.csv, line {n_lines}: frame 1000000000 follows frame 29" in capsys.readouterr().err
     assert not (tmp_path / "s.csv").exists()
+
+
+def _budget_inputs(demo_run, tmp_path):
+    """The demo's camera as an OpenCV YAML file with an intrinsics covariance (as written by
+    ``jaxresect calibrate``) and its targets with sX,sY,sZ of 2 mm."""
+    import cv2
+
+    import jaxresect as jr
+
+    inp = demo_run / "input"
+    cam = jr.Camera.load(inp / "camera.json")
+    yml = tmp_path / "camera.yml"
+    cam.save(yml)
+    sd = np.array([0.8, 0.8, 0.6, 0.6, 0.004, 0.01, 2e-4, 2e-4, 0.02])   # fx..k3
+    fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_APPEND)
+    fs.write("intrinsics_covariance", np.diag(sd ** 2))
+    fs.write("intrinsics_names", "fx fy cx cy k1 k2 p1 p2 k3")
+    fs.release()
+    ids, X = io.read_targets(inp / "targets.csv")
+    tgt = tmp_path / "targets.csv"
+    io.write_targets(tgt, ids, X, sigmas=np.full((len(ids), 3), 0.002))
+    return cam, yml, ids, X, tgt, np.diag(sd ** 2)
+
+
+def test_resect_command_writes_the_uncertainty_budget(demo_run, tmp_path, capsys):
+    """A camera file with an intrinsics covariance and targets with sX,sY,sZ: the motion table
+    gets the budget's columns (the same as jaxresect.budget on the same resection) and the
+    total combines the table's own sigma with the systematic part; a targets file with only
+    some of the columns is a one-line error."""
+    import jaxresect as jr
+    from jaxresect.budget import uncertainty_budget
+
+    cam, yml, ids, X, tgt, cov = _budget_inputs(demo_run, tmp_path)
+    out = tmp_path / "poses.csv"
+    obs = demo_run / "run" / "observations.csv"
+    rc = main(["resect", "--camera", str(yml), "--targets", str(tgt), "--observations",
+               str(obs), "--out", str(out), "--no-progress"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "uncertainty budget from intrinsics" in printed and "sX,sY,sZ" in printed
+    table = io.read_table(out)
+    o = io.read_observations(obs, ids=ids)
+    res = jr.resect(cam, X, o.xy)
+    b = uncertainty_budget(cam, X, o.xy, res, intrinsics_cov=cov,
+                           target_sigmas=np.full((len(ids), 3), 0.002))
+    for i, d in enumerate(("surge", "sway", "heave", "roll", "pitch", "yaw")):
+        ok = np.isfinite(table[f"sigma_sys_{d}"])
+        assert ok.sum() >= 29
+        np.testing.assert_allclose(table[f"sigma_sys_{d}"][ok], b.sigma_systematic[ok, i],
+                                   rtol=1e-9)
+        np.testing.assert_allclose(table[f"sigma_intr_{d}"][ok], b.sigma_intrinsics[ok, i],
+                                   rtol=1e-9)
+        np.testing.assert_allclose(table[f"sigma_total_{d}"][ok], np.hypot(
+            table[f"sigma_{d}"][ok], table[f"sigma_sys_{d}"][ok]), rtol=1e-9)
+    # the reference frame: exact by definition
+    assert table["sigma_sys_heave"][0] == 0.0 and np.nanmax(table["sigma_sys_heave"]) > 1e-5
+
+    bad = tmp_path / "bad_targets.csv"
+    bad.write_text("id,X,Y,Z,sX\n" + "\n".join(f"{i},{p[0]},{p[1]},{p[2]},0.001"
+                                               for i, p in zip(ids, X)) + "\n")
+    rc = main(["resect", "--camera", str(yml), "--targets", str(bad), "--observations",
+               str(obs), "--out", str(tmp_path / "p2.csv"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc != 0 and "sX without sY, sZ" in err and len(err.strip().splitlines()) == 1
+
+
+def test_run_pipeline_writes_the_budget_to_summary_and_report(demo_run, tmp_path):
+    """`jaxresect run` with the budget's inputs: summary.json carries the per-DOF budget, the
+    motion table its columns, and the report a budget section with its figure."""
+    from jaxresect.pipeline import run_pipeline
+
+    _, yml, _, _, tgt, _ = _budget_inputs(demo_run, tmp_path)
+    inp = demo_run / "input"
+    out = tmp_path / "run"
+    run_pipeline(inp / "video.avi", yml, tgt, out, seeds=inp / "seeds.csv", smooth="none",
+                 progress=False)
+    summary = json.loads((out / "summary.json").read_text())
+    b = summary["uncertainty_budget"]
+    assert len(b["sources"]) == 2 and b["reference_frame"] == summary["reference_frame"]
+    heave = b["per_dof"]["heave"]
+    assert heave["systematic"] > 0 and heave["total"] >= heave["systematic"]
+    np.testing.assert_allclose(heave["systematic"] ** 2,
+                               heave["intrinsics"] ** 2 + heave["targets"] ** 2, rtol=1e-6)
+    assert "sigma_sys_heave" in (out / "motion.csv").read_text().splitlines()[0]
+    page = (out / "report.html").read_text()
+    assert 'id="budget"' in page and (out / "figures" / "budget.png").is_file()

@@ -43,7 +43,7 @@ from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, relative_motion, sixdof
 from .rotations import so3_exp
 
-__all__ = ["Budget", "uncertainty_budget", "INTRINSIC_NAMES"]
+__all__ = ["Budget", "uncertainty_budget", "budget_inputs", "INTRINSIC_NAMES"]
 
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
@@ -131,12 +131,15 @@ class Budget:
     reference: int
     dof_names: tuple[str, ...] = DOF_NAMES
 
-    def columns(self) -> dict[str, np.ndarray]:
+    def columns(self, random_sigmas=None) -> dict[str, np.ndarray]:
         """Motion-table columns ``sigma_sys_<dof>``, ``sigma_intr_<dof>``, ``sigma_targ_<dof>``,
-        ``sigma_total_<dof>``."""
+        ``sigma_total_<dof>``.  ``random_sigmas`` ``(F, 6)`` replaces the pixel part in the
+        total (e.g. a smoother's posterior sigmas, which the motion table then carries)."""
+        total = self.sigma_total if random_sigmas is None else np.sqrt(
+            np.asarray(random_sigmas, float) ** 2 + self.sigma_systematic ** 2)
         out = {}
         for key, arr in (("sys", self.sigma_systematic), ("intr", self.sigma_intrinsics),
-                         ("targ", self.sigma_targets), ("total", self.sigma_total)):
+                         ("targ", self.sigma_targets), ("total", total)):
             out.update({f"sigma_{key}_{d}": arr[:, i] for i, d in enumerate(self.dof_names)})
         return out
 
@@ -300,6 +303,46 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     if not traced:
         out = tuple(np.array(a) for a in out)
     return Budget(*out, intrinsics_names=names, reference=ref)
+
+
+def budget_inputs(camera_path, targets_path):
+    """The budget's inputs as the command line finds them: ``(intrinsics, target_sigmas,
+    sources)`` with ``intrinsics`` ``(names, covariance)`` from the camera file
+    (``intrinsics_covariance``, written by ``jaxresect calibrate``) or ``None``,
+    ``target_sigmas`` the targets file's ``sX,sY,sZ`` columns or ``None``, and ``sources`` the
+    list of what was found (for messages and ``summary.json``)."""
+    from .calibration.storage import optional_covariance
+    from .io import read_target_sigmas
+
+    intr = optional_covariance(camera_path) if camera_path is not None else None
+    sig = read_target_sigmas(targets_path)
+    sources = []
+    if intr is not None:
+        sources.append(f"intrinsics ({camera_path}: {' '.join(intr[0])})")
+    if sig is not None:
+        sources.append(f"targets ({targets_path}: sX,sY,sZ)")
+    return intr, sig, sources
+
+
+def budget_for(camera, object_points, image_points, resection, intrinsics, target_sigmas, *,
+               reference=None, origin=None):
+    """:func:`uncertainty_budget` from :func:`budget_inputs`' findings (``None`` when there is
+    neither an intrinsics covariance nor target sigmas)."""
+    if intrinsics is None and target_sigmas is None:
+        return None
+    names, cov = intrinsics if intrinsics is not None else (INTRINSIC_NAMES[:9], None)
+    return uncertainty_budget(camera, object_points, image_points, resection,
+                              intrinsics_cov=cov, intrinsics_names=names,
+                              target_sigmas=target_sigmas, reference=reference, origin=origin)
+
+
+def budget_record(budget: Budget, sources, frames=None) -> dict:
+    """The budget for ``summary.json``: sources, reference frame and the per-DOF table (RMS over
+    the valid frames; m and deg, as the motion table)."""
+    ref = budget.reference if frames is None else int(np.asarray(frames)[budget.reference])
+    return {"sources": list(sources), "reference_frame": ref,
+            "units": {d: ("m" if i < 3 else "deg") for i, d in enumerate(budget.dof_names)},
+            "per_dof": budget.table()}
 
 
 def _base(camera: Camera) -> jax.Array:

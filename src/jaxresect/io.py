@@ -27,6 +27,8 @@ __all__ = [
     "MOTION_COLUMNS",
     "Observations",
     "read_targets",
+    "read_target_sigmas",
+    "SIGMA_COLUMNS",
     "write_targets",
     "read_observations",
     "write_observations",
@@ -108,10 +110,31 @@ def _num(path, line, col, text, *, integer=False):
     return v
 
 
+SIGMA_COLUMNS = ("sX", "sY", "sZ")
+"""Optional columns of a targets file: the survey's standard deviations of ``X, Y, Z`` (m)."""
+
+
 def read_targets(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
-    """Read a targets file ``id,X,Y,Z``: returns ``(ids, XYZ (n, 3) metres)``."""
-    path = Path(path)
-    _, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    """Read a targets file ``id,X,Y,Z[,sX,sY,sZ]``: returns ``(ids, XYZ (n, 3) metres)``."""
+    ids, xyz, _ = _read_targets(Path(path))
+    return ids, xyz
+
+
+def read_target_sigmas(path: str | os.PathLike) -> np.ndarray | None:
+    """The optional ``sX,sY,sZ`` columns of a targets file (m, ``(n, 3)``, in the order of
+    :func:`read_targets`), or ``None`` when the file has none.  All three or none; each value a
+    finite number at least 0 (one-line ``ValueError`` naming the line and column)."""
+    return _read_targets(Path(path))[2]
+
+
+def _read_targets(path: Path):
+    header, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    have = [c for c in SIGMA_COLUMNS if c in header]
+    if have and len(have) < 3:
+        missing = [c for c in SIGMA_COLUMNS if c not in header]
+        raise ValueError(f"{path}: column(s) {', '.join(have)} without {', '.join(missing)} "
+                         "(the survey's standard deviations are sX,sY,sZ, all three or none)")
+    sig = []
     ids, pts, seen = [], [], {}
     for line, r in rows:
         tid = r["id"]
@@ -123,15 +146,34 @@ def read_targets(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
         seen[tid] = line
         ids.append(tid)
         pts.append([_num(path, line, c, r[c]) for c in ("X", "Y", "Z")])
+        if have:
+            row = []
+            for c in SIGMA_COLUMNS:
+                if r[c] == "":
+                    raise ValueError(f"{path}, line {line}, column {c!r}: empty (give the "
+                                     "standard deviation in metres, 0 for an exact target)")
+                v = _num(path, line, c, r[c])
+                if v < 0:
+                    raise ValueError(f"{path}, line {line}, column {c!r}: {r[c]!r} is negative "
+                                     "(a standard deviation in metres)")
+                row.append(v)
+            sig.append(row)
     if not ids:
         raise ValueError(f"{path}: no targets (only a header)")
-    return ids, np.asarray(pts, dtype=np.float64)
+    return ids, np.asarray(pts, dtype=np.float64), \
+        (np.asarray(sig, dtype=np.float64) if have else None)
 
 
-def write_targets(path, ids, xyz) -> Path:
-    """Write a targets file ``id,X,Y,Z`` atomically."""
+def write_targets(path, ids, xyz, sigmas=None) -> Path:
+    """Write a targets file ``id,X,Y,Z`` (with ``sigmas (n, 3)``: ``,sX,sY,sZ``) atomically."""
     xyz = np.asarray(xyz, dtype=float)
-    out = ["id,X,Y,Z"] + [f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}" for i, p in zip(ids, xyz)]
+    if sigmas is None:
+        out = ["id,X,Y,Z"] + [f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}" for i, p in zip(ids, xyz)]
+    else:
+        sg = np.asarray(sigmas, dtype=float)
+        out = ["id,X,Y,Z,sX,sY,sZ"] + [
+            f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g},{q[0]:.9g},{q[1]:.9g},{q[2]:.9g}"
+            for i, p, q in zip(ids, xyz, sg)]
     return atomic_write_text(path, "\n".join(out) + "\n")
 
 

@@ -105,7 +105,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                                smooth=smooth, reference_frame=reference_frame, origin=origin,
                                fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
                                report=report, report_kwargs=report_kwargs, force=force)
-    cam, ids, X, source, origin = checked
+    cam, ids, X, source, origin, budget = checked
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
         result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
                              seeds=seeds, pattern=pattern, smooth=smooth,
@@ -113,7 +113,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                              interior=interior, robust=robust, sigma_px=sigma_px,
                              track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
-                             shown_as=out_dir)
+                             shown_as=out_dir, budget=budget)
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -128,7 +128,8 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
     the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
     the reference frame within it), the smoothing prior and the report's arguments and files.
-    Returns ``(camera, ids, X, frame source, origin)``."""
+    Returns ``(camera, ids, X, frame source, origin, budget inputs)`` (the last from
+    :func:`jaxresect.budget.budget_inputs`)."""
     import jaxresect as jr
 
     from ._fs import check_output_dir, names
@@ -162,6 +163,9 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
     ids, X = io.read_targets(targets)
     check_targets(X, str(targets), interior)
+    from .budget import budget_inputs
+
+    budget = budget_inputs(None if isinstance(camera, jr.Camera) else camera, targets)
     if seeds is not None and isinstance(seeds, (str, Path)):
         io.read_seeds(seeds, ids, targets)
     if pattern is not None:
@@ -175,14 +179,16 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
         from .report import check_report_inputs
 
         check_report_inputs(**(report_kwargs or {}))
-    return cam, ids, X, source, origin
+    return cam, ids, X, source, origin, budget
 
 
 def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
                 pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
-                track_options, report, report_kwargs, progress, shown_as) -> RunResult:
+                track_options, report, report_kwargs, progress, shown_as, budget) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
     from ._validate import status_breakdown
+
+    budget_in, budget_sources = budget[:2], budget[2]
 
     timings = {}
     paths = {}
@@ -247,8 +253,20 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     else:
         motion, cols = raw_motion, raw_cols
 
-    # 4. 6DOF table ------------------------------------------------------------------------
+    # 4. 6DOF table (and the uncertainty budget, when the inputs carry one) -----------------
     table = {"frame": frames, "time": times, **cols}
+    budget_info = None
+    if budget_sources:
+        from .budget import budget_for, budget_record
+        from .motion import DOF_NAMES
+
+        t0 = time.perf_counter()
+        b = budget_for(cam, X, obs.xy, res, budget_in[0], budget_in[1],
+                       reference=motion.reference, origin=origin)
+        random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
+        table.update(b.columns(random_sigmas=random))
+        budget_info = budget_record(b, budget_sources, frames)
+        timings["budget_s"] = time.perf_counter() - t0
     paths["motion"] = io.write_table(out / "motion.csv", table)
     status = np.asarray(cols["status"])
     valid = status == 0
@@ -270,6 +288,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "robust": robust,
         "smoothing": smooth if smooth not in (None, "none") else None,
         "prior": prior_info,
+        "uncertainty_budget": budget_info,
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,
         "tracking": {"rows": int(np.isfinite(obs.xy[..., 0]).sum()),

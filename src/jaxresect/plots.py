@@ -349,3 +349,32 @@ def plot_clock_offset(clock) -> Figure:
     ax1.grid(alpha=0.3)
     fig.suptitle("clock offset by cross-correlation")
     return fig
+
+
+def plot_budget(per_dof: dict) -> Figure:
+    """The 6DOF uncertainty budget: per DOF, the RMS sigma of each source (pixels, intrinsics,
+    targets) and the total (mm for translations, degrees for rotations)."""
+    fig = _fig(9.0, 3.4)
+    sources = (("pixels", "#1f77b4"), ("intrinsics", "#ff7f0e"), ("targets", "#2ca02c"),
+               ("total", "#444444"))
+    groups = (DOFS[:3], DOFS[3:])
+    for j, dofs in enumerate(groups):
+        ax = fig.add_subplot(1, 2, j + 1)
+        x = np.arange(len(dofs))
+        width = 0.8 / len(sources)
+        for i, (src, color) in enumerate(sources):
+            vals = []
+            for d in dofs:
+                scale, _ = _scale(d)
+                v = per_dof.get(d, {}).get(src)
+                vals.append(scale * v if isinstance(v, (int, float)) else np.nan)
+            ax.bar(x + (i - 1.5) * width, vals, width, label=src, color=color)
+        ax.set_xticks(x, dofs)
+        ax.set_ylabel("sigma [" + _scale(dofs[0])[1] + "]")
+        ax.grid(axis="y", alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=8)
+    fig.suptitle("Uncertainty budget (RMS over the valid frames, relative to the reference)",
+                 fontsize=10)
+    return fig
+

@@ -536,6 +536,36 @@ def _residuals_section(page: _Page, run: RunData, results: dict):
     page.section("residuals", "Reprojection residuals", body)
 
 
+def _budget_section(page: _Page, run: RunData, results: dict):
+    """The 6DOF uncertainty budget from summary.json (written when the camera file has an
+    intrinsics covariance or the targets have sX,sY,sZ)."""
+    from .plots import plot_budget
+
+    b = run.summary.get("uncertainty_budget")
+    if not isinstance(b, dict) or not isinstance(b.get("per_dof"), dict):
+        return
+    per = b["per_dof"]
+    rows = []
+    for d in DOFS:
+        scale, unit = _disp(d)
+        v = per.get(d, {})
+        rows.append([f"{d} [{unit}]"] + [_f(scale * v[k], 3) if isinstance(v.get(k), (int, float))
+                                         else "—" for k in ("pixels", "intrinsics", "targets",
+                                                            "systematic", "total")])
+    src = ", ".join(html.escape(str(x)) for x in b.get("sources", []))
+    body = (f"<p>Standard deviations of the 6DOF relative to the reference frame (frame "
+            f"{_f(b.get('reference_frame'))}), RMS over the valid frames, by source: the "
+            "frame's own pixel noise (random), and the errors common to every frame of the "
+            "video (systematic): the camera's intrinsics and the surveyed targets. Inputs: "
+            f"{src}.</p>")
+    body += _table(["DOF", "pixels", "intrinsics", "targets", "systematic", "total"], rows)
+    body += page.figure(plot_budget(per), "budget", "Uncertainty budget per DOF and source.")
+    body += ('<p class="note">Per frame: the motion table\'s sigma_sys_*, sigma_intr_*, '
+             "sigma_targ_* and sigma_total_* columns.</p>")
+    results["uncertainty_budget"] = b
+    page.section("budget", "Uncertainty budget", body)
+
+
 def _overlay_section(page: _Page, run: RunData, out: Path):
     rel = os.path.relpath(run.overlay, out).replace(os.sep, "/")
     page.section("overlay", "Tracking overlay",
@@ -767,6 +797,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                     results, rec, prism=prism, transform=T, clock_offset=clock_offset,
                     max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
         _residuals_section(page, run, results)
+        _budget_section(page, run, results)
         if run.overlay is not None:
             _overlay_section(page, run, out)
         files = []

@@ -28,7 +28,7 @@ import numpy as np
 
 from .._fs import atomic_write
 
-__all__ = ["write_calibration", "read_covariance"]
+__all__ = ["write_calibration", "read_covariance", "optional_covariance"]
 
 
 def _flags(model) -> str:
@@ -113,3 +113,24 @@ def read_covariance(path: str | os.PathLike) -> tuple[tuple[str, ...], np.ndarra
         raise ValueError(f"{path}: field 'intrinsics_covariance' must be square, one row per "
                          "name in 'intrinsics_names'")
     return names, cov
+
+
+def optional_covariance(path: str | os.PathLike):
+    """``(names, covariance)`` from an OpenCV camera file (``.yml``, ``.yaml``, ``.xml``) that
+    carries ``intrinsics_covariance``, or ``None`` when it has none (another calibration tool's
+    file, or a ``.json`` camera file); a malformed covariance is a one-line ``ValueError``."""
+    path = Path(path)
+    if path.suffix.lower() not in (".yml", ".yaml", ".xml"):
+        return None
+    import cv2
+
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError):
+        return None
+    try:
+        has = not fs.getNode("intrinsics_covariance").empty()
+    finally:
+        fs.release()
+    return read_covariance(path) if has else None
+
