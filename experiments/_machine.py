@@ -35,3 +35,20 @@ def machine(*extra_packages: str) -> str:
             parts.append(f"{name} (not installed)")
     parts.append(f"devices {[str(d) for d in jax.devices()]}")
     return ", ".join(parts)
+
+
+def commit() -> str:
+    """The short hash of the checked-out commit, with ``+dirty`` when the library or the
+    experiments differ from it (what a recorded result measured)."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "src", "experiments/*.py"],
+                               cwd=root, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
