@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -126,8 +125,7 @@ def main():
     machine = _machine.machine()
     print(machine)
     if a.record:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent).stdout.strip()
+        commit = _machine.commit()
         lines = [f"\n## {dt.date.today()}: hard scenes (code at {commit})\n",
                  f"Machine: {machine}\n",
                  "| scene | frames x points | jr.resect warm (us/frame) | cold (s) | OpenCV loops "
