@@ -33,6 +33,7 @@ from .dlt import (
     dlt_matrix,
     homography,
 )
+from .collinearity import normalised_cost
 from .epnp import epnp_pose
 from .ippe import ippe_poses
 from .status import Status
@@ -67,10 +68,7 @@ def normalised(dist, K, uv, w, distorted=True):
 
 
 def _cost(R, t, points, xn, w):
-    X = points @ R.T + t
-    z = jnp.where(jnp.abs(X[:, 2]) > 1e-12, X[:, 2], 1e-12)
-    e = xn - X[:, :2] / z[:, None]
-    c = jnp.sum(w * jnp.sum(e * e, -1))
+    c = normalised_cost(points @ R.T + t, xn, w)
     ok = jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(t)) & jnp.isfinite(c)
     return jnp.where(ok, c, jnp.inf)
 

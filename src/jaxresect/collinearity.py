@@ -35,6 +35,7 @@ __all__ = [
     "frame_residuals",
     "b_matrix",
     "parameters_from_pose",
+    "normalised_cost",
 ]
 
 PARAMETER_NAMES = ("X0", "Y0", "Z0", "omega", "phi", "kappa", "f", "x0", "y0")
@@ -103,3 +104,21 @@ def parameters_from_pose(camera: Camera, X0: Float[Array, 3],
     """The nine-parameter vector of a camera (``f = fx``, ``x0 = y0 = 0``) and exterior pose."""
     z = jnp.zeros_like(camera.fx)
     return jnp.concatenate([jnp.asarray(X0), jnp.asarray(opk), jnp.stack([camera.fx, z, z])])
+
+
+def normalised_cost(Xc: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Array, " n"],
+                    front: bool = False):
+    """Sum of squared reprojection errors of camera-frame points ``Xc`` against normalised image
+    points ``xn`` (weights ``w``), the closed-form starts' cost.  ``front``: infinite when a
+    visible point is not in front of the camera (a pinhole cost cannot tell a pose from its
+    mirror twin behind the camera); otherwise depths are clamped away from zero."""
+    z = Xc[:, 2]
+    if front:
+        ok = jnp.all(jnp.where(w > 0, z > 0, True))
+        z = jnp.where(z > 0, z, 1.0)
+    else:
+        z = jnp.where(jnp.abs(z) > 1e-12, z, 1e-12)
+    e = xn - Xc[:, :2] / z[:, None]
+    c = jnp.sum(w * jnp.sum(e * e, -1))
+    return jnp.where(ok, c, jnp.inf) if front else c
+

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _linalg as _la
+from .collinearity import normalised_cost
 
 __all__ = ["ippe_plane", "ippe_poses"]
 
@@ -57,9 +58,7 @@ def _translation(R, ab, xn, w):
 def _cost(R, t, ab, xn, w):
     """Sum of squared reprojection errors in normalised image units."""
     X = ab[:, 0:1] * R[:, 0][None] + ab[:, 1:2] * R[:, 1][None] + t[None]
-    z = jnp.where(jnp.abs(X[:, 2]) > 1e-12, X[:, 2], 1e-12)
-    e = xn - X[:, :2] / z[:, None]
-    return jnp.sum(w * jnp.sum(e * e, -1))
+    return normalised_cost(X, xn, w)
 
 
 def ippe_plane(H: Float[Array, "3 3"], ab: Float[Array, "n 2"], xn: Float[Array, "n 2"],

@@ -34,6 +34,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _linalg as _la
+from .collinearity import normalised_cost
 from .rotations import hat, so3_exp
 
 __all__ = ["CUBE_ROTATIONS", "object_space_matrix", "search_pose"]
@@ -117,14 +118,8 @@ def search_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[A
 
     def reprojection(R):
         t = T @ R.reshape(9)
-        Xcam = Xc @ R.T + t
-        z = Xcam[:, 2]
-        front = jnp.all(jnp.where(w > 0, z > 0, True))
-        zs = jnp.where(z > 0, z, 1.0)
-        e = xn - Xcam[:, :2] / zs[:, None]
-        cost = jnp.sum(w * jnp.sum(e * e, -1))
-        ok = front & jnp.isfinite(cost)
-        return jnp.where(ok, cost, jnp.inf), t - R @ c
+        cost = normalised_cost(Xc @ R.T + t, xn, w, front=True)
+        return jnp.where(jnp.isfinite(cost), cost, jnp.inf), t - R @ c
 
     costs, ts = jax.vmap(reprojection)(Rs)
     k = jnp.argmin(costs)
