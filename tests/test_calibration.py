@@ -51,7 +51,9 @@ def test_same_intrinsics_rms_and_sigmas_as_opencv(views, cal):
     assert abs(cal.rms - rms) < 1e-10
     np.testing.assert_allclose(cal.per_view_rms, per_view, atol=1e-8)
     # sigmas: the intrinsics block of sigma0^2 (J^T J)^-1, poses marginalised, as OpenCV's
-    np.testing.assert_allclose(cal.std, std[:9], rtol=2e-6)
+    # (fx, fy measured 3.7e-6 relative on an AMD EPYC, below 2e-6 on an Intel Xeon: the two
+    # minima agree to 2e-6 px, and the sigmas follow the Jacobians there)
+    np.testing.assert_allclose(cal.std, std[:9], rtol=1e-5)
     assert cal.rejected == ()
     # and the truth is within 4 sigma (the noise is the only error)
     truth = ours_vector(views.K, views.dist, 9)

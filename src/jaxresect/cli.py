@@ -21,7 +21,7 @@ import importlib
 import os
 import sys
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "console_main", "build_parser", "COMMANDS"]
 
 COMMANDS = (
     "demo",
@@ -105,5 +105,27 @@ def main(argv: list[str] | None = None) -> int:
     return int(rc or 0)
 
 
+def console_main() -> None:
+    """The console script ``jaxresect`` and ``python -m jaxresect.cli``: :func:`main`'s status as
+    the exit status.
+
+    After an interrupt (130) the process ends by ``os._exit(130)`` once the streams are
+    flushed, skipping the interpreter's finalization: under load the test suite saw a run
+    print ``jaxresect: interrupted`` (main had returned 130) and still end by SIGINT
+    (status -2).  CPython can do that at exit under ``-m`` (3.12 sets its "unhandled
+    KeyboardInterrupt" flag when the interrupt ended code run from a string, even if caught),
+    and a library's finalizer can re-deliver it; nothing is left to clean up by then (the
+    staging directory went with the exception), so the status is made 130 for certain."""
+    rc = main()
+    if rc == 130:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(130)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console_main()
