@@ -336,6 +336,20 @@ def budget_for(camera, object_points, image_points, resection, intrinsics, targe
                               target_sigmas=target_sigmas, reference=reference, origin=origin)
 
 
+def table_budget(camera, object_points, image_points, resection, inputs, table, *,
+                 reference=None, origin=None):
+    """The budget's motion-table columns for ``table`` (a motion table's columns, whose
+    ``sigma_<dof>`` are the random part: per-frame or smoothed) from :func:`budget_inputs`'
+    ``inputs``: ``(columns, Budget)``, or ``({}, None)`` when the inputs carry no budget."""
+    intr, sig = inputs[0], inputs[1]
+    b = budget_for(camera, object_points, image_points, resection, intr, sig,
+                   reference=reference, origin=origin)
+    if b is None:
+        return {}, None
+    random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
+    return b.columns(random_sigmas=random), b
+
+
 def budget_record(budget: Budget, sources, frames=None) -> dict:
     """The budget for ``summary.json``: sources, reference frame and the per-DOF table (RMS over
     the valid frames; m and deg, as the motion table)."""

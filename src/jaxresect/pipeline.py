@@ -188,7 +188,6 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
     from ._validate import status_breakdown
 
-    budget_in, budget_sources = budget[:2], budget[2]
 
     timings = {}
     paths = {}
@@ -256,16 +255,14 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     # 4. 6DOF table (and the uncertainty budget, when the inputs carry one) -----------------
     table = {"frame": frames, "time": times, **cols}
     budget_info = None
-    if budget_sources:
-        from .budget import budget_for, budget_record
-        from .motion import DOF_NAMES
+    if budget[2]:
+        from .budget import budget_record, table_budget
 
         t0 = time.perf_counter()
-        b = budget_for(cam, X, obs.xy, res, budget_in[0], budget_in[1],
-                       reference=motion.reference, origin=origin)
-        random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
-        table.update(b.columns(random_sigmas=random))
-        budget_info = budget_record(b, budget_sources, frames)
+        bcols, b = table_budget(cam, X, obs.xy, res, budget, table, reference=motion.reference,
+                                origin=origin)
+        table.update(bcols)
+        budget_info = budget_record(b, budget[2], frames)
         timings["budget_s"] = time.perf_counter() - t0
     paths["motion"] = io.write_table(out / "motion.csv", table)
     status = np.asarray(cols["status"])

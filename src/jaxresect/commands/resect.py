@@ -117,25 +117,20 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
     return res, motion, {"frame": obs.frames, "time": obs.times(fps), **cols}
 
 
-def add_budget(table, intr, tsig, sources, camera, X, obs, res, motion, origin_text):
-    """The uncertainty budget's columns added to ``table`` (and its per-DOF RMS printed) when
-    the camera file has an intrinsics covariance or the targets have sX,sY,sZ; else
-    ``table`` unchanged.  The systematic part is the per-frame resection's (smoothing does not
-    reduce an error common to all frames); ``sigma_total_*`` combines it with the table's own
-    sigmas (posterior ones when smoothed)."""
-    import numpy as np
-
-    from ..budget import budget_for
+def add_budget(table, inputs, camera, X, obs, res, motion, origin_text):
+    """``table`` with the uncertainty budget's columns (and its per-DOF RMS printed) when the
+    camera file has an intrinsics covariance or the targets have sX,sY,sZ; else unchanged.
+    The systematic part is the per-frame resection's (smoothing does not reduce an error common
+    to all frames); ``sigma_total_*`` combines it with the table's own sigmas."""
+    from ..budget import table_budget
     from ..motion import DOF_NAMES
 
-    b = budget_for(camera, X, obs.xy, res, intr, tsig, reference=motion.reference,
-                   origin=parse_origin(origin_text))
+    cols, b = table_budget(camera, X, obs.xy, res, inputs, table, reference=motion.reference,
+                           origin=parse_origin(origin_text))
     if b is None:
         return table
-    random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
-    cols = b.columns(random_sigmas=random)
     rows = b.table()
-    print("uncertainty budget from " + "; ".join(sources) + ": systematic sigma (RMS) " +
+    print("uncertainty budget from " + "; ".join(inputs[2]) + ": systematic sigma (RMS) " +
           ", ".join(f"{d} {1000 * rows[d]['systematic']:.2f} mm" if i < 3 else
                     f"{d} {rows[d]['systematic']:.4f} deg" for i, d in enumerate(DOF_NAMES)))
     return {**table, **cols}
@@ -160,7 +155,7 @@ def run(args) -> int:
     obs.row_of(args.reference)
     from ..budget import budget_inputs
 
-    intr, tsig, sources = budget_inputs(args.camera, args.targets)
+    budget = budget_inputs(args.camera, args.targets)
     if args.smooth != "none":
         obs.require_regular("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
@@ -182,7 +177,7 @@ def run(args) -> int:
         bridged = int(np.sum(np.asarray(sm.bridged)))
         print(f"smoothing: {type(sm.prior).__name__} prior learned "
               f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
-    table = add_budget(table, intr, tsig, sources, camera, X, obs, res, motion, args.origin)
+    table = add_budget(table, budget, camera, X, obs, res, motion, args.origin)
     io.write_table(out, table)
     status = np.asarray(res.status)
     valid = status == 0
