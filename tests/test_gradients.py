@@ -200,8 +200,9 @@ def test_traced_and_eager_choose_the_same_solution(request):
         return
     import cv2
 
-    from conftest import random_frame
     from jaxresect.resection import AdjustmentOptions
+
+    from conftest import random_frame
 
     traced = jax.jit(lambda XX, xx: (lambda r: (r.to_opencv(), r.status, r.starts))(
         jr.resect(CAM, XX, xx)))

@@ -47,7 +47,8 @@ def test_target_sigmas_roundtrip_and_errors(tmp_path):
             ("s2.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,-0.1,0\n",
              r"s2\.csv, line 2, column 'sY': '-0.1' is negative"),
             ("s3.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,,0\n", r"line 2, column 'sY': empty"),
-            ("s4.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,x,0\n", r"column 'sY': 'x' is not a number")):
+            ("s4.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,x,0\n",
+             r"column 'sY': 'x' is not a number")):
         with pytest.raises(ValueError, match=msg):
             io.read_target_sigmas(write(tmp_path, name, text))
 

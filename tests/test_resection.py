@@ -238,8 +238,9 @@ def test_few_points_and_much_noise_lose_no_frame_behind_the_camera():
     the DLT and EPnP both end behind the camera on about a quarter of the frames; the rotation
     search (jaxresect.rotation_search) finds every frame's best minimum, no higher than the
     best of OpenCV's refined ITERATIVE, SQPNP and EPNP."""
-    from conftest import random_frame
     from jaxresect.resection import AdjustmentOptions
+
+    from conftest import random_frame
 
     rng = np.random.default_rng(0)
     frames = [random_frame(rng, n=6, box=((1, 1, 4), (2, 2, 8))) for _ in range(100)]

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from .collinearity import normalised_cost
 from .dlt import (
     COLLINEAR_TOL,
     PLANAR_TOL,
@@ -33,7 +34,6 @@ from .dlt import (
     dlt_matrix,
     homography,
 )
-from .collinearity import normalised_cost
 from .epnp import epnp_pose
 from .ippe import ippe_poses
 from .status import Status
