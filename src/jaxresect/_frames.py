@@ -119,7 +119,6 @@ class Frames:
                 progress(start + m, idx.size)
         return result
 
-
     def _apply_compacted(self, kernel, mask, default, extra):
         """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
         ``while_loop`` over ``ceil(count / chunk)`` batches), ``default`` elsewhere."""
