@@ -36,12 +36,13 @@ def test_targets_roundtrip_and_errors(tmp_path):
 
 def test_target_sigmas_roundtrip_and_errors(tmp_path):
     p = tmp_path / "t.csv"
-    assert io.read_target_sigmas(io.write_targets(p, ["A"], [[0, 0, 0]])) is None
+    assert io.read_surveyed_targets(io.write_targets(p, ["A"], [[0, 0, 0]]))[2] is None
     io.write_targets(p, ["A", "B"], [[0, 0, 0], [1, 2, 3]],
                      sigmas=[[0.001, 0.002, 0.003], [0, 0, 0.0005]])
     ids, X = io.read_targets(p)
     assert ids == ["A", "B"]
-    np.testing.assert_allclose(io.read_target_sigmas(p), [[0.001, 0.002, 0.003], [0, 0, 5e-4]])
+    np.testing.assert_allclose(io.read_surveyed_targets(p)[2],
+                               [[0.001, 0.002, 0.003], [0, 0, 5e-4]])
     for name, text, msg in (
             ("s1.csv", "id,X,Y,Z,sX,sZ\nA,0,0,0,1,1\n", r"s1\.csv: column\(s\) sX, sZ without sY"),
             ("s2.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,-0.1,0\n",
@@ -50,7 +51,7 @@ def test_target_sigmas_roundtrip_and_errors(tmp_path):
             ("s4.csv", "id,X,Y,Z,sX,sY,sZ\nA,0,0,0,0.1,x,0\n",
              r"column 'sY': 'x' is not a number")):
         with pytest.raises(ValueError, match=msg):
-            io.read_target_sigmas(write(tmp_path, name, text))
+            io.read_surveyed_targets(write(tmp_path, name, text))
 
 
 def test_observations_dense_arrays_and_errors(tmp_path):

@@ -305,35 +305,22 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     return Budget(*out, intrinsics_names=names, reference=ref)
 
 
-def budget_inputs(camera_path, targets_path):
+def budget_inputs(camera_path, target_sigmas, targets_path):
     """The budget's inputs as the command line finds them: ``(intrinsics, target_sigmas,
     sources)`` with ``intrinsics`` ``(names, covariance)`` from the camera file
     (``intrinsics_covariance``, written by ``jaxresect calibrate``) or ``None``,
-    ``target_sigmas`` the targets file's ``sX,sY,sZ`` columns or ``None``, and ``sources`` the
-    list of what was found (for messages and ``summary.json``)."""
+    ``target_sigmas`` the targets file's ``sX,sY,sZ`` columns
+    (:func:`jaxresect.io.read_surveyed_targets`) or ``None``, and ``sources`` the list of what
+    was found (for messages and ``summary.json``)."""
     from .calibration.storage import optional_covariance
-    from .io import read_target_sigmas
 
     intr = optional_covariance(camera_path) if camera_path is not None else None
-    sig = read_target_sigmas(targets_path)
     sources = []
     if intr is not None:
         sources.append(f"intrinsics ({camera_path}: {' '.join(intr[0])})")
-    if sig is not None:
+    if target_sigmas is not None:
         sources.append(f"targets ({targets_path}: sX,sY,sZ)")
-    return intr, sig, sources
-
-
-def budget_for(camera, object_points, image_points, resection, intrinsics, target_sigmas, *,
-               reference=None, origin=None):
-    """:func:`uncertainty_budget` from :func:`budget_inputs`' findings (``None`` when there is
-    neither an intrinsics covariance nor target sigmas)."""
-    if intrinsics is None and target_sigmas is None:
-        return None
-    names, cov = intrinsics if intrinsics is not None else (INTRINSIC_NAMES[:9], None)
-    return uncertainty_budget(camera, object_points, image_points, resection,
-                              intrinsics_cov=cov, intrinsics_names=names,
-                              target_sigmas=target_sigmas, reference=reference, origin=origin)
+    return intr, target_sigmas, sources
 
 
 def table_budget(camera, object_points, image_points, resection, inputs, table, *,
@@ -342,10 +329,12 @@ def table_budget(camera, object_points, image_points, resection, inputs, table, 
     ``sigma_<dof>`` are the random part: per-frame or smoothed) from :func:`budget_inputs`'
     ``inputs``: ``(columns, Budget)``, or ``({}, None)`` when the inputs carry no budget."""
     intr, sig = inputs[0], inputs[1]
-    b = budget_for(camera, object_points, image_points, resection, intr, sig,
-                   reference=reference, origin=origin)
-    if b is None:
+    if intr is None and sig is None:
         return {}, None
+    names, cov = intr if intr is not None else (INTRINSIC_NAMES[:9], None)
+    b = uncertainty_budget(camera, object_points, image_points, resection, intrinsics_cov=cov,
+                           intrinsics_names=names, target_sigmas=sig, reference=reference,
+                           origin=origin)
     random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
     return b.columns(random_sigmas=random), b
 

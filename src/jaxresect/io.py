@@ -27,7 +27,7 @@ __all__ = [
     "MOTION_COLUMNS",
     "Observations",
     "read_targets",
-    "read_target_sigmas",
+    "read_surveyed_targets",
     "SIGMA_COLUMNS",
     "write_targets",
     "read_observations",
@@ -120,11 +120,11 @@ def read_targets(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     return ids, xyz
 
 
-def read_target_sigmas(path: str | os.PathLike) -> np.ndarray | None:
-    """The optional ``sX,sY,sZ`` columns of a targets file (m, ``(n, 3)``, in the order of
-    :func:`read_targets`), or ``None`` when the file has none.  All three or none; each value a
-    finite number at least 0 (one-line ``ValueError`` naming the line and column)."""
-    return _read_targets(Path(path))[2]
+def read_surveyed_targets(path: str | os.PathLike):
+    """:func:`read_targets` with the optional ``sX,sY,sZ`` columns: ``(ids, XYZ, sigmas)``,
+    ``sigmas`` ``(n, 3)`` metres or ``None`` when the file has none.  All three or none; each
+    value a finite number at least 0 (one-line ``ValueError`` naming the line and column)."""
+    return _read_targets(Path(path))
 
 
 def _read_targets(path: Path):

@@ -161,11 +161,12 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     check_output_dir(out_dir, force, names(*RUN_DIR_NAMES))
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
-    ids, X = io.read_targets(targets)
+    ids, X, target_sigmas = io.read_surveyed_targets(targets)
     check_targets(X, str(targets), interior)
     from .budget import budget_inputs
 
-    budget = budget_inputs(None if isinstance(camera, jr.Camera) else camera, targets)
+    budget = budget_inputs(None if isinstance(camera, jr.Camera) else camera, target_sigmas,
+                           targets)
     if seeds is not None and isinstance(seeds, (str, Path)):
         io.read_seeds(seeds, ids, targets)
     if pattern is not None:

@@ -321,14 +321,21 @@ def _chi2_quantile(nu, z, xp=jnp):
     return nu * (1.0 - a + z * xp.sqrt(a)) ** 3
 
 
+def _fit_fails(st: _Statics, sum_sq, redundancy, sigma_px, xp=jnp):
+    """The poor-fit test of one frame (or of each, batched): the squared residuals ``sum_sq``
+    (px^2) against the a-priori pixel sigma (``sigma_px``, else ``fit_sigma_px``) exceed the
+    chi-square quantile of ``redundancy`` degrees of freedom."""
+    s_fit = st.fit_sigma_px if sigma_px is None else sigma_px
+    return sum_sq / (s_fit * s_fit) > _chi2_quantile(redundancy, st.fit_quantile_z, xp)
+
+
 def _poor(fr: Frames, st: _Statics, sol: adj.Refined, w):
-    """Per frame: the report's chi-square fit test failed at ``sol`` (a local minimum far
-    above the pixel noise; the robust objective, when robust, is a lower bound)."""
+    """Per frame: the report's poor-fit test fails at ``sol`` (a local minimum far above the
+    pixel noise; the robust objective, when robust, is a lower bound)."""
     xp = fr.xp
     sig = fr.shared.sigma_px
-    s_fit = st.fit_sigma_px if sig is None else (sig if fr.traced else np.asarray(sig))
-    nu = 2.0 * xp.sum(w, -1) - len(st.setup.free)
-    return sol.objective / (s_fit * s_fit) > _chi2_quantile(nu, st.fit_quantile_z, xp)
+    sig = sig if sig is None or fr.traced else np.asarray(sig)
+    return _fit_fails(st, sol.objective, 2.0 * xp.sum(w, -1) - len(st.setup.free), sig, xp)
 
 
 def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior,
@@ -370,9 +377,7 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, int
                                  Status.TOO_FEW_POINTS), status)
     status = jnp.where((status == Status.OK) & ~ok, Status.DEGENERATE_GEOMETRY, status)
     # a fit grossly inconsistent with the pixel noise: chi-square test of this frame alone
-    s_fit = st.fit_sigma_px if sh.sigma_px is None else sh.sigma_px
-    chi2 = jnp.sum(r * r) / (s_fit * s_fit)
-    poor = chi2 > _chi2_quantile(redundancy, st.fit_quantile_z)
+    poor = _fit_fails(st, jnp.sum(r * r), redundancy, sh.sigma_px)
     status = jnp.where((status == Status.OK) & poor, Status.POOR_FIT, status)
     res_px = jnp.where(w[:, None] > 0, jnp.stack([res_all[:, 0], -res_all[:, 1]], -1), jnp.nan)
     rms = adj.safe_sqrt(jnp.sum(jnp.where(w_fit > 0, jnp.sum(res2 ** 2, -1), 0.0)) /

@@ -90,18 +90,37 @@ def write_calibration(path: str | os.PathLike, cal, **meta) -> Path:
 def read_covariance(path: str | os.PathLike) -> tuple[tuple[str, ...], np.ndarray]:
     """``(names, covariance)`` of the intrinsics from a camera file written by
     :func:`write_calibration`; one-line ``ValueError`` when the file has none."""
+    return _covariance(Path(path), required=True)
+
+
+def optional_covariance(path: str | os.PathLike):
+    """``(names, covariance)`` from an OpenCV camera file (``.yml``, ``.yaml``, ``.xml``) that
+    carries ``intrinsics_covariance``, or ``None`` when it has none (another calibration tool's
+    file, or a ``.json`` camera file); a malformed covariance is a one-line ``ValueError``."""
+    path = Path(path)
+    if path.suffix.lower() not in (".yml", ".yaml", ".xml"):
+        return None
+    return _covariance(path, required=False)
+
+
+def _covariance(path: Path, required: bool):
     import cv2
 
-    path = Path(path)
     if not path.exists():
+        if not required:
+            return None
         raise ValueError(f"{path}: camera file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError):
+        if not required:
+            return None
         raise ValueError(f"{path}: not a readable OpenCV FileStorage file") from None
     try:
         node = fs.getNode("intrinsics_covariance")
         if node.empty():
+            if not required:
+                return None
             raise ValueError(f"{path}: no field 'intrinsics_covariance' (calibrate with "
                              "'jaxresect calibrate' to get one)")
         cov = np.asarray(node.mat(), float)
@@ -113,24 +132,3 @@ def read_covariance(path: str | os.PathLike) -> tuple[tuple[str, ...], np.ndarra
         raise ValueError(f"{path}: field 'intrinsics_covariance' must be square, one row per "
                          "name in 'intrinsics_names'")
     return names, cov
-
-
-def optional_covariance(path: str | os.PathLike):
-    """``(names, covariance)`` from an OpenCV camera file (``.yml``, ``.yaml``, ``.xml``) that
-    carries ``intrinsics_covariance``, or ``None`` when it has none (another calibration tool's
-    file, or a ``.json`` camera file); a malformed covariance is a one-line ``ValueError``."""
-    path = Path(path)
-    if path.suffix.lower() not in (".yml", ".yaml", ".xml"):
-        return None
-    import cv2
-
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError):
-        return None
-    try:
-        has = not fs.getNode("intrinsics_covariance").empty()
-    finally:
-        fs.release()
-    return read_covariance(path) if has else None
-

@@ -149,13 +149,13 @@ def run(args) -> int:
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
-    ids, X = io.read_targets(args.targets)
+    ids, X, target_sigmas = io.read_surveyed_targets(args.targets)
     check_targets(X, args.targets, args.interior)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
     obs.row_of(args.reference)
     from ..budget import budget_inputs
 
-    budget = budget_inputs(args.camera, args.targets)
+    budget = budget_inputs(args.camera, target_sigmas, args.targets)
     if args.smooth != "none":
         obs.require_regular("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
