@@ -24,7 +24,6 @@ import argparse
 import datetime as dt
 import glob
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -204,8 +203,7 @@ def photos(out, folder):
 
 
 def record(out, path):
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, cwd=os.path.dirname(__file__)).stdout.strip()
+    commit = _machine.commit()
     lines = [f"\n## {dt.date.today().isoformat()}: code at {commit}\n",
              f"- machine: {out['machine']}"]
     for section, vals in out.items():

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -133,8 +132,7 @@ def main():
               flush=True)
     print(machine)
     if a.record:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent).stdout.strip()
+        commit = _machine.commit()
         lines = [f"\n## {dt.date.today()}: {a.frames} frames x 9 targets, 0.3 px "
                  f"(code at {commit})\n", f"Machine: {machine}\n",
                  "| call | cold (s) | warm (s) | warm / its forward |", "|---|---|---|---|"]

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import subprocess
 import sys
 import tempfile
 import time
@@ -47,6 +46,7 @@ from jaxresect.tracking.sync import LedSampler
 from jaxresect.tracking.video import FrameSource
 
 sys.path.insert(0, str(Path(__file__).parent))
+from _machine import commit as _commit  # noqa: E402
 from _machine import machine  # noqa: E402
 
 MOTION = RegularWaves(amplitude=(0.02, 0.015, 0.3 / (2 * np.pi), 1.0, 0.8, 0.5),
@@ -275,8 +275,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     global DEBIAS
     DEBIAS = bool(args.debias)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, cwd=Path(__file__).parent).stdout.strip()
+    commit = _commit()
     flag = " --debias" if args.debias else ""
     lines = [f"## bench_time.py --mode {args.mode}{flag} ({datetime.date.today()}, commit "
              f"{commit})",

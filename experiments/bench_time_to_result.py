@@ -142,17 +142,6 @@ def timed(cmd: list[str], env: dict) -> tuple[float, float]:
     return wall, cpu
 
 
-def commit() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
-                             capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
-        return rev + (" (with uncommitted changes)" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1800)
@@ -231,7 +220,7 @@ def main():
     table = "\n".join(lines)
     print(table)
     print(f"\nmachine: {machine}\nload average at the end (1, 5, 15 min): {load}\n"
-          f"commit: {commit()}")
+          f"commit: {_machine.commit()}")
     if args.record:
         doc = f"""# Time to result: the one-minute job (issue 14)
 
@@ -246,7 +235,7 @@ imports included; "first run" starts from an empty `JAXRESECT_CACHE_DIR`, "later
 - machine: {machine}
 - load average at the end (1, 5, 15 min): {load} (other jobs shared the cores: the ratios,
   measured in the same minutes, are the evidence, not the seconds)
-- commit measured: {commit()}
+- commit measured: {_machine.commit()}
 - Each jaxresect run is paired with a run of the peer script just before it, and its ratio is
   to that run (then the median over the repeats), so that both meet the same load.  CPU s is
   user + system time of the process (jaxresect uses both cores; the peer one): it is less

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -114,8 +113,7 @@ def main():
         out[layout] = run(layout, a.draws, a.frames)
     print(out)
     if a.record:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=os.path.dirname(__file__)).stdout.strip()
+        commit = _machine.commit()
         lines = [f"\n## {dt.date.today().isoformat()}: uncertainty budget Monte Carlo "
                  f"(experiments/budget_montecarlo.py), code at {commit}\n",
                  f"- machine: {out['machine']}",

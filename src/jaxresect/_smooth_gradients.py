@@ -14,7 +14,7 @@ parameters, fitted by BFGS.  So a call whose inputs are traced (``jax.grad``, ``
   report at the eager per-frame minima, differentiated through the implicit function theorem
   there, no search), the pooled ``sigma_px``, the chart, the linearisation, the Kalman
   smoother (covariances, evidence) and the MAP refinement (started at the eager MAP states;
-  implicit differentiation through its optimum, ``jax.lax.custom_root``).  Reverse mode
+  implicit differentiation through its optimum, ``smoothing._map_states``).  Reverse mode
   transposes that tangent.
 
 With ``learn=True`` (Whittle's likelihood, the default) the learned prior's response to the

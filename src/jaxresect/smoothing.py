@@ -38,8 +38,9 @@ the targets, the camera, the observations, ``sigma_px`` and (``learn=False``) th
 through :mod:`jaxresect._smooth_gradients` (the eager answer, with the tangent of the same
 solve).  The MAP trajectory is differentiable with respect to the prior's
 parameters (and the observations) by implicit differentiation through the optimum
-(``jax.lax.custom_root``; the tangent system — the exact Hessian of the objective, block
-tridiagonal — is solved by :mod:`jaxresect._blocktri`).  The evidence
+(``_map_states``, a custom JVP; the tangent system — the exact Hessian of the objective,
+block tridiagonal, assembled per block: the prior's constant blocks plus each frame's 6 x 6
+measurement Hessian — is solved by :mod:`jaxresect._blocktri`).  The evidence
 (:meth:`Smoothed.log_evidence`) is differentiable through the Kalman filter.
 
 **Scale-out.**  ``devices=`` (default: all local devices) shards the frames over a
@@ -486,17 +487,11 @@ def _objective(s, prior: Prior, dt, data: _Data, chart: Chart, start: _Start | N
     """The MAP objective of the state trajectory ``s (F, D)`` (the first state's prior from
     ``start`` when given)."""
     model = _model(prior, dt, start)
-    Qinv, P0inv = _prior_inverses(prior, dt)
-    r0 = s[0]
-    if start is not None:
-        P0inv, r0 = start.P0inv, s[0] - start.m0
-    e = s[1:] - s[:-1] @ model.A.T
-    prior_cost = 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
     z = s @ model.C.T
     w = data.weights * data.used[:, None].astype(s.dtype)
     meas = _per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data, mesh,
                       z, w)
-    return prior_cost + jnp.sum(meas)
+    return _prior_cost(s, prior, dt, start) + jnp.sum(meas)
 
 
 def _hessian_blocks(matvec, F: int, D: int, dtype):
@@ -511,13 +506,69 @@ def _hessian_blocks(matvec, F: int, D: int, dtype):
     return bt.BlockTridiagonal(diag=0.5 * (diag + jnp.swapaxes(diag, -1, -2)), sub=sub)
 
 
-def _tangent_solve(g, y):
-    F, D = y.shape
+def _objective_hessian(s, prior: Prior, dt, data: _Data, chart: Chart,
+                       start: _Start | None = None, mesh: Mesh | None = None):
+    """The exact Hessian of :func:`_objective` at ``s``, block tridiagonal: the prior's part
+    (quadratic: its blocks from ``3 D`` products of the prior's cost alone, O(F D^2) each) plus
+    the measurements' part, block diagonal (each frame's ``6 x 6`` Hessian in its pose
+    coordinates, mapped to the state by ``C``)."""
+    F, D = s.shape
+    model = _model(prior, dt, start)
 
-    def solve(matvec, b):
-        return bt.solve(_hessian_blocks(matvec, F, D, b.dtype), b, levels=0).x
+    prior_gradient = jax.grad(lambda ss: _prior_cost(ss, prior, dt, start))
+    zeros = jnp.zeros_like(s)
+    T = _hessian_blocks(lambda v: jax.jvp(prior_gradient, (zeros,), (v,))[1], F, D, s.dtype)
+    w = data.weights * data.used[:, None].astype(s.dtype)
+    Hz = _per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
+        data, chart, zz, p, o, ww), data, mesh, s @ model.C.T, w)
+    Hm = jnp.einsum("di,fde,ej->fij", model.C, Hz, model.C)
+    Hm = 0.5 * (Hm + jnp.swapaxes(Hm, -1, -2))
+    return bt.BlockTridiagonal(diag=T.diag + Hm, sub=T.sub)
 
-    return jax.lax.custom_linear_solve(g, y, solve, symmetric=True)
+
+def _prior_cost(s, prior: Prior, dt, start: _Start | None = None):
+    """The prior's part of :func:`_objective`."""
+    model = _model(prior, dt, start)
+    Qinv, P0inv = _prior_inverses(prior, dt)
+    r0 = s[0]
+    if start is not None:
+        P0inv, r0 = start.P0inv, s[0] - start.m0
+    e = s[1:] - s[:-1] @ model.A.T
+    return 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
+
+
+@eqx.filter_custom_jvp
+def _map_states(s1, prior, data, chart, gains, start, *, dt, opts, mesh):
+    """The MAP states (:func:`_refine` from ``s1``) and ``[steps, converged]``.  Its
+    derivative is the implicit function theorem at the optimum: ``ds = -H^-1 d(grad)``, with
+    ``H`` the exact Hessian (:func:`_objective_hessian`, assembled per block) and
+    ``d(grad)`` the objective gradient's tangent at the optimum, the states held."""
+    s, it, done = _refine(prior, dt, data, chart, gains, s1, opts, start, mesh)
+    return s, jnp.stack([it, done]).astype(s.dtype)
+
+
+@_map_states.def_jvp
+def _map_states_jvp(primals, tangents, *, dt, opts, mesh):
+    s1, prior, data, chart, gains, start = primals
+    s, aux = _map_states(*primals, dt=dt, opts=opts, mesh=mesh)
+    theta = (prior, data, chart, start)
+    t_theta = tangents[1:4] + tangents[5:]
+    diff, nondiff = eqx.partition(theta, eqx.is_inexact_array)
+    t_diff = jax.tree_util.tree_map(
+        lambda p, t: t if p is None or t is not None else jnp.zeros_like(p), diff, t_theta,
+        is_leaf=lambda a: a is None)
+    if not jax.tree_util.tree_leaves(t_theta):
+        return (s, aux), (jnp.zeros_like(s), jnp.zeros_like(aux))
+
+    def grad_at_s(dd):
+        p, d, c, st = eqx.combine(dd, nondiff)
+        return jax.grad(lambda ss: _objective(ss, p, dt, d, c, st, mesh))(s)
+
+    _, dg = jax.jvp(grad_at_s, (diff,), (t_diff,))
+    T = _objective_hessian(s, prior, dt, data, chart, start, mesh)
+    ds = jax.lax.custom_linear_solve(lambda v: bt.matvec(T, v), -dg,
+                                     lambda _, b: bt.solve(T, b, levels=0).x, symmetric=True)
+    return (s, aux), (ds, jnp.zeros_like(aux))
 
 
 def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
@@ -583,15 +634,7 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
         s1 = s1.at[:n_known].set(jax.lax.stop_gradient(s_known))
     aux = {}
 
-    def f(s):
-        return jax.grad(lambda ss: _objective(ss, prior, dt, data, chart, start, mesh))(s)
-
-    def solve(_, s0):
-        s, it, done = _refine(prior, dt, data, chart, gains, s0, opts, start, mesh)
-        # float aux: custom_root's JVP gives aux outputs float tangents
-        return s, jnp.stack([it, done]).astype(s.dtype)
-
-    s, aux_f = jax.lax.custom_root(f, s1, solve, _tangent_solve, has_aux=True)
+    s, aux_f = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)
     aux_f = jax.lax.stop_gradient(aux_f)
     aux.update(iterations=aux_f[0].astype(jnp.int32), converged=aux_f[1] > 0.5)
     z = s @ model.C.T
