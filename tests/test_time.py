@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import fractions
+import json
 
 import cv2
 import numpy as np
@@ -243,6 +244,25 @@ def _centroid(img, x, y, r):
     w = np.clip(p - 0.5 * (np.percentile(p, 5) + np.percentile(p, 95)), 0, None)
     yy, xx = np.mgrid[0:p.shape[0], 0:p.shape[1]]
     return np.array([(w * xx).sum() / w.sum() + x0, (w * yy).sum() / w.sum() + y0])
+
+
+def test_run_reports_the_recording_clock(vfr, tmp_path):
+    """`jaxresect run` on the dropped-frame recording: summary.json's frame_times (the same
+    numbers as the track command's timing file), a warning line, and a report section."""
+    from jaxresect.pipeline import run_pipeline
+
+    sim, path = vfr
+    d = path.parent
+    out = tmp_path / "run"
+    r = run_pipeline(path, d / "camera.json", d / "targets.csv", out, seeds=d / "seeds.csv",
+                     smooth="none", progress=False)
+    t = json.loads((out / "summary.json").read_text())["frame_times"]
+    expected = [{"before_frame": int(k) - i, "missing": 1} for i, k in enumerate(sim.dropped)]
+    assert t["n_dropped"] == 2 and t["dropped"] == expected and t["variable_frame_rate"]
+    assert t["n_frames"] == sim.n_frames
+    assert any("2 dropped frame(s)" in w for w in r.summary["warnings"])
+    page = (out / "report.html").read_text()
+    assert 'id="frame_times"' in page and "missing before frame" in page
 
 
 def test_rolling_shutter_rendering_matches_its_truth():

@@ -207,6 +207,10 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     if source.count is not None and decoded < source.count:
         warnings.append(f"{video}: the container says {source.count} frames but only "
                         f"{decoded} could be decoded and tracked (a truncated file?)")
+    from .tracking.timestamps import time_summary
+
+    frame_times = time_summary(source)
+    warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
@@ -287,6 +291,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "smoothing": smooth if smooth not in (None, "none") else None,
         "prior": prior_info,
         "uncertainty_budget": budget_info,
+        "frame_times": frame_times["timing"],
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,
         "tracking": {"rows": int(np.isfinite(obs.xy[..., 0]).sum()),

@@ -566,6 +566,40 @@ def _budget_section(page: _Page, run: RunData, results: dict):
     page.section("budget", "Uncertainty budget", body)
 
 
+def _frame_times_section(page: _Page, run: RunData, results: dict):
+    """The recording's clock from summary.json's ``frame_times`` (the container's time stamps):
+    shown when frames were dropped or duplicated, the rate varies, or the file is truncated."""
+    t = run.summary.get("frame_times")
+    if not isinstance(t, dict):
+        return
+    results["frame_times"] = t
+    if not (t.get("n_dropped") or t.get("n_duplicated") or t.get("variable_frame_rate")
+            or t.get("truncated")):
+        return
+    iv = t.get("interval_ms") or [None, None, None]
+    rows = [["time source", html.escape(str(t.get("source")))],
+            ["frames", _f(t.get("n_frames"))],
+            ["nominal / median rate (frames/s)",
+             f"{_f(t.get('nominal_fps'), 3)} / {_f(t.get('median_fps'), 3)}"],
+            ["frame interval min / median / max (ms)",
+             " / ".join(_f(v, 2) for v in iv)],
+            ["jitter (ms)", _f(t.get("jitter_ms"), 3)],
+            ["dropped frames", _f(t.get("n_dropped"))],
+            ["duplicated time stamps", _f(t.get("n_duplicated"))],
+            ["variable frame rate", "yes" if t.get("variable_frame_rate") else "no"],
+            ["truncated", "yes" if t.get("truncated") else "no"]]
+    gaps = t.get("dropped") or []
+    body = ("<p>The video's own time stamps disagree with a constant frame rate. The motion "
+            "table's time column carries each frame's time stamp, and the smoother steps "
+            "through the true intervals.</p>")
+    body += _table(None, rows)
+    if gaps:
+        body += ("<p>Gaps: " + ", ".join(
+            f"{_f(g.get('missing'))} missing before frame {_f(g.get('before_frame'))}"
+            for g in gaps[:20]) + (" …" if len(gaps) > 20 else "") + "</p>")
+    page.section("frame_times", "The recording's clock", body)
+
+
 def _overlay_section(page: _Page, run: RunData, out: Path):
     rel = os.path.relpath(run.overlay, out).replace(os.sep, "/")
     page.section("overlay", "Tracking overlay",
@@ -798,6 +832,7 @@ def build_report(run_dir: str | os.PathLike, waves: str | os.PathLike | None = N
                     max_offset=max_offset, fit_prism=fit_prism, sensor_sigma=sensor_sigma)
         _residuals_section(page, run, results)
         _budget_section(page, run, results)
+        _frame_times_section(page, run, results)
         if run.overlay is not None:
             _overlay_section(page, run, out)
         files = []
