@@ -40,7 +40,7 @@ from . import _config  # noqa: F401  (float64)
 from . import _linalg as _la
 from ._adjustment import safe_sqrt
 from .camera import N_DIST, Camera, distort
-from .motion import DOF_NAMES, relative_motion, sixdof
+from .motion import DOF_NAMES, DOF_UNITS, relative_motion, sixdof
 from .rotations import so3_exp
 
 __all__ = ["Budget", "uncertainty_budget", "budget_inputs", "INTRINSIC_NAMES"]
@@ -344,7 +344,7 @@ def budget_record(budget: Budget, sources, frames=None) -> dict:
     the valid frames; m and deg, as the motion table)."""
     ref = budget.reference if frames is None else int(np.asarray(frames)[budget.reference])
     return {"sources": list(sources), "reference_frame": ref,
-            "units": {d: ("m" if i < 3 else "deg") for i, d in enumerate(budget.dof_names)},
+            "units": {d: DOF_UNITS[d] for d in budget.dof_names},
             "per_dof": budget.table()}
 
 

@@ -29,10 +29,18 @@ from jaxtyping import Array, Float, Int
 from ._validate import concrete, status_breakdown
 from .rotations import matrix_to_rpy, so3_exp
 
-__all__ = ["DOF_NAMES", "Motion", "sixdof", "relative_motion"]
+__all__ = ["DOF_NAMES", "DOF_UNITS", "Motion", "display_scale", "sixdof", "relative_motion"]
 
 DOF_NAMES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 """The six degrees of freedom, in table order (metres, metres, metres, degrees x 3)."""
+DOF_UNITS = {d: ("m" if i < 3 else "deg") for i, d in enumerate(DOF_NAMES)}
+"""Units of the motion table: translations in metres, rotations in degrees."""
+
+
+def display_scale(dof: str) -> tuple[float, str]:
+    """The factor and unit a DOF is shown in (reports, plots): translations in mm, rotations
+    in degrees."""
+    return (1000.0, "mm") if DOF_UNITS[dof] == "m" else (1.0, "deg")
 
 
 def sixdof(R: Float[Array, "3 3"], t: Float[Array, 3], R_ref: Float[Array, "3 3"],

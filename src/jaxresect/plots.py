@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 
 from ._fs import atomic_write
 from .analysis import DOF_UNITS, DOFS
+from .motion import display_scale
 
 __all__ = [
     "save_png",
@@ -48,9 +49,7 @@ def save_png(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     return atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=dpi))
 
 
-def _scale(dof: str) -> tuple[float, str]:
-    """Display scale and unit: translations in mm, rotations in degrees."""
-    return (1000.0, "mm") if DOF_UNITS[dof] == "m" else (1.0, "deg")
+_scale = display_scale
 
 
 def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0, window=None) -> Figure:

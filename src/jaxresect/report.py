@@ -53,6 +53,7 @@ from .analysis import (
     wave_record_rao,
     welch_spectrum,
 )
+from .motion import display_scale
 
 __all__ = ["build_report", "load_run", "RunData", "Residuals", "read_residuals"]
 
@@ -242,8 +243,7 @@ class _Page:
                 f'<p class="note">{subtitle}</p><nav>{nav}</nav>{secs}</main></body></html>\n')
 
 
-def _disp(dof: str) -> tuple[float, str]:
-    return (1000.0, "mm") if DOF_UNITS[dof] == "m" else (1.0, "deg")
+_disp = display_scale
 
 
 # ----------------------------------------------------------------------------- sections

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io import read_table
+from ..motion import DOF_NAMES, DOF_UNITS  # noqa: F401  (re-exported by analysis)
 
 __all__ = [
     "DOFS",
@@ -29,12 +30,10 @@ __all__ = [
     "uniform_time",
 ]
 
-DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
-"""The six degrees of freedom, in the order of the motion table."""
+DOFS = DOF_NAMES
+"""The six degrees of freedom, in the order of the motion table (``motion.DOF_NAMES``)."""
 TRANSLATIONS = DOFS[:3]
 ROTATIONS = DOFS[3:]
-DOF_UNITS = {"surge": "m", "sway": "m", "heave": "m", "roll": "deg", "pitch": "deg", "yaw": "deg"}
-"""Units of the motion table: translations in metres, rotations in degrees."""
 
 
 @dataclass(frozen=True)
