@@ -566,6 +566,11 @@ def _budget_section(page: _Page, run: RunData, results: dict):
     page.section("budget", "Uncertainty budget", body)
 
 
+def _count(v) -> str:
+    """A whole number as written (``_f`` would put 12345 in exponent form)."""
+    return str(int(v)) if isinstance(v, (int, float)) and math.isfinite(v) else _f(v)
+
+
 def _frame_times_section(page: _Page, run: RunData, results: dict):
     """The recording's clock from summary.json's ``frame_times`` (the container's time stamps):
     shown when frames were dropped or duplicated, the rate varies, or the file is truncated."""
@@ -578,14 +583,14 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
         return
     iv = t.get("interval_ms") or [None, None, None]
     rows = [["time source", html.escape(str(t.get("source")))],
-            ["frames", _f(t.get("n_frames"))],
+            ["frames", _count(t.get("n_frames"))],
             ["nominal / median rate (frames/s)",
              f"{_f(t.get('nominal_fps'), 3)} / {_f(t.get('median_fps'), 3)}"],
             ["frame interval min / median / max (ms)",
              " / ".join(_f(v, 2) for v in iv)],
             ["jitter (ms)", _f(t.get("jitter_ms"), 3)],
-            ["dropped frames", _f(t.get("n_dropped"))],
-            ["duplicated time stamps", _f(t.get("n_duplicated"))],
+            ["dropped frames", _count(t.get("n_dropped"))],
+            ["duplicated time stamps", _count(t.get("n_duplicated"))],
             ["variable frame rate", "yes" if t.get("variable_frame_rate") else "no"],
             ["truncated", "yes" if t.get("truncated") else "no"]]
     gaps = t.get("dropped") or []
@@ -595,7 +600,7 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
     body += _table(None, rows)
     if gaps:
         body += ("<p>Gaps: " + ", ".join(
-            f"{_f(g.get('missing'))} missing before frame {_f(g.get('before_frame'))}"
+            f"{_count(g.get('missing'))} missing before frame {_count(g.get('before_frame'))}"
             for g in gaps[:20]) + (" …" if len(gaps) > 20 else "") + "</p>")
     page.section("frame_times", "The recording's clock", body)
 
