@@ -203,10 +203,6 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
-    decoded = int(tr.stats.get("frames", len(tr.frames)))
-    if source.count is not None and decoded < source.count:
-        warnings.append(f"{video}: the container says {source.count} frames but only "
-                        f"{decoded} could be decoded and tracked (a truncated file?)")
     from .tracking.timestamps import time_summary
 
     frame_times = time_summary(source)

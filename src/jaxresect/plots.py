@@ -49,9 +49,6 @@ def save_png(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     return atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=dpi))
 
 
-_scale = display_scale
-
-
 def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0, window=None) -> Figure:
     """The six degrees of freedom against time with ``+- n_sigma`` bands; the unsmoothed
     ``raw`` series (when given) in grey underneath; invalid frames ticked in red; the analysis
@@ -60,7 +57,7 @@ def plot_timeseries(series, raw=None, *, n_sigma: float = 2.0, window=None) -> F
     axs = fig.subplots(6, 1, sharex=True)
     bad = series.time[~series.valid]
     for ax, d in zip(axs, DOFS):
-        k, u = _scale(d)
+        k, u = display_scale(d)
         if raw is not None:
             ax.plot(raw.time, raw[d] * k, color=_C_RAW, lw=0.8, label="per frame (raw)")
         x, s = series[d] * k, series.sigma(d) * k
@@ -91,7 +88,7 @@ def plot_sigmas(series, raw=None) -> Figure:
     fig = _fig(11, 5)
     axs = fig.subplots(1, 2, sharex=True)
     for d in DOFS:
-        k, u = _scale(d)
+        k, u = display_scale(d)
         ax = axs[0] if u == "mm" else axs[1]
         (line,) = ax.plot(series.time, series.sigma(d) * k, lw=1.0, label=d)
         if raw is not None:
@@ -154,7 +151,7 @@ def plot_spectra(spectra: dict, raw_spectra: dict | None = None, peaks: dict | N
     fig = _fig(11, 6.5)
     axs = fig.subplots(2, 3).ravel()
     for ax, d in zip(axs, DOFS):
-        k, u = _scale(d)
+        k, u = display_scale(d)
         if raw_spectra and d in raw_spectra and np.any(raw_spectra[d].psd[1:] > 0):
             sp = raw_spectra[d]
             ax.loglog(sp.frequency[1:], sp.psd[1:] * k * k, color=_C_RAW, lw=0.8, label="raw")
@@ -258,7 +255,7 @@ def plot_spectral_rao(srao: dict, *, min_coherence: float = 0.5,
 def plot_decay(t, x, result, dof: str) -> Figure:
     """A free-decay record with the fitted damped sinusoid and the extrema used, and the
     log-decrement regression of the half-cycle double amplitudes."""
-    k, u = _scale(dof)
+    k, u = display_scale(dof)
     fig = _fig(11, 4)
     ax0, ax1 = fig.subplots(1, 2, width_ratios=[2.2, 1])
     ax0.plot(t, x * k, color=_C_RAW, lw=0.8, label="record")
@@ -364,12 +361,12 @@ def plot_budget(per_dof: dict) -> Figure:
         for i, (src, color) in enumerate(sources):
             vals = []
             for d in dofs:
-                scale, _ = _scale(d)
+                scale, _ = display_scale(d)
                 v = per_dof.get(d, {}).get(src)
                 vals.append(scale * v if isinstance(v, (int, float)) else np.nan)
             ax.bar(x + (i - 1.5) * width, vals, width, label=src, color=color)
         ax.set_xticks(x, dofs)
-        ax.set_ylabel("sigma [" + _scale(dofs[0])[1] + "]")
+        ax.set_ylabel("sigma [" + display_scale(dofs[0])[1] + "]")
         ax.grid(axis="y", alpha=0.3)
         if j == 0:
             ax.legend(fontsize=8)

@@ -243,9 +243,6 @@ class _Page:
                 f'<p class="note">{subtitle}</p><nav>{nav}</nav>{secs}</main></body></html>\n')
 
 
-_disp = display_scale
-
-
 # ----------------------------------------------------------------------------- sections
 
 def _summary_section(page: _Page, run: RunData, results: dict, window=None, shown=None):
@@ -300,7 +297,7 @@ def _stats_rows(stats) -> list[list[str]]:
     rows = []
     for d in DOFS:
         st = stats[d]
-        k, u = _disp(d)
+        k, u = display_scale(d)
         rows.append([d, u, f"{st.n_valid}/{st.n_total}", _f(st.mean * k), _f(st.std * k),
                      _f(st.min * k), _f(st.max * k), _f(st.significant_double_amplitude * k),
                      _f(st.h13 * k), _f(st.significant_amplitude * k),
@@ -403,7 +400,7 @@ def _harmonic_section(page: _Page, run: RunData, results: dict, *, waves, period
     rows = []
     for d in DOFS:
         h = fits[d]
-        k, u = _disp(d)
+        k, u = display_scale(d)
         row = [d, f"{_f(h.amplitude * k)} ± {_f(h.amplitude_std * k, 2)} {u}",
                f"{_f(h.phase_deg)} ± {_f(h.phase_std_deg, 2)}", _f(h.offset * k),
                _f(h.residual_rms * k), _f(h.chi2_reduced, 3)]
@@ -547,7 +544,7 @@ def _budget_section(page: _Page, run: RunData, results: dict):
     per = b["per_dof"]
     rows = []
     for d in DOFS:
-        scale, unit = _disp(d)
+        scale, unit = display_scale(d)
         v = per.get(d, {})
         rows.append([f"{d} [{unit}]"] + [_f(scale * v[k], 3) if isinstance(v.get(k), (int, float))
                                          else "—" for k in ("pixels", "intrinsics", "targets",
@@ -595,8 +592,8 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
             ["truncated", "yes" if t.get("truncated") else "no"]]
     gaps = t.get("dropped") or []
     body = ("<p>The video's own time stamps disagree with a constant frame rate. The motion "
-            "table's time column carries each frame's time stamp, and the smoother steps "
-            "through the true intervals.</p>")
+            "table's time column carries each frame's time stamp; the smoother's prior steps "
+            "at the median interval.</p>")
     body += _table(None, rows)
     if gaps:
         body += ("<p>Gaps: " + ", ".join(
