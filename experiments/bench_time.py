@@ -196,7 +196,8 @@ def variable_rate(mode: str, seconds: float, work: Path, lines: list[str]):
     rng = np.random.default_rng(1)
     res = {}
     for label, jit, drop in (("constant rate", 0.0, 0.0),
-                             ("2 ms jitter, 2 % dropped", 0.002, 0.02)):
+                             ("2 ms jitter, 2 % dropped", 0.002, 0.02),
+                             ("2 ms jitter, 15 % dropped", 0.002, 0.15)):
         sim = simulate(sc, RegularWaves(), seconds=seconds, fps=FPS, options=opts, seed=2,
                        jitter=jit, drop_rate=drop)
         paths = sim.write(work / f"vfr{int(drop * 100)}", force=True, video_name="video.mp4")

@@ -174,7 +174,7 @@ CASES = [
      "differs from frame 0's time"),
     ("obs-stray-frame-smooth", lambda r: resect_argv(
         r, "--smooth", obs=_obs_with(r, "o6.csv", ["1000000000,P0,300,200,"])),
-     "o6.csv, line 34: frame 1000000000 follows frame 3, a gap of 999999996 frames"),
+     "o6.csv, line 34: frame 1000000000 follows frame 3, a gap of 999999996 frames, more than"),
     # resect: camera files
     ("cam-fx-bool", lambda r: resect_argv(r, camera=_camera(r, "c1.json", fx=True)),
      "field 'fx' must be a number, got True"),

@@ -252,8 +252,8 @@ def _wave_scene(F, n=9, noise=0.3, seed=0):
 def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     """jr.smooth at F = 100 (padded to 128): the heave of the last frame w.r.t. the targets
     with the prior learned (its response to the targets included), its sigma w.r.t. the
-    targets, and the 6DOF w.r.t. fx (forward mode), against central differences of eager
-    calls."""
+    targets (three frames dropped: the prior steps through the true intervals, ``times=``),
+    and the 6DOF w.r.t. fx (forward mode), against central differences of eager calls."""
     if _in_fresh_process(request):
         return
     from jaxresect.smoothing import SmoothOptions
@@ -272,8 +272,12 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     sigma = jr.smooth(CAM, X, uv, fps=30, options=opts)
     prior = sigma.prior
 
+    keep = np.ones(len(uv), bool)
+    keep[[20, 21, 57]] = False
+
     def heave_sigma(XX):
-        sm = jr.smooth(CAM, XX, uv, fps=30, options=opts, prior=prior, learn=False)
+        sm = jr.smooth(CAM, XX, uv[keep], times=np.flatnonzero(keep) / 30.0, options=opts,
+                       prior=prior, learn=False)
         return sm.motion().sigmas[-1, 2]
 
     gs = np.asarray(jax.grad(heave_sigma)(jnp.asarray(X)))

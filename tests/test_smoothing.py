@@ -151,6 +151,73 @@ def test_kalman_smoother_and_evidence_match_dense_gaussian_algebra(name):
                                np.asarray(out.mean), rtol=1e-6, atol=1e-9)
 
 
+def test_kalman_with_uneven_intervals_matches_dense_gaussian_algebra():
+    """A transition and process noise per step (frames at uneven times): the smoother's mean,
+    covariances, evidence, resolve and prediction against the dense joint Gaussian."""
+    prior = PRIORS["constant-velocity"]
+    rng = np.random.default_rng(5)
+    n = 8
+    dts = rng.uniform(0.01, 0.2, n)              # the last one is never used
+    A, Q, P0, C = (np.asarray(a) for a in prior.state_space(jnp.asarray(dts)))
+    assert A.shape == (n,) + P0.shape and Q.shape == A.shape
+    for k in (0, 3):                             # each step is the prior's exact one
+        Ak, Qk, _, _ = prior.state_space(float(dts[k]))
+        np.testing.assert_allclose(A[k], np.asarray(Ak), rtol=1e-14)
+        np.testing.assert_allclose(Q[k], np.asarray(Qk), rtol=1e-14)
+    D = P0.shape[0]
+    L = rng.normal(size=(n, 6, 6)) * 30.0
+    nu = rng.normal(size=(n, 6))
+    used = np.ones(n, bool)
+    used[[3, 4]] = False
+    model = kal.Model(A=jnp.asarray(A), Q=jnp.asarray(Q), P0=jnp.asarray(P0), C=jnp.asarray(C))
+    out = kal.smooth(model, jnp.asarray(L), jnp.asarray(nu), jnp.asarray(used), covariance=True)
+
+    # dense joint prior: x_{k+1} = A_k x_k + w_k
+    marg = [P0]
+    for k in range(n - 1):
+        marg.append(A[k] @ marg[-1] @ A[k].T + Q[k])
+    S = np.zeros((n * D, n * D))
+    for i in range(n):
+        M = np.eye(D)
+        for j in range(i, n):
+            if j > i:
+                M = A[j - 1] @ M                 # M = A_{j-1} ... A_i
+            S[j * D:(j + 1) * D, i * D:(i + 1) * D] = M @ marg[i]
+            S[i * D:(i + 1) * D, j * D:(j + 1) * D] = (M @ marg[i]).T
+    G = np.zeros((n * 6, n * D))
+    for k in range(n):
+        if used[k]:
+            G[k * 6:(k + 1) * 6, k * D:(k + 1) * D] = L[k].T @ C
+    y = np.where(used[:, None], nu, 0.0).ravel()
+    cov = np.linalg.inv(np.linalg.inv(S) + G.T @ G)
+    mean = cov @ G.T @ y
+    np.testing.assert_allclose(np.asarray(out.mean).ravel(), mean, rtol=1e-7, atol=1e-10)
+    for k in range(n):
+        blk = cov[k * D:(k + 1) * D, k * D:(k + 1) * D]
+        ref = C @ blk @ C.T
+        np.testing.assert_allclose(np.asarray(out.pose_cov[k]), ref, rtol=1e-4,
+                                   atol=1e-5 * np.abs(ref).max())
+    rows = np.repeat(used, 6)
+    Sy = G[rows] @ S @ G[rows].T + np.eye(rows.sum())
+    ref = -0.5 * (y[rows] @ np.linalg.solve(Sy, y[rows]) + np.linalg.slogdet(Sy)[1]
+                  + rows.sum() * np.log(2 * np.pi))
+    np.testing.assert_allclose(float(out.loglik), ref, rtol=1e-9)
+    b = np.einsum("fid,fi->fd", np.einsum("fji,jd->fid", L, C), nu) * used[:, None]
+    np.testing.assert_allclose(np.asarray(kal.resolve(model, out.gains, jnp.asarray(b))),
+                               np.asarray(out.mean), rtol=1e-6, atol=1e-9)
+    # the prediction of frame 5 from frames 0..4: the dense conditional
+    m5, P5 = kal.predict(model, jnp.asarray(L), jnp.asarray(nu), jnp.asarray(used), 5)
+    past = np.repeat(used & (np.arange(n) < 5), 6)
+    Gp = G[past][:, :5 * D]
+    Sp = S[:5 * D, :5 * D]
+    C5 = S[5 * D:6 * D, :5 * D] @ Gp.T
+    Sy = Gp @ Sp @ Gp.T + np.eye(past.sum())
+    np.testing.assert_allclose(np.asarray(m5), C5 @ np.linalg.solve(Sy, y[past]), rtol=1e-7,
+                               atol=1e-10)
+    Pref = S[5 * D:6 * D, 5 * D:6 * D] - C5 @ np.linalg.solve(Sy, C5.T)
+    np.testing.assert_allclose(np.asarray(P5), Pref, rtol=1e-5, atol=1e-8 * np.abs(Pref).max())
+
+
 @pytest.mark.parametrize("levels", [0, 2])
 def test_block_tridiagonal_solver_matches_dense(levels):
     rng = np.random.default_rng(5)
@@ -338,6 +405,64 @@ def test_smooth_errors_name_the_argument(waves):
         jr.smooth(CAM, X, uv, init=res, prior="constant-velocity")
     with pytest.raises(ValueError, match="learn=False"):
         jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
+
+
+def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves, smoothed):
+    """Frames removed from the record, their times kept (``times=``): the prior stepping
+    through the true intervals is the same Gauss-Markov process marginalised over the
+    missing samples, so the answer at the remaining frames is the one of the full time grid
+    with those frames unmeasured (the fixture bridges frames 50 and 180..214)."""
+    X, rv, tv, uv, res = waves
+    sm = smoothed
+    keep = ~np.asarray(sm.bridged)
+    times = np.flatnonzero(keep) / FPS
+    sub = jr.smooth(CAM, X, uv[keep], times=times)
+    assert sub.linearisation.steps is not None and abs(sub.fps - FPS) < 1e-9
+    np.testing.assert_allclose(np.asarray(sub.prior.sigma), np.asarray(sm.prior.sigma),
+                               rtol=1e-10)   # Whittle's on the grid: the same learned prior
+    sig = np.asarray(sm.sigmas)[keep]
+    dz = np.abs(np.asarray(sub.coordinates) - np.asarray(sm.coordinates)[keep]) / sig
+    assert dz.max() < 1e-8, dz.max()      # 5e-10 measured
+    np.testing.assert_allclose(np.asarray(sub.sigmas), sig, rtol=1e-9)
+    assert abs(float(sub.log_evidence_value) - float(sm.log_evidence_value)) < 1e-8
+    # learned on the exact evidence (the filter through the true intervals): the same too
+    ev = jr.smooth(CAM, X, uv[keep], times=times, learn="evidence")
+    ref = jr.smooth(CAM, X, uv, fps=FPS, init=res, learn="evidence")
+    np.testing.assert_allclose(np.asarray(ev.prior.sigma), np.asarray(ref.prior.sigma),
+                               rtol=1e-10)
+    assert abs(float(ev.log_evidence_value) - float(ref.log_evidence_value)) < 1e-8
+    # the implicit derivative through the optimum, with a prior per step
+    sigma = np.asarray(sub.prior.sigma)
+    wts = np.random.default_rng(2).normal(size=(keep.sum(),))
+
+    def heave(s):
+        return jnp.sum(sub.resolve(P.ConstantVelocity(sigma=s))[:, 2] * wts)
+
+    g = np.asarray(jax.grad(heave)(jnp.asarray(sigma)))
+    fd = central_difference(heave, sigma, h=1e-4 * sigma)
+    np.testing.assert_allclose(g, fd, rtol=2e-3, atol=2e-3 * np.abs(fd).max())
+    # with the prior given, in windows across the 35-frame jump: the same again
+    win = jr.smooth(CAM, X, uv[keep], times=times, prior=sm.prior, learn=False,
+                    chunk_frames=128, overlap=128)
+    dz = np.abs(np.asarray(win.coordinates) - np.asarray(sm.coordinates)[keep]) / sig
+    assert dz.max() < 1e-4, dz.max()      # 1.5e-5 measured (the windows' linearisation)
+    # treated as evenly spaced instead, the jump is one frame: a different (worse) answer
+    even = jr.smooth(CAM, X, uv[keep], fps=FPS, prior=sm.prior, learn=False)
+    _, tr_sub = pose_errors(sub.R, sub.t, rv[keep], tv[keep])
+    _, tr_even = pose_errors(even.R, even.t, rv[keep], tv[keep])
+    assert np.sqrt(np.mean(tr_even ** 2)) > 2.5 * np.sqrt(np.mean(tr_sub ** 2))  # 3.8x
+    # evenly spaced times are fps
+    same = jr.smooth(CAM, X, uv[:64], times=0.5 + np.arange(64) / 25.0, prior=sm.prior,
+                     learn=False)
+    ref = jr.smooth(CAM, X, uv[:64], fps=25.0, prior=sm.prior, learn=False)
+    assert same.linearisation.steps is None and same.fps == pytest.approx(25.0, rel=1e-12)
+    np.testing.assert_allclose(np.asarray(same.coordinates), np.asarray(ref.coordinates),
+                               rtol=0, atol=1e-12)
+    for bad, match in ((times[:-1], rf"shape \({keep.sum()},\)"),
+                       (np.r_[times[:5], np.nan, times[6:]], "frame 5 has no finite time"),
+                       (np.r_[times[:5], times[3], times[6:]], "frame 5 at .* follows frame 4")):
+        with pytest.raises(ValueError, match="argument 'times': .*" + match):
+            jr.smooth(CAM, X, uv[keep], times=bad)
 
 
 # ------------------------------------------------------------ scale-out: devices and windows

@@ -24,13 +24,17 @@ from jaxresect.tracking.video import FrameSource
 av = pytest.importorskip("av")
 
 QUIET = RenderOptions(occlusion_rate=0.0, lighting=0.0, water=False)
+LED_SWITCHES = (0.7137, 1.8321)
 
 
 @pytest.fixture(scope="module")
 def vfr(tmp_path_factory):
     """A 2.5 s, 30 fps variable-frame-rate recording: 2 ms jitter, 2 % of the frames dropped,
-    written with PyAV as MJPEG in MP4 with the true times as time stamps."""
-    sim = simulate(default_scene(320, 180), seconds=2.5, fps=30.0, options=QUIET, seed=3,
+    written with PyAV as MJPEG in MP4 with the true times as time stamps; a sync LED in the
+    bottom-left corner switches on and off (:data:`LED_SWITCHES`)."""
+    opts = dataclasses.replace(QUIET, exposure=1.0, subframes=1, led=(14.0, 166.0, 5.0),
+                               led_switches=LED_SWITCHES)
+    sim = simulate(default_scene(320, 180), seconds=2.5, fps=30.0, options=opts, seed=3,
                    jitter=0.002, drop_rate=0.02)
     out = tmp_path_factory.mktemp("vfr")
     paths = sim.write(out, force=True, video_name="video.mp4")
@@ -248,21 +252,32 @@ def _centroid(img, x, y, r):
 
 def test_run_reports_the_recording_clock(vfr, tmp_path):
     """`jaxresect run` on the dropped-frame recording: summary.json's frame_times (the same
-    numbers as the track command's timing file), a warning line, and a report section."""
+    numbers as the track command's timing file), a warning line, and a report section; the
+    sync LED's switches (``--sync-led``) in summary.json and the report, within the issue's
+    2 ms of the truth."""
     from jaxresect.pipeline import run_pipeline
 
     sim, path = vfr
     d = path.parent
     out = tmp_path / "run"
     r = run_pipeline(path, d / "camera.json", d / "targets.csv", out, seeds=d / "seeds.csv",
-                     smooth="none", progress=False)
-    t = json.loads((out / "summary.json").read_text())["frame_times"]
+                     smooth="none", progress=False, sync_led="14,166,5")
+    summary = json.loads((out / "summary.json").read_text())
+    led = summary["sync_led"]
+    assert [s["direction"] for s in led["switches"]] == ["on", "off"]
+    err = np.abs(np.array([s["time"] for s in led["switches"]]) - LED_SWITCHES)
+    assert err.max() < 2e-3, err
+    t = summary["frame_times"]
     expected = [{"before_frame": int(k) - i, "missing": 1} for i, k in enumerate(sim.dropped)]
     assert t["n_dropped"] == 2 and t["dropped"] == expected and t["variable_frame_rate"]
     assert t["n_frames"] == sim.n_frames
     assert any("2 dropped frame(s)" in w for w in r.summary["warnings"])
     page = (out / "report.html").read_text()
     assert 'id="frame_times"' in page and "missing before frame" in page
+    assert "Sync LED at (14, 166) px" in page and "2 switch(es)" in page
+    with pytest.raises(ValueError, match="argument '--sync-led'"):
+        run_pipeline(path, d / "camera.json", d / "targets.csv", tmp_path / "r2",
+                     seeds=d / "seeds.csv", progress=False, sync_led="14,166")
 
 
 def test_rolling_shutter_rendering_matches_its_truth():

@@ -39,10 +39,12 @@ __all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik", "predict
 
 
 class Model(eqx.Module):
-    """A time-invariant linear-Gaussian Markov prior.
+    """A linear-Gaussian Markov prior.
 
     Attributes:
-        A: ``(D, D)`` transition; Q: ``(D, D)`` process noise covariance;
+        A: ``(D, D)`` transition; Q: ``(D, D)`` process noise covariance; or ``(F, D, D)``
+            each, one per step (``A[k]``, ``Q[k]`` from frame ``k`` to ``k + 1``: frames at
+            uneven times; the last is not used);
         P0: ``(D, D)`` covariance of the first state; C: ``(6, D)`` pose coordinates;
         m0: ``(D,)`` mean of the first state (``None``: zero).  A long record smoothed in
             windows starts each window from the filter's prediction of its first state
@@ -56,8 +58,28 @@ class Model(eqx.Module):
     m0: Float[Array, " D"] | None = None
 
     def initial_mean(self):
-        D = self.A.shape[0]
+        D = self.A.shape[-1]
         return jnp.zeros(D, self.A.dtype) if self.m0 is None else self.m0
+
+    @property
+    def per_step(self) -> bool:
+        """Whether ``A`` and ``Q`` are given per step."""
+        return self.A.ndim == 3
+
+    def transitions(self):
+        """Scan inputs ``(A_k, Q_k)`` of the forward recursions (``()`` when time-invariant)."""
+        return (self.A, self.Q) if self.per_step else ()
+
+    def previous(self):
+        """Scan inputs ``(A_{k-1},)`` of the backward recursions, the step into frame ``k``
+        (frame 0's is never used); ``()`` when time-invariant."""
+        if not self.per_step:
+            return ()
+        return (jnp.concatenate([self.A[:1], self.A[:-1]], 0),)
+
+    def at(self, inp):
+        """``(A, Q)`` of one step, from the scan inputs' tail (:meth:`transitions`)."""
+        return inp if self.per_step else (self.A, self.Q)
 
 
 class Gains(eqx.Module):
@@ -105,12 +127,12 @@ def _prepare(model: Model, L, nu, used):
 
 def _filter(model: Model, G, nu, u, unroll):
     dtype = model.A.dtype
-    A, Q = model.A, model.Q
     log2pi = jnp.log(2.0 * jnp.pi)
 
     def step(carry, inp):
         x, P = carry
-        Gk, nk, uk = inp
+        Gk, nk, uk = inp[:3]
+        A, Q = model.at(inp[3:])
         ll = jnp.zeros((), dtype)
         ok = jnp.array(True)
         for i in range(Gk.shape[0]):      # six scalar updates (unit noise)
@@ -127,7 +149,7 @@ def _filter(model: Model, G, nu, u, unroll):
         return (A @ x, _sym(A @ P @ A.T + Q)), (x, P, ll * uk, ok)
 
     init = (model.initial_mean().astype(dtype), model.P0)
-    _, out = jax.lax.scan(step, init, (G, nu, u), unroll=unroll)
+    _, out = jax.lax.scan(step, init, (G, nu, u) + model.transitions(), unroll=unroll)
     return out
 
 
@@ -139,6 +161,9 @@ def predict(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
     G, nu, _, _, u = _prepare(model, L, nu, used)
     xf, Pf, _, _ = _filter(model, G, nu, u, unroll)
     A, Q = model.A, model.Q
+    if model.per_step:
+        A = jax.lax.dynamic_index_in_dim(A, k - 1, keepdims=False)
+        Q = jax.lax.dynamic_index_in_dim(Q, k - 1, keepdims=False)
     x = jax.lax.dynamic_index_in_dim(xf, k - 1, keepdims=False)
     P = jax.lax.dynamic_index_in_dim(Pf, k - 1, keepdims=False)
     return A @ x, _sym(A @ P @ A.T + Q)
@@ -164,16 +189,17 @@ def smooth(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
         covariance: also compute the posterior covariances.
         unroll: ``lax.scan`` unrolling.
     """
-    D = model.A.shape[0]
+    D = model.A.shape[-1]
     dtype = model.A.dtype
-    A, C = model.A, model.C
+    C = model.C
     G, nu, b, Hs, u = _prepare(model, L, nu, used)
     xf, Pf, ll, oks = _filter(model, G, nu, u, unroll)
     eye = jnp.eye(D, dtype=dtype)
 
     def backward(carry, inp):
         lh, Lh = carry
-        xk, Pk, Hk, bk = inp
+        xk, Pk, Hk, bk = inp[:4]
+        A = inp[4] if model.per_step else model.A      # the step into frame k
         mean = xk - Pk @ lh
         lt = Hk @ xk - bk + lh - Hk @ (Pk @ lh)
         if covariance:
@@ -185,7 +211,8 @@ def smooth(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
         return (A.T @ lt, Lh), (mean,)
 
     init_b = (jnp.zeros(D, dtype), jnp.zeros((D, D), dtype) if covariance else jnp.zeros(()))
-    _, outs = jax.lax.scan(backward, init_b, (xf, Pf, Hs, b), reverse=True, unroll=unroll)
+    _, outs = jax.lax.scan(backward, init_b, (xf, Pf, Hs, b) + model.previous(), reverse=True,
+                           unroll=unroll)
     ok = jnp.all(oks)
     gains = Gains(P=Pf, Hs=Hs)
     if covariance:
@@ -199,22 +226,25 @@ def resolve(model: Model, gains: Gains, b: Float[Array, "F D"],
     """Posterior means for new information vectors ``b = C^T eta (F, D)`` with the same
     ``H_k`` and prior: the filter's covariances are reused and only the (cheap) mean
     recursions run — the quasi-Newton refinement of the smoothing pass."""
-    A = model.A
-    D = A.shape[0]
+    dtype = model.A.dtype
+    D = model.A.shape[-1]
 
     def forward(x, inp):
-        Pk, Hk, bk = inp
+        Pk, Hk, bk = inp[:3]
+        A, _ = model.at(inp[3:])
         xf = x + Pk @ (bk - Hk @ x)
         return A @ xf, xf
 
-    x0 = model.initial_mean().astype(A.dtype)
-    _, xf = jax.lax.scan(forward, x0, (gains.P, gains.Hs, b), unroll=unroll)
+    x0 = model.initial_mean().astype(dtype)
+    _, xf = jax.lax.scan(forward, x0, (gains.P, gains.Hs, b) + model.transitions(),
+                         unroll=unroll)
 
     def backward(lh, inp):
-        xk, Pk, Hk, bk = inp
+        xk, Pk, Hk, bk = inp[:4]
+        A = inp[4] if model.per_step else model.A      # the step into frame k
         lt = Hk @ xk - bk + lh - Hk @ (Pk @ lh)
         return A.T @ lt, xk - Pk @ lh
 
-    _, mean = jax.lax.scan(backward, jnp.zeros(D, A.dtype), (xf, gains.P, gains.Hs, b),
-                           reverse=True, unroll=unroll)
+    _, mean = jax.lax.scan(backward, jnp.zeros(D, dtype), (xf, gains.P, gains.Hs, b)
+                           + model.previous(), reverse=True, unroll=unroll)
     return mean

@@ -296,7 +296,7 @@ def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
 
 
 def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
-          used=None, rtol: float = 1e-6, atol: float = 1e-6, max_steps: int = 256):
+          used=None, steps=None, rtol: float = 1e-6, atol: float = 1e-6, max_steps: int = 256):
     """Fit the free parameters of ``prior`` to the pose series.
 
     Args:
@@ -304,9 +304,15 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
             the starting point; names in ``prior.fixed`` are held.
         y: ``(F, 6)`` per-frame pose coordinates; valid: ``(F,)`` which are measured.
         R: ``(6, 6)`` mean measurement covariance of ``y`` (for ``"whittle"``).
-        dt: frame interval, seconds.
+        dt: frame interval, seconds (the nominal one when ``steps`` are given).
         method: ``"whittle"`` or ``"evidence"`` (then ``L, nu`` — the whitened measurements of
             :mod:`jaxresect._kalman` — are needed).
+        steps: ``(F,)`` (or longer, padded) intervals from each frame to the next, when the
+            frames are not evenly spaced.  Whittle's likelihood needs a uniform series: when
+            every interval is a whole number of ``dt`` (dropped frames), the series is placed
+            on that grid with the dropped samples missing; otherwise it is taken as evenly
+            spaced at ``dt`` (an approximation of the learning only).  The evidence uses the
+            intervals exactly.
 
     Returns:
         ``(prior, LearnInfo)``.
@@ -314,14 +320,37 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     if method not in ("whittle", "evidence"):
         raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
                          f"{method!r}")
+    y, valid = gridded(np.asarray(y), np.asarray(valid), steps, dt)
     prior = initial_values(prior, y, valid, R, dt)
     if not prior.free:
         return prior, LearnInfo("none", 0, True, float("nan"))
-    spec = periodogram(np.asarray(y), np.asarray(valid), prior.differences)
-    fitted, steps, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
-    steps, ok, obj = int(steps), bool(ok), float(obj)
+    spec = periodogram(y, valid, prior.differences)
+    fitted, n, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
+    n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
         used = jnp.asarray(valid) if used is None else used
-        fitted, s2, ok, obj = _fit_evidence(fitted, L, nu, used, dt, rtol, atol, max_steps)
-        steps, ok, obj = steps + int(s2), bool(ok), float(obj)
-    return fitted, LearnInfo(method, steps, ok, obj)
+        fitted, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
+                                            rtol, atol, max_steps)
+        n, ok, obj = n + int(n2), bool(ok), float(obj)
+    return fitted, LearnInfo(method, n, ok, obj)
+
+
+def gridded(y, valid, steps, dt: float):
+    """``(y, valid)`` on the uniform grid of ``dt`` when every interval in ``steps`` is a whole
+    number of ``dt`` (to a quarter of one; dropped frames), the missing samples unmeasured;
+    else (or ``steps`` None) as given.  ``y`` may be a JAX array (traced)."""
+    if steps is None:
+        return y, valid
+    F = len(y)
+    k = np.rint(np.asarray(steps, dtype=float)[:F - 1] / dt)
+    if F < 2 or np.any(k < 1) or np.max(np.abs(np.asarray(steps)[:F - 1] / dt - k)) > 0.25 \
+            or k.sum() > 4 * F:
+        return y, valid
+    at = np.concatenate([[0], np.cumsum(k)]).astype(int)
+    vg = np.zeros(at[-1] + 1, bool)
+    vg[at] = valid
+    if isinstance(y, jax.Array):
+        return jnp.zeros((at[-1] + 1,) + y.shape[1:], y.dtype).at[at].set(y), vg
+    yg = np.zeros((at[-1] + 1,) + y.shape[1:], y.dtype)
+    yg[at] = y
+    return yg, vg

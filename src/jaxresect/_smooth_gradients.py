@@ -72,10 +72,12 @@ def smooth_traced(camera, object_points, image_points, visible, kw: dict):
         vis, w = _weights(sm, np.asarray(values[2], dtype=float), visible, kw["robust"])
         fit = vis if kw["robust"] is None else vis & ~np.asarray(sm.raw.outliers)
         held = _Held(init=sm.raw.to_opencv(), fit=fit, w=w, prior=sm.prior, state=sm.state)
+        steps = sm.linearisation.steps
         cfg = _Config(valid=_Mask(np.asarray(sm.raw.status) == Status.OK),
                       learned=sm.learning is not None and sm.learning.method == "whittle",
                       fps=sm.fps, options=sm.options, distorted=bool(sm.data.distorted),
-                      robust=kw["robust"])
+                      robust=kw["robust"], steps=None if steps is None else _Mask(
+                          np.asarray(steps)[:sm.R.shape[0]], float))
         return lambda th: _resolve(th, held, cfg)
 
     sm, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
@@ -98,11 +100,12 @@ def _weights(sm, x, visible, robust) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Mask:
-    """A boolean array held static under :func:`equinox.filter_jit` (hashed by value): the
-    frames with a valid per-frame pose select host-side gap filling in the learned prior."""
+    """An array held static under :func:`equinox.filter_jit` (hashed by value): the frames
+    with a valid per-frame pose (boolean) select host-side gap filling in the learned prior;
+    the intervals between frames (float) place the pose series on its grid."""
 
-    def __init__(self, a):
-        self.a = np.asarray(a, bool)
+    def __init__(self, a, dtype=bool):
+        self.a = np.asarray(a, dtype)
         self._hash = hash((self.a.shape, self.a.tobytes()))
 
     def __hash__(self):
@@ -136,6 +139,8 @@ class _Config(eqx.Module):
     options: object = eqx.field(static=True)
     distorted: bool = eqx.field(static=True)
     robust: str | None = eqx.field(static=True)
+    steps: _Mask | None = eqx.field(static=True, default=None)
+    """``(F,)`` the intervals between frames (``smooth(times=)``), or None (``1 / fps``)."""
 
 
 @eqx.filter_jit
@@ -198,11 +203,14 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
                      robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
     dt = 1.0 / cfg.fps
-    lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
+    steps = None if cfg.steps is None else jnp.asarray(np.append(cfg.steps.a, np.full(pad, dt)))
+    lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt, steps=steps)
     if learned:
-        prior = _learned_prior(prior, y[:F], valid, Rbar, dt)
+        prior = _learned_prior(prior, y[:F], valid, Rbar, dt,
+                               None if cfg.steps is None else cfg.steps.a)
     # the refinement starts at the eager MAP states (the minimum under the prior's value)
-    out = smo._solve_core(prior, dt, data, chart, lin, opts, None, mesh, s_known=held.state)
+    out = smo._solve_core(prior, lin.interval, data, chart, lin, opts, None, mesh,
+                          s_known=held.state)
     sl = slice(0, F)
     return {"R": out["R"][sl], "t": out["t"][sl], "covariance": out["cov"][sl],
             "pose_covariance": out["pose_cov"][sl], "coordinates": out["z"][sl],
@@ -212,7 +220,7 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
             "log_evidence_value": out["log_evidence"]}
 
 
-def _learned_prior(prior, y, valid, R, dt):
+def _learned_prior(prior, y, valid, R, dt, steps=None):
     """The learned ``prior`` (Whittle's optimum ``u*`` over the logarithms of its free
     parameters) as a function of the pose series ``y`` and its mean covariance ``R``, by the
     implicit function theorem: ``du = -H^-1 d(grad_u W)``, with ``H`` the Hessian of Whittle's
@@ -225,7 +233,7 @@ def _learned_prior(prior, y, valid, R, dt):
     if not prior.free:
         return prior
     u0, unravel = ravel_pytree(lrn._pack(prior))
-    spec = lrn.periodogram(y, valid, prior.differences)
+    spec = lrn.periodogram(*lrn.gridded(y, valid, steps, dt), prior.differences)
 
     def objective(u, spec, R):
         return lrn.whittle(lrn._unpack(prior, unravel(u)), spec, R, dt)

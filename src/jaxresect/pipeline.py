@@ -68,7 +68,8 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                  origin=None, fps: float | None = None, interior: str = "fixed",
                  robust: str | None = None, sigma_px: float | None = None,
                  track_options=None, report: bool = True, report_kwargs: dict | None = None,
-                 force: bool = False, progress: bool = True) -> RunResult:
+                 force: bool = False, progress: bool = True, sync_led=None,
+                 readout: float = 0.0) -> RunResult:
     """Run the whole method on a video and write the run directory.
 
     Args:
@@ -92,6 +93,11 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         report: build ``report.html``; ``report_kwargs`` go to
             :func:`jaxresect.report.build_report`.
         progress: progress bars per stage.
+        sync_led: ``(x, y, r)`` pixels or ``"X,Y,R"``: find the switches of a sync LED in that
+            disc to a fraction of a frame (:mod:`jaxresect.tracking.sync`), written to
+            ``summary.json``'s ``sync_led`` and the report.
+        readout: rolling-shutter readout time top to bottom (s): the LED's row is seen
+            ``readout * y / height`` after the frame's time.
     """
     import jax
 
@@ -104,8 +110,9 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
                                smooth=smooth, reference_frame=reference_frame, origin=origin,
                                fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
-                               report=report, report_kwargs=report_kwargs, force=force)
-    cam, ids, X, source, origin, budget = checked
+                               report=report, report_kwargs=report_kwargs, force=force,
+                               sync_led=sync_led, readout=readout)
+    cam, ids, X, source, origin, budget, led = checked
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
         result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
                              seeds=seeds, pattern=pattern, smooth=smooth,
@@ -113,7 +120,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                              interior=interior, robust=robust, sigma_px=sigma_px,
                              track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
-                             shown_as=out_dir, budget=budget)
+                             shown_as=out_dir, budget=budget, led=led, readout=readout or 0.0)
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -124,12 +131,13 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                      smooth="auto", reference_frame=None, origin=None, fps=None,
                      interior="fixed", robust=None, sigma_px=None, report=True,
-                     report_kwargs=None, force=False):
+                     report_kwargs=None, force=False, sync_led=None, readout=0.0):
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
     the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
     the reference frame within it), the smoothing prior and the report's arguments and files.
-    Returns ``(camera, ids, X, frame source, origin, budget inputs)`` (the last from
-    :func:`jaxresect.budget.budget_inputs`)."""
+    Returns ``(camera, ids, X, frame source, origin, budget inputs, LED sampler)`` (the
+    budget's from :func:`jaxresect.budget.budget_inputs`; the LED sampler, tapping the frame
+    source, None without ``sync_led``)."""
     import jaxresect as jr
 
     from ._fs import check_output_dir, names
@@ -139,6 +147,13 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     option_number("--fps", fps, minimum=0, strict=True)
     option_number("--sigma-px", sigma_px, minimum=0, strict=True)
     option_number("--reference", reference_frame, minimum=0, integer=True)
+    readout = option_number("--readout", readout, minimum=0, maximum=1) or 0.0
+    led_spec = None
+    if sync_led is not None:
+        from .tracking.sync import parse_led_spec
+
+        led_spec = parse_led_spec(sync_led if isinstance(sync_led, str) else
+                                  ",".join(str(v) for v in sync_led))
     if origin is not None:
         try:
             origin = [float(v) for v in origin]
@@ -180,12 +195,19 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
         from .report import check_report_inputs
 
         check_report_inputs(**(report_kwargs or {}))
-    return cam, ids, X, source, origin, budget
+    led = None
+    if led_spec is not None:
+        from .tracking.sync import LedSampler
+
+        led = LedSampler(*led_spec)
+        source.add_tap(led)
+    return cam, ids, X, source, origin, budget, led
 
 
 def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
                 pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
-                track_options, report, report_kwargs, progress, shown_as, budget) -> RunResult:
+                track_options, report, report_kwargs, progress, shown_as, budget, led=None,
+                readout=0.0) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
     from ._validate import status_breakdown
 
@@ -205,8 +227,10 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     timings["tracking_s"] = time.perf_counter() - t0
     from .tracking.timestamps import time_summary
 
-    frame_times = time_summary(source)
+    frame_times = time_summary(source, led, readout=readout)
     warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
+    if led is not None and not frame_times["sync_led"]["switches"]:
+        warnings.append(f"{video}: sync LED at ({led.x:g}, {led.y:g}): no switch found")
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
@@ -214,7 +238,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
 
     reference = obs.row_of(reference_frame)
     if smooth not in (None, "none"):
-        obs.require_regular("smoothing")
+        obs.require_bridgeable("smoothing")
 
     # 2. DLT + vmapped adjustment ----------------------------------------------------------
     from ._validate import check_resect_inputs
@@ -288,6 +312,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "prior": prior_info,
         "uncertainty_budget": budget_info,
         "frame_times": frame_times["timing"],
+        "sync_led": frame_times.get("sync_led"),
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,
         "tracking": {"rows": int(np.isfinite(obs.xy[..., 0]).sum()),

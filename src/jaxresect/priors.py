@@ -38,6 +38,7 @@ import abc
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -115,14 +116,23 @@ class Prior(eqx.Module):
     def state_space(self, dt):
         """``(A, Q, P0, C)`` of the six DOFs stacked into one state of ``D = 6 m`` numbers,
         DOF-major (state ``i * m + j`` is component ``j`` of DOF ``i``): ``(D, D)`` block
-        diagonal ``A, Q, P0`` and ``C (6, D)`` with the pose coordinates ``z = C x``."""
-        A, Q = self.discretise(dt)
-        P0 = self.initial_covariance(dt)
+        diagonal ``A, Q, P0`` and ``C (6, D)`` with the pose coordinates ``z = C x``.
+
+        ``dt`` is one interval (seconds), or ``(F,)`` intervals, one per step (``dt[k]`` from
+        sample ``k`` to ``k + 1``: a record with dropped frames or a variable rate); then
+        ``A`` and ``Q`` are ``(F, D, D)``, each step's exact discretisation."""
+        if jnp.ndim(dt) == 1:
+            A, Q = jax.vmap(self.discretise)(jnp.asarray(dt, dtype=float))
+            P0 = self.initial_covariance(jnp.asarray(dt)[0])
+        else:
+            A, Q = self.discretise(dt)
+            P0 = self.initial_covariance(dt)
         m = self.order
         eye = jnp.eye(6, dtype=A.dtype)
 
-        def blockdiag(B):  # (6, m, m) -> (6m, 6m)
-            return jnp.einsum("ij,iab->iajb", eye, B).reshape(6 * m, 6 * m)
+        def blockdiag(B):  # (..., 6, m, m) -> (..., 6m, 6m)
+            return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m,
+                                                                                   6 * m))
 
         C = jnp.asarray(np.kron(np.eye(6), self.emission()[None, :]), dtype=A.dtype)
         return blockdiag(A), blockdiag(Q), blockdiag(P0), C

@@ -569,14 +569,21 @@ def _count(v) -> str:
 
 
 def _frame_times_section(page: _Page, run: RunData, results: dict):
-    """The recording's clock from summary.json's ``frame_times`` (the container's time stamps):
-    shown when frames were dropped or duplicated, the rate varies, or the file is truncated."""
+    """The recording's clock from summary.json's ``frame_times`` (the container's time stamps)
+    and ``sync_led``: shown when frames were dropped or duplicated, the rate varies, the file
+    is truncated, or a sync LED was looked for."""
     t = run.summary.get("frame_times")
     if not isinstance(t, dict):
         return
     results["frame_times"] = t
-    if not (t.get("n_dropped") or t.get("n_duplicated") or t.get("variable_frame_rate")
-            or t.get("truncated")):
+    led = run.summary.get("sync_led")
+    led = led if isinstance(led, dict) else None
+    irregular = bool(t.get("n_dropped") or t.get("n_duplicated") or t.get("variable_frame_rate")
+                     or t.get("truncated"))
+    if not irregular and led is None:
+        return
+    if not irregular:
+        page.section("frame_times", "The recording's clock", _led_table(led))
         return
     iv = t.get("interval_ms") or [None, None, None]
     rows = [["time source", html.escape(str(t.get("source")))],
@@ -592,14 +599,33 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
             ["truncated", "yes" if t.get("truncated") else "no"]]
     gaps = t.get("dropped") or []
     body = ("<p>The video's own time stamps disagree with a constant frame rate. The motion "
-            "table's time column carries each frame's time stamp; the smoother's prior steps "
-            "at the median interval.</p>")
+            "table's time column carries each frame's time stamp, and the smoother's prior "
+            "steps through each true interval (a dropped frame is a missing sample).</p>")
     body += _table(None, rows)
     if gaps:
         body += ("<p>Gaps: " + ", ".join(
             f"{_count(g.get('missing'))} missing before frame {_count(g.get('before_frame'))}"
             for g in gaps[:20]) + (" …" if len(gaps) > 20 else "") + "</p>")
+    if led is not None:
+        body += _led_table(led)
     page.section("frame_times", "The recording's clock", body)
+
+
+def _led_table(led: dict) -> str:
+    """The sync LED's switches (summary.json's ``sync_led``) as a paragraph and a table."""
+    pos = led.get("led") or {}
+    where = f"({_f(pos.get('x'))}, {_f(pos.get('y'))}) px, radius {_f(pos.get('r'))} px"
+    switches = led.get("switches") or []
+    if not switches:
+        return f"<p>Sync LED at {html.escape(where)}: no switch found.</p>"
+    rows = [[html.escape(str(s.get("direction"))), _f(s.get("time"), 4),
+             _f(1e3 * s["sigma"] if isinstance(s.get("sigma"), (int, float)) else None, 2),
+             _count(s.get("frame"))] for s in switches]
+    return (f"<p>Sync LED at {html.escape(where)}: {len(switches)} switch(es), each timed to a "
+            f"fraction of a frame from its intensity ramp (readout "
+            f"{_f(1e3 * (led.get('readout_s') or 0.0), 2)} ms). Use them to align the video's "
+            f"clock with the total station or the wave gauges.</p>"
+            + _table(["switch", "time (s)", "sigma (ms)", "frame"], rows))
 
 
 def _overlay_section(page: _Page, run: RunData, out: Path):

@@ -9,7 +9,9 @@
 **Model.**  The state of frame ``k`` holds the structure's pose coordinates ``z_k`` (pivot
 displacement and rotation vector in the chart centre's structure axes, :mod:`jaxresect._chart`)
 and, depending on the prior, their derivatives or oscillator states (:mod:`jaxresect.priors`):
-six independent linear SDEs sampled exactly at ``dt = 1 / fps``.  The measurements are the
+six independent linear SDEs sampled exactly at ``dt = 1 / fps``, or over each frame's own
+interval when the frames' ``times`` are given (dropped frames, variable rate: a transition
+and process noise per step, :meth:`~jaxresect.priors.Prior.state_space`).  The measurements are the
 reprojection residuals of every visible target of every frame with a valid per-frame pose,
 through the same camera model as :func:`jaxresect.resect` (OpenCV distortion), with the pixel
 noise ``sigma_px`` (default: the pooled ``sigma0`` of the per-frame resections) and an optional
@@ -126,7 +128,9 @@ class Linearisation(eqx.Module):
         nu: ``(F, 6)`` whitened measurements.
         used: ``(F,)`` measured frames.
         constant: the part of the log evidence that does not depend on the prior.
-        dt: frame interval (s).
+        dt: frame interval (s); the nominal one (the median) when ``steps`` are given.
+        steps: ``(F,)`` the interval from each frame to the next (s, padded frames at
+            ``dt``), when the frames are not evenly spaced (``smooth(times=)``); else None.
     """
 
     L: Float[Array, "F 6 6"]
@@ -134,6 +138,12 @@ class Linearisation(eqx.Module):
     used: Bool[Array, " F"]
     constant: Float[Array, ""]
     dt: float = eqx.field(static=True)
+    steps: Float[Array, " F"] | None = None
+
+    @property
+    def interval(self):
+        """What the prior is discretised at: ``steps`` when given, else ``dt``."""
+        return self.dt if self.steps is None else self.steps
 
 
 class Smoothed(eqx.Module):
@@ -257,7 +267,7 @@ class Smoothed(eqx.Module):
         if not isinstance(prior, Prior) or not prior.is_complete:
             raise ValueError("argument 'prior': expected a jaxresect prior with every "
                              "parameter given")
-        out = _solve_core(prior, self.linearisation.dt, self.data, self.chart,
+        out = _solve_core(prior, self.linearisation.interval, self.data, self.chart,
                           self.linearisation, self.options)
         return out["z"][:self.R.shape[0]]
 
@@ -470,16 +480,23 @@ def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
 
 
 def _prior_inverses(prior: Prior, dt):
-    A, Q = prior.discretise(dt)
-    P0 = prior.initial_covariance(dt)
+    """``Q^-1`` (``(D, D)``, or ``(F, D, D)`` for per-step intervals ``dt (F,)``) and
+    ``P0^-1``, inverted per DOF block."""
+    if jnp.ndim(dt) == 1:
+        _, Q = jax.vmap(prior.discretise)(dt)
+        P0 = prior.initial_covariance(dt[0])
+    else:
+        _, Q = prior.discretise(dt)
+        P0 = prior.initial_covariance(dt)
     m = prior.order
     inv = jax.vmap(lambda M: _la.spd_inverse(M)[0])
-    eye = jnp.eye(6, dtype=A.dtype)
+    eye = jnp.eye(6, dtype=Q.dtype)
 
     def blockdiag(B):
-        return jnp.einsum("ij,iab->iajb", eye, B).reshape(6 * m, 6 * m)
+        return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m, 6 * m))
 
-    return blockdiag(inv(Q)), blockdiag(inv(P0))
+    Qinv = inv(Q.reshape(-1, m, m)).reshape(Q.shape)
+    return blockdiag(Qinv), blockdiag(inv(P0))
 
 
 def _objective(s, prior: Prior, dt, data: _Data, chart: Chart, start: _Start | None = None,
@@ -533,6 +550,9 @@ def _prior_cost(s, prior: Prior, dt, start: _Start | None = None):
     r0 = s[0]
     if start is not None:
         P0inv, r0 = start.P0inv, s[0] - start.m0
+    if model.per_step:
+        e = s[1:] - jnp.einsum("fij,fj->fi", model.A[:-1], s[:-1])
+        return 0.5 * (r0 @ P0inv @ r0 + jnp.einsum("fi,fij,fj->", e, Qinv[:-1], e))
     e = s[1:] - s[:-1] @ model.A.T
     return 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
 
@@ -668,7 +688,7 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
 
 @eqx.filter_jit
 def _log_evidence(prior: Prior, lin: Linearisation):
-    return kal.loglik(_model(prior, lin.dt), lin.L, lin.nu, lin.used) + lin.constant
+    return kal.loglik(_model(prior, lin.interval), lin.L, lin.nu, lin.used) + lin.constant
 
 
 # ---------------------------------------------------------------------------- public entry
@@ -705,7 +725,7 @@ def _placement(devices):
 
 
 def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: float = 29.97,
-           prior: Prior | None = None, init=None, learn: bool | str = True,
+           times=None, prior: Prior | None = None, init=None, learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
            options: SmoothOptions | None = None, devices=None, chunk_frames: int | None = None,
            overlap: int | None = None, progress=None) -> Smoothed:
@@ -717,6 +737,12 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         image_points: ``(F, n, 2)`` pixels (OpenCV convention); NaN where not visible.
         visible: optional ``(F, n)`` boolean mask, combined with the NaNs.
         fps: frames per second (uniform sampling; the prior is discretised at ``1 / fps``).
+        times: ``(F,)`` each frame's time (s, strictly increasing), when the frames are not
+            evenly spaced (dropped frames, a variable frame rate, rows missing from the
+            observations): the prior is then discretised exactly over each interval (its
+            transition and process noise per step), and ``fps`` is replaced by the median
+            rate (which the prior's learning by Whittle's likelihood assumes).  Evenly spaced
+            times (to 1e-6 of a step) are the same as ``fps = 1 / step``.
         prior: a :mod:`jaxresect.priors` prior (default :func:`default_prior`:
             :class:`~jaxresect.priors.ConstantVelocity`).  Its ``None`` parameters are
             learned; given ones are starting values (held when named in its ``fixed``).
@@ -775,6 +801,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         raise ValueError(f"argument 'fps': expected a number, got {fps!r}") from None
     if not np.isfinite(fps) or fps <= 0:
         raise ValueError(f"argument 'fps': must be positive, got {fps!r}")
+    fps, steps = _frame_steps(times, np.shape(image_points)[0], fps)
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
     if learn is True:
@@ -807,9 +834,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
 
     if is_traced(camera, object_points, image_points, sigma_px, prior, pivot, visible, init):
         return smooth_traced(camera, object_points, image_points, visible, dict(
-            fps=fps, prior=prior, init=init, learn=learn, robust=robust, sigma_px=sigma_px,
-            pivot=pivot, options=opts, devices=devices, chunk_frames=chunk_frames,
-            overlap=overlap, progress=progress))
+            fps=fps, times=times, prior=prior, init=init, learn=learn, robust=robust,
+            sigma_px=sigma_px, pivot=pivot, options=opts, devices=devices,
+            chunk_frames=chunk_frames, overlap=overlap, progress=progress))
     mesh, put = _placement(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
     X = np.asarray(object_points, dtype=float)
@@ -897,27 +924,35 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
                      robust_scale=float(opts.robust_scale), shared_points=shared)
         return data, put(z0)
 
+    def window_steps(a, e, size):
+        """The intervals of frames ``a .. e-1`` padded to ``size`` (at ``dt``), or None."""
+        if steps is None:
+            return None
+        return jnp.asarray(np.concatenate([steps[a:e], np.full(size - (e - a), dt)]))
+
     if windowed:
-        return _smooth_windows(window, F, chunk_frames, overlap, n_dev, mesh, prior, learn,
-                               dt, chart, raw, valid, w, sigma, opts, fps, tick)
+        return _smooth_windows(window, window_steps, F, chunk_frames, overlap, n_dev, mesh,
+                               prior, learn, dt, chart, raw, valid, w, sigma, opts, fps, tick)
 
     Fb = _frames_bucket(F, n_dev)
     data, z0 = window(0, F, Fb)
     L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, mesh)
-    lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
+    lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt,
+                        steps=window_steps(0, F, Fb))
     tick(2)
 
     # (3) the prior's parameters
     info = None
     if learn:
         prior, info = lrn.learn(prior, np.asarray(y)[:F], valid, np.asarray(Rbar), dt,
-                                method=learn, L=L, nu=nu, used=used, rtol=opts.learn_tol,
-                                atol=opts.learn_tol, max_steps=opts.learn_max_steps)
+                                method=learn, L=L, nu=nu, used=used, steps=lin.steps,
+                                rtol=opts.learn_tol, atol=opts.learn_tol,
+                                max_steps=opts.learn_max_steps)
 
     tick(3)
 
     # (4) the MAP solve
-    out = _solve_core(prior, dt, data, chart, lin, opts, None, mesh)
+    out = _solve_core(prior, lin.interval, data, chart, lin, opts, None, mesh)
     jax.block_until_ready(out["R"])
     tick(4)
     sl = slice(0, F)
@@ -938,8 +973,8 @@ _WINDOW_KEYS = {"R": "R", "t": "t", "status": "status", "cov": "covariance",
                 "state_var": "state_sigmas", "rms": "rms_px"}
 
 
-def _smooth_windows(window, F, chunk, overlap, n_dev, mesh, prior, learn, dt, chart, raw, valid,
-                    w, sigma, opts, fps, tick) -> Smoothed:
+def _smooth_windows(window, window_steps, F, chunk, overlap, n_dev, mesh, prior, learn, dt,
+                    chart, raw, valid, w, sigma, opts, fps, tick) -> Smoothed:
     """:func:`smooth` in windows of ``chunk + overlap`` frames with the filter's state carried
     from one window to the next (see :func:`smooth`)."""
     size = chunk + overlap
@@ -977,12 +1012,13 @@ def _smooth_windows(window, F, chunk, overlap, n_dev, mesh, prior, learn, dt, ch
         b, e = min(a + chunk, F), min(a + size, F)
         data, z0 = window(a, e, Wb)
         L, nu, used, const, const_f, *_ = _linearise_initial(data, chart, z0, mesh)
-        lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt)
+        lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt,
+                            steps=window_steps(a, e, Wb))
         P = 0.5 * (P + P.T)
         Pinv = np.linalg.inv(P)
         start = _Start(m0=jnp.asarray(m), P0=jnp.asarray(P),
                        P0inv=jnp.asarray(0.5 * (Pinv + Pinv.T)))
-        part = _solve_core(prior, dt, data, chart, lin, opts, start, mesh,
+        part = _solve_core(prior, lin.interval, data, chart, lin, opts, start, mesh,
                            jnp.asarray(b - a, jnp.int32))
         k = b - a
         if out is None:
@@ -1004,6 +1040,37 @@ def _smooth_windows(window, F, chunk, overlap, n_dev, mesh, prior, learn, dt, ch
         log_evidence_value=jnp.asarray(logev), iterations=jnp.asarray(iterations),
         converged=jnp.asarray(converged), linearisation=None, data=None, learning=info,
         fps=fps, options=opts, **arrays)
+
+
+def _frame_steps(times, F: int, fps: float):
+    """``(fps, steps)`` from :func:`smooth`'s ``times``: ``steps (F,)`` the interval from each
+    frame to the next (the last one the median), or None when ``times`` is None or evenly
+    spaced (then ``fps`` is its rate)."""
+    if times is None:
+        return fps, None
+    if concrete(times) is None:
+        raise ValueError("argument 'times': cannot be traced (the smoother has no derivative "
+                         "with respect to time); pass the frames' times as numbers")
+    t = np.asarray(times, dtype=float)
+    if t.shape != (F,):
+        raise ValueError(f"argument 'times': expected one time per frame, shape ({F},), got "
+                         f"{t.shape}")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise ValueError(f"argument 'times': frame {int(bad[0])} has no finite time "
+                         f"({t[bad[0]]!r})")
+    if F < 2:
+        return fps, None
+    d = np.diff(t)
+    bad = np.flatnonzero(d <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise ValueError(f"argument 'times': must increase strictly; frame {k} at {t[k]!r} s "
+                         f"follows frame {k - 1} at {t[k - 1]!r} s")
+    nominal = float(np.median(d))
+    if np.max(np.abs(d - nominal)) <= 1e-6 * nominal:
+        return 1.0 / nominal, None
+    return 1.0 / nominal, np.append(d, nominal)
 
 
 def _distorted(camera: Camera) -> bool:
@@ -1034,8 +1101,10 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
     """The smoothing pass of the pipeline and the CLI: :func:`smooth` started from an existing
     per-frame ``resection``; ``prior`` is a :class:`~jaxresect.priors.Prior`, a name of
     :data:`~jaxresect.priors.PRIOR_NAMES` or ``"auto"``/``None`` (the default prior).
-    ``times`` (seconds per frame), when given, sets the frame rate from its median step (the
-    prior assumes uniform sampling).  ``devices``, ``chunk_frames`` and ``overlap`` are
+    ``times`` (seconds per frame, the container's time stamps), when given, are
+    :func:`smooth`'s: the prior steps through the true intervals (dropped frames, a variable
+    rate); a time stamp that does not advance (a repeated one) is taken one median interval
+    after the frame before.  ``devices``, ``chunk_frames`` and ``overlap`` are
     :func:`smooth`'s; videos longer than :data:`AUTO_CHUNK_FRAMES` frames are smoothed in
     windows of that many frames unless ``chunk_frames`` says otherwise."""
     if chunk_frames is None and np.shape(image_points)[0] > 2 * AUTO_CHUNK_FRAMES:
@@ -1047,10 +1116,17 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
     elif isinstance(prior, str):
         prior = prior_from_name(prior)
     if times is not None:
-        steps = np.diff(np.asarray(times, float))
-        steps = steps[np.isfinite(steps) & (steps > 0)]
-        if steps.size:
-            fps = 1.0 / float(np.median(steps))
-    return smooth(camera, object_points, image_points, fps=fps, prior=prior, init=resection,
+        times = np.array(times, dtype=float)
+        d = np.diff(times)
+        ok = np.isfinite(d) & (d > 0)
+        if not ok.all() and ok.any():
+            nominal = float(np.median(d[ok]))
+            for k in range(1, len(times)):
+                if not times[k] > times[k - 1]:
+                    times[k] = times[k - 1] + nominal
+        elif not ok.any():
+            times = None
+    return smooth(camera, object_points, image_points, fps=fps, times=times, prior=prior,
+                  init=resection,
                   robust=robust, sigma_px=sigma_px, devices=devices, chunk_frames=chunk_frames,
                   overlap=overlap, progress=progress)

@@ -157,7 +157,7 @@ def run(args) -> int:
 
     budget = budget_inputs(args.camera, target_sigmas, args.targets)
     if args.smooth != "none":
-        obs.require_regular("--smooth")
+        obs.require_bridgeable("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
                                             progress=not args.no_progress)
     if args.smooth != "none":
@@ -169,7 +169,7 @@ def run(args) -> int:
         with progress_bar("smoothing", not args.no_progress) as update:
             sm = smooth_resection(camera, X, obs.xy, res, fps=args.fps or 29.97,
                                   prior=args.smooth,
-                                  times=table["time"] if obs.time is not None else None,
+                                  times=table["time"],
                                   robust=args.robust, progress=update)
         motion = sm.motion(reference=motion.reference if args.reference is not None else None,
                            origin=parse_origin(args.origin))

@@ -40,6 +40,12 @@ def register(sub):
                    help="wave period (s) for the report's harmonic analysis")
     p.add_argument("--sensor", metavar="TS.csv", default=None,
                    help="independent sensor (total station time,X,Y,Z) to compare against")
+    p.add_argument("--sync-led", metavar="X,Y,R", default=None,
+                   help="find the switches of a sync LED in this disc (pixels), to a fraction "
+                        "of a frame; written to summary.json and the report")
+    p.add_argument("--readout", type=float, default=0.0, metavar="SECONDS",
+                   help="rolling-shutter readout time top to bottom (the sync LED's row time; "
+                        "default 0: a global shutter)")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -65,7 +71,8 @@ def run(args) -> int:
                           reference_frame=args.reference, origin=parse_origin(args.origin),
                           fps=args.fps, interior=args.interior, robust=args.robust,
                           report=not args.no_report, report_kwargs=report_kwargs,
-                          force=args.force, progress=not args.no_progress)
+                          force=args.force, progress=not args.no_progress,
+                          sync_led=args.sync_led, readout=args.readout)
     s = result.summary
     for w in s.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)
@@ -74,6 +81,9 @@ def run(args) -> int:
               f"frame {s['first_frame']} has none)")
     print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
           f"valid pose; motion table {result.paths['motion']}")
+    for sw in (s.get("sync_led") or {}).get("switches", []):
+        print(f"sync LED {sw['direction']} at {sw['time']:.4f} s (+- {sw['sigma'] * 1e3:.2f} "
+              f"ms, frame {sw['frame']})")
     if "report" in result.paths:
         print(f"report: {result.paths['report']}")
     return 0
