@@ -49,6 +49,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _machine import commit as _commit  # noqa: E402
 from _machine import machine  # noqa: E402
 
+jr.configure()  # float64, one CPU device per core, the compilation cache
+
 MOTION = RegularWaves(amplitude=(0.02, 0.015, 0.3 / (2 * np.pi), 1.0, 0.8, 0.5),
                       period=(4.1, 3.6, 1.0, 3.3, 2.7, 4.6))
 READOUT = 0.025
