@@ -172,9 +172,6 @@ CASES = [
     ("obs-time-inconsistent", lambda r: resect_argv(r, obs=_file(
         r, "o5.csv", "frame,id,x,y,time\n0,P0,1,2,0\n0,P1,1,2,0.5\n")),
      "differs from frame 0's time"),
-    ("obs-stray-frame-smooth", lambda r: resect_argv(
-        r, "--smooth", obs=_obs_with(r, "o6.csv", ["1000000000,P0,300,200,"])),
-     "o6.csv, line 34: frame 1000000000 follows frame 3, a gap of 999999996 frames, more than"),
     # resect: camera files
     ("cam-fx-bool", lambda r: resect_argv(r, camera=_camera(r, "c1.json", fx=True)),
      "field 'fx' must be a number, got True"),
@@ -367,6 +364,45 @@ def test_sparse_frames_cost_rows_not_memory(tmp_path):
     assert gaps == [[2, 2_999_998], [3, 996_999_999]]
     assert lines[1] == f"{huge}, line 3, column 'frame': frame number '1e23' is too large " \
                        f"(at most 2^53)"
+
+
+def test_smoothing_bridges_a_huge_gap(world, tmp_path, capsys):
+    """``resect --smooth`` over sparse frames: 40 frames, then two frames a billion frames
+    later (one seen, one with a single target).  The smoother steps through the true
+    intervals, its prior restarting over a gap that long (``Prior.steps``): every frame's
+    answer is finite, the far frame's from its own observations."""
+    X = io.read_targets(world / "targets.csv")[1]
+    K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    rng = np.random.default_rng(1)
+    far = 1_000_000_000
+    frames = [*range(40), far, far + 1]
+    lines = ["frame,id,x,y"]
+    for f in frames:
+        tt = f / 30 if f < far else 0.5
+        uv = cv2.projectPoints(X, np.array([0.02 * np.sin(tt), 0, 0]),
+                               np.array([0, 0.05 * np.sin(2 * tt), 6.0]), K, np.zeros(5))[0]
+        uv = uv.reshape(-1, 2) + rng.normal(0, 0.2, (len(X), 2))
+        seen = range(1) if f == far + 1 else range(len(X))
+        lines += [f"{f},P{i},{uv[i, 0]:.4f},{uv[i, 1]:.4f}" for i in seen]
+    obs = _file(world, "sparse.csv", "\n".join(lines) + "\n")
+    near = _file(world, "near.csv", "\n".join(lines[:1 + 40 * len(X)]) + "\n")
+    out, ref = tmp_path / "sparse_out.csv", tmp_path / "near_out.csv"
+    assert main(resect_argv(world, "--smooth", "constant-velocity", obs=obs, out=str(out))) == 0
+    assert main(resect_argv(world, "--smooth", "constant-velocity", obs=near,
+                            out=str(ref))) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    t, r = io.read_table(out), io.read_table(ref)
+    assert list(t["frame"]) == frames and np.all(t["status"] == 0)
+    assert list(t["bridged"]) == [0] * 41 + [1]
+    for c in ("heave", "roll", "sigma_heave", "sigma_roll"):
+        assert np.all(np.isfinite(t[c])), c
+    # the far frame: from its own observations (the restarted prior is a metre wide)
+    assert abs(t["heave"][40] - t["raw_heave"][40]) < 0.01 * t["raw_sigma_heave"][40]
+    # the next one, 1/30 s later and unseen: the restarted velocity's 1 m/s times 1/30 s
+    assert 0.02 < t["sigma_heave"][41] < 0.05
+    # the near frames: the same smoother as without the far ones, to the learned prior (which
+    # the far frames move on a record this short) and the chart
+    assert np.max(np.abs(t["heave"][:40] - r["heave"])) < 5 * np.median(r["sigma_heave"])
 
 
 def test_short_gaps_are_filled_and_times_interpolated(tmp_path):

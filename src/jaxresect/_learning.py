@@ -335,17 +335,24 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     return fitted, LearnInfo(method, n, ok, obj)
 
 
+MAX_GRID_GAP = 32
+"""Most missing samples :func:`gridded` puts into one gap: a longer gap (the prior restarts
+over it, :meth:`~jaxresect.priors.Prior.steps`) is shortened to this many, so that a stray
+frame far away neither grows the series nor weighs on the spectrum."""
+
+
 def gridded(y, valid, steps, dt: float):
     """``(y, valid)`` on the uniform grid of ``dt`` when every interval in ``steps`` is a whole
-    number of ``dt`` (to a quarter of one; dropped frames), the missing samples unmeasured;
-    else (or ``steps`` None) as given.  ``y`` may be a JAX array (traced)."""
+    number of ``dt`` (to a quarter of one; dropped frames), the missing samples unmeasured
+    (at most :data:`MAX_GRID_GAP` per gap); else (or ``steps`` None) as given.  ``y`` may be
+    a JAX array (traced)."""
     if steps is None:
         return y, valid
     F = len(y)
     k = np.rint(np.asarray(steps, dtype=float)[:F - 1] / dt)
-    if F < 2 or np.any(k < 1) or np.max(np.abs(np.asarray(steps)[:F - 1] / dt - k)) > 0.25 \
-            or k.sum() > 4 * F:
+    if F < 2 or np.any(k < 1) or np.max(np.abs(np.asarray(steps)[:F - 1] / dt - k)) > 0.25:
         return y, valid
+    k = np.minimum(k, MAX_GRID_GAP + 1)
     at = np.concatenate([[0], np.cumsum(k)]).astype(int)
     vg = np.zeros(at[-1] + 1, bool)
     vg[at] = valid

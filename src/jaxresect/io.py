@@ -237,24 +237,6 @@ class Observations:
         where = np.flatnonzero(step > 1)
         return [(int(i + 1), int(step[i] - 1)) for i in where]
 
-    def require_bridgeable(self, why: str = "smoothing") -> None:
-        """``ValueError`` naming the file and line of the largest gap, when it is longer than
-        the frames recorded (a stray row, not a dropout): ``why`` steps through the true time
-        axis and would bridge it.  Shorter gaps are fine (the smoother's prior steps through
-        each interval)."""
-        gaps = self.gaps()
-        if not gaps:
-            return
-        row, missing = max(gaps, key=lambda g: g[1])
-        if missing <= len(self.frames):
-            return
-        where = f"{self.path}, line {int(self.lines[row])}" if (
-            self.path and self.lines is not None) else "observations"
-        raise ValueError(
-            f"{where}: frame {int(self.frames[row])} follows frame {int(self.frames[row - 1])}, "
-            f"a gap of {missing} frames, more than the {len(self.frames)} recorded; {why} "
-            f"would bridge it: remove the stray rows, or solve without smoothing")
-
     def times(self, fps: float) -> np.ndarray:
         """``(F,)`` seconds per frame: the ``time`` column, frames without a time stamp
         interpolated between the others (extrapolated at ``fps`` beyond them); ``frames / fps``

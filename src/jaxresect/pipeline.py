@@ -237,8 +237,6 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     times = obs.times(fps_used)
 
     reference = obs.row_of(reference_frame)
-    if smooth not in (None, "none"):
-        obs.require_bridgeable("smoothing")
 
     # 2. DLT + vmapped adjustment ----------------------------------------------------------
     from ._validate import check_resect_inputs

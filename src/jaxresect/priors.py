@@ -120,9 +120,9 @@ class Prior(eqx.Module):
 
         ``dt`` is one interval (seconds), or ``(F,)`` intervals, one per step (``dt[k]`` from
         sample ``k`` to ``k + 1``: a record with dropped frames or a variable rate); then
-        ``A`` and ``Q`` are ``(F, D, D)``, each step's exact discretisation."""
+        ``A`` and ``Q`` are ``(F, D, D)`` (:meth:`steps`)."""
         if jnp.ndim(dt) == 1:
-            A, Q = jax.vmap(self.discretise)(jnp.asarray(dt, dtype=float))
+            A, Q = self.steps(dt)
             P0 = self.initial_covariance(jnp.asarray(dt)[0])
         else:
             A, Q = self.discretise(dt)
@@ -136,6 +136,23 @@ class Prior(eqx.Module):
 
         C = jnp.asarray(np.kron(np.eye(6), self.emission()[None, :]), dtype=A.dtype)
         return blockdiag(A), blockdiag(Q), blockdiag(P0), C
+
+    def steps(self, dt) -> tuple[Float[Array, "F 6 m m"], Float[Array, "F 6 m m"]]:
+        """``(A, Q)`` per step and DOF for the intervals ``dt (F,)``: each step's exact
+        discretisation, except over a gap so long that a DOF's process-noise variance would
+        exceed its first state's (:meth:`initial_covariance`; for the integrators
+        :data:`INITIAL_SIGMA`).  After such a gap the state is known no better than at the
+        start, so that DOF's prior restarts there (``A = 0``, ``Q = P0``): a stray frame hours
+        later costs nothing and its filter stays well conditioned.  A stationary prior
+        (:class:`DampedOscillator`) never restarts: its ``Q`` tends to ``P0`` by itself."""
+        dt = jnp.asarray(dt, dtype=float)
+        A, Q = jax.vmap(self.discretise)(dt)
+        P0 = self.initial_covariance(dt[0])
+        over = jnp.any(jnp.diagonal(Q, axis1=-2, axis2=-1)
+                       > jnp.diagonal(P0, axis1=-2, axis2=-1)[None], -1)        # (F, 6)
+        A = jnp.where(over[..., None, None], 0.0, A)
+        Q = jnp.where(over[..., None, None], jnp.broadcast_to(P0, Q.shape), Q)
+        return A, Q
 
     @property
     def is_complete(self) -> bool:

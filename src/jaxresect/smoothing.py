@@ -483,7 +483,7 @@ def _prior_inverses(prior: Prior, dt):
     """``Q^-1`` (``(D, D)``, or ``(F, D, D)`` for per-step intervals ``dt (F,)``) and
     ``P0^-1``, inverted per DOF block."""
     if jnp.ndim(dt) == 1:
-        _, Q = jax.vmap(prior.discretise)(dt)
+        _, Q = prior.steps(dt)
         P0 = prior.initial_covariance(dt[0])
     else:
         _, Q = prior.discretise(dt)

@@ -156,8 +156,6 @@ def run(args) -> int:
     from ..budget import budget_inputs
 
     budget = budget_inputs(args.camera, target_sigmas, args.targets)
-    if args.smooth != "none":
-        obs.require_bridgeable("--smooth")
     res, motion, table = solve_observations(args, camera, ids, X, obs,
                                             progress=not args.no_progress)
     if args.smooth != "none":
