@@ -801,7 +801,6 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
         raise ValueError(f"argument 'fps': expected a number, got {fps!r}") from None
     if not np.isfinite(fps) or fps <= 0:
         raise ValueError(f"argument 'fps': must be positive, got {fps!r}")
-    fps, steps = _frame_steps(times, np.shape(image_points)[0], fps)
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
     if learn is True:
@@ -850,6 +849,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
                          f"got {X.shape}")
     if F < 2:
         raise ValueError(f"argument 'image_points': smoothing needs at least 2 frames, got {F}")
+    fps, steps = _frame_steps(times, F, fps)
     windowed = chunk_frames is not None and chunk_frames < F
     if windowed and learn == "evidence":
         raise ValueError("argument 'learn': 'evidence' needs the whole record in one window; "
@@ -1058,15 +1058,15 @@ def _frame_steps(times, F: int, fps: float):
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise ValueError(f"argument 'times': frame {int(bad[0])} has no finite time "
-                         f"({t[bad[0]]!r})")
+                         f"({float(t[bad[0]])})")
     if F < 2:
         return fps, None
     d = np.diff(t)
     bad = np.flatnonzero(d <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise ValueError(f"argument 'times': must increase strictly; frame {k} at {t[k]!r} s "
-                         f"follows frame {k - 1} at {t[k - 1]!r} s")
+        raise ValueError(f"argument 'times': must increase strictly; frame {k} at "
+                         f"{float(t[k]):.9g} s follows frame {k - 1} at {float(t[k - 1]):.9g} s")
     nominal = float(np.median(d))
     if np.max(np.abs(d - nominal)) <= 1e-6 * nominal:
         return 1.0 / nominal, None
