@@ -80,6 +80,35 @@ def test_prior_discretisation_is_van_loans_exact_one(name):
         np.testing.assert_allclose(A @ P0 @ A.T + Q, P0, rtol=1e-9, atol=1e-15)
 
 
+def test_long_steps_stay_finite_and_restart_only_past_the_first_state():
+    """Over a 100 s gap an overdamped oscillator's transition is still expm(F dt) (its
+    exponentials would overflow separately), with a finite derivative; the integrators'
+    prior restarts only when the process noise alone makes the pose coordinate more
+    uncertain than the first state (1 m), and Whittle's grid keeps a short drop when a far
+    frame is off the grid."""
+    from jaxresect import _learning as lrn
+
+    for f, z, dt in ((2.0, 1.5, 100.0), (0.3, 2.0, 3.0), (0.5, 0.3, 40.0)):
+        w = 2 * np.pi * f
+        ref = scipy.linalg.expm(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]) * dt)
+        np.testing.assert_allclose(np.asarray(P.oscillator_transition(f, z, dt)), ref,
+                                   rtol=1e-9, atol=1e-200)
+        g = jax.grad(lambda zz: jnp.sum(P.oscillator_transition(f, zz, dt)))(z)
+        assert np.isfinite(float(g))
+    cv = P.ConstantVelocity(sigma=2.0)
+    A, Q = (np.asarray(a) for a in cv.steps(jnp.asarray([1 / 30, 0.3, 1.0, 30.0])))
+    # position variance sigma^2 dt^3 / 3: 0.036 m^2 at 0.3 s, 1.33 at 1 s (> 1: restarts)
+    assert [float(a[0, 0, 0]) for a in A] == [1.0, 1.0, 0.0, 0.0]
+    np.testing.assert_allclose(Q[2:], np.broadcast_to(np.asarray(cv.initial_covariance(1.0)),
+                                                      Q[2:].shape))
+    g = jax.grad(lambda sg: jnp.sum(P.ConstantVelocity(sigma=sg).steps(
+        jnp.asarray([1 / 30, 3.3e7]))[1]))(2.0)
+    assert np.isfinite(float(g))
+    y, valid = np.arange(7.0)[:, None] * np.ones(6), np.ones(7, bool)
+    yg, vg = lrn.gridded(y, valid, np.array([1, 2, 1, 1, 1e6 + 0.4, 1, 1]) / 30, 1 / 30)
+    assert len(yg) == 7 + 1 + lrn.MAX_GRID_GAP and vg.sum() == 7 and not vg[2]
+
+
 def test_prior_errors_name_the_argument():
     with pytest.raises(ValueError, match="sigma"):
         P.ConstantVelocity(sigma=[1.0, 2.0])

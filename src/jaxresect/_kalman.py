@@ -44,7 +44,7 @@ class Model(eqx.Module):
     Attributes:
         A: ``(D, D)`` transition; Q: ``(D, D)`` process noise covariance; or ``(F, D, D)``
             each, one per step (``A[k]``, ``Q[k]`` from frame ``k`` to ``k + 1``: frames at
-            uneven times; the last is not used);
+            uneven times; the last only by :func:`predict` of the frame after the record);
         P0: ``(D, D)`` covariance of the first state; C: ``(6, D)`` pose coordinates;
         m0: ``(D,)`` mean of the first state (``None``: zero).  A long record smoothed in
             windows starts each window from the filter's prediction of its first state

@@ -320,7 +320,8 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     if method not in ("whittle", "evidence"):
         raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
                          f"{method!r}")
-    y, valid = gridded(np.asarray(y), np.asarray(valid), steps, dt)
+    measured = np.asarray(valid)
+    y, valid = gridded(np.asarray(y), measured, steps, dt)
     prior = initial_values(prior, y, valid, R, dt)
     if not prior.free:
         return prior, LearnInfo("none", 0, True, float("nan"))
@@ -328,7 +329,7 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     fitted, n, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
     n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
-        used = jnp.asarray(valid) if used is None else used
+        used = jnp.asarray(measured) if used is None else used
         fitted, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
                                             rtol, atol, max_steps)
         n, ok, obj = n + int(n2), bool(ok), float(obj)
@@ -336,9 +337,10 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
 
 
 MAX_GRID_GAP = 32
-"""Most missing samples :func:`gridded` puts into one gap: a longer gap (the prior restarts
-over it, :meth:`~jaxresect.priors.Prior.steps`) is shortened to this many, so that a stray
-frame far away neither grows the series nor weighs on the spectrum."""
+"""Most missing samples :func:`gridded` puts into one gap (about a second at 30 fps): a
+longer gap is shortened to this many, so that a stray frame far away neither grows the
+series nor weighs much on the spectrum (learning only: the smoother itself steps through
+the true interval)."""
 
 
 def gridded(y, valid, steps, dt: float):
@@ -349,8 +351,12 @@ def gridded(y, valid, steps, dt: float):
     if steps is None:
         return y, valid
     F = len(y)
-    k = np.rint(np.asarray(steps, dtype=float)[:F - 1] / dt)
-    if F < 2 or np.any(k < 1) or np.max(np.abs(np.asarray(steps)[:F - 1] / dt - k)) > 0.25:
+    if F < 2:
+        return y, valid
+    r = np.asarray(steps, dtype=float)[:F - 1] / dt
+    k = np.rint(r)
+    near = k <= MAX_GRID_GAP + 1          # longer gaps are shortened: their phase is moot
+    if np.any(k < 1) or np.any(np.abs(r - k)[near] > 0.25):
         return y, valid
     k = np.minimum(k, MAX_GRID_GAP + 1)
     at = np.concatenate([[0], np.cumsum(k)]).astype(int)

@@ -120,7 +120,8 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                              interior=interior, robust=robust, sigma_px=sigma_px,
                              track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
-                             shown_as=out_dir, budget=budget, led=led, readout=readout or 0.0)
+                             shown_as=out_dir, budget=budget, led=led,
+                             readout=float(readout or 0.0))
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -148,6 +149,9 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     option_number("--sigma-px", sigma_px, minimum=0, strict=True)
     option_number("--reference", reference_frame, minimum=0, integer=True)
     readout = option_number("--readout", readout, minimum=0, maximum=1) or 0.0
+    if readout and sync_led is None:
+        raise ValueError("argument --readout: used only with --sync-led (the LED's row time); "
+                         "run does not correct the poses for a rolling shutter yet")
     led_spec = None
     if sync_led is not None:
         from .tracking.sync import parse_led_spec

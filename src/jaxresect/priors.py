@@ -139,17 +139,18 @@ class Prior(eqx.Module):
 
     def steps(self, dt) -> tuple[Float[Array, "F 6 m m"], Float[Array, "F 6 m m"]]:
         """``(A, Q)`` per step and DOF for the intervals ``dt (F,)``: each step's exact
-        discretisation, except over a gap so long that a DOF's process-noise variance would
-        exceed its first state's (:meth:`initial_covariance`; for the integrators
-        :data:`INITIAL_SIGMA`).  After such a gap the state is known no better than at the
-        start, so that DOF's prior restarts there (``A = 0``, ``Q = P0``): a stray frame hours
-        later costs nothing and its filter stays well conditioned.  A stationary prior
+        discretisation, except over a gap so long that the process noise alone would make a
+        DOF's pose coordinate (``c . x``) more uncertain than its first state's
+        (:meth:`initial_covariance`; for the integrators :data:`INITIAL_SIGMA`, 1 m or
+        1 rad).  The pose after such a gap is known no better than at the start, so that
+        DOF's prior restarts there (``A = 0``, ``Q = P0``): a stray frame hours later costs
+        nothing and its filter stays well conditioned.  A stationary prior
         (:class:`DampedOscillator`) never restarts: its ``Q`` tends to ``P0`` by itself."""
         dt = jnp.asarray(dt, dtype=float)
         A, Q = jax.vmap(self.discretise)(dt)
         P0 = self.initial_covariance(dt[0])
-        over = jnp.any(jnp.diagonal(Q, axis1=-2, axis2=-1)
-                       > jnp.diagonal(P0, axis1=-2, axis2=-1)[None], -1)        # (F, 6)
+        c = jnp.asarray(self.emission(), dtype=Q.dtype)
+        over = jnp.einsum("i,...ij,j->...", c, Q, c) > jnp.einsum("i,dij,j->d", c, P0, c)
         A = jnp.where(over[..., None, None], 0.0, A)
         Q = jnp.where(over[..., None, None], jnp.broadcast_to(P0, Q.shape), Q)
         return A, Q
@@ -293,17 +294,26 @@ class ConstantAcceleration(Prior):
         return np.array([1.0, 0.0, 0.0])
 
 
-def _ch_shc(s2):
-    """``cosh(sqrt(s2))`` and ``sinh(sqrt(s2)) / sqrt(s2)`` for real ``s2`` of either sign
-    (``cos``/``sin`` for negative ``s2``), smooth through ``s2 = 0``."""
+def _exp_ch_shc(mu, s2):
+    """``e^mu cosh(sqrt(s2))`` and ``e^mu sinh(sqrt(s2)) / sqrt(s2)`` for real ``s2`` of either
+    sign (``cos``/``sin`` for negative ``s2``), smooth through ``s2 = 0``.  Overdamped, the
+    exponentials are combined first (``mu + sqrt(s2) <= 0``): over a long step ``e^mu``
+    underflows while ``cosh`` would overflow, and every branch stays finite (no NaN in the
+    derivative of the branch not taken)."""
     small = jnp.abs(s2) < 1e-4
     a = jnp.sqrt(jnp.abs(jnp.where(small, 1.0, s2)))
-    pos = s2 > 0
-    ch = jnp.where(pos, jnp.cosh(a), jnp.cos(a))
-    shc = jnp.where(pos, jnp.sinh(a), jnp.sin(a)) / a
+    pos = (s2 > 0) & ~small
+    neg = (s2 < 0) & ~small
+    ap = jnp.where(pos, a, 0.0)
+    ep, em = jnp.exp(mu + ap), jnp.exp(mu - ap)
+    e = jnp.exp(mu)
+    an = jnp.where(neg, a, 0.0)
     ch_t = 1.0 + s2 / 2.0 + s2 * s2 / 24.0 + s2 ** 3 / 720.0
     shc_t = 1.0 + s2 / 6.0 + s2 * s2 / 120.0 + s2 ** 3 / 5040.0
-    return jnp.where(small, ch_t, ch), jnp.where(small, shc_t, shc)
+    ech = jnp.where(pos, 0.5 * (ep + em), jnp.where(neg, e * jnp.cos(an), e * ch_t))
+    eshc = jnp.where(pos, 0.5 * (ep - em) / jnp.where(pos, a, 1.0),
+                     jnp.where(neg, e * jnp.sin(an) / jnp.where(neg, a, 1.0), e * shc_t))
+    return ech, eshc
 
 
 def oscillator_transition(frequency, damping, dt):
@@ -314,13 +324,12 @@ def oscillator_transition(frequency, damping, dt):
     z = jnp.asarray(damping)
     mu = -z * w * dt                      # half the trace of F dt
     s2 = (w * dt) ** 2 * (z * z - 1.0)    # (trace/2)^2 - det
-    ch, shc = _ch_shc(s2)
-    e = jnp.exp(mu)
+    ech, eshc = _exp_ch_shc(mu, s2)
     # M = F dt = [[0, dt], [-w^2 dt, -2 z w dt]];  expm(M) = e^mu (ch I + shc (M - mu I))
-    a11 = e * (ch + shc * (0.0 - mu))
-    a12 = e * shc * dt
-    a21 = e * shc * (-(w * w) * dt)
-    a22 = e * (ch + shc * (-2.0 * z * w * dt - mu))
+    a11 = ech + eshc * (0.0 - mu)
+    a12 = eshc * dt
+    a21 = eshc * (-(w * w) * dt)
+    a22 = ech + eshc * (-2.0 * z * w * dt - mu)
     return jnp.stack([jnp.stack([a11, a12], -1), jnp.stack([a21, a22], -1)], -2)
 
 

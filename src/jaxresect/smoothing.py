@@ -995,7 +995,8 @@ def _smooth_windows(window, window_steps, F, chunk, overlap, n_dev, mesh, prior,
             del data, z0, Rbar, y
         tick(2)
         prior, info = lrn.learn(prior, y_all, valid, R_sum / max(n_sum, 1.0), dt,
-                                method=learn, rtol=opts.learn_tol, atol=opts.learn_tol,
+                                method=learn, steps=window_steps(0, F, F),
+                                rtol=opts.learn_tol, atol=opts.learn_tol,
                                 max_steps=opts.learn_max_steps)
         del y_all
     else:
