@@ -104,9 +104,11 @@ def test_long_steps_stay_finite_and_restart_only_past_the_first_state():
     g = jax.grad(lambda sg: jnp.sum(P.ConstantVelocity(sigma=sg).steps(
         jnp.asarray([1 / 30, 3.3e7]))[1]))(2.0)
     assert np.isfinite(float(g))
-    y, valid = np.arange(7.0)[:, None] * np.ones(6), np.ones(7, bool)
-    yg, vg = lrn.gridded(y, valid, np.array([1, 2, 1, 1, 1e6 + 0.4, 1, 1]) / 30, 1 / 30)
-    assert len(yg) == 7 + 1 + lrn.MAX_GRID_GAP and vg.sum() == 7 and not vg[2]
+    y, valid = np.arange(40.0)[:, None] * np.ones(6), np.ones(40, bool)
+    steps = np.ones(40)
+    steps[[1, 30]] = 2.0, 1e6 + 0.4
+    yg, vg = lrn.gridded(y, valid, steps / 30, 1 / 30)
+    assert len(yg) == 40 + 1 + lrn.MAX_GRID_GAP and vg.sum() == 40 and not vg[2]
 
 
 def test_prior_errors_name_the_argument():

@@ -336,18 +336,18 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     return fitted, LearnInfo(method, n, ok, obj)
 
 
-MAX_GRID_GAP = 32
-"""Most missing samples :func:`gridded` puts into one gap (about a second at 30 fps): a
+MAX_GRID_GAP = 64
+"""Most missing samples :func:`gridded` puts into one gap (about two seconds at 30 fps): a
 longer gap is shortened to this many, so that a stray frame far away neither grows the
 series nor weighs much on the spectrum (learning only: the smoother itself steps through
-the true interval)."""
+the true interval).  A grid of more than four times the frames is not built at all."""
 
 
 def gridded(y, valid, steps, dt: float):
     """``(y, valid)`` on the uniform grid of ``dt`` when every interval in ``steps`` is a whole
     number of ``dt`` (to a quarter of one; dropped frames), the missing samples unmeasured
-    (at most :data:`MAX_GRID_GAP` per gap); else (or ``steps`` None) as given.  ``y`` may be
-    a JAX array (traced)."""
+    (at most :data:`MAX_GRID_GAP` per gap, and the grid at most four times the frames);
+    else (or ``steps`` None) as given.  ``y`` may be a JAX array (traced)."""
     if steps is None:
         return y, valid
     F = len(y)
@@ -359,6 +359,8 @@ def gridded(y, valid, steps, dt: float):
     if np.any(k < 1) or np.any(np.abs(r - k)[near] > 0.25):
         return y, valid
     k = np.minimum(k, MAX_GRID_GAP + 1)
+    if k.sum() > 4 * F:
+        return y, valid
     at = np.concatenate([[0], np.cumsum(k)]).astype(int)
     vg = np.zeros(at[-1] + 1, bool)
     vg[at] = valid
