@@ -110,7 +110,8 @@ def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys)
 
 def test_resect_command_keeps_a_stray_frame_sparse(demo_run, tmp_path, capsys):
     """A stray row numbered 10^9 is one more row of the table, not 10^9 (issue 18); the other
-    frames' answers do not change; with --smooth it is refused, naming the line."""
+    frames' answers do not change; with --smooth the smoother bridges it (its prior
+    restarting over the gap), every number finite."""
     inp = demo_run / "input"
     text = (demo_run / "run" / "observations.csv").read_text()
     first = text.splitlines()[1].split(",")
@@ -125,10 +126,12 @@ def test_resect_command_keeps_a_stray_frame_sparse(demo_run, tmp_path, capsys):
     assert a["frame"][-1] == 1e9 and len(a["frame"]) == len(b["frame"]) + 1
     np.testing.assert_allclose(a["heave"][:-1], b["heave"], atol=1e-12)
     capsys.readouterr()
-    assert main([*argv, "--out", str(tmp_path / "s.csv"), "--smooth"]) == 2
-    n_lines = len(text.splitlines()) + 1
-    assert f"obs.csv, line {n_lines}: frame 1000000000 follows frame 29" in capsys.readouterr().err
-    assert not (tmp_path / "s.csv").exists()
+    assert main([*argv, "--out", str(tmp_path / "s.csv"), "--smooth"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    sm = io.read_table(tmp_path / "s.csv")
+    assert sm["frame"][-1] == 1e9 and sm["bridged"][-1] == 1 and np.all(sm["status"] == 0)
+    for c in ("heave", "sigma_heave", "roll", "sigma_roll"):
+        assert np.all(np.isfinite(sm[c])), c
 
 
 def _budget_inputs(demo_run, tmp_path):
