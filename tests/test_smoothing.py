@@ -136,6 +136,27 @@ def dense_prior_covariance(A, Q, P0, n):
     return S
 
 
+def assert_dense_posterior(out, S, L, nu, used, C, D):
+    """The smoother's means and pose covariances against the dense posterior of the prior
+    covariance ``S`` and the whitened measurements; returns ``(G, y, cov)`` (``G`` the used
+    frames' ``L_k^T C`` on the block diagonal)."""
+    n = len(used)
+    G = np.zeros((n * 6, n * D))
+    for k in range(n):
+        if used[k]:
+            G[k * 6:(k + 1) * 6, k * D:(k + 1) * D] = L[k].T @ C
+    y = np.where(used[:, None], nu, 0.0).ravel()
+    cov = np.linalg.inv(np.linalg.inv(S) + G.T @ G)
+    np.testing.assert_allclose(np.asarray(out.mean).ravel(), cov @ G.T @ y, rtol=1e-7,
+                               atol=1e-10)
+    for k in range(n):
+        # covariance-form scalar updates: agreement to ~1e-5 of the block's scale
+        ref = C @ cov[k * D:(k + 1) * D, k * D:(k + 1) * D] @ C.T
+        np.testing.assert_allclose(np.asarray(out.pose_cov[k]), ref, rtol=1e-4,
+                                   atol=1e-5 * np.abs(ref).max())
+    return G, y, cov
+
+
 @pytest.mark.parametrize("name", ["random-walk", "constant-velocity", "oscillator x2"])
 def test_kalman_smoother_and_evidence_match_dense_gaussian_algebra(name):
     prior = PRIORS[name]
@@ -151,21 +172,9 @@ def test_kalman_smoother_and_evidence_match_dense_gaussian_algebra(name):
     out = kal.smooth(model, jnp.asarray(L), jnp.asarray(nu), jnp.asarray(used), covariance=True)
 
     S = dense_prior_covariance(A, Q, P0, n)
-    G = np.zeros((n * 6, n * D))
-    for k in range(n):
-        if used[k]:
-            G[k * 6:(k + 1) * 6, k * D:(k + 1) * D] = L[k].T @ C
-    y = np.where(used[:, None], nu, 0.0).ravel()
-    info = np.linalg.inv(S) + G.T @ G
-    cov = np.linalg.inv(info)
-    mean = cov @ G.T @ y
-    np.testing.assert_allclose(np.asarray(out.mean).ravel(), mean, rtol=1e-7, atol=1e-10)
+    G, y, cov = assert_dense_posterior(out, S, L, nu, used, C, D)
     for k in range(n):
         blk = cov[k * D:(k + 1) * D, k * D:(k + 1) * D]
-        # covariance-form scalar updates: agreement to ~1e-5 of the block's scale
-        ref = C @ blk @ C.T
-        np.testing.assert_allclose(np.asarray(out.pose_cov[k]), ref, rtol=1e-4,
-                                   atol=1e-5 * np.abs(ref).max())
         np.testing.assert_allclose(np.asarray(out.state_var[k]), np.diag(blk), rtol=1e-5)
     # evidence of the measured rows: N(y; 0, G S G^T + I)
     rows = np.repeat(used, 6)
@@ -215,19 +224,7 @@ def test_kalman_with_uneven_intervals_matches_dense_gaussian_algebra():
                 M = A[j - 1] @ M                 # M = A_{j-1} ... A_i
             S[j * D:(j + 1) * D, i * D:(i + 1) * D] = M @ marg[i]
             S[i * D:(i + 1) * D, j * D:(j + 1) * D] = (M @ marg[i]).T
-    G = np.zeros((n * 6, n * D))
-    for k in range(n):
-        if used[k]:
-            G[k * 6:(k + 1) * 6, k * D:(k + 1) * D] = L[k].T @ C
-    y = np.where(used[:, None], nu, 0.0).ravel()
-    cov = np.linalg.inv(np.linalg.inv(S) + G.T @ G)
-    mean = cov @ G.T @ y
-    np.testing.assert_allclose(np.asarray(out.mean).ravel(), mean, rtol=1e-7, atol=1e-10)
-    for k in range(n):
-        blk = cov[k * D:(k + 1) * D, k * D:(k + 1) * D]
-        ref = C @ blk @ C.T
-        np.testing.assert_allclose(np.asarray(out.pose_cov[k]), ref, rtol=1e-4,
-                                   atol=1e-5 * np.abs(ref).max())
+    G, y, _ = assert_dense_posterior(out, S, L, nu, used, C, D)
     rows = np.repeat(used, 6)
     Sy = G[rows] @ S @ G[rows].T + np.eye(rows.sum())
     ref = -0.5 * (y[rows] @ np.linalg.solve(Sy, y[rows]) + np.linalg.slogdet(Sy)[1]
