@@ -203,7 +203,7 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
                      robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
     dt = 1.0 / cfg.fps
-    steps = None if cfg.steps is None else jnp.asarray(np.append(cfg.steps.a, np.full(pad, dt)))
+    steps = None if cfg.steps is None else padded(jnp.asarray(cfg.steps.a), dt)
     lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt, steps=steps)
     if learned:
         prior = _learned_prior(prior, y[:F], valid, Rbar, dt,

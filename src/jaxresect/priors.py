@@ -121,12 +121,7 @@ class Prior(eqx.Module):
         ``dt`` is one interval (seconds), or ``(F,)`` intervals, one per step (``dt[k]`` from
         sample ``k`` to ``k + 1``: a record with dropped frames or a variable rate); then
         ``A`` and ``Q`` are ``(F, D, D)`` (:meth:`steps`)."""
-        if jnp.ndim(dt) == 1:
-            A, Q = self.steps(dt)
-            P0 = self.initial_covariance(jnp.asarray(dt)[0])
-        else:
-            A, Q = self.discretise(dt)
-            P0 = self.initial_covariance(dt)
+        A, Q, P0 = self.per_dof(dt)
         m = self.order
         eye = jnp.eye(6, dtype=A.dtype)
 
@@ -136,6 +131,16 @@ class Prior(eqx.Module):
 
         C = jnp.asarray(np.kron(np.eye(6), self.emission()[None, :]), dtype=A.dtype)
         return blockdiag(A), blockdiag(Q), blockdiag(P0), C
+
+    def per_dof(self, dt):
+        """``(A, Q, P0)`` per DOF (``(6, m, m)`` each) for one interval ``dt``, or for ``(F,)``
+        intervals ``A, Q`` of ``(F, 6, m, m)`` (:meth:`steps`): the blocks of
+        :meth:`state_space`."""
+        if jnp.ndim(dt) == 1:
+            A, Q = self.steps(dt)
+            return A, Q, self.initial_covariance(jnp.asarray(dt)[0])
+        A, Q = self.discretise(dt)
+        return A, Q, self.initial_covariance(dt)
 
     def steps(self, dt) -> tuple[Float[Array, "F 6 m m"], Float[Array, "F 6 m m"]]:
         """``(A, Q)`` per step and DOF for the intervals ``dt (F,)``: each step's exact

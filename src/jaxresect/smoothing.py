@@ -11,11 +11,11 @@ displacement and rotation vector in the chart centre's structure axes, :mod:`jax
 and, depending on the prior, their derivatives or oscillator states (:mod:`jaxresect.priors`):
 six independent linear SDEs sampled exactly at ``dt = 1 / fps``, or over each frame's own
 interval when the frames' ``times`` are given (dropped frames, variable rate: a transition
-and process noise per step, :meth:`~jaxresect.priors.Prior.state_space`).  The measurements are the
-reprojection residuals of every visible target of every frame with a valid per-frame pose,
-through the same camera model as :func:`jaxresect.resect` (OpenCV distortion), with the pixel
-noise ``sigma_px`` (default: the pooled ``sigma0`` of the per-frame resections) and an optional
-robust loss.  The estimate minimises
+and process noise per step, :meth:`~jaxresect.priors.Prior.state_space`).  The measurements
+are the reprojection residuals of every visible target of every frame with a valid per-frame
+pose, through the same camera model as :func:`jaxresect.resect` (OpenCV distortion), with the
+pixel noise ``sigma_px`` (default: the pooled ``sigma0`` of the per-frame resections) and an
+optional robust loss.  The estimate minimises
 
     1/2 sum_k (x_{k+1} - A x_k)^T Q^-1 (x_{k+1} - A x_k) + 1/2 x_0^T P0^-1 x_0
         + sum_k sum_i rho(|v_ki|^2) / (2 sigma_px^2),       v_ki = observed - projected (px)
@@ -482,12 +482,7 @@ def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
 def _prior_inverses(prior: Prior, dt):
     """``Q^-1`` (``(D, D)``, or ``(F, D, D)`` for per-step intervals ``dt (F,)``) and
     ``P0^-1``, inverted per DOF block."""
-    if jnp.ndim(dt) == 1:
-        _, Q = prior.steps(dt)
-        P0 = prior.initial_covariance(dt[0])
-    else:
-        _, Q = prior.discretise(dt)
-        P0 = prior.initial_covariance(dt)
+    _, Q, P0 = prior.per_dof(dt)
     m = prior.order
     inv = jax.vmap(lambda M: _la.spd_inverse(M)[0])
     eye = jnp.eye(6, dtype=Q.dtype)
