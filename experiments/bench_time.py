@@ -6,8 +6,10 @@ A. Rolling shutter.  The demo pontoon (1280x720, f = 1400 px, ~8.5 m away) heavi
    the global-shutter model (``jr.resect``) on the rolling-shutter record; the rolling-shutter
    model (:func:`jaxresect.rolling_shutter.rs_resect`, velocity from the neighbouring frames,
    one and two passes) with the true readout and with the readout estimated from the record
-   (:func:`~jaxresect.rolling_shutter.estimate_readout`); and the global-shutter model on the
-   same scene recorded with a global shutter.
+   (:func:`~jaxresect.rolling_shutter.estimate_readout`); what ``resect``/``run --readout``
+   do (:func:`~jaxresect.rolling_shutter.correct_resection`: the per-frame adjustment of the
+   pixels moved to each frame's time), per frame and smoothed; and the global-shutter model
+   on the same scene recorded with a global shutter, per frame and smoothed.
    ``--mode rendered`` renders both videos and tracks them (the tracker's own errors
    included); ``--mode projected`` uses the simulator's projected centres (rolling-shutter
    timing per row) plus 0.05 px Gaussian noise -- minutes instead of a quarter hour.
@@ -37,7 +39,7 @@ import cv2
 import numpy as np
 
 import jaxresect as jr
-from jaxresect.rolling_shutter import estimate_readout, rs_resect
+from jaxresect.rolling_shutter import correct_resection, estimate_readout, rs_resect
 from jaxresect.rotations import so3_log
 from jaxresect.synthetic import RegularWaves, RenderOptions, default_scene, simulate
 from jaxresect.synthetic.motion import DOF_NAMES, pose_to_sixdof
@@ -145,6 +147,25 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     rv2, tv2 = g2.to_opencv()
     out["global-shutter model, global-shutter record"] = errors(rv2, tv2, sim_g,
                                                                 np.asarray(g2.status) == 0)
+    # what resect/run --readout do: the moved pixels' adjustment, then smoothed
+    from jaxresect import smoothing
+
+    t0 = time.perf_counter()
+    corr = correct_resection(sc.camera, X, xy, gs, sim.time, READOUT)
+    t_corr = time.perf_counter() - t0
+    out["correct_resection (resect/run --readout 0.025)"] = errors(
+        *corr.resection.to_opencv(), sim, ok)
+    corr_e = correct_resection(sc.camera, X, xy, gs, sim.time, "estimate")
+    out["correct_resection, --readout estimate"] = errors(*corr_e.resection.to_opencv(), sim,
+                                                          ok)
+    smoothed = {SM_GS: (X, xy, gs, sim),
+                SM_RS: (X, corr.image_points, corr.resection, sim),
+                "smoothed: correct_resection, --readout estimate":
+                    (X, corr_e.image_points, corr_e.resection, sim),
+                SM_GS_REC: (Xg, xyg, g2, sim_g)}
+    for label, (Xs, xys, rs_, sim_s) in smoothed.items():
+        sm_ = smoothing.smooth_resection(sc.camera, Xs, xys, rs_, fps=FPS, times=sim_s.time)
+        out[label] = errors(*sm_.to_opencv(), sim_s, np.asarray(rs_.status) == 0)
     lines += [f"### A. Rolling shutter ({mode}: "
               + ("rendered 1280x720 MP4 videos, tracked" if mode == "rendered" else
                  "projected centres with rolling-shutter timing + 0.05 px noise")
@@ -185,9 +206,25 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"- estimated readout {est.readout * 1e3:.3f} +- {est.sigma * 1e3:.3f} ms "
               f"(truth {READOUT * 1e3:g} ms, error {abs(est.readout / READOUT - 1) * 100:.2f} %, "
               f"sigma0 {est.sigma0:.3f} px, {est.steps} Gauss-Newton steps); issue: within 10 %",
+              f"- smoothed, correct_resection / the global-shutter record smoothed: "
+              f"translation {_ratio(out, SM_RS, SM_GS_REC)}; the GS model smoothed / the "
+              f"global-shutter record smoothed: translation {_ratio(out, SM_GS, SM_GS_REC)}",
+              f"- correct_resection: {t_corr:.1f} s (rolling-shutter solve and the repeated "
+              f"jr.resect); estimated readout {corr_e.readout * 1e3:.3f} +- "
+              f"{corr_e.sigma * 1e3:.3f} ms",
               f"- times: observations {t_obs:.1f} s, jr.resect {t_gs:.1f} s, rs_resect "
               f"{timings[1]:.1f} s (1 pass) / {timings[2]:.1f} s (2 passes, incl. compile), "
               f"estimate_readout {t_est:.1f} s", ""]
+
+
+SM_GS = "smoothed: global-shutter model, rolling-shutter record"
+SM_RS = "smoothed: correct_resection (run --readout 0.025), the moved pixels"
+SM_GS_REC = "smoothed: global-shutter model, global-shutter record"
+
+
+def _ratio(out, a, b) -> str:
+    """``translation / rotation`` RMS ratio of rows ``a`` and ``b``."""
+    return f"{out[a][1] / out[b][1]:.3f} / rotation {out[a][2] / out[b][2]:.3f}"
 
 
 def variable_rate(mode: str, seconds: float, work: Path, lines: list[str]):

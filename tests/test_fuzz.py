@@ -83,6 +83,7 @@ def _camera(root, name, **fields):
     doc = {"fx": 800.0, "fy": 800.0, "cx": 320.0, "cy": 240.0, "dist": [0] * 5,
            "width": W, "height": H}
     doc.update(fields)
+    doc = {k: v for k, v in doc.items() if v is not None}
     p = root / "bad" / name
     p.parent.mkdir(exist_ok=True)
     p.write_text(json.dumps(doc))
@@ -154,6 +155,13 @@ CASES = [
       for v in ("0", "-1", "nan", "inf")],
     *[(f"resect-sigma-{v}", lambda r, v=v: resect_argv(r, "--sigma-px", v),
        "argument --sigma-px") for v in ("0", "-1", "nan")],
+    ("resect-readout-nan", lambda r: resect_argv(r, "--readout", "nan"),
+     "argument --readout: seconds in [0, 1)"),
+    ("resect-readout-fix", lambda r: resect_argv(r, "--readout", "0.02", "--fix", "f"),
+     "argument --readout: the rolling-shutter model solves the six pose parameters"),
+    ("resect-readout-no-size", lambda r: resect_argv(
+        r, "--readout", "estimate", camera=_camera(r, "nosize.json", width=None, height=None)),
+     "argument --readout: the camera"),
     ("resect-origin-nan", lambda r: resect_argv(r, "--origin", "nan,0,0"), "argument --origin"),
     ("resect-origin-2", lambda r: resect_argv(r, "--origin", "1,2"), "argument --origin"),
     ("resect-reference-neg", lambda r: resect_argv(r, "--reference", "-1"),
@@ -262,10 +270,12 @@ CASES = [
     ("run-reference-999", lambda r: run_argv(r, "--reference", "999"),
      "frame 999 is not in the video"),
     ("run-fps-0", lambda r: run_argv(r, "--fps", "0"), "argument --fps"),
-    ("run-readout-alone", lambda r: run_argv(r, "--readout", "0.02"),
-     "argument --readout: used only with --sync-led"),
+    ("run-readout-word", lambda r: run_argv(r, "--readout", "fast"),
+     "argument --readout: seconds (e.g. 0.025) or 'estimate'"),
     ("run-readout-2", lambda r: run_argv(r, "--sync-led", "5,5,3", "--readout", "2"),
-     "argument --readout"),
+     "argument --readout: seconds in [0, 1)"),
+    ("run-readout-free", lambda r: run_argv(r, "--readout", "estimate", "--interior", "free"),
+     "argument --readout: the rolling-shutter model holds the interior"),
     ("run-sync-led-bad", lambda r: run_argv(r, "--sync-led", "5,5"), "argument '--sync-led'"),
     ("run-origin-nan", lambda r: run_argv(r, "--origin", "nan,0,0"), "argument --origin"),
     ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument 'period'"),

@@ -261,8 +261,14 @@ def test_run_reports_the_recording_clock(vfr, tmp_path):
     d = path.parent
     out = tmp_path / "run"
     r = run_pipeline(path, d / "camera.json", d / "targets.csv", out, seeds=d / "seeds.csv",
-                     smooth="none", progress=False, sync_led="14,166,5")
+                     smooth="none", progress=False, sync_led="14,166,5", readout="estimate")
     summary = json.loads((out / "summary.json").read_text())
+    # a global-shutter recording: the readout estimated from the record is zero within its
+    # sigma, and then not used (measured 3.5 +- 2.7 ms)
+    shutter = summary["rolling_shutter"]
+    assert shutter["estimated"] and abs(shutter["estimate_s"]) < 3 * shutter["sigma_s"] < 0.01
+    assert shutter["readout_s"] == 0.0 and shutter["max_shift_px"] == 0.0
+    assert any("is not told apart from 0" in w for w in r.summary["warnings"])
     led = summary["sync_led"]
     assert [s["direction"] for s in led["switches"]] == ["on", "off"]
     err = np.abs(np.array([s["time"] for s in led["switches"]]) - LED_SWITCHES)
@@ -274,6 +280,8 @@ def test_run_reports_the_recording_clock(vfr, tmp_path):
     assert any("2 dropped frame(s)" in w for w in r.summary["warnings"])
     page = (out / "report.html").read_text()
     assert 'id="frame_times"' in page and "missing before frame" in page
+    assert "Rolling shutter: the readout time estimated from the record, " in page
+    assert "ms, is not told apart from 0; a global shutter was assumed" in page
     assert "Sync LED at (14, 166) px" in page and "2 switch(es)" in page
     with pytest.raises(ValueError, match="argument '--sync-led'"):
         run_pipeline(path, d / "camera.json", d / "targets.csv", tmp_path / "r2",
@@ -421,3 +429,98 @@ def test_rolling_shutter_solve_is_differentiable_in_readout(rs_record):
     fd = (heave_sum(0.025 + h) - heave_sum(0.025 - h)) / (2 * h)
     assert np.isfinite(d) and abs(float(d)) > 1e-3
     assert float(d) == pytest.approx(float(fd), rel=1e-4)
+
+
+@pytest.fixture(scope="module")
+def rs_global(rs_record):
+    """``jr.resect`` (the global-shutter model) of the rolling-shutter record."""
+    import jaxresect as jr
+
+    sim, X, xy, _, _ = rs_record
+    return jr.resect(sim.scene.camera, X, xy)
+
+
+def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
+    """``correct_resection``: the per-frame adjustment of the pixels moved to each frame's
+    time has the rolling-shutter solve's poses, the simulator's pixel noise as its sigma0
+    (the global-shutter model's is inflated by the shear), and a fraction of the
+    global-shutter model's 6DOF error; the estimate of the readout too; with readout 0
+    nothing moves."""
+    from jaxresect.rolling_shutter import correct_resection, deshear, rs_resect
+
+    sim, X, xy, _, _ = rs_record
+    cam = sim.scene.camera
+    g = rs_global
+    c = correct_resection(cam, X, xy, g, sim.time, 0.025)
+    rs = rs_resect(cam, X, xy, g.R, g.t, sim.time, 0.025)
+    assert np.abs(np.asarray(c.resection.t) - np.asarray(rs.t)).max() < 5e-6  # m; 1e-4 sigma
+    e_gs, e_c = _pose_errors(sim, g.R, g.t), _pose_errors(sim, c.resection.R, c.resection.t)
+    assert e_c[0] < 0.3 * e_gs[0] and e_c[1] < 0.3 * e_gs[1]
+    s0 = np.asarray(c.resection.sigma0)
+    assert np.median(s0) == pytest.approx(0.05, rel=0.1)  # the simulated noise
+    assert np.median(np.asarray(g.sigma0)) > 1.4 * np.median(s0)
+    assert np.all(np.asarray(c.resection.status) == 0)
+    assert 1.0 < c.max_shift_px < 3.0  # 0.3 m/s over up to 25 ms at ~8.5 m, f = 1400 px
+    info = c.summary()
+    assert info["readout_s"] == 0.025 and info["sigma_s"] is None and not info["estimated"]
+    # the moved pixels are the observations minus the model's motion over each row's delay
+    moved = np.asarray(c.image_points)
+    k, j = 20, 3
+    delta = 0.025 * xy[k, j, 1] / cam.height
+    w, v = np.asarray(c.rolling.omega[k]), np.asarray(c.rolling.v[k])
+    R, t = np.asarray(c.rolling.R[k]), np.asarray(c.rolling.t[k])
+    Rd = cv2.Rodrigues(w * delta)[0] @ R
+    K, dist = np.asarray(cam.K), cam.dist_opencv()
+    at_row = cv2.projectPoints(X[j:j + 1], cv2.Rodrigues(Rd)[0], t + v * delta, K, dist)[0]
+    at_frame = cv2.projectPoints(X[j:j + 1], cv2.Rodrigues(R)[0], t, K, dist)[0]
+    np.testing.assert_allclose(moved[k, j], xy[k, j] - (at_row - at_frame).ravel(), atol=1e-9)
+    same = deshear(cam, X, xy, rs_resect(cam, X, xy, g.R, g.t, sim.time, 0.0))
+    np.testing.assert_array_equal(np.asarray(same), xy)
+    est = correct_resection(cam, X, xy, g, sim.time, "estimate")
+    assert est.estimated and abs(est.readout - 0.025) < 4 * est.sigma < 0.1 * 0.025
+    assert _pose_errors(sim, est.resection.R, est.resection.t)[0] < 1.1 * e_c[0]
+    with pytest.raises(ValueError, match="argument 'interior'"):
+        correct_resection(cam, X, xy, g, sim.time, 0.025, interior="free")
+    with pytest.raises(ValueError, match="argument 'readout': seconds in"):
+        correct_resection(cam, X, xy, g, sim.time, -0.01)
+
+
+def test_resect_command_with_a_rolling_shutter(rs_record, tmp_path, capsys):
+    """``jaxresect resect --readout`` (given, and estimated) on the record's observations: the
+    motion table's poses carry a fraction of the global-shutter model's error, per frame
+    and smoothed; the readout line is printed."""
+    from jaxresect import io
+    from jaxresect.cli import main
+
+    sim, X, xy, _, _ = rs_record
+    sc = sim.scene
+    d = tmp_path
+    nt = len(sc.target_ids)
+    ids = list(sc.target_ids)
+    (d / "targets.csv").write_text("id,X,Y,Z\n" + "".join(
+        f"{i},{x:.9f},{y:.9f},{z:.9f}\n" for i, (x, y, z) in zip(ids, X[:nt])))
+    sc.camera.save(d / "camera.json")
+    io.write_observations(d / "obs.csv", np.arange(sim.n_frames), ids, xy, time=sim.time)
+    base = ["resect", "--camera", str(d / "camera.json"), "--targets", str(d / "targets.csv"),
+            "--observations", str(d / "obs.csv"), "--no-progress"]
+
+    def err(name, *extra):
+        assert main([*base, "--out", str(d / name), *extra]) == 0
+        tab = io.read_table(d / name)
+        rv = np.stack([tab[f"rvec_{c}"] for c in "xyz"], 1)
+        tv = np.stack([tab[f"tvec_{c}"] for c in "xyz"], 1)
+        return _pose_errors(sim, np.array([cv2.Rodrigues(r)[0] for r in rv]), tv)
+
+    e_gs = err("gs.csv")
+    e_rs = err("rs.csv", "--readout", "0.025")
+    assert "rolling shutter: readout 25.00 ms" in capsys.readouterr().out
+    assert e_rs[0] < 0.3 * e_gs[0] and e_rs[1] < 0.2 * e_gs[1]
+    e_est = err("est.csv", "--readout", "estimate", "--smooth")
+    line = [s for s in capsys.readouterr().out.splitlines() if "rolling shutter" in s][0]
+    assert "estimated from the record" in line
+    assert e_est[0] < 0.3 * e_gs[0] and e_est[1] < 0.3 * e_gs[1]
+    e_gs_sm = err("gs_sm.csv", "--smooth")
+    # measured: 0.25 / 0.14 of the GS model per frame; smoothed 0.11 / 0.09, and below the
+    # per-frame rolling-shutter solve (0.22 against 0.50 mm)
+    assert e_est[0] < 0.15 * e_gs_sm[0] and e_est[1] < 0.15 * e_gs_sm[1]
+    assert e_est[0] < 0.6 * e_rs[0]

@@ -69,7 +69,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                  robust: str | None = None, sigma_px: float | None = None,
                  track_options=None, report: bool = True, report_kwargs: dict | None = None,
                  force: bool = False, progress: bool = True, sync_led=None,
-                 readout: float = 0.0) -> RunResult:
+                 readout: float | str = 0.0) -> RunResult:
     """Run the whole method on a video and write the run directory.
 
     Args:
@@ -96,14 +96,19 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         sync_led: ``(x, y, r)`` pixels or ``"X,Y,R"``: find the switches of a sync LED in that
             disc to a fraction of a frame (:mod:`jaxresect.tracking.sync`), written to
             ``summary.json``'s ``sync_led`` and the report.
-        readout: rolling-shutter readout time top to bottom (s): the LED's row is seen
-            ``readout * y / height`` after the frame's time.
+        readout: rolling-shutter readout time top to bottom (s), or ``"estimate"`` (from
+            the record, with its sigma).  Each observation in row ``y`` is seen
+            ``readout * y / height`` after its frame's time: the per-frame solve uses the
+            rolling-shutter model (:func:`jaxresect.rolling_shutter.correct_resection`), the
+            smoother the pixels moved to each frame's time, and the sync LED's row time the
+            same readout.  Default 0: a global shutter.
     """
     import jax
 
     import jaxresect as jr
 
     from ._fs import names, staged_dir
+    from .rolling_shutter import parse_readout
     from .tracking import TrackOptions, track
 
     # 0. every argument and input file, before the first stage ------------------------------
@@ -121,7 +126,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                              track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
                              shown_as=out_dir, budget=budget, led=led,
-                             readout=float(readout or 0.0))
+                             readout=parse_readout(readout))
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -148,10 +153,12 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     option_number("--fps", fps, minimum=0, strict=True)
     option_number("--sigma-px", sigma_px, minimum=0, strict=True)
     option_number("--reference", reference_frame, minimum=0, integer=True)
-    readout = option_number("--readout", readout, minimum=0, maximum=1) or 0.0
-    if readout and sync_led is None:
-        raise ValueError("argument --readout: used only with --sync-led (the LED's row time); "
-                         "run does not correct the poses for a rolling shutter yet")
+    from .rolling_shutter import parse_readout
+
+    readout = parse_readout(readout)
+    if readout and interior != "fixed":
+        raise ValueError("argument --readout: the rolling-shutter model holds the interior "
+                         "orientation (not with --interior free)")
     led_spec = None
     if sync_led is not None:
         from .tracking.sync import parse_led_spec
@@ -180,6 +187,10 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     check_output_dir(out_dir, force, names(*RUN_DIR_NAMES))
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
+    if readout and cam.height is None:
+        raise ValueError(f"argument --readout: the camera "
+                         f"{'' if isinstance(camera, jr.Camera) else str(camera) + ' '}has no "
+                         f"image size (the rows' times need the image height)")
     ids, X, target_sigmas = io.read_surveyed_targets(targets)
     check_targets(X, str(targets), interior)
     from .budget import budget_inputs
@@ -229,12 +240,6 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
-    from .tracking.timestamps import time_summary
-
-    frame_times = time_summary(source, led, readout=readout)
-    warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
-    if led is not None and not frame_times["sync_led"]["switches"]:
-        warnings.append(f"{video}: sync LED at ({led.x:g}, {led.y:g}): no switch found")
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
@@ -254,22 +259,38 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     timings["resection_s"] = time.perf_counter() - t0
     if not np.any(np.asarray(res.status) == 0):
         raise ValueError(f"{video}: no frame has a valid pose ({status_breakdown(res.status)})")
-    raw_motion = res.motion(reference=reference, origin=origin)
-    raw_cols = res.columns(raw_motion)
-    paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
-                                         res.outliers)
+    corr, gs_res = None, res  # the global-shutter solve: the rolling shutter's start
+    if readout:
+        from .rolling_shutter import correct_resection
+
+        t0 = time.perf_counter()
+        with progress_bar("rolling shutter", progress, total=len(frames)) as update:
+            corr = correct_resection(cam, X, obs.xy, res, times, readout, robust=robust,
+                                     sigma_px=sigma_px, progress=update)
+            jax.block_until_ready(corr.resection.R)
+        res, readout = corr.resection, corr.readout
+        warnings.extend(f"{video}: {w}" for w in corr.warnings)
+        timings["rolling_shutter_s"] = time.perf_counter() - t0
+    from .tracking.timestamps import time_summary
+
+    frame_times = time_summary(source, led, readout=readout)
+    warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
+    if led is not None and not frame_times["sync_led"]["switches"]:
+        warnings.append(f"{video}: sync LED at ({led.x:g}, {led.y:g}): no switch found")
 
     # 3. smoothing ---------------------------------------------------------------------------
     smoothed = None
     prior_info = None
     if smooth not in (None, "none"):
-        from . import smoothing
+        from .rolling_shutter import smooth_corrected
 
         t0 = time.perf_counter()
         with progress_bar("smoothing", progress) as update:
-            smoothed = smoothing.smooth_resection(cam, X, obs.xy, res, fps=fps_used,
-                                                  prior=smooth, times=times, robust=robust,
-                                                  progress=update)
+            # with a rolling shutter: the moved pixels, then again with the smoothed velocity
+            smoothed, corr = smooth_corrected(cam, X, obs.xy, gs_res, corr, times,
+                                              fps=fps_used, prior=smooth, robust=robust,
+                                              progress=update)
+        res = res if corr is None else corr.resection
         timings["smoothing_s"] = time.perf_counter() - t0
         motion = smoothed.motion(reference=reference, origin=origin)
         # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred
@@ -277,7 +298,12 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         cols = smoothed.columns(motion)
         prior_info = smoothed.prior_summary()
     else:
-        motion, cols = raw_motion, raw_cols
+        motion = res.motion(reference=reference, origin=origin)
+        cols = res.columns(motion)
+    paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
+                                         res.outliers)
+    xy = obs.xy if corr is None else corr.image_points
+    rolling = None if corr is None else corr.summary()
 
     # 4. 6DOF table (and the uncertainty budget, when the inputs carry one) -----------------
     table = {"frame": frames, "time": times, **cols}
@@ -286,7 +312,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         from .budget import budget_record, table_budget
 
         t0 = time.perf_counter()
-        bcols, b = table_budget(cam, X, obs.xy, res, budget, table, reference=motion.reference,
+        bcols, b = table_budget(cam, X, xy, res, budget, table, reference=motion.reference,
                                 origin=origin)
         table.update(bcols)
         budget_info = budget_record(b, budget[2], frames)
@@ -314,6 +340,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "prior": prior_info,
         "uncertainty_budget": budget_info,
         "frame_times": frame_times["timing"],
+        "rolling_shutter": rolling,
         "sync_led": frame_times.get("sync_led"),
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,

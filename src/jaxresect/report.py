@@ -570,20 +570,23 @@ def _count(v) -> str:
 
 def _frame_times_section(page: _Page, run: RunData, results: dict):
     """The recording's clock from summary.json's ``frame_times`` (the container's time stamps)
-    and ``sync_led``: shown when frames were dropped or duplicated, the rate varies, the file
-    is truncated, or a sync LED was looked for."""
+    and ``sync_led``, and the rolling shutter (``rolling_shutter``): shown when frames were
+    dropped or duplicated, the rate varies, the file is truncated, a sync LED was looked for,
+    or the poses were solved with a rolling shutter."""
     t = run.summary.get("frame_times")
     if not isinstance(t, dict):
         return
     results["frame_times"] = t
     led = run.summary.get("sync_led")
     led = led if isinstance(led, dict) else None
+    shutter = _shutter_paragraph(run.summary.get("rolling_shutter"))
     irregular = bool(t.get("n_dropped") or t.get("n_duplicated") or t.get("variable_frame_rate")
                      or t.get("truncated"))
-    if not irregular and led is None:
+    if not irregular and led is None and not shutter:
         return
     if not irregular:
-        page.section("frame_times", "The recording's clock", _led_table(led))
+        page.section("frame_times", "The recording's clock",
+                     shutter + (_led_table(led) if led is not None else ""))
         return
     iv = t.get("interval_ms") or [None, None, None]
     rows = [["time source", html.escape(str(t.get("source")))],
@@ -608,7 +611,28 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
             for g in gaps[:20]) + (" …" if len(gaps) > 20 else "") + "</p>")
     if led is not None:
         body += _led_table(led)
-    page.section("frame_times", "The recording's clock", body)
+    page.section("frame_times", "The recording's clock", shutter + body)
+
+
+def _shutter_paragraph(rs) -> str:
+    """summary.json's ``rolling_shutter`` as a paragraph ('' without one)."""
+    if not isinstance(rs, dict) or not isinstance(rs.get("readout_s"), (int, float)):
+        return ""
+    ro = _f(1e3 * rs["readout_s"], 2)
+    sig = rs.get("sigma_s")
+    est = rs.get("estimate_s")
+    if rs.get("estimated") and not rs["readout_s"]:
+        told = (f", {_f(1e3 * est, 2)} ± {_f(1e3 * sig, 2)} ms, is not told apart from 0"
+                if isinstance(est, (int, float)) and isinstance(sig, (int, float)) else
+                " could not be estimated (no motion across the rows)")
+        return (f"<p>Rolling shutter: the readout time estimated from the record{told}; a "
+                f"global shutter was assumed.</p>")
+    how = (f"estimated from the record: {ro} ± {_f(1e3 * sig, 2)} ms"
+           if rs.get("estimated") and isinstance(sig, (int, float)) else f"{ro} ms, as given")
+    return (f"<p>Rolling shutter: the rows are read top to bottom in {how}. Each observation "
+            f"was solved at its own row's time ({html.escape(str(rs.get('model', '')))}); "
+            f"the smoother saw the pixels moved to their frame's time, by up to "
+            f"{_f(rs.get('max_shift_px'), 2)} px.</p>")
 
 
 def _led_table(led: dict) -> str:

@@ -25,6 +25,13 @@ complement of the frames' pose blocks), with its standard deviation.
 
 Everything is JAX: :func:`rs_resect` is differentiable, including with respect to ``readout``
 (implicit differentiation through the solver).
+
+:func:`correct_resection` is what ``jaxresect resect/run --readout`` do: the rolling-shutter
+solve of every valid frame, then each observation moved to its frame's time
+(:func:`deshear`: minus the model's motion between the frame time and its own row's time) and
+the whole per-frame adjustment (:func:`jaxresect.resect`) repeated on those pixels.  The
+result is an ordinary :class:`~jaxresect.resection.Resection` (status, covariances,
+residuals of the rolling-shutter model), and the smoother works on the moved pixels.
 """
 
 from __future__ import annotations
@@ -41,7 +48,8 @@ from .camera import Camera
 from .rotations import so3_exp, so3_log
 
 __all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
-           "ReadoutEstimate"]
+           "ReadoutEstimate", "deshear", "Correction", "correct_resection", "parse_readout",
+           "trajectory_derivatives", "smooth_corrected"]
 
 
 class RollingShutterResult(eqx.Module):
@@ -119,6 +127,7 @@ def _derivatives(R, t, times, valid, order: int):
 
 
 _velocity_jit = jax.jit(_velocity)
+_derivatives_jit = jax.jit(_derivatives, static_argnums=4)
 
 
 def pose_velocity(R, t, times, valid=None):
@@ -131,6 +140,16 @@ def pose_velocity(R, t, times, valid=None):
     R, t, times = jnp.asarray(R), jnp.asarray(t), jnp.asarray(times)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
     return _velocity_jit(R, t, times, valid)
+
+
+def trajectory_derivatives(R, t, times, valid=None, order: int = 2):
+    """``(W, V)``, each ``(F, 2, 3)``: the pose's rate and acceleration (rotation: rad/s,
+    rad/s^2 about the camera axes; translation: m/s, m/s^2) by central and three-point second
+    differences of neighbouring frames (``order=1``: acceleration 0); :func:`rs_resect`'s
+    ``velocity``.  Meant for a smoothed trajectory, whose second differences are not noise."""
+    R, t = jnp.asarray(R), jnp.asarray(t)
+    valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    return _derivatives_jit(R, t, jnp.asarray(times, R.dtype), valid, int(order))
 
 
 def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
@@ -301,3 +320,225 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     sigma = sigma0 / np.sqrt(H) if H > 0 else float("inf")
     return ReadoutEstimate(readout=rho, sigma=float(sigma), result=res, sigma0=sigma0,
                            steps=steps)
+
+
+def _deshear_frame(camera, R0, t0, omega, v, X, uv, w, readout):
+    delta = readout * uv[:, 1] / camera.height
+    y0 = jnp.zeros(6, t0.dtype)
+    at_row = _project(camera, R0, t0, omega, v, y0, X, delta)
+    at_frame = _project(camera, R0, t0, omega, v, y0, X, jnp.zeros_like(delta))
+    return jnp.where(w[:, None] > 0, uv - (at_row - at_frame), jnp.nan)
+
+
+_deshear_all = eqx.filter_jit(jax.vmap(_deshear_frame,
+                                       in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+
+
+def deshear(camera: Camera, X, xy, rs: RollingShutterResult):
+    """``(F, n, 2)``: the observations ``xy`` moved to their frame's time.
+
+    Each pixel, seen ``delta = readout * y / height`` after the frame time, loses the model's
+    image motion over ``delta`` (``rs``'s pose, velocity and acceleration): the projection
+    at its own row's time minus the projection at the frame time.  A global-shutter
+    adjustment of the moved pixels then has the rolling-shutter model's residuals at ``rs``'s
+    poses.  NaN (not seen) stays NaN; a frame with zero velocity is unchanged.
+    """
+    Xf, uv, w = _inputs(X, xy)
+    return _deshear_all(camera, rs.R, rs.t, _packed(rs.omega, rs.alpha),
+                        _packed(rs.v, rs.accel), Xf, uv, w, rs.readout)
+
+
+SIGNIFICANT = 3.0
+"""How many of its sigmas an estimated readout must differ from 0 to be used."""
+
+
+def parse_readout(value, option: str = "--readout"):
+    """``None``/0 (a global shutter), ``"estimate"``, or seconds in ``[0, 1)``; one-line
+    ``ValueError`` naming ``option`` otherwise."""
+    if value is None:
+        return 0.0
+    if isinstance(value, str) and value.strip().lower() == "estimate":
+        return "estimate"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"argument {option}: seconds (e.g. 0.025) or 'estimate', got "
+                         f"{value!r}") from None
+    if not (np.isfinite(v) and 0 <= v < 1):
+        raise ValueError(f"argument {option}: seconds in [0, 1) or 'estimate', got {value!r}")
+    return v
+
+
+class Correction(eqx.Module):
+    """:func:`correct_resection`'s answer.
+
+    Attributes:
+        resection: the per-frame adjustment of the moved pixels (the rolling-shutter model's
+            poses, covariances and residuals at each frame's time).
+        image_points: ``(F, n, 2)`` the observations moved to their frame's time
+            (:func:`deshear`): what the smoother should be given.
+        rolling: the rolling-shutter solve (:func:`rs_resect`: velocities, accelerations).
+        readout: the readout used (s).
+        estimated: whether it was estimated from the record (``readout="estimate"``).
+        estimate, sigma: the estimate and its standard deviation (s; None when not
+            estimated).  The estimate is used when it differs from 0 by more than
+            :data:`SIGNIFICANT` sigma; otherwise a global shutter (0), with a warning: a
+            record whose motion cannot tell the readout has too little shear to correct.
+        order: 1 (pose velocity over the readout) or 2 (and its acceleration).
+        velocity: where the pose velocity came from (words).
+        max_shift_px: the largest move of a pixel to its frame's time.
+        warnings: one line each (e.g. a readout the record cannot tell).
+    """
+
+    resection: object
+    image_points: Float[Array, "F n 2"]
+    rolling: RollingShutterResult
+    readout: float = eqx.field(static=True)
+    sigma: float | None = eqx.field(static=True)
+    estimated: bool = eqx.field(static=True)
+    estimate: float | None = eqx.field(static=True)
+    order: int = eqx.field(static=True)
+    velocity: str = eqx.field(static=True)
+    max_shift_px: float = eqx.field(static=True)
+    warnings: tuple = eqx.field(static=True, default=())
+
+    def summary(self) -> dict:
+        """What summary.json records (``rolling_shutter``)."""
+        model = f"rows top to bottom; pose velocity from {self.velocity}"
+        return {"readout_s": self.readout, "estimated": self.estimated,
+                "estimate_s": self.estimate, "sigma_s": self.sigma,
+                "order": self.order, "max_shift_px": self.max_shift_px, "model": model}
+
+
+def correct_resection(camera: Camera, object_points, image_points, resection, times,
+                      readout, *, order: int = 1, passes: int = 2, velocity=None,
+                      interior: str = "fixed", fix=(), robust=None, sigma_px=None,
+                      options=None, progress=None) -> Correction:
+    """The per-frame solve with a rolling shutter (module docstring).
+
+    Args:
+        camera: the camera (its ``height`` sets each row's time).
+        object_points, image_points: as for :func:`jaxresect.resect`.
+        resection: the global-shutter :func:`jaxresect.resect` of the same observations (the
+            start; its outliers are left out of the rolling-shutter solve).
+        times: ``(F,)`` each frame's time (its top row), seconds.
+        readout: seconds top to bottom, or ``"estimate"`` (:func:`estimate_readout`, with
+            its sigma; when the record cannot tell it from 0, 0 is used with a warning).
+        order, passes, velocity: as for :func:`rs_resect` (``velocity``: e.g.
+            :func:`trajectory_derivatives` of a smoothed trajectory, with a given readout).
+        interior, fix, robust, sigma_px, options, progress: passed to the repeated
+            :func:`jaxresect.resect` (``interior="free"`` is refused: the rolling-shutter
+            model holds the interior orientation).
+
+    Frames without a valid pose keep zero velocity, so their pixels and answer are unchanged;
+    a valid frame's correction uses its neighbours' poses (the velocity), the one coupling
+    between frames.
+    """
+    from .resection import resect
+
+    readout = parse_readout(readout, "'readout'")
+    if camera.height is None:
+        raise ValueError("argument 'camera': a rolling-shutter correction needs the image "
+                         "height (rows); the camera has no image size")
+    if interior != "fixed" or tuple(fix):
+        raise ValueError("argument 'interior': the rolling-shutter correction solves the six "
+                         "pose parameters, the interior held ('fixed', nothing in 'fix')")
+    if order not in (1, 2):
+        raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
+    xy = np.asarray(image_points, float)
+    F = xy.shape[0]
+    times = np.asarray(times, float)
+    if times.shape != (F,) or not np.all(np.isfinite(times)):
+        raise ValueError(f"argument 'times': expected {F} finite frame times, got shape "
+                         f"{times.shape}")
+    R, t = np.asarray(resection.R), np.asarray(resection.t)
+    if R.shape != (F, 3, 3):
+        raise ValueError(f"argument 'resection': {R.shape[0]} frames, the observations have {F}")
+    valid = np.asarray(resection.status) == 0
+    fit = np.where(np.asarray(resection.outliers)[..., None], np.nan, xy)
+    warnings = []
+    sigma = None
+    estimated = readout == "estimate"
+    estimate = None
+    if estimated and velocity is not None:
+        raise ValueError("argument 'velocity': with a given readout (estimate it first)")
+    source = ("the neighbouring frames (central differences, two passes)"
+              + ("" if order == 1 else "; acceleration from second differences"))
+    if velocity is not None:
+        source = "the smoothed trajectory (velocity and acceleration)"
+    if estimated:
+        est = estimate_readout(camera, object_points, fit, R, t, times, valid=valid,
+                               order=order)
+        ok = np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1
+        if ok:
+            estimate, sigma = float(est.readout), float(est.sigma)
+        if ok and abs(estimate) > SIGNIFICANT * sigma:
+            readout, rs = estimate, est.result
+        else:
+            warnings.append(
+                f"the readout time, estimated {1e3 * estimate:.2f} +- {1e3 * sigma:.2f} ms, "
+                f"is not told apart from 0 by this record; a global shutter is assumed"
+                if ok else "the readout time cannot be estimated from this record (no "
+                "motion across the rows); a global shutter is assumed")
+            readout = 0.0
+            rs = rs_resect(camera, object_points, fit, R, t, times, 0.0, valid=valid,
+                           passes=1, order=order)
+    else:
+        rs = rs_resect(camera, object_points, fit, R, t, times, readout, valid=valid,
+                       passes=passes, order=order, velocity=velocity)
+    moved = np.asarray(deshear(camera, object_points, xy, rs))
+    shift = np.abs(moved - xy)
+    shift = float(np.max(shift[np.isfinite(shift)])) if np.isfinite(shift).any() else 0.0
+    again = resect(camera, object_points, moved, interior=interior, fix=fix, robust=robust,
+                   sigma_px=sigma_px, options=options, progress=progress)
+    return Correction(resection=again, image_points=moved, rolling=rs, readout=float(readout),
+                      sigma=sigma, estimated=estimated, estimate=estimate, order=int(order),
+                      velocity=source,
+                      max_shift_px=shift, warnings=tuple(warnings))
+
+
+def smooth_corrected(camera: Camera, object_points, image_points, resection, correction,
+                     times, *, fps: float, prior="auto", robust=None, sigma_px=None,
+                     progress=None, **smooth_options):
+    """The smoothing pass with a rolling shutter: ``(Smoothed, Correction)``.
+
+    The smoother (:func:`jaxresect.smoothing.smooth_resection`) sees the pixels moved to each
+    frame's time (``correction``, from :func:`correct_resection` of the global-shutter
+    ``resection``).  Then once more: the rolling-shutter solve with the smoothed
+    trajectory's velocity and acceleration (:func:`trajectory_derivatives`, free of the
+    per-frame noise that second differences would amplify), the pixels moved again, and the
+    smoother run on them.  A correction with readout 0 is smoothed once; without one
+    (``None``: a global shutter) ``image_points`` and ``resection`` are.  ``fps``, ``prior``,
+    ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother;
+    ``robust`` and ``sigma_px`` to the repeated per-frame solve too.
+    """
+    from .smoothing import smooth_resection
+
+    def smooth(corr, report):
+        return smooth_resection(camera, object_points, corr.image_points, corr.resection,
+                                fps=fps, prior=prior, times=times, robust=robust,
+                                sigma_px=sigma_px, progress=report, **smooth_options)
+
+    def half(k):  # the two smoothing passes share one progress bar
+        return None if progress is None else (
+            lambda done, total: progress(done + k * total, 2 * total))
+
+    if correction is None:
+        return smooth_resection(camera, object_points, image_points, resection, fps=fps,
+                                prior=prior, times=times, robust=robust, sigma_px=sigma_px,
+                                progress=progress, **smooth_options), None
+    if not correction.readout:
+        return smooth(correction, progress), correction
+    first = smooth(correction, half(0))
+    vel = trajectory_derivatives(first.R, first.t, times, first.valid, order=2)
+    again = correct_resection(camera, object_points, image_points, resection, times,
+                              correction.readout, velocity=vel, robust=robust,
+                              sigma_px=sigma_px)
+    again = Correction(**{**{f: getattr(again, f) for f in _CORRECTION_FIELDS},
+                          "estimated": correction.estimated, "estimate": correction.estimate,
+                          "sigma": correction.sigma, "warnings": correction.warnings})
+    return smooth(again, half(1)), again
+
+
+_CORRECTION_FIELDS = ("resection", "image_points", "rolling", "readout", "sigma", "estimated",
+                      "estimate", "order", "velocity", "max_shift_px", "warnings")

@@ -32,6 +32,11 @@ def register(sub):
                         "constant-velocity, constant-acceleration or oscillator; the table "
                         "then holds smoothed values with posterior sigmas and the per-frame "
                         "solution as raw_* columns (default none; --smooth alone: auto)")
+    p.add_argument("--readout", default=None, metavar="SECONDS|estimate",
+                   help="rolling-shutter readout time top to bottom, or 'estimate' (from the "
+                        "record's motion, with its sigma): each observation is solved at its "
+                        "own row's time, the frame's time (the time column) being its top "
+                        "row's (default: a global shutter)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -81,6 +86,23 @@ def check_solver_arguments(args) -> None:
     if args.reference is not None and args.reference < 0:
         raise ValueError(f"argument --reference: a frame number, at least 0, got {args.reference}")
     parse_origin(args.origin)
+    from ..rolling_shutter import parse_readout
+
+    args.readout = parse_readout(getattr(args, "readout", None))
+    if args.readout and (args.interior != "fixed" or getattr(args, "fix", "").strip()):
+        raise ValueError("argument --readout: the rolling-shutter model solves the six pose "
+                         "parameters (not with --interior free or --fix)")
+
+
+def print_rolling_shutter(info) -> None:
+    """One line on the rolling-shutter correction (summary.json's ``rolling_shutter``)."""
+    if not info or not info["readout_s"]:  # none, or an estimate not told apart from 0 (a
+        return                               # warning says so)
+    ro = 1e3 * info["readout_s"]
+    how = (f"{ro:.2f} +- {1e3 * info['sigma_s']:.2f} ms, estimated from the record"
+           if info.get("estimated") else f"{ro:.2f} ms")
+    print(f"rolling shutter: readout {how}; pixels moved to their frame's time by up to "
+          f"{info['max_shift_px']:.2f} px")
 
 
 def check_output(path: Path, force: bool):
@@ -90,7 +112,10 @@ def check_output(path: Path, force: bool):
 
 
 def solve_observations(args, camera, ids, X, obs, progress=True):
-    """Resect every frame of ``obs`` and return ``(resection, motion, columns)``."""
+    """Resect every frame of ``obs`` (with the rolling-shutter model when ``args.readout``)
+    and return ``(resection, motion, columns, global_shutter, correction)``: the
+    global-shutter resection and the :class:`~jaxresect.rolling_shutter.Correction` (None
+    without a readout) are what the smoothing pass starts from."""
     import numpy as np
 
     import jaxresect as jr
@@ -111,13 +136,25 @@ def solve_observations(args, camera, ids, X, obs, progress=True):
     if not (status == 0).any():
         raise ValueError(f"{args.observations}: no frame has a valid pose "
                          f"({status_breakdown(status)})")
-    motion = res.motion(reference=reference, origin=origin)
-    cols = res.columns(motion)
     fps = args.fps or 29.97
-    return res, motion, {"frame": obs.frames, "time": obs.times(fps), **cols}
+    times = obs.times(fps)
+    corr = None
+    if args.readout:
+        from ..rolling_shutter import correct_resection
+
+        with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
+            corr = correct_resection(camera, X, obs.xy, res, times, args.readout, fix=fix,
+                                     robust=args.robust, sigma_px=args.sigma_px,
+                                     progress=update)
+        for w in corr.warnings:
+            print(f"warning: {args.observations}: {w}")
+    final = res if corr is None else corr.resection
+    motion = final.motion(reference=reference, origin=origin)
+    cols = final.columns(motion)
+    return final, motion, {"frame": obs.frames, "time": times, **cols}, res, corr
 
 
-def add_budget(table, inputs, camera, X, obs, res, motion, origin_text):
+def add_budget(table, inputs, camera, X, xy, res, motion, origin_text):
     """``table`` with the uncertainty budget's columns (and its per-DOF RMS printed) when the
     camera file has an intrinsics covariance or the targets have sX,sY,sZ; else unchanged.
     The systematic part is the per-frame resection's (smoothing does not reduce an error common
@@ -125,7 +162,7 @@ def add_budget(table, inputs, camera, X, obs, res, motion, origin_text):
     from ..budget import table_budget
     from ..motion import DOF_NAMES
 
-    cols, b = table_budget(camera, X, obs.xy, res, inputs, table, reference=motion.reference,
+    cols, b = table_budget(camera, X, xy, res, inputs, table, reference=motion.reference,
                            origin=parse_origin(origin_text))
     if b is None:
         return table
@@ -149,6 +186,9 @@ def run(args) -> int:
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
+    if args.readout and camera.height is None:
+        raise ValueError(f"argument --readout: the camera {args.camera} has no image size "
+                         f"(the rows' times need the image height)")
     ids, X, target_sigmas = io.read_surveyed_targets(args.targets)
     check_targets(X, args.targets, args.interior)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
@@ -156,26 +196,30 @@ def run(args) -> int:
     from ..budget import budget_inputs
 
     budget = budget_inputs(args.camera, target_sigmas, args.targets)
-    res, motion, table = solve_observations(args, camera, ids, X, obs,
-                                            progress=not args.no_progress)
+    res, motion, table, gs_res, corr = solve_observations(args, camera, ids, X, obs,
+                                                          progress=not args.no_progress)
     if args.smooth != "none":
         from .._progress import progress_bar
-        from ..smoothing import smooth_resection
+        from ..rolling_shutter import smooth_corrected
 
         if obs.time is None and args.fps is None:
             print("note: no time column and no --fps: the prior assumes 29.97 fps")
         with progress_bar("smoothing", not args.no_progress) as update:
-            sm = smooth_resection(camera, X, obs.xy, res, fps=args.fps or 29.97,
-                                  prior=args.smooth,
-                                  times=table["time"],
-                                  robust=args.robust, progress=update)
+            # with a rolling shutter: the moved pixels, then again with the smoothed velocity
+            sm, corr = smooth_corrected(camera, X, obs.xy, gs_res, corr, table["time"],
+                                        fps=args.fps or 29.97, prior=args.smooth,
+                                        robust=args.robust, progress=update)
+        res = res if corr is None else corr.resection
         motion = sm.motion(reference=motion.reference if args.reference is not None else None,
                            origin=parse_origin(args.origin))
         table = {"frame": table["frame"], "time": table["time"], **sm.columns(motion)}
         bridged = int(np.sum(np.asarray(sm.bridged)))
         print(f"smoothing: {type(sm.prior).__name__} prior learned "
               f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
-    table = add_budget(table, budget, camera, X, obs, res, motion, args.origin)
+    if corr is not None:
+        print_rolling_shutter(corr.summary())
+    xy = obs.xy if corr is None else corr.image_points
+    table = add_budget(table, budget, camera, X, xy, res, motion, args.origin)
     io.write_table(out, table)
     status = np.asarray(res.status)
     valid = status == 0

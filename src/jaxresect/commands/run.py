@@ -43,9 +43,11 @@ def register(sub):
     p.add_argument("--sync-led", metavar="X,Y,R", default=None,
                    help="find the switches of a sync LED in this disc (pixels), to a fraction "
                         "of a frame; written to summary.json and the report")
-    p.add_argument("--readout", type=float, default=0.0, metavar="SECONDS",
-                   help="rolling-shutter readout time top to bottom (the sync LED's row time; "
-                        "default 0: a global shutter)")
+    p.add_argument("--readout", default=None, metavar="SECONDS|estimate",
+                   help="rolling-shutter readout time top to bottom, or 'estimate' (from the "
+                        "record's motion, with its sigma): each observation is then solved "
+                        "at its own row's time, and the sync LED's row too (default: a "
+                        "global shutter)")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -57,7 +59,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..pipeline import run_pipeline
-    from .resect import parse_origin
+    from .resect import parse_origin, print_rolling_shutter
 
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
@@ -81,6 +83,7 @@ def run(args) -> int:
               f"frame {s['first_frame']} has none)")
     print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
           f"valid pose; motion table {result.paths['motion']}")
+    print_rolling_shutter(s.get("rolling_shutter"))
     for sw in (s.get("sync_led") or {}).get("switches", []):
         print(f"sync LED {sw['direction']} at {sw['time']:.4f} s (+- {sw['sigma'] * 1e3:.2f} "
               f"ms, frame {sw['frame']})")
