@@ -8,7 +8,8 @@ A. Rolling shutter.  The demo pontoon (1280x720, f = 1400 px, ~8.5 m away) heavi
    one and two passes) with the true readout and with the readout estimated from the record
    (:func:`~jaxresect.rolling_shutter.estimate_readout`); what ``resect``/``run --readout``
    do (:func:`~jaxresect.rolling_shutter.correct_resection`: the per-frame adjustment of the
-   pixels moved to each frame's time), per frame and smoothed; and the global-shutter model
+   pixels moved to each frame's time), per frame and smoothed (once, and as ``run`` does,
+   :func:`~jaxresect.rolling_shutter.smooth_corrected`); and the global-shutter model
    on the same scene recorded with a global shutter, per frame and smoothed.
    ``--mode rendered`` renders both videos and tracks them (the tracker's own errors
    included); ``--mode projected`` uses the simulator's projected centres (rolling-shutter
@@ -39,7 +40,12 @@ import cv2
 import numpy as np
 
 import jaxresect as jr
-from jaxresect.rolling_shutter import correct_resection, estimate_readout, rs_resect
+from jaxresect.rolling_shutter import (
+    correct_resection,
+    estimate_readout,
+    rs_resect,
+    smooth_corrected,
+)
 from jaxresect.rotations import so3_log
 from jaxresect.synthetic import RegularWaves, RenderOptions, default_scene, simulate
 from jaxresect.synthetic.motion import DOF_NAMES, pose_to_sixdof
@@ -166,6 +172,9 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     for label, (Xs, xys, rs_, sim_s) in smoothed.items():
         sm_ = smoothing.smooth_resection(sc.camera, Xs, xys, rs_, fps=FPS, times=sim_s.time)
         out[label] = errors(*sm_.to_opencv(), sim_s, np.asarray(rs_.status) == 0)
+    for label, c_ in ((SM_RUN, corr), (SM_RUN + ", --readout estimate", corr_e)):
+        sm_, _ = smooth_corrected(sc.camera, X, xy, gs, c_, sim.time, fps=FPS)
+        out[label] = errors(*sm_.to_opencv(), sim, ok)
     lines += [f"### A. Rolling shutter ({mode}: "
               + ("rendered 1280x720 MP4 videos, tracked" if mode == "rendered" else
                  "projected centres with rolling-shutter timing + 0.05 px noise")
@@ -207,7 +216,8 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"(truth {READOUT * 1e3:g} ms, error {abs(est.readout / READOUT - 1) * 100:.2f} %, "
               f"sigma0 {est.sigma0:.3f} px, {est.steps} Gauss-Newton steps); issue: within 10 %",
               f"- smoothed, correct_resection / the global-shutter record smoothed: "
-              f"translation {_ratio(out, SM_RS, SM_GS_REC)}; the GS model smoothed / the "
+              f"translation {_ratio(out, SM_RS, SM_GS_REC)}; smoothed twice (what run does): "
+              f"translation {_ratio(out, SM_RUN, SM_GS_REC)}; the GS model smoothed / the "
               f"global-shutter record smoothed: translation {_ratio(out, SM_GS, SM_GS_REC)}",
               f"- correct_resection: {t_corr:.1f} s (rolling-shutter solve and the repeated "
               f"jr.resect); estimated readout {corr_e.readout * 1e3:.3f} +- "
@@ -220,6 +230,8 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
 SM_GS = "smoothed: global-shutter model, rolling-shutter record"
 SM_RS = "smoothed: correct_resection (run --readout 0.025), the moved pixels"
 SM_GS_REC = "smoothed: global-shutter model, global-shutter record"
+SM_RUN = ("smoothed twice (run/resect --readout 0.025 --smooth): the moved pixels, then again "
+          "with the smoothed trajectory's velocity and acceleration")
 
 
 def _ratio(out, a, b) -> str:
