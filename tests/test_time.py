@@ -520,7 +520,7 @@ def test_resect_command_with_a_rolling_shutter(rs_record, tmp_path, capsys):
     assert "estimated from the record" in line
     assert e_est[0] < 0.3 * e_gs[0] and e_est[1] < 0.3 * e_gs[1]
     e_gs_sm = err("gs_sm.csv", "--smooth")
-    # measured: 0.25 / 0.14 of the GS model per frame; smoothed 0.11 / 0.09, and below the
-    # per-frame rolling-shutter solve (0.22 against 0.50 mm)
-    assert e_est[0] < 0.15 * e_gs_sm[0] and e_est[1] < 0.15 * e_gs_sm[1]
+    # measured: 0.25 / 0.14 of the GS model per frame; smoothed 0.11 / 0.074, and below the
+    # per-frame rolling-shutter solve (0.21 against 0.50 mm)
+    assert e_est[0] < 0.15 * e_gs_sm[0] and e_est[1] < 0.1 * e_gs_sm[1]
     assert e_est[0] < 0.6 * e_rs[0]
