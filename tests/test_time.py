@@ -446,6 +446,7 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     (the global-shutter model's is inflated by the shear), and a fraction of the
     global-shutter model's 6DOF error; the estimate of the readout too; with readout 0
     nothing moves."""
+    import jaxresect as jr
     from jaxresect.rolling_shutter import correct_resection, deshear, rs_resect
 
     sim, X, xy, _, _ = rs_record
@@ -453,9 +454,9 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     g = rs_global
     c = correct_resection(cam, X, xy, g, sim.time, 0.025)
     rs = rs_resect(cam, X, xy, g.R, g.t, sim.time, 0.025)
-    assert np.abs(np.asarray(c.resection.t) - np.asarray(rs.t)).max() < 5e-6  # m; 1e-4 sigma
+    assert np.abs(np.asarray(c.resection.t) - np.asarray(rs.t)).max() < 1.5e-6  # m; 0.56 um
     e_gs, e_c = _pose_errors(sim, g.R, g.t), _pose_errors(sim, c.resection.R, c.resection.t)
-    assert e_c[0] < 0.3 * e_gs[0] and e_c[1] < 0.3 * e_gs[1]
+    assert e_c[0] < 0.3 * e_gs[0] and e_c[1] < 0.2 * e_gs[1]  # measured 0.25 / 0.14
     s0 = np.asarray(c.resection.sigma0)
     assert np.median(s0) == pytest.approx(0.05, rel=0.1)  # the simulated noise
     assert np.median(np.asarray(g.sigma0)) > 1.4 * np.median(s0)
@@ -466,6 +467,7 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     # the moved pixels are the observations minus the model's motion over each row's delay
     moved = np.asarray(c.image_points)
     k, j = 20, 3
+    assert np.isfinite(xy[k, j]).all()
     delta = 0.025 * xy[k, j, 1] / cam.height
     w, v = np.asarray(c.rolling.omega[k]), np.asarray(c.rolling.v[k])
     R, t = np.asarray(c.rolling.R[k]), np.asarray(c.rolling.t[k])
@@ -479,6 +481,21 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     est = correct_resection(cam, X, xy, g, sim.time, "estimate")
     assert est.estimated and abs(est.readout - 0.025) < 4 * est.sigma < 0.1 * 0.025
     assert _pose_errors(sim, est.resection.R, est.resection.t)[0] < 1.1 * e_c[0]
+    # the record played backwards reads as a negative readout: not modelled, refused
+    back = correct_resection(cam, X, xy[::-1], jr.resect(cam, X, xy[::-1]), sim.time,
+                             "estimate")
+    assert back.estimate < -10 * back.sigma and back.readout == 0.0
+    assert "is negative" in back.warnings[0] and back.max_shift_px == 0.0
+    # one garbage frame: its own answer is not valid, and it changes no frame beyond its two
+    # neighbours on either side (their velocities)
+    bad = xy.copy()
+    bad[20] = np.random.default_rng(1).uniform(0, 700, bad[20].shape)
+    gb = jr.resect(cam, X, bad)
+    cb = correct_resection(cam, X, bad, gb, sim.time, 0.025)
+    assert np.asarray(gb.status)[20] != 0 and np.asarray(cb.resection.status)[20] != 0
+    far = np.abs(np.arange(sim.n_frames) - 20) >= 3
+    np.testing.assert_allclose(np.asarray(cb.resection.t)[far], np.asarray(c.resection.t)[far],
+                               rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="argument 'interior'"):
         correct_resection(cam, X, xy, g, sim.time, 0.025, interior="free")
     with pytest.raises(ValueError, match="argument 'readout': seconds in"):

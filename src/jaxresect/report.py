@@ -579,7 +579,8 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
     results["frame_times"] = t
     led = run.summary.get("sync_led")
     led = led if isinstance(led, dict) else None
-    shutter = _shutter_paragraph(run.summary.get("rolling_shutter"))
+    shutter = _shutter_paragraph(run.summary.get("rolling_shutter"),
+                                 bool(run.summary.get("smoothing")))
     irregular = bool(t.get("n_dropped") or t.get("n_duplicated") or t.get("variable_frame_rate")
                      or t.get("truncated"))
     if not irregular and led is None and not shutter:
@@ -614,7 +615,7 @@ def _frame_times_section(page: _Page, run: RunData, results: dict):
     page.section("frame_times", "The recording's clock", shutter + body)
 
 
-def _shutter_paragraph(rs) -> str:
+def _shutter_paragraph(rs, smoothed: bool) -> str:
     """summary.json's ``rolling_shutter`` as a paragraph ('' without one)."""
     if not isinstance(rs, dict) or not isinstance(rs.get("readout_s"), (int, float)):
         return ""
@@ -629,10 +630,13 @@ def _shutter_paragraph(rs) -> str:
                 f"global shutter was assumed.</p>")
     how = (f"estimated from the record: {ro} ± {_f(1e3 * sig, 2)} ms"
            if rs.get("estimated") and isinstance(sig, (int, float)) else f"{ro} ms, as given")
+    moved = (f"the smoother saw the pixels moved to their frame's time, by up to "
+             f"{_f(rs.get('max_shift_px'), 2)} px" if smoothed else
+             f"the pixels moved to their frame's time by up to "
+             f"{_f(rs.get('max_shift_px'), 2)} px")
     return (f"<p>Rolling shutter: the rows are read top to bottom in {how}. Each observation "
             f"was solved at its own row's time ({html.escape(str(rs.get('model', '')))}); "
-            f"the smoother saw the pixels moved to their frame's time, by up to "
-            f"{_f(rs.get('max_shift_px'), 2)} px.</p>")
+            f"{moved}.</p>")
 
 
 def _led_table(led: dict) -> str:

@@ -36,6 +36,8 @@ residuals of the rolling-shutter model), and the smoother works on the moved pix
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -86,8 +88,11 @@ class ReadoutEstimate(eqx.Module):
     steps: int
 
 
-def _velocity(R, t, times, valid):
-    """Central differences of the pose on its tangent; one-sided where a neighbour is missing."""
+def _velocity(R, t, times, valid, at=None):
+    """Central differences of the pose on its tangent; one-sided where a neighbour is missing.
+    ``valid``: the frames whose poses may be differenced; ``at``: the frames that get a
+    velocity (default ``valid``; a frame outside ``valid`` uses its neighbours' poses)."""
+    at = valid if at is None else at
     F = R.shape[0]
     idx = jnp.arange(F)
     prev_ok = jnp.concatenate([jnp.array([False]), valid[:-1]])
@@ -97,23 +102,25 @@ def _velocity(R, t, times, valid):
     lo, hi = jnp.clip(lo, 0, F - 1), jnp.clip(hi, 0, F - 1)
     dt = times[hi] - times[lo]
     dR = jnp.einsum("fij,fkj->fik", R[hi], R[lo])
-    ok = valid & (hi != lo) & (dt > 0)
+    ok = at & (hi != lo) & (dt > 0)
     dts = jnp.where(ok, dt, 1.0)[:, None]
     omega = jnp.where(ok[:, None], so3_log(dR) / dts, 0.0)
     v = jnp.where(ok[:, None], (t[hi] - t[lo]) / dts, 0.0)
     return omega, v
 
 
-def _derivatives(R, t, times, valid, order: int):
+def _derivatives(R, t, times, valid, order: int, at=None):
     """``(W, V)`` each ``(F, 2, 3)``: ``[rate, acceleration]`` of the rotation (rad/s, rad/s^2)
-    and of the translation (m/s, m/s^2).  The acceleration (``order == 2``) is the three-point
-    second difference where both neighbours are valid, else 0."""
-    omega, v = _velocity(R, t, times, valid)
+    and of the translation (m/s, m/s^2), at the frames ``at`` (default ``valid``).  The
+    acceleration (``order == 2``) is the three-point second difference where both neighbours
+    are valid, else 0."""
+    at = valid if at is None else at
+    omega, v = _velocity(R, t, times, valid, at)
     z = jnp.zeros_like(omega)
     if order < 2:
         return jnp.stack([omega, z], 1), jnp.stack([v, z], 1)
     F = R.shape[0]
-    both = valid & jnp.concatenate([jnp.array([False]), valid[:-1]]) \
+    both = at & jnp.concatenate([jnp.array([False]), valid[:-1]]) \
         & jnp.concatenate([valid[1:], jnp.array([False])])
     im, ip = jnp.clip(jnp.arange(F) - 1, 0, F - 1), jnp.clip(jnp.arange(F) + 1, 0, F - 1)
     h1, h2 = times - times[im], times[ip] - times
@@ -193,8 +200,9 @@ def _inputs(X, xy):
     return Xf, uv, vis.astype(uv.dtype)
 
 
-def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes: int = 2,
-              max_steps: int = 50, velocity=None, order: int = 1) -> RollingShutterResult:
+def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine=None,
+              passes: int = 2, max_steps: int = 50, velocity=None,
+              order: int = 1) -> RollingShutterResult:
     """Per-frame poses with the first-order rolling-shutter model (module docstring).
 
     Args:
@@ -205,7 +213,11 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
             global-shutter solution).
         times: ``(F,)`` frame times (top row), seconds.
         readout: readout time top to bottom, seconds (a JAX scalar to differentiate).
-        valid: ``(F,)`` frames with a usable pose (default all); others keep ``R, t``.
+        valid: ``(F,)`` frames with a usable pose (default all): their poses give the
+            velocities.
+        refine: ``(F,)`` frames to re-solve (default ``valid``; e.g. also the frames whose
+            global-shutter fit failed the poor-fit test); the others keep ``R, t`` and zero
+            velocity.
         passes: velocity estimates (from the input poses, then from the refined ones).
         velocity: optional ``(omega, v)`` ``(F, 3)`` each, e.g. :func:`pose_velocity` of a
             smoothed trajectory, used instead of the neighbouring frames' (one pass).
@@ -218,6 +230,7 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
     R, t = jnp.asarray(R), jnp.asarray(t)
     times = jnp.asarray(times, R.dtype)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
+    refine = valid if refine is None else jnp.asarray(refine, bool) | valid
     readout = jnp.asarray(readout, R.dtype)
     if order not in (1, 2):
         raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
@@ -226,30 +239,31 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, passes
         velocity = tuple(a if a.ndim == 3 else jnp.stack([a, jnp.zeros_like(a)], 1)
                          for a in velocity)
         passes = 1
-    return _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, max(1, int(passes)),
-                    int(max_steps), velocity, int(order))
+    return _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout,
+                    max(1, int(passes)), int(max_steps), velocity, int(order))
 
 
 @eqx.filter_jit
-def _rs_core(camera, Xf, uv, w, R, t, times, valid, readout, passes: int, max_steps: int,
-             velocity=None, order: int = 1):
-    valid = valid & (jnp.sum(w, -1) >= 3)
+def _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout, passes: int,
+             max_steps: int, velocity=None, order: int = 1):
+    seen = jnp.sum(w, -1) >= 3
+    valid, refine = valid & seen, refine & seen
     solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
 
     def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
         Rk, tk, _o, _v, _c = carry
-        omega, v = (_derivatives(Rk, tk, times, valid, order) if velocity is None
-                    else velocity)
+        omega, v = (_derivatives(Rk, tk, times, valid, order, refine) if velocity is None
+                    else tuple(jnp.where(refine[:, None, None], a, 0.0) for a in velocity))
         Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
-        Rk = jnp.where(valid[:, None, None], Rn, R)
-        tk = jnp.where(valid[:, None], tn, t)
+        Rk = jnp.where(refine[:, None, None], Rn, R)
+        tk = jnp.where(refine[:, None], tn, t)
         return Rk, tk, omega, v, cost
 
     z = jnp.zeros((t.shape[0], 2, 3), t.dtype)
     Rk, tk, omega, v, cost = jax.lax.fori_loop(
         0, passes, one_pass, (R, t, z, z, jnp.zeros(t.shape[0], t.dtype)))
     n = jnp.maximum(jnp.sum(w, -1), 1.0)
-    cost = jnp.where(valid, cost, 0.0)
+    cost = jnp.where(refine, cost, 0.0)
     return RollingShutterResult(R=Rk, t=tk, omega=omega[:, 0], v=v[:, 0],
                                 alpha=omega[:, 1], accel=v[:, 1], rms_px=jnp.sqrt(cost / n),
                                 cost=jnp.sum(cost), readout=readout)
@@ -291,6 +305,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     """
     Xf, uv, w = _inputs(X, xy)
     terms = _schur_all
+    used = np.ones(uv.shape[0], bool) if valid is None else np.asarray(valid, bool)
 
     def run(rho):
         return rs_resect(camera, X, xy, R, t, times, rho, valid=valid, order=order)
@@ -301,7 +316,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     for steps in range(1, iterations + 1):
         g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
                      _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
-        ok = np.asarray(jnp.sum(w, -1) >= 3)
+        ok = np.asarray(jnp.sum(w, -1) >= 3) & used
         G, H = float(np.sum(np.asarray(g)[ok])), float(np.sum(np.asarray(h)[ok]))
         if not H > 0:
             break
@@ -312,7 +327,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
             break
     g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
                  _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
-    ok = np.asarray(jnp.sum(w, -1) >= 3)
+    ok = np.asarray(jnp.sum(w, -1) >= 3) & used
     H = float(np.sum(np.asarray(h)[ok]))
     m = float(np.sum(np.asarray(w)[ok])) * 2
     dof = max(m - 6 * int(ok.sum()) - 1, 1.0)
@@ -369,7 +384,8 @@ def parse_readout(value, option: str = "--readout"):
     return v
 
 
-class Correction(eqx.Module):
+@dataclasses.dataclass(frozen=True)
+class Correction:
     """:func:`correct_resection`'s answer.
 
     Attributes:
@@ -381,61 +397,65 @@ class Correction(eqx.Module):
         readout: the readout used (s).
         estimated: whether it was estimated from the record (``readout="estimate"``).
         estimate, sigma: the estimate and its standard deviation (s; None when not
-            estimated).  The estimate is used when it differs from 0 by more than
-            :data:`SIGNIFICANT` sigma; otherwise a global shutter (0), with a warning: a
+            estimated).  The estimate is used when it is positive and differs from 0 by more
+            than :data:`SIGNIFICANT` sigma; otherwise a global shutter (0), with a warning: a
             record whose motion cannot tell the readout has too little shear to correct.
         order: 1 (pose velocity over the readout) or 2 (and its acceleration).
         velocity: where the pose velocity came from (words).
         max_shift_px: the largest move of a pixel to its frame's time.
         warnings: one line each (e.g. a readout the record cannot tell).
+        solve_options: the per-frame adjustment's ``fix``, ``robust``, ``sigma_px`` and
+            ``options`` (:func:`jaxresect.resect`), for a repeated correction.
     """
 
     resection: object
-    image_points: Float[Array, "F n 2"]
+    image_points: np.ndarray
     rolling: RollingShutterResult
-    readout: float = eqx.field(static=True)
-    sigma: float | None = eqx.field(static=True)
-    estimated: bool = eqx.field(static=True)
-    estimate: float | None = eqx.field(static=True)
-    order: int = eqx.field(static=True)
-    velocity: str = eqx.field(static=True)
-    max_shift_px: float = eqx.field(static=True)
-    warnings: tuple = eqx.field(static=True, default=())
+    readout: float
+    estimated: bool = False
+    estimate: float | None = None
+    sigma: float | None = None
+    order: int = 1
+    velocity: str = ""
+    max_shift_px: float = 0.0
+    warnings: tuple = ()
+    solve_options: dict = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict:
         """What summary.json records (``rolling_shutter``)."""
-        model = f"rows top to bottom; pose velocity from {self.velocity}"
         return {"readout_s": self.readout, "estimated": self.estimated,
-                "estimate_s": self.estimate, "sigma_s": self.sigma,
-                "order": self.order, "max_shift_px": self.max_shift_px, "model": model}
+                "estimate_s": self.estimate, "sigma_s": self.sigma, "order": self.order,
+                "max_shift_px": self.max_shift_px,
+                "model": f"rows top to bottom; pose velocity from {self.velocity}"}
 
 
 def correct_resection(camera: Camera, object_points, image_points, resection, times,
-                      readout, *, order: int = 1, passes: int = 2, velocity=None,
-                      interior: str = "fixed", fix=(), robust=None, sigma_px=None,
-                      options=None, progress=None) -> Correction:
+                      readout, *, order: int = 1, passes: int = 2, interior: str = "fixed",
+                      fix=(), robust=None, sigma_px=None, options=None,
+                      progress=None) -> Correction:
     """The per-frame solve with a rolling shutter (module docstring).
 
     Args:
         camera: the camera (its ``height`` sets each row's time).
         object_points, image_points: as for :func:`jaxresect.resect`.
         resection: the global-shutter :func:`jaxresect.resect` of the same observations (the
-            start; its outliers are left out of the rolling-shutter solve).
+            start; with a robust loss, its outliers are left out of the rolling-shutter
+            solve).
         times: ``(F,)`` each frame's time (its top row), seconds.
         readout: seconds top to bottom, or ``"estimate"`` (:func:`estimate_readout`, with
-            its sigma; when the record cannot tell it from 0, 0 is used with a warning).
-        order, passes, velocity: as for :func:`rs_resect` (``velocity``: e.g.
-            :func:`trajectory_derivatives` of a smoothed trajectory, with a given readout).
+            its sigma; when the record cannot tell it from 0, or it comes out negative, 0 is
+            used with a warning).
+        order, passes: as for :func:`rs_resect`.
         interior, fix, robust, sigma_px, options, progress: passed to the repeated
-            :func:`jaxresect.resect` (``interior="free"`` is refused: the rolling-shutter
-            model holds the interior orientation).
+            :func:`jaxresect.resect` (``interior="free"`` and ``fix`` are refused: the
+            rolling-shutter model solves the six pose parameters).
 
-    Frames without a valid pose keep zero velocity, so their pixels and answer are unchanged;
-    a valid frame's correction uses its neighbours' poses (the velocity), the one coupling
-    between frames.
+    The frames with a valid pose give the velocities; they and the frames that failed only
+    the poor-fit test (a shear can fail it) are re-solved, and the repeated adjustment
+    decides their status.  Other frames keep zero velocity: their pixels and answer are
+    unchanged.  A frame's correction uses its neighbours' poses (the velocity): a bad frame
+    can change the answer of the two frames on either side, no other.
     """
-    from .resection import resect
-
     readout = parse_readout(readout, "'readout'")
     if camera.height is None:
         raise ValueError("argument 'camera': a rolling-shutter correction needs the image "
@@ -451,50 +471,72 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     if times.shape != (F,) or not np.all(np.isfinite(times)):
         raise ValueError(f"argument 'times': expected {F} finite frame times, got shape "
                          f"{times.shape}")
+    if np.asarray(resection.R).shape != (F, 3, 3):
+        raise ValueError(f"argument 'resection': {np.asarray(resection.R).shape[0]} frames, "
+                         f"the observations have {F}")
+    opts = {"fix": tuple(fix), "robust": robust, "sigma_px": sigma_px, "options": options}
+    if readout != "estimate":
+        return _corrected(camera, object_points, xy, resection, times, float(readout),
+                          order=order, passes=passes, opts=opts, progress=progress)
     R, t = np.asarray(resection.R), np.asarray(resection.t)
-    if R.shape != (F, 3, 3):
-        raise ValueError(f"argument 'resection': {R.shape[0]} frames, the observations have {F}")
-    valid = np.asarray(resection.status) == 0
-    fit = np.where(np.asarray(resection.outliers)[..., None], np.nan, xy)
-    warnings = []
-    sigma = None
-    estimated = readout == "estimate"
-    estimate = None
-    if estimated and velocity is not None:
-        raise ValueError("argument 'velocity': with a given readout (estimate it first)")
+    est = estimate_readout(camera, object_points, _fit_pixels(xy, resection, robust), R, t,
+                           times, valid=np.asarray(resection.status) == 0, order=order)
+    ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
+    estimate, sigma = (float(est.readout), float(est.sigma)) if ok else (None, None)
+    told = f"estimated {1e3 * est.readout:.2f} +- {1e3 * est.sigma:.2f} ms"
+    if ok and estimate > SIGNIFICANT * sigma:
+        warning, used = None, estimate
+    elif ok and estimate < -SIGNIFICANT * sigma:
+        warning = (f"the readout time, {told}, is negative (rows read bottom to top, or a "
+                   f"model the record does not fit); a global shutter is assumed")
+    elif ok:
+        warning = (f"the readout time, {told}, is not told apart from 0 by this record; a "
+                   f"global shutter is assumed")
+    else:
+        warning = ("the readout time cannot be estimated from this record (no motion across "
+                   "the rows); a global shutter is assumed")
+    if warning is not None:
+        used = 0.0
+    corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
+                      passes=passes, opts=opts, progress=progress)
+    return dataclasses.replace(corr, estimated=True, estimate=estimate, sigma=sigma,
+                               warnings=() if warning is None else (warning,))
+
+
+def _fit_pixels(xy, resection, robust):
+    """The pixels the rolling-shutter solve fits: with a robust loss, without the outliers the
+    global-shutter adjustment rejected (without one, outliers are only flags)."""
+    if robust is None:
+        return xy
+    return np.where(np.asarray(resection.outliers)[..., None], np.nan, xy)
+
+
+def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes, opts,
+               velocity=None, progress=None) -> Correction:
+    """:func:`correct_resection` at a known readout (``velocity``: an external one)."""
+    from .resection import resect
+    from .status import Status
+
+    status = np.asarray(resection.status)
+    valid = status == Status.OK
+    refine = valid | (status == Status.POOR_FIT)
     source = ("the neighbouring frames (central differences, two passes)"
               + ("" if order == 1 else "; acceleration from second differences"))
     if velocity is not None:
-        source = "the smoothed trajectory (velocity and acceleration)"
-    if estimated:
-        est = estimate_readout(camera, object_points, fit, R, t, times, valid=valid,
-                               order=order)
-        ok = np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1
-        if ok:
-            estimate, sigma = float(est.readout), float(est.sigma)
-        if ok and abs(estimate) > SIGNIFICANT * sigma:
-            readout, rs = estimate, est.result
-        else:
-            warnings.append(
-                f"the readout time, estimated {1e3 * estimate:.2f} +- {1e3 * sigma:.2f} ms, "
-                f"is not told apart from 0 by this record; a global shutter is assumed"
-                if ok else "the readout time cannot be estimated from this record (no "
-                "motion across the rows); a global shutter is assumed")
-            readout = 0.0
-            rs = rs_resect(camera, object_points, fit, R, t, times, 0.0, valid=valid,
-                           passes=1, order=order)
-    else:
-        rs = rs_resect(camera, object_points, fit, R, t, times, readout, valid=valid,
-                       passes=passes, order=order, velocity=velocity)
-    moved = np.asarray(deshear(camera, object_points, xy, rs))
+        source, order = "the smoothed trajectory (velocity and acceleration)", 2
+    rs = rs_resect(camera, X, _fit_pixels(xy, resection, opts["robust"]), resection.R,
+                   resection.t, times, readout, valid=valid, refine=refine, passes=passes,
+                   order=order, velocity=velocity)
+    common = {"readout": float(readout), "order": int(order), "velocity": source,
+              "solve_options": opts}
+    if not readout:  # a global shutter: nothing moves, nothing to solve again
+        return Correction(resection=resection, image_points=xy, rolling=rs, **common)
+    moved = np.asarray(deshear(camera, X, xy, rs))
     shift = np.abs(moved - xy)
     shift = float(np.max(shift[np.isfinite(shift)])) if np.isfinite(shift).any() else 0.0
-    again = resect(camera, object_points, moved, interior=interior, fix=fix, robust=robust,
-                   sigma_px=sigma_px, options=options, progress=progress)
-    return Correction(resection=again, image_points=moved, rolling=rs, readout=float(readout),
-                      sigma=sigma, estimated=estimated, estimate=estimate, order=int(order),
-                      velocity=source,
-                      max_shift_px=shift, warnings=tuple(warnings))
+    again = resect(camera, X, moved, progress=progress, **opts)
+    return Correction(resection=again, image_points=moved, rolling=rs, max_shift_px=shift,
+                      **common)
 
 
 def smooth_corrected(camera: Camera, object_points, image_points, resection, correction,
@@ -509,10 +551,10 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     per-frame noise that second differences would amplify), the pixels moved again, and the
     smoother run on them.  A correction with readout 0 is smoothed once; without one
     (``None``: a global shutter) ``image_points`` and ``resection`` are.  ``fps``, ``prior``,
-    ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother;
-    ``robust`` and ``sigma_px`` to the repeated per-frame solve too.
+    ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother; the
+    repeated per-frame solve uses the correction's own ``solve_options``.
     """
-    from .smoothing import smooth_resection
+    from .smoothing import advancing_times, smooth_resection
 
     def smooth(corr, report):
         return smooth_resection(camera, object_points, corr.image_points, corr.resection,
@@ -530,15 +572,13 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     if not correction.readout:
         return smooth(correction, progress), correction
     first = smooth(correction, half(0))
-    vel = trajectory_derivatives(first.R, first.t, times, first.valid, order=2)
-    again = correct_resection(camera, object_points, image_points, resection, times,
-                              correction.readout, velocity=vel, robust=robust,
-                              sigma_px=sigma_px)
-    again = Correction(**{**{f: getattr(again, f) for f in _CORRECTION_FIELDS},
-                          "estimated": correction.estimated, "estimate": correction.estimate,
-                          "sigma": correction.sigma, "warnings": correction.warnings})
+    steps = advancing_times(times)  # the smoother's own times (a repeated stamp moved on)
+    steps = np.arange(len(first.t)) / fps if steps is None else steps
+    vel = trajectory_derivatives(first.R, first.t, steps, first.valid, order=2)
+    again = _corrected(camera, object_points, np.asarray(image_points, float), resection,
+                       np.asarray(times, float), correction.readout, order=2, passes=1,
+                       opts=correction.solve_options, velocity=vel)
+    again = dataclasses.replace(again, estimated=correction.estimated,
+                                estimate=correction.estimate, sigma=correction.sigma,
+                                warnings=correction.warnings)
     return smooth(again, half(1)), again
-
-
-_CORRECTION_FIELDS = ("resection", "image_points", "rolling", "readout", "sigma", "estimated",
-                      "estimate", "order", "velocity", "max_shift_px", "warnings")

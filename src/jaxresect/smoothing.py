@@ -1090,6 +1090,25 @@ AUTO_CHUNK_FRAMES = 32768
 than twice as many frames (about 18 minutes at 30 fps): bounded working memory per window."""
 
 
+def advancing_times(times):
+    """The frame times :func:`smooth_resection` uses: a time stamp that does not advance (a
+    repeated one) is taken one median interval after the frame before; None when no
+    interval advances (or ``times`` is None), and then ``fps`` sets the times."""
+    if times is None:
+        return None
+    times = np.array(times, dtype=float)
+    d = np.diff(times)
+    ok = np.isfinite(d) & (d > 0)
+    if not ok.any():
+        return None
+    if not ok.all():
+        nominal = float(np.median(d[ok]))
+        for k in range(1, len(times)):
+            if not times[k] > times[k - 1]:
+                times[k] = times[k - 1] + nominal
+    return times
+
+
 def smooth_resection(camera: Camera, object_points, image_points, resection: Resection, *,
                      fps: float, prior: Prior | str | None = "auto", times=None, robust=None,
                      sigma_px=None, devices=None, chunk_frames=None, overlap=None,
@@ -1111,17 +1130,7 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
         prior = default_prior()
     elif isinstance(prior, str):
         prior = prior_from_name(prior)
-    if times is not None:
-        times = np.array(times, dtype=float)
-        d = np.diff(times)
-        ok = np.isfinite(d) & (d > 0)
-        if not ok.all() and ok.any():
-            nominal = float(np.median(d[ok]))
-            for k in range(1, len(times)):
-                if not times[k] > times[k - 1]:
-                    times[k] = times[k - 1] + nominal
-        elif not ok.any():
-            times = None
+    times = advancing_times(times)
     return smooth(camera, object_points, image_points, fps=fps, times=times, prior=prior,
                   init=resection,
                   robust=robust, sigma_px=sigma_px, devices=devices, chunk_frames=chunk_frames,

@@ -89,7 +89,8 @@ def check_solver_arguments(args) -> None:
     from ..rolling_shutter import parse_readout
 
     args.readout = parse_readout(getattr(args, "readout", None))
-    if args.readout and (args.interior != "fixed" or getattr(args, "fix", "").strip()):
+    fixed = [f for f in getattr(args, "fix", "").split(",") if f.strip()]
+    if args.readout and (args.interior != "fixed" or fixed):
         raise ValueError("argument --readout: the rolling-shutter model solves the six pose "
                          "parameters (not with --interior free or --fix)")
 
