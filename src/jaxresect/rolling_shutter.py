@@ -439,8 +439,8 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         camera: the camera (its ``height`` sets each row's time).
         object_points, image_points: as for :func:`jaxresect.resect`.
         resection: the global-shutter :func:`jaxresect.resect` of the same observations (the
-            start; with a robust loss, its outliers are left out of the rolling-shutter
-            solve).
+            start; its outliers are left out of the rolling-shutter solve, not of the
+            repeated adjustment).
         times: ``(F,)`` each frame's time (its top row), seconds.
         readout: seconds top to bottom, or ``"estimate"`` (:func:`estimate_readout`, with
             its sigma; when the record cannot tell it from 0, or it comes out negative, 0 is
@@ -479,7 +479,7 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         return _corrected(camera, object_points, xy, resection, times, float(readout),
                           order=order, passes=passes, opts=opts, progress=progress)
     R, t = np.asarray(resection.R), np.asarray(resection.t)
-    est = estimate_readout(camera, object_points, _fit_pixels(xy, resection, robust), R, t,
+    est = estimate_readout(camera, object_points, _fit_pixels(xy, resection), R, t,
                            times, valid=np.asarray(resection.status) == 0, order=order)
     ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
     estimate, sigma = (float(est.readout), float(est.sigma)) if ok else (None, None)
@@ -503,11 +503,12 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
                                warnings=() if warning is None else (warning,))
 
 
-def _fit_pixels(xy, resection, robust):
-    """The pixels the rolling-shutter solve fits: with a robust loss, without the outliers the
-    global-shutter adjustment rejected (without one, outliers are only flags)."""
-    if robust is None:
-        return xy
+def _fit_pixels(xy, resection):
+    """The pixels the rolling-shutter solve fits: without the global-shutter adjustment's
+    outliers, flagged (or, with a robust loss, rejected).  On a 320x180 record with 5 % of its
+    points flagged (a 0.55 px RMS tracker) they took the readout's sigma0 from 0.05 to 0.37 px
+    and its sigma from 2.7 to 15 ms; the shear itself (at most ~1.5 px over the frame) rarely
+    passes the flag's 1 px floor."""
     return np.where(np.asarray(resection.outliers)[..., None], np.nan, xy)
 
 
@@ -524,7 +525,7 @@ def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes
               + ("" if order == 1 else "; acceleration from second differences"))
     if velocity is not None:
         source, order = "the smoothed trajectory (velocity and acceleration)", 2
-    rs = rs_resect(camera, X, _fit_pixels(xy, resection, opts["robust"]), resection.R,
+    rs = rs_resect(camera, X, _fit_pixels(xy, resection), resection.R,
                    resection.t, times, readout, valid=valid, refine=refine, passes=passes,
                    order=order, velocity=velocity)
     common = {"readout": float(readout), "order": int(order), "velocity": source,
