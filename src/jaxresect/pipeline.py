@@ -26,7 +26,8 @@ from ._fs import atomic_write_text
 from ._json import write_json
 from ._progress import progress_bar
 
-__all__ = ["PIPELINE_FILES", "RunResult", "run_pipeline", "write_residuals"]
+__all__ = ["PIPELINE_FILES", "RunResult", "Solved", "run_pipeline", "solve_observations",
+           "write_residuals"]
 
 PIPELINE_FILES = ("observations.csv", "motion.csv", "residuals.csv", "summary.json",
                   "overlay.png", "report.html")
@@ -48,6 +49,107 @@ class RunResult:
     smoothed: object | None = None
     tracking: object | None = None
     paths: dict = field(default_factory=dict)
+
+
+@dataclass
+class Solved:
+    """What :func:`solve_observations` produced: the chain from observations to the table.
+
+    Attributes:
+        resection: the final per-frame solve (with a rolling shutter: of the pixels moved to
+            each frame's time).
+        global_shutter: the global-shutter per-frame solve (``resection`` without a readout).
+        correction: the :class:`~jaxresect.rolling_shutter.Correction` (None without a
+            readout).
+        smoothed: the :class:`~jaxresect.smoothing.Smoothed` pass (None without one).
+        motion: the 6DOF of the table (smoothed when smoothing).
+        columns: the motion table's columns, ``frame`` and ``time`` first.
+        image_points: ``(F, n, 2)`` the pixels the solve used (moved with a rolling shutter).
+        readout: the readout used (s; 0 for a global shutter).
+        timings: seconds per stage (``resection_s``, ``rolling_shutter_s``, ``smoothing_s``).
+        warnings: one line each.
+    """
+
+    resection: object
+    global_shutter: object
+    correction: object | None
+    smoothed: object | None
+    motion: object
+    columns: dict
+    image_points: np.ndarray
+    readout: float
+    timings: dict
+    warnings: list
+
+
+def solve_observations(camera, object_points, obs, *, name: str, fps: float,
+                       interior: str = "fixed", fix=(), robust=None, sigma_px=None,
+                       readout=0.0, smooth=None, reference=None, origin=None,
+                       progress: bool = True) -> Solved:
+    """Observations to the motion table: the one chain of ``run``, ``resect`` and ``demo``.
+
+    The DLT and vmapped adjustment of every frame (:func:`jaxresect.resect`); with a
+    ``readout`` (seconds or ``"estimate"``) the rolling-shutter correction
+    (:func:`jaxresect.rolling_shutter.correct_resection`); with ``smooth`` (a prior name or
+    ``"auto"``; ``None``/``"none"``: no smoothing) the smoothing pass
+    (:func:`jaxresect.rolling_shutter.smooth_corrected`, which is
+    :func:`jaxresect.smoothing.smooth_resection` without a readout); then the 6DOF relative to
+    ``reference`` (a row of ``obs``; None: the first valid frame) about ``origin``, and the
+    table's columns.  ``obs`` is :class:`jaxresect.io.Observations`; its times come from its
+    ``time`` column, else ``fps``.  ``name`` (the video or the file) starts the one-line
+    error when no frame has a valid pose.
+    """
+    import jax
+
+    import jaxresect as jr
+
+    from ._validate import check_resect_inputs, status_breakdown
+
+    check_resect_inputs(camera, object_points, obs.xy, sigma_px=sigma_px)
+    times = obs.times(fps)
+    timings, warnings = {}, []
+    t0 = time.perf_counter()
+    with progress_bar("resection", progress, total=len(obs.frames)) as update:
+        res = jr.resect(camera, object_points, obs.xy, interior=interior, fix=tuple(fix),
+                        robust=robust, sigma_px=sigma_px, progress=update)
+        jax.block_until_ready(res.R)
+    timings["resection_s"] = time.perf_counter() - t0
+    if not np.any(np.asarray(res.status) == 0):
+        raise ValueError(f"{name}: no frame has a valid pose ({status_breakdown(res.status)})")
+    corr = None
+    if readout:
+        from .rolling_shutter import correct_resection
+
+        t0 = time.perf_counter()
+        with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
+            corr = correct_resection(camera, object_points, obs.xy, res, times, readout,
+                                     fix=fix, robust=robust, sigma_px=sigma_px,
+                                     progress=update)
+            jax.block_until_ready(corr.resection.R)
+        warnings.extend(f"{name}: {w}" for w in corr.warnings)
+        timings["rolling_shutter_s"] = time.perf_counter() - t0
+    smoothed = None
+    if smooth not in (None, "none"):
+        from .rolling_shutter import smooth_corrected
+
+        t0 = time.perf_counter()
+        with progress_bar("smoothing", progress) as update:
+            # with a rolling shutter: the moved pixels, then again with the smoothed velocity
+            smoothed, corr = smooth_corrected(camera, object_points, obs.xy, res, corr, times,
+                                              fps=fps, prior=smooth, robust=robust,
+                                              progress=update)
+        timings["smoothing_s"] = time.perf_counter() - t0
+    final = res if corr is None else corr.resection
+    # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred to
+    # the same reference pose
+    table_of = final if smoothed is None else smoothed
+    motion = table_of.motion(reference=reference, origin=origin)
+    cols = table_of.columns(motion)
+    return Solved(resection=final, global_shutter=res, correction=corr, smoothed=smoothed,
+                  motion=motion, columns={"frame": obs.frames, "time": times, **cols},
+                  image_points=obs.xy if corr is None else corr.image_points,
+                  readout=0.0 if corr is None else corr.readout, timings=timings,
+                  warnings=warnings)
 
 
 def write_residuals(path, frames, ids, residuals, outliers):
@@ -224,9 +326,6 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
                 track_options, report, report_kwargs, progress, shown_as, budget, led=None,
                 readout=0.0) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
-    from ._validate import status_breakdown
-
-
     timings = {}
     paths = {}
     warnings = []
@@ -243,67 +342,27 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
     fps_used = fps or tr.fps or 29.97
-    times = obs.times(fps_used)
 
-    reference = obs.row_of(reference_frame)
-
-    # 2. DLT + vmapped adjustment ----------------------------------------------------------
-    from ._validate import check_resect_inputs
-
-    check_resect_inputs(cam, X, obs.xy, sigma_px=sigma_px)
-    t0 = time.perf_counter()
-    with progress_bar("resection", progress, total=len(frames)) as update:
-        res = jr.resect(cam, X, obs.xy, interior=interior, robust=robust, sigma_px=sigma_px,
-                        progress=update)
-        jax.block_until_ready(res.R)
-    timings["resection_s"] = time.perf_counter() - t0
-    if not np.any(np.asarray(res.status) == 0):
-        raise ValueError(f"{video}: no frame has a valid pose ({status_breakdown(res.status)})")
-    corr, gs_res = None, res  # the global-shutter solve: the rolling shutter's start
-    if readout:
-        from .rolling_shutter import correct_resection
-
-        t0 = time.perf_counter()
-        with progress_bar("rolling shutter", progress, total=len(frames)) as update:
-            corr = correct_resection(cam, X, obs.xy, res, times, readout, robust=robust,
-                                     sigma_px=sigma_px, progress=update)
-            jax.block_until_ready(corr.resection.R)
-        res, readout = corr.resection, corr.readout
-        warnings.extend(f"{video}: {w}" for w in corr.warnings)
-        timings["rolling_shutter_s"] = time.perf_counter() - t0
+    # 2-3. DLT + vmapped adjustment (+ rolling shutter), smoothing ---------------------------
+    sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,
+                             robust=robust, sigma_px=sigma_px, readout=readout, smooth=smooth,
+                             reference=obs.row_of(reference_frame), origin=origin,
+                             progress=progress)
+    timings.update(sol.timings)
+    warnings.extend(sol.warnings)
+    res, smoothed, motion, times, xy = (sol.resection, sol.smoothed, sol.motion,
+                                        sol.columns["time"], sol.image_points)
+    cols = {k: v for k, v in sol.columns.items() if k not in ("frame", "time")}
+    prior_info = None if smoothed is None else smoothed.prior_summary()
+    rolling = None if sol.correction is None else sol.correction.summary()
+    paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
+                                         res.outliers)
     from .tracking.timestamps import time_summary
 
-    frame_times = time_summary(source, led, readout=readout)
+    frame_times = time_summary(source, led, readout=sol.readout)
     warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
     if led is not None and not frame_times["sync_led"]["switches"]:
         warnings.append(f"{video}: sync LED at ({led.x:g}, {led.y:g}): no switch found")
-
-    # 3. smoothing ---------------------------------------------------------------------------
-    smoothed = None
-    prior_info = None
-    if smooth not in (None, "none"):
-        from .rolling_shutter import smooth_corrected
-
-        t0 = time.perf_counter()
-        with progress_bar("smoothing", progress) as update:
-            # with a rolling shutter: the moved pixels, then again with the smoothed velocity
-            smoothed, corr = smooth_corrected(cam, X, obs.xy, gs_res, corr, times,
-                                              fps=fps_used, prior=smooth, robust=robust,
-                                              progress=update)
-        res = res if corr is None else corr.resection
-        timings["smoothing_s"] = time.perf_counter() - t0
-        motion = smoothed.motion(reference=reference, origin=origin)
-        # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred
-        # to the same reference pose
-        cols = smoothed.columns(motion)
-        prior_info = smoothed.prior_summary()
-    else:
-        motion = res.motion(reference=reference, origin=origin)
-        cols = res.columns(motion)
-    paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
-                                         res.outliers)
-    xy = obs.xy if corr is None else corr.image_points
-    rolling = None if corr is None else corr.summary()
 
     # 4. 6DOF table (and the uncertainty budget, when the inputs carry one) -----------------
     table = {"frame": frames, "time": times, **cols}

@@ -89,10 +89,14 @@ def check_solver_arguments(args) -> None:
     from ..rolling_shutter import parse_readout
 
     args.readout = parse_readout(getattr(args, "readout", None))
-    fixed = [f for f in getattr(args, "fix", "").split(",") if f.strip()]
-    if args.readout and (args.interior != "fixed" or fixed):
+    if args.readout and (args.interior != "fixed" or parse_fix(getattr(args, "fix", ""))):
         raise ValueError("argument --readout: the rolling-shutter model solves the six pose "
                          "parameters (not with --interior free or --fix)")
+
+
+def parse_fix(text: str) -> tuple[str, ...]:
+    """``--fix`` as a tuple of parameter names (empty entries dropped)."""
+    return tuple(f.strip() for f in (text or "").split(",") if f.strip())
 
 
 def print_rolling_shutter(info) -> None:
@@ -110,49 +114,6 @@ def check_output(path: Path, force: bool):
     from .._fs import check_writable
 
     check_writable(path, force)
-
-
-def solve_observations(args, camera, ids, X, obs, progress=True):
-    """Resect every frame of ``obs`` (with the rolling-shutter model when ``args.readout``)
-    and return ``(resection, motion, columns, global_shutter, correction)``: the
-    global-shutter resection and the :class:`~jaxresect.rolling_shutter.Correction` (None
-    without a readout) are what the smoothing pass starts from."""
-    import numpy as np
-
-    import jaxresect as jr
-
-    from .._progress import progress_bar
-    from .._validate import check_resect_inputs
-
-    check_resect_inputs(camera, X, obs.xy, sigma_px=args.sigma_px)
-    fix = tuple(f.strip() for f in args.fix.split(",") if f.strip())
-    origin = parse_origin(args.origin)
-    with progress_bar("resection", progress, total=len(obs.frames)) as update:
-        res = jr.resect(camera, X, obs.xy, interior=args.interior, fix=fix, robust=args.robust,
-                        sigma_px=args.sigma_px, progress=update)
-    reference = obs.row_of(args.reference)
-    from .._validate import status_breakdown
-
-    status = np.asarray(res.status)
-    if not (status == 0).any():
-        raise ValueError(f"{args.observations}: no frame has a valid pose "
-                         f"({status_breakdown(status)})")
-    fps = args.fps or 29.97
-    times = obs.times(fps)
-    corr = None
-    if args.readout:
-        from ..rolling_shutter import correct_resection
-
-        with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
-            corr = correct_resection(camera, X, obs.xy, res, times, args.readout, fix=fix,
-                                     robust=args.robust, sigma_px=args.sigma_px,
-                                     progress=update)
-        for w in corr.warnings:
-            print(f"warning: {args.observations}: {w}")
-    final = res if corr is None else corr.resection
-    motion = final.motion(reference=reference, origin=origin)
-    cols = final.columns(motion)
-    return final, motion, {"frame": obs.frames, "time": times, **cols}, res, corr
 
 
 def add_budget(table, inputs, camera, X, xy, res, motion, origin_text):
@@ -197,29 +158,25 @@ def run(args) -> int:
     from ..budget import budget_inputs
 
     budget = budget_inputs(args.camera, target_sigmas, args.targets)
-    res, motion, table, gs_res, corr = solve_observations(args, camera, ids, X, obs,
-                                                          progress=not args.no_progress)
-    if args.smooth != "none":
-        from .._progress import progress_bar
-        from ..rolling_shutter import smooth_corrected
+    from ..pipeline import solve_observations
 
-        if obs.time is None and args.fps is None:
-            print("note: no time column and no --fps: the prior assumes 29.97 fps")
-        with progress_bar("smoothing", not args.no_progress) as update:
-            # with a rolling shutter: the moved pixels, then again with the smoothed velocity
-            sm, corr = smooth_corrected(camera, X, obs.xy, gs_res, corr, table["time"],
-                                        fps=args.fps or 29.97, prior=args.smooth,
-                                        robust=args.robust, progress=update)
-        res = res if corr is None else corr.resection
-        motion = sm.motion(reference=motion.reference if args.reference is not None else None,
-                           origin=parse_origin(args.origin))
-        table = {"frame": table["frame"], "time": table["time"], **sm.columns(motion)}
+    if args.smooth != "none" and obs.time is None and args.fps is None:
+        print("note: no time column and no --fps: the prior assumes 29.97 fps")
+    sol = solve_observations(camera, X, obs, name=args.observations, fps=args.fps or 29.97,
+                             interior=args.interior, fix=parse_fix(args.fix),
+                             robust=args.robust, sigma_px=args.sigma_px, readout=args.readout,
+                             smooth=args.smooth, reference=obs.row_of(args.reference),
+                             origin=parse_origin(args.origin), progress=not args.no_progress)
+    for w in sol.warnings:
+        print(f"warning: {w}")
+    res, motion, table, sm = sol.resection, sol.motion, sol.columns, sol.smoothed
+    if sm is not None:
         bridged = int(np.sum(np.asarray(sm.bridged)))
         print(f"smoothing: {type(sm.prior).__name__} prior learned "
               f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
-    if corr is not None:
-        print_rolling_shutter(corr.summary())
-    xy = obs.xy if corr is None else corr.image_points
+    if sol.correction is not None:
+        print_rolling_shutter(sol.correction.summary())
+    xy = sol.image_points
     table = add_budget(table, budget, camera, X, xy, res, motion, args.origin)
     io.write_table(out, table)
     status = np.asarray(res.status)
