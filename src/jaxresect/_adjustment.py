@@ -28,6 +28,7 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from . import _linalg as _la
+from . import _robust
 from .collinearity import collinearity_points
 from .rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
 from .status import Status
@@ -115,15 +116,9 @@ def orientation(setup: Setup, y, frame: Frame, k: Constants):
 def _robust_rescale(kind, r, w, scale):
     """Scale each point's 2D residual so that its square is the robust loss rho(|r|^2)."""
     s = jnp.sum(r * r, -1)
-    c2 = scale * scale
     pos = s > 0
     s_safe = jnp.where(pos, s, 1.0)
-    if kind == "huber":
-        rho = jnp.where(s <= c2, s, 2.0 * scale * jnp.sqrt(s_safe) - c2)
-    elif kind == "cauchy":
-        rho = c2 * jnp.log1p(s / c2)
-    else:  # pragma: no cover - validated at the public boundary
-        raise ValueError(kind)
+    rho, _ = _robust.rho(kind, s, scale)
     factor = jnp.where(pos, jnp.sqrt(rho / s_safe), 1.0)
     return r * factor[:, None]
 

@@ -70,6 +70,7 @@ from . import _blocktri as bt
 from . import _kalman as kal
 from . import _learning as lrn
 from . import _linalg as _la
+from . import _robust
 from ._chart import Chart, mean_chart
 from ._validate import concrete
 from .camera import Camera, distort
@@ -337,22 +338,11 @@ def _project(camera: Camera, distorted: bool, chart: Chart, z, points):
     return jnp.stack([camera.fx * xn[:, 0] + camera.cx, camera.fy * xn[:, 1] + camera.cy], -1)
 
 
-def _rho(kind, s, c):
-    """Robust loss of a squared residual norm ``s`` (px^2) and its derivative."""
-    if kind is None:
-        return s, jnp.ones_like(s)
-    c2 = c * c
-    if kind == "huber":
-        root = jnp.sqrt(jnp.where(s > c2, s, c2))
-        return jnp.where(s <= c2, s, 2.0 * c * root - c2), jnp.where(s <= c2, 1.0, c / root)
-    return c2 * jnp.log1p(s / c2), 1.0 / (1.0 + s / c2)  # cauchy
-
-
 def _frame_cost(data: _Data, chart: Chart, z, pts, obs, w):
     """``sum_i w_i rho(|v_i|^2) / (2 sigma^2)`` of one frame."""
     v = obs - _project(data.camera, data.distorted, chart, z, pts)
     s = jnp.sum(v * v, -1)
-    rho, _ = _rho(data.robust, s, data.robust_scale)
+    rho, _ = _robust.rho(data.robust, s, data.robust_scale)
     return 0.5 * jnp.sum(w * rho) / data.sigma ** 2
 
 
@@ -367,7 +357,7 @@ def _frame_linear(data: _Data, chart: Chart, z, pts, obs, w):
     J, model = jax.jacfwd(f, has_aux=True)(z)                            # (n, 2, 6)
     v = obs - model
     s = jnp.sum(v * v, -1)
-    _, drho = _rho(data.robust, s, data.robust_scale)
+    _, drho = _robust.rho(data.robust, s, data.robust_scale)
     wi = w * drho / data.sigma ** 2
     # no sqrt(w): its derivative at a weight of 0 (a target not seen) is infinite
     H = jnp.einsum("nki,n,nkj->ij", J, wi, J)

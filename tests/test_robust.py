@@ -1,0 +1,45 @@
+"""The robust losses shared by the adjustment and the smoother (``_robust.rho``), against
+their closed forms, their derivative against autodiff, and finite at a zero residual."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxresect import _robust
+
+
+@pytest.mark.parametrize("kind", [None, "huber", "cauchy"])
+def test_rho_closed_forms_and_derivative(kind):
+    c = 1.7
+    s = np.array([0.0, 0.3, c * c, 4.0, 90.0])
+    val, d = _robust.rho(kind, jnp.asarray(s), c)
+    expected = {None: s,
+                "huber": np.where(s <= c * c, s, 2 * c * np.sqrt(s) - c * c),
+                "cauchy": c * c * np.log1p(s / (c * c))}[kind]
+    np.testing.assert_allclose(np.asarray(val), expected, rtol=1e-15, atol=0)
+    grad = jax.vmap(jax.grad(lambda x: _robust.rho(kind, x, c)[0]))(jnp.asarray(s))
+    np.testing.assert_allclose(np.asarray(d), np.asarray(grad), rtol=1e-14)
+    # the second derivative is finite everywhere, zero residual included
+    hess = jax.vmap(jax.grad(jax.grad(lambda x: _robust.rho(kind, x, c)[0])))(jnp.asarray(s))
+    assert np.all(np.isfinite(np.asarray(hess)))
+
+
+def test_rescaled_residuals_square_to_the_loss():
+    """The adjustment's rescaled 2D residual squares to rho(|r|^2), and its Jacobian at
+    r = 0 is finite (no square root of zero differentiated)."""
+    from jaxresect._adjustment import _robust_rescale
+
+    r = jnp.array([[0.0, 0.0], [0.3, -0.4], [3.0, 4.0]])
+    for kind in ("huber", "cauchy"):
+        out = _robust_rescale(kind, r, jnp.ones(3), 1.0)
+        s = np.sum(np.asarray(r) ** 2, -1)
+        np.testing.assert_allclose(np.sum(np.asarray(out) ** 2, -1),
+                                   np.asarray(_robust.rho(kind, jnp.asarray(s), 1.0)[0]),
+                                   rtol=1e-14)
+        J = jax.jacfwd(lambda x: _robust_rescale(kind, x, jnp.ones(3), 1.0))(r)
+        assert np.all(np.isfinite(np.asarray(J)))
+    with pytest.raises(ValueError, match="robust loss"):
+        _robust.rho("tukey", jnp.ones(2), 1.0)
