@@ -36,6 +36,7 @@ __all__ = [
     "write_seeds",
     "write_table",
     "read_table",
+    "read_times_csv",
 ]
 
 MOTION_COLUMNS = (
@@ -463,3 +464,52 @@ def read_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
             if r[c] != "":
                 out[c][i] = _num(path, line, c, r[c])
     return out
+
+
+def read_times_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, times)`` from a CSV file with columns ``frame,time`` (0-based frame index,
+    seconds), sorted by frame.  One-line ``ValueError`` naming the file and line on bad input
+    (missing column, non-number, duplicate frame, times not increasing with frame)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: times file not found")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as text ({exc})") from None
+    rows = [(i + 1, r) for i, r in enumerate(csv.reader(text.splitlines()))
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    if not rows:
+        raise ValueError(f"{path}: empty times file (expected a header frame,time)")
+    line0, header = rows[0]
+    header = [c.strip() for c in header]
+    for col in ("frame", "time"):
+        if col not in header:
+            raise ValueError(f"{path}, line {line0}: missing column {col!r} (header is "
+                             f"{','.join(header)}; expected frame,time)")
+    jf, jt = header.index("frame"), header.index("time")
+    frames, times = [], []
+    for line, r in rows[1:]:
+        try:
+            f = int(r[jf])
+            t = float(r[jt])
+        except (ValueError, IndexError):
+            raise ValueError(f"{path}, line {line}: expected an integer frame and a time in "
+                             f"seconds, got {','.join(r)!r}") from None
+        if f < 0 or not np.isfinite(t):
+            raise ValueError(f"{path}, line {line}: frame must be >= 0 and time finite, got "
+                             f"{f}, {t}")
+        frames.append(f)
+        times.append(t)
+    if not frames:
+        raise ValueError(f"{path}: no rows after the header")
+    frames_a, times_a = np.asarray(frames), np.asarray(times, float)
+    order = np.argsort(frames_a, kind="stable")
+    frames_a, times_a = frames_a[order], times_a[order]
+    dup = frames_a[1:][np.diff(frames_a) == 0]
+    if dup.size:
+        raise ValueError(f"{path}: frame {int(dup[0])} appears more than once")
+    back = np.flatnonzero(np.diff(times_a) < 0)
+    if back.size:
+        raise ValueError(f"{path}: time goes backwards at frame {int(frames_a[back[0] + 1])}")
+    return frames_a, times_a
