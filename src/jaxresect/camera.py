@@ -238,7 +238,12 @@ class Camera(eqx.Module):
 
     @property
     def has_distortion(self) -> bool:
-        """Whether any distortion coefficient is non-zero (concrete cameras only)."""
+        """Whether a projection must apply the distortion model: any coefficient non-zero,
+        or the coefficients traced (under ``jit`` their value is not known; under ``grad`` or
+        ``jacfwd`` with respect to them the model's derivative is not zero even at zero).
+        The one rule of the resection, the smoother and the DLT."""
+        if isinstance(self.dist, jax.core.Tracer):
+            return True
         return bool(np.any(np.asarray(self.dist) != 0))
 
     def photogrammetric(self, origin: str = "principal_point") -> dict[str, float]:

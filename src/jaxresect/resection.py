@@ -667,8 +667,7 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
         mode = "auto"
     # a traced distortion (differentiated: grad / jacfwd w.r.t. the coefficients) keeps the
     # distortion model even at zero, where its derivative is not zero
-    dist_c = None if isinstance(camera.dist, jax.core.Tracer) else concrete(camera.dist)
-    distorted = bool(np.any(dist_c != 0)) if dist_c is not None else True
+    distorted = camera.has_distortion
     setup = adj.Setup(free=free, opk=use_opk, distorted=distorted, robust=robust,
                       tol=float(opts.tol), max_steps=int(opts.max_steps))
     k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,

@@ -882,7 +882,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: fl
     R_raw, t_raw = np.asarray(raw.R), np.asarray(raw.t)
     chart = _chart_of(R_raw, t_raw, valid, pivot)
     dt = 1.0 / fps
-    distorted = _distorted(camera)
+    distorted = camera.has_distortion
     shared = X.ndim == 2
     X_shared = jnp.asarray(X) if shared else None
 
@@ -1057,11 +1057,6 @@ def _frame_steps(times, F: int, fps: float):
     if np.max(np.abs(d - nominal)) <= 1e-6 * nominal:
         return 1.0 / nominal, None
     return 1.0 / nominal, np.append(d, nominal)
-
-
-def _distorted(camera: Camera) -> bool:
-    d = concrete(camera.dist)
-    return True if d is None else bool(np.any(d != 0))
 
 
 @jax.jit
