@@ -72,10 +72,16 @@ def test_read_times_csv_and_errors(tmp_path):
     np.testing.assert_array_equal(frames, [0, 1, 2])
     np.testing.assert_allclose(times, [0.0, 0.05, 0.09])
     p.write_text("frame,t\n0,0\n")
-    with pytest.raises(ValueError, match=r"times.csv, line 1: missing column 'time'"):
+    with pytest.raises(ValueError, match=r"times.csv, line 1: missing column\(s\) time"):
         read_times_csv(p)
     p.write_text("frame,time\n0,0\n1,abc\n")
-    with pytest.raises(ValueError, match=r"times.csv, line 3: expected"):
+    with pytest.raises(ValueError, match=r"times.csv, line 3, column 'time': 'abc' is not a"):
+        read_times_csv(p)
+    p.write_text("frame,time\n0,0\n-1,0.1\n")
+    with pytest.raises(ValueError, match=r"times.csv, line 3, column 'frame': -1 is negative"):
+        read_times_csv(p)
+    p.write_text("frame,time\n0,0\n1,0.1,7\n")
+    with pytest.raises(ValueError, match=r"times.csv, line 3: 3 fields, expected 2"):
         read_times_csv(p)
     p.write_text("frame,time\n0,0.1\n1,0.0\n")
     with pytest.raises(ValueError, match="time goes backwards at frame 1"):

@@ -468,39 +468,20 @@ def read_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def read_times_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """``(frames, times)`` from a CSV file with columns ``frame,time`` (0-based frame index,
-    seconds), sorted by frame.  One-line ``ValueError`` naming the file and line on bad input
-    (missing column, non-number, duplicate frame, times not increasing with frame)."""
+    seconds), sorted by frame.  One-line ``ValueError`` naming the file, line and column on
+    bad input (missing column, non-number, duplicate frame, times not increasing with
+    frame)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: times file not found")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot be read as text ({exc})") from None
-    rows = [(i + 1, r) for i, r in enumerate(csv.reader(text.splitlines()))
-            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
-    if not rows:
-        raise ValueError(f"{path}: empty times file (expected a header frame,time)")
-    line0, header = rows[0]
-    header = [c.strip() for c in header]
-    for col in ("frame", "time"):
-        if col not in header:
-            raise ValueError(f"{path}, line {line0}: missing column {col!r} (header is "
-                             f"{','.join(header)}; expected frame,time)")
-    jf, jt = header.index("frame"), header.index("time")
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{path}: not a file (expected a times CSV frame,time)")
+    _, rows = _open_csv(path, ("frame", "time"), "times")
     frames, times = [], []
-    for line, r in rows[1:]:
-        try:
-            f = int(r[jf])
-            t = float(r[jt])
-        except (ValueError, IndexError):
-            raise ValueError(f"{path}, line {line}: expected an integer frame and a time in "
-                             f"seconds, got {','.join(r)!r}") from None
-        if f < 0 or not np.isfinite(t):
-            raise ValueError(f"{path}, line {line}: frame must be >= 0 and time finite, got "
-                             f"{f}, {t}")
+    for line, r in rows:
+        f = _num(path, line, "frame", r["frame"], integer=True)
+        if f < 0:
+            raise ValueError(f"{path}, line {line}, column 'frame': {f} is negative")
         frames.append(f)
-        times.append(t)
+        times.append(_num(path, line, "time", r["time"]))
     if not frames:
         raise ValueError(f"{path}: no rows after the header")
     frames_a, times_a = np.asarray(frames), np.asarray(times, float)
