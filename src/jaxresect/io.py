@@ -24,6 +24,7 @@ import numpy as np
 from ._fs import atomic_write_text
 
 __all__ = [
+    "DEFAULT_FPS",
     "MOTION_COLUMNS",
     "Observations",
     "read_targets",
@@ -38,6 +39,10 @@ __all__ = [
     "read_table",
     "read_times_csv",
 ]
+
+DEFAULT_FPS = 29.97
+"""The frame rate assumed when neither the file (a ``time`` column, the container) nor the user
+(``--fps``) gives one: NTSC video's 30000/1001 frames/s, rounded."""
 
 MOTION_COLUMNS = (
     "frame", "time", "status", "rms_px",

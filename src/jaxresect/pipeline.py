@@ -341,7 +341,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     timings["tracking_s"] = time.perf_counter() - t0
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
-    fps_used = fps or tr.fps or 29.97
+    fps_used = fps or tr.fps or io.DEFAULT_FPS
 
     # 2-3. DLT + vmapped adjustment (+ rolling shutter), smoothing ---------------------------
     sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,

@@ -74,6 +74,7 @@ from . import _robust
 from ._chart import Chart, mean_chart
 from ._validate import concrete
 from .camera import Camera, distort
+from .io import DEFAULT_FPS
 from .motion import Motion, relative_motion
 from .priors import ConstantVelocity, Prior
 from .resection import Resection, resect
@@ -709,7 +710,8 @@ def _placement(devices):
     return mesh, (lambda a: jax.device_put(a, frames))
 
 
-def smooth(camera: Camera, object_points, image_points, visible=None, *, fps: float = 29.97,
+def smooth(camera: Camera, object_points, image_points, visible=None, *,
+           fps: float = DEFAULT_FPS,
            times=None, prior: Prior | None = None, init=None, learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
            options: SmoothOptions | None = None, devices=None, chunk_frames: int | None = None,

@@ -161,8 +161,9 @@ def run(args) -> int:
     from ..pipeline import solve_observations
 
     if args.smooth != "none" and obs.time is None and args.fps is None:
-        print("note: no time column and no --fps: the prior assumes 29.97 fps")
-    sol = solve_observations(camera, X, obs, name=args.observations, fps=args.fps or 29.97,
+        print(f"note: no time column and no --fps: the prior assumes {io.DEFAULT_FPS} fps")
+    sol = solve_observations(camera, X, obs, name=args.observations,
+                             fps=args.fps or io.DEFAULT_FPS,
                              interior=args.interior, fix=parse_fix(args.fix),
                              robust=args.robust, sigma_px=args.sigma_px, readout=args.readout,
                              smooth=args.smooth, reference=obs.row_of(args.reference),
