@@ -308,7 +308,12 @@ def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, i
     sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
     frame = adj.frame_at(R, t, _points(sh, pts), obs, w, interior)
     r = adj.residuals(st.plain, jnp.zeros(len(st.setup.free), obs.dtype), frame, sh.k)
-    norms = jnp.sqrt(jnp.sum(r.reshape(2, n).T ** 2, -1))
+    return _flagged(st, jnp.sqrt(jnp.sum(r.reshape(2, n).T ** 2, -1)), w)
+
+
+def _flagged(st: _Statics, norms, w):
+    """The outlier test of one frame's residual norms (px): beyond ``outlier_threshold``
+    robust scales (the Rayleigh median, median / 1.1774) and ``outlier_min_px``."""
     scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
     return (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale, st.outlier_min_px))
 
@@ -354,10 +359,7 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, int
     r, J = adj.linearise(plain, y, frame, k)
     res2 = r.reshape(2, n).T
     if setup.robust is None:
-        norms = adj.safe_sqrt(jnp.sum(res2 * res2, -1))
-        scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
-        outliers = (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale,
-                                                  st.outlier_min_px))
+        outliers = _flagged(st, adj.safe_sqrt(jnp.sum(res2 * res2, -1)), w)
         res_all = res2
     else:
         res_all = adj.residuals(plain, y, eqx.tree_at(lambda z: z.weights, frame, w),
