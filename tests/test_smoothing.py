@@ -118,6 +118,14 @@ def test_prior_errors_name_the_argument():
         P.DampedOscillator(n_components=0)
     with pytest.raises(ValueError, match="unknown prior"):
         P.prior_from_name("spline")
+    # jr.smooth takes the names smooth_resection and the CLI take
+    from jaxresect.smoothing import _prior_of
+
+    assert type(_prior_of("oscillator")) is P.DampedOscillator
+    assert type(_prior_of("auto")) is type(_prior_of(None)) is P.ConstantVelocity
+    with pytest.raises(ValueError, match="argument 'prior': unknown prior 'spline'"):
+        jr.smooth(jr.Camera(800, 800, 320, 240), np.zeros((4, 3)), np.zeros((2, 4, 2)),
+                  prior="spline")
 
 
 # ----------------------------------------------------------- linear-Gaussian: dense references

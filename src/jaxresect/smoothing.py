@@ -712,7 +712,7 @@ def _placement(devices):
 
 def smooth(camera: Camera, object_points, image_points, visible=None, *,
            fps: float = DEFAULT_FPS,
-           times=None, prior: Prior | None = None, init=None, learn: bool | str = True,
+           times=None, prior: Prior | str | None = None, init=None, learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
            options: SmoothOptions | None = None, devices=None, chunk_frames: int | None = None,
            overlap: int | None = None, progress=None) -> Smoothed:
@@ -730,7 +730,8 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
             transition and process noise per step), and ``fps`` is replaced by the median
             rate (which the prior's learning by Whittle's likelihood assumes).  Evenly spaced
             times (to 1e-6 of a step) are the same as ``fps = 1 / step``.
-        prior: a :mod:`jaxresect.priors` prior (default :func:`default_prior`:
+        prior: a :mod:`jaxresect.priors` prior, or its name (``"constant-velocity"``, ...;
+            ``"auto"``/``None``: :func:`default_prior`,
             :class:`~jaxresect.priors.ConstantVelocity`).  Its ``None`` parameters are
             learned; given ones are starting values (held when named in its ``fixed``).
         init: the per-frame solution to start from: ``None`` (run :func:`jaxresect.resect`),
@@ -795,7 +796,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     if learn not in (False, "whittle", "evidence"):
         raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
                          f"{learn!r}")
-    prior = default_prior() if prior is None else prior
+    prior = _prior_of(prior)
     if not isinstance(prior, Prior):
         raise ValueError(f"argument 'prior': expected a prior from jaxresect.priors, got "
                          f"{type(prior).__name__}")
@@ -1077,6 +1078,22 @@ AUTO_CHUNK_FRAMES = 32768
 than twice as many frames (about 18 minutes at 30 fps): bounded working memory per window."""
 
 
+def _prior_of(prior):
+    """A prior, a name of :data:`~jaxresect.priors.PRIOR_NAMES`, or ``None``/``"auto"`` (the
+    default prior) as a :class:`~jaxresect.priors.Prior` (anything else is returned as is,
+    for the caller's own error)."""
+    if prior is None or (isinstance(prior, str) and prior == "auto"):
+        return default_prior()
+    if isinstance(prior, str):
+        from .priors import prior_from_name
+
+        try:
+            return prior_from_name(prior)
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("argument 'name'", "argument 'prior'")) from None
+    return prior
+
+
 def advancing_times(times):
     """The frame times :func:`smooth_resection` uses: a time stamp that does not advance (a
     repeated one) is taken one median interval after the frame before; None when no
@@ -1111,12 +1128,7 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
     windows of that many frames unless ``chunk_frames`` says otherwise."""
     if chunk_frames is None and np.shape(image_points)[0] > 2 * AUTO_CHUNK_FRAMES:
         chunk_frames = AUTO_CHUNK_FRAMES
-    from .priors import prior_from_name
-
-    if prior is None or prior == "auto":
-        prior = default_prior()
-    elif isinstance(prior, str):
-        prior = prior_from_name(prior)
+    prior = _prior_of(prior)
     times = advancing_times(times)
     return smooth(camera, object_points, image_points, fps=fps, times=times, prior=prior,
                   init=resection,
