@@ -102,6 +102,15 @@ def _targets(root, name, X):
         f"P{i},{float(x)!r},{float(y)!r},{float(z)!r}\n" for i, (x, y, z) in enumerate(X)))
 
 
+def _circle_targets(root, name, cells, header=",nX,nY,nZ,radius", other="0,0,1,0.05"):
+    """The fixture's targets with circle columns: ``cells`` for the first row, ``other`` (a
+    valid circle) for the others."""
+    lines = (root / "targets.csv").read_text().splitlines()
+    rows = [lines[0] + header] + [ln + "," + (cells if k == 0 else other)
+                                  for k, ln in enumerate(lines[1:])]
+    return _file(root, name, "\n".join(rows) + "\n")
+
+
 def _obs_with(root, name, extra_rows, header="frame,id,x,y,time"):
     base = (root / "obs.csv").read_text().splitlines()[1:]
     return _file(root, name, "\n".join([header, *base, *extra_rows]) + "\n")
@@ -162,6 +171,18 @@ CASES = [
     ("resect-readout-no-size", lambda r: resect_argv(
         r, "--readout", "estimate", camera=_camera(r, "nosize.json", width=None, height=None)),
      "argument --readout: the camera"),
+    ("targets-circle-columns", lambda r: resect_argv(
+        r, targets=_circle_targets(r, "c1.csv", "0,1", header=",nX,nY", other="0,1")),
+     "column(s) nX, nY without nZ, radius"),
+    ("targets-circle-radius-0", lambda r: resect_argv(
+        r, targets=_circle_targets(r, "c2.csv", "0,0,1,0")),
+     "line 2, column 'radius': '0' is not a positive radius"),
+    ("targets-circle-normal-0", lambda r: resect_argv(
+        r, targets=_circle_targets(r, "c3.csv", "0,0,0,0.05")),
+     "line 2, column 'nX': the normal (0, 0, 0) has no direction"),
+    ("targets-circle-partial-row", lambda r: resect_argv(
+        r, targets=_circle_targets(r, "c4.csv", "0,0,1,")),
+     "line 2, column 'radius': empty (give all of nX,nY,nZ,radius"),
     ("resect-origin-nan", lambda r: resect_argv(r, "--origin", "nan,0,0"), "argument --origin"),
     ("resect-origin-2", lambda r: resect_argv(r, "--origin", "1,2"), "argument --origin"),
     ("resect-reference-neg", lambda r: resect_argv(r, "--reference", "-1"),

@@ -29,6 +29,8 @@ __all__ = [
     "Observations",
     "read_targets",
     "read_surveyed_targets",
+    "read_target_circles",
+    "CIRCLE_COLUMNS",
     "SIGMA_COLUMNS",
     "write_targets",
     "read_observations",
@@ -120,6 +122,55 @@ SIGMA_COLUMNS = ("sX", "sY", "sZ")
 """Optional columns of a targets file: the survey's standard deviations of ``X, Y, Z`` (m)."""
 
 
+CIRCLE_COLUMNS = ("nX", "nY", "nZ", "radius")
+"""Optional columns of a targets file: a circular target's plane normal (structure
+coordinates, either side, any length) and its radius (m), for the eccentricity correction
+(:mod:`jaxresect.eccentricity`).  All four columns or none; a row with the four cells empty is
+a target that is not a circle."""
+
+
+def read_target_circles(path: str | os.PathLike):
+    """The optional ``nX,nY,nZ,radius`` columns of a targets file as
+    :class:`~jaxresect.eccentricity.TargetCircles` (in the file's order, NaN rows for targets
+    that are not circles), or ``None`` when the file has none.  One-line ``ValueError``
+    naming the line and column: some of the columns without the others, a row with some of
+    the four cells, a radius not positive, a zero normal."""
+    from .eccentricity import TargetCircles
+
+    path = Path(path)
+    header, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    have = [c for c in CIRCLE_COLUMNS if c in header]
+    if not have:
+        return None
+    if len(have) < 4:
+        missing = [c for c in CIRCLE_COLUMNS if c not in header]
+        raise ValueError(f"{path}: column(s) {', '.join(have)} without {', '.join(missing)} "
+                         "(a circular target's normal and radius are nX,nY,nZ,radius, all four "
+                         "or none)")
+    normals, radii = [], []
+    for line, r in rows:
+        cells = [r[c] for c in CIRCLE_COLUMNS]
+        if not any(cells):
+            normals.append([np.nan] * 3)
+            radii.append(np.nan)
+            continue
+        empty = [c for c, v in zip(CIRCLE_COLUMNS, cells) if not v]
+        if empty:
+            raise ValueError(f"{path}, line {line}, column {empty[0]!r}: empty (give all of "
+                             f"nX,nY,nZ,radius for a circular target, or none)")
+        n = np.array([_num(path, line, c, r[c]) for c in CIRCLE_COLUMNS[:3]])
+        rad = _num(path, line, "radius", r["radius"])
+        if not rad > 0:
+            raise ValueError(f"{path}, line {line}, column 'radius': {r['radius']!r} is not a "
+                             f"positive radius in metres")
+        if not np.linalg.norm(n) > 0:
+            raise ValueError(f"{path}, line {line}, column 'nX': the normal (0, 0, 0) has no "
+                             f"direction")
+        normals.append(n / np.linalg.norm(n))
+        radii.append(rad)
+    return TargetCircles(normals=np.asarray(normals, float), radii=np.asarray(radii, float))
+
+
 def read_targets(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """Read a targets file ``id,X,Y,Z[,sX,sY,sZ]``: returns ``(ids, XYZ (n, 3) metres)``."""
     ids, xyz, _ = _read_targets(Path(path))
@@ -170,16 +221,24 @@ def _read_targets(path: Path):
         (np.asarray(sig, dtype=np.float64) if have else None)
 
 
-def write_targets(path, ids, xyz, sigmas=None) -> Path:
-    """Write a targets file ``id,X,Y,Z`` (with ``sigmas (n, 3)``: ``,sX,sY,sZ``) atomically."""
+def write_targets(path, ids, xyz, sigmas=None, circles=None) -> Path:
+    """Write a targets file ``id,X,Y,Z`` atomically; with ``sigmas (n, 3)`` also ``sX,sY,sZ``,
+    with ``circles`` (:class:`~jaxresect.eccentricity.TargetCircles`) ``nX,nY,nZ,radius``
+    (empty cells for a target that is not a circle)."""
     xyz = np.asarray(xyz, dtype=float)
-    if sigmas is None:
-        out = ["id,X,Y,Z"] + [f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}" for i, p in zip(ids, xyz)]
-    else:
-        sg = np.asarray(sigmas, dtype=float)
-        out = ["id,X,Y,Z,sX,sY,sZ"] + [
-            f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g},{q[0]:.9g},{q[1]:.9g},{q[2]:.9g}"
-            for i, p, q in zip(ids, xyz, sg)]
+    head = "id,X,Y,Z" + (",sX,sY,sZ" if sigmas is not None else "") + \
+        (",nX,nY,nZ,radius" if circles is not None else "")
+    sg = None if sigmas is None else np.asarray(sigmas, dtype=float)
+    out = [head]
+    for k, (i, p) in enumerate(zip(ids, xyz)):
+        row = f"{i},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}"
+        if sg is not None:
+            row += f",{sg[k, 0]:.9g},{sg[k, 1]:.9g},{sg[k, 2]:.9g}"
+        if circles is not None:
+            nrm, rad = np.asarray(circles.normals[k], float), float(circles.radii[k])
+            row += (f",{nrm[0]:.9g},{nrm[1]:.9g},{nrm[2]:.9g},{rad:.9g}"
+                    if np.isfinite(rad) and np.all(np.isfinite(nrm)) else ",,,,")
+        out.append(row)
     return atomic_write_text(path, "\n".join(out) + "\n")
 
 

@@ -58,13 +58,17 @@ class Solved:
     Attributes:
         resection: the final per-frame solve (with a rolling shutter: of the pixels moved to
             each frame's time).
-        global_shutter: the global-shutter per-frame solve (``resection`` without a readout).
+        global_shutter: the global-shutter per-frame solve (``resection`` without a readout;
+            after the eccentricity correction).
         correction: the :class:`~jaxresect.rolling_shutter.Correction` (None without a
             readout).
+        eccentricity: the :class:`~jaxresect.eccentricity.EccentricityCorrection` (None
+            without the targets' circles).
         smoothed: the :class:`~jaxresect.smoothing.Smoothed` pass (None without one).
         motion: the 6DOF of the table (smoothed when smoothing).
         columns: the motion table's columns, ``frame`` and ``time`` first.
-        image_points: ``(F, n, 2)`` the pixels the solve used (moved with a rolling shutter).
+        image_points: ``(F, n, 2)`` the pixels the solve used (corrected for the
+            eccentricity, moved with a rolling shutter).
         readout: the readout used (s; 0 for a global shutter).
         timings: seconds per stage (``resection_s``, ``rolling_shutter_s``, ``smoothing_s``).
         warnings: one line each.
@@ -73,6 +77,7 @@ class Solved:
     resection: object
     global_shutter: object
     correction: object | None
+    eccentricity: object | None
     smoothed: object | None
     motion: object
     columns: dict
@@ -85,16 +90,18 @@ class Solved:
 def solve_observations(camera, object_points, obs, *, name: str, fps: float,
                        interior: str = "fixed", fix=(), robust=None, sigma_px=None,
                        readout=0.0, smooth=None, reference=None, origin=None,
-                       progress: bool = True) -> Solved:
+                       circles=None, progress: bool = True) -> Solved:
     """Observations to the motion table: the one chain of ``run``, ``resect`` and ``demo``.
 
-    The DLT and vmapped adjustment of every frame (:func:`jaxresect.resect`); with a
-    ``readout`` (seconds or ``"estimate"``) the rolling-shutter correction
-    (:func:`jaxresect.rolling_shutter.correct_resection`); with ``smooth`` (a prior name or
-    ``"auto"``; ``None``/``"none"``: no smoothing) the smoothing pass
-    (:func:`jaxresect.rolling_shutter.smooth_corrected`, which is
-    :func:`jaxresect.smoothing.smooth_resection` without a readout); then the 6DOF relative to
-    ``reference`` (a row of ``obs``; None: the first valid frame) about ``origin``, and the
+    The DLT and vmapped adjustment of every frame (:func:`jaxresect.resect`); with the
+    targets' ``circles`` (:class:`~jaxresect.eccentricity.TargetCircles`) the eccentricity
+    correction (:func:`jaxresect.eccentricity.correct_eccentricity`: every later stage sees
+    the corrected pixels); with a ``readout`` (seconds or ``"estimate"``) the
+    rolling-shutter correction (:func:`jaxresect.rolling_shutter.correct_resection`); with
+    ``smooth`` (a prior name or ``"auto"``; ``None``/``"none"``: no smoothing) the smoothing
+    pass (:func:`jaxresect.rolling_shutter.smooth_corrected`, which is
+    :func:`jaxresect.smoothing.smooth_resection` without a readout); then the 6DOF relative
+    to ``reference`` (a row of ``obs``; None: the first valid frame) about ``origin``, and the
     table's columns.  ``obs`` is :class:`jaxresect.io.Observations`; its times come from its
     ``time`` column, else ``fps``.  ``name`` (the video or the file) starts the one-line
     error when no frame has a valid pose.
@@ -116,13 +123,24 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
     timings["resection_s"] = time.perf_counter() - t0
     if not np.any(np.asarray(res.status) == 0):
         raise ValueError(f"{name}: no frame has a valid pose ({status_breakdown(res.status)})")
+    pixels, ecc = obs.xy, None
+    if circles is not None and circles.known.any():
+        from .eccentricity import correct_eccentricity
+
+        t0 = time.perf_counter()
+        with progress_bar("eccentricity", progress, total=len(obs.frames)) as update:
+            ecc = correct_eccentricity(camera, object_points, obs.xy, res, circles,
+                                       interior=interior, fix=tuple(fix), robust=robust,
+                                       sigma_px=sigma_px, progress=update)
+        res, pixels = ecc.resection, ecc.image_points
+        timings["eccentricity_s"] = time.perf_counter() - t0
     corr = None
     if readout:
         from .rolling_shutter import correct_resection
 
         t0 = time.perf_counter()
         with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
-            corr = correct_resection(camera, object_points, obs.xy, res, times, readout,
+            corr = correct_resection(camera, object_points, pixels, res, times, readout,
                                      fix=fix, robust=robust, sigma_px=sigma_px,
                                      progress=update)
             jax.block_until_ready(corr.resection.R)
@@ -135,7 +153,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
         t0 = time.perf_counter()
         with progress_bar("smoothing", progress) as update:
             # with a rolling shutter: the moved pixels, then again with the smoothed velocity
-            smoothed, corr = smooth_corrected(camera, object_points, obs.xy, res, corr, times,
+            smoothed, corr = smooth_corrected(camera, object_points, pixels, res, corr, times,
                                               fps=fps, prior=smooth, robust=robust,
                                               progress=update)
         timings["smoothing_s"] = time.perf_counter() - t0
@@ -145,9 +163,10 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
     table_of = final if smoothed is None else smoothed
     motion = table_of.motion(reference=reference, origin=origin)
     cols = table_of.columns(motion)
-    return Solved(resection=final, global_shutter=res, correction=corr, smoothed=smoothed,
-                  motion=motion, columns={"frame": obs.frames, "time": times, **cols},
-                  image_points=obs.xy if corr is None else corr.image_points,
+    return Solved(resection=final, global_shutter=res, correction=corr, eccentricity=ecc,
+                  smoothed=smoothed, motion=motion,
+                  columns={"frame": obs.frames, "time": times, **cols},
+                  image_points=pixels if corr is None else corr.image_points,
                   readout=0.0 if corr is None else corr.readout, timings=timings,
                   warnings=warnings)
 
@@ -219,7 +238,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                                fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
                                report=report, report_kwargs=report_kwargs, force=force,
                                sync_led=sync_led, readout=readout)
-    cam, ids, X, source, origin, budget, led = checked
+    cam, ids, X, source, origin, budget, led, circles = checked
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
         result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
                              seeds=seeds, pattern=pattern, smooth=smooth,
@@ -227,7 +246,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                              interior=interior, robust=robust, sigma_px=sigma_px,
                              track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
-                             shown_as=out_dir, budget=budget, led=led,
+                             shown_as=out_dir, budget=budget, led=led, circles=circles,
                              readout=parse_readout(readout))
     final = Path(out_dir)
     result.out_dir = final
@@ -243,9 +262,10 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
     the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
     the reference frame within it), the smoothing prior and the report's arguments and files.
-    Returns ``(camera, ids, X, frame source, origin, budget inputs, LED sampler)`` (the
-    budget's from :func:`jaxresect.budget.budget_inputs`; the LED sampler, tapping the frame
-    source, None without ``sync_led``)."""
+    Returns ``(camera, ids, X, frame source, origin, budget inputs, LED sampler, circles)``
+    (the budget's from :func:`jaxresect.budget.budget_inputs`; the LED sampler, tapping the
+    frame source, None without ``sync_led``; the targets' circles,
+    :func:`jaxresect.io.read_target_circles`, None without them)."""
     import jaxresect as jr
 
     from ._fs import check_output_dir, names
@@ -295,6 +315,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
                          f"image size (the rows' times need the image height)")
     ids, X, target_sigmas = io.read_surveyed_targets(targets)
     check_targets(X, str(targets), interior)
+    circles = io.read_target_circles(targets)
     from .budget import budget_inputs
 
     budget = budget_inputs(None if isinstance(camera, jr.Camera) else camera, target_sigmas,
@@ -318,13 +339,13 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
 
         led = LedSampler(*led_spec)
         source.add_tap(led)
-    return cam, ids, X, source, origin, budget, led
+    return cam, ids, X, source, origin, budget, led, circles
 
 
 def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
                 pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
                 track_options, report, report_kwargs, progress, shown_as, budget, led=None,
-                readout=0.0) -> RunResult:
+                readout=0.0, circles=None) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
     timings = {}
     paths = {}
@@ -347,7 +368,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,
                              robust=robust, sigma_px=sigma_px, readout=readout, smooth=smooth,
                              reference=obs.row_of(reference_frame), origin=origin,
-                             progress=progress)
+                             circles=circles, progress=progress)
     timings.update(sol.timings)
     warnings.extend(sol.warnings)
     res, smoothed, motion, times, xy = (sol.resection, sol.smoothed, sol.motion,
@@ -400,6 +421,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "uncertainty_budget": budget_info,
         "frame_times": frame_times["timing"],
         "rolling_shutter": rolling,
+        "eccentricity": None if sol.eccentricity is None else sol.eccentricity.summary(),
         "sync_led": frame_times.get("sync_led"),
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,

@@ -99,6 +99,16 @@ def parse_fix(text: str) -> tuple[str, ...]:
     return tuple(f.strip() for f in (text or "").split(",") if f.strip())
 
 
+def print_eccentricity(ecc) -> None:
+    """One line on the eccentricity correction (None: nothing)."""
+    if ecc is None:
+        return
+    info = ecc.summary() if not isinstance(ecc, dict) else ecc
+    print(f"eccentricity: {info['targets']} circular target(s) corrected, the imaged centroid "
+          f"{info['rms_px']:.3f} px RMS (at most {info['max_px']:.3f} px) from the centre's "
+          f"image")
+
+
 def print_rolling_shutter(info) -> None:
     """One line on the rolling-shutter correction (summary.json's ``rolling_shutter``)."""
     if not info or not info["readout_s"]:  # none, or an estimate not told apart from 0 (a
@@ -153,6 +163,7 @@ def run(args) -> int:
                          f"(the rows' times need the image height)")
     ids, X, target_sigmas = io.read_surveyed_targets(args.targets)
     check_targets(X, args.targets, args.interior)
+    circles = io.read_target_circles(args.targets)
     obs = io.read_observations(args.observations, ids=ids, targets_path=args.targets)
     obs.row_of(args.reference)
     from ..budget import budget_inputs
@@ -167,7 +178,9 @@ def run(args) -> int:
                              interior=args.interior, fix=parse_fix(args.fix),
                              robust=args.robust, sigma_px=args.sigma_px, readout=args.readout,
                              smooth=args.smooth, reference=obs.row_of(args.reference),
-                             origin=parse_origin(args.origin), progress=not args.no_progress)
+                             origin=parse_origin(args.origin),
+                             circles=circles,
+                             progress=not args.no_progress)
     for w in sol.warnings:
         print(f"warning: {w}")
     res, motion, table, sm = sol.resection, sol.motion, sol.columns, sol.smoothed
@@ -175,6 +188,7 @@ def run(args) -> int:
         bridged = int(np.sum(np.asarray(sm.bridged)))
         print(f"smoothing: {type(sm.prior).__name__} prior learned "
               f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
+    print_eccentricity(sol.eccentricity)
     if sol.correction is not None:
         print_rolling_shutter(sol.correction.summary())
     xy = sol.image_points

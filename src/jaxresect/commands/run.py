@@ -59,7 +59,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..pipeline import run_pipeline
-    from .resect import parse_origin, print_rolling_shutter
+    from .resect import parse_origin, print_eccentricity, print_rolling_shutter
 
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
@@ -83,6 +83,7 @@ def run(args) -> int:
               f"frame {s['first_frame']} has none)")
     print(f"{result.out_dir}: {s['n_frames']} frames, {100 * s['valid_fraction']:.1f} % with a "
           f"valid pose; motion table {result.paths['motion']}")
+    print_eccentricity(s.get("eccentricity"))
     print_rolling_shutter(s.get("rolling_shutter"))
     for sw in (s.get("sync_led") or {}).get("switches", []):
         print(f"sync LED {sw['direction']} at {sw['time']:.4f} s (+- {sw['sigma'] * 1e3:.2f} "

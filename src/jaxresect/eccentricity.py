@@ -1,0 +1,167 @@
+"""The eccentricity of circular targets: an imaged circle's centroid is not its centre's image.
+
+Under perspective a circle images as an ellipse whose centre is not the image of the circle's
+centre.  A centroid or ellipse-fit tracker measures the first; the collinearity equations
+model the second.  The difference, the *eccentricity* (perspective bias), grows with the
+target's imaged radius, its radius over its depth and its tilt (``~ r_px (r / Z) sin(theta)
+cos(theta)``): a few hundredths of a pixel for 10-20 px targets, but common to every frame
+and so not removed by averaging or smoothing.  On the demo pontoon it is a 0.33 mm floor in
+surge and sway (experiments/results/time.md).
+
+:func:`circle_bias` computes it at given poses: each target's circle (centre, plane normal,
+radius, from the targets file's optional ``nX,nY,nZ,radius`` columns) is sampled at
+``vertices`` points, projected through the camera (distortion included), and the area
+centroid of that polygon (shoelace formula) minus the projected centre is the bias.  With
+128 vertices the inscribed polygon's centroid is off by ``(2 pi / 128)^2 / 6 = 4e-4`` of the
+bias (~1e-5 px).
+:func:`correct_eccentricity` removes it: the bias at each valid frame's pose is subtracted
+from the observations, and the per-frame adjustment (:func:`jaxresect.resect`) repeated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .camera import Camera
+
+__all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetCircles:
+    """The circles of circular targets (:func:`jaxresect.io.read_target_circles`).
+
+    Attributes:
+        normals: ``(n, 3)`` unit normals of the target planes (structure coordinates; either
+            side); NaN rows for targets that are not circles (points, coded patterns).
+        radii: ``(n,)`` circle radii (m); NaN for targets that are not circles.
+    """
+
+    normals: np.ndarray
+    radii: np.ndarray
+
+    @property
+    def known(self) -> np.ndarray:
+        """``(n,)`` the targets whose circle is known."""
+        return np.isfinite(self.radii) & np.all(np.isfinite(self.normals), -1)
+
+
+def _axes(normals):
+    """Two unit vectors spanning each plane (``(n, 3)`` each)."""
+    ref = jnp.where(jnp.abs(normals[:, 2:3]) > 0.9, jnp.array([1.0, 0.0, 0.0]),
+                    jnp.array([0.0, 0.0, 1.0]))
+    e1 = jnp.cross(ref, normals)
+    e1 = e1 / jnp.linalg.norm(e1, axis=-1, keepdims=True)
+    return e1, jnp.cross(normals, e1)
+
+
+def _shoelace_centroid(poly):
+    """Area centroid of closed polygons ``(..., k, 2)``."""
+    x, y = poly[..., 0], poly[..., 1]
+    xn, yn = jnp.roll(x, -1, -1), jnp.roll(y, -1, -1)
+    cross = x * yn - xn * y
+    area = 0.5 * jnp.sum(cross, -1)
+    cx = jnp.sum((x + xn) * cross, -1) / (6.0 * area)
+    cy = jnp.sum((y + yn) * cross, -1) / (6.0 * area)
+    return jnp.stack([cx, cy], -1)
+
+
+def _frame_bias(camera: Camera, R, t, centres, e1, e2, radii, theta):
+    ring = (centres[:, None, :] + radii[:, None, None] *
+            (jnp.cos(theta)[None, :, None] * e1[:, None, :]
+             + jnp.sin(theta)[None, :, None] * e2[:, None, :]))  # (n, m, 3)
+    outline = camera.project_camera(ring @ R.T + t)
+    centre = camera.project_camera(centres @ R.T + t)
+    return _shoelace_centroid(outline) - centre
+
+
+_bias_frames = jax.jit(jax.vmap(_frame_bias, in_axes=(None, 0, 0, None, None, None, None, None)))
+
+
+def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
+                vertices: int = 128):
+    """``(F, n, 2)`` pixels: each circular target's imaged centroid minus the image of its
+    centre, at poses ``R (F, 3, 3)``, ``t (F, 3)`` (object -> camera); 0 for targets whose
+    circle is not known (module docstring)."""
+    known = circles.known
+    normals = np.where(known[:, None], np.asarray(circles.normals, float), [0.0, 0.0, 1.0])
+    normals = normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+    radii = np.where(known, np.asarray(circles.radii, float), 0.0)
+    e1, e2 = _axes(jnp.asarray(normals))
+    theta = jnp.linspace(0.0, 2 * jnp.pi, int(vertices), endpoint=False)
+    # an unknown circle gets a tiny one (no zero area), then a zero bias
+    r = jnp.where(jnp.asarray(known), jnp.asarray(radii), 1e-6)
+    R, t, C = jnp.asarray(R), jnp.asarray(t), jnp.asarray(centres, float)
+    F = R.shape[0]
+    # blocks of frames: the outlines of a long video would not fit at once
+    parts = [_bias_frames(camera, R[a:a + _BLOCK], t[a:a + _BLOCK], C, e1, e2, r, theta)
+             for a in range(0, F, _BLOCK)]
+    b = jnp.concatenate(parts) if parts else jnp.zeros((0, C.shape[0], 2))
+    return jnp.where(jnp.asarray(known)[None, :, None], b, 0.0)
+
+
+_BLOCK = 256
+
+
+@dataclasses.dataclass(frozen=True)
+class EccentricityCorrection:
+    """:func:`correct_eccentricity`'s answer.
+
+    Attributes:
+        resection: the per-frame adjustment of the corrected observations.
+        image_points: ``(F, n, 2)`` the observations minus the bias (what every later stage
+            should be given).
+        bias: ``(F, n, 2)`` the bias subtracted (0 where not corrected).
+        targets: how many targets' circles were known.
+    """
+
+    resection: object
+    image_points: np.ndarray
+    bias: np.ndarray
+    targets: int
+
+    def summary(self) -> dict:
+        """What summary.json records (``eccentricity``)."""
+        b = np.linalg.norm(self.bias, axis=-1)
+        seen = np.isfinite(self.image_points[..., 0]) & (b > 0)
+        return {"targets": self.targets,
+                "rms_px": float(np.sqrt(np.mean(b[seen] ** 2))) if seen.any() else 0.0,
+                "max_px": float(b[seen].max()) if seen.any() else 0.0,
+                "model": "area centroid of the imaged circle minus the image of its centre, "
+                         "at each frame's pose"}
+
+
+def correct_eccentricity(camera: Camera, object_points, image_points, resection,
+                         circles: TargetCircles, *, progress=None,
+                         **resect_options) -> EccentricityCorrection:
+    """The observations corrected for the circles' eccentricity, and the per-frame solve
+    repeated on them (module docstring).
+
+    ``resection`` is :func:`jaxresect.resect` of ``image_points``; the bias is evaluated at
+    its valid frames' poses (other frames are not corrected, so their answer is unchanged).
+    One evaluation suffices: the bias changes with the pose far more slowly than the pose
+    moves (at the demo's pose errors, by ~1e-6 px).  ``resect_options`` (``interior``,
+    ``fix``, ``robust``, ``sigma_px``, ``options``) go to the repeated :func:`jaxresect.resect`.
+    """
+    from .resection import resect
+
+    X = np.asarray(object_points, float)
+    if X.ndim != 2:
+        raise ValueError("argument 'object_points': the eccentricity correction needs one "
+                         "(n, 3) set of targets")
+    xy = np.asarray(image_points, float)
+    n = X.shape[0]
+    if np.shape(circles.normals) != (n, 3) or np.shape(circles.radii) != (n,):
+        raise ValueError(f"argument 'circles': expected normals ({n}, 3) and radii ({n},), got "
+                         f"{np.shape(circles.normals)} and {np.shape(circles.radii)}")
+    valid = np.asarray(resection.status) == 0
+    bias = np.asarray(circle_bias(camera, resection.R, resection.t, X, circles))
+    bias = np.where(valid[:, None, None] & np.isfinite(xy), bias, 0.0)
+    corrected = xy - bias
+    again = resect(camera, X, corrected, progress=progress, **resect_options)
+    return EccentricityCorrection(resection=again, image_points=corrected, bias=bias,
+                                  targets=int(circles.known.sum()))

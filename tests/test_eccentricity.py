@@ -1,0 +1,133 @@
+"""The eccentricity of circular targets (jaxresect.eccentricity).
+
+Independent references: the closed-form centre of the conic that a circle images to (no
+distortion), the area centroid of the outline projected by OpenCV's ``projectPoints`` (with
+distortion), and the simulator's true poses.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import jaxresect as jr
+from jaxresect import io
+from jaxresect.eccentricity import TargetCircles, circle_bias, correct_eccentricity
+from jaxresect.synthetic import RegularWaves, RenderOptions, default_scene, simulate
+from jaxresect.synthetic.geometry import polygon_centroid, target_axes
+
+
+@pytest.fixture(scope="module")
+def record():
+    """The demo pontoon moving for 1.5 s at 10 fps: the true poses, the projected centres
+    and the area centroids of the imaged circles (what a centroid tracker measures)."""
+    sc = default_scene()
+    motion = RegularWaves(amplitude=(0.05, 0.04, 0.1, 3.0, 2.0, 4.0),
+                          period=(4.1, 3.6, 2.0, 3.3, 2.7, 4.6))
+    sim = simulate(sc, motion, seconds=1.5, fps=10.0, seed=0,
+                   options=RenderOptions(occlusion_rate=0.0))
+    nt = len(sc.target_ids)
+    circles = TargetCircles(np.asarray(sc.normals)[:nt], np.asarray(sc.radius)[:nt])
+    return sim, np.asarray(sc.targets)[:nt], circles
+
+
+def _rotations(rvecs):
+    return np.array([cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs])
+
+
+def test_circle_bias_is_the_imaged_outlines_centroid(record):
+    sim, C, circles = record
+    sc = sim.scene
+    R, t = _rotations(sim.rvec), sim.tvec
+    # no distortion: the centre of the conic H^-T diag(1, 1, -r^2) H^-1 (closed form)
+    pinhole = jr.Camera(sc.camera.fx, sc.camera.fy, sc.camera.cx, sc.camera.cy,
+                        width=sc.camera.width, height=sc.camera.height)
+    b0 = np.asarray(circle_bias(pinhole, R, t, C, circles))
+    e1, e2 = target_axes(circles.normals)
+    K = np.asarray(pinhole.K)
+    k = 7
+    for j in range(len(C)):
+        H = K @ np.stack([R[k] @ e1[j], R[k] @ e2[j], R[k] @ C[j] + t[k]], 1)
+        Hi = np.linalg.inv(H)
+        Q = Hi.T @ np.diag([1.0, 1.0, -circles.radii[j] ** 2]) @ Hi
+        centre = np.linalg.solve(Q[:2, :2], -Q[:2, 2])
+        # the inscribed 128-gon's centroid is off by (2 pi / 128)^2 / 6 = 4e-4 of the bias
+        np.testing.assert_allclose(b0[k, j], centre - H[:2, 2] / H[2, 2], rtol=6e-4,
+                                   atol=1e-9)
+    assert np.abs(b0[k]).max() > 0.02  # a few hundredths of a pixel
+    # with the camera's distortion: the centroid of a fine outline through OpenCV
+    b = np.asarray(circle_bias(sc.camera, R, t, C, circles))
+    theta = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
+    Kd, dist = np.asarray(sc.camera.K), sc.camera.dist_opencv()
+    for j in range(len(C)):
+        ring = C[j] + circles.radii[j] * (np.cos(theta)[:, None] * e1[j]
+                                          + np.sin(theta)[:, None] * e2[j])
+        uv = cv2.projectPoints(ring, sim.rvec[k], t[k], Kd, dist)[0].reshape(-1, 2)
+        c = cv2.projectPoints(C[j:j + 1], sim.rvec[k], t[k], Kd, dist)[0].reshape(2)
+        np.testing.assert_allclose(b[k, j], polygon_centroid(uv[None])[0] - c, atol=3e-5)
+    assert np.abs(b - b0).max() > 1e-3  # the distortion's warp is in it
+    # a target that is not a circle gets no bias
+    part = TargetCircles(np.where(np.arange(len(C))[:, None] == 2, np.nan, circles.normals),
+                         np.where(np.arange(len(C)) == 2, np.nan, circles.radii))
+    bp = np.asarray(circle_bias(sc.camera, R, t, C, part))
+    assert np.all(bp[:, 2] == 0) and np.allclose(bp[:, 3], b[:, 3])
+
+
+def test_correction_removes_the_centroid_floor(record):
+    """Observations that are the circles' imaged centroids (no noise): the global solve keeps
+    the eccentricity as a pose error; corrected, the poses are the truth."""
+    from jaxresect.synthetic.motion import pose_to_sixdof
+
+    sim, C, circles = record
+    sc = sim.scene
+    xy = sim.xy[:, :len(C)] + sim.bias[:, :len(C)]
+    g = jr.resect(sc.camera, C, xy)
+    e = correct_eccentricity(sc.camera, C, xy, g, circles)
+
+    def err(res):
+        rv, tv = res.to_opencv()
+        d = pose_to_sixdof(np.asarray(rv), np.asarray(tv), sc.rvec, sc.tvec,
+                           sc.reference_point) - sim.sixdof
+        return np.sqrt((d[:, :3] ** 2).sum(1).mean()), np.sqrt((d[:, 3:] ** 2).sum(1).mean())
+
+    before, after = err(g), err(e.resection)
+    assert before[0] > 1e-4  # m: the floor (0.1-0.4 mm)
+    assert after[0] < 1e-3 * before[0] and after[1] < 1e-3 * before[1]
+    np.testing.assert_allclose(e.image_points, sim.xy[:, :len(C)], atol=1e-6)
+    info = e.summary()
+    assert info["targets"] == len(C) and 0.01 < info["rms_px"] < info["max_px"] < 0.1
+
+
+def test_targets_file_circles_and_the_resect_command(record, tmp_path, capsys):
+    """``nX,nY,nZ,radius`` in the targets file: read back, and ``jaxresect resect`` corrects
+    with them (the poses then equal the truth); a file without them is not corrected."""
+    from jaxresect.cli import main
+
+    sim, C, circles = record
+    sc = sim.scene
+    ids = list(sc.target_ids)
+    io.write_targets(tmp_path / "circles.csv", ids, C, circles=circles)
+    io.write_targets(tmp_path / "plain.csv", ids, C)
+    back = io.read_target_circles(tmp_path / "circles.csv")
+    np.testing.assert_allclose(back.normals, circles.normals, atol=1e-9)
+    np.testing.assert_allclose(back.radii, circles.radii, rtol=1e-9)
+    assert io.read_target_circles(tmp_path / "plain.csv") is None
+    sc.camera.save(tmp_path / "camera.json")
+    xy = sim.xy[:, :len(C)] + sim.bias[:, :len(C)]
+    io.write_observations(tmp_path / "obs.csv", np.arange(sim.n_frames), ids, xy,
+                          time=sim.time)
+
+    def tvec_error(targets):
+        out = tmp_path / f"{targets}.poses.csv"
+        assert main(["resect", "--camera", str(tmp_path / "camera.json"), "--targets",
+                     str(tmp_path / targets), "--observations", str(tmp_path / "obs.csv"),
+                     "--out", str(out), "--no-progress"]) == 0
+        tab = io.read_table(out)
+        tv = np.stack([tab[f"tvec_{c}"] for c in "xyz"], 1)
+        return np.abs(tv - sim.tvec).max()
+
+    assert tvec_error("circles.csv") < 3e-6  # the CSV files' rounding (1.3e-6 measured)
+    assert "eccentricity: 14 circular target(s) corrected" in capsys.readouterr().out
+    assert tvec_error("plain.csv") > 1e-4
+    assert "eccentricity" not in capsys.readouterr().out
