@@ -131,3 +131,24 @@ def test_targets_file_circles_and_the_resect_command(record, tmp_path, capsys):
     assert "eccentricity: 14 circular target(s) corrected" in capsys.readouterr().out
     assert tvec_error("plain.csv") > 1e-4
     assert "eccentricity" not in capsys.readouterr().out
+
+
+def test_run_corrects_circular_targets_from_the_targets_file(tmp_path):
+    """``jaxresect run`` on a rendered video whose targets file carries the circles:
+    summary.json, the report and the printed facts say the eccentricity was corrected."""
+    import json
+
+    from jaxresect.pipeline import run_pipeline
+
+    sim = simulate(default_scene(640, 360), seconds=0.6, fps=10.0, seed=1,
+                   options=RenderOptions(occlusion_rate=0.0, lighting=0.0, water=False))
+    paths = sim.write(tmp_path / "sim", force=True, circles=True)
+    d = paths["video"].parent
+    assert io.read_target_circles(d / "targets.csv").known.sum() == len(sim.scene.target_ids)
+    r = run_pipeline(paths["video"], d / "camera.json", d / "targets.csv", tmp_path / "run",
+                     seeds=d / "seeds.csv", smooth="none", progress=False)
+    ecc = json.loads((tmp_path / "run" / "summary.json").read_text())["eccentricity"]
+    assert ecc == r.summary["eccentricity"]
+    assert ecc["targets"] == len(sim.scene.target_ids)
+    assert 0.003 < ecc["rms_px"] < ecc["max_px"] < 0.2  # measured 0.072 px at most
+    assert "eccentricity of circular targets" in (tmp_path / "run" / "report.html").read_text()

@@ -267,6 +267,12 @@ def _summary_section(page: _Page, run: RunData, results: dict, window=None, show
         if np.isfinite(r).any():
             facts.append(("reprojection RMS per frame", f"median {_f(np.nanmedian(r))} px, max "
                                                         f"{_f(np.nanmax(r))} px"))
+    ecc = summ.get("eccentricity")
+    if isinstance(ecc, dict) and isinstance(ecc.get("rms_px"), (int, float)):
+        facts.append(("eccentricity of circular targets",
+                      f"{_count(ecc.get('targets'))} target(s) corrected: the imaged centroid "
+                      f"{_f(ecc['rms_px'], 3)} px RMS (at most {_f(ecc.get('max_px'), 3)} px) "
+                      f"from the image of the centre"))
     for key in ("reference", "reference_frame", "origin", "prior", "smooth", "timings", "rms"):
         if key in summ:
             v = summ[key]

@@ -172,12 +172,27 @@ class Simulation:
         cols["n_points"] = self.visible.sum(1)
         return cols
 
+    def target_circles(self):
+        """The circles of :attr:`ids` (:class:`~jaxresect.eccentricity.TargetCircles`): the
+        targets' normals and radii, NaN for the truth points."""
+        from ..eccentricity import TargetCircles
+
+        m = len(self.ids) - len(self.scene.target_ids)
+        sc = self.scene
+        return TargetCircles(
+            normals=np.concatenate([np.asarray(sc.normals, float).reshape(-1, 3),
+                                    np.full((m, 3), np.nan)]),
+            radii=np.concatenate([np.asarray(sc.radius, float).ravel(), np.full(m, np.nan)]))
+
     def write(self, out_dir: str | os.PathLike, *, force: bool = False,
-              progress: Progress | None = None, video_name: str = "video.avi") -> dict[str, Path]:
+              progress: Progress | None = None, video_name: str = "video.avi",
+              circles: bool = False) -> dict[str, Path]:
         """Render the video and write every file into ``out_dir`` (see the module docstring).
 
         Refuses an existing non-empty ``out_dir`` unless ``force``.  Every file is written
-        atomically.  Returns the paths by name.
+        atomically.  Returns the paths by name.  ``circles``: ``targets.csv`` also carries the
+        targets' circles (``nX,nY,nZ,radius``; empty for the truth points), so that
+        ``resect`` and ``run`` correct their eccentricity.
         """
         out = prepare_output_dir(out_dir, force)
         cam = self.scene.camera
@@ -208,7 +223,8 @@ class Simulation:
         pts = Path(video_name).suffix.lower() in (".mp4", ".mkv", ".mov")
         atomic_write(paths["video"], write_pts_video if pts else write_video)
         paths["camera"] = cam.save(out / "camera.json")
-        paths["targets"] = write_targets(out / "targets.csv", self.ids, self.scene.all_points)
+        paths["targets"] = write_targets(out / "targets.csv", self.ids, self.scene.all_points,
+                                         circles=self.target_circles() if circles else None)
         paths["seeds"] = write_seeds(out / "seeds.csv", self.seed_ids, self.seed_xy)
         paths["truth"] = write_table(out / "truth.csv", self.truth_table())
         paths["true_observations"] = write_observations(
