@@ -9,7 +9,9 @@ A. Rolling shutter.  The demo pontoon (1280x720, f = 1400 px, ~8.5 m away) heavi
    (:func:`~jaxresect.rolling_shutter.estimate_readout`); what ``resect``/``run --readout``
    do (:func:`~jaxresect.rolling_shutter.correct_resection`: the per-frame adjustment of the
    pixels moved to each frame's time), per frame and smoothed (once, and as ``run`` does,
-   :func:`~jaxresect.rolling_shutter.smooth_corrected`); and the global-shutter model
+   :func:`~jaxresect.rolling_shutter.smooth_corrected`); the same after the targets'
+   eccentricity correction (:mod:`jaxresect.eccentricity`, the circles known); and the
+   global-shutter model
    on the same scene recorded with a global shutter, per frame and smoothed.
    ``--mode rendered`` renders both videos and tracks them (the tracker's own errors
    included); ``--mode projected`` uses the simulator's projected centres (rolling-shutter
@@ -40,6 +42,7 @@ import cv2
 import numpy as np
 
 import jaxresect as jr
+from jaxresect.eccentricity import TargetCircles, correct_eccentricity
 from jaxresect.rolling_shutter import (
     correct_resection,
     estimate_readout,
@@ -175,6 +178,21 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     for label, c_ in ((SM_RUN, corr), (SM_RUN + ", --readout estimate", corr_e)):
         sm_, _ = smooth_corrected(sc.camera, X, xy, gs, c_, sim.time, fps=FPS)
         out[label] = errors(*sm_.to_opencv(), sim, ok)
+    # the targets' eccentricity corrected first (targets file with nX,nY,nZ,radius)
+    nt = len(sc.target_ids)
+    circles = TargetCircles(np.asarray(sc.normals)[:nt], np.asarray(sc.radius)[:nt])
+    ecc = correct_eccentricity(sc.camera, X, xy, gs, circles)
+    ecc_g = correct_eccentricity(sc.camera, Xg, xyg, g2, circles)
+    corr_x = correct_resection(sc.camera, X, ecc.image_points, ecc.resection, sim.time, READOUT)
+    out[ECC_GS] = errors(*ecc.resection.to_opencv(), sim, ok)
+    out[ECC_RS] = errors(*corr_x.resection.to_opencv(), sim, ok)
+    out[ECC_REC] = errors(*ecc_g.resection.to_opencv(), sim_g, np.asarray(g2.status) == 0)
+    sm_, _ = smooth_corrected(sc.camera, X, ecc.image_points, ecc.resection, corr_x, sim.time,
+                              fps=FPS)
+    out[ECC_RS_SM] = errors(*sm_.to_opencv(), sim, ok)
+    sm_ = smoothing.smooth_resection(sc.camera, Xg, ecc_g.image_points, ecc_g.resection,
+                                     fps=FPS, times=sim_g.time)
+    out[ECC_REC_SM] = errors(*sm_.to_opencv(), sim_g, np.asarray(g2.status) == 0)
     lines += [f"### A. Rolling shutter ({mode}: "
               + ("rendered 1280x720 MP4 videos, tracked" if mode == "rendered" else
                  "projected centres with rolling-shutter timing + 0.05 px noise")
@@ -219,6 +237,11 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"translation {_ratio(out, SM_RS, SM_GS_REC)}; smoothed twice (what run does): "
               f"translation {_ratio(out, SM_RUN, SM_GS_REC)}; the GS model smoothed / the "
               f"global-shutter record smoothed: translation {_ratio(out, SM_GS, SM_GS_REC)}",
+              f"- eccentricity corrected (the targets' circles known): RS-aware / GS model "
+              f"translation {_ratio(out, ECC_RS, ECC_GS)} (issue: at most 0.2); RS-aware / "
+              f"global-shutter record {_ratio(out, ECC_RS, ECC_REC)} (issue: at most 1.5); "
+              f"against the uncorrected GS model {_ratio(out, ECC_RS, GS_MODEL)}; smoothed "
+              f"against the global-shutter record smoothed {_ratio(out, ECC_RS_SM, ECC_REC_SM)}",
               f"- correct_resection: {t_corr:.1f} s (rolling-shutter solve and the repeated "
               f"jr.resect); estimated readout {corr_e.readout * 1e3:.3f} +- "
               f"{corr_e.sigma * 1e3:.3f} ms",
@@ -227,7 +250,13 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"estimate_readout {t_est:.1f} s", ""]
 
 
+ECC_GS = "eccentricity corrected: global-shutter model, rolling-shutter record"
+ECC_RS = "eccentricity corrected: correct_resection (run --readout 0.025)"
+ECC_REC = "eccentricity corrected: global-shutter model, global-shutter record"
+ECC_RS_SM = "eccentricity corrected, smoothed as run does: --readout 0.025"
+ECC_REC_SM = "eccentricity corrected, smoothed: global-shutter model, global-shutter record"
 SM_GS = "smoothed: global-shutter model, rolling-shutter record"
+GS_MODEL = "global-shutter model, rolling-shutter record"
 SM_RS = "smoothed: correct_resection (run --readout 0.025), the moved pixels"
 SM_GS_REC = "smoothed: global-shutter model, global-shutter record"
 SM_RUN = ("smoothed twice (run/resect --readout 0.025 --smooth): the moved pixels, then again "
