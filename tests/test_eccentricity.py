@@ -36,6 +36,32 @@ def _rotations(rvecs):
     return np.array([cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs])
 
 
+def _opencv_centroids(sim, C, circles, vertices=4096):
+    """``(F, n, 2)``: the area centroid of each circle's outline projected by OpenCV's
+    ``projectPoints`` at ``vertices`` points (distortion included): what a centroid tracker
+    measures, independently of :mod:`jaxresect.eccentricity` and of the simulator."""
+    sc = sim.scene
+    e1, e2 = target_axes(circles.normals)
+    K, dist = np.asarray(sc.camera.K), sc.camera.dist_opencv()
+    theta = np.linspace(0, 2 * np.pi, vertices, endpoint=False)
+    ring = (C[:, None] + circles.radii[:, None, None] * (np.cos(theta)[None, :, None] * e1[:, None]
+                                                         + np.sin(theta)[None, :, None]
+                                                         * e2[:, None]))
+    out = np.zeros((sim.n_frames, len(C), 2))
+    for k in range(sim.n_frames):
+        uv = cv2.projectPoints(ring.reshape(-1, 3), sim.rvec[k], sim.tvec[k], K,
+                               dist)[0].reshape(len(C), vertices, 2)
+        out[k] = polygon_centroid(uv)
+    return out
+
+
+def _projected(sim, C):
+    sc = sim.scene
+    K, dist = np.asarray(sc.camera.K), sc.camera.dist_opencv()
+    return np.stack([cv2.projectPoints(C, sim.rvec[k], sim.tvec[k], K, dist)[0].reshape(-1, 2)
+                     for k in range(sim.n_frames)])
+
+
 def test_circle_bias_is_the_imaged_outlines_centroid(record):
     sim, C, circles = record
     sc = sim.scene
@@ -46,26 +72,20 @@ def test_circle_bias_is_the_imaged_outlines_centroid(record):
     b0 = np.asarray(circle_bias(pinhole, R, t, C, circles))
     e1, e2 = target_axes(circles.normals)
     K = np.asarray(pinhole.K)
-    k = 7
-    for j in range(len(C)):
-        H = K @ np.stack([R[k] @ e1[j], R[k] @ e2[j], R[k] @ C[j] + t[k]], 1)
-        Hi = np.linalg.inv(H)
-        Q = Hi.T @ np.diag([1.0, 1.0, -circles.radii[j] ** 2]) @ Hi
-        centre = np.linalg.solve(Q[:2, :2], -Q[:2, 2])
-        # the inscribed 128-gon's centroid is off by (2 pi / 128)^2 / 6 = 4e-4 of the bias
-        np.testing.assert_allclose(b0[k, j], centre - H[:2, 2] / H[2, 2], rtol=6e-4,
-                                   atol=1e-9)
-    assert np.abs(b0[k]).max() > 0.02  # a few hundredths of a pixel
+    for k in range(sim.n_frames):
+        for j in range(len(C)):
+            H = K @ np.stack([R[k] @ e1[j], R[k] @ e2[j], R[k] @ C[j] + t[k]], 1)
+            Hi = np.linalg.inv(H)
+            Q = Hi.T @ np.diag([1.0, 1.0, -circles.radii[j] ** 2]) @ Hi
+            centre = np.linalg.solve(Q[:2, :2], -Q[:2, 2])
+            # the inscribed 128-gon's centroid is off by (2 pi / 128)^2 / 6 = 4e-4 of the bias
+            np.testing.assert_allclose(b0[k, j], centre - H[:2, 2] / H[2, 2], rtol=6e-4,
+                                       atol=1e-9)
+    assert np.abs(b0).max() > 0.02  # a few hundredths of a pixel
     # with the camera's distortion: the centroid of a fine outline through OpenCV
     b = np.asarray(circle_bias(sc.camera, R, t, C, circles))
-    theta = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
-    Kd, dist = np.asarray(sc.camera.K), sc.camera.dist_opencv()
-    for j in range(len(C)):
-        ring = C[j] + circles.radii[j] * (np.cos(theta)[:, None] * e1[j]
-                                          + np.sin(theta)[:, None] * e2[j])
-        uv = cv2.projectPoints(ring, sim.rvec[k], t[k], Kd, dist)[0].reshape(-1, 2)
-        c = cv2.projectPoints(C[j:j + 1], sim.rvec[k], t[k], Kd, dist)[0].reshape(2)
-        np.testing.assert_allclose(b[k, j], polygon_centroid(uv[None])[0] - c, atol=3e-5)
+    np.testing.assert_allclose(b, _opencv_centroids(sim, C, circles) - _projected(sim, C),
+                               atol=3e-5)
     assert np.abs(b - b0).max() > 1e-3  # the distortion's warp is in it
     # a target that is not a circle gets no bias
     part = TargetCircles(np.where(np.arange(len(C))[:, None] == 2, np.nan, circles.normals),
@@ -74,14 +94,27 @@ def test_circle_bias_is_the_imaged_outlines_centroid(record):
     assert np.all(bp[:, 2] == 0) and np.allclose(bp[:, 3], b[:, 3])
 
 
+def test_long_videos_are_taken_in_blocks(record, monkeypatch):
+    """Blocks of frames (the last one padded) give the answer of one block."""
+    from jaxresect import eccentricity
+
+    sim, C, circles = record
+    R, t = _rotations(sim.rvec), sim.tvec
+    whole = np.asarray(circle_bias(sim.scene.camera, R, t, C, circles))
+    monkeypatch.setattr(eccentricity, "_BLOCK", 4)  # 15 frames: 4 + 4 + 4 + 3
+    np.testing.assert_array_equal(
+        np.asarray(circle_bias(sim.scene.camera, R, t, C, circles)), whole)
+
+
 def test_correction_removes_the_centroid_floor(record):
-    """Observations that are the circles' imaged centroids (no noise): the global solve keeps
-    the eccentricity as a pose error; corrected, the poses are the truth."""
+    """Observations that are the circles' imaged centroids (OpenCV's outlines, no noise): the
+    global solve keeps the eccentricity as a pose error; corrected, the poses are the truth
+    to the 128-gon's 4e-4 of the bias."""
     from jaxresect.synthetic.motion import pose_to_sixdof
 
     sim, C, circles = record
     sc = sim.scene
-    xy = sim.xy[:, :len(C)] + sim.bias[:, :len(C)]
+    xy = _opencv_centroids(sim, C, circles)
     g = jr.resect(sc.camera, C, xy)
     e = correct_eccentricity(sc.camera, C, xy, g, circles)
 
@@ -93,10 +126,14 @@ def test_correction_removes_the_centroid_floor(record):
 
     before, after = err(g), err(e.resection)
     assert before[0] > 1e-4  # m: the floor (0.1-0.4 mm)
-    assert after[0] < 1e-3 * before[0] and after[1] < 1e-3 * before[1]
-    np.testing.assert_allclose(e.image_points, sim.xy[:, :len(C)], atol=1e-6)
+    # measured 5e-4 / 3e-4 of the uncorrected error
+    assert after[0] < 1.5e-3 * before[0] and after[1] < 1.5e-3 * before[1]
+    np.testing.assert_allclose(e.image_points, _projected(sim, C), atol=5e-5)  # 2.0e-5
     info = e.summary()
     assert info["targets"] == len(C) and 0.01 < info["rms_px"] < info["max_px"] < 0.1
+    with pytest.raises(ValueError, match="argument 'circles': target 0 has a zero normal"):
+        correct_eccentricity(sc.camera, C, xy, g,
+                             TargetCircles(np.zeros_like(circles.normals), circles.radii))
 
 
 def test_targets_file_circles_and_the_resect_command(record, tmp_path, capsys):

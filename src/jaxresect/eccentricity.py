@@ -60,7 +60,8 @@ def _axes(normals):
 
 
 def _shoelace_centroid(poly):
-    """Area centroid of closed polygons ``(..., k, 2)``."""
+    """Area centroid of closed polygons ``(..., k, 2)`` (pass them relative to a point inside:
+    in absolute pixels the cross terms, ~1e6, cancel to an area of ~1e2)."""
     x, y = poly[..., 0], poly[..., 1]
     xn, yn = jnp.roll(x, -1, -1), jnp.roll(y, -1, -1)
     cross = x * yn - xn * y
@@ -76,7 +77,7 @@ def _frame_bias(camera: Camera, R, t, centres, e1, e2, radii, theta):
              + jnp.sin(theta)[None, :, None] * e2[:, None, :]))  # (n, m, 3)
     outline = camera.project_camera(ring @ R.T + t)
     centre = camera.project_camera(centres @ R.T + t)
-    return _shoelace_centroid(outline) - centre
+    return _shoelace_centroid(outline - centre[:, None, :])
 
 
 _bias_frames = jax.jit(jax.vmap(_frame_bias, in_axes=(None, 0, 0, None, None, None, None, None)))
@@ -97,9 +98,12 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     r = jnp.where(jnp.asarray(known), jnp.asarray(radii), 1e-6)
     R, t, C = jnp.asarray(R), jnp.asarray(t), jnp.asarray(centres, float)
     F = R.shape[0]
-    # blocks of frames: the outlines of a long video would not fit at once
-    parts = [_bias_frames(camera, R[a:a + _BLOCK], t[a:a + _BLOCK], C, e1, e2, r, theta)
-             for a in range(0, F, _BLOCK)]
+    # blocks of frames (the outlines of a long video would not fit at once), the last one
+    # padded with its last pose so that one shape is compiled
+    parts = []
+    for a in range(0, F, _BLOCK):
+        idx = jnp.minimum(jnp.arange(a, a + _BLOCK), F - 1)
+        parts.append(_bias_frames(camera, R[idx], t[idx], C, e1, e2, r, theta)[:F - a])
     b = jnp.concatenate(parts) if parts else jnp.zeros((0, C.shape[0], 2))
     return jnp.where(jnp.asarray(known)[None, :, None], b, 0.0)
 
@@ -158,9 +162,16 @@ def correct_eccentricity(camera: Camera, object_points, image_points, resection,
     if np.shape(circles.normals) != (n, 3) or np.shape(circles.radii) != (n,):
         raise ValueError(f"argument 'circles': expected normals ({n}, 3) and radii ({n},), got "
                          f"{np.shape(circles.normals)} and {np.shape(circles.radii)}")
+    known = circles.known
+    nrm = np.linalg.norm(np.asarray(circles.normals, float), axis=-1)
+    bad = np.flatnonzero(known & ~((nrm > 0) & (np.asarray(circles.radii, float) > 0)))
+    if bad.size:
+        raise ValueError(f"argument 'circles': target {int(bad[0])} has a zero normal or a "
+                         f"radius that is not positive")
     valid = np.asarray(resection.status) == 0
     bias = np.asarray(circle_bias(camera, resection.R, resection.t, X, circles))
-    bias = np.where(valid[:, None, None] & np.isfinite(xy), bias, 0.0)
+    # a target seen edge-on (or at zero depth) has no finite centroid: left uncorrected
+    bias = np.where(valid[:, None, None] & np.isfinite(xy) & np.isfinite(bias), bias, 0.0)
     corrected = xy - bias
     again = resect(camera, X, corrected, progress=progress, **resect_options)
     return EccentricityCorrection(resection=again, image_points=corrected, bias=bias,

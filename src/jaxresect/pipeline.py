@@ -70,7 +70,8 @@ class Solved:
         image_points: ``(F, n, 2)`` the pixels the solve used (corrected for the
             eccentricity, moved with a rolling shutter).
         readout: the readout used (s; 0 for a global shutter).
-        timings: seconds per stage (``resection_s``, ``rolling_shutter_s``, ``smoothing_s``).
+        timings: seconds per stage (``resection_s``, ``eccentricity_s``, ``rolling_shutter_s``,
+            ``smoothing_s``).
         warnings: one line each.
     """
 
@@ -132,6 +133,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
             ecc = correct_eccentricity(camera, object_points, obs.xy, res, circles,
                                        interior=interior, fix=tuple(fix), robust=robust,
                                        sigma_px=sigma_px, progress=update)
+            jax.block_until_ready(ecc.resection.R)
         res, pixels = ecc.resection, ecc.image_points
         timings["eccentricity_s"] = time.perf_counter() - t0
     corr = None

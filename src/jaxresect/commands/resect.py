@@ -44,9 +44,11 @@ def register(sub):
 
 def add_solver_arguments(p):
     """Options shared by ``resect`` and ``run``."""
+    from ..io import DEFAULT_FPS
+
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate for the time column when the observations have none "
-                        "(default 29.97)")
+                        f"(default {DEFAULT_FPS})")
     p.add_argument("--reference", type=int, default=None, metavar="FRAME",
                    help="reference frame of the 6DOF (default: the first valid frame)")
     p.add_argument("--origin", default=None, metavar="X,Y,Z",
