@@ -437,8 +437,10 @@ def test_smooth_errors_name_the_argument(waves):
         jr.smooth(CAM, X, uv, fps=0, init=res)
     with pytest.raises(ValueError, match="argument 'object_points'"):
         jr.smooth(CAM, X[:5], uv, init=res)
-    with pytest.raises(ValueError, match="argument 'prior'"):
-        jr.smooth(CAM, X, uv, init=res, prior="constant-velocity")
+    with pytest.raises(ValueError, match="argument 'prior': unknown prior 'spline'"):
+        jr.smooth(CAM, X, uv, init=res, prior="spline")  # names are taken (issue 17)
+    with pytest.raises(ValueError, match="argument 'prior': expected a prior"):
+        jr.smooth(CAM, X, uv, init=res, prior=3.0)
     with pytest.raises(ValueError, match="learn=False"):
         jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
 
