@@ -296,7 +296,7 @@ CASES = [
     ("run-readout-2", lambda r: run_argv(r, "--sync-led", "5,5,3", "--readout", "2"),
      "argument --readout: seconds in [0, 1)"),
     ("run-readout-free", lambda r: run_argv(r, "--readout", "estimate", "--interior", "free"),
-     "argument --readout: the rolling-shutter model holds the interior"),
+     "argument --readout: the rolling-shutter model solves the six pose parameters"),
     ("run-sync-led-bad", lambda r: run_argv(r, "--sync-led", "5,5"), "argument '--sync-led'"),
     ("run-origin-nan", lambda r: run_argv(r, "--origin", "nan,0,0"), "argument --origin"),
     ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument 'period'"),

@@ -91,11 +91,10 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     known = circles.known
     normals = np.where(known[:, None], np.asarray(circles.normals, float), [0.0, 0.0, 1.0])
     normals = normals / np.linalg.norm(normals, axis=-1, keepdims=True)
-    radii = np.where(known, np.asarray(circles.radii, float), 0.0)
+    # an unknown circle gets a tiny one (no zero area), then a zero bias
+    r = jnp.asarray(np.where(known, np.asarray(circles.radii, float), 1e-6))
     e1, e2 = _axes(jnp.asarray(normals))
     theta = jnp.linspace(0.0, 2 * jnp.pi, int(vertices), endpoint=False)
-    # an unknown circle gets a tiny one (no zero area), then a zero bias
-    r = jnp.where(jnp.asarray(known), jnp.asarray(radii), 1e-6)
     R, t, C = jnp.asarray(R), jnp.asarray(t), jnp.asarray(centres, float)
     F = R.shape[0]
     # blocks of frames (the outlines of a long video would not fit at once), the last one

@@ -277,12 +277,9 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     option_number("--fps", fps, minimum=0, strict=True)
     option_number("--sigma-px", sigma_px, minimum=0, strict=True)
     option_number("--reference", reference_frame, minimum=0, integer=True)
-    from .rolling_shutter import parse_readout
+    from .rolling_shutter import check_readout_use, parse_readout
 
     readout = parse_readout(readout)
-    if readout and interior != "fixed":
-        raise ValueError("argument --readout: the rolling-shutter model holds the interior "
-                         "orientation (not with --interior free)")
     led_spec = None
     if sync_led is not None:
         from .tracking.sync import parse_led_spec
@@ -311,10 +308,8 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     check_output_dir(out_dir, force, names(*RUN_DIR_NAMES))
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
-    if readout and cam.height is None:
-        raise ValueError(f"argument --readout: the camera "
-                         f"{'' if isinstance(camera, jr.Camera) else str(camera) + ' '}has no "
-                         f"image size (the rows' times need the image height)")
+    check_readout_use(readout, cam, "given" if isinstance(camera, jr.Camera) else str(camera),
+                      interior)
     ids, X, target_sigmas = io.read_surveyed_targets(targets)
     check_targets(X, str(targets), interior)
     circles = io.read_target_circles(targets)

@@ -51,7 +51,7 @@ from .rotations import so3_exp, so3_log
 
 __all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
            "ReadoutEstimate", "deshear", "Correction", "correct_resection", "parse_readout",
-           "trajectory_derivatives", "smooth_corrected"]
+           "trajectory_derivatives", "smooth_corrected", "check_readout_use"]
 
 
 class RollingShutterResult(eqx.Module):
@@ -384,6 +384,20 @@ def parse_readout(value, option: str = "--readout"):
     return v
 
 
+def check_readout_use(readout, camera: Camera, camera_name: str, interior: str = "fixed",
+                      fix=()) -> None:
+    """The command line's checks of a (parsed) ``--readout`` against the other options and
+    the camera, before any work: one-line ``ValueError``."""
+    if not readout:
+        return
+    if interior != "fixed" or tuple(fix):
+        raise ValueError("argument --readout: the rolling-shutter model solves the six pose "
+                         "parameters (not with --interior free or --fix)")
+    if camera.height is None:
+        raise ValueError(f"argument --readout: the camera {camera_name} has no image size "
+                         f"(the rows' times need the image height)")
+
+
 @dataclasses.dataclass(frozen=True)
 class Correction:
     """:func:`correct_resection`'s answer.
@@ -557,22 +571,20 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     """
     from .smoothing import advancing_times, smooth_resection
 
-    def smooth(corr, report):
-        return smooth_resection(camera, object_points, corr.image_points, corr.resection,
-                                fps=fps, prior=prior, times=times, robust=robust,
-                                sigma_px=sigma_px, progress=report, **smooth_options)
+    def smooth(pixels, res, report):
+        return smooth_resection(camera, object_points, pixels, res, fps=fps, prior=prior,
+                                times=times, robust=robust, sigma_px=sigma_px,
+                                progress=report, **smooth_options)
 
     def half(k):  # the two smoothing passes share one progress bar
         return None if progress is None else (
             lambda done, total: progress(done + k * total, 2 * total))
 
     if correction is None:
-        return smooth_resection(camera, object_points, image_points, resection, fps=fps,
-                                prior=prior, times=times, robust=robust, sigma_px=sigma_px,
-                                progress=progress, **smooth_options), None
+        return smooth(image_points, resection, progress), None
     if not correction.readout:
-        return smooth(correction, progress), correction
-    first = smooth(correction, half(0))
+        return smooth(correction.image_points, correction.resection, progress), correction
+    first = smooth(correction.image_points, correction.resection, half(0))
     steps = advancing_times(times)  # the smoother's own times (a repeated stamp moved on)
     steps = np.arange(len(first.t)) / fps if steps is None else steps
     vel = trajectory_derivatives(first.R, first.t, steps, first.valid, order=2)
@@ -582,4 +594,4 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     again = dataclasses.replace(again, estimated=correction.estimated,
                                 estimate=correction.estimate, sigma=correction.sigma,
                                 warnings=correction.warnings)
-    return smooth(again, half(1)), again
+    return smooth(again.image_points, again.resection, half(1)), again

@@ -1128,7 +1128,6 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
     windows of that many frames unless ``chunk_frames`` says otherwise."""
     if chunk_frames is None and np.shape(image_points)[0] > 2 * AUTO_CHUNK_FRAMES:
         chunk_frames = AUTO_CHUNK_FRAMES
-    prior = _prior_of(prior)
     times = advancing_times(times)
     return smooth(camera, object_points, image_points, fps=fps, times=times, prior=prior,
                   init=resection,

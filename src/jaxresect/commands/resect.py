@@ -91,9 +91,6 @@ def check_solver_arguments(args) -> None:
     from ..rolling_shutter import parse_readout
 
     args.readout = parse_readout(getattr(args, "readout", None))
-    if args.readout and (args.interior != "fixed" or parse_fix(getattr(args, "fix", ""))):
-        raise ValueError("argument --readout: the rolling-shutter model solves the six pose "
-                         "parameters (not with --interior free or --fix)")
 
 
 def parse_fix(text: str) -> tuple[str, ...]:
@@ -101,11 +98,11 @@ def parse_fix(text: str) -> tuple[str, ...]:
     return tuple(f.strip() for f in (text or "").split(",") if f.strip())
 
 
-def print_eccentricity(ecc) -> None:
-    """One line on the eccentricity correction (None: nothing)."""
-    if ecc is None:
+def print_eccentricity(info) -> None:
+    """One line on the eccentricity correction (summary.json's ``eccentricity``; None:
+    nothing)."""
+    if not info:
         return
-    info = ecc.summary() if not isinstance(ecc, dict) else ecc
     print(f"eccentricity: {info['targets']} circular target(s) corrected, the imaged centroid "
           f"{info['rms_px']:.3f} px RMS (at most {info['max_px']:.3f} px) from the centre's "
           f"image")
@@ -160,9 +157,9 @@ def run(args) -> int:
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
-    if args.readout and camera.height is None:
-        raise ValueError(f"argument --readout: the camera {args.camera} has no image size "
-                         f"(the rows' times need the image height)")
+    from ..rolling_shutter import check_readout_use
+
+    check_readout_use(args.readout, camera, args.camera, args.interior, parse_fix(args.fix))
     ids, X, target_sigmas = io.read_surveyed_targets(args.targets)
     check_targets(X, args.targets, args.interior)
     circles = io.read_target_circles(args.targets)
@@ -190,7 +187,8 @@ def run(args) -> int:
         bridged = int(np.sum(np.asarray(sm.bridged)))
         print(f"smoothing: {type(sm.prior).__name__} prior learned "
               f"({sm.prior.describe().splitlines()[1].strip()}), {bridged} frame(s) bridged")
-    print_eccentricity(sol.eccentricity)
+    if sol.eccentricity is not None:
+        print_eccentricity(sol.eccentricity.summary())
     if sol.correction is not None:
         print_rolling_shutter(sol.correction.summary())
     xy = sol.image_points
