@@ -176,8 +176,10 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
         sm_ = smoothing.smooth_resection(sc.camera, Xs, xys, rs_, fps=FPS, times=sim_s.time)
         out[label] = errors(*sm_.to_opencv(), sim_s, np.asarray(rs_.status) == 0)
     for label, c_ in ((SM_RUN, corr), (SM_RUN + ", --readout estimate", corr_e)):
-        sm_, _ = smooth_corrected(sc.camera, X, xy, gs, c_, sim.time, fps=FPS)
+        sm_, again = smooth_corrected(sc.camera, X, xy, gs, c_, sim.time, fps=FPS)
         out[label] = errors(*sm_.to_opencv(), sim, ok)
+        if c_ is corr:  # its per-frame solve with the smoothed trajectory's derivatives
+            out[PF_SMD] = errors(*again.resection.to_opencv(), sim, ok)
     # the targets' eccentricity corrected first (targets file with nX,nY,nZ,radius)
     nt = len(sc.target_ids)
     circles = TargetCircles(np.asarray(sc.normals)[:nt], np.asarray(sc.radius)[:nt])
@@ -187,9 +189,10 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     out[ECC_GS] = errors(*ecc.resection.to_opencv(), sim, ok)
     out[ECC_RS] = errors(*corr_x.resection.to_opencv(), sim, ok)
     out[ECC_REC] = errors(*ecc_g.resection.to_opencv(), sim_g, np.asarray(g2.status) == 0)
-    sm_, _ = smooth_corrected(sc.camera, X, ecc.image_points, ecc.resection, corr_x, sim.time,
-                              fps=FPS)
+    sm_, again = smooth_corrected(sc.camera, X, ecc.image_points, ecc.resection, corr_x,
+                                  sim.time, fps=FPS)
     out[ECC_RS_SM] = errors(*sm_.to_opencv(), sim, ok)
+    out[ECC_PF_SMD] = errors(*again.resection.to_opencv(), sim, ok)
     sm_ = smoothing.smooth_resection(sc.camera, Xg, ecc_g.image_points, ecc_g.resection,
                                      fps=FPS, times=sim_g.time)
     out[ECC_REC_SM] = errors(*sm_.to_opencv(), sim_g, np.asarray(g2.status) == 0)
@@ -242,6 +245,11 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"global-shutter record {_ratio(out, ECC_RS, ECC_REC)} (issue: at most 1.5); "
               f"against the uncorrected GS model {_ratio(out, ECC_RS, GS_MODEL)}; smoothed "
               f"against the global-shutter record smoothed {_ratio(out, ECC_RS_SM, ECC_REC_SM)}",
+              f"- per frame with the smoothed trajectory's velocity and acceleration: against "
+              f"the global-shutter record {_ratio(out, PF_SMD, GS_REC)}; eccentricity "
+              f"corrected: against the global-shutter "
+              f"record {_ratio(out, ECC_PF_SMD, ECC_REC)}, against the GS model "
+              f"{_ratio(out, ECC_PF_SMD, ECC_GS)}",
               f"- correct_resection: {t_corr:.1f} s (rolling-shutter solve and the repeated "
               f"jr.resect); estimated readout {corr_e.readout * 1e3:.3f} +- "
               f"{corr_e.sigma * 1e3:.3f} ms",
@@ -250,6 +258,9 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"estimate_readout {t_est:.1f} s", ""]
 
 
+PF_SMD = ("per frame, the smoothed trajectory's velocity and acceleration (the second pass "
+          "of run --readout 0.025 --smooth)")
+ECC_PF_SMD = "eccentricity corrected: " + PF_SMD
 ECC_GS = "eccentricity corrected: global-shutter model, rolling-shutter record"
 ECC_RS = "eccentricity corrected: correct_resection (run --readout 0.025)"
 ECC_REC = "eccentricity corrected: global-shutter model, global-shutter record"
@@ -257,6 +268,7 @@ ECC_RS_SM = "eccentricity corrected, smoothed as run does: --readout 0.025"
 ECC_REC_SM = "eccentricity corrected, smoothed: global-shutter model, global-shutter record"
 SM_GS = "smoothed: global-shutter model, rolling-shutter record"
 GS_MODEL = "global-shutter model, rolling-shutter record"
+GS_REC = "global-shutter model, global-shutter record"
 SM_RS = "smoothed: correct_resection (run --readout 0.025), the moved pixels"
 SM_GS_REC = "smoothed: global-shutter model, global-shutter record"
 SM_RUN = ("smoothed twice (run/resect --readout 0.025 --smooth): the moved pixels, then again "

@@ -1,7 +1,7 @@
 """Gradients through jr.resect and jr.smooth at any video length (issue 20), against central
 differences of the eager calls: targets, focal length, observations, sigma_px; grad, jacfwd and
 jvp; padded lengths, invalid and planar frames, a robust loss, the free interior; d sigma /
-d targets; the smoother (learned prior included)."""
+d targets; the smoother (learned prior included, in windows too)."""
 
 import os
 import subprocess
@@ -294,3 +294,26 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     assert _rel(gx, fdx) < 1e-4, _rel(gx, fdx)
     with pytest.raises(ValueError, match="outside jax.jit"):
         jax.jit(heave_sigma)(jnp.asarray(X))
+
+
+def test_grad_through_smooth_in_windows(request):
+    """jr.smooth in windows (200 frames, windows of 64 + 32: four windows, the filter's
+    prediction carried from one to the next): the last frame's heave w.r.t. the targets,
+    with the prior learned on the whole record, against central differences of the eager
+    windowed calls."""
+    if _in_fresh_process(request):
+        return
+    from jaxresect.smoothing import SmoothOptions
+
+    X, uv = _wave_scene(200)
+    opts = SmoothOptions(tol=1e-7, max_iterations=50)
+    kw = dict(fps=30, options=opts, chunk_frames=64, overlap=32)
+    assert jr.smooth(CAM, X, uv, **kw).linearisation is None     # smoothed in windows
+
+    def heave(XX):
+        return jr.smooth(CAM, XX, uv, **kw).motion().values[-1, 2]
+
+    g = np.asarray(jax.grad(heave)(jnp.asarray(X)))
+    fd = central_difference(heave, X, h=1e-6)
+    assert np.all(np.isfinite(g))
+    assert _rel(g, fd) < 1e-4, _rel(g, fd)       # 2.3e-5 measured

@@ -119,7 +119,7 @@ def test_prior_errors_name_the_argument():
     with pytest.raises(ValueError, match="unknown prior"):
         P.prior_from_name("spline")
     # jr.smooth takes the names smooth_resection and the CLI take
-    from jaxresect.smoothing import _prior_of
+    from jaxresect.smoothing.smoother import _prior_of
 
     assert type(_prior_of("oscillator")) is P.DampedOscillator
     assert type(_prior_of("auto")) is type(_prior_of(None)) is P.ConstantVelocity

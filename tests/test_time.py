@@ -502,6 +502,19 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     far = np.abs(np.arange(sim.n_frames) - 20) >= 3
     np.testing.assert_allclose(np.asarray(cb.resection.t)[far], np.asarray(c.resection.t)[far],
                                rtol=0, atol=1e-12)
+    # the smoothed trajectory's velocity and acceleration instead of the neighbours': rotation
+    # better (0.943x measured), translation the same (1.025x); a garbage frame is bridged and
+    # moves the others only through the smoothed velocity (9.9 um measured, 2 % of a sigma)
+    cs = correct_resection(cam, X, xy, g, sim.time, 0.025, derivatives="smoothed")
+    assert cs.order == 2 and "smoothed" in cs.velocity and not cs.warnings
+    e_s = _pose_errors(sim, cs.resection.R, cs.resection.t)
+    assert e_s[1] < 0.97 * e_c[1] and e_s[0] < 1.05 * e_c[0], (e_s, e_c)
+    cbs = correct_resection(cam, X, bad, gb, sim.time, 0.025, derivatives="smoothed")
+    assert np.asarray(cbs.resection.status)[20] != 0
+    dt = np.abs(np.asarray(cbs.resection.t)[far] - np.asarray(cs.resection.t)[far]).max()
+    assert dt < 3e-5, dt
+    with pytest.raises(ValueError, match="argument 'derivatives'"):
+        correct_resection(cam, X, xy, g, sim.time, 0.025, derivatives="splines")
     with pytest.raises(ValueError, match="argument 'interior'"):
         correct_resection(cam, X, xy, g, sim.time, 0.025, interior="free")
     with pytest.raises(ValueError, match="argument 'readout': seconds in"):

@@ -14,16 +14,20 @@ parameters, fitted by BFGS.  So a call whose inputs are traced (``jax.grad``, ``
   report at the eager per-frame minima, differentiated through the implicit function theorem
   there, no search), the pooled ``sigma_px``, the chart, the linearisation, the Kalman
   smoother (covariances, evidence) and the MAP refinement (started at the eager MAP states;
-  implicit differentiation through its optimum, ``smoothing._map_states``).  Reverse mode
+  implicit differentiation through its optimum, ``smoothing._map._map_states``).  Reverse mode
   transposes that tangent.
 
 With ``learn=True`` (Whittle's likelihood, the default) the learned prior's response to the
 data is part of the derivative: the implicit function theorem at Whittle's optimum
 (:func:`_learned_prior`).  With ``learn="evidence"`` the learned prior is held at its fitted
 value (the derivative of the MAP trajectory under that prior).  With ``learn=False`` the
-prior's parameters are inputs like the others.  Not supported under :func:`jax.jit` or
-:func:`jax.vmap` (the host's choices need the inputs' values) nor with windows
-(``chunk_frames`` shorter than the video).
+prior's parameters are inputs like the others.
+
+In windows (``chunk_frames`` shorter than the video) the tangent follows the same windows
+(:func:`_resolve_windows`): each window's first state's prior is the filter's prediction from
+the window before, linearised at its MAP poses, and its tangent carries into the next window.
+Not supported under :func:`jax.jit` or :func:`jax.vmap` (the host's choices need the inputs'
+values).
 """
 
 from __future__ import annotations
@@ -35,6 +39,10 @@ import numpy as np
 
 from ._chart import mean_chart
 from ._eager_derivative import at_eager_answer, is_traced
+from .smoothing._frames import _frames_bucket
+from .smoothing._map import _solve_core, _Start
+from .smoothing._measurement import Linearisation, _Data, _linearise_initial
+from .smoothing.smoother import _frame_steps, smooth
 from .status import Status
 
 __all__ = ["smooth_traced"]
@@ -50,11 +58,10 @@ _NOT_EAGER = ("jaxresect.smooth: derivatives are taken at the eager solution, ou
 
 def smooth_traced(camera, object_points, image_points, visible, kw: dict):
     """:func:`jaxresect.smooth` (keyword arguments ``kw``) on traced inputs; see the module."""
-    from .smoothing import smooth
 
-    if kw["chunk_frames"] is not None and kw["chunk_frames"] < np.shape(image_points)[0]:
-        raise ValueError("argument 'chunk_frames': derivatives of jaxresect.smooth need the "
-                         "whole record in one window (chunk_frames=None)")
+    F = np.shape(image_points)[0]
+    chunk = kw["chunk_frames"]
+    windows = (chunk, kw["overlap"]) if chunk is not None and chunk < F else None
     if is_traced(visible, kw["init"]):
         raise ValueError("arguments 'visible' and 'init' cannot be traced (they select and "
                          "start; they have no derivative)")
@@ -72,13 +79,15 @@ def smooth_traced(camera, object_points, image_points, visible, kw: dict):
         vis, w = _weights(sm, np.asarray(values[2], dtype=float), visible, kw["robust"])
         fit = vis if kw["robust"] is None else vis & ~np.asarray(sm.raw.outliers)
         held = _Held(init=sm.raw.to_opencv(), fit=fit, w=w, prior=sm.prior, state=sm.state)
-        steps = sm.linearisation.steps
+        _, steps = _frame_steps(kw["times"], F, kw["fps"])
         cfg = _Config(valid=_Mask(np.asarray(sm.raw.status) == Status.OK),
                       learned=sm.learning is not None and sm.learning.method == "whittle",
-                      fps=sm.fps, options=sm.options, distorted=bool(sm.data.distorted),
-                      robust=kw["robust"], steps=None if steps is None else _Mask(
-                          np.asarray(steps)[:sm.R.shape[0]], float))
-        return lambda th: _resolve(th, held, cfg)
+                      fps=sm.fps, options=sm.options, distorted=values[0].has_distortion,
+                      robust=kw["robust"], steps=None if steps is None else _Mask(steps, float),
+                      windows=windows)
+        if windows is None:
+            return lambda th: _resolve(th, held, cfg)
+        return lambda th: _resolve_windows(th, held, cfg)
 
     sm, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
     return eqx.tree_at(lambda s: [getattr(s, k) for k in _FIELDS], sm,
@@ -141,15 +150,20 @@ class _Config(eqx.Module):
     robust: str | None = eqx.field(static=True)
     steps: _Mask | None = eqx.field(static=True, default=None)
     """``(F,)`` the intervals between frames (``smooth(times=)``), or None (``1 / fps``)."""
+    windows: tuple[int, int] | None = eqx.field(static=True, default=None)
+    """``(chunk_frames, overlap)`` when the answer was smoothed in windows, else None."""
+
+    @property
+    def window_size(self) -> int:
+        """The compiled frame count of one window (as :func:`~jaxresect.smooth` pads it)."""
+        return _frames_bucket(sum(self.windows))
 
 
-@eqx.filter_jit
-def _resolve(theta, held: _Held, cfg: _Config) -> dict:
-    """The smoothing solve in JAX as a function of ``theta`` with the eager answer's discrete
-    choices held (``held``, ``cfg``): what the tangents are taken of.  Compiled once per
-    shape and set of choices, so repeated derivatives (an optimisation over the targets, a
-    sensitivity study) reuse it."""
-    from . import smoothing as smo
+def _setup(theta, held: _Held, cfg: _Config, size: int):
+    """The smoothing problem in JAX as a function of ``theta`` with the eager answer's choices
+    held: the per-frame data and starting coordinates padded to ``size`` frames, the chart,
+    ``sigma_px``, the whole record's linearisation and the prior (learned: its response to
+    the data).  Shared by the one-window and the windowed tangents."""
     from .resection import report_at
 
     camera, X, x, sig, prior, pivot = theta
@@ -161,7 +175,6 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     x = jnp.asarray(x, dtype=float)
     F, n = x.shape[:2]
     valid = cfg.valid.a
-    robust = cfg.robust
     # the per-frame minima: the eager poses, differentiated through the implicit function
     # theorem there (the final eager adjustment is plain least squares on the fitted targets)
     raw = report_at(camera, X, x, held.fit, held.init)
@@ -175,10 +188,7 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     vR = jnp.asarray(valid)
     chart = mean_chart(jnp.where(vR[:, None, None], raw.R, jnp.eye(3)),
                        jnp.where(vR[:, None], raw.t, 0.0), vR, pivot)
-    # one device: the tangent program is not sharded (the answer was, with ``devices``)
-    mesh, put = None, jnp.asarray
-    Fb = smo._frames_bucket(F)
-    pad = Fb - F
+    pad = size - F
 
     def padded(a, fill=0.0):
         if pad == 0:
@@ -196,28 +206,105 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     z0 = jnp.where(vk[:, None], jax.vmap(chart.from_pose)(Rw, tw), 0.0)
     obs = jnp.where(jnp.asarray(w)[..., None], x, 0.0)
     shared = X.ndim == 2
-    data = smo._Data(points=X if shared else put(padded(X)), observed=put(padded(obs)),
-                     weights=put(padded(jnp.asarray(w, dtype=float))), used=put(jnp.asarray(vk)),
-                     camera=camera, sigma=sigma, robust=robust,
+    # one device: the tangent program is not sharded (the answer was, with ``devices``)
+    data = _Data(points=X if shared else padded(X), observed=padded(obs),
+                     weights=padded(jnp.asarray(w, dtype=float)), used=jnp.asarray(vk),
+                     camera=camera, sigma=sigma, robust=cfg.robust,
                      distorted=cfg.distorted or is_traced(camera.dist),
                      robust_scale=float(opts.robust_scale), shared_points=shared)
-    L, nu, used, const, _, Rbar, y, _ = smo._linearise_initial(data, chart, put(z0), mesh)
+    L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, None)
     dt = 1.0 / cfg.fps
     steps = None if cfg.steps is None else padded(jnp.asarray(cfg.steps.a), dt)
-    lin = smo.Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt, steps=steps)
+    lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt, steps=steps)
     if learned:
         prior = _learned_prior(prior, y[:F], valid, Rbar, dt,
                                None if cfg.steps is None else cfg.steps.a)
+    return data, z0, chart, prior, lin
+
+
+def _outputs(out: dict, sigma) -> dict:
+    """:func:`~jaxresect.smoothing._map._solve_core`'s outputs under the names of
+    :class:`~jaxresect.smoothing.Smoothed`'s fields."""
+    return {"R": out["R"], "t": out["t"], "covariance": out["cov"],
+            "pose_covariance": out["pose_cov"], "coordinates": out["z"], "state": out["s"],
+            "state_sigmas": jnp.sqrt(jnp.clip(out["state_var"], 0.0)), "rms_px": out["rms"],
+            "sigma_px": sigma, "log_evidence_value": out["log_evidence"]}
+
+
+@eqx.filter_jit
+def _resolve(theta, held: _Held, cfg: _Config) -> dict:
+    """The smoothing solve in JAX as a function of ``theta`` with the eager answer's discrete
+    choices held (``held``, ``cfg``): what the tangents are taken of.  Compiled once per
+    shape and set of choices, so repeated derivatives (an optimisation over the targets, a
+    sensitivity study) reuse it."""
+    F = theta[2].shape[0]
+    data, _, chart, prior, lin = _setup(theta, held, cfg, _frames_bucket(F))
     # the refinement starts at the eager MAP states (the minimum under the prior's value)
-    out = smo._solve_core(prior, lin.interval, data, chart, lin, opts, None, mesh,
+    out = _solve_core(prior, lin.interval, data, chart, lin, cfg.options, None, None,
                           s_known=held.state)
-    sl = slice(0, F)
-    return {"R": out["R"][sl], "t": out["t"][sl], "covariance": out["cov"][sl],
-            "pose_covariance": out["pose_cov"][sl], "coordinates": out["z"][sl],
-            "state": out["s"][sl],
-            "state_sigmas": jnp.sqrt(jnp.clip(out["state_var"][sl], 0.0)),
-            "rms_px": out["rms"][sl], "sigma_px": sigma,
-            "log_evidence_value": out["log_evidence"]}
+    return {k: v if k in ("sigma_px", "log_evidence_value") else v[:F]
+            for k, v in _outputs(out, data.sigma).items()}
+
+
+@eqx.filter_jit
+def _resolve_windows(theta, held: _Held, cfg: _Config) -> dict:
+    """:func:`_resolve` for an answer smoothed in windows (``chunk_frames``): the same windows
+    as :func:`~jaxresect.smooth`, each window's first state's prior the filter's prediction
+    from the window before (so the derivative carries across windows), the windows one
+    :func:`jax.lax.scan` over :func:`_window` (one compiled body)."""
+    chunk, overlap = cfg.windows
+    F = theta[2].shape[0]
+    size = cfg.window_size
+    starts = np.arange(0, F, chunk)
+    data, z0, chart, prior, lin = _setup(theta, held, cfg, int(starts[-1]) + size)
+    D = held.state.shape[1]
+    s_known = jnp.zeros((int(starts[-1]) + size, D)).at[:F].set(held.state)
+    _, _, P0, _ = prior.state_space(lin.dt)
+
+    def one(carry, window):
+        m, P = carry
+        a, n_in, keep = window
+        out = _window(data, z0, lin.steps, chart, prior, s_known, m, P, a, n_in, keep,
+                      size=size, options=cfg.options, dt=lin.dt)
+        nxt = (out.pop("m_next"), out.pop("P_next"))
+        return nxt, {key: v if key == "log_evidence" else v[:chunk] for key, v in out.items()}
+
+    windows = (jnp.asarray(starts), jnp.asarray(np.minimum(chunk + overlap, F - starts)),
+               jnp.asarray(np.minimum(chunk, F - starts), jnp.int32))
+    _, parts = jax.lax.scan(one, (jnp.zeros(D, P0.dtype), P0), windows)
+    out = {key: v.reshape((-1,) + v.shape[2:])[:F] for key, v in parts.items()
+           if key != "log_evidence"}
+    out["log_evidence"] = jnp.sum(parts["log_evidence"])
+    return _outputs(out, data.sigma)
+
+
+def _window(data, z0, steps, chart, prior, s_known, m, P, a, n_in, keep, *, size: int,
+            options, dt: float) -> dict:
+    """One window of :func:`_resolve_windows`: frames ``a .. a + n_in - 1`` of the padded
+    record (``data``, ``z0``, ``steps``), solved with the first state's prior ``N(m, P)``;
+    the outputs of its ``keep`` first frames are the answer's."""
+    def part(arr):
+        return jax.lax.dynamic_slice_in_dim(arr, a, size, 0)
+
+    inside = jnp.arange(size) < n_in
+    used = part(data.used) & inside
+    d = eqx.tree_at(lambda q: (q.observed, q.weights, q.used), data,
+                    (part(data.observed), part(data.weights) * inside[:, None], used))
+    if not data.shared_points:
+        d = eqx.tree_at(lambda q: q.points, d, part(data.points))
+    zw = jnp.where(used[:, None], part(z0), 0.0)
+    L, nu, u, const, const_f, *_ = _linearise_initial(d, chart, zw, None)
+    st = None if steps is None else jnp.where(inside, part(steps), dt)
+    lin = Linearisation(L=L, nu=nu, used=u, constant=const, dt=dt, steps=st)
+    P = 0.5 * (P + P.T)
+    Pinv = jnp.linalg.inv(P)
+    start = _Start(m0=m, P0=P, P0inv=0.5 * (Pinv + Pinv.T))
+    out = _solve_core(prior, lin.interval, d, chart, lin, options, start, None, keep,
+                          s_known=part(s_known), known=inside)
+    kept = jnp.arange(size) < keep
+    out["log_evidence"] = out.pop("kept_loglik") + jnp.sum(jnp.where(kept, const_f, 0.0))
+    return {key: out[key] for key in ("R", "t", "z", "s", "cov", "pose_cov", "state_var",
+                                      "rms", "log_evidence", "m_next", "P_next")}
 
 
 def _learned_prior(prior, y, valid, R, dt, steps=None):

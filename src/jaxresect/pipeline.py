@@ -142,6 +142,8 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
 
         t0 = time.perf_counter()
         with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
+            # the neighbours' velocity: frames stay independent; with smoothing to follow,
+            # smooth_corrected repeats it with the smoothed trajectory's derivatives
             corr = correct_resection(camera, object_points, pixels, res, times, readout,
                                      fix=fix, robust=robust, sigma_px=sigma_px,
                                      progress=update)
@@ -207,7 +209,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         seeds / pattern: where the targets are (first-frame clicks, or a coded pattern).
         smooth: ``None``/``"none"`` for per-frame values only, ``"auto"`` (default: the
             smoother's default learned prior) or a prior name (see
-            :func:`jaxresect.smoothing.prior_from_name`).
+            :func:`jaxresect.priors.prior_from_name`).
         reference_frame: the 6DOF reference (video frame number; default the first valid one).
         origin: reference point of surge/sway/heave (structure coordinates, m).
         fps: frame-rate override.

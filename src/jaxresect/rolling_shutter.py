@@ -444,9 +444,9 @@ class Correction:
 
 
 def correct_resection(camera: Camera, object_points, image_points, resection, times,
-                      readout, *, order: int = 1, passes: int = 2, interior: str = "fixed",
-                      fix=(), robust=None, sigma_px=None, options=None,
-                      progress=None) -> Correction:
+                      readout, *, derivatives: str = "neighbours", order: int = 1,
+                      passes: int = 2, interior: str = "fixed", fix=(), robust=None,
+                      sigma_px=None, options=None, progress=None) -> Correction:
     """The per-frame solve with a rolling shutter (module docstring).
 
     Args:
@@ -459,7 +459,19 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         readout: seconds top to bottom, or ``"estimate"`` (:func:`estimate_readout`, with
             its sigma; when the record cannot tell it from 0, or it comes out negative, 0 is
             used with a warning).
-        order, passes: as for :func:`rs_resect`.
+        derivatives: where the pose velocity (and acceleration) over the readout come from:
+            ``"neighbours"`` (default): the neighbouring frames (``order``, ``passes``), so
+            the frames stay independent beyond their neighbours.  ``"smoothed"``: first the
+            neighbours, then once more the smoothed trajectory's velocity and acceleration
+            (:func:`trajectory_derivatives` of :func:`jaxresect.smoothing.smooth_resection`
+            run on the moved pixels: the second order without the noise that second
+            differences amplify); the answer is still each frame's own adjustment (what
+            ``run/resect --readout --smooth`` write as the ``raw_*`` columns).  On the
+            rendered 10 s record of docs/time.md with the targets' circles known, the
+            smoothed derivatives take the per-frame rotation error from 3.15x to 1.32x the
+            same scene filmed with a global shutter.  When the record cannot be smoothed
+            (fewer than two valid frames) the neighbours' are used, with a warning.
+        order, passes: as for :func:`rs_resect` (the neighbours' solve).
         interior, fix, robust, sigma_px, options, progress: passed to the repeated
             :func:`jaxresect.resect` (``interior="free"`` and ``fix`` are refused: the
             rolling-shutter model solves the six pose parameters).
@@ -467,8 +479,12 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     The frames with a valid pose give the velocities; they and the frames that failed only
     the poor-fit test (a shear can fail it) are re-solved, and the repeated adjustment
     decides their status.  Other frames keep zero velocity: their pixels and answer are
-    unchanged.  A frame's correction uses its neighbours' poses (the velocity): a bad frame
-    can change the answer of the two frames on either side, no other.
+    unchanged.  A frame's correction uses its neighbours' poses (the velocity): with
+    ``derivatives="neighbours"`` a bad frame can change the answer of the two frames on
+    either side, no other; with ``"smoothed"`` a frame the per-frame solve marks invalid is
+    bridged by the smoother (it informs no other frame), and a valid frame moves its
+    neighbours' correction only through the smoothed velocity (a pixel shift of the order of
+    the readout times the velocity's change).
     """
     readout = parse_readout(readout, "'readout'")
     if camera.height is None:
@@ -479,6 +495,9 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
                          "pose parameters, the interior held ('fixed', nothing in 'fix')")
     if order not in (1, 2):
         raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
+    if derivatives not in ("smoothed", "neighbours"):
+        raise ValueError(f"argument 'derivatives': 'smoothed' or 'neighbours', got "
+                         f"{derivatives!r}")
     xy = np.asarray(image_points, float)
     F = xy.shape[0]
     times = np.asarray(times, float)
@@ -489,9 +508,31 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         raise ValueError(f"argument 'resection': {np.asarray(resection.R).shape[0]} frames, "
                          f"the observations have {F}")
     opts = {"fix": tuple(fix), "robust": robust, "sigma_px": sigma_px, "options": options}
+
+    def smoothed(corr: Correction) -> Correction:
+        if derivatives == "neighbours" or not corr.readout:
+            return corr
+        from .smoothing import advancing_times, smooth_resection
+
+        steps = advancing_times(times)
+        if steps is None:
+            return corr
+        fps = 1.0 / float(np.median(np.diff(steps)))
+        try:
+            first = smooth_resection(camera, object_points, corr.image_points, corr.resection,
+                                     fps=fps, times=steps, robust=robust, sigma_px=sigma_px)
+        except ValueError as exc:
+            return dataclasses.replace(corr, warnings=corr.warnings + (
+                f"the rolling-shutter correction used the neighbouring frames' velocity: the "
+                f"record could not be smoothed ({exc})",))
+        again = _again(camera, object_points, xy, resection, times, corr, first, steps)
+        return dataclasses.replace(again, estimated=corr.estimated, estimate=corr.estimate,
+                                   sigma=corr.sigma, warnings=corr.warnings)
+
     if readout != "estimate":
-        return _corrected(camera, object_points, xy, resection, times, float(readout),
-                          order=order, passes=passes, opts=opts, progress=progress)
+        return smoothed(_corrected(camera, object_points, xy, resection, times,
+                                   float(readout), order=order, passes=passes, opts=opts,
+                                   progress=progress))
     R, t = np.asarray(resection.R), np.asarray(resection.t)
     est = estimate_readout(camera, object_points, _fit_pixels(xy, resection), R, t,
                            times, valid=np.asarray(resection.status) == 0, order=order)
@@ -513,8 +554,8 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         used = 0.0
     corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
                       passes=passes, opts=opts, progress=progress)
-    return dataclasses.replace(corr, estimated=True, estimate=estimate, sigma=sigma,
-                               warnings=() if warning is None else (warning,))
+    return smoothed(dataclasses.replace(corr, estimated=True, estimate=estimate, sigma=sigma,
+                                        warnings=() if warning is None else (warning,)))
 
 
 def _fit_pixels(xy, resection):
@@ -587,11 +628,19 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     first = smooth(correction.image_points, correction.resection, half(0))
     steps = advancing_times(times)  # the smoother's own times (a repeated stamp moved on)
     steps = np.arange(len(first.t)) / fps if steps is None else steps
-    vel = trajectory_derivatives(first.R, first.t, steps, first.valid, order=2)
-    again = _corrected(camera, object_points, np.asarray(image_points, float), resection,
-                       np.asarray(times, float), correction.readout, order=2, passes=1,
-                       opts=correction.solve_options, velocity=vel)
+    again = _again(camera, object_points, image_points, resection, times, correction, first,
+                   steps)
     again = dataclasses.replace(again, estimated=correction.estimated,
                                 estimate=correction.estimate, sigma=correction.sigma,
                                 warnings=correction.warnings)
     return smooth(again.image_points, again.resection, half(1)), again
+
+
+def _again(camera, object_points, image_points, resection, times, correction: Correction,
+           smoothed, steps) -> Correction:
+    """The rolling-shutter correction of the global-shutter ``resection`` repeated with the
+    ``smoothed`` trajectory's velocity and acceleration (at the frames' times ``steps``)."""
+    vel = trajectory_derivatives(smoothed.R, smoothed.t, steps, smoothed.valid, order=2)
+    return _corrected(camera, object_points, np.asarray(image_points, float), resection,
+                      np.asarray(times, float), correction.readout, order=2, passes=1,
+                      opts=correction.solve_options, velocity=vel)

@@ -1,0 +1,65 @@
+"""The smoothing pass: the whole trajectory's MAP estimate under a learned motion prior.
+
+>>> sm = jr.smooth(cam, object_points, image_points, fps=29.97)   # prior learned from the data
+>>> rvecs, tvecs = sm.to_opencv()          # smoothed object -> camera poses, (F, 3) each
+>>> sm.covariance, sm.sigmas               # posterior of the pose coordinates, per frame
+>>> sm.prior                               # the fitted prior (physical units)
+>>> sm.motion().values                     # surge, sway, heave (m), roll, pitch, yaw (deg)
+
+**Model.**  The state of frame ``k`` holds the structure's pose coordinates ``z_k`` (pivot
+displacement and rotation vector in the chart centre's structure axes, :mod:`jaxresect._chart`)
+and, depending on the prior, their derivatives or oscillator states (:mod:`jaxresect.priors`):
+six independent linear SDEs sampled exactly at ``dt = 1 / fps``, or over each frame's own
+interval when the frames' ``times`` are given (dropped frames, variable rate: a transition
+and process noise per step, :meth:`~jaxresect.priors.Prior.state_space`).  The measurements
+are the reprojection residuals of every visible target of every frame with a valid per-frame
+pose, through the same camera model as :func:`jaxresect.resect` (OpenCV distortion), with the
+pixel noise ``sigma_px`` (default: the pooled ``sigma0`` of the per-frame resections) and an
+optional robust loss.  The estimate minimises
+
+    1/2 sum_k (x_{k+1} - A x_k)^T Q^-1 (x_{k+1} - A x_k) + 1/2 x_0^T P0^-1 x_0
+        + sum_k sum_i rho(|v_ki|^2) / (2 sigma_px^2),       v_ki = observed - projected (px)
+
+**Solver.**  (1) Per-frame resections (``init``, default :func:`jaxresect.resect`) give each
+frame's pose and its information ``H_k = J^T J / sigma^2``; (2) the prior's parameters are
+learned from them (:mod:`jaxresect._learning`); (3) one Gauss-Newton step linearised there —
+a Kalman filter and modified Bryson-Frazier smoother (:mod:`jaxresect._kalman`), O(F) —
+gives the trajectory, the posterior covariances and the evidence; (4) quasi-Newton
+refinement with the *exact* gradient of the full reprojection objective and the Gauss-Newton
+Hessian of step (3) (only the cheap mean recursions rerun) until no frame's targets move by
+more than ``tol`` pixels.  Updates are additive in the pose coordinates (the chart's
+retraction, :mod:`jaxresect._chart`).
+
+**Gaps.**  A frame without a valid per-frame pose (too few targets, a failed resection)
+contributes no measurement: its pose is the prior's interpolation (or extrapolation at the
+ends) between the measured frames, and its posterior uncertainty grows with the distance to
+them.  It keeps ``status`` 0 with ``bridged`` True.
+
+**Derivatives.**  ``jax.grad``/``jacfwd``/``jvp`` of :func:`smooth` itself, with respect to
+the targets, the camera, the observations, ``sigma_px`` and (``learn=False``) the prior, go
+through :mod:`jaxresect._smooth_gradients` (the eager answer, with the tangent of the same
+solve).  The MAP trajectory is differentiable with respect to the prior's
+parameters (and the observations) by implicit differentiation through the optimum
+(``_map_states``, a custom JVP; the tangent system — the exact Hessian of the objective,
+block tridiagonal, assembled per block: the prior's constant blocks plus each frame's 6 x 6
+measurement Hessian — is solved by :mod:`jaxresect._blocktri`).  The evidence
+(:meth:`Smoothed.log_evidence`) is differentiable through the Kalman filter.
+
+**Scale-out.**  ``devices=`` (default: all local devices) shards the frames over a
+``jax.sharding.Mesh`` on a ``"frames"`` axis: the padded per-frame arrays are placed with a
+``NamedSharding`` and every per-frame part (linearisation, reprojection costs and gradients,
+RMS) is constrained to that sharding, so each device computes its own frames; their results
+are gathered (replicated) before the time recursions and the sums over frames, which
+therefore run in the same order whatever the number of devices (the answer agrees to
+rounding, 1e-8 tested).  ``chunk_frames=`` smooths a long video in windows with the Kalman
+filter's state carried from one window to the next (see :func:`smooth`): working memory is
+one window, whatever the video's length.  :meth:`Smoothed.resolve` and
+:meth:`Smoothed.log_evidence` (which may be traced, inside ``jit``/``grad``) use no mesh.
+"""
+
+from ._measurement import Linearisation
+from .result import Smoothed, SmoothOptions
+from .smoother import AUTO_CHUNK_FRAMES, advancing_times, default_prior, smooth, smooth_resection
+
+__all__ = ["SmoothOptions", "Smoothed", "Linearisation", "smooth", "smooth_resection",
+           "default_prior", "advancing_times", "AUTO_CHUNK_FRAMES"]

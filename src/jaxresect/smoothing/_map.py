@@ -1,0 +1,254 @@
+"""The smoother's MAP solve: the objective (prior plus measurements), one Gauss-Newton step by
+the Kalman filter and smoother, quasi-Newton refinement with the exact gradient, and the
+implicit derivative of the optimum (:func:`_map_states`)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.sharding import Mesh
+from jaxtyping import Array, Float
+
+from .. import _blocktri as bt
+from .. import _kalman as kal
+from .. import _linalg as _la
+from .._chart import Chart
+from ..priors import Prior
+from ..status import Status
+from ._frames import _per_frame, _replicated
+from ._measurement import (
+    Linearisation,
+    _Data,
+    _frame_cost,
+    _frame_gradient,
+    _measurements,
+    _project,
+    _whiten,
+)
+
+
+class _Start(eqx.Module):
+    """The prior of a window's first state (smoothing in windows): the filter's prediction
+    ``N(m0, P0)`` given the frames before the window; ``P0inv`` its inverse."""
+
+    m0: Float[Array, " D"]
+    P0: Float[Array, "D D"]
+    P0inv: Float[Array, "D D"]
+
+
+def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
+    A, Q, P0, C = prior.state_space(dt)
+    if start is None:
+        return kal.Model(A=A, Q=Q, P0=P0, C=C)
+    return kal.Model(A=A, Q=Q, P0=start.P0, C=C, m0=start.m0)
+
+
+def _prior_inverses(prior: Prior, dt):
+    """``Q^-1`` (``(D, D)``, or ``(F, D, D)`` for per-step intervals ``dt (F,)``) and
+    ``P0^-1``, inverted per DOF block."""
+    _, Q, P0 = prior.per_dof(dt)
+    m = prior.order
+    inv = jax.vmap(lambda M: _la.spd_inverse(M)[0])
+    eye = jnp.eye(6, dtype=Q.dtype)
+
+    def blockdiag(B):
+        return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m, 6 * m))
+
+    Qinv = inv(Q.reshape(-1, m, m)).reshape(Q.shape)
+    return blockdiag(Qinv), blockdiag(inv(P0))
+
+
+def _objective(s, prior: Prior, dt, data: _Data, chart: Chart, start: _Start | None = None,
+               mesh: Mesh | None = None):
+    """The MAP objective of the state trajectory ``s (F, D)`` (the first state's prior from
+    ``start`` when given)."""
+    model = _model(prior, dt, start)
+    z = s @ model.C.T
+    w = data.weights * data.used[:, None].astype(s.dtype)
+    meas = _per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data, mesh,
+                      z, w)
+    return _prior_cost(s, prior, dt, start) + jnp.sum(meas)
+
+
+def _hessian_blocks(matvec, F: int, D: int, dtype):
+    """Blocks of a symmetric block-tridiagonal operator from ``3 D`` products (each probe
+    excites every third frame, so the neighbours of a frame never overlap)."""
+    k = jnp.arange(F)
+    probes = jnp.zeros((3, D, F, D), dtype)
+    probes = probes.at[k % 3, :, k, :].set(jnp.broadcast_to(jnp.eye(D, dtype=dtype), (F, D, D)))
+    out = jax.vmap(matvec)(probes.reshape(3 * D, F, D)).reshape(3, D, F, D)
+    diag = jnp.swapaxes(out[k % 3, :, k, :], -1, -2)
+    sub = jnp.swapaxes(out[(k[:-1]) % 3, :, k[:-1] + 1, :], -1, -2)
+    return bt.BlockTridiagonal(diag=0.5 * (diag + jnp.swapaxes(diag, -1, -2)), sub=sub)
+
+
+def _objective_hessian(s, prior: Prior, dt, data: _Data, chart: Chart,
+                       start: _Start | None = None, mesh: Mesh | None = None):
+    """The exact Hessian of :func:`_objective` at ``s``, block tridiagonal: the prior's part
+    (quadratic: its blocks from ``3 D`` products of the prior's cost alone, O(F D^2) each) plus
+    the measurements' part, block diagonal (each frame's ``6 x 6`` Hessian in its pose
+    coordinates, mapped to the state by ``C``)."""
+    F, D = s.shape
+    model = _model(prior, dt, start)
+
+    prior_gradient = jax.grad(lambda ss: _prior_cost(ss, prior, dt, start))
+    zeros = jnp.zeros_like(s)
+    T = _hessian_blocks(lambda v: jax.jvp(prior_gradient, (zeros,), (v,))[1], F, D, s.dtype)
+    w = data.weights * data.used[:, None].astype(s.dtype)
+    Hz = _per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
+        data, chart, zz, p, o, ww), data, mesh, s @ model.C.T, w)
+    Hm = jnp.einsum("di,fde,ej->fij", model.C, Hz, model.C)
+    Hm = 0.5 * (Hm + jnp.swapaxes(Hm, -1, -2))
+    return bt.BlockTridiagonal(diag=T.diag + Hm, sub=T.sub)
+
+
+def _prior_cost(s, prior: Prior, dt, start: _Start | None = None):
+    """The prior's part of :func:`_objective`."""
+    model = _model(prior, dt, start)
+    Qinv, P0inv = _prior_inverses(prior, dt)
+    r0 = s[0]
+    if start is not None:
+        P0inv, r0 = start.P0inv, s[0] - start.m0
+    if model.per_step:
+        e = s[1:] - jnp.einsum("fij,fj->fi", model.A[:-1], s[:-1])
+        return 0.5 * (r0 @ P0inv @ r0 + jnp.einsum("fi,fij,fj->", e, Qinv[:-1], e))
+    e = s[1:] - s[:-1] @ model.A.T
+    return 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
+
+
+@eqx.filter_custom_jvp
+def _map_states(s1, prior, data, chart, gains, start, *, dt, opts, mesh):
+    """The MAP states (:func:`_refine` from ``s1``) and ``[steps, converged]``.  Its
+    derivative is the implicit function theorem at the optimum: ``ds = -H^-1 d(grad)``, with
+    ``H`` the exact Hessian (:func:`_objective_hessian`, assembled per block) and
+    ``d(grad)`` the objective gradient's tangent at the optimum, the states held."""
+    s, it, done = _refine(prior, dt, data, chart, gains, s1, opts, start, mesh)
+    return s, jnp.stack([it, done]).astype(s.dtype)
+
+
+@_map_states.def_jvp
+def _map_states_jvp(primals, tangents, *, dt, opts, mesh):
+    s1, prior, data, chart, gains, start = primals
+    s, aux = _map_states(*primals, dt=dt, opts=opts, mesh=mesh)
+    theta = (prior, data, chart, start)
+    t_theta = tangents[1:4] + tangents[5:]
+    diff, nondiff = eqx.partition(theta, eqx.is_inexact_array)
+    t_diff = jax.tree_util.tree_map(
+        lambda p, t: t if p is None or t is not None else jnp.zeros_like(p), diff, t_theta,
+        is_leaf=lambda a: a is None)
+    if not jax.tree_util.tree_leaves(t_theta):
+        return (s, aux), (jnp.zeros_like(s), jnp.zeros_like(aux))
+
+    def grad_at_s(dd):
+        p, d, c, st = eqx.combine(dd, nondiff)
+        return jax.grad(lambda ss: _objective(ss, p, dt, d, c, st, mesh))(s)
+
+    _, dg = jax.jvp(grad_at_s, (diff,), (t_diff,))
+    T = _objective_hessian(s, prior, dt, data, chart, start, mesh)
+    ds = jax.lax.custom_linear_solve(lambda v: bt.matvec(T, v), -dg,
+                                     lambda _, b: bt.solve(T, b, levels=0).x, symmetric=True)
+    return (s, aux), (ds, jnp.zeros_like(aux))
+
+
+def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
+            start: _Start | None = None, mesh: Mesh | None = None):
+    """Quasi-Newton steps from ``s1`` with the exact gradient and the frozen Gauss-Newton
+    Hessian of the first step; returns ``(s, steps, converged)``."""
+    model = _model(prior, dt, start)
+    C = model.C
+    Hs = gains.Hs
+    used = jnp.any(Hs != 0, axis=(1, 2))
+
+    def b_at(s):
+        g = _per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww), data,
+                       mesh, s @ C.T, data.weights * used[:, None])
+        return jnp.einsum("fde,fe->fd", Hs, s) + (g * used[:, None]) @ C
+
+    def cost(s):
+        return _objective(s, prior, dt, data, chart, start, mesh)
+
+    def cond(state):
+        it, _, _, done = state
+        return (it < opts.max_iterations) & ~done
+
+    def body(state):
+        it, s, c, _ = state
+        s_new = kal.resolve(model, gains, b_at(s))
+        step = s_new - s
+
+        def shrink(carry):
+            alpha, _ = carry
+            return alpha * 0.5, cost(s + 0.5 * alpha * step)
+
+        c_new = cost(s_new)
+        alpha, c_try = jax.lax.while_loop(
+            lambda carry: (carry[1] > c) & (carry[0] > 1.0 / 64), shrink, (1.0, c_new))
+        s_next = s + alpha * step
+        ds = alpha * step
+        px = data.sigma * jnp.sqrt(jnp.max(jnp.einsum("fd,fde,fe->f", ds, Hs, ds)))
+        return it + 1, s_next, jnp.minimum(c_try, c), px <= opts.tol
+
+    state = (jnp.asarray(0), s1, cost(s1), jnp.asarray(False))
+    it, s, _, done = jax.lax.while_loop(cond, body, state)
+    return s, it, done
+
+
+@eqx.filter_jit
+def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
+                start: _Start | None = None, mesh: Mesh | None = None, keep=None,
+                s_known=None, known=None):
+    """The MAP solve.  ``start``: the first state's prior (windows); ``mesh``: shard the
+    per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
+    frames of this window that are kept (windows; then the filter's prediction for the next
+    window's first frame and the evidence of the kept frames are returned too);
+    ``s_known``: ``(F, D)`` the MAP states already found (an eager answer being
+    differentiated), where the refinement starts instead of the Kalman smoother's mean
+    (padded frames beyond them start there still); ``known``: ``(F,)`` which rows of a
+    window-sized ``s_known`` to start from (the others start at the smoother's mean)."""
+    model = _model(prior, dt, start)
+    first = kal.smooth(model, lin.L, lin.nu, lin.used, covariance=True)
+    gains = jax.lax.stop_gradient(first.gains)
+    s1 = jax.lax.stop_gradient(first.mean)
+    if s_known is not None and known is not None:
+        s1 = jnp.where(known[:, None], jax.lax.stop_gradient(s_known), s1)
+    elif s_known is not None:
+        n_known = s_known.shape[0]
+        s1 = s1.at[:n_known].set(jax.lax.stop_gradient(s_known))
+    aux = {}
+
+    s, aux_f = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)
+    aux_f = jax.lax.stop_gradient(aux_f)
+    aux.update(iterations=aux_f[0].astype(jnp.int32), converged=aux_f[1] > 0.5)
+    z = s @ model.C.T
+    R, t = jax.vmap(chart.to_pose)(z)
+    Jc = jax.vmap(chart.camera_jacobian)(z)
+    pose_cov = jnp.einsum("fij,fjk,flk->fil", Jc, first.pose_cov, Jc)
+    # RMS reprojection error at the smoothed poses (all visible targets)
+    proj = _per_frame(lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p),
+                      data, mesh, z, data.weights)
+    vis = data.weights > 0
+    e2 = jnp.where(vis, jnp.sum((data.observed - proj) ** 2, -1), 0.0)
+    rms = jnp.sqrt(jnp.sum(e2, -1) / jnp.maximum(jnp.sum(vis, -1), 1))
+    rms = jnp.where(jnp.sum(vis, -1) > 0, rms, jnp.nan)
+    finite = jnp.all(jnp.isfinite(z), -1) & jnp.all(jnp.isfinite(first.pose_cov), (-1, -2))
+    status = jnp.where(finite & first.ok, Status.OK, Status.DEGENERATE_GEOMETRY)
+    logev = first.loglik + lin.constant
+    if keep is not None:
+        # the next window's prior: the filter's prediction of frame `keep` from the kept
+        # frames, their measurements linearised at the MAP trajectory (the point of
+        # linearisation moves with the inputs too: the windows' derivative is exact)
+        H, g, _, _ = _measurements(data, chart, z, mesh, replicate=False)
+        eta = jnp.einsum("fij,fj->fi", H, z) + g
+        Lz, nuz, usedz = _replicated(_whiten(H, eta, data.used), mesh)
+        aux["m_next"], aux["P_next"] = kal.predict(model, Lz, nuz, usedz, keep)
+        kept = jnp.arange(z.shape[0]) < keep
+        aux["kept_loglik"] = jnp.sum(jnp.where(kept, first.frame_loglik, 0.0))
+    return dict(R=R, t=t, z=z, s=s, cov=first.pose_cov, pose_cov=pose_cov,
+                state_var=first.state_var, rms=rms, status=status.astype(jnp.int32),
+                log_evidence=logev, **aux)
+
+
+@eqx.filter_jit
+def _log_evidence(prior: Prior, lin: Linearisation):
+    return kal.loglik(_model(prior, lin.interval), lin.L, lin.nu, lin.used) + lin.constant

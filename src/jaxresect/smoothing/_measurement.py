@@ -1,0 +1,159 @@
+"""The smoother's measurement model: the reprojection residuals of every visible target of every
+frame at the pose coordinates ``z`` (the chart's, :mod:`jaxresect._chart`), their Gauss-Newton
+information per frame, and that linearisation whitened for the Kalman recursions
+(:class:`Linearisation`)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.sharding import Mesh
+from jaxtyping import Array, Bool, Float
+
+from .. import _linalg as _la
+from .. import _robust
+from .._chart import Chart, mean_chart
+from ..camera import Camera, distort
+from ._frames import _per_frame, _replicated
+
+
+class _Data(eqx.Module):
+    """Per-frame observations (padded to the compiled frame count)."""
+
+    points: Float[Array, "F n 3"] | Float[Array, "n 3"]
+    observed: Float[Array, "F n 2"]
+    weights: Float[Array, "F n"]
+    used: Bool[Array, " F"]
+    camera: Camera
+    sigma: Float[Array, ""]
+    distorted: bool = eqx.field(static=True)
+    robust: str | None = eqx.field(static=True)
+    robust_scale: float = eqx.field(static=True)
+    shared_points: bool = eqx.field(static=True)
+
+
+class Linearisation(eqx.Module):
+    """The measurements linearised at the per-frame poses, whitened (see
+    :mod:`jaxresect._kalman`): what :meth:`Smoothed.log_evidence` needs.
+
+    Attributes:
+        L: ``(F, 6, 6)`` ``H_k = L_k L_k^T``, the information about the pose coordinates.
+        nu: ``(F, 6)`` whitened measurements.
+        used: ``(F,)`` measured frames.
+        constant: the part of the log evidence that does not depend on the prior.
+        dt: frame interval (s); the nominal one (the median) when ``steps`` are given.
+        steps: ``(F,)`` the interval from each frame to the next (s, padded frames at
+            ``dt``), when the frames are not evenly spaced (``smooth(times=)``); else None.
+    """
+
+    L: Float[Array, "F 6 6"]
+    nu: Float[Array, "F 6"]
+    used: Bool[Array, " F"]
+    constant: Float[Array, ""]
+    dt: float = eqx.field(static=True)
+    steps: Float[Array, " F"] | None = None
+
+    @property
+    def interval(self):
+        """What the prior is discretised at: ``steps`` when given, else ``dt``."""
+        return self.dt if self.steps is None else self.steps
+
+
+def _project(camera: Camera, distorted: bool, chart: Chart, z, points):
+    R, t = chart.to_pose(z)
+    Xc = points @ R.T + t
+    xn = Xc[:, :2] / Xc[:, 2:3]
+    if distorted:
+        xn = distort(camera.dist, xn)
+    return jnp.stack([camera.fx * xn[:, 0] + camera.cx, camera.fy * xn[:, 1] + camera.cy], -1)
+
+
+def _frame_cost(data: _Data, chart: Chart, z, pts, obs, w):
+    """``sum_i w_i rho(|v_i|^2) / (2 sigma^2)`` of one frame."""
+    v = obs - _project(data.camera, data.distorted, chart, z, pts)
+    s = jnp.sum(v * v, -1)
+    rho, _ = _robust.rho(data.robust, s, data.robust_scale)
+    return 0.5 * jnp.sum(w * rho) / data.sigma ** 2
+
+
+def _frame_linear(data: _Data, chart: Chart, z, pts, obs, w):
+    """Residuals and Jacobian of one frame at ``z``: ``H = sum w rho' J^T J / sigma^2``,
+    ``g = sum w rho' J^T v / sigma^2`` (``-g`` is the cost's gradient), ``|v|^2_w / sigma^2``
+    and the weighted number of coordinates."""
+    def f(zz):
+        m = _project(data.camera, data.distorted, chart, zz, pts)
+        return m, m
+
+    J, model = jax.jacfwd(f, has_aux=True)(z)                            # (n, 2, 6)
+    v = obs - model
+    s = jnp.sum(v * v, -1)
+    _, drho = _robust.rho(data.robust, s, data.robust_scale)
+    wi = w * drho / data.sigma ** 2
+    # no sqrt(w): its derivative at a weight of 0 (a target not seen) is infinite
+    H = jnp.einsum("nki,n,nkj->ij", J, wi, J)
+    g = jnp.einsum("nki,n,nk->i", J, wi, v)
+    return H, g, jnp.sum(wi * s), 2.0 * jnp.sum(w)
+
+
+def _frame_gradient(data: _Data, chart: Chart, z, pts, obs, w):
+    """``g = -d cost / d z`` of one frame (reverse mode: one pass)."""
+    return -jax.grad(_frame_cost, argnums=2)(data, chart, z, pts, obs, w)
+
+
+def _measurements(data: _Data, chart: Chart, z, mesh: Mesh | None = None,
+                  replicate: bool = True):
+    """``H, g, |v|^2 / sigma^2, m`` of every frame at ``z (F, 6)``."""
+    return _per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data, mesh,
+                      z, data.weights, replicate)
+
+
+def _whiten(H, eta, used):
+    """``L`` (``H = L L^T``, unrolled Cholesky) and ``nu = L^-1 eta`` per frame; unused frames
+    get zeros."""
+    def one(Hk, ek, uk):
+        n = Hk.shape[0]
+        eye = jnp.eye(n, dtype=Hk.dtype)
+        # an unused (padded, invalid) frame factors the identity: no zero pivots, whose
+        # derivatives would put inf * 0 = NaN into the backward pass
+        Hk = jnp.where(uk, Hk, eye)
+        Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * eye)
+        return Lk, _la.solve_lower(Lk, jnp.where(uk, ek, 0.0)), ok
+
+    L, nu, ok = jax.vmap(one)(H, eta, used)
+    u = used & ok
+    return L * u[:, None, None], nu * u[:, None], u
+
+
+@eqx.filter_jit
+def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
+    """The whitened measurements at ``z`` and what learning needs: ``L, nu, used``, the
+    log-evidence constant (total and per frame), ``Rbar`` (mean measurement covariance of the
+    used frames), ``y`` (per-frame pose pseudo-measurements) and the number of used frames.
+    Every step is per frame (sharded over ``mesh``) until the sums at the end."""
+    H, g, r2, m = _measurements(data, chart, z, mesh, replicate=False)
+    eta = jnp.einsum("fij,fj->fi", H, z) + g
+    L, nu, used = _whiten(H, eta, data.used)
+    # |rho|^2 / sigma^2 with rho = v + J z: the residual of the linear model at zero
+    rho2 = r2 + 2.0 * jnp.einsum("fi,fi->f", g, z) + jnp.einsum("fi,fij,fj->f", z, H, z)
+    nu2 = jnp.sum(nu * nu, -1)
+    const_f = jnp.where(used, 3.0 * jnp.log(2 * jnp.pi) - 0.5 * m * jnp.log(
+        2 * jnp.pi * data.sigma ** 2) - 0.5 * (rho2 - nu2), 0.0)
+    u = used.astype(H.dtype)
+    Hinv = jax.vmap(lambda h: _la.spd_inverse(h)[0])(H + (1.0 - u)[:, None, None] * jnp.eye(6))
+    Hinv = Hinv * u[:, None, None]
+    y = z + jnp.einsum("fij,fj->fi", Hinv, g)
+    L, nu, used, const_f, Hinv, y = _replicated((L, nu, used, const_f, Hinv, y), mesh)
+    n_used = jnp.sum(used.astype(H.dtype))
+    Rbar = jnp.sum(Hinv, 0) / jnp.maximum(n_used, 1.0)
+    return L, nu, used, jnp.sum(const_f), const_f, Rbar, y, n_used
+
+
+@jax.jit
+def _chart_of(R, t, valid, pivot):
+    return mean_chart(R, t, valid, pivot)
+
+
+@jax.jit
+def _from_pose(chart: Chart, R, t):
+    return jax.vmap(chart.from_pose)(R, t)
