@@ -193,6 +193,9 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
                                   sim.time, fps=FPS)
     out[ECC_RS_SM] = errors(*sm_.to_opencv(), sim, ok)
     out[ECC_PF_SMD] = errors(*again.resection.to_opencv(), sim, ok)
+    corr_s = correct_resection(sc.camera, X, ecc.image_points, ecc.resection, sim.time,
+                               READOUT, derivatives="smoothed")
+    out[ECC_API_SMD] = errors(*corr_s.resection.to_opencv(), sim, ok)
     sm_ = smoothing.smooth_resection(sc.camera, Xg, ecc_g.image_points, ecc_g.resection,
                                      fps=FPS, times=sim_g.time)
     out[ECC_REC_SM] = errors(*sm_.to_opencv(), sim_g, np.asarray(g2.status) == 0)
@@ -249,7 +252,8 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
               f"the global-shutter record {_ratio(out, PF_SMD, GS_REC)}; eccentricity "
               f"corrected: against the global-shutter "
               f"record {_ratio(out, ECC_PF_SMD, ECC_REC)}, against the GS model "
-              f"{_ratio(out, ECC_PF_SMD, ECC_GS)}",
+              f"{_ratio(out, ECC_PF_SMD, ECC_GS)}; correct_resection(derivatives='smoothed') "
+              f"against the global-shutter record {_ratio(out, ECC_API_SMD, ECC_REC)}",
               f"- correct_resection: {t_corr:.1f} s (rolling-shutter solve and the repeated "
               f"jr.resect); estimated readout {corr_e.readout * 1e3:.3f} +- "
               f"{corr_e.sigma * 1e3:.3f} ms",
@@ -261,6 +265,7 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
 PF_SMD = ("per frame, the smoothed trajectory's velocity and acceleration (the second pass "
           "of run --readout 0.025 --smooth)")
 ECC_PF_SMD = "eccentricity corrected: " + PF_SMD
+ECC_API_SMD = "eccentricity corrected: correct_resection(derivatives='smoothed')"
 ECC_GS = "eccentricity corrected: global-shutter model, rolling-shutter record"
 ECC_RS = "eccentricity corrected: correct_resection (run --readout 0.025)"
 ECC_REC = "eccentricity corrected: global-shutter model, global-shutter record"
