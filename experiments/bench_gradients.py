@@ -10,7 +10,8 @@ call, compile included):
 * gradient: ``jax.jit(jax.grad(...))`` with respect to the target coordinates, for the heave
   and for its sigma;
 * the smoother: ``jr.smooth(...)`` eagerly, and ``jax.grad`` of its heave (eager: the smoother
-  is differentiated at its eager answer), against the smoother's own forward call;
+  is differentiated at its eager answer), against the smoother's own forward call; with
+  ``--windows CHUNK`` also in windows (``chunk_frames=CHUNK, overlap=256``);
 * the uncertainty budget (poses from jr.resect held, 2 mm target sigmas): ``jax.grad`` of the
   last frame's total heave sigma w.r.t. the targets' sigmas, against the budget's forward;
 * the calibration (20 synthetic chessboard views, 9 x 6 corners, 0.3 px): ``jax.grad`` of
@@ -64,6 +65,9 @@ def main():
     ap.add_argument("--record", action="store_true")
     ap.add_argument("--no-smooth", action="store_true", help="leave out jr.smooth's rows")
     ap.add_argument("--only-smooth", action="store_true", help="only jr.smooth's rows")
+    ap.add_argument("--windows", type=int, default=None, metavar="CHUNK",
+                    help="also jr.smooth in windows of CHUNK + 256 frames (chunk_frames), its "
+                         "forward and gradient")
     a = ap.parse_args()
     K, X, _, _, uv = scenes.narrow_field(a.frames, noise=0.3, n=9, f=800.0)
     cam = jr.Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.zeros(5), width=1280, height=720)
@@ -93,6 +97,16 @@ def main():
         rows.append(("smooth forward, eager", *timed(lambda: s_heave(X), a.repeats)))
         rows.append(("grad smooth heave, eager",
                      *timed(lambda: jax.grad(s_heave)(X), a.repeats)))
+        if a.windows:
+            def w_heave(XX):
+                return jr.smooth(cam, XX, uv, fps=30.0, chunk_frames=a.windows,
+                                 overlap=256).motion().values[-1, 2]
+
+            suffix = f", windows of {a.windows} + 256"
+            rows.append(("smooth forward, eager" + suffix,
+                         *timed(lambda: w_heave(X), a.repeats)))
+            rows.append(("grad smooth heave, eager" + suffix,
+                         *timed(lambda: jax.grad(w_heave)(X), a.repeats)))
     if not a.only_smooth:
         from jaxresect.budget import uncertainty_budget
         from jaxresect.calibration import calibrate
@@ -123,7 +137,8 @@ def main():
         for key, what in (("smooth", "the smoother's"), ("budget", "the budget's"),
                           ("calibrate", "calibrate's")):
             if key in name:
-                fwd = next(w for n, _, w in rows if n == f"{key} forward, eager")
+                suffix = name[name.index(", windows"):] if ", windows" in name else ""
+                fwd = next(w for n, _, w in rows if n == f"{key} forward, eager{suffix}")
                 return f"{warm / fwd:5.2f}x {what} forward"
         return f"{warm / base:5.2f}x the eager forward"
 
