@@ -58,7 +58,6 @@ _NOT_EAGER = ("jaxresect.smooth: derivatives are taken at the eager solution, ou
 
 def smooth_traced(camera, object_points, image_points, visible, kw: dict):
     """:func:`jaxresect.smooth` (keyword arguments ``kw``) on traced inputs; see the module."""
-
     F = np.shape(image_points)[0]
     chunk = kw["chunk_frames"]
     windows = (chunk, kw["overlap"]) if chunk is not None and chunk < F else None

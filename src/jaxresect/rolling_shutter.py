@@ -481,10 +481,10 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     decides their status.  Other frames keep zero velocity: their pixels and answer are
     unchanged.  A frame's correction uses its neighbours' poses (the velocity): with
     ``derivatives="neighbours"`` a bad frame can change the answer of the two frames on
-    either side, no other; with ``"smoothed"`` a frame the per-frame solve marks invalid is
-    bridged by the smoother (it informs no other frame), and a valid frame moves its
-    neighbours' correction only through the smoothed velocity (a pixel shift of the order of
-    the readout times the velocity's change).
+    either side, no other; with ``"smoothed"`` every frame's correction depends on the
+    smoothed trajectory: a frame the per-frame solve rejects is bridged (left out of the
+    smoother), yet it still moves the others' answers a little through the learned prior
+    (9.9 um, 2 % of a sigma, for a garbage frame in the 1.5 s record of tests/test_time.py).
     """
     readout = parse_readout(readout, "'readout'")
     if camera.height is None:
@@ -514,17 +514,20 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
             return corr
         from .smoothing import advancing_times, smooth_resection
 
+        def unsmoothed(why: str) -> Correction:
+            return dataclasses.replace(corr, warnings=corr.warnings + (
+                f"the rolling-shutter correction used the neighbouring frames' velocity: the "
+                f"record could not be smoothed ({why})",))
+
         steps = advancing_times(times)
         if steps is None:
-            return corr
+            return unsmoothed("no frame time advances")
         fps = 1.0 / float(np.median(np.diff(steps)))
         try:
             first = smooth_resection(camera, object_points, corr.image_points, corr.resection,
                                      fps=fps, times=steps, robust=robust, sigma_px=sigma_px)
         except ValueError as exc:
-            return dataclasses.replace(corr, warnings=corr.warnings + (
-                f"the rolling-shutter correction used the neighbouring frames' velocity: the "
-                f"record could not be smoothed ({exc})",))
+            return unsmoothed(str(exc))
         again = _again(camera, object_points, xy, resection, times, corr, first, steps)
         return dataclasses.replace(again, estimated=corr.estimated, estimate=corr.estimate,
                                    sigma=corr.sigma, warnings=corr.warnings)
