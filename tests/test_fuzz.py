@@ -165,7 +165,7 @@ CASES = [
     *[(f"resect-sigma-{v}", lambda r, v=v: resect_argv(r, "--sigma-px", v),
        "argument --sigma-px") for v in ("0", "-1", "nan")],
     ("resect-readout-nan", lambda r: resect_argv(r, "--readout", "nan"),
-     "argument --readout: seconds in [0, 1)"),
+     "argument --readout: seconds in (-1, 1)"),
     ("resect-readout-fix", lambda r: resect_argv(r, "--readout", "0.02", "--fix", "f"),
      "argument --readout: the rolling-shutter model solves the six pose parameters"),
     ("resect-readout-no-size", lambda r: resect_argv(
@@ -294,7 +294,7 @@ CASES = [
     ("run-readout-word", lambda r: run_argv(r, "--readout", "fast"),
      "argument --readout: seconds (e.g. 0.025) or 'estimate'"),
     ("run-readout-2", lambda r: run_argv(r, "--sync-led", "5,5,3", "--readout", "2"),
-     "argument --readout: seconds in [0, 1)"),
+     "argument --readout: seconds in (-1, 1)"),
     ("run-readout-free", lambda r: run_argv(r, "--readout", "estimate", "--interior", "free"),
      "argument --readout: the rolling-shutter model solves the six pose parameters"),
     ("run-sync-led-bad", lambda r: run_argv(r, "--sync-led", "5,5"), "argument '--sync-led'"),

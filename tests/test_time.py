@@ -241,7 +241,7 @@ def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
                  "--times", "t.csv"]) == 2
     assert "argument '--times': not with --fps" in capsys.readouterr().err
     assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--readout",
-                 "-0.01"]) == 2
+                 "-1.5"]) == 2
     assert "argument '--readout'" in capsys.readouterr().err
 
 
@@ -487,11 +487,13 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     est = correct_resection(cam, X, xy, g, sim.time, "estimate")
     assert est.estimated and abs(est.readout - 0.025) < 4 * est.sigma < 0.1 * 0.025
     assert _pose_errors(sim, est.resection.R, est.resection.t)[0] < 1.1 * e_c[0]
-    # the record played backwards reads as a negative readout: not modelled, refused
+    # the record played backwards has the shear of rows read bottom to top: a negative
+    # estimate, used, with a note
     back = correct_resection(cam, X, xy[::-1], jr.resect(cam, X, xy[::-1]), sim.time,
                              "estimate")
-    assert back.estimate < -10 * back.sigma and back.readout == 0.0
-    assert "is negative" in back.warnings[0] and back.max_shift_px == 0.0
+    assert back.estimate < -10 * back.sigma and back.readout == back.estimate
+    assert abs(back.readout + 0.025) < 4 * back.sigma
+    assert "bottom to top" in back.warnings[0] and back.max_shift_px > 1.0
     # one garbage frame: its own answer is not valid, and it changes no frame beyond its two
     # neighbours on either side (their velocities)
     bad = xy.copy()
@@ -518,7 +520,39 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     with pytest.raises(ValueError, match="argument 'interior'"):
         correct_resection(cam, X, xy, g, sim.time, 0.025, interior="free")
     with pytest.raises(ValueError, match="argument 'readout': seconds in"):
-        correct_resection(cam, X, xy, g, sim.time, -0.01)
+        correct_resection(cam, X, xy, g, sim.time, -1.5)
+
+
+def test_rows_read_bottom_to_top(rs_record):
+    """A sensor that reads its rows bottom to top (a negative readout; each frame's time its
+    bottom row's): the simulator renders it, ``correct_resection`` with the negative readout
+    takes the same fraction of the global-shutter model's error as top to bottom, the wrong
+    direction does not, and the estimate finds the sign and the duration."""
+    import jaxresect as jr
+    from jaxresect._rows import row_delay
+    from jaxresect.rolling_shutter import correct_resection
+
+    sim_top = rs_record[0]
+    sc = default_scene()
+    sim = simulate(sc, sim_top.motion, seconds=1.5, fps=30.0, seed=0,
+                   options=RenderOptions(occlusion_rate=0.0, readout=-0.025))
+    nt = len(sc.target_ids)
+    X = np.asarray(sc.all_points)[:nt]
+    xy = sim.xy[:, :nt] + np.random.default_rng(0).normal(0, 0.05, sim.xy[:, :nt].shape)
+    cam = sc.camera
+    assert row_delay(cam.height, cam.height, -0.025) == 0.0       # the bottom row first
+    assert row_delay(0.0, cam.height, -0.025) == pytest.approx(0.025)
+    g = jr.resect(cam, X, xy)
+    c = correct_resection(cam, X, xy, g, sim.time, -0.025)
+    wrong = correct_resection(cam, X, xy, g, sim.time, 0.025)
+    e_gs = _pose_errors(sim, g.R, g.t)
+    e_c, e_w = (_pose_errors(sim, r.resection.R, r.resection.t) for r in (c, wrong))
+    assert e_c[0] < 0.3 * e_gs[0] and e_c[1] < 0.2 * e_gs[1], (e_c, e_gs)
+    assert e_w[0] > 2 * e_c[0], (e_w, e_c)     # the shear corrected the wrong way round
+    assert c.summary()["model"].startswith("rows bottom to top")
+    est = correct_resection(cam, X, xy, g, sim.time, "estimate")
+    assert abs(est.readout + 0.025) < 4 * est.sigma < 0.1 * 0.025
+    assert "bottom to top" in est.warnings[0]
 
 
 def test_resect_command_with_a_rolling_shutter(rs_record, tmp_path, capsys):

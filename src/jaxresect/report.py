@@ -640,7 +640,8 @@ def _shutter_paragraph(rs, smoothed: bool) -> str:
              f"{_f(rs.get('max_shift_px'), 2)} px" if smoothed else
              f"the pixels moved to their frame's time by up to "
              f"{_f(rs.get('max_shift_px'), 2)} px")
-    return (f"<p>Rolling shutter: the rows are read top to bottom in {how}. Each observation "
+    rows = "bottom to top" if rs["readout_s"] < 0 else "top to bottom"
+    return (f"<p>Rolling shutter: the rows are read {rows} in {how}. Each observation "
             f"was solved at its own row's time ({html.escape(str(rs.get('model', '')))}); "
             f"{moved}.</p>")
 

@@ -2,7 +2,9 @@
 
 A CMOS sensor reads its rows one after the other over ``readout`` seconds, so an observation
 in row ``y`` of frame ``k`` was seen at ``t_k + readout * y / height`` (rows top to bottom,
-``t_k`` the top row's time).  At 0.3 m/s a 25 ms readout shears the structure by ~8 mm.
+``t_k`` the top row's time; a negative ``readout`` reads them bottom to top, ``t_k`` the bottom
+row's time: :func:`jaxresect._rows.row_delay`).  At 0.3 m/s a 25 ms readout shears the
+structure by ~8 mm.
 
 This module refines per-frame poses (from :func:`jaxresect.resect`) with the first-order
 rolling-shutter collinearity model.  For frame ``k`` with pose ``(R_k, t_k)`` (object ->
@@ -46,6 +48,7 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from . import _linalg as _la
+from ._rows import direction, row_delay
 from .camera import Camera
 from .rotations import so3_exp, so3_log
 
@@ -173,7 +176,7 @@ def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
 
 def _frame_residuals(y, args):
     camera, R0, t0, omega, v, X, uv, w, readout = args
-    delta = readout * uv[:, 1] / camera.height
+    delta = row_delay(uv[:, 1], camera.height, readout)
     model = _project(camera, R0, t0, omega, v, y, X, delta)
     return ((uv - model) * w[:, None]).reshape(-1)
 
@@ -212,7 +215,8 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine
         R, t: ``(F, 3, 3)``, ``(F, 3)`` starting poses (e.g. ``jr.resect(...).R, .t``, the
             global-shutter solution).
         times: ``(F,)`` frame times (top row), seconds.
-        readout: readout time top to bottom, seconds (a JAX scalar to differentiate).
+        readout: readout time top to bottom, seconds (negative: bottom to top; a JAX scalar
+            to differentiate).
         valid: ``(F,)`` frames with a usable pose (default all): their poses give the
             velocities.
         refine: ``(F,)`` frames to re-solve (default ``valid``; e.g. also the frames whose
@@ -338,7 +342,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
 
 
 def _deshear_frame(camera, R0, t0, omega, v, X, uv, w, readout):
-    delta = readout * uv[:, 1] / camera.height
+    delta = row_delay(uv[:, 1], camera.height, readout)
     y0 = jnp.zeros(6, t0.dtype)
     at_row = _project(camera, R0, t0, omega, v, y0, X, delta)
     at_frame = _project(camera, R0, t0, omega, v, y0, X, jnp.zeros_like(delta))
@@ -368,8 +372,8 @@ SIGNIFICANT = 3.0
 
 
 def parse_readout(value, option: str = "--readout"):
-    """``None``/0 (a global shutter), ``"estimate"``, or seconds in ``[0, 1)``; one-line
-    ``ValueError`` naming ``option`` otherwise."""
+    """``None``/0 (a global shutter), ``"estimate"``, or seconds in ``(-1, 1)`` (negative: the
+    rows read bottom to top); one-line ``ValueError`` naming ``option`` otherwise."""
     if value is None:
         return 0.0
     if isinstance(value, str) and value.strip().lower() == "estimate":
@@ -379,8 +383,9 @@ def parse_readout(value, option: str = "--readout"):
     except (TypeError, ValueError):
         raise ValueError(f"argument {option}: seconds (e.g. 0.025) or 'estimate', got "
                          f"{value!r}") from None
-    if not (np.isfinite(v) and 0 <= v < 1):
-        raise ValueError(f"argument {option}: seconds in [0, 1) or 'estimate', got {value!r}")
+    if not (np.isfinite(v) and -1 < v < 1):
+        raise ValueError(f"argument {option}: seconds in (-1, 1) (negative: rows read bottom to "
+                         f"top) or 'estimate', got {value!r}")
     return v
 
 
@@ -408,12 +413,13 @@ class Correction:
         image_points: ``(F, n, 2)`` the observations moved to their frame's time
             (:func:`deshear`): what the smoother should be given.
         rolling: the rolling-shutter solve (:func:`rs_resect`: velocities, accelerations).
-        readout: the readout used (s).
+        readout: the readout used (s; negative: the rows read bottom to top).
         estimated: whether it was estimated from the record (``readout="estimate"``).
         estimate, sigma: the estimate and its standard deviation (s; None when not
-            estimated).  The estimate is used when it is positive and differs from 0 by more
-            than :data:`SIGNIFICANT` sigma; otherwise a global shutter (0), with a warning: a
-            record whose motion cannot tell the readout has too little shear to correct.
+            estimated).  The estimate is used when it differs from 0 by more than
+            :data:`SIGNIFICANT` sigma (a negative one with a note: the rows read bottom to
+            top); otherwise a global shutter (0), with a warning: a record whose motion cannot
+            tell the readout has too little shear to correct.
         order: 1 (pose velocity over the readout) or 2 (and its acceleration).
         velocity: where the pose velocity came from (words).
         max_shift_px: the largest move of a pixel to its frame's time.
@@ -440,7 +446,8 @@ class Correction:
         return {"readout_s": self.readout, "estimated": self.estimated,
                 "estimate_s": self.estimate, "sigma_s": self.sigma, "order": self.order,
                 "max_shift_px": self.max_shift_px,
-                "model": f"rows top to bottom; pose velocity from {self.velocity}"}
+                "model": f"rows {direction(self.readout)}; pose velocity from "
+                         f"{self.velocity}"}
 
 
 def correct_resection(camera: Camera, object_points, image_points, resection, times,
@@ -455,10 +462,10 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         resection: the global-shutter :func:`jaxresect.resect` of the same observations (the
             start; its outliers are left out of the rolling-shutter solve, not of the
             repeated adjustment).
-        times: ``(F,)`` each frame's time (its top row), seconds.
-        readout: seconds top to bottom, or ``"estimate"`` (:func:`estimate_readout`, with
-            its sigma; when the record cannot tell it from 0, or it comes out negative, 0 is
-            used with a warning).
+        times: ``(F,)`` each frame's time (its first row read), seconds.
+        readout: seconds top to bottom (negative: bottom to top, :mod:`jaxresect._rows`), or
+            ``"estimate"`` (:func:`estimate_readout`, with its sigma; when the record cannot
+            tell it from 0, 0 is used with a warning).
         derivatives: where the pose velocity (and acceleration) over the readout come from:
             ``"neighbours"`` (default): the neighbouring frames (``order``, ``passes``), so
             the frames stay independent beyond their neighbours.  ``"smoothed"``: first the
@@ -542,11 +549,15 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
     estimate, sigma = (float(est.readout), float(est.sigma)) if ok else (None, None)
     told = f"estimated {1e3 * est.readout:.2f} +- {1e3 * est.sigma:.2f} ms"
+    notes = ()
     if ok and estimate > SIGNIFICANT * sigma:
         warning, used = None, estimate
     elif ok and estimate < -SIGNIFICANT * sigma:
-        warning = (f"the readout time, {told}, is negative (rows read bottom to top, or a "
-                   f"model the record does not fit); a global shutter is assumed")
+        # the shear of rows read bottom to top (each frame's time its bottom row's)
+        warning, used = None, estimate
+        notes = (f"the readout time, {told}, is negative: the rows are read bottom to top "
+                 f"(a camera upside down?), each frame's time taken as its bottom row's; "
+                 f"--readout {estimate:.4f} says so",)
     elif ok:
         warning = (f"the readout time, {told}, is not told apart from 0 by this record; a "
                    f"global shutter is assumed")
@@ -558,7 +569,7 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
                       passes=passes, opts=opts, progress=progress)
     return smoothed(dataclasses.replace(corr, estimated=True, estimate=estimate, sigma=sigma,
-                                        warnings=() if warning is None else (warning,)))
+                                        warnings=notes if warning is None else (warning,)))
 
 
 def _fit_pixels(xy, resection):

@@ -33,10 +33,10 @@ def register(sub):
                         "then holds smoothed values with posterior sigmas and the per-frame "
                         "solution as raw_* columns (default none; --smooth alone: auto)")
     p.add_argument("--readout", default=None, metavar="SECONDS|estimate",
-                   help="rolling-shutter readout time top to bottom, or 'estimate' (from the "
-                        "record's motion, with its sigma): each observation is solved at its "
-                        "own row's time, the frame's time (the time column) being its top "
-                        "row's (default: a global shutter)")
+                   help="rolling-shutter readout time top to bottom (negative: bottom to top), "
+                        "or 'estimate' (from the record's motion, with its sigma): each "
+                        "observation is solved at its own row's time, the frame's time (the "
+                        "time column) being its first row's (default: a global shutter)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -115,6 +115,7 @@ def print_rolling_shutter(info) -> None:
     ro = 1e3 * info["readout_s"]
     how = (f"{ro:.2f} +- {1e3 * info['sigma_s']:.2f} ms, estimated from the record"
            if info.get("estimated") else f"{ro:.2f} ms")
+    how += ", rows bottom to top" if ro < 0 else ""
     print(f"rolling shutter: readout {how}; pixels moved to their frame's time by up to "
           f"{info['max_shift_px']:.2f} px")
 

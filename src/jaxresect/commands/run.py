@@ -44,7 +44,8 @@ def register(sub):
                    help="find the switches of a sync LED in this disc (pixels), to a fraction "
                         "of a frame; written to summary.json and the report")
     p.add_argument("--readout", default=None, metavar="SECONDS|estimate",
-                   help="rolling-shutter readout time top to bottom, or 'estimate' (from the "
+                   help="rolling-shutter readout time top to bottom (negative: bottom to top), "
+                        "or 'estimate' (from the "
                         "record's motion, with its sigma): each observation is then solved "
                         "at its own row's time, and the sync LED's row too (default: a "
                         "global shutter)")

@@ -38,8 +38,8 @@ def register(sub):
                    help="find the switches of a sync LED in this disc (pixels), to a fraction "
                         "of a frame; written to OBS.timing.json")
     p.add_argument("--readout", type=float, default=0.0, metavar="SECONDS",
-                   help="rolling-shutter readout time top to bottom (the sync LED's row time; "
-                        "default 0)")
+                   help="rolling-shutter readout time top to bottom, negative bottom to top "
+                        "(the sync LED's row time; default 0)")
     p.add_argument("--overlay", metavar="PATH",
                    help="annotated video (.avi, .mp4) or contact sheet (.png, .jpg)")
     p.add_argument("--search", type=float, default=6.0,
@@ -98,8 +98,9 @@ def run(args) -> int:
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
                         seed_radius=args.seed_radius, max_residual=args.max_residual,
                         min_quality=args.min_quality, reacquire=not args.no_reacquire)
-    if not (args.readout >= 0 and args.readout < 1):
-        raise ValueError(f"argument '--readout': seconds in [0, 1), got {args.readout}")
+    if not (abs(args.readout) < 1):
+        raise ValueError(f"argument '--readout': seconds in (-1, 1) (negative: rows read bottom "
+                         f"to top), got {args.readout}")
     if args.fps is not None and args.times is not None:
         raise ValueError("argument '--times': not with --fps (give one)")
     source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps,

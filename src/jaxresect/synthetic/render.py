@@ -38,6 +38,7 @@ import cv2
 import jax
 import numpy as np
 
+from .._rows import row_delay
 from .geometry import SceneGeometry, rotation
 from .scene import Scene
 from .textures import smooth_noise
@@ -63,7 +64,8 @@ class RenderOptions:
     occlusion_frames : frames each passing object hides its target for.
     supersample : sub-samples per pixel and axis for the targets' coverage.
     water : animate the water (ripples drifting) in the ``"shore"`` background.
-    readout : rolling-shutter readout time, seconds from the top row to the bottom (0: global).
+    readout : rolling-shutter readout time, seconds from the top row to the bottom (0: global;
+        negative: from the bottom row to the top).
     rs_rows : rows between the steps of the rolling-shutter ladder of target poses.
     led : ``(x, y, radius)`` pixels of a sync LED (``None``: none).
     led_switches : times (s) at which the LED toggles; it is off before the first.
@@ -89,8 +91,9 @@ class RenderOptions:
     led_levels: tuple = (40.0, 250.0)
 
     def __post_init__(self):
-        if not (np.isfinite(self.readout) and self.readout >= 0):
-            raise ValueError(f"argument 'readout': seconds >= 0, got {self.readout!r}")
+        if not (np.isfinite(self.readout) and abs(self.readout) < 1):
+            raise ValueError(f"argument 'readout': seconds in (-1, 1) (negative: rows read "
+                             f"bottom to top), got {self.readout!r}")
         if int(self.rs_rows) < 1:
             raise ValueError("argument 'rs_rows': must be at least 1")
         if self.led is not None and (len(self.led) != 3 or not self.led[2] > 0):
@@ -390,7 +393,7 @@ class Renderer:
         a = _coverage(np.c_[x + r * np.cos(th), y + r * np.sin(th)], x0, y0, x1 - x0, y1 - y0,
                       8)
         rows = np.arange(y0, y1, dtype=float)
-        t_row = time + opt.readout * rows / h
+        t_row = time + row_delay(rows, h, opt.readout)
         e = opt.exposure * interval
         frac = led_on_fraction(t_row - e / 2, t_row + e / 2, opt.led_switches)
         off, on = opt.led_levels

@@ -20,6 +20,8 @@ Time: frame ``k`` is at ``time[k]`` -- ``k / fps`` unless ``jitter`` / ``drop_ra
 rate variable (frames dropped from the nominal grid keep no index; ``scene.json`` lists them).
 With a rolling shutter (``options.readout``) ``time[k]`` is the top row's time and the truth
 ``x, y`` of a point is its projection at its own row's time ``time[k] + readout * y / height``
+(a negative readout reads the rows bottom to top, ``time[k]`` the bottom row's:
+:func:`jaxresect._rows.row_delay`)
 (``truth.csv``'s pose is the pose at ``time[k]``).
 
 Truth conventions: ``x, y`` are the projection of the 3D circle centre at mid-exposure (not the
@@ -43,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._fs import atomic_write, atomic_write_text, prepare_output_dir
+from .._rows import row_delay
 from ..io import write_observations, write_seeds, write_table, write_targets
 from .geometry import SceneGeometry, Visibility
 from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
@@ -137,13 +140,14 @@ class Simulation:
         poses = list(zip(self.sub_rvec[k], self.sub_tvec[k]))
         ladder = None
         ro = float(self.options.readout)
-        if ro > 0:  # rolling shutter: targets at a ladder of row times, the rest mid-frame
+        if ro:  # rolling shutter: targets at a ladder of row times, the rest mid-frame
             h = self.scene.camera.height
             rows = np.unique(np.r_[np.arange(0, h, int(self.options.rs_rows)), h - 1])
             offs = self._sub_offsets()
-            rv, tv = self.poses_at(self.time[k] + ro * rows[:, None] / h + offs[None, :])
+            rv, tv = self.poses_at(self.time[k] + row_delay(rows[:, None], h, ro)
+                                   + offs[None, :])
             ladder = (rows, [list(zip(rv[i], tv[i])) for i in range(len(rows))])
-            rv, tv = self.poses_at(self.time[k] + ro * 0.5 + offs)
+            rv, tv = self.poses_at(self.time[k] + abs(ro) * 0.5 + offs)
             poses = list(zip(rv, tv))
         return self.renderer.render(k, float(self.time[k]), poses, self.occluders,
                                     noise_seed=self.seed, ladder=ladder, interval=1 / self.fps)
@@ -382,7 +386,7 @@ def simulate(scene: Scene | None = None, motion=None, *, seconds: float = 5.0, f
                     hp = occluded_by(occluders, f, xy[k, n_t:, None, :], margin=6.0)
                     vis[k, n_t:] = np.where(hp & (vis[k, n_t:] == 0), Visibility.OCCLUDER,
                                             vis[k, n_t:])
-    if options.readout > 0:
+    if options.readout:
         xy = _rolling_shutter_xy(scene, motion, time, xy, float(options.readout))
     visible = vis == Visibility.VISIBLE
     xy_out = np.where(visible[..., None], xy, np.nan)
@@ -410,7 +414,7 @@ def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
     ok = np.isfinite(xy[..., 1])
     y = np.where(ok, xy[..., 1], 0.0)
     for _ in range(iterations):
-        t = time[:, None] + readout * y / h
+        t = time[:, None] + row_delay(y, h, readout)
         six = np.asarray(motion.sixdof(t.ravel()), float).reshape(t.shape + (6,))
         rv, tv = sixdof_to_pose(six, scene.rvec, scene.tvec, scene.reference_point)
         uv = np.asarray(_project_posed(cam, rv.reshape(-1, 3), tv.reshape(-1, 3),

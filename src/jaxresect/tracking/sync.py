@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._rows import row_delay
+
 __all__ = ["LedSampler", "LedSwitch", "SyncResult", "parse_led_spec", "find_switches"]
 
 
@@ -142,7 +144,7 @@ def find_switches(frames, times, values, *, y: float, height: int,
     noise = float(np.sqrt(0.5 * (np.var(off_v) + np.var(on_v))))
     f = np.clip((v - off) / (on - off), 0.0, 1.0)
     state = v > mid
-    t_row = t + readout * y / height
+    t_row = t + row_delay(y, height, readout)
     switches = []
     i = 0
     n = v.size
