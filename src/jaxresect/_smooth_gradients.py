@@ -207,10 +207,10 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     shared = X.ndim == 2
     # one device: the tangent program is not sharded (the answer was, with ``devices``)
     data = _Data(points=X if shared else padded(X), observed=padded(obs),
-                     weights=padded(jnp.asarray(w, dtype=float)), used=jnp.asarray(vk),
-                     camera=camera, sigma=sigma, robust=cfg.robust,
-                     distorted=cfg.distorted or is_traced(camera.dist),
-                     robust_scale=float(opts.robust_scale), shared_points=shared)
+                 weights=padded(jnp.asarray(w, dtype=float)), used=jnp.asarray(vk),
+                 camera=camera, sigma=sigma, robust=cfg.robust,
+                 distorted=cfg.distorted or is_traced(camera.dist),
+                 robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, None)
     dt = 1.0 / cfg.fps
     steps = None if cfg.steps is None else padded(jnp.asarray(cfg.steps.a), dt)
@@ -237,10 +237,11 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     shape and set of choices, so repeated derivatives (an optimisation over the targets, a
     sensitivity study) reuse it."""
     F = theta[2].shape[0]
-    data, _, chart, prior, lin = _setup(theta, held, cfg, _frames_bucket(F))
+    size = _frames_bucket(F)
+    data, _, chart, prior, lin = _setup(theta, held, cfg, size)
     # the refinement starts at the eager MAP states (the minimum under the prior's value)
     out = _solve_core(prior, lin.interval, data, chart, lin, cfg.options, None, None,
-                          s_known=held.state)
+                      s_known=_padded_states(held, size), known=jnp.arange(size) < F)
     return {k: v if k in ("sigma_px", "log_evidence_value") else v[:F]
             for k, v in _outputs(out, data.sigma).items()}
 
@@ -256,8 +257,7 @@ def _resolve_windows(theta, held: _Held, cfg: _Config) -> dict:
     size = cfg.window_size
     starts = np.arange(0, F, chunk)
     data, z0, chart, prior, lin = _setup(theta, held, cfg, int(starts[-1]) + size)
-    D = held.state.shape[1]
-    s_known = jnp.zeros((int(starts[-1]) + size, D)).at[:F].set(held.state)
+    s_known = _padded_states(held, int(starts[-1]) + size)
     _, _, P0, _ = prior.state_space(lin.dt)
 
     def one(carry, window):
@@ -270,11 +270,17 @@ def _resolve_windows(theta, held: _Held, cfg: _Config) -> dict:
 
     windows = (jnp.asarray(starts), jnp.asarray(np.minimum(chunk + overlap, F - starts)),
                jnp.asarray(np.minimum(chunk, F - starts), jnp.int32))
-    _, parts = jax.lax.scan(one, (jnp.zeros(D, P0.dtype), P0), windows)
+    _, parts = jax.lax.scan(one, (jnp.zeros(P0.shape[0], P0.dtype), P0), windows)
     out = {key: v.reshape((-1,) + v.shape[2:])[:F] for key, v in parts.items()
            if key != "log_evidence"}
     out["log_evidence"] = jnp.sum(parts["log_evidence"])
     return _outputs(out, data.sigma)
+
+
+def _padded_states(held: _Held, size: int):
+    """``(size, D)``: the eager MAP states, zero-padded (the padding is not ``known``)."""
+    F, D = held.state.shape
+    return jnp.zeros((size, D), held.state.dtype).at[:F].set(held.state)
 
 
 def _window(data, z0, steps, chart, prior, s_known, m, P, a, n_in, keep, *, size: int,
@@ -295,11 +301,8 @@ def _window(data, z0, steps, chart, prior, s_known, m, P, a, n_in, keep, *, size
     L, nu, u, const, const_f, *_ = _linearise_initial(d, chart, zw, None)
     st = None if steps is None else jnp.where(inside, part(steps), dt)
     lin = Linearisation(L=L, nu=nu, used=u, constant=const, dt=dt, steps=st)
-    P = 0.5 * (P + P.T)
-    Pinv = jnp.linalg.inv(P)
-    start = _Start(m0=m, P0=P, P0inv=0.5 * (Pinv + Pinv.T))
-    out = _solve_core(prior, lin.interval, d, chart, lin, options, start, None, keep,
-                          s_known=part(s_known), known=inside)
+    out = _solve_core(prior, lin.interval, d, chart, lin, options, _Start.of_prediction(m, P),
+                      None, keep, s_known=part(s_known), known=inside)
     kept = jnp.arange(size) < keep
     out["log_evidence"] = out.pop("kept_loglik") + jnp.sum(jnp.where(kept, const_f, 0.0))
     return {key: out[key] for key in ("R", "t", "z", "s", "cov", "pose_cov", "state_var",

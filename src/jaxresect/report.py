@@ -33,6 +33,7 @@ import numpy as np
 from . import io as _io
 from ._fs import OutputError, atomic_write_text
 from ._json import write_json
+from ._rows import direction
 from .analysis import (
     DOF_UNITS,
     DOFS,
@@ -640,10 +641,9 @@ def _shutter_paragraph(rs, smoothed: bool) -> str:
              f"{_f(rs.get('max_shift_px'), 2)} px" if smoothed else
              f"the pixels moved to their frame's time by up to "
              f"{_f(rs.get('max_shift_px'), 2)} px")
-    rows = "bottom to top" if rs["readout_s"] < 0 else "top to bottom"
-    return (f"<p>Rolling shutter: the rows are read {rows} in {how}. Each observation "
-            f"was solved at its own row's time ({html.escape(str(rs.get('model', '')))}); "
-            f"{moved}.</p>")
+    return (f"<p>Rolling shutter: the rows are read {direction(rs['readout_s'])} in {how}. "
+            f"Each observation was solved at its own row's time "
+            f"({html.escape(str(rs.get('model', '')))}); {moved}.</p>")
 
 
 def _led_table(led: dict) -> str:

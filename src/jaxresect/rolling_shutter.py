@@ -535,9 +535,7 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
                                      fps=fps, times=steps, robust=robust, sigma_px=sigma_px)
         except ValueError as exc:
             return unsmoothed(str(exc))
-        again = _again(camera, object_points, xy, resection, times, corr, first, steps)
-        return dataclasses.replace(again, estimated=corr.estimated, estimate=corr.estimate,
-                                   sigma=corr.sigma, warnings=corr.warnings)
+        return _again(camera, object_points, xy, resection, times, corr, first, steps)
 
     if readout != "estimate":
         return smoothed(_corrected(camera, object_points, xy, resection, times,
@@ -550,14 +548,12 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     estimate, sigma = (float(est.readout), float(est.sigma)) if ok else (None, None)
     told = f"estimated {1e3 * est.readout:.2f} +- {1e3 * est.sigma:.2f} ms"
     notes = ()
-    if ok and estimate > SIGNIFICANT * sigma:
+    if ok and abs(estimate) > SIGNIFICANT * sigma:
         warning, used = None, estimate
-    elif ok and estimate < -SIGNIFICANT * sigma:
-        # the shear of rows read bottom to top (each frame's time its bottom row's)
-        warning, used = None, estimate
-        notes = (f"the readout time, {told}, is negative: the rows are read bottom to top "
-                 f"(a camera upside down?), each frame's time taken as its bottom row's; "
-                 f"--readout {estimate:.4f} says so",)
+        if estimate < 0:  # the shear of rows read bottom to top
+            notes = (f"the readout time, {told}, is negative: the rows are read bottom to top "
+                     f"(a camera upside down?), each frame's time taken as its bottom row's; "
+                     f"--readout {estimate:.4f} says so",)
     elif ok:
         warning = (f"the readout time, {told}, is not told apart from 0 by this record; a "
                    f"global shutter is assumed")
@@ -644,17 +640,18 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     steps = np.arange(len(first.t)) / fps if steps is None else steps
     again = _again(camera, object_points, image_points, resection, times, correction, first,
                    steps)
-    again = dataclasses.replace(again, estimated=correction.estimated,
-                                estimate=correction.estimate, sigma=correction.sigma,
-                                warnings=correction.warnings)
     return smooth(again.image_points, again.resection, half(1)), again
 
 
 def _again(camera, object_points, image_points, resection, times, correction: Correction,
            smoothed, steps) -> Correction:
     """The rolling-shutter correction of the global-shutter ``resection`` repeated with the
-    ``smoothed`` trajectory's velocity and acceleration (at the frames' times ``steps``)."""
+    ``smoothed`` trajectory's velocity and acceleration (at the frames' times ``steps``); it
+    keeps ``correction``'s readout estimate and warnings."""
     vel = trajectory_derivatives(smoothed.R, smoothed.t, steps, smoothed.valid, order=2)
-    return _corrected(camera, object_points, np.asarray(image_points, float), resection,
-                      np.asarray(times, float), correction.readout, order=2, passes=1,
-                      opts=correction.solve_options, velocity=vel)
+    again = _corrected(camera, object_points, np.asarray(image_points, float), resection,
+                       np.asarray(times, float), correction.readout, order=2, passes=1,
+                       opts=correction.solve_options, velocity=vel)
+    return dataclasses.replace(again, estimated=correction.estimated,
+                               estimate=correction.estimate, sigma=correction.sigma,
+                               warnings=correction.warnings)

@@ -36,6 +36,13 @@ class _Start(eqx.Module):
     P0: Float[Array, "D D"]
     P0inv: Float[Array, "D D"]
 
+    @classmethod
+    def of_prediction(cls, m, P) -> _Start:
+        """From the filter's prediction ``(m, P)`` (``P`` symmetrised, and its inverse)."""
+        P = 0.5 * (jnp.asarray(P) + jnp.asarray(P).T)
+        Pinv = jnp.linalg.inv(P)
+        return cls(m0=jnp.asarray(m), P0=P, P0inv=0.5 * (Pinv + Pinv.T))
+
 
 def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
     A, Q, P0, C = prior.state_space(dt)
@@ -202,19 +209,15 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
     per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
     frames of this window that are kept (windows; then the filter's prediction for the next
     window's first frame and the evidence of the kept frames are returned too);
-    ``s_known``: ``(F, D)`` the MAP states already found (an eager answer being
-    differentiated), where the refinement starts instead of the Kalman smoother's mean
-    (padded frames beyond them start there still); ``known``: ``(F,)`` which rows of a
-    window-sized ``s_known`` to start from (the others start at the smoother's mean)."""
+    ``s_known``, ``known``: ``(F, D)`` MAP states already found (an eager answer being
+    differentiated) and ``(F,)`` the frames they hold: those start the refinement instead of
+    the Kalman smoother's mean (the others, padded or beyond the answer, start there still)."""
     model = _model(prior, dt, start)
     first = kal.smooth(model, lin.L, lin.nu, lin.used, covariance=True)
     gains = jax.lax.stop_gradient(first.gains)
     s1 = jax.lax.stop_gradient(first.mean)
-    if s_known is not None and known is not None:
+    if s_known is not None:
         s1 = jnp.where(known[:, None], jax.lax.stop_gradient(s_known), s1)
-    elif s_known is not None:
-        n_known = s_known.shape[0]
-        s1 = s1.at[:n_known].set(jax.lax.stop_gradient(s_known))
     aux = {}
 
     s, aux_f = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)

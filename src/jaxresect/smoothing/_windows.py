@@ -59,11 +59,8 @@ def _smooth_windows(window, window_steps, F, chunk, overlap, n_dev, mesh, prior,
         L, nu, used, const, const_f, *_ = _linearise_initial(data, chart, z0, mesh)
         lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt,
                             steps=window_steps(a, e, Wb))
-        P = 0.5 * (P + P.T)
-        Pinv = np.linalg.inv(P)
-        start = _Start(m0=jnp.asarray(m), P0=jnp.asarray(P),
-                       P0inv=jnp.asarray(0.5 * (Pinv + Pinv.T)))
-        part = _solve_core(prior, lin.interval, data, chart, lin, opts, start, mesh,
+        part = _solve_core(prior, lin.interval, data, chart, lin, opts,
+                           _Start.of_prediction(m, P), mesh,
                            jnp.asarray(b - a, jnp.int32))
         k = b - a
         if out is None:
