@@ -8,7 +8,7 @@ call, compile included):
 * forward, eager: ``jr.resect(...)`` (the answer path users call);
 * forward, traced: the same under ``jax.jit``;
 * gradient: ``jax.jit(jax.grad(...))`` with respect to the target coordinates, for the heave
-  and for its sigma;
+  and for its sigma; and ``jax.grad(...)`` called without ``jit``, as the README does;
 * the smoother: ``jr.smooth(...)`` eagerly, and ``jax.grad`` of its heave (eager: the smoother
   is differentiated at its eager answer), against the smoother's own forward call; with
   ``--windows CHUNK`` also in windows (``chunk_frames=CHUNK, overlap=256``);
@@ -86,6 +86,9 @@ def main():
         rows.append(("forward, jit", *timed(lambda: fwd_jit(X), a.repeats)))
         g = jax.jit(jax.grad(heave))
         rows.append(("grad heave, jit", *timed(lambda: g(X), a.repeats)))
+        # the README's form: jax.grad called as it is, no jit around it (its trace and
+        # compilation must be cached between calls, as jit's are)
+        rows.append(("grad heave, no jit", *timed(lambda: jax.grad(heave)(X), a.repeats)))
         gs = jax.jit(jax.grad(sigma))
         rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
     if not a.no_smooth:

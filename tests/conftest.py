@@ -33,6 +33,29 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda it: (it.path.name != "test_gradients.py", "smooth" not in it.name))
 
 
+class compiles:
+    """Counts XLA compilations inside a ``with`` block (JAX's backend-compile events)."""
+
+    def __enter__(self):
+        import jax.monitoring
+
+        self.count = 0
+
+        def listen(event, duration, **kwargs):
+            if event == "/jax/core/compile/backend_compile_duration":
+                self.count += 1
+
+        self._listen = listen
+        jax.monitoring.register_event_duration_secs_listener(listen)
+        return self
+
+    def __exit__(self, *exc):
+        import jax.monitoring
+
+        jax.monitoring.unregister_event_duration_listener(self._listen)
+        return False
+
+
 def central_difference(f, x, h=1e-6):
     """Jacobian of ``f`` at ``x`` by central differences (NumPy, float64); ``h`` is one step
     or one per element of ``x``."""

@@ -15,7 +15,7 @@ import pytest
 import jaxresect as jr
 from jaxresect import Status
 
-from conftest import central_difference
+from conftest import central_difference, compiles
 
 CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.zeros(5), width=640, height=480)
 
@@ -64,7 +64,7 @@ def _heave_last(X, uv, **kw):
 @pytest.mark.parametrize("F", [1, 3, 8, 100])
 def test_grad_wrt_targets_any_length(F, request):
     """Targets at every length; at F = 3 the observations too; at F = 100 the frames sharded
-    over two devices (``devices=``)."""
+    over two devices (``devices=``); a second gradient compiles nothing."""
     if _in_fresh_process(request):
         return
     X, uv = _scene(max(F, 2))
@@ -76,14 +76,26 @@ def test_grad_wrt_targets_any_length(F, request):
         res = jr.resect(CAM, XX, xx, **kw)
         return res.X0[-1, 2] if F == 1 else res.motion().values[-1, 2]
 
+    def grads():
+        if F == 3:
+            return [np.asarray(a) for a in jax.grad(f, argnums=(0, 1))(jnp.asarray(X),
+                                                                         jnp.asarray(uv))]
+        return [np.asarray(jax.grad(f)(jnp.asarray(X)))]
+
+    first = grads()
+    # jax.grad without jit: the second gradient reuses the first's trace and compilations
+    # (before, every call re-traced the search and compiled its loops: 19 s)
+    with compiles() as c:
+        again = grads()
+    assert c.count == 0, c.count
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    g = first[0]
     if F == 3:
-        g, gx = (np.asarray(a) for a in jax.grad(f, argnums=(0, 1))(jnp.asarray(X),
-                                                                     jnp.asarray(uv)))
+        gx = first[1]
         fdx = central_difference(lambda xx: f(X, xx), uv, h=1e-4)
         assert np.all(np.isfinite(gx))
         assert _rel(gx, fdx) < 1e-4, _rel(gx, fdx)
-    else:
-        g = np.asarray(jax.grad(f)(jnp.asarray(X)))
     fd = central_difference(lambda XX: f(XX), X, h=1e-6)
     assert np.all(np.isfinite(g))
     assert _rel(g, fd) < 1e-4, _rel(g, fd)

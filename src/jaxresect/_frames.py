@@ -129,13 +129,13 @@ class Frames:
         count = jnp.sum(mask.astype(jnp.int32))
         padded = -(-n // size) * size
         idx = jnp.nonzero(mask, size=padded, fill_value=0)[0]
-        data, extra, default = stop((self.data, extra, default))
+        data, extra, default, shared = stop((self.data, extra, default, self.shared))
 
         def body(i, result):
             slot = i * size + jnp.arange(size)
             rows = jax.lax.dynamic_slice(idx, (i * size,), (size,))
             args = jax.tree_util.tree_map(lambda a: a[rows], (data, extra))
-            out = kernel(self.shared, *args[0], *args[1])
+            out = kernel(shared, *args[0], *args[1])
             # padding slots write nowhere (an index past the end is dropped)
             dest = jnp.where(slot < count, rows, n)
             return jax.tree_util.tree_map(

@@ -435,11 +435,12 @@ def _refine_rounds(fr: Frames, setup: adj.Setup, rounds: int, start: adj.Refined
     return cur
 
 
-def _better(fr: Frames, a: adj.Refined, b: adj.Refined, consider):
-    """Per frame: ``b`` where it is valid and lower in objective than ``a`` (or ``a`` failed)."""
+def _better(fr: Frames, a: adj.Refined, b: adj.Refined, consider, replace=False):
+    """Per frame: ``b`` where it is valid and lower in objective than ``a`` (or ``a`` failed);
+    ``b`` everywhere when ``replace`` (a Python or traced scalar)."""
     ok_a, ok_b = a.status == Status.OK, b.status == Status.OK
     take = consider & ok_b & (~ok_a | (b.objective < a.objective * (1 - 1e-12)))
-    return fr.where(take, b, a), take
+    return fr.where(fr.xp.logical_or(replace, take), b, a)
 
 
 def _rotation_angle_deg(xp, Ra, Rb):
@@ -454,9 +455,105 @@ def _shifted(xp, a, by):
     return xp.concatenate([a[-by:]] + [a[-1:]] * (-by), 0)
 
 
+class _Search(eqx.Module):
+    """The search's state between its stages, per frame: the best solution so far, the
+    Levenberg-Marquardt steps and the starts spent, and whether the frame has a start."""
+
+    best: adj.Refined
+    steps: Array
+    starts: Array
+    ok0: Array
+
+
+def _stages(fr: Frames, st: _Statics, opts, cand, w) -> list:
+    """The search's stages in order, each ``state -> (start, need, ok0)``: the start it refines,
+    the frames that need it, and which frames have a start afterwards.
+
+    1. the first candidate (every frame that has one);
+    2. the second candidate, where it can win: the other IPPE pose or EPnP/DLT (two starts in
+       the same basin -- DLT and EPnP usually agree -- are refined once);
+    3. few points and much noise: where the closed forms' starts end behind the camera, never
+       converge or fit far worse than the noise, the rotation search from the cube's rotations;
+    4. a video is smooth: a neighbour's solution (the one before, then the one after), where
+       the frame failed or its rotation jumps from that neighbour's.
+    """
+    xp = fr.xp
+    zero = xp.zeros(cand.cost1.shape, np.int32)
+    inf = xp.full(cand.cost1.shape, np.inf)
+
+    def start(R, t, interior=None):
+        interior = xp.zeros(R.shape[:1] + (3,)) if interior is None else interior
+        return adj.Refined(R=R, t=t, interior=interior, status=zero, steps=zero, objective=inf)
+
+    def first(s: _Search):
+        return start(cand.R1, cand.t1), s.ok0, s.ok0
+
+    def second(s: _Search):
+        same = (_rotation_angle_deg(xp, cand.R1, cand.R2) < opts.same_deg) & (
+            xp.linalg.norm(cand.t1 - cand.t2, axis=-1) <
+            opts.same_deg * np.pi / 180 * xp.linalg.norm(cand.t1, axis=-1))
+        need = s.ok0 & opts.retry & (cand.cost2 < np.inf) & (
+            ((cand.cost2 <= opts.second_ratio * cand.cost1) & ~same) |
+            (s.best.status != Status.OK))
+        return start(cand.R2, cand.t2), need, s.ok0
+
+    def search(s: _Search):
+        need = ~cand.planar & ((cand.status == Status.BEHIND_CAMERA) |
+                               (s.ok0 & ((s.best.status != Status.OK) |
+                                         _poor(fr, st, s.best, w))))
+        eye = xp.broadcast_to(xp.eye(3), cand.R1.shape)
+        Rs, ts, oks = fr.apply(functools.partial(_search_batch, st), need,
+                               (eye, xp.zeros(cand.t1.shape), xp.zeros(need.shape, bool)),
+                               cand.R1, cand.R2)
+        need = need & oks
+        return start(Rs, ts), need, s.ok0 | need
+
+    def neighbour(s: _Search, by: int):
+        b = s.best
+        idx = xp.arange(fr.n)
+        inside = (idx >= 1) if by > 0 else (idx <= fr.n - 2)
+        Rn = _shifted(xp, b.R, by)
+        jump = _rotation_angle_deg(xp, b.R, Rn) > opts.neighbour_deg
+        need = s.ok0 & (_shifted(xp, b.status, by) == Status.OK) & inside & (
+            (b.status != Status.OK) | jump)
+        return start(Rn, _shifted(xp, b.t, by), _shifted(xp, b.interior, by)), need, s.ok0
+
+    stages = [first, second]
+    if opts.retry and opts.search and not st.has_init:
+        stages.append(search)
+    if opts.retry and opts.neighbours and fr.n > 1:
+        stages += [functools.partial(neighbour, by=1), functools.partial(neighbour, by=-1)]
+    return stages
+
+
+def _search(fr: Frames, stages: list, state: _Search, refine) -> _Search:
+    """The stages one after the other, each start refined by ``refine(start, need)`` and kept
+    where it wins.  Traced, a ``fori_loop`` over the stages (``lax.switch`` picks the start),
+    so the program holds one Levenberg-Marquardt body for all of them (a fifth of the compile
+    time of one per stage)."""
+    xp = fr.xp
+
+    def step(k, s: _Search, fn) -> _Search:
+        st0, need, ok0 = fn(s)
+        found = refine(st0, need)
+        # the first stage's result is the search's first best, converged or not
+        best = _better(fr, s.best, found, need, replace=k == 0)
+        return _Search(best=best, steps=s.steps + xp.where(need, found.steps, 0),
+                       starts=s.starts + need, ok0=ok0)
+
+    if not fr.traced:
+        for k, fn in enumerate(stages):
+            state = step(k, state, fn)
+        return state
+    return jax.lax.fori_loop(
+        0, len(stages), lambda k, s: step(k, s, lambda s_: jax.lax.switch(k, stages, s_)),
+        state)
+
+
 def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
-    """The whole-video solve: candidates, refinement in rounds, choice, the neighbours' sweep,
-    the robust re-adjustment, the report.  One algorithm for eager and traced inputs."""
+    """The whole-video solve: candidates, the search (refinement in rounds from each stage's
+    starts, the best kept), the robust re-adjustment, the report.  One algorithm for eager and
+    traced inputs."""
     xp = fr.xp
     setup = st.setup
     round_steps = max(1, min(int(opts.round_steps), int(opts.max_steps)))
@@ -464,7 +561,6 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     rsetup = dataclasses.replace(setup, max_steps=round_steps)
     cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
     ok0 = cand.status == Status.OK
-    inf = xp.full(cand.cost1.shape, np.inf)
     zero = xp.zeros(cand.cost1.shape, np.int32)
     w = fr.data[3]
     if st.at_init:
@@ -473,53 +569,11 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
         return fr.apply(functools.partial(_report_batch, st), None, None, cand.R1, cand.t1,
                         xp.zeros(cand.R1.shape[:1] + (3,)), cand.status, zero, cand.planar,
                         xp.zeros(w.shape, bool), w, ok0.astype(np.int32), progress=progress)
-
-    def start(R, t, interior=None):
-        interior = xp.zeros(R.shape[:1] + (3,)) if interior is None else interior
-        return adj.Refined(R=R, t=t, interior=interior, status=zero, steps=zero, objective=inf)
-
-    best = _refine_rounds(fr, rsetup, rounds, start(cand.R1, cand.t1), ok0, w)
-    # the second candidate, where it can win: the other IPPE pose or EPnP/DLT
-    # (two starts in the same basin -- DLT and EPnP usually agree -- are refined once)
-    same = (_rotation_angle_deg(xp, cand.R1, cand.R2) < opts.same_deg) & (
-        xp.linalg.norm(cand.t1 - cand.t2, axis=-1) <
-        opts.same_deg * np.pi / 180 * xp.linalg.norm(cand.t1, axis=-1))
-    need2 = ok0 & opts.retry & (cand.cost2 < np.inf) & (
-        ((cand.cost2 <= opts.second_ratio * cand.cost1) & ~same) | (best.status != Status.OK))
-    second = _refine_rounds(fr, rsetup, rounds, start(cand.R2, cand.t2), need2, w)
-    steps = best.steps + xp.where(need2, second.steps, 0)
-    starts = ok0.astype(np.int32) + need2
-    best, _ = _better(fr, best, second, need2)
-    # few points and much noise: where the closed forms' starts end behind the camera, never
-    # converge or fit far worse than the noise, the rotation search from the cube's rotations
-    if opts.retry and opts.search and not st.has_init:
-        need_s = ~cand.planar & ((cand.status == Status.BEHIND_CAMERA) |
-                                 (ok0 & ((best.status != Status.OK) | _poor(fr, st, best, w))))
-        eye = xp.broadcast_to(xp.eye(3), cand.R1.shape)
-        Rs, ts, oks = fr.apply(functools.partial(_search_batch, st), need_s,
-                               (eye, xp.zeros(cand.t1.shape), xp.zeros(need_s.shape, bool)),
-                               cand.R1, cand.R2)
-        need_s = need_s & oks
-        found = _refine_rounds(fr, rsetup, rounds, start(Rs, ts), need_s, w)
-        steps = steps + xp.where(need_s, found.steps, 0)
-        starts = starts + need_s
-        best, _ = _better(fr, best, found, need_s)
-        ok0 = ok0 | need_s
-    # a video is smooth: a neighbour's solution is a candidate where the frame failed or its
-    # rotation jumps from that neighbour's
-    if opts.retry and opts.neighbours and fr.n > 1:
-        for by in (1, -1):
-            Rn, tn = _shifted(xp, best.R, by), _shifted(xp, best.t, by)
-            i_n = _shifted(xp, best.interior, by)
-            okn = _shifted(xp, best.status, by) == Status.OK
-            idx = xp.arange(fr.n)
-            inside = (idx >= 1) if by > 0 else (idx <= fr.n - 2)
-            jump = _rotation_angle_deg(xp, best.R, Rn) > opts.neighbour_deg
-            need = ok0 & okn & inside & ((best.status != Status.OK) | jump)
-            nb = _refine_rounds(fr, rsetup, rounds, start(Rn, tn, i_n), need, w)
-            steps = steps + xp.where(need, nb.steps, 0)
-            starts = starts + need
-            best, _ = _better(fr, best, nb, need)
+    stages = _stages(fr, st, opts, cand, w)
+    first, _, _ = stages[0](_Search(best=None, steps=zero, starts=zero, ok0=ok0))
+    found = _search(fr, stages, _Search(best=first, steps=zero, starts=zero, ok0=ok0),
+                    lambda start, need: _refine_rounds(fr, rsetup, rounds, start, need, w))
+    best, steps, starts, ok0 = found.best, found.steps, found.starts, found.ok0
     status = xp.where(ok0, best.status, cand.status)
     w_fit = w
     outliers = xp.zeros(w.shape, bool)
@@ -536,6 +590,16 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     return fr.apply(functools.partial(_report_batch, st), None, None, best.R, best.t,
                     best.interior, status,
                     steps, cand.planar, outliers, w_fit, starts, progress=progress)
+
+
+@eqx.filter_jit
+def _solve_traced(data, shared, st: _Statics, opts, devices: tuple, chunk: int) -> _Report:
+    """The traced solve as one jitted function: under ``jax.grad`` or ``jax.jacfwd`` without
+    an outer ``jit``, its trace, its derivative's trace and their compilations are cached per
+    configuration and shape, so a second gradient costs the computation only (without it,
+    every call traced the search again and compiled its loops anew: 19 s a call)."""
+    return _solve_frames(Frames(data, shared, traced=True, devices=devices, chunk=chunk), st,
+                         opts)
 
 
 # ------------------------------------------------------------------------- public entry point
@@ -696,7 +760,11 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
     else:
         Ri = ti = None
     data = (None if X.ndim == 2 else X, x0, obs, vis.astype(float), xp.asarray(geo), Ri, ti)
-    fr = Frames(data, shared, traced=traced, devices=devices, chunk=opts.chunk_size or 256)
-    out = _solve_frames(fr, st, opts, progress=progress)
+    chunk = opts.chunk_size or 256
+    if traced:
+        out = _solve_traced(data, shared, st, opts, tuple(devices), chunk)
+    else:
+        out = _solve_frames(Frames(data, shared, traced=False, devices=devices, chunk=chunk), st,
+                            opts, progress=progress)
     fields = {f.name: jnp.asarray(getattr(out, f.name)) for f in dataclasses.fields(_Report)}
     return Resection(camera=camera, **fields)
