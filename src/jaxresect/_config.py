@@ -18,7 +18,9 @@ suite, a notebook) calls :func:`jaxresect.configure` once, before its first JAX 
   compilation cache) in ``~/.cache/jaxresect/xla``, so a second run starts in seconds.  Every
   executable is kept, small ones too (a job adds ~2 MB; JAX's cache has no size limit unless
   you set ``jax_compilation_cache_max_size``, which needs the ``filelock`` package).  A cache
-  directory you configured for JAX yourself is left alone.
+  directory you configured for JAX yourself is left alone.  Beside it, in ``<cache>-exports``,
+  the solver's traced programs are kept too (``jax.export``, :mod:`jaxresect._exported`), so a
+  later run neither traces nor compiles them (``JAXRESECT_EXPORT=0`` turns that off).
 
 Environment variables override the arguments, so that a command-line run can be steered:
 ``JAXRESECT_X64=0`` leaves JAX's 64-bit setting alone, ``JAXRESECT_CPU_DEVICES=N`` chooses N CPU

@@ -144,11 +144,27 @@ class Frames:
         return jax.lax.fori_loop(0, (count + size - 1) // size, body, default)
 
 
-def batched(fn: Callable) -> Callable:
+def batched(fn: Callable, out=None) -> Callable:
     """``fn(statics, shared, *per_frame)`` -> a jitted function of a batch of frames
-    (``vmap`` over the per-frame arguments, ``None`` entries passed through)."""
+    (``vmap`` over the per-frame arguments, ``None`` entries passed through).
+
+    ``out`` is the type of its output (an equinox Module of arrays, ``tuple``, or ``None`` for
+    one array): with concrete arguments and the compilation cache on, the batch's program is
+    then kept on disk between processes (:mod:`jaxresect._exported`), so a later run does not
+    trace it again."""
     @eqx.filter_jit
     def run(statics, shared, *per_frame):
         axes = tuple(None if a is None else 0 for a in per_frame)
         return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
-    return run
+
+    def call(statics, shared, *per_frame):
+        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
+        if not any(isinstance(a, jax.core.Tracer) for a in leaves):
+            from . import _exported
+
+            result = _exported.call(f"{fn.__module__}.{fn.__qualname__}", statics, leaves,
+                                    treedef, run, out)
+            if result is not None:
+                return result
+        return run(statics, shared, *per_frame)
+    return call

@@ -29,6 +29,7 @@ from ._config import require_x64
 from ._frames import Frames, batched
 from ._validate import check_resect_inputs, concrete
 from .camera import Camera
+from .candidates import Candidates
 from .collinearity import PARAMETER_NAMES
 from .dlt import PLANAR_TOL
 from .motion import Motion, relative_motion
@@ -391,11 +392,11 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, int
                    planar=planar, starts=starts.astype(jnp.int32))
 
 
-_candidates_batch = batched(_k_candidates)
-_search_batch = batched(_k_search)
-_refine_batch = batched(_k_refine)
+_candidates_batch = batched(_k_candidates, out=Candidates)
+_search_batch = batched(_k_search, out=tuple)
+_refine_batch = batched(_k_refine, out=adj.Refined)
 _outliers_batch = batched(_k_outliers)
-_report_batch = batched(_k_report)
+_report_batch = batched(_k_report, out=_Report)
 
 
 # ------------------------------------------------------------------------- the staged solve

@@ -1,0 +1,149 @@
+"""Traced kernels kept on disk with ``jax.export``, so that a later process does not trace them.
+
+JAX's persistent compilation cache (:func:`jaxresect.configure`) saves the XLA compilation
+only.  Every new process still traces and lowers each kernel of the whole-video solve (the
+closed-form candidates, Levenberg-Marquardt, the report) before it can look the executable up,
+and on a one-minute video that is most of the run (issue 14).  This module serialises each
+kernel's lowered program (:func:`jax.export.export`) the first time it is traced, beside the
+compilation cache, and a later process deserialises it instead of tracing: the program is the
+same, and the persistent cache then supplies its executable.
+
+An entry is keyed by the kernel, its static configuration, the shapes and dtypes of its
+arguments, the platform, the versions of jax, jaxlib, equinox, lineax and optimistix, and a
+hash of jaxresect's own source, so a changed solver never reuses an old program.  It is used
+only while the compilation cache is on (the CLI's :func:`~jaxresect.configure`; off under
+``JAXRESECT_CACHE=0``, or with ``JAXRESECT_EXPORT=0``), only for concrete inputs (traced calls
+go through ``jit`` as before), and only for kernels whose output is an equinox Module of
+arrays, a tuple of arrays or one array.  Anything unexpected (a corrupt or unreadable file, a
+failed export) falls back to tracing, silently: the answer is the same either way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = ["call"]
+
+_OFF = ("0", "false", "no", "off")
+_memory: dict[str, object] = {}
+_source: list[str] = []
+
+
+def _folder() -> Path | None:
+    if os.environ.get("JAXRESECT_EXPORT", "1").lower() in _OFF:
+        return None
+    cache = jax.config.jax_compilation_cache_dir
+    return Path(str(cache).rstrip("/\\") + "-exports") if cache else None
+
+
+def _source_hash() -> str:
+    """jaxresect's source and the versions of the libraries that shape its programs."""
+    if not _source:
+        import equinox
+        import jaxlib
+        import lineax
+        import optimistix
+
+        h = hashlib.sha256()
+        for lib in (jax, jaxlib, equinox, lineax, optimistix):
+            h.update(f"{lib.__name__}={getattr(lib, '__version__', '?')};".encode())
+        root = Path(__file__).parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        _source.append(h.hexdigest())
+    return _source[0]
+
+
+def _static_repr(x) -> str:
+    """A deterministic text of a static configuration (dataclasses and equinox Modules by
+    their fields)."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        inner = ", ".join(f"{f.name}={_static_repr(getattr(x, f.name))}"
+                          for f in dataclasses.fields(x))
+        return f"{type(x).__qualname__}({inner})"
+    if isinstance(x, (tuple, list)):
+        return "(" + ", ".join(_static_repr(v) for v in x) + ")"
+    return repr(x)
+
+
+def _rebuild(out, leaves):
+    """The kernel's output from its flat leaves: ``out`` is the output's type."""
+    if out is None:
+        return leaves[0]
+    if out is tuple:
+        return tuple(leaves)
+    return out(*leaves)
+
+
+def call(name: str, statics, leaves: list, treedef, traced_fn, out):
+    """``traced_fn(statics, *tree_unflatten(treedef, leaves))`` through a saved export, or
+    ``None`` when there is none to use (the caller then traces as usual).
+
+    ``out`` is the output's type (an equinox Module whose fields are arrays, ``tuple``, or
+    ``None`` for one array)."""
+    folder = _folder()
+    if folder is None or not all(isinstance(a, jax.Array) for a in leaves):
+        return None
+    platform = leaves[0].devices().pop().platform if leaves else "cpu"
+    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}" for a in leaves)
+    key = hashlib.sha256("|".join((
+        _source_hash(), name, _static_repr(statics), str(treedef), avals, platform)).encode()
+    ).hexdigest()[:40]
+    exp = _memory.get(key)
+    if exp is None:
+        exp = _load(folder / f"{key}.bin")
+        if exp is None:
+            exp = _export(folder / f"{key}.bin", statics, leaves, treedef, traced_fn, out)
+        # one jit of the call, kept: its lowering and executable are then cached in memory
+        # like any jitted function's (Exported.call alone looks them up again every call)
+        exp = False if exp is None else jax.jit(exp.call)
+        _memory[key] = exp
+    if exp is False:
+        return None
+    return _rebuild(out, list(exp(*leaves)))
+
+
+def _load(path: Path):
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    try:
+        return jax.export.deserialize(bytearray(blob))
+    except Exception:  # a file from another version or a torn write: trace instead
+        return None
+
+
+def _export(path: Path, statics, leaves, treedef, traced_fn, out):
+    def flat(*ls):
+        result = traced_fn(statics, *jax.tree_util.tree_unflatten(treedef, ls))
+        return tuple(jax.tree_util.tree_leaves(result))
+
+    try:
+        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in leaves]
+        exp = jax.export.export(jax.jit(flat))(*specs)
+        # the output must come back as the kernel returns it
+        probe = [np.zeros(a.shape, a.dtype) for a in exp.out_avals]
+        result_tree = jax.eval_shape(lambda *ls: traced_fn(
+            statics, *jax.tree_util.tree_unflatten(treedef, ls)), *specs)
+        if (jax.tree_util.tree_structure(_rebuild(out, probe))
+                != jax.tree_util.tree_structure(result_tree)):
+            return None
+        blob = exp.serialize()
+    except Exception:
+        return None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(bytes(blob))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # no writable folder: this process still uses the export
+    return exp

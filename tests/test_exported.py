@@ -1,0 +1,65 @@
+"""The solver's kernels kept on disk between processes (jaxresect._exported, issue 14): a run
+that reads them back gives the answer of a run that traces, bit for bit, and a corrupt file
+only means tracing again."""
+
+import cv2
+import numpy as np
+
+import jaxresect as jr
+from jaxresect import _exported
+from jaxresect.resection import AdjustmentOptions
+
+CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.array([-0.1, 0.02, 0, 0, 0]), width=640,
+                height=480)
+
+
+def _scene():
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-1.0, 1.0, (9, 3))
+    rv = np.c_[np.pi + rng.normal(0, 0.1, 6), rng.normal(0, 0.1, (6, 2))]
+    tv = np.c_[rng.uniform(-0.2, 0.2, (6, 2)), rng.uniform(5, 6, 6)]
+    uv = np.stack([cv2.projectPoints(X, r, t, np.asarray(CAM.K), np.asarray(CAM.dist))[0][:, 0]
+                   for r, t in zip(rv, tv)])
+    uv = uv + rng.normal(0, 0.5, uv.shape)
+    uv[2, :6] = np.nan                  # a frame with too few points
+    uv[4, 0] += 40.0                    # a blunder for the robust loss
+    return X, uv
+
+
+def _answer(res):
+    return [np.asarray(a) for a in (res.R, res.t, res.status, res.covariance, res.residuals,
+                                    res.outliers, res.iterations, res.starts)]
+
+
+def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch):
+    X, uv = _scene()
+    opts = AdjustmentOptions(chunk_size=8)
+    kw = dict(robust="huber", options=opts)
+    monkeypatch.setattr(_exported, "_memory", {})
+    monkeypatch.setattr(_exported, "_folder", lambda: None)
+    traced = _answer(jr.resect(CAM, X, uv, **kw))          # the jitted kernels, no export
+
+    monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
+    written = _answer(jr.resect(CAM, X, uv, **kw))         # exported, saved, run
+    files = sorted(tmp_path.glob("*.bin"))
+    # candidates, Levenberg-Marquardt (robust, then plain), outliers, the report
+    assert len(files) >= 4, files
+    monkeypatch.setattr(_exported, "_memory", {})          # a new process: read back
+    export = _exported._export
+    exported_again = []
+    monkeypatch.setattr(_exported, "_export", lambda *a: exported_again.append(a) or export(*a))
+    read = _answer(jr.resect(CAM, X, uv, **kw))
+    assert not exported_again                              # every kernel read back
+    assert sorted(tmp_path.glob("*.bin")) == files
+    for a, b, c in zip(traced, written, read):
+        np.testing.assert_array_equal(b, a)
+        np.testing.assert_array_equal(c, a)
+
+    # a torn or foreign file (here the smallest: one kernel compiled again): traced again,
+    # the same answer
+    min(files, key=lambda f: f.stat().st_size).write_bytes(b"not an export")
+    monkeypatch.setattr(_exported, "_memory", {})
+    again = _answer(jr.resect(CAM, X, uv, **kw))
+    assert len(exported_again) == 1
+    for a, b in zip(traced, again):
+        np.testing.assert_array_equal(b, a)
