@@ -1,6 +1,6 @@
-"""The solver's kernels kept on disk between processes (jaxresect._exported, issue 14): a run
-that reads them back gives the answer of a run that traces, bit for bit, and a corrupt file
-only means tracing again."""
+"""The solver's kernels (and the 6DOF call) kept on disk between processes
+(jaxresect._exported, issue 14): a run that reads them back gives the answer of a run that
+traces, bit for bit, and a corrupt file only means tracing again."""
 
 import cv2
 import numpy as np
@@ -27,8 +27,10 @@ def _scene():
 
 
 def _answer(res):
+    m = res.motion()                       # the 6DOF call is kept too
     return [np.asarray(a) for a in (res.R, res.t, res.status, res.covariance, res.residuals,
-                                    res.outliers, res.iterations, res.starts)]
+                                    res.outliers, res.iterations, res.starts, m.values,
+                                    m.covariance)]
 
 
 def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch):
@@ -42,8 +44,8 @@ def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch):
     monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
     written = _answer(jr.resect(CAM, X, uv, **kw))         # exported, saved, run
     files = sorted(tmp_path.glob("*.bin"))
-    # candidates, Levenberg-Marquardt (robust, then plain), outliers, the report
-    assert len(files) >= 4, files
+    # candidates, Levenberg-Marquardt (robust, then plain), outliers, the report, the 6DOF
+    assert len(files) >= 6, files
     monkeypatch.setattr(_exported, "_memory", {})          # a new process: read back
     export = _exported._export
     exported_again = []

@@ -26,9 +26,10 @@ import os
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["call"]
+__all__ = ["call", "kept"]
 
 _OFF = ("0", "false", "no", "off")
 _memory: dict[str, object] = {}
@@ -108,6 +109,23 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     if exp is False:
         return None
     return _rebuild(out, list(exp(*leaves)))
+
+
+def kept(name: str, out):
+    """Decorator: a jitted function of arrays (no static arguments) whose program is kept like
+    the kernels' (``out`` its output's type, as for :func:`call`)."""
+    def wrap(jitted):
+        def run(*args):
+            leaves, treedef = jax.tree_util.tree_flatten(args)
+            if not any(isinstance(a, jax.core.Tracer) for a in leaves):
+                arrays = [a if isinstance(a, jax.Array) else jnp.asarray(a)
+                          for a in leaves]
+                result = call(name, None, arrays, treedef, lambda _, *a: jitted(*a), out)
+                if result is not None:
+                    return result
+            return jitted(*args)
+        return run
+    return wrap
 
 
 def _load(path: Path):

@@ -530,8 +530,8 @@ def _stages(fr: Frames, st: _Statics, opts, cand, w) -> list:
 def _search(fr: Frames, stages: list, state: _Search, refine) -> _Search:
     """The stages one after the other, each start refined by ``refine(start, need)`` and kept
     where it wins.  Traced, a ``fori_loop`` over the stages (``lax.switch`` picks the start),
-    so the program holds one Levenberg-Marquardt body for all of them (a fifth of the compile
-    time of one per stage)."""
+    so the program holds one Levenberg-Marquardt body for all of them, not one per stage (jit's
+    first compile of ``jr.resect`` on 3 frames: 30.7 s, against 39.5 s)."""
     xp = fr.xp
 
     def step(k, s: _Search, fn) -> _Search:
