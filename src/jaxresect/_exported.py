@@ -108,7 +108,12 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
         _memory[key] = exp
     if exp is False:
         return None
-    return _rebuild(out, list(exp(*leaves)))
+    try:
+        result = exp(*leaves)
+    except Exception:  # a program this jaxlib cannot run after all: trace (a real error recurs)
+        _memory[key] = False
+        return None
+    return _rebuild(out, list(result))
 
 
 def kept(name: str, out):
