@@ -6,6 +6,8 @@ machine; a device count chosen through ``XLA_FLAGS`` is kept).
 """
 
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -54,6 +56,24 @@ class compiles:
 
         jax.monitoring.unregister_event_duration_listener(self._listen)
         return False
+
+
+def in_fresh_process(request) -> bool:
+    """Run this test in a fresh interpreter (and return True there was one to run it).
+
+    jaxlib 0.10.2's CPU compiler crashed (segfault or abort in ``backend_compile_and_load``)
+    when one process compiled several large programs after many others (the traced-gradient
+    checks, and once test_exported's read-back kernels in a worker that had run other files),
+    never in a fresh process; such checks therefore get their own."""
+    if os.environ.get("JAXRESECT_FRESH_PROCESS") == "1":
+        return False
+    env = dict(os.environ, JAXRESECT_FRESH_PROCESS="1")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                           "no:cacheprovider", request.node.nodeid],
+                          cwd=str(request.config.rootpath), env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    return True
 
 
 def central_difference(f, x, h=1e-6):

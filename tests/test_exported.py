@@ -9,6 +9,8 @@ import jaxresect as jr
 from jaxresect import _exported
 from jaxresect.resection import AdjustmentOptions
 
+from conftest import in_fresh_process
+
 CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.array([-0.1, 0.02, 0, 0, 0]), width=640,
                 height=480)
 
@@ -33,7 +35,9 @@ def _answer(res):
                                     m.covariance)]
 
 
-def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch):
+def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch, request):
+    if in_fresh_process(request):
+        return
     X, uv = _scene()
     opts = AdjustmentOptions(chunk_size=8)
     kw = dict(robust="huber", options=opts)

@@ -3,9 +3,6 @@ differences of the eager calls: targets, focal length, observations, sigma_px; g
 jvp; padded lengths, invalid and planar frames, a robust loss, the free interior; d sigma /
 d targets; the smoother (learned prior included, in windows too)."""
 
-import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +12,7 @@ import pytest
 import jaxresect as jr
 from jaxresect import Status
 
-from conftest import central_difference, compiles
+from conftest import central_difference, compiles, in_fresh_process
 
 CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.zeros(5), width=640, height=480)
 
@@ -40,23 +37,6 @@ def _rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
-def _in_fresh_process(request) -> bool:
-    """Run this test in a fresh interpreter (and return True there was one to run it).
-
-    jaxlib 0.10.2's CPU compiler crashed (segfault or abort in ``backend_compile_and_load``)
-    when one process compiled several of these large traced-gradient programs after others,
-    never on the first; each check therefore gets its own process."""
-    if os.environ.get("JAXRESECT_FRESH_PROCESS") == "1":
-        return False
-    env = dict(os.environ, JAXRESECT_FRESH_PROCESS="1")
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
-                           "no:cacheprovider", request.node.nodeid],
-                          cwd=str(request.config.rootpath), env=env, capture_output=True,
-                          text=True, timeout=900)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
-    return True
-
-
 def _heave_last(X, uv, **kw):
     return jr.resect(CAM, X, uv, **kw).motion().values[-1, 2]
 
@@ -65,7 +45,7 @@ def _heave_last(X, uv, **kw):
 def test_grad_wrt_targets_any_length(F, request):
     """Targets at every length; at F = 3 the observations too; at F = 100 the frames sharded
     over two devices (``devices=``); a second gradient compiles nothing."""
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     X, uv = _scene(max(F, 2))
     uv = uv[:F]
@@ -104,7 +84,7 @@ def test_grad_wrt_targets_any_length(F, request):
 def test_grad_wrt_every_camera_field_and_jacfwd_jvp_agree(request):
     """fx, fy, cx, cy and the first distortion coefficients (k1 k2 p1 p2 k3) at once; reverse
     mode, forward mode and a jvp agree."""
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     X, uv = _scene(3)
     p0 = np.array([800.0, 800.0, 320.0, 240.0, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -128,7 +108,7 @@ def test_grad_wrt_every_camera_field_and_jacfwd_jvp_agree(request):
 
 
 def test_invalid_and_planar_frames_contribute_exact_zeros(request):
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     X, uv = _scene(3, planar=True)
     uv = uv.copy()
@@ -155,7 +135,7 @@ def test_invalid_and_planar_frames_contribute_exact_zeros(request):
 
 
 def test_grad_of_heave_sigma_wrt_targets(request):
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     X, uv = _scene(3)
 
@@ -182,7 +162,7 @@ def test_grad_of_heave_sigma_wrt_targets(request):
 
 
 def test_grad_robust_free_interior_and_sigma_px(request):
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     X, uv = _scene(3)
     uv = uv.copy()
@@ -208,7 +188,7 @@ def test_traced_and_eager_choose_the_same_solution(request):
     """One algorithm: under jit the same candidates and the same choice as eagerly, on planar
     (two-fold), few-point and ordinary frames, and on few points with much noise, where the
     closed forms end behind the camera and the rotation search finds the pose."""
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     import cv2
 
@@ -266,7 +246,7 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     with the prior learned (its response to the targets included), its sigma w.r.t. the
     targets (three frames dropped: the prior steps through the true intervals, ``times=``),
     and the 6DOF w.r.t. fx (forward mode), against central differences of eager calls."""
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     from jaxresect.smoothing import SmoothOptions
 
@@ -313,7 +293,7 @@ def test_grad_through_smooth_in_windows(request):
     prediction carried from one to the next): the last frame's heave w.r.t. the targets,
     with the prior learned on the whole record, against central differences of the eager
     windowed calls."""
-    if _in_fresh_process(request):
+    if in_fresh_process(request):
         return
     from jaxresect.smoothing import SmoothOptions
 
