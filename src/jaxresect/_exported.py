@@ -90,7 +90,9 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     ``out`` is the output's type (an equinox Module whose fields are arrays, ``tuple``, or
     ``None`` for one array)."""
     folder = _folder()
-    if folder is None or not all(isinstance(a, jax.Array) for a in leaves):
+    # concrete arrays only: traced calls (jit, grad, vmap) go through jit as before
+    if folder is None or not all(isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer)
+                                 for a in leaves):
         return None
     platform = leaves[0].devices().pop().platform if leaves else "cpu"
     avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}" for a in leaves)
@@ -122,13 +124,9 @@ def kept(name: str, out):
     def wrap(jitted):
         def run(*args):
             leaves, treedef = jax.tree_util.tree_flatten(args)
-            if not any(isinstance(a, jax.core.Tracer) for a in leaves):
-                arrays = [a if isinstance(a, jax.Array) else jnp.asarray(a)
-                          for a in leaves]
-                result = call(name, None, arrays, treedef, lambda _, *a: jitted(*a), out)
-                if result is not None:
-                    return result
-            return jitted(*args)
+            arrays = [a if isinstance(a, jax.Array) else jnp.asarray(a) for a in leaves]
+            result = call(name, None, arrays, treedef, lambda _, *a: jitted(*a), out)
+            return jitted(*args) if result is None else result
         return run
     return wrap
 
@@ -145,19 +143,20 @@ def _load(path: Path):
 
 
 def _export(path: Path, statics, leaves, treedef, traced_fn, out):
+    traced_tree = []     # the output's structure, seen while the export traces
+
     def flat(*ls):
         result = traced_fn(statics, *jax.tree_util.tree_unflatten(treedef, ls))
-        return tuple(jax.tree_util.tree_leaves(result))
+        leaves_out, tree = jax.tree_util.tree_flatten(result)
+        traced_tree.append(tree)
+        return tuple(leaves_out)
 
     try:
         specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in leaves]
         exp = jax.export.export(jax.jit(flat))(*specs)
         # the output must come back as the kernel returns it
         probe = [np.zeros(a.shape, a.dtype) for a in exp.out_avals]
-        result_tree = jax.eval_shape(lambda *ls: traced_fn(
-            statics, *jax.tree_util.tree_unflatten(treedef, ls)), *specs)
-        if (jax.tree_util.tree_structure(_rebuild(out, probe))
-                != jax.tree_util.tree_structure(result_tree)):
+        if jax.tree_util.tree_structure(_rebuild(out, probe)) != traced_tree[-1]:
             return None
         blob = exp.serialize()
     except Exception:

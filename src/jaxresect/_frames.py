@@ -158,13 +158,10 @@ def batched(fn: Callable, out=None) -> Callable:
         return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
 
     def call(statics, shared, *per_frame):
-        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
-        if not any(isinstance(a, jax.core.Tracer) for a in leaves):
-            from . import _exported
+        from . import _exported
 
-            result = _exported.call(f"{fn.__module__}.{fn.__qualname__}", statics, leaves,
-                                    treedef, run, out)
-            if result is not None:
-                return result
-        return run(statics, shared, *per_frame)
+        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
+        result = _exported.call(f"{fn.__module__}.{fn.__qualname__}", statics, leaves, treedef,
+                                run, out)
+        return run(statics, shared, *per_frame) if result is None else result
     return call

@@ -598,7 +598,8 @@ def _solve_traced(data, shared, st: _Statics, opts, devices: tuple, chunk: int) 
     """The traced solve as one jitted function: under ``jax.grad`` or ``jax.jacfwd`` without
     an outer ``jit``, its trace, its derivative's trace and their compilations are cached per
     configuration and shape, so a second gradient costs the computation only (without it,
-    every call traced the search again and compiled its loops anew: 19 s a call)."""
+    every call traced the search again and compiled its loops anew: 18.8 s a call on one
+    frame, 37 s at 10,000 frames)."""
     return _solve_frames(Frames(data, shared, traced=True, devices=devices, chunk=chunk), st,
                          opts)
 
