@@ -1,5 +1,5 @@
 """Chessboards on real photographs and rendered boards (issue 15): numbering, corner accuracy,
-blunders, poses and speed.
+blunders, poses and speed; ArUco markers and ChArUco boards on real photographs.
 
 Real photographs: OpenCV's 26 calibration samples of a 9x6 board (tests/data/chessboard; two
 cameras, 13 photos each; OpenCV's published calibration of the left camera).  Against:
@@ -157,21 +157,34 @@ def photos(lines):
     for i in range(13):
         _, r, _ = cv2.solvePnP(X, ours[i], K, d)
         rec.append(angle(r.ravel(), rv[i].ravel()))
+    # the solver on the corners the published calibration was made from (classic + c11)
+    import jaxresect as jr
+
+    jr.configure()
+    on_c11 = np.asarray(jr.resect(jr.Camera.load(str(CAL)), X, np.array(c11)).to_opencv()[0])
+    same = [angle(on_c11[i], E[i, :3]) for i in range(13)]
     names = [f.name for f in sorted(DATA.glob("left*.jpg"))]
     lines += ["", "Poses of the left camera's 13 photos (`track --camera left_intrinsics.yml "
-              "--targets` from `board_targets('chessboard:9x6', 0.025)`), rotation differences:",
+              "--targets` from `board_targets('chessboard:9x6', 0.025)`), rotation differences; "
+              "last column: `jr.resect` with the published intrinsics on the corners the "
+              "published calibration was made from (classic + c11), against its extrinsics:",
               "", "| photo | published per-view residual | classic + c11 vs classic + c5, max "
-              "| vs published extrinsics | vs calibration from classic + c5 |",
-              "|---|---|---|---|---|"]
+              "| vs published extrinsics | vs calibration from classic + c5 | `jr.resect` on "
+              "classic + c11 vs published |", "|---|---|---|---|---|---|"]
     for i in range(13):
         gap = np.linalg.norm(c11[i] - c5[i], axis=1).max()
         lines.append(f"| {names[i]} | {per_view[i]:.2f} px | {gap:.2f} px | {pub[i]:.3f} deg | "
-                     f"{rec[i]:.3f} deg |")
+                     f"{rec[i]:.3f} deg | {same[i]:.4f} deg |")
     good = per_view <= 0.25
     lines += ["", f"Max vs published: {max(np.array(pub)[good]):.3f} deg on the {good.sum()} views "
               f"the published calibration fits to <= 0.25 px, {max(pub):.3f} deg on all; vs the "
               f"recomputed calibration: {max(rec):.3f} deg on all 13 (none turned: before, "
-              "the issue found 7 of 13 at 179.9 deg)."]
+              "the issue found 7 of 13 at 179.9 deg). On the published calibration's own "
+              f"corners the solver gives its extrinsics to {max(same):.3f} deg on all 13: "
+              "the larger differences of the tracked corners on left02, left09 and left13 "
+              "are those views' classic + c11 corners (up to "
+              f"{max(np.linalg.norm(c11[i] - c5[i], axis=1).max() for i in range(13)):.2f} px "
+              "from classic + c5, where the 11 x 11 window reaches other squares' edges)."]
     lines += ["", "Speed, same process (ms per photo, 640x480): "
               + "; ".join(f"{cam}: `track` {1e3 * tt / n:.0f} ms, classic detector alone "
                           f"{1e3 * tc / n:.0f} ms (ratio {tt / tc:.1f}), the peer's raw SB "
@@ -249,6 +262,91 @@ def charuco(lines):
                      f"{move:.2f} px |")
 
 
+def aruco(lines):
+    """ArUco markers on real photos: OpenCV's single-marker tutorial photo (how well each
+    marker's corners fit a square's pose) and the markers of the ChArUco photos, placed by the
+    board's pose from its chessboard corners (the tracker's against OpenCV's refinements)."""
+    dic = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+
+    def cam(path):
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        out = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+        fs.release()
+        return out
+
+    def sets(img):
+        res = track([img], pattern="aruco:DICT_6X6_250")
+        ours = {}
+        for j, t in enumerate(res.ids):
+            if res.observed[0, j]:
+                m, k = t.split(":")
+                ours.setdefault(int(m), np.zeros((4, 2)))[int(k)] = res.xy[0, j]
+        out = {"tracker": ours}
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        for name in ("SUBPIX", "CONTOUR"):
+            params = cv2.aruco.DetectorParameters()
+            params.cornerRefinementMethod = getattr(cv2.aruco, f"CORNER_REFINE_{name}")
+            c, i, _ = cv2.aruco.ArucoDetector(dic, params).detectMarkers(gray)
+            out[f"OpenCV {name}"] = {int(a): np.asarray(b, float).reshape(4, 2)
+                                     for a, b in zip(i.ravel(), c)}
+        return out
+
+    K, dist = cam(ROOT / "tests" / "data" / "aruco" / "tutorial_camera_params.yml")
+    found = sets(cv2.imread(str(ROOT / "tests" / "data" / "aruco" / "singlemarkersoriginal.jpg")))
+    lines += ["", "ArUco markers (`aruco:DICT_6X6_250`). OpenCV's single-marker tutorial photo "
+              "(tests/data/aruco, its camera's calibration): each marker's corners fitted by "
+              "the pose of a square (IPPE + LM; 8 coordinates, 6 unknowns), residual RMS / "
+              "max. A square fit does not see a marker shrunk by blur; the known board below "
+              "does.", "", "| corners | markers | RMS / max |", "|---|---|---|"]
+    for name, markers in found.items():
+        r = []
+        for x in markers.values():
+            _, rv, tv = cv2.solvePnP(square, x, K, dist, flags=cv2.SOLVEPNP_IPPE)
+            rv, tv = cv2.solvePnPRefineLM(square, x, K, dist, rv, tv)
+            r.append(np.linalg.norm(cv2.projectPoints(square, rv, tv, K, dist)[0].reshape(4, 2)
+                                    - x, axis=1))
+        r = np.concatenate(r)
+        lines.append(f"| {name} | {len(markers)} | {np.sqrt(np.mean(r ** 2)):.3f} / "
+                     f"{r.max():.3f} px |")
+
+    folder = ROOT / "tests" / "data" / "charuco"
+    spec = "charuco:DICT_6X6_250:5x7:0.5"
+    K, dist = cam(folder / "tutorial_camera_charuco.yml")
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02, dic)
+    places = {int(i): np.asarray(p, float).reshape(4, 3)
+              for i, p in zip(board.getIds().ravel(), board.getObjPoints())}
+    t_ids, X = board_targets(spec, 0.04)
+    lines += ["", "The ChArUco photos' 20 mm markers as plain ArUco markers: the board's pose "
+              "from the tracker's chessboard corners places every marker corner; the "
+              "corners' distance to those places (the print's own placement error included), "
+              "RMS / max, and the marker sides measured on the board plane:", "",
+              "| photo | corners | markers | RMS / max | mean side (20 mm printed) |",
+              "|---|---|---|---|---|"]
+    for photo in ("choriginal.jpg", "chocclusion_original.jpg"):
+        img = cv2.imread(str(folder / photo))
+        res = track([img], pattern=spec)
+        seen = [j for j in range(len(res.ids)) if res.observed[0, j]]
+        P = np.array([X[t_ids.index(res.ids[j])] for j in seen])
+        _, rv, tv = cv2.solvePnP(P, res.xy[0, seen], K, dist, flags=cv2.SOLVEPNP_IPPE)
+        rv, tv = cv2.solvePnPRefineLM(P, res.xy[0, seen], K, dist, rv, tv)
+        R = cv2.Rodrigues(rv)[0]
+        for name, markers in sets(img).items():
+            r, side = [], []
+            for m, x in markers.items():
+                r.append(np.linalg.norm(
+                    cv2.projectPoints(places[m], rv, tv, K, dist)[0].reshape(4, 2) - x, axis=1))
+                rays = np.c_[cv2.undistortPoints(x.reshape(-1, 1, 2), K, dist).reshape(-1, 2),
+                             np.ones(4)]
+                Y = (rays * ((R[:, 2] @ tv.ravel()) / (rays @ R[:, 2]))[:, None]
+                     - tv.ravel()) @ R
+                side.append(np.linalg.norm(np.roll(Y, -1, 0) - Y, axis=1).mean())
+            r = np.concatenate(r)
+            lines.append(f"| {photo} | {name} | {len(markers)} | "
+                         f"{np.sqrt(np.mean(r ** 2)):.3f} / {r.max():.3f} px | "
+                         f"{1000 * np.mean(side):.2f} mm |")
+
+
 def rendered(lines):
     lines += ["", "Rendered boards (480x360, f = 520 px, noise 1.5 DN, defocus 0.5, JPEG q95, "
               "2 frames each; the camera rolled about its axis), corner error against the "
@@ -302,6 +400,7 @@ def main():
     if args.run:
         pipeline(lines)
     charuco(lines)
+    aruco(lines)
     rendered(lines)
     lines += ["", END]
     text = "\n".join(lines) + "\n"

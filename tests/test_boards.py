@@ -324,3 +324,112 @@ def test_pose_residual_check_applies_to_board_corners():
     j = res.ids.index("c20")
     assert (res.reason[:, j] == Drop.OUTLIER).all()
     assert res.stats["drops"] == {"outlier": 13}
+
+
+# ------------------------------------------------------------------------ ArUco photographs
+ARUCO = Path(__file__).parent / "data" / "aruco"
+DICT = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+
+
+def _camera_file(path):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    K, dist = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+    fs.release()
+    return K, dist
+
+
+def _markers(res):
+    """The tracked frame's markers: ``{marker id: corners (4, 2)}``."""
+    out = {}
+    for j, t in enumerate(res.ids):
+        if res.observed[0, j]:
+            m, k = t.split(":")
+            out.setdefault(int(m), np.full((4, 2), np.nan))[int(k)] = res.xy[0, j]
+    return out
+
+
+def _opencv_markers(gray, method):
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = method
+    corners, ids, _ = cv2.aruco.ArucoDetector(DICT, params).detectMarkers(gray)
+    return {int(i): np.asarray(c, float).reshape(4, 2) for i, c in zip(ids.ravel(), corners)}
+
+
+OPENCV_REFINEMENTS = (cv2.aruco.CORNER_REFINE_SUBPIX, cv2.aruco.CORNER_REFINE_CONTOUR)
+
+
+def test_aruco_photo_markers_are_squares():
+    """OpenCV's single-marker tutorial photo (6 ``DICT_6X6_250`` markers, tutorial camera):
+    every marker OpenCV finds is found, under its id, with its four corners; each marker's
+    corners fit the pose of a square (IPPE + LM, 2 degrees of freedom to spare) to RMS
+    0.150 px, against OpenCV's 0.114 (``CORNER_REFINE_SUBPIX``) and 0.210 px (``CONTOUR``).
+    (A square fit does not see a marker shrunk by blur; the known board below does.)"""
+    img = cv2.imread(str(ARUCO / "singlemarkersoriginal.jpg"))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    K, dist = _camera_file(ARUCO / "tutorial_camera_params.yml")
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+
+    def square_fit(markers):
+        r = []
+        for x in markers.values():
+            ok, rv, tv = cv2.solvePnP(square, x, K, dist, flags=cv2.SOLVEPNP_IPPE)
+            rv, tv = cv2.solvePnPRefineLM(square, x, K, dist, rv, tv)
+            r.append(np.linalg.norm(cv2.projectPoints(square, rv, tv, K, dist)[0].reshape(4, 2)
+                                    - x, axis=1))
+        return np.sqrt(np.mean(np.concatenate(r) ** 2))
+
+    ours = _markers(track([img], pattern="aruco:DICT_6X6_250"))
+    theirs = [_opencv_markers(gray, m) for m in OPENCV_REFINEMENTS]
+    assert set(ours) == set(theirs[0]) == {23, 40, 62, 98, 124, 203}
+    assert all(np.isfinite(x).all() for x in ours.values())
+    for m, x in ours.items():  # the same corner, in the same order
+        assert np.linalg.norm(x - theirs[1][m], axis=1).max() < 1.5
+    rms = square_fit(ours)
+    assert rms < 0.17 and rms < 1.5 * min(square_fit(t) for t in theirs)
+
+
+@pytest.mark.parametrize("name", ["choriginal.jpg", "chocclusion_original.jpg"])
+def test_aruco_photo_markers_on_a_known_board(name):
+    """The markers of the ChArUco tutorial photos, as plain ArUco markers: the board's
+    chessboard corners fix its pose (tutorial camera), which places every marker corner.
+    Against those places the tracker's marker corners are off by RMS 0.59 / 0.51 px (the
+    print's own placement error included), OpenCV's refinements by 0.91-0.99 px at best; their
+    sides measure 19.7-19.8 mm of the 20 mm printed, OpenCV's 19.0-19.5 mm (the blur pulls
+    a marker's L-corners inwards)."""
+    img = cv2.imread(str(CHARUCO / name))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    K, dist = _camera_file(CHARUCO / "tutorial_camera_charuco.yml")
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02, DICT)
+    places = {int(i): np.asarray(p, float).reshape(4, 3)
+              for i, p in zip(board.getIds().ravel(), board.getObjPoints())}
+    res = track([img], pattern=CHARUCO_SPEC)
+    t_ids, X = board_targets(CHARUCO_SPEC, 0.04)
+    seen = [j for j in range(len(res.ids)) if res.observed[0, j]]
+    P = np.array([X[t_ids.index(res.ids[j])] for j in seen])
+    ok, rv, tv = cv2.solvePnP(P, res.xy[0, seen], K, dist, flags=cv2.SOLVEPNP_IPPE)
+    rv, tv = cv2.solvePnPRefineLM(P, res.xy[0, seen], K, dist, rv, tv)
+    R = cv2.Rodrigues(rv)[0]
+
+    def errors(markers):
+        r = [np.linalg.norm(cv2.projectPoints(places[m], rv, tv, K, dist)[0].reshape(4, 2) - x,
+                            axis=1) for m, x in markers.items()]
+        return np.sqrt(np.mean(np.concatenate(r) ** 2))
+
+    def side_mm(markers):
+        # corners back onto the board plane (z = 0), then the mean side length
+        out = []
+        for x in markers.values():
+            u = cv2.undistortPoints(x.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+            rays = np.c_[u, np.ones(4)]
+            s = (R[:, 2] @ tv.ravel()) / (rays @ R[:, 2])
+            Y = (rays * s[:, None] - tv.ravel()) @ R
+            out.append(np.linalg.norm(np.roll(Y, -1, 0) - Y, axis=1).mean())
+        return 1000 * np.mean(out)
+
+    ours = _markers(track([img], pattern="aruco:DICT_6X6_250"))
+    theirs = [_opencv_markers(gray, m) for m in OPENCV_REFINEMENTS]
+    assert set(ours) == set(theirs[0])
+    rms, rms_cv = errors(ours), min(errors(t) for t in theirs)
+    assert rms < 0.65 and rms < 0.65 * rms_cv
+    assert abs(side_mm(ours) - 20.0) < 0.3
+    assert abs(side_mm(ours) - 20.0) < 0.6 * min(abs(side_mm(t) - 20.0) for t in theirs)

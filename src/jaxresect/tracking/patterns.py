@@ -22,8 +22,9 @@
 Corners are refined to sub-pixel precision: chessboard corners (found by the classic
 detector, or ``findChessboardCornersSB`` where it fails) by ``cornerSubPix`` and then to their
 centre of point symmetry, and cross-checked (:func:`.chessboard.check_corners`; corners that
-fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_SUBPIX``; ChArUco
-corners by the detector's own ``cornerSubPix``-style refinement.  Each detector searches first
+fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_CONTOUR`` and then
+the marker's border lines; ChArUco corners by the detector's own ``cornerSubPix``-style
+refinement.  Each detector searches first
 near the previous frame's board (a region of interest) and then the whole frame.
 """
 
@@ -257,10 +258,10 @@ class ArucoDetector(PatternDetector):
         super().__init__()
         self.dictionary = aruco_dictionary(dictionary)
         params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-        params.cornerRefinementWinSize = 4
-        params.cornerRefinementMaxIterations = 50
-        params.cornerRefinementMinAccuracy = 0.005
+        # the start of the border-line refinement: OpenCV's contour lines are repeatable but
+        # sit ~0.5 px inside the border; its cornerSubPix corners stray by up to 2 px on small
+        # markers of real photos, which leaves border profiles too skewed to refine
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR
         self._det = cv2.aruco.ArucoDetector(self.dictionary, params)
         self.cells = int(self.dictionary.markerSize) + 2  # bits plus the black border
 
