@@ -220,7 +220,8 @@ def pipeline(lines):
     good = per_view <= 0.25
     solved = sum(int(r["status"]) == 0 for r in rows)
     lines += ["", f"`jaxresect run --smooth none` on the 13 left photos with the published "
-              f"calibration ({dt:.0f} s, JIT compilation included): {solved} of {len(rows)} "
+              f"calibration ({dt:.0f} s in this process, the solver already compiled above): "
+              f"{solved} of {len(rows)} "
               f"frames solved, poses "
               f"within {ang[good].max():.3f} deg of the published extrinsics on the "
               f"{good.sum()} views it fits to <= 0.25 px, {ang.max():.3f} deg at worst "
