@@ -8,7 +8,12 @@ in jaxlib 0.10, two such kernels running concurrently can deadlock (an intermitt
 Everything in this module is plain arithmetic, unrolled at trace time: it vectorises under
 ``vmap``, differentiates, and never calls LAPACK.
 
-Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.
+Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.  XLA's compile time
+grows with them: the closed-form starts' factorisations of 11x11 and 12x12 normal matrices (DLT,
+EPnP), which run once per frame, ask for ``loop=True`` -- the same arithmetic in a
+``fori_loop`` over columns or rows, one small body each.  That halves the compile of the
+candidates' kernel (1,024 frames x 12 points: 13.7 s -> ~6.5 s).  The Levenberg-Marquardt
+steps, run tens of times per frame, stay unrolled.
 """
 
 from __future__ import annotations
@@ -24,16 +29,27 @@ __all__ = ["cholesky", "cho_solve", "spd_inverse", "det3", "inv3", "eigh3", "rq3
            "NormalCholesky"]
 
 
-def cholesky(A: Float[Array, "n n"], jitter: float = 0.0):
+def cholesky(A: Float[Array, "n n"], jitter: float = 0.0, loop: bool = False):
     """Lower Cholesky factor ``L`` of a symmetric positive definite ``A`` and a success flag.
 
     Non-positive pivots are replaced by a tiny positive number so the result stays finite;
     ``ok`` is then False.  ``jitter`` adds ``jitter * mean(diag A)`` to the diagonal.
+    ``loop``: one column per step of a ``fori_loop`` (see the module docstring).
     """
     n = A.shape[-1]
     if jitter:
         A = A + jitter * jnp.trace(A) / n * jnp.eye(n, dtype=A.dtype)
     tiny = jnp.finfo(A.dtype).tiny ** 0.5
+    if loop:
+        rows = jnp.arange(n)
+
+        def column(j, carry):
+            L, ok = carry
+            s = A[:, j] - L @ L[j]       # L's columns j.. are still zero
+            d = jnp.sqrt(jnp.where(s[j] > tiny, s[j], tiny))
+            col = jnp.where(rows > j, s / d, jnp.where(rows == j, d, 0.0))
+            return L.at[:, j].set(col), ok & (s[j] > 0)
+        return jax.lax.fori_loop(0, n, column, (jnp.zeros_like(A), jnp.array(True)))
     L = [[None] * n for _ in range(n)]
     ok = jnp.array(True)
     for j in range(n):
@@ -54,9 +70,14 @@ def cholesky(A: Float[Array, "n n"], jitter: float = 0.0):
     return jnp.stack(rows), ok
 
 
-def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
-    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled)."""
+def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"],
+                loop: bool = False) -> Float[Array, " n *k"]:
+    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled, or a
+    ``fori_loop`` over the rows with ``loop``)."""
     n = L.shape[-1]
+    if loop:
+        return jax.lax.fori_loop(
+            0, n, lambda i, z: z.at[i].set((b[i] - L[i] @ z) / L[i, i]), jnp.zeros_like(b))
     z = [None] * n
     for i in range(n):
         s = b[i]
@@ -66,10 +87,17 @@ def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array
     return jnp.stack(z)
 
 
-def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
-    """Solve ``(L L^T) x = b`` given the lower Cholesky factor."""
+def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"],
+              loop: bool = False) -> Float[Array, " n *k"]:
+    """Solve ``(L L^T) x = b`` given the lower Cholesky factor (``loop``: as
+    :func:`solve_lower`)."""
     n = L.shape[-1]
-    z = solve_lower(L, b)
+    z = solve_lower(L, b, loop)
+    if loop:
+        def back(k, x):
+            i = n - 1 - k
+            return x.at[i].set((z[i] - L[:, i] @ x) / L[i, i])
+        return jax.lax.fori_loop(0, n, back, jnp.zeros_like(z))
     x = [None] * n
     for i in reversed(range(n)):
         s = z[i]

@@ -103,8 +103,8 @@ def _solve_homogeneous(Xh, xn, w, method):
     if method == "normal":
         N = _normal_matrix(Xh, xn, w)
         k = N.shape[0] - 1
-        L, _ = _la.cholesky(N[:k, :k], jitter=1e-12)
-        p = jnp.concatenate([_la.cho_solve(L, -N[:k, k]), jnp.ones(1, N.dtype)])
+        L, _ = _la.cholesky(N[:k, :k], jitter=1e-12, loop=True)
+        p = jnp.concatenate([_la.cho_solve(L, -N[:k, k], loop=True), jnp.ones(1, N.dtype)])
         return p / jnp.linalg.norm(p)
     raise ValueError(f"argument 'method': expected 'svd' or 'normal', got {method!r}")
 

@@ -9,9 +9,10 @@ absolute orientation between the two point sets.
 
 This is EPnP's one-null-vector solution (``N = 1``), an *independent* start beside the DLT: it
 uses the known interior orientation (the DLT estimates it), so it is better conditioned with
-few points.  The null vector is found by inverse iteration with an unrolled Cholesky factor of
-``M^T M`` (no LAPACK under ``vmap``; see :mod:`jaxresect._linalg`).  Written for ``vmap``;
-never raises (a degenerate frame gives a non-finite pose that the caller rejects).
+few points.  The null vector is found by inverse iteration with the inverse of ``M^T M`` from a
+Cholesky factor written out in loops (no LAPACK under ``vmap``; see :mod:`jaxresect._linalg`).
+Written for ``vmap``; never raises (a degenerate frame gives a non-finite pose that the caller
+rejects).
 """
 
 from __future__ import annotations
@@ -48,10 +49,11 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     wc = w[:, None]
     MtM = (r1 * wc).T @ r1 + (r2 * wc).T @ r2
     mu = 1e-10 * jnp.trace(MtM) / 12.0
-    L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype))
+    L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype), loop=True)
+    inv = _la.cho_solve(L, jnp.eye(12, dtype=MtM.dtype), loop=True)
     x = jnp.ones(12, MtM.dtype) / jnp.sqrt(12.0)
     for _ in range(iterations):
-        x = _la.cho_solve(L, x)
+        x = inv @ x
         x = x / jnp.linalg.norm(x)
     Cc = x.reshape(4, 3)
     # scale: the distances between control points are those of the object
