@@ -39,6 +39,6 @@ def test_blocks_agree_with_one_call(frames):
     whole = jr.resect(CAM, X, uv)
     done = []
     blocks = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(block_size=256),
-                       progress=lambda d, total: done.append((d, total)))
+                       progress=lambda stage, d, total: done.append((stage, d, total)))
     _same(whole, blocks)
-    assert done == [(256, F), (F, F)]
+    assert done == [("resect", 256, F), ("resect", F, F)]

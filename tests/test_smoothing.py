@@ -443,6 +443,22 @@ def test_smooth_errors_name_the_argument(waves):
         jr.smooth(CAM, X, uv, init=res, prior=3.0)
     with pytest.raises(ValueError, match="learn=False"):
         jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
+    with pytest.raises(ValueError, match="argument 'resect_options': expected jaxresect."):
+        jr.smooth(CAM, X, uv, resect_options={"tol": 0.5})
+
+
+def test_smooth_takes_the_resections_options(waves, smoothed):
+    """``resect_options`` reach the per-frame resections: the smoother's ``raw`` is
+    ``jr.resect`` with those options, frame for frame (issue 17: one set of solver
+    arguments), and they are not the default's."""
+    X, rv, tv, uv, res = waves
+    opts = jr.AdjustmentOptions(tol=0.5)   # pixels: stops well before the default 3e-3
+    ref = jr.resect(CAM, X, uv[:64], options=opts)
+    sm = jr.smooth(CAM, X, uv[:64], fps=FPS, prior=smoothed.prior, learn=False,
+                   resect_options=opts)
+    np.testing.assert_array_equal(np.asarray(sm.raw.R), np.asarray(ref.R))
+    np.testing.assert_array_equal(np.asarray(sm.raw.status), np.asarray(ref.status))
+    assert not np.array_equal(np.asarray(ref.R), np.asarray(res.R[:64]))
 
 
 def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves, smoothed):

@@ -1,19 +1,29 @@
-"""Progress bars for long work (rich), quiet when disabled or not on a terminal."""
+"""Progress bars for long work (rich), quiet when disabled or not on a terminal, and the one
+progress callback every long call takes (:data:`Progress`)."""
 
 from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Callable
+
+Progress = Callable[[str, int, "int | None"], None]
+"""``progress(stage, done, total)``: the callback of every long call (``jr.resect``,
+``jr.smooth``, tracking, the simulator, calibration's view search): ``stage`` names the work
+(``"resect"``, ``"smooth"``, ``"track"``, ``"render"``, ...), ``done`` counts what is finished
+of ``total`` (``None`` when not known ahead)."""
 
 
 @contextlib.contextmanager
 def progress_bar(label: str, enabled: bool = True, total: int | None = None):
-    """Context manager yielding ``update(done, total=None)``; a no-op when disabled.
+    """Context manager yielding a :data:`Progress` callback ``update(stage, done,
+    total=None)`` that draws one bar (the ``stage`` is not shown: the bar has its ``label``);
+    a no-op when disabled.
 
     The bar is drawn on stderr, so tables printed on stdout stay clean.
     """
     if not enabled:
-        yield lambda done, total=None: None
+        yield lambda stage, done, total=None: None
         return
     from rich.console import Console
     from rich.progress import (
@@ -31,7 +41,7 @@ def progress_bar(label: str, enabled: bool = True, total: int | None = None):
                   transient=False) as bar:
         task = bar.add_task(label, total=total)
 
-        def update(done, total=None):
+        def update(stage, done, total=None):
             bar.update(task, completed=done, total=total if total is not None else None)
 
         yield update

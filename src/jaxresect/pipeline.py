@@ -355,7 +355,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     with progress_bar("tracking", progress) as update:
         tr = track(source, seeds=seeds, pattern=pattern, camera=cam, targets=(ids, X),
                    options=track_options or TrackOptions(), overlay=out / "overlay.png",
-                   progress=lambda stage, done, total: update(done, total))
+                   progress=update)
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
@@ -441,7 +441,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         t0 = time.perf_counter()
         with progress_bar("report", progress, total=1) as update:
             paths["report"] = build_report(out, **{"shown_as": shown_as, **(report_kwargs or {})})
-            update(1, 1)
+            update("report", 1, 1)
         timings["report_s"] = time.perf_counter() - t0
         summary["timings"] = timings
         write_json(out / "summary.json", summary)

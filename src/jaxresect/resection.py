@@ -656,6 +656,9 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
             :mod:`jaxresect._config` for how many CPU devices jaxresect asks JAX for; inside
             ``jax.jit``/``grad``, one device).  The result is the same whatever the number of
             devices.
+        progress: a :data:`~jaxresect._progress.Progress` callback, called as
+            ``progress("resect", frames reported, F)`` as the report's blocks finish (eager
+            calls only).
 
     Returns:
         A :class:`Resection`.  One bad frame never changes another frame's answer.
@@ -766,7 +769,9 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
     if traced:
         out = _solve_traced(data, shared, st, opts, tuple(devices), chunk)
     else:
+        report = None if progress is None else (
+            lambda done, total: progress("resect", done, total))
         out = _solve_frames(Frames(data, shared, traced=False, devices=devices, chunk=chunk), st,
-                            opts, progress=progress)
+                            opts, progress=report)
     fields = {f.name: jnp.asarray(getattr(out, f.name)) for f in dataclasses.fields(_Report)}
     return Resection(camera=camera, **fields)

@@ -629,7 +629,7 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
 
     def half(k):  # the two smoothing passes share one progress bar
         return None if progress is None else (
-            lambda done, total: progress(done + k * total, 2 * total))
+            lambda stage, done, total: progress(stage, done + k * total, 2 * total))
 
     if correction is None:
         return smooth(image_points, resection, progress), None

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from .._progress import Progress
 
 __all__ = ["BoardView", "detect_views", "select_views", "view_features", "coverage_cells"]
 
@@ -52,7 +54,7 @@ def _sources(inputs) -> list[str]:
 
 def detect_views(inputs: str | os.PathLike | Sequence[str | os.PathLike], pattern: str,
                  square: float, *, step: int = 1, min_corners: int = 6,
-                 progress: Callable[[int, int], None] | None = None
+                 progress: Progress | None = None
                  ) -> tuple[list[BoardView], tuple[int, int], int]:
     """Find the board in photos or video frames.
 
@@ -62,7 +64,9 @@ def detect_views(inputs: str | os.PathLike | Sequence[str | os.PathLike], patter
         square: side of a board square, metres.
         step: look at every ``step``-th frame of a video (photos are all looked at).
         min_corners: fewer corners (a partly seen ChArUco board) and the view is skipped.
-        progress: called with ``(frames looked at, views found)``.
+        progress: a :data:`~jaxresect._progress.Progress` callback, called as
+            ``progress("views", frames looked at, None)`` (the frames to come are not known
+            ahead).
 
     Returns ``(views, (width, height), frames looked at)``.  Raises ``ValueError`` (one line,
     naming the file) when an input cannot be read or the frames differ in size.
@@ -104,7 +108,7 @@ def detect_views(inputs: str | os.PathLike | Sequence[str | os.PathLike], patter
                 obj = np.array([point_of[i] for i in ids], float)
                 views.append(BoardView(name, tuple(ids), np.asarray(xy, float), obj))
             if progress is not None:
-                progress(looked, len(views))
+                progress("views", looked, None)
     return views, size, looked
 
 

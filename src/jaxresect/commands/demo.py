@@ -94,7 +94,7 @@ def run(args) -> int:
     waves = RegularWaves()
     with progress_bar("simulating", progress) as update:
         sim = simulate(scene, waves, seconds=args.seconds, fps=args.fps, seed=args.seed)
-        files = sim.write(inputs, progress=lambda stage, done, total: update(done, total))
+        files = sim.write(inputs, progress=update)
     prism = np.array([0.0, 0.0, 1.2])
     station = TotalStation(prism=tuple(prism), rate=10.0, noise=0.001, clock_offset=0.4)
     ts = simulate_total_station((sim.time, sim.sixdof),

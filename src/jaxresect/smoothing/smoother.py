@@ -12,7 +12,7 @@ from .._validate import concrete
 from ..camera import Camera
 from ..io import DEFAULT_FPS
 from ..priors import ConstantVelocity, Prior
-from ..resection import Resection, resect
+from ..resection import AdjustmentOptions, Resection, resect
 from ..status import Status
 from ._frames import _frames_bucket, _placement
 from ._map import _solve_core
@@ -30,8 +30,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
            fps: float = DEFAULT_FPS,
            times=None, prior: Prior | str | None = None, init=None, learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
-           options: SmoothOptions | None = None, devices=None, chunk_frames: int | None = None,
-           overlap: int | None = None, progress=None) -> Smoothed:
+           options: SmoothOptions | None = None, resect_options=None, devices=None,
+           chunk_frames: int | None = None, overlap: int | None = None,
+           progress=None) -> Smoothed:
     """The MAP trajectory of the structure under a motion prior, with its posterior.
 
     Args:
@@ -64,6 +65,11 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         pivot: ``(3,)`` the point of the structure (structure coordinates, m) whose
             displacement the prior models (default: the centroid of the targets).
         options: :class:`SmoothOptions`.
+        resect_options: the :class:`~jaxresect.resection.AdjustmentOptions` of the per-frame
+            resections (when ``init`` is not a ``Resection``), as :func:`jaxresect.resect`
+            takes them.  (``resect``'s ``interior="free"`` and ``fix`` have no place here:
+            the smoother's state is the six exterior parameters, the camera's interior
+            held.)
         devices: the JAX devices to shard the frames over (default: all local devices; also
             passed to :func:`jaxresect.resect`).  The per-frame parts (linearisation,
             reprojection costs and gradients) run sharded over a mesh on the ``"frames"``
@@ -73,6 +79,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
             (see :func:`smooth` notes below), with working memory that does not grow with the
             video's length; ``None`` (default) or ``>= F``: one window.
         overlap: look-ahead frames of each window (default 256, ~8.5 s at 30 fps).
+        progress: a :data:`~jaxresect._progress.Progress` callback, called as
+            ``progress("smooth", k, 4)`` after each of the four stages (the per-frame
+            resections, the linearisation, the prior's learning, the MAP solve).
 
     **Windows** (``chunk_frames``).  Window ``j`` starts at frame ``a = j * chunk_frames`` and
     holds ``chunk_frames + overlap`` frames; its first ``chunk_frames`` are kept, the look-ahead
@@ -94,7 +103,8 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     from .._config import require_x64
 
     require_x64("jaxresect.smooth")
-    tick = (lambda done: progress(done, 4)) if progress is not None else (lambda done: None)
+    tick = ((lambda done: progress("smooth", done, 4)) if progress is not None
+            else (lambda done: None))
     opts = SmoothOptions() if options is None else options
     if not isinstance(camera, Camera):
         raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
@@ -112,6 +122,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     if learn not in (False, "whittle", "evidence"):
         raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
                          f"{learn!r}")
+    if resect_options is not None and not isinstance(resect_options, AdjustmentOptions):
+        raise ValueError(f"argument 'resect_options': expected jaxresect.AdjustmentOptions, "
+                         f"got {type(resect_options).__name__}")
     prior = _prior_of(prior)
     if not isinstance(prior, Prior):
         raise ValueError(f"argument 'prior': expected a prior from jaxresect.priors, got "
@@ -138,7 +151,8 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     if is_traced(camera, object_points, image_points, sigma_px, prior, pivot, visible, init):
         return smooth_traced(camera, object_points, image_points, visible, dict(
             fps=fps, times=times, prior=prior, init=init, learn=learn, robust=robust,
-            sigma_px=sigma_px, pivot=pivot, options=opts, devices=devices,
+            sigma_px=sigma_px, pivot=pivot, options=opts, resect_options=resect_options,
+            devices=devices,
             chunk_frames=chunk_frames, overlap=overlap, progress=progress))
     mesh, put = _placement(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
@@ -172,7 +186,8 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
                              f"observations {F}")
         raw = init
     else:
-        raw = resect(camera, X, x, visible, robust=robust, init=init, devices=devices)
+        raw = resect(camera, X, x, visible, robust=robust, init=init, options=resect_options,
+                     devices=devices)
     tick(1)
     status_raw = np.asarray(raw.status)
     valid = status_raw == Status.OK

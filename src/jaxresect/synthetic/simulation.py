@@ -35,7 +35,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._fs import atomic_write, atomic_write_text, prepare_output_dir
+from .._progress import Progress
 from .._rows import row_delay
 from ..io import write_observations, write_seeds, write_table, write_targets
 from .geometry import SceneGeometry, Visibility
@@ -55,8 +56,6 @@ from .scene import Scene, default_scene
 
 __all__ = ["Simulation", "simulate", "drift_out_of_view"]
 
-Progress = Callable[[str, int, int], None]
-"""``progress(stage, done, total)``, called as work advances."""
 
 
 @dataclass(eq=False)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,6 +29,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from .._progress import Progress
 from ..io import read_seeds, read_targets, write_observations
 from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc
@@ -44,8 +44,6 @@ if TYPE_CHECKING:
 
 __all__ = ["TrackOptions", "TrackResult", "track"]
 
-Progress = Callable[[str, int, int | None], None]
-"""``progress(stage, done, total)`` (``total`` ``None`` when unknown)."""
 
 
 @dataclass(frozen=True)
