@@ -69,3 +69,47 @@ def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch, request
     assert len(exported_again) == 1
     for a, b in zip(traced, again):
         np.testing.assert_array_equal(b, a)
+
+
+def _waves(frames=48, fps=25.0):
+    rng = np.random.default_rng(9)
+    X = rng.uniform(-1.0, 1.0, (9, 3))
+    t = np.arange(frames) / fps
+    rv = np.c_[np.pi + 0.05 * np.sin(2 * np.pi * 0.3 * t), 0.04 * np.sin(2 * np.pi * 0.2 * t),
+               np.full(frames, 0.02)]
+    tv = np.c_[0.1 * np.sin(2 * np.pi * 0.25 * t), np.zeros(frames),
+               5.5 + 0.2 * np.sin(2 * np.pi * 0.2 * t)]
+    uv = np.stack([cv2.projectPoints(X, r, tt, np.asarray(CAM.K), np.asarray(CAM.dist))[0][:, 0]
+                   for r, tt in zip(rv, tv)])
+    return X, uv + rng.normal(0, 0.3, uv.shape)
+
+
+def _smoothed(sm):
+    return [np.asarray(a) for a in (sm.R, sm.t, sm.status, sm.covariance, sm.state,
+                                    sm.state_sigmas, sm.prior.sigma, sm.log_evidence_value)]
+
+
+def test_read_back_smoother_gives_the_traced_answer(tmp_path, monkeypatch, request):
+    """The smoother's programs (its linearisation, the prior's learning, the MAP solve; sharded
+    over the frames when there are two devices) read back from disk give the traced answer
+    bit for bit, and none is exported twice."""
+    if in_fresh_process(request):
+        return
+    X, uv = _waves()
+    monkeypatch.setattr(_exported, "_memory", {})
+    monkeypatch.setattr(_exported, "_folder", lambda: None)
+    res = jr.resect(CAM, X, uv)
+    traced = _smoothed(jr.smooth(CAM, X, uv, fps=25.0, init=res))
+
+    monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
+    names = []
+    export = _exported._export
+    monkeypatch.setattr(_exported, "_export", lambda *a: names.append(a[0]) or export(*a))
+    written = _smoothed(jr.smooth(CAM, X, uv, fps=25.0, init=res))
+    assert len(names) == 3 and len(list(tmp_path.glob("*.bin"))) == 3   # the three programs
+    monkeypatch.setattr(_exported, "_memory", {})          # a new process: read back
+    read = _smoothed(jr.smooth(CAM, X, uv, fps=25.0, init=res))
+    assert len(names) == 3                                 # nothing exported again
+    for a, b, c in zip(traced, written, read):
+        np.testing.assert_array_equal(b, a)
+        np.testing.assert_array_equal(c, a)

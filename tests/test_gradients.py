@@ -282,8 +282,11 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
                          learn=False).motion().values[-1]
 
     gx = np.asarray(jax.jacfwd(six_dof)(800.0))
-    fdx = central_difference(lambda v: six_dof(float(v)), np.array(800.0), h=1e-3)
-    assert _rel(gx, fdx) < 1e-4, _rel(gx, fdx)
+    # h = 0.01 px of fx = 800: the eager solves' convergence noise (~1e-10 in the 6DOF) is then
+    # far below the difference (measured against jacfwd: h = 1e-3 gave 1.7e-4, noise; 3e-3
+    # 3.4e-5; 1e-2 6.6e-6, truncation still negligible)
+    fdx = central_difference(lambda v: six_dof(float(v)), np.array(800.0), h=1e-2)
+    assert _rel(gx, fdx) < 5e-5, _rel(gx, fdx)
     with pytest.raises(ValueError, match="outside jax.jit"):
         jax.jit(heave_sigma)(jnp.asarray(X))
 

@@ -14,8 +14,11 @@ hash of jaxresect's own source, so a changed solver never reuses an old program.
 only while the compilation cache is on (the CLI's :func:`~jaxresect.configure`; off under
 ``JAXRESECT_CACHE=0``, or with ``JAXRESECT_EXPORT=0``), only for concrete inputs (traced calls
 go through ``jit`` as before), and only for kernels whose output is an equinox Module of
-arrays, a tuple of arrays or one array.  Anything unexpected (a corrupt or unreadable file, a
-failed export) falls back to tracing, silently: the answer is the same either way.
+arrays, a tuple of arrays or one array -- or, through :func:`kept_filtered`, an
+``equinox.filter_jit`` function (the smoother's) whose output is plain dicts, tuples and lists
+of arrays.  Anything unexpected (a corrupt or unreadable file, a failed export, a static
+argument without a stable text) falls back to tracing, silently: the answer is the same either
+way.
 """
 
 from __future__ import annotations
@@ -29,9 +32,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["call", "kept"]
+__all__ = ["call", "kept", "kept_filtered"]
 
 _OFF = ("0", "false", "no", "off")
+PLAIN = "plain"
+"""``out`` for an output of plain containers (dicts, tuples, lists) of arrays: jax.export
+keeps its structure itself."""
 _memory: dict[str, object] = {}
 _source: list[str] = []
 
@@ -74,6 +80,16 @@ def _static_repr(x) -> str:
     return repr(x)
 
 
+def _sharding_text(a) -> str:
+    """How an argument is laid out over devices, where it matters to the program: the mesh
+    and partition of a sharded one (one device: nothing, so that a kernel's calls on either
+    device share an entry)."""
+    sh = getattr(a, "sharding", None)
+    if isinstance(sh, jax.sharding.NamedSharding):
+        return f"{dict(sh.mesh.shape)}{sh.spec}"
+    return ""
+
+
 def _rebuild(out, leaves):
     """The kernel's output from its flat leaves: ``out`` is the output's type."""
     if out is None:
@@ -95,9 +111,13 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
                                  for a in leaves):
         return None
     platform = leaves[0].devices().pop().platform if leaves else "cpu"
-    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}" for a in leaves)
+    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"
+                     for a in leaves)
+    text = _static_repr(statics)
+    if " at 0x" in text:  # an object known by its address: no key that lasts past this process
+        return None
     key = hashlib.sha256("|".join((
-        _source_hash(), name, _static_repr(statics), str(treedef), avals, platform)).encode()
+        _source_hash(), name, text, str(treedef), avals, platform)).encode()
     ).hexdigest()[:40]
     exp = _memory.get(key)
     if exp is None:
@@ -115,7 +135,7 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     except Exception:  # a program this jaxlib cannot run after all: trace (a real error recurs)
         _memory[key] = False
         return None
-    return _rebuild(out, list(result))
+    return result if out == PLAIN else _rebuild(out, list(result))
 
 
 def kept(name: str, out):
@@ -127,6 +147,28 @@ def kept(name: str, out):
             arrays = [a if isinstance(a, jax.Array) else jnp.asarray(a) for a in leaves]
             result = call(name, None, arrays, treedef, lambda _, *a: jitted(*a), out)
             return jitted(*args) if result is None else result
+        return run
+    return wrap
+
+
+def kept_filtered(name: str):
+    """Decorator: an ``equinox.filter_jit`` function whose program is kept like the kernels'.
+    As for ``filter_jit``, its arrays (JAX or NumPy) are traced and everything else is static
+    (part of the key, by its text); its output must be plain dicts, tuples and lists of
+    arrays."""
+    import equinox as eqx
+
+    def wrap(jitted):
+        def run(*args, **kwargs):
+            dyn, static = eqx.partition((args, kwargs), eqx.is_array)
+            leaves, treedef = jax.tree_util.tree_flatten((dyn,))
+            arrays = [a if isinstance(a, jax.Array) else jnp.asarray(a) for a in leaves]
+
+            def traced(st, d):
+                a, k = eqx.combine(d, st)
+                return jitted(*a, **k)
+            result = call(name, static, arrays, treedef, traced, PLAIN)
+            return jitted(*args, **kwargs) if result is None else result
         return run
     return wrap
 
@@ -147,17 +189,22 @@ def _export(path: Path, statics, leaves, treedef, traced_fn, out):
 
     def flat(*ls):
         result = traced_fn(statics, *jax.tree_util.tree_unflatten(treedef, ls))
+        if out == PLAIN:  # jax.export keeps (and serialises) the structure itself
+            return result
         leaves_out, tree = jax.tree_util.tree_flatten(result)
         traced_tree.append(tree)
         return tuple(leaves_out)
 
     try:
-        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in leaves]
+        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type,
+                                      sharding=a.sharding if _sharding_text(a) else None)
+                 for a in leaves]
         exp = jax.export.export(jax.jit(flat))(*specs)
-        # the output must come back as the kernel returns it
-        probe = [np.zeros(a.shape, a.dtype) for a in exp.out_avals]
-        if jax.tree_util.tree_structure(_rebuild(out, probe)) != traced_tree[-1]:
-            return None
+        if out != PLAIN:
+            # the output must come back as the kernel returns it
+            probe = [np.zeros(a.shape, a.dtype) for a in exp.out_avals]
+            if jax.tree_util.tree_structure(_rebuild(out, probe)) != traced_tree[-1]:
+                return None
         blob = exp.serialize()
     except Exception:
         return None

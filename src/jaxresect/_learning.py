@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import _exported
 from . import _kalman as kal
 from . import _linalg as _la
 from .priors import DampedOscillator, Prior
@@ -270,6 +271,9 @@ def _unpack(prior: Prior, u):
     return out
 
 
+# the two fits return the free parameters' logarithms (a dict of arrays, unpacked by the caller):
+# plain containers, so that their programs are kept between processes (jaxresect._exported)
+@_exported.kept_filtered("_learning._fit_whittle")
 @eqx.filter_jit
 def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
     def fn(u, _):
@@ -277,10 +281,11 @@ def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    return _unpack(prior, sol.value), sol.stats["num_steps"], \
-        sol.result == optx.RESULTS.successful, fn(sol.value, None)
+    return sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, \
+        fn(sol.value, None)
 
 
+@_exported.kept_filtered("_learning._fit_evidence")
 @eqx.filter_jit
 def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
     n = jnp.maximum(jnp.sum(used), 1)
@@ -291,8 +296,13 @@ def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    return _unpack(prior, sol.value), sol.stats["num_steps"], \
-        sol.result == optx.RESULTS.successful, fn(sol.value, None)
+    return sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, \
+        fn(sol.value, None)
+
+
+def _on_host(u: dict) -> dict:
+    """Concrete parameters as NumPy values (traced ones as they are)."""
+    return {k: v if isinstance(v, jax.core.Tracer) else np.asarray(v) for k, v in u.items()}
 
 
 def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
@@ -326,12 +336,16 @@ def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=No
     if not prior.free:
         return prior, LearnInfo("none", 0, True, float("nan"))
     spec = periodogram(y, valid, prior.differences)
-    fitted, n, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
+    u, n, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
+    # the fitted parameters by value (a kept program's outputs are committed to its device,
+    # and the smoother's sharded solve takes them beside arrays on every device)
+    fitted = _unpack(prior, _on_host(u))
     n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
         used = jnp.asarray(measured) if used is None else used
-        fitted, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
-                                            rtol, atol, max_steps)
+        u, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
+                                       rtol, atol, max_steps)
+        fitted = _unpack(fitted, _on_host(u))
         n, ok, obj = n + int(n2), bool(ok), float(obj)
     return fitted, LearnInfo(method, n, ok, obj)
 

@@ -11,6 +11,7 @@ from jax.sharding import Mesh
 from jaxtyping import Array, Float
 
 from .. import _blocktri as bt
+from .. import _exported
 from .. import _kalman as kal
 from .. import _linalg as _la
 from .._chart import Chart
@@ -201,6 +202,7 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
     return s, it, done
 
 
+@_exported.kept_filtered("smoothing._map._solve_core")
 @eqx.filter_jit
 def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
                 start: _Start | None = None, mesh: Mesh | None = None, keep=None,

@@ -11,8 +11,8 @@ import jax.numpy as jnp
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float
 
+from .. import _exported, _robust
 from .. import _linalg as _la
-from .. import _robust
 from .._chart import Chart, mean_chart
 from ..camera import Camera, distort
 from ._frames import _per_frame, _replicated
@@ -125,6 +125,7 @@ def _whiten(H, eta, used):
     return L * u[:, None, None], nu * u[:, None], u
 
 
+@_exported.kept_filtered("smoothing._measurement._linearise_initial")
 @eqx.filter_jit
 def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     """The whitened measurements at ``z`` and what learning needs: ``L, nu, used``, the
