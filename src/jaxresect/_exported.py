@@ -24,6 +24,7 @@ way.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import os
 from pathlib import Path
@@ -159,6 +160,7 @@ def kept_filtered(name: str):
     import equinox as eqx
 
     def wrap(jitted):
+        @functools.wraps(jitted)
         def run(*args, **kwargs):
             dyn, static = eqx.partition((args, kwargs), eqx.is_array)
             leaves, treedef = jax.tree_util.tree_flatten((dyn,))
