@@ -12,8 +12,9 @@ Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.  XLA's
 grows with them: the closed-form starts' factorisations of 11x11 and 12x12 normal matrices (DLT,
 EPnP), which run once per frame, ask for ``loop=True`` -- the same arithmetic in a
 ``fori_loop`` over columns or rows, one small body each.  That halves the compile of the
-candidates' kernel (1,024 frames x 12 points: 13.7 s -> ~6.5 s).  The Levenberg-Marquardt
-steps, run tens of times per frame, stay unrolled.
+candidates' kernel at the same warm speed (the first call of ``jr.resect`` on the 9x6 board
+video: 20.9 s -> 9.4 s, experiments/results/hard_scenes.md).  The Levenberg-Marquardt steps,
+run tens of times per frame, stay unrolled.
 """
 
 from __future__ import annotations

@@ -24,8 +24,8 @@ detector, or ``findChessboardCornersSB`` where it fails) by ``cornerSubPix`` and
 centre of point symmetry, and cross-checked (:func:`.chessboard.check_corners`; corners that
 fail are dropped, reason ``corner``); ArUco corners by ``CORNER_REFINE_CONTOUR`` and then
 the marker's border lines; ChArUco corners by the detector's own ``cornerSubPix``-style
-refinement.  Each detector searches first
-near the previous frame's board (a region of interest) and then the whole frame.
+refinement.  Each detector searches first near the previous frame's board (a region of
+interest) and then the whole frame.
 """
 
 from __future__ import annotations
