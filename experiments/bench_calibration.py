@@ -8,14 +8,18 @@
    the spread of each estimated parameter over the predicted sigma (should be 0.9-1.1), and the
    predicted sigmas against ``cv2.calibrateCameraExtended``'s.
 3. **Coverage over seeds**: ``--seeds`` geometries with known intrinsics; for each parameter,
-   the fraction of seeds whose error is within 2 predicted sigmas (issue: >= 95 %).  Synthetic
-   corners (projected with cv2.projectPoints + noise), and ``--rendered`` seeds of rendered
-   board images through the board detector.
+   the fraction of seeds whose error is within 2 predicted sigmas (issue: >= 95 %), the RMS
+   and mean of error / sigma (1 and 0 for exact sigmas; standard error ~1/sqrt(2 seeds)), and,
+   over 80 seeds or more, how many blocks of 40 seeds have all 9 parameters at >= 95 %, with
+   the chance that exact sigmas would (binomial: 0.73 for one parameter, 0.056 for nine
+   independent ones).  Synthetic corners (projected with cv2.projectPoints + noise), and
+   ``--rendered`` seeds of board images rendered with ``--supersample`` samples per pixel
+   side, through the board detector (also the detected corners' RMS error).
 4. **Real photos** (``--photos DIR``, OpenCV's samples/data/left*.jpg): fx, fy, principal point,
    RMS and sigmas against ``cv2.calibrateCamera(Extended)`` on the same corners.
 
     python experiments/bench_calibration.py [--mc 200] [--seeds 40] [--rendered 6]
-        [--photos /tmp/calib_photos] [--record]
+        [--supersample 2] [--photos /tmp/calib_photos] [--skip speed,mc,seeds] [--record]
 """
 
 from __future__ import annotations
@@ -123,34 +127,65 @@ def monte_carlo(out, n):
     print("monte carlo:", out["monte_carlo"])
 
 
-def seeds(out, n, n_rendered):
-    inside = []
+def _chance_all_met(n: int, params: int = len(NAMES), need: float = 0.95) -> tuple[float, float]:
+    """For exact sigmas (each seed inside 2 sigma with p = 0.9545): the chance that one
+    parameter is inside in at least ``need`` of ``n`` seeds, and that all ``params`` are
+    (taken as independent)."""
+    from math import ceil, comb
+
+    p, k0 = 0.9545, ceil(need * n - 1e-9)
+    one = sum(comb(n, k) * p ** k * (1 - p) ** (n - k) for k in range(k0, n + 1))
+    return one, one ** params
+
+
+def _coverage(zs: np.ndarray, block: int = 40) -> dict:
+    """Coverage statistics of the errors over their predicted sigmas ``zs (seeds, 9)``."""
+    zs = np.asarray(zs)
+    n = zs.shape[0]
+    inside = np.abs(zs) <= 2
+    frac = inside.mean(0)
+    rms = np.sqrt(np.mean(np.square(zs), 0))
+    out = {"within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
+           "all_params_ge_0.95": bool(np.all(frac >= 0.95)),
+           "mean_over_params": round(float(frac.mean()), 4),
+           "expected_for_exact_sigmas": 0.9545,
+           # the RMS of a unit normal over n seeds has a standard error of about 1/sqrt(2n)
+           "rms_error_over_sigma": dict(zip(NAMES, rms.round(2).tolist())),
+           "rms_error_over_sigma_se": round(float(1 / np.sqrt(2 * n)), 3),
+           "mean_error_over_sigma": dict(zip(NAMES, zs.mean(0).round(2).tolist()))}
+    if n >= 2 * block:
+        blocks = [np.all(inside[i:i + block].mean(0) >= 0.95) for i in range(0, n - block + 1,
+                                                                               block)]
+        one, nine = _chance_all_met(block)
+        out[f"blocks_of_{block}_meeting_all_9"] = f"{sum(blocks)} of {len(blocks)}"
+        out[f"chance_exact_sigmas_meet_one_param_in_{block}"] = round(one, 3)
+        out[f"chance_exact_sigmas_meet_all_9_in_{block}_if_independent"] = round(nine, 3)
+    return out
+
+
+def seeds(out, n, n_rendered, supersample=1):
+    zs = []
     for seed in range(n):
         bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.3)
         c = calibrate(bv.object_points, bv.image_points, bv.image_size, reject=None)
-        inside.append(np.abs(c.values - vec(bv.K, bv.dist)) <= 2 * c.std)
-    frac = np.mean(inside, 0)
-    out["seeds_synthetic"] = {"seeds": n, "views": 15, "noise_px": 0.3,
-                              "within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
-                              "all_params_ge_0.95": bool(np.all(frac >= 0.95)),
-                              "mean_over_params": float(frac.mean()),
-                              "expected_for_exact_sigmas": 0.9545}
+        zs.append((c.values - vec(bv.K, bv.dist)) / c.std)
+    out["seeds_synthetic"] = {"seeds": n, "views": 15, "noise_px": 0.3, **_coverage(zs)}
     if n > 40:
-        f40 = np.mean(inside[:40], 0)
-        out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, f40.round(3).tolist()))
+        out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, np.mean(
+            np.abs(np.asarray(zs[:40])) <= 2, 0).round(3).tolist()))
     print("seeds (synthetic corners):", out["seeds_synthetic"])
     if not n_rendered:
         return
     K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
     dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
-    inside, zs = [], []
+    zs, corner_err = [], []
     import tempfile
 
     for seed in range(n_rendered):
         tv = synthetic_views(np.random.default_rng(200 + seed), n_views=12, K=K, dist=dist,
                              image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
-        frames = [render_board(9, 6, 0.025, K, dist, (640, 480), tv.rvecs[v], tv.tvecs[v])
-                  for v in range(12)]
+        frames = [render_board(9, 6, 0.025, K, dist, (640, 480), tv.rvecs[v], tv.tvecs[v],
+                               supersample=supersample) for v in range(12)]
         rng = np.random.default_rng(seed)
         frames = [np.clip(f + rng.normal(scale=2.0, size=f.shape), 0, 255).astype(np.uint8)
                   for f in frames]  # sensor noise, 2 grey levels
@@ -158,15 +193,18 @@ def seeds(out, n, n_rendered):
             for v, f in enumerate(frames):
                 cv2.imwrite(f"{d}/b{v:02d}.png", f)
             views, size, _ = detect_views(d, "chessboard:9x6", 0.025)
+        for view in views:  # the detector's corners against the true projections
+            v = int(view.name[1:3])
+            truth = cv2.projectPoints(view.object_points, tv.rvecs[v], tv.tvecs[v], K,
+                                      dist)[0].reshape(-1, 2)
+            corner_err.append(view.image_points - truth)
         c = calibrate([v.object_points for v in views], [v.image_points for v in views], size)
-        err = c.values - vec(K, dist)
-        inside.append(np.abs(err) <= 2 * c.std)
-        zs.append(err / c.std)
-    frac = np.mean(inside, 0)
+        zs.append((c.values - vec(K, dist)) / c.std)
+    e = np.concatenate(corner_err)
     out["seeds_rendered"] = {"seeds": n_rendered, "views": 12, "image": "640x480",
-                             "within_2_sigma": dict(zip(NAMES, frac.round(3).tolist())),
-                             "rms_error_over_sigma": dict(zip(NAMES, np.sqrt(np.mean(
-                                 np.square(zs), 0)).round(2).tolist()))}
+                             "supersample": supersample,
+                             "corner_error_rms_px": round(float(np.sqrt(np.mean(e * e))), 4),
+                             **_coverage(zs)}
     print("seeds (rendered images):", out["seeds_rendered"])
 
 
@@ -223,6 +261,10 @@ def main():
     ap.add_argument("--mc", type=int, default=200)
     ap.add_argument("--seeds", type=int, default=40)
     ap.add_argument("--rendered", type=int, default=6)
+    ap.add_argument("--supersample", type=int, default=2,
+                    help="render the board images with s x s samples per pixel (area "
+                         "integration, as a sensor; render_board's default); 1 = point "
+                         "sampling")
     ap.add_argument("--photos", default="")
     ap.add_argument("--skip", default="", help="comma-separated sections to skip")
     ap.add_argument("--record", action="store_true")
@@ -234,7 +276,7 @@ def main():
     if "mc" not in skip:
         monte_carlo(out, a.mc)
     if "seeds" not in skip:
-        seeds(out, a.seeds, a.rendered)
+        seeds(out, a.seeds, a.rendered, a.supersample)
     if a.photos:
         photos(out, a.photos)
     if a.record:

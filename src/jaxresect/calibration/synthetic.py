@@ -97,16 +97,36 @@ def _pixel_rays(K, dist, size):
 
 
 def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec, tvec,
-                 square_px: int = 40, blur: float = 0.7) -> np.ndarray:
+                 square_px: int = 40, blur: float = 0.7, supersample: int = 2) -> np.ndarray:
     """A grey image of a ``cols x rows`` (inner corners) chessboard seen with pose
     ``(rvec, tvec)`` through the camera ``K, dist``: every pixel's ray (undistorted with
     :func:`cv2.undistortPoints`) is cut with the board plane and the board texture is sampled
-    there (bilinear), then blurred by ``blur`` px (Gaussian sigma)."""
+    there (bilinear), then blurred by ``blur`` px (Gaussian sigma).
+
+    ``supersample = s`` integrates each pixel over its area, as a sensor does: the image is
+    rendered at ``s`` times the resolution (``s * s`` samples per pixel, the texture ``s``
+    times finer) and averaged down (``cv2.INTER_AREA``).  Point sampling (``s = 1``) leaves
+    0.038 px RMS of aliasing in the detected corners of 640 x 480 views, correlated enough to
+    make a calibration's fx sigma about 10 % too small; ``s = 2`` (the default) leaves
+    0.016 px, and the sigmas cover (experiments/bench_calibration.py,
+    results/calibration.md).
+    """
     from ..synthetic.textures import chessboard_texture
 
+    if not (isinstance(supersample, int) and supersample >= 1):
+        raise ValueError(f"argument 'supersample': must be a positive whole number, got "
+                         f"{supersample!r}")
+    W, H = image_size
+    if supersample > 1:
+        s = supersample
+        K_s = np.array(K, float, copy=True)
+        K_s[:2] *= s
+        K_s[:2, 2] += (s - 1) / 2  # pixel (u, v)'s centre is sub-pixel (s u + (s-1)/2, ...)
+        big = render_board(cols, rows, square, K_s, dist, (int(W) * s, int(H) * s), rvec, tvec,
+                           square_px * s, blur * s, 1)
+        return cv2.resize(big, (int(W), int(H)), interpolation=cv2.INTER_AREA)
     tex, corners = chessboard_texture(cols, rows, square_px)
     tex = cv2.cvtColor(tex, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    W, H = image_size
     xn = _pixel_rays(np.asarray(K, float), np.asarray(dist, float), (int(W), int(H)))
     R = cv2.Rodrigues(np.asarray(rvec, float))[0]
     t = np.asarray(tvec, float)
@@ -131,11 +151,12 @@ def render_board(cols: int, rows: int, square: float, K, dist, image_size, rvec,
 def write_board_video(path, n_frames: int = 60, *, cols: int = 9, rows: int = 6,
                       square: float = 0.025, K=DEFAULT_K, dist=DEFAULT_DIST,
                       image_size=(1280, 720), fps: float = 10.0, seed: int = 0,
-                      keyframes: int = 6) -> BoardViews:
+                      keyframes: int = 6, supersample: int = 2) -> BoardViews:
     """A calibration video: the board waved in front of the camera (poses interpolated
     between ``keyframes`` random views of :func:`synthetic_views`), rendered by
     :func:`render_board` and written with OpenCV (MJPG ``.avi``).  Returns the truth, one
-    entry per frame (``image_points`` noise-free)."""
+    entry per frame (``image_points`` noise-free).  ``supersample``: samples per pixel side,
+    as in :func:`render_board`."""
     keys = synthetic_views(np.random.default_rng(seed), keyframes, cols, rows, square, 0.0, K,
                            dist, image_size)
     s = np.linspace(0, keyframes - 1, n_frames)
@@ -151,7 +172,8 @@ def write_board_video(path, n_frames: int = 60, *, cols: int = 9, rows: int = 6,
     imgs = []
     try:
         for r, t in zip(rv, tv):
-            img = render_board(cols, rows, square, K, dist, image_size, r, t)
+            img = render_board(cols, rows, square, K, dist, image_size, r, t,
+                               supersample=supersample)
             writer.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
             imgs.append(cv2.projectPoints(P, r, t, np.asarray(K, float),
                                           np.asarray(dist, float))[0].reshape(-1, 2))
