@@ -163,7 +163,14 @@ def _coverage(zs: np.ndarray, block: int = 40) -> dict:
     return out
 
 
-def seeds(out, n, n_rendered, supersample=1):
+def seeds(out, n, n_rendered, supersample=2):
+    if n:
+        _seeds_synthetic(out, n)
+    if n_rendered:
+        _seeds_rendered(out, n_rendered, supersample)
+
+
+def _seeds_synthetic(out, n):
     zs = []
     for seed in range(n):
         bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.3)
@@ -174,8 +181,9 @@ def seeds(out, n, n_rendered, supersample=1):
         out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, np.mean(
             np.abs(np.asarray(zs[:40])) <= 2, 0).round(3).tolist()))
     print("seeds (synthetic corners):", out["seeds_synthetic"])
-    if not n_rendered:
-        return
+
+
+def _seeds_rendered(out, n_rendered, supersample):
     K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
     dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
     zs, corner_err = [], []
