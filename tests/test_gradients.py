@@ -170,7 +170,7 @@ def test_grad_robust_free_interior_and_sigma_px(request):
 
     def f(XX, s):
         res = jr.resect(CAM, XX, uv, robust="huber", interior="free", sigma_px=s)
-        return res.X0[1, 2] + 10.0 * res.sigmas[1, 2]
+        return res.X0[1, 2] + 10.0 * res.parameter_sigmas[1, 2]
 
     g = np.asarray(jax.grad(f)(jnp.asarray(X), 0.3))
     # nine unknowns are less well conditioned: a step of 0.1 mm keeps the differences above the

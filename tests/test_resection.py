@@ -137,7 +137,7 @@ def test_uncertainties_are_honest_on_a_static_scene():
     np.testing.assert_array_less(np.abs(spread / reported - 1), 0.10)
     # and for the nine photogrammetric parameters of the exterior orientation
     spread = np.std(np.asarray(res.parameters)[:, :6], axis=0)
-    reported = np.mean(np.asarray(res.sigmas)[:, :6], axis=0)
+    reported = np.mean(np.asarray(res.parameter_sigmas)[:, :6], axis=0)
     np.testing.assert_array_less(np.abs(spread / reported - 1), 0.10)
 
 
@@ -209,7 +209,11 @@ def test_self_calibrating_resection_recovers_interior():
     np.testing.assert_allclose(x0, 6.0, atol=1e-3)     # cx 326 = 320 + x0
     np.testing.assert_allclose(y0, 4.0, atol=1e-3)     # cy 236 = 240 - y0 (y up)
     assert np.all(np.asarray(res.redundancy) == 2 * 14 - 9)
-    assert np.all(np.asarray(res.sigmas)[:, 6:] > 0)
+    assert np.all(np.asarray(res.parameter_sigmas)[:, 6:] > 0)
+    # the old name still answers, with a warning that names the new one
+    with pytest.warns(DeprecationWarning, match="Resection.parameter_sigmas"):
+        old = res.sigmas
+    np.testing.assert_array_equal(np.asarray(old), np.asarray(res.parameter_sigmas))
 
 
 def test_fixed_angle_and_given_start():
@@ -219,7 +223,7 @@ def test_fixed_angle_and_given_start():
     uv = project(X, rv, tv)
     res = jr.resect(CAM, X, uv, fix=("kappa",), init=(rv, tv))
     np.testing.assert_allclose(np.asarray(res.t), tv, atol=1e-7)
-    assert np.all(np.asarray(res.sigmas)[:, 5] < 1e-12)  # kappa held: no variance
+    assert np.all(np.asarray(res.parameter_sigmas)[:, 5] < 1e-12)  # kappa held: no variance
     with pytest.raises(ValueError, match="argument 'fix': unknown parameter"):
         jr.resect(CAM, X, uv, fix=("theta",))
 

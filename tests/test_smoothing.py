@@ -352,7 +352,7 @@ def test_gap_is_bridged_with_growing_uncertainty(waves, smoothed):
     sm = smoothed
     bridged = np.asarray(sm.bridged)
     assert bridged[180:215].all() and bridged[50] and bridged.sum() == 36
-    sig = np.asarray(sm.sigmas)[:, 2]               # heave-like pivot coordinate, m
+    sig = np.asarray(sm.pose_sigmas)[:, 2]               # heave-like pivot coordinate, m
     assert sig[197] > 3 * sig[170]                  # middle of the gap >> measured frames
     assert np.all(np.diff(sig[180:197]) > 0) and np.all(np.diff(sig[198:215]) < 0)
     rot, tr = pose_errors(sm.R, sm.t, rv, tv)
@@ -474,10 +474,12 @@ def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves,
     assert sub.linearisation.steps is not None and abs(sub.fps - FPS) < 1e-9
     np.testing.assert_allclose(np.asarray(sub.prior.sigma), np.asarray(sm.prior.sigma),
                                rtol=1e-10)   # Whittle's on the grid: the same learned prior
-    sig = np.asarray(sm.sigmas)[keep]
+    sig = np.asarray(sm.pose_sigmas)[keep]
     dz = np.abs(np.asarray(sub.coordinates) - np.asarray(sm.coordinates)[keep]) / sig
     assert dz.max() < 1e-8, dz.max()      # 5e-10 measured
-    np.testing.assert_allclose(np.asarray(sub.sigmas), sig, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(sub.pose_sigmas), sig, rtol=1e-9)
+    with pytest.warns(DeprecationWarning, match="Smoothed.pose_sigmas"):
+        np.testing.assert_array_equal(np.asarray(sub.sigmas), np.asarray(sub.pose_sigmas))
     assert abs(float(sub.log_evidence_value) - float(sm.log_evidence_value)) < 1e-8
     # learned on the exact evidence (the filter through the true intervals): the same too
     ev = jr.smooth(CAM, X, uv[keep], times=times, learn="evidence")
@@ -545,7 +547,7 @@ def test_windows_agree_with_one_window(waves, smoothed):
     whole record's pose series is the same."""
     X, rv, tv, uv, res = waves
     sm = smoothed
-    sig = np.asarray(sm.sigmas)
+    sig = np.asarray(sm.pose_sigmas)
     fixed = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=sm.prior, learn=False,
                       chunk_frames=128, overlap=128)
     learned = jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, overlap=128)
@@ -554,7 +556,7 @@ def test_windows_agree_with_one_window(waves, smoothed):
     for ch in (fixed, learned):
         dz = np.abs(np.asarray(ch.coordinates) - np.asarray(sm.coordinates)) / sig
         assert dz.max() < 1e-3, dz.max()
-        np.testing.assert_allclose(np.asarray(ch.sigmas), sig, rtol=1e-3)
+        np.testing.assert_allclose(np.asarray(ch.pose_sigmas), sig, rtol=1e-3)
         assert np.all(np.asarray(ch.status) == 0)
         assert np.array_equal(np.asarray(ch.bridged), np.asarray(sm.bridged))
         assert abs(float(ch.log_evidence_value) - float(sm.log_evidence_value)) < 1.0

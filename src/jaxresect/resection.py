@@ -36,6 +36,12 @@ from .motion import Motion, relative_motion
 from .rotations import so3_exp, so3_log
 from .status import Status
 
+
+def _renamed(old: str, new: str) -> None:
+    import warnings
+
+    warnings.warn(f"{old} is renamed {new}", DeprecationWarning, stacklevel=3)
+
 __all__ = ["AdjustmentOptions", "Resection", "resect"]
 
 
@@ -181,9 +187,18 @@ class Resection(eqx.Module):
         return self.parameters[:, 6:9]
 
     @property
-    def sigmas(self) -> Float[Array, "F 9"]:
-        """Standard deviations of :attr:`parameters`."""
+    def parameter_sigmas(self) -> Float[Array, "F 9"]:
+        """Standard deviations of :attr:`parameters` (m, rad, px), as ``design``'s
+        ``parameter_sigmas``.  The 6DOF's are ``motion().sigmas``."""
         return jnp.sqrt(jnp.clip(jnp.diagonal(self.covariance, axis1=-2, axis2=-1), 0.0))
+
+    @property
+    def sigmas(self) -> Float[Array, "F 9"]:
+        """Deprecated: :attr:`parameter_sigmas` (the name ``sigmas`` is the 6DOF's, in
+        :class:`~jaxresect.motion.Motion`)."""
+        _renamed("Resection.sigmas", "Resection.parameter_sigmas (the 9 parameters' standard "
+                 "deviations; the 6DOF's are motion().sigmas)")
+        return self.parameter_sigmas
 
     def motion(self, reference=None, origin=None) -> Motion:
         """The structure's 6DOF relative to ``reference`` (default: first valid frame; or a

@@ -2,7 +2,7 @@
 
 >>> sm = jr.smooth(cam, object_points, image_points, fps=29.97)   # prior learned from the data
 >>> rvecs, tvecs = sm.to_opencv()          # smoothed object -> camera poses, (F, 3) each
->>> sm.covariance, sm.sigmas               # posterior of the pose coordinates, per frame
+>>> sm.covariance, sm.pose_sigmas          # posterior of the pose coordinates, per frame
 >>> sm.prior                               # the fitted prior (physical units)
 >>> sm.motion().values                     # surge, sway, heave (m), roll, pitch, yaw (deg)
 

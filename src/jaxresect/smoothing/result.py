@@ -11,7 +11,7 @@ from .. import _learning as lrn
 from .._chart import Chart
 from ..motion import Motion, relative_motion
 from ..priors import Prior
-from ..resection import Resection
+from ..resection import Resection, _renamed
 from ..rotations import so3_log
 from ..status import Status
 from ._map import _log_evidence, _solve_core
@@ -98,9 +98,18 @@ class Smoothed(eqx.Module):
         return self.status == Status.OK
 
     @property
-    def sigmas(self) -> Float[Array, "F 6"]:
-        """Posterior standard deviations of the pose coordinates (m, m, m, rad, rad, rad)."""
+    def pose_sigmas(self) -> Float[Array, "F 6"]:
+        """Posterior standard deviations of the pose coordinates (m, m, m, rad, rad, rad: the
+        chart of :attr:`covariance`).  The 6DOF's are ``motion().sigmas``."""
         return jnp.sqrt(jnp.clip(jnp.diagonal(self.covariance, axis1=-2, axis2=-1), 0.0))
+
+    @property
+    def sigmas(self) -> Float[Array, "F 6"]:
+        """Deprecated: :attr:`pose_sigmas` (the name ``sigmas`` is the 6DOF's, in
+        :class:`~jaxresect.motion.Motion`)."""
+        _renamed("Smoothed.sigmas", "Smoothed.pose_sigmas (the pose coordinates' posterior "
+                 "standard deviations; the 6DOF's are motion().sigmas)")
+        return self.pose_sigmas
 
     def to_opencv(self):
         """``(rvecs, tvecs)``, each ``(F, 3)``: smoothed object -> camera poses."""
