@@ -65,6 +65,7 @@ def main():
     ap.add_argument("--record", action="store_true")
     ap.add_argument("--no-smooth", action="store_true", help="leave out jr.smooth's rows")
     ap.add_argument("--only-smooth", action="store_true", help="only jr.smooth's rows")
+    ap.add_argument("--only-calibrate", action="store_true", help="only calibrate's rows")
     ap.add_argument("--windows", type=int, default=None, metavar="CHUNK",
                     help="also jr.smooth in windows of CHUNK + 256 frames (chunk_frames), its "
                          "forward and gradient")
@@ -80,7 +81,7 @@ def main():
         return jr.resect(cam, XX, uv).motion().sigmas[-1, 2]
 
     rows = []
-    if not a.only_smooth:
+    if not (a.only_smooth or a.only_calibrate):
         rows.append(("forward, eager", *timed(lambda: heave(X), a.repeats)))
         fwd_jit = jax.jit(heave)
         rows.append(("forward, jit", *timed(lambda: fwd_jit(X), a.repeats)))
@@ -91,7 +92,7 @@ def main():
         rows.append(("grad heave, no jit", *timed(lambda: jax.grad(heave)(X), a.repeats)))
         gs = jax.jit(jax.grad(sigma))
         rows.append(("grad sigma_heave, jit", *timed(lambda: gs(X), a.repeats)))
-    if not a.no_smooth:
+    if not (a.no_smooth or a.only_calibrate):
         # the smoother: eager forward, and its gradient (eager: jr.smooth is differentiated at
         # the eager answer, not under jit), the learned prior's response included
         def s_heave(XX):
@@ -115,15 +116,16 @@ def main():
         from jaxresect.calibration import calibrate
         from jaxresect.calibration.synthetic import synthetic_views
 
-        res = jr.resect(cam, X, uv)
-        s0 = jnp.full((X.shape[0], 3), 0.002)
+        if not a.only_calibrate:
+            res = jr.resect(cam, X, uv)
+            s0 = jnp.full((X.shape[0], 3), 0.002)
 
-        def total(s):
-            return uncertainty_budget(cam, X, uv, res, target_sigmas=s).sigma_total[-1, 2]
+            def total(s):
+                return uncertainty_budget(cam, X, uv, res, target_sigmas=s).sigma_total[-1, 2]
 
-        rows.append(("budget forward, eager", *timed(lambda: total(s0), a.repeats)))
-        rows.append(("grad budget sigma, eager", *timed(lambda: jax.grad(total)(s0),
-                                                        a.repeats)))
+            rows.append(("budget forward, eager", *timed(lambda: total(s0), a.repeats)))
+            rows.append(("grad budget sigma, eager", *timed(lambda: jax.grad(total)(s0),
+                                                            a.repeats)))
         views = synthetic_views(np.random.default_rng(7), n_views=20, noise_px=0.3)
         objs, imgs = list(views.object_points), [jnp.asarray(i) for i in views.image_points]
 

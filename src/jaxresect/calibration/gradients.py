@@ -31,6 +31,7 @@ from .._adjustment import safe_sqrt
 from .._eager_derivative import at_eager_answer
 from ..camera import Camera
 from .adjustment import _residuals_all, normal_blocks, precision
+from .model import view_residuals
 
 __all__ = ["calibrate_traced"]
 
@@ -53,7 +54,10 @@ def calibrate_traced(object_points, image_points, image_size, kw: dict):
                          [np.asarray(i, float) for i in imgs], image_size, **kw)
 
     def resolve(cal, values):
-        return lambda th: _resolve(th, cal)
+        # checkpointed: under jax.grad the linearised tangent keeps only the inputs, not the
+        # hundreds of intermediates of the Hessian and covariance (each one a constant staged
+        # into the linear program: ~10 ms a call), and recomputes them in the transpose (3 ms)
+        return jax.checkpoint(lambda th: _resolve(th, cal))
 
     cal, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
     v = out["values"]
@@ -114,6 +118,25 @@ def _resolve(theta, cal) -> dict:
     return _resolve_core(theta, held, cfg)
 
 
+def _hessian(model, z, poses, P, O, w, scale, length):
+    """The exact Hessian ``(m + 6 V, m + 6 V)`` of the summed squared reprojection errors in
+    ``u = (z, poses)``, assembled from each view's ``(m + 6) x (m + 6)`` Hessian: a view's
+    residuals depend on the shared ``z`` and its own pose only, so the pose blocks are block
+    diagonal (9x fewer second-derivative passes than the whole problem's Hessian on 20 views)."""
+    m, V = z.shape[0], poses.shape[0]
+
+    def view_cost(x, Pv, Ov, wv):
+        r = view_residuals(model.expand(x[:m], scale), x[m:], Pv, Ov, wv, length)
+        return 0.5 * jnp.sum(r * r)
+
+    x = jnp.concatenate([jnp.broadcast_to(z, (V, m)), poses], 1)
+    Hv = jax.vmap(jax.hessian(view_cost))(x, P, O, w)  # (V, m + 6, m + 6)
+    Hzz = Hv[:, :m, :m].sum(0)
+    Hzp = jnp.transpose(Hv[:, :m, m:], (1, 0, 2)).reshape(m, 6 * V)
+    Hpp = jnp.einsum("vij,vw->viwj", Hv[:, m:, m:], jnp.eye(V)).reshape(6 * V, 6 * V)
+    return jnp.block([[Hzz, Hzp], [Hzp.T, Hpp]])
+
+
 @eqx.filter_jit
 def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
     objs, imgs = theta
@@ -138,7 +161,8 @@ def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
         return 0.5 * jnp.sum(r * r)
 
     g = jax.grad(cost)(u0, P, O)
-    Hm = jax.hessian(cost)(u0, jax.lax.stop_gradient(P), jax.lax.stop_gradient(O))
+    Hm = _hessian(model, z0, poses0, jax.lax.stop_gradient(P), jax.lax.stop_gradient(O), w,
+                  scale, length)
     Hm = jnp.where(fixed[:, None] | fixed[None, :], 0.0, Hm) + jnp.diag(fixed.astype(float))
     g = jnp.where(fixed, 0.0, g)
     du = -jnp.linalg.solve(jax.lax.stop_gradient(Hm), g - jax.lax.stop_gradient(g))
