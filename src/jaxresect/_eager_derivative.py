@@ -31,14 +31,17 @@ def is_traced(*trees) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(trees))
 
 
-def at_eager_answer(theta, host: Callable, resolve: Callable, fields: Sequence[str],
-                    message: str):
+def at_eager_answer(theta, host: Callable, resolve: Callable | None, fields: Sequence[str],
+                    message: str, tangent: Callable | None = None):
     """``(answer, outputs)``: ``answer = host(theta's values)`` (the eager solve), and
     ``outputs`` the answer's ``fields`` (float arrays) carrying the derivatives with respect
     to ``theta``'s inexact arrays.
 
     ``resolve(answer, theta_values)`` returns a JAX function of ``theta`` giving those fields
-    with the answer's decisions held; it is differentiated at ``theta``'s values.  Under
+    with the answer's decisions held; it is differentiated at ``theta``'s values.  Or
+    ``tangent(answer, theta_values, dtheta)`` returns the fields' tangents itself (``dtheta``:
+    ``theta``'s inexact arrays' tangents, ``None`` elsewhere): a caller whose tangent is one
+    compiled function of stable identity lets reverse mode reuse its transpose.  Under
     :func:`jax.jit` / :func:`jax.vmap` (no values) ``ValueError(message)``.
     """
     dyn, static = eqx.partition(theta, eqx.is_inexact_array)
@@ -57,8 +60,12 @@ def at_eager_answer(theta, host: Callable, resolve: Callable, fields: Sequence[s
         with concurrent.futures.ThreadPoolExecutor(1) as pool:
             answer = pool.submit(host, concrete).result()
         box["answer"] = answer
-        of_theta = resolve(answer, concrete)
-        _, dout = jax.jvp(lambda v: of_theta(eqx.combine(v, static)), (values,), (dvalues,))
+        if tangent is not None:
+            dout = tangent(answer, concrete, dvalues)
+        else:
+            of_theta = resolve(answer, concrete)
+            _, dout = jax.jvp(lambda v: of_theta(eqx.combine(v, static)), (values,),
+                              (dvalues,))
         return {k: jnp.asarray(getattr(answer, k), dtype=float) for k in fields}, dout
 
     outputs = run(dyn)

@@ -53,13 +53,10 @@ def calibrate_traced(object_points, image_points, image_size, kw: dict):
         return calibrate([np.asarray(o, float) for o in objs],
                          [np.asarray(i, float) for i in imgs], image_size, **kw)
 
-    def resolve(cal, values):
-        # checkpointed: under jax.grad the linearised tangent keeps only the inputs, not the
-        # hundreds of intermediates of the Hessian and covariance (each one a constant staged
-        # into the linear program: ~10 ms a call), and recomputes them in the transpose (3 ms)
-        return jax.checkpoint(lambda th: _resolve(th, cal))
+    def tangent(cal, values, dvalues):
+        return _tangent(values, dvalues, *_held(cal))
 
-    cal, out = at_eager_answer(theta, host, resolve, _FIELDS, _NOT_EAGER)
+    cal, out = at_eager_answer(theta, host, None, _FIELDS, _NOT_EAGER, tangent=tangent)
     v = out["values"]
     W, H = cal.image_size
     camera = Camera(v[0], v[1], v[2], v[3], v[4:], W, H, n_dist=cal.model.n_dist)
@@ -106,6 +103,21 @@ class _Config(eqx.Module):
 
 def _resolve(theta, cal) -> dict:
     """The calibration's outputs as functions of the corners ``theta``, at the eager minimum."""
+    return _resolve_core(theta, *_held(cal))
+
+
+@eqx.filter_jit
+def _tangent(theta, dtheta, held: _Held, cfg: _Config) -> dict:
+    """The tangents of :func:`_resolve`'s outputs along ``dtheta``: one compiled function (its
+    linearisation and transpose are cached between calls), checkpointed so that under
+    :func:`jax.grad` the linear program keeps only the inputs, not the hundreds of
+    intermediates of the Hessian and the covariance (each a constant staged into it)."""
+    f = jax.checkpoint(lambda th: _resolve_core(th, held, cfg))
+    return jax.jvp(f, (theta,), (dtheta,))[1]
+
+
+def _held(cal) -> tuple[_Held, _Config]:
+    """The eager answer's minimum and choices, as :func:`_resolve_core` takes them."""
     V = len(cal.image_points)
     w_np, _ = _layout(cal, V)
     length = float(max(np.ptp(np.concatenate([np.asarray(o) for o in cal.object_points])[:, :2],
@@ -115,7 +127,7 @@ def _resolve(theta, cal) -> dict:
                  weights=w_np, scale=jnp.asarray(float(cal.values[0])),
                  length=jnp.asarray(length))
     cfg = _Config(model=cal.model, used=tuple(bool(u) for u in cal.used))
-    return _resolve_core(theta, held, cfg)
+    return held, cfg
 
 
 def _hessian(model, z, poses, P, O, w, scale, length):
