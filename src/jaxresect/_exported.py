@@ -111,7 +111,12 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     if folder is None or not all(isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer)
                                  for a in leaves):
         return None
-    platform = leaves[0].devices().pop().platform if leaves else "cpu"
+    devices = leaves[0].devices() if leaves else None
+    if leaves and not devices:
+        # seen once on 2026-12-21 (not reproduced since): an input whose sharding named no
+        # device: the caller then runs its plain jit, as for traced inputs
+        return None
+    platform = next(iter(devices)).platform if leaves else "cpu"
     avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"
                      for a in leaves)
     text = _static_repr(statics)
