@@ -19,7 +19,8 @@
    RMS and sigmas against ``cv2.calibrateCamera(Extended)`` on the same corners.
 
     python experiments/bench_calibration.py [--mc 200] [--seeds 40] [--rendered 6]
-        [--supersample 2] [--photos /tmp/calib_photos] [--skip speed,mc,seeds] [--record]
+        [--supersample 2] [--renoise 2] [--photos /tmp/calib_photos]
+        [--skip speed,mc,seeds] [--record]
 """
 
 from __future__ import annotations
@@ -163,14 +164,14 @@ def _coverage(zs: np.ndarray, block: int = 40) -> dict:
     return out
 
 
-def seeds(out, n, n_rendered, supersample=2):
+def seeds(out, n, n_rendered, supersample=2, renoise=0):
     if n:
-        _seeds_synthetic(out, n)
+        _seeds_synthetic(out, n, renoise)
     if n_rendered:
         _seeds_rendered(out, n_rendered, supersample)
 
 
-def _seeds_synthetic(out, n):
+def _seeds_synthetic(out, n, renoise=0):
     zs = []
     for seed in range(n):
         bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.3)
@@ -181,6 +182,18 @@ def _seeds_synthetic(out, n):
         out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, np.mean(
             np.abs(np.asarray(zs[:40])) <= 2, 0).round(3).tolist()))
     print("seeds (synthetic corners):", out["seeds_synthetic"])
+    for rep in range(renoise):
+        # the same geometries, fresh noise: what part of a seed set's coverage is its draw
+        zs = []
+        for seed in range(n):
+            bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.0)
+            rng = np.random.default_rng(5000 + 1000 * rep + seed)
+            imgs = [i + rng.normal(scale=0.3, size=i.shape) for i in bv.image_points]
+            c = calibrate(bv.object_points, imgs, bv.image_size, reject=None)
+            zs.append((c.values - vec(bv.K, bv.dist)) / c.std)
+        key = f"seeds_synthetic_renoised_{rep + 1}"
+        out[key] = {"seeds": n, "views": 15, "noise_px": 0.3, **_coverage(zs)}
+        print(f"seeds (synthetic corners, the same geometries, new noise {rep + 1}):", out[key])
 
 
 def _seeds_rendered(out, n_rendered, supersample):
@@ -273,6 +286,9 @@ def main():
                     help="render the board images with s x s samples per pixel (area "
                          "integration, as a sensor; render_board's default); 1 = point "
                          "sampling")
+    ap.add_argument("--renoise", type=int, default=0,
+                    help="also solve the synthetic seeds' geometries this many times with "
+                         "fresh noise")
     ap.add_argument("--photos", default="")
     ap.add_argument("--skip", default="", help="comma-separated sections to skip")
     ap.add_argument("--record", action="store_true")
@@ -284,7 +300,7 @@ def main():
     if "mc" not in skip:
         monte_carlo(out, a.mc)
     if "seeds" not in skip:
-        seeds(out, a.seeds, a.rendered, a.supersample)
+        seeds(out, a.seeds, a.rendered, a.supersample, a.renoise)
     if a.photos:
         photos(out, a.photos)
     if a.record:
