@@ -84,7 +84,12 @@ def test_read_times_csv_and_errors(tmp_path):
     with pytest.raises(ValueError, match=r"times.csv, line 3: 3 fields, expected 2"):
         read_times_csv(p)
     p.write_text("frame,time\n0,0.1\n1,0.0\n")
-    with pytest.raises(ValueError, match="time goes backwards at frame 1"):
+    with pytest.raises(ValueError, match=r"times.csv, line 3, column 'time': time goes backwards "
+                                         r"at frame 1 \(0 s, after 0.1 s for frame 0 on line 2\)"):
+        read_times_csv(p)
+    p.write_text("frame,time\n0,0\n1,0.1\n0,0.2\n")
+    with pytest.raises(ValueError, match=r"times.csv, line 4, column 'frame': frame 0 appears "
+                                         r"more than once \(also on line 2\)"):
         read_times_csv(p)
 
 

@@ -539,22 +539,29 @@ def read_times_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if path.exists() and not path.is_file():
         raise ValueError(f"{path}: not a file (expected a times CSV frame,time)")
     _, rows = _open_csv(path, ("frame", "time"), "times")
-    frames, times = [], []
+    frames, times, lines = [], [], []
     for line, r in rows:
         f = _num(path, line, "frame", r["frame"], integer=True)
         if f < 0:
             raise ValueError(f"{path}, line {line}, column 'frame': {f} is negative")
         frames.append(f)
         times.append(_num(path, line, "time", r["time"]))
+        lines.append(line)
     if not frames:
         raise ValueError(f"{path}: no rows after the header")
     frames_a, times_a = np.asarray(frames), np.asarray(times, float)
     order = np.argsort(frames_a, kind="stable")
-    frames_a, times_a = frames_a[order], times_a[order]
-    dup = frames_a[1:][np.diff(frames_a) == 0]
+    frames_a, times_a, lines_a = frames_a[order], times_a[order], np.asarray(lines)[order]
+    dup = np.flatnonzero(np.diff(frames_a) == 0)
     if dup.size:
-        raise ValueError(f"{path}: frame {int(dup[0])} appears more than once")
+        i = dup[0]
+        raise ValueError(f"{path}, line {lines_a[i + 1]}, column 'frame': frame "
+                         f"{int(frames_a[i])} appears more than once (also on line "
+                         f"{lines_a[i]})")
     back = np.flatnonzero(np.diff(times_a) < 0)
     if back.size:
-        raise ValueError(f"{path}: time goes backwards at frame {int(frames_a[back[0] + 1])}")
+        i = back[0]
+        raise ValueError(f"{path}, line {lines_a[i + 1]}, column 'time': time goes backwards at "
+                         f"frame {int(frames_a[i + 1])} ({times_a[i + 1]:g} s, after "
+                         f"{times_a[i]:g} s for frame {int(frames_a[i])} on line {lines_a[i]})")
     return frames_a, times_a
