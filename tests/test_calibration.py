@@ -252,6 +252,37 @@ def test_selection_spreads_views_over_the_image():
     assert sel.std[4] < fx_first[4] and sel.std[2] < fx_first[2]
 
 
+def test_rendered_corners_integrate_each_pixel(tmp_path):
+    """render_board's area integration (supersample) puts the detected corners on the true
+    projections: 0.016 px RMS over 200 seeds in experiments/bench_calibration.py, against
+    0.038 px when each pixel is sampled at its centre.  A wrong sub-pixel grid (pixel centres
+    off by a fraction of a pixel) would show as a bias of ~0.25 px."""
+    from jaxresect.calibration.views import detect_views
+
+    K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
+    dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
+    truth = synthetic_views(np.random.default_rng(201), n_views=3, K=K, dist=dist,
+                            image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
+    rms = {}
+    for s in (1, 2):
+        for v in range(3):
+            img = render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[v],
+                               truth.tvecs[v], supersample=s)
+            cv2.imwrite(str(tmp_path / f"s{s}_{v}.png"), img)
+        views, _, _ = detect_views([str(tmp_path / f"s{s}_{v}.png") for v in range(3)],
+                                   "chessboard:9x6", 0.025)
+        assert len(views) == 3 and all(len(w.ids) == 54 for w in views)
+        err = np.concatenate([w.image_points - cv2.projectPoints(
+            w.object_points, truth.rvecs[v], truth.tvecs[v], K, dist)[0].reshape(-1, 2)
+            for v, w in enumerate(views)])
+        assert np.all(np.abs(err.mean(0)) < 0.002), err.mean(0)  # no shift of the grid (5e-4)
+        rms[s] = float(np.sqrt(np.mean(err ** 2)))
+    assert rms[2] < 0.02 and rms[1] > 1.5 * rms[2], rms  # 0.014 and 0.031 px measured
+    with pytest.raises(ValueError, match="argument 'supersample'"):
+        render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[0], truth.tvecs[0],
+                     supersample=0)
+
+
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     return _render_views(tmp_path_factory.mktemp("boards"))
