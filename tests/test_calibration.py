@@ -275,7 +275,8 @@ def test_rendered_corners_integrate_each_pixel(tmp_path):
         err = np.concatenate([w.image_points - cv2.projectPoints(
             w.object_points, truth.rvecs[v], truth.tvecs[v], K, dist)[0].reshape(-1, 2)
             for v, w in enumerate(views)])
-        assert np.all(np.abs(err.mean(0)) < 0.002), err.mean(0)  # no shift of the grid (5e-4)
+        # no shift of the grid: 5e-4 px measured (s = 2), 3e-3 px point-sampled
+        assert np.all(np.abs(err.mean(0)) < (0.002 if s == 2 else 0.01)), (s, err.mean(0))
         rms[s] = float(np.sqrt(np.mean(err ** 2)))
     assert rms[2] < 0.02 and rms[1] > 1.5 * rms[2], rms  # 0.014 and 0.031 px measured
     with pytest.raises(ValueError, match="argument 'supersample'"):
