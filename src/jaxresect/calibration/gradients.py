@@ -101,14 +101,9 @@ class _Config(eqx.Module):
     used: tuple = eqx.field(static=True)
 
 
-def _resolve(theta, cal) -> dict:
-    """The calibration's outputs as functions of the corners ``theta``, at the eager minimum."""
-    return _resolve_core(theta, *_held(cal))
-
-
 @eqx.filter_jit
 def _tangent(theta, dtheta, held: _Held, cfg: _Config) -> dict:
-    """The tangents of :func:`_resolve`'s outputs along ``dtheta``: one compiled function (its
+    """The tangents of :func:`_resolve_core`'s outputs along ``dtheta``: one compiled function (its
     linearisation and transpose are cached between calls), checkpointed so that under
     :func:`jax.grad` the linear program keeps only the inputs, not the hundreds of
     intermediates of the Hessian and the covariance (each a constant staged into it)."""
