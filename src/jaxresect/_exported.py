@@ -113,8 +113,8 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
         return None
     devices = leaves[0].devices() if leaves else None
     if leaves and not devices:
-        # seen once on 2026-12-21 (not reproduced since): an input whose sharding named no
-        # device: the caller then runs its plain jit, as for traced inputs
+        # seen in several benchmark runs on 2026-12-21, then not reproduced: an input whose
+        # sharding named no device; the caller then runs its plain jit, as for traced inputs
         return None
     platform = next(iter(devices)).platform if leaves else "cpu"
     avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"

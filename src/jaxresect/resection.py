@@ -36,13 +36,14 @@ from .motion import Motion, relative_motion
 from .rotations import so3_exp, so3_log
 from .status import Status
 
+__all__ = ["AdjustmentOptions", "Resection", "resect"]
+
 
 def _renamed(old: str, new: str) -> None:
+    """A ``DeprecationWarning`` for a renamed attribute, pointing at its caller's line."""
     import warnings
 
     warnings.warn(f"{old} is renamed {new}", DeprecationWarning, stacklevel=3)
-
-__all__ = ["AdjustmentOptions", "Resection", "resect"]
 
 
 class AdjustmentOptions(eqx.Module):

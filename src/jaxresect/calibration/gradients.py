@@ -129,7 +129,8 @@ def _hessian(model, z, poses, P, O, w, scale, length):
     """The exact Hessian ``(m + 6 V, m + 6 V)`` of the summed squared reprojection errors in
     ``u = (z, poses)``, assembled from each view's ``(m + 6) x (m + 6)`` Hessian: a view's
     residuals depend on the shared ``z`` and its own pose only, so the pose blocks are block
-    diagonal (9x fewer second-derivative passes than the whole problem's Hessian on 20 views)."""
+    diagonal (second-derivative passes: 15 per view, where the whole problem's took 129 over
+    every view, on 20 views with 9 intrinsics)."""
     m, V = z.shape[0], poses.shape[0]
 
     def view_cost(x, Pv, Ov, wv):
