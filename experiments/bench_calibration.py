@@ -171,12 +171,17 @@ def seeds(out, n, n_rendered, supersample=2, renoise=0):
         _seeds_rendered(out, n_rendered, supersample)
 
 
+def _error_over_sigma(cal, K, dist) -> np.ndarray:
+    """Each parameter's error over its predicted sigma, ``(9,)``."""
+    return (cal.values - vec(K, dist)) / cal.std
+
+
 def _seeds_synthetic(out, n, renoise=0):
     zs = []
     for seed in range(n):
         bv = synthetic_views(np.random.default_rng(100 + seed), n_views=15, noise_px=0.3)
         c = calibrate(bv.object_points, bv.image_points, bv.image_size, reject=None)
-        zs.append((c.values - vec(bv.K, bv.dist)) / c.std)
+        zs.append(_error_over_sigma(c, bv.K, bv.dist))
     out["seeds_synthetic"] = {"seeds": n, "views": 15, "noise_px": 0.3, **_coverage(zs)}
     if n > 40:
         out["seeds_synthetic"]["first_40_within_2_sigma"] = dict(zip(NAMES, np.mean(
@@ -190,7 +195,7 @@ def _seeds_synthetic(out, n, renoise=0):
             rng = np.random.default_rng(5000 + 1000 * rep + seed)
             imgs = [i + rng.normal(scale=0.3, size=i.shape) for i in bv.image_points]
             c = calibrate(bv.object_points, imgs, bv.image_size, reject=None)
-            zs.append((c.values - vec(bv.K, bv.dist)) / c.std)
+            zs.append(_error_over_sigma(c, bv.K, bv.dist))
         key = f"seeds_synthetic_renoised_{rep + 1}"
         out[key] = {"seeds": n, "views": 15, "noise_px": 0.3, **_coverage(zs)}
         print(f"seeds (synthetic corners, the same geometries, new noise {rep + 1}):", out[key])
@@ -220,7 +225,7 @@ def _seeds_rendered(out, n_rendered, supersample):
                                       dist)[0].reshape(-1, 2)
             corner_err.append(view.image_points - truth)
         c = calibrate([v.object_points for v in views], [v.image_points for v in views], size)
-        zs.append((c.values - vec(K, dist)) / c.std)
+        zs.append(_error_over_sigma(c, K, dist))
     e = np.concatenate(corner_err)
     out["seeds_rendered"] = {"seeds": n_rendered, "views": 12, "image": "640x480",
                              "supersample": supersample,

@@ -152,8 +152,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         return smooth_traced(camera, object_points, image_points, visible, dict(
             fps=fps, times=times, prior=prior, init=init, learn=learn, robust=robust,
             sigma_px=sigma_px, pivot=pivot, options=opts, resect_options=resect_options,
-            devices=devices,
-            chunk_frames=chunk_frames, overlap=overlap, progress=progress))
+            devices=devices, chunk_frames=chunk_frames, overlap=overlap, progress=progress))
     mesh, put = _placement(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
     X = np.asarray(object_points, dtype=float)

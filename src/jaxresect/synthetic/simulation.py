@@ -57,7 +57,6 @@ from .scene import Scene, default_scene
 __all__ = ["Simulation", "simulate", "drift_out_of_view"]
 
 
-
 @dataclass(eq=False)
 class Simulation:
     """A simulated recording (see the module docstring for the files it writes).

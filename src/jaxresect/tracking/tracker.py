@@ -45,7 +45,6 @@ if TYPE_CHECKING:
 __all__ = ["TrackOptions", "TrackResult", "track"]
 
 
-
 @dataclass(frozen=True)
 class TrackOptions:
     """How targets are found and followed.
