@@ -62,3 +62,40 @@ def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
     assert cache.is_dir()
     assert out["devices"] == 3
     assert out["dtype"] == "float64"
+
+
+def test_compile_options_reach_top_level_programs_only_and_fall_back(monkeypatch):
+    """jaxresect's programs are compiled with XLA options (jaxresect._compile) where JAX
+    accepts them, at the top level; nested in another trace, under ``grad``, or with a jaxlib
+    that does not know the option, they are compiled as plain ``jit`` would, with the same
+    answer."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxresect import _compile
+
+    fn = lambda x, n=2: jnp.sin(x) * n  # noqa: E731
+    ref = jax.jit(fn)
+    f = _compile.jit(fn)
+    g = _compile.filter_jit(fn)
+    x = jnp.linspace(0.1, 1.0, 3)
+    monkeypatch.delenv("JAXRESECT_QUICK_COMPILE", raising=False)
+    assert _compile.options() == {"xla_cpu_use_fusion_emitters": False}
+    for h in (f, g):
+        np.testing.assert_array_equal(h(x), ref(x))
+        assert h._top is not h._nested                       # the options, at the top level
+        np.testing.assert_array_equal(jax.grad(lambda y: h(y).sum())(x), jnp.cos(x) * 2)
+        np.testing.assert_array_equal(jax.jvp(h, (x,), (x,))[1], jnp.cos(x) * 2 * x)
+        np.testing.assert_array_equal(jax.jit(lambda y: h(y))(x), ref(x))
+        np.testing.assert_array_equal(jax.jit(lambda y: y + h(x))(x), x + ref(x))
+    monkeypatch.setenv("JAXRESECT_QUICK_COMPILE", "0")
+    assert _compile.options() is None
+    monkeypatch.delenv("JAXRESECT_QUICK_COMPILE")
+    # a jaxlib without the option: one probe, then XLA's defaults
+    monkeypatch.setattr(_compile, "QUICK", (("xla_no_such_option_here", False),))
+    monkeypatch.setattr(_compile, "_probed", [])
+    assert _compile.options() is None
+    k = _compile.jit(fn)
+    np.testing.assert_array_equal(k(x), ref(x))
+    assert k._top is k._nested

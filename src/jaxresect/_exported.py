@@ -132,7 +132,7 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
             exp = _export(folder / f"{key}.bin", statics, leaves, treedef, traced_fn, out)
         # one jit of the call, kept: its lowering and executable are then cached in memory
         # like any jitted function's (Exported.call alone looks them up again every call)
-        exp = False if exp is None else jax.jit(exp.call)
+        exp = False if exp is None else jax.jit(exp.call, **_compile_options())
         _memory[key] = exp
     if exp is False:
         return None
@@ -178,6 +178,13 @@ def kept_filtered(name: str):
             return jitted(*args, **kwargs) if result is None else result
         return run
     return wrap
+
+
+def _compile_options() -> dict:
+    from . import _compile
+
+    opts = _compile.options()
+    return {} if opts is None else {"compiler_options": opts}
 
 
 def _load(path: Path):

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from . import _compile
 
 __all__ = ["Frames", "batched", "chunk_sizes"]
 
@@ -152,7 +153,7 @@ def batched(fn: Callable, out=None) -> Callable:
     one array): with concrete arguments and the compilation cache on, the batch's program is
     then kept on disk between processes (:mod:`jaxresect._exported`), so a later run does not
     trace it again."""
-    @eqx.filter_jit
+    @_compile.filter_jit
     def run(statics, shared, *per_frame):
         axes = tuple(None if a is None else 0 for a in per_frame)
         return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)

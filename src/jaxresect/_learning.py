@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from . import _exported
+from . import _compile, _exported
 from . import _kalman as kal
 from . import _linalg as _la
 from .priors import DampedOscillator, Prior
@@ -274,7 +274,7 @@ def _unpack(prior: Prior, u):
 # the two fits return the free parameters' logarithms (a dict of arrays, unpacked by the caller):
 # plain containers, so that their programs are kept between processes (jaxresect._exported)
 @_exported.kept_filtered("_learning._fit_whittle")
-@eqx.filter_jit
+@_compile.filter_jit
 def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
     def fn(u, _):
         return whittle(_unpack(prior, u), spec, R, dt)
@@ -286,7 +286,7 @@ def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
 
 
 @_exported.kept_filtered("_learning._fit_evidence")
-@eqx.filter_jit
+@_compile.filter_jit
 def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
     n = jnp.maximum(jnp.sum(used), 1)
 

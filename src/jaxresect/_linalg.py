@@ -129,10 +129,11 @@ def eigh3(A: Float[Array, "3 3"], sweeps: int = 6):
     """Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations.
 
     Returns ``(w, V)`` with eigenvalues ``w`` in ascending order and eigenvectors in the
-    columns of ``V`` (``A = V diag(w) V^T``).  Six sweeps reach machine precision.
+    columns of ``V`` (``A = V diag(w) V^T``).  Six sweeps reach machine precision; they run as a
+    ``fori_loop`` (one sweep's three rotations per step: a sixth of the unrolled graph).
     """
-    V = jnp.eye(3, dtype=A.dtype)
-    for _ in range(sweeps):
+    def sweep(_, carry):
+        A, V = carry
         for p, q in ((0, 1), (0, 2), (1, 2)):
             apq = A[p, q]
             app, aqq = A[p, p], A[q, q]
@@ -147,6 +148,9 @@ def eigh3(A: Float[Array, "3 3"], sweeps: int = 6):
                 .at[q, p].set(-s)
             A = G.T @ A @ G
             V = V @ G
+        return A, V
+
+    A, V = jax.lax.fori_loop(0, sweeps, sweep, (A, jnp.eye(3, dtype=A.dtype)))
     w = jnp.diagonal(A)
     order = jnp.argsort(w)
     return w[order], V[:, order]
@@ -173,17 +177,19 @@ def rq3(M: Float[Array, "3 3"]):
 
 def polar3(M: Float[Array, "3 3"], iterations: int = 8):
     """Rotation factor of the polar decomposition of ``M`` (``det M > 0``) by scaled Newton
-    iterations ``X <- (g X + X^-T / g) / 2``, and the mean singular value of ``M``.
+    iterations ``X <- (g X + X^-T / g) / 2`` (a ``fori_loop``), and the mean singular value of
+    ``M``.
 
     The rotation is the nearest one to ``M`` in the Frobenius norm (as an SVD would give).
     """
-    X = M
-    for _ in range(iterations):
+    def newton(_, X):
         c0, c1, c2 = jnp.cross(X[1], X[2]), jnp.cross(X[2], X[0]), jnp.cross(X[0], X[1])
         det = jnp.dot(X[0], c0)
         Xit = jnp.stack([c0, c1, c2]) / det
         g = jnp.abs(det) ** (-1.0 / 3.0)
-        X = 0.5 * (g * X + Xit / g)
+        return 0.5 * (g * X + Xit / g)
+
+    X = jax.lax.fori_loop(0, iterations, newton, M)
     return X, jnp.trace(X.T @ M) / 3.0
 
 

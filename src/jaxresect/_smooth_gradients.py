@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _compile
 from ._chart import mean_chart
 from ._eager_derivative import at_eager_answer, is_traced
 from .smoothing._frames import _frames_bucket
@@ -230,7 +231,7 @@ def _outputs(out: dict, sigma) -> dict:
             "sigma_px": sigma, "log_evidence_value": out["log_evidence"]}
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     """The smoothing solve in JAX as a function of ``theta`` with the eager answer's discrete
     choices held (``held``, ``cfg``): what the tangents are taken of.  Compiled once per
@@ -246,7 +247,7 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
             for k, v in _outputs(out, data.sigma).items()}
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _resolve_windows(theta, held: _Held, cfg: _Config) -> dict:
     """:func:`_resolve` for an answer smoothed in windows (``chunk_frames``): the same windows
     as :func:`~jaxresect.smooth`, each window's first state's prior the filter's prediction

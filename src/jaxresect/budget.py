@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _config  # noqa: F401  (float64)
+from . import _compile, _config  # noqa: F401  (_config: float64)
 from . import _linalg as _la
 from ._adjustment import safe_sqrt
 from .camera import N_DIST, Camera, distort
@@ -92,7 +92,7 @@ def _motion_gains(R, t, R_ref, t_ref, origin):
     return jax.jacfwd(f, 0)(z, z), jax.jacfwd(f, 1)(z, z)
 
 
-@jax.jit
+@_compile.jit
 def _sensitivities(theta, base, index, X, R, t, obs, w, ref, origin):
     G_theta, G_X = jax.vmap(_frame_gains, (None, None, None, None, 0, 0, 0, 0))(
         theta, base, index, X, R, t, obs, w)

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from . import _compile
 from . import _linalg as _la
 from ._validate import as_float_array
 from .camera import Camera
@@ -272,7 +273,7 @@ def initial_pose_kernel(dist, K, points, uv, w, planar_tol=PLANAR_TOL, distorted
     return R, t, status.astype(jnp.int32), planar
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _initial_pose_batch(dist, K, points, uv, w, planar_tol, distorted, method):
     R, t, status, planar = jax.vmap(initial_pose_kernel,
                                     in_axes=(None, None, 0, 0, 0, None, None, None))(
@@ -280,7 +281,7 @@ def _initial_pose_batch(dist, K, points, uv, w, planar_tol, distorted, method):
     return so3_log(R), t, status, planar
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _dlt_batch(points, uv, w):
     def one(X, x, wi):
         P = dlt_matrix(X, x, wi)

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _compile
 from .camera import Camera
 
 __all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
@@ -80,7 +81,8 @@ def _frame_bias(camera: Camera, R, t, centres, e1, e2, radii, theta):
     return _shoelace_centroid(outline - centre[:, None, :])
 
 
-_bias_frames = jax.jit(jax.vmap(_frame_bias, in_axes=(None, 0, 0, None, None, None, None, None)))
+_bias_frames = _compile.jit(jax.vmap(_frame_bias,
+                                     in_axes=(None, 0, 0, None, None, None, None, None)))
 
 
 def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from . import _compile
 from ._exported import kept
 from ._validate import concrete, status_breakdown
 from .rotations import matrix_to_rpy, so3_exp
@@ -63,7 +64,7 @@ def _sixdof_and_cov(R, t, cov_eps, R_ref, t_ref, origin):
 
 
 @kept("jaxresect.motion._motion_core", out=tuple)
-@jax.jit
+@_compile.jit
 def _motion_core(R, t, cov_eps, ref_rvec, ref_tvec, p0, status, ref):
     # the reference pose: frame ``ref``, or (ref < 0) the pose (ref_rvec, ref_tvec); chosen in
     # here so that a call compiles once and runs no eager operations

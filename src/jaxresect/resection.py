@@ -25,6 +25,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _adjustment as adj
+from . import _compile
 from ._config import require_x64
 from ._frames import Frames, batched
 from ._validate import check_resect_inputs, concrete
@@ -228,7 +229,7 @@ class Resection(eqx.Module):
         return cols
 
 
-_log_batch = jax.jit(so3_log)
+_log_batch = _compile.jit(so3_log)
 
 
 # ------------------------------------------------------------------------- per-frame kernels
@@ -609,7 +610,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
                     steps, cand.planar, outliers, w_fit, starts, progress=progress)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _solve_traced(data, shared, st: _Statics, opts, devices: tuple, chunk: int) -> _Report:
     """The traced solve as one jitted function: under ``jax.grad`` or ``jax.jacfwd`` without
     an outer ``jit``, its trace, its derivative's trace and their compilations are cached per

@@ -47,6 +47,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from . import _compile
 from . import _linalg as _la
 from ._rows import direction, row_delay
 from .camera import Camera
@@ -136,8 +137,8 @@ def _derivatives(R, t, times, valid, order: int, at=None):
     return jnp.stack([omega, alpha], 1), jnp.stack([v, acc], 1)
 
 
-_velocity_jit = jax.jit(_velocity)
-_derivatives_jit = jax.jit(_derivatives, static_argnums=4)
+_velocity_jit = _compile.jit(_velocity)
+_derivatives_jit = _compile.jit(_derivatives, static_argnums=4)
 
 
 def pose_velocity(R, t, times, valid=None):
@@ -247,7 +248,7 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine
                     max(1, int(passes)), int(max_steps), velocity, int(order))
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout, passes: int,
              max_steps: int, velocity=None, order: int = 1):
     seen = jnp.sum(w, -1) >= 3
@@ -289,7 +290,7 @@ def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
     return Jr @ r, h
 
 
-_schur_all = eqx.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+_schur_all = _compile.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
 
 
 def _packed(rate, acc):
@@ -349,7 +350,7 @@ def _deshear_frame(camera, R0, t0, omega, v, X, uv, w, readout):
     return jnp.where(w[:, None] > 0, uv - (at_row - at_frame), jnp.nan)
 
 
-_deshear_all = eqx.filter_jit(jax.vmap(_deshear_frame,
+_deshear_all = _compile.filter_jit(jax.vmap(_deshear_frame,
                                        in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
 
 

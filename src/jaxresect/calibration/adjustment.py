@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import lineax as lx
 
-from .. import _config  # noqa: F401  (float64)
+from .. import _compile, _config  # noqa: F401  (_config: float64)
 from .. import _linalg as _la
 from .model import Model, view_residuals
 
@@ -107,7 +107,7 @@ def _schur_step(U, W, Vb, gz, gp, lam, active):
     return dz, dp, Ud, Vd
 
 
-@partial(jax.jit, static_argnames=("model", "max_steps"))
+@_compile.jit(static_argnames=("model", "max_steps"))
 def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, length_scale,
            max_steps: int = 100, tol: float = 1e-12) -> Adjusted:
     """Levenberg-Marquardt bundle adjustment from ``(z0, poses0)``.

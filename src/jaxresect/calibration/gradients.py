@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _compile
 from .._adjustment import safe_sqrt
 from .._eager_derivative import at_eager_answer
 from ..camera import Camera
@@ -101,7 +102,7 @@ class _Config(eqx.Module):
     used: tuple = eqx.field(static=True)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _tangent(theta, dtheta, held: _Held, cfg: _Config) -> dict:
     """The tangents of :func:`_resolve_core`'s outputs along ``dtheta``: one compiled function (its
     linearisation and transpose are cached between calls), checkpointed so that under
@@ -145,7 +146,7 @@ def _hessian(model, z, poses, P, O, w, scale, length):
     return jnp.block([[Hzz, Hzp], [Hzp.T, Hpp]])
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _resolve_core(theta, held: _Held, cfg: _Config) -> dict:
     objs, imgs = theta
     objs = [jnp.asarray(o, dtype=float) for o in objs]

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from .. import _compile
 from ..camera import Camera
 from .criterion import Criterion
 from .precision import _as_rotations, _predict_one, pose_jacobians
@@ -226,7 +227,7 @@ def _loss_parts(problem: _Problem, z, reg, X_fixed):
     return smooth, exact, pen, worst
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _place_and_check(problem: _Problem, z, reg, X_fixed):
     """The whole layout for ``z`` and its worst constraint violation (no prediction)."""
     X_move = problem.place(z, reg)
@@ -237,7 +238,7 @@ def _place_and_check(problem: _Problem, z, reg, X_fixed):
     return jnp.concatenate([X_fixed, X_move]), worst
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _descend(problem: _Problem, z0, reg, X_fixed):
     o = problem.options
     steps = o.steps
@@ -274,7 +275,7 @@ def _descend(problem: _Problem, z0, reg, X_fixed):
     return jnp.where(jnp.isfinite(best_e), best_z, z), hist
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _slot_scores(problem: _Problem, X, weights, cands, prior):
     """The layout ``X`` (targets with ``weights`` 0 left out) plus each candidate in turn:
     ``(criterion (C,), worst sigma of each DOF over the poses (C, 6), regular (C,))``.
@@ -291,7 +292,7 @@ def _slot_scores(problem: _Problem, X, weights, cands, prior):
     return jax.lax.map(one, cands, batch_size=256)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _layout_value(problem: _Problem, X, weights):
     """Exact criterion (``inf`` when singular in a pose) and the worst sigmas over the poses."""
     pred = problem.prediction(X, weights)
@@ -300,13 +301,13 @@ def _layout_value(problem: _Problem, X, weights):
         jnp.where(ok, jnp.max(pred.sigmas, axis=0), jnp.inf)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _pose_jacobians(R, t, R_ref, t_ref, origin, interior_free):
     return jax.vmap(lambda Ri, ti: pose_jacobians(Ri, ti, R_ref, t_ref, origin,
                                                   interior_free))(R, t)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _candidate_violation(problem: _Problem, cands, creg):
     vd, vi, va = problem.violations(cands, creg)
     return jnp.max(jnp.maximum(jnp.maximum(vd, vi), va), axis=0)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from .. import _compile
 from .. import _linalg as _la
 from .._validate import concrete
 from ..camera import Camera, distort
@@ -342,7 +343,7 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
                           p0, interior == "free", prior)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _predict_batch(camera, X, R, t, sigma_px, w, R_ref, t_ref, p0, interior_free, prior):
     fn = jax.vmap(lambda Ri, ti, wi: _predict_one(camera, X, Ri, ti, sigma_px, wi, R_ref, t_ref,
                                                   p0, interior_free, prior))

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .. import _compile
 from ..camera import Camera
 from ..rotations import so3_exp
 from .criterion import Criterion
@@ -75,7 +76,7 @@ def sensitivity(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_p
                         vis, crit, interior)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _sensitivity(camera, X, R, t, R_ref, t_ref, sigma_px, origin, visible, crit, interior):
     intr = jnp.stack([camera.fx, camera.fy, camera.cx, camera.cy])
 

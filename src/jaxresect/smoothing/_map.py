@@ -11,7 +11,7 @@ from jax.sharding import Mesh
 from jaxtyping import Array, Float
 
 from .. import _blocktri as bt
-from .. import _exported
+from .. import _compile, _exported
 from .. import _kalman as kal
 from .. import _linalg as _la
 from .._chart import Chart
@@ -203,7 +203,7 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
 
 
 @_exported.kept_filtered("smoothing._map._solve_core")
-@eqx.filter_jit
+@_compile.filter_jit
 def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
                 start: _Start | None = None, mesh: Mesh | None = None, keep=None,
                 s_known=None, known=None):
@@ -254,6 +254,6 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
                 log_evidence=logev, **aux)
 
 
-@eqx.filter_jit
+@_compile.filter_jit
 def _log_evidence(prior: Prior, lin: Linearisation):
     return kal.loglik(_model(prior, lin.interval), lin.L, lin.nu, lin.used) + lin.constant

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float
 
-from .. import _exported, _robust
+from .. import _compile, _exported, _robust
 from .. import _linalg as _la
 from .._chart import Chart, mean_chart
 from ..camera import Camera, distort
@@ -126,7 +126,7 @@ def _whiten(H, eta, used):
 
 
 @_exported.kept_filtered("smoothing._measurement._linearise_initial")
-@eqx.filter_jit
+@_compile.filter_jit
 def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     """The whitened measurements at ``z`` and what learning needs: ``L, nu, used``, the
     log-evidence constant (total and per frame), ``Rbar`` (mean measurement covariance of the
@@ -150,11 +150,11 @@ def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     return L, nu, used, jnp.sum(const_f), const_f, Rbar, y, n_used
 
 
-@jax.jit
+@_compile.jit
 def _chart_of(R, t, valid, pivot):
     return mean_chart(R, t, valid, pivot)
 
 
-@jax.jit
+@_compile.jit
 def _from_pose(chart: Chart, R, t):
     return jax.vmap(chart.from_pose)(R, t)

@@ -19,9 +19,9 @@ from __future__ import annotations
 import enum
 
 import cv2
-import jax
 import numpy as np
 
+from .. import _compile
 from .scene import Scene
 
 __all__ = ["Visibility", "SceneGeometry", "polygon_centroid", "target_axes"]
@@ -75,7 +75,7 @@ def rotation(rvec) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
 
 
-@jax.jit
+@_compile.jit
 def _project(camera, pts, rvec, tvec):
     return camera.project(pts, rvec, tvec)
 

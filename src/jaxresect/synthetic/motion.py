@@ -21,9 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import jax
 import numpy as np
 
+from .. import _compile
 from ..rotations import matrix_to_rpy as _matrix_to_rpy
 from ..rotations import rpy_to_matrix as _rpy_to_matrix
 from ..rotations import so3_exp as _so3_exp
@@ -206,10 +206,10 @@ class JonswapWaves:
 # ---------------------------------------------------------------------------- poses and 6DOF
 # The project's rotation conventions, compiled once per shape (op-by-op dispatch of these on
 # long (F, 3, 3) batches costs seconds of compilation per call).
-rpy_to_matrix = jax.jit(_rpy_to_matrix)
-matrix_to_rpy = jax.jit(_matrix_to_rpy)
-so3_exp = jax.jit(_so3_exp)
-so3_log = jax.jit(_so3_log)
+rpy_to_matrix = _compile.jit(_rpy_to_matrix)
+matrix_to_rpy = _compile.jit(_matrix_to_rpy)
+so3_exp = _compile.jit(_so3_exp)
+so3_log = _compile.jit(_so3_log)
 
 
 def _np(x) -> np.ndarray:

@@ -35,9 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
-import jax
 import numpy as np
 
+from .. import _compile
 from .._rows import row_delay
 from .geometry import SceneGeometry, rotation
 from .scene import Scene
@@ -140,7 +140,7 @@ def led_on_fraction(a, b, switches) -> np.ndarray:
     return np.where(span > 0, (on_time(b) - on_time(a)) / np.where(span > 0, span, 1), state)
 
 
-@jax.jit
+@_compile.jit
 def _undistort(camera, uv):
     return camera.undistort_points(uv)
 

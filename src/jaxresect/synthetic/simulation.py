@@ -40,10 +40,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _compile
 from .._fs import atomic_write, atomic_write_text, prepare_output_dir
 from .._progress import Progress
 from .._rows import row_delay
@@ -423,7 +423,7 @@ def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
     return out
 
 
-@jax.jit
+@_compile.jit
 def _project_posed(camera, rvec, tvec, X):
     """Pixels of points ``X (m, 3)`` each with its own pose ``(rvec, tvec) (m, 3)``."""
     from ..rotations import so3_exp

@@ -1,0 +1,102 @@
+"""How jaxresect's programs are compiled: ``jit`` and ``filter_jit`` with XLA compile options.
+
+A first run of a one-minute job is mostly XLA compiling the whole-video solve's few large
+programs (the closed-form starts, Levenberg-Marquardt, the report; issue 14).  On the CPU,
+XLA's newer "fusion emitters" take about twice as long to compile these programs as its classic
+emitters, and the programs run no faster (experiments/results/time_to_result.md: the four
+kernels of the one-minute job compile in 8.0 s against 13.3-17.1 s; the hard scenes' warm
+throughput within the run-to-run noise).  So every program jaxresect jits is compiled with
+``xla_cpu_use_fusion_emitters=False`` (it is a CPU option: other backends ignore it).
+
+The option is passed per program (``jax.jit(..., compiler_options=)``), never through
+``XLA_FLAGS``: nothing global changes, and a jaxlib that no longer knows the option is found
+by one probe compile (the first time a program is built) and then gets no option at all,
+rather than an abort at start-up.  ``JAXRESECT_QUICK_COMPILE=0`` turns it off (XLA's
+defaults).  The persistent compilation cache keys executables by their options, so the two
+settings never share an entry.
+
+The decorators build the jitted function at its first call (the probe needs JAX's backend,
+which importing jaxresect never starts).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+__all__ = ["filter_jit", "jit", "options"]
+
+QUICK = (("xla_cpu_use_fusion_emitters", False),)
+"""The compile options asked for (name, value)."""
+_probed: list = []
+
+
+def options() -> dict | None:
+    """The compile options jaxresect's programs use, or ``None`` (XLA's defaults)."""
+    if os.environ.get("JAXRESECT_QUICK_COMPILE", "1").strip().lower() in ("0", "false", "no",
+                                                                           "off"):
+        return None
+    if not _probed:
+        import jax
+
+        opts = dict(QUICK)
+        try:
+            jax.jit(lambda x: x + 1, compiler_options=opts).lower(1.0).compile()
+        except Exception:  # this jaxlib does not know the option: its defaults
+            opts = None
+        _probed.append(opts)
+    return None if _probed[0] is None else dict(_probed[0])
+
+
+class _Lazy:
+    """A jitted function built at its first call: with :func:`options` where it is called at
+    the top level, without them inside another trace (JAX accepts compile options on a
+    top-level ``jit`` only; the outer program's options then apply to it)."""
+
+    def __init__(self, build, fun):
+        self._build = build
+        self._fun = fun
+        self._top = self._nested = None
+        functools.update_wrapper(self, fun)
+
+    def __call__(self, *args, **kwargs):
+        import jax
+
+        if self._nested is None:
+            self._nested = self._build(self._fun, None)
+            opts = options()
+            self._top = self._nested if opts is None else self._build(self._fun, opts)
+        if self._top is self._nested or any(
+                isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((args, kwargs))):
+            return self._nested(*args, **kwargs)
+        try:
+            return self._top(*args, **kwargs)
+        except ValueError as e:  # concrete arguments, but called inside another trace
+            if "compiler_options" not in str(e):
+                raise
+            return self._nested(*args, **kwargs)
+
+
+def jit(fun=None, **kwargs):
+    """``jax.jit(fun, **kwargs)`` compiled with :func:`options` (usable as a decorator, with
+    or without arguments)."""
+    if fun is None:
+        return functools.partial(jit, **kwargs)
+
+    def build(f, opts):
+        import jax
+
+        return jax.jit(f, **kwargs, **({} if opts is None else {"compiler_options": opts}))
+    return _Lazy(build, fun)
+
+
+def filter_jit(fun=None, **kwargs):
+    """``equinox.filter_jit(fun, **kwargs)`` compiled with :func:`options`."""
+    if fun is None:
+        return functools.partial(filter_jit, **kwargs)
+
+    def build(f, opts):
+        import equinox as eqx
+
+        return eqx.filter_jit(f, **kwargs, **({} if opts is None else {"compiler_options": opts}))
+    return _Lazy(build, fun)
