@@ -182,6 +182,10 @@ def spectral_density(prior: Prior, omega, dt) -> jax.Array:
     return S
 
 
+_density_compiled = _compile.filter_jit(spectral_density)
+"""spectral_density as one compiled program (for the initial values: no eager operations)."""
+
+
 def whittle(prior: Prior, spec: Spectrum, R, dt) -> jax.Array:
     """Whittle's negative log likelihood per Fourier frequency (constants dropped):
     ``sum_b count_b log det S(w_b) + tr(S(w_b)^-1 P_b)``, divided by the frequencies."""
@@ -241,7 +245,7 @@ def initial_values(prior: Prior, y: np.ndarray, valid: np.ndarray, R: np.ndarray
         signal = np.clip(var - noise, 0.05 * var, None)
         probe = type(prior)(sigma=np.ones(6))
         grid = np.linspace(0.0, np.pi, 4097)[1:]
-        v_unit = np.asarray(spectral_density(probe, jnp.asarray(grid), dt)).mean(0)
+        v_unit = np.asarray(_density_compiled(probe, jnp.asarray(grid), dt)).mean(0)
         values = {"sigma": np.sqrt(signal / np.maximum(v_unit, 1e-300))}
     kw = {}
     for name in prior.parameter_names:

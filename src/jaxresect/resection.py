@@ -34,7 +34,7 @@ from .candidates import Candidates
 from .collinearity import PARAMETER_NAMES
 from .dlt import PLANAR_TOL
 from .motion import Motion, relative_motion
-from .rotations import so3_exp, so3_log
+from .rotations import so3_exp, so3_log_compiled
 from .status import Status
 
 __all__ = ["AdjustmentOptions", "Resection", "resect"]
@@ -171,7 +171,7 @@ class Resection(eqx.Module):
 
     def to_opencv(self):
         """``(rvecs, tvecs)``, each ``(F, 3)``: object -> camera, as ``cv2.solvePnP`` returns."""
-        return _log_batch(self.R), self.t
+        return so3_log_compiled(self.R), self.t
 
     @property
     def X0(self) -> Float[Array, "F 3"]:
@@ -213,7 +213,7 @@ class Resection(eqx.Module):
         plus ``X0, Y0, Z0, omega, phi, kappa`` (degrees), ``f, x0, y0``, ``n_points``,
         ``sigma0``, ``iterations``."""
         motion = self.motion() if motion is None else motion
-        rvec, tvec = np.asarray(_log_batch(self.R)), np.asarray(self.t)
+        rvec, tvec = np.asarray(so3_log_compiled(self.R)), np.asarray(self.t)
         p = np.asarray(self.parameters)
         cols = {"status": np.asarray(self.status).astype(int), "rms_px": np.asarray(self.rms_px)}
         for i, c in enumerate("xyz"):
@@ -229,7 +229,6 @@ class Resection(eqx.Module):
         return cols
 
 
-_log_batch = _compile.jit(so3_log)
 
 
 # ------------------------------------------------------------------------- per-frame kernels

@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _compile
+
 __all__ = [
     "hat",
     "so3_exp",
@@ -168,6 +170,9 @@ def so3_log(R: Float[Array, "*b 3 3"]) -> Float[Array, "*b 3"]:
     """Logarithm map: the rotation vector of ``R``, with angle in ``[0, pi]``."""
     return quaternion_to_rodrigues(matrix_to_quaternion(R))
 
+
+so3_log_compiled = _compile.jit(so3_log)
+""":func:`so3_log` as one compiled program (for concrete arrays: no eager operations)."""
 
 rodrigues_to_matrix = so3_exp
 """Alias of :func:`so3_exp`: ``cv2.Rodrigues(rvec)``."""

@@ -12,7 +12,7 @@ from .._chart import Chart
 from ..motion import Motion, relative_motion
 from ..priors import Prior
 from ..resection import Resection, _renamed
-from ..rotations import so3_log
+from ..rotations import so3_log_compiled
 from ..status import Status
 from ._map import _log_evidence, _solve_core
 from ._measurement import Linearisation, _Data
@@ -113,7 +113,7 @@ class Smoothed(eqx.Module):
 
     def to_opencv(self):
         """``(rvecs, tvecs)``, each ``(F, 3)``: smoothed object -> camera poses."""
-        return so3_log(self.R), self.t
+        return so3_log_compiled(self.R), self.t
 
     def motion(self, reference=None, origin=None) -> Motion:
         """The structure's 6DOF relative to ``reference`` (default: the first measured frame,
@@ -197,15 +197,14 @@ class Smoothed(eqx.Module):
             motion = self.motion(reference, origin)
         elif reference is not None:
             raise ValueError("argument 'reference': give either a motion or a reference")
+        rvec, tvec = (np.asarray(a) for a in self.to_opencv())
         if motion.reference >= 0:
-            ref_pose = (np.asarray(so3_log(self.R[motion.reference])),
-                        np.asarray(self.t[motion.reference]))
+            ref_pose = (rvec[motion.reference], tvec[motion.reference])
         elif reference is not None and not isinstance(reference, (int, np.integer)):
             ref_pose = reference
         else:
             raise ValueError("argument 'motion': its reference pose is unknown; pass "
                              "reference=(rvec, tvec) as well")
-        rvec, tvec = (np.asarray(a) for a in self.to_opencv())
         status = np.asarray(self.status).astype(int)
         cols = {"status": status, "rms_px": np.asarray(self.rms_px)}
         for i, c in enumerate("xyz"):

@@ -273,13 +273,15 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     out = _solve_core(prior, lin.interval, data, chart, lin, opts, None, mesh)
     jax.block_until_ready(out["R"])
     tick(4)
-    sl = slice(0, F)
-    state_var = out["state_var"][sl]
+    # the video's frames of the padded solve, cut on the host (no eager operations to compile)
+    head = {k: jnp.asarray(np.asarray(out[k])[:F]) for k in
+            ("R", "t", "status", "cov", "pose_cov", "z", "s", "rms")}
+    state_var = np.asarray(out["state_var"])[:F]
     return Smoothed(
-        R=out["R"][sl], t=out["t"][sl], status=out["status"][sl], bridged=jnp.asarray(~valid),
-        covariance=out["cov"][sl], pose_covariance=out["pose_cov"][sl],
-        coordinates=out["z"][sl], state=out["s"][sl],
-        state_sigmas=jnp.sqrt(jnp.clip(state_var, 0.0)), rms_px=out["rms"][sl],
+        R=head["R"], t=head["t"], status=head["status"], bridged=jnp.asarray(~valid),
+        covariance=head["cov"], pose_covariance=head["pose_cov"],
+        coordinates=head["z"], state=head["s"],
+        state_sigmas=jnp.asarray(np.sqrt(np.clip(state_var, 0.0, None))), rms_px=head["rms"],
         n_points=jnp.asarray(w.sum(1).astype(np.int32)), prior=prior, raw=raw, chart=chart,
         sigma_px=jnp.asarray(sigma), log_evidence_value=out["log_evidence"],
         iterations=out["iterations"], converged=out["converged"], linearisation=lin,
