@@ -46,12 +46,25 @@ def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch, request
     traced = _answer(jr.resect(CAM, X, uv, **kw))          # the jitted kernels, no export
 
     monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
+    export = _exported._export
+    exported = []
+    monkeypatch.setattr(_exported, "_export", lambda *a: exported.append(a) or export(*a))
+    ahead, prepared = _exported.ahead, []
+
+    def counted(*a):
+        ahead(*a)
+        prepared.append(len(_exported._ahead))
+    monkeypatch.setattr(_exported, "ahead", counted)
     written = _answer(jr.resect(CAM, X, uv, **kw))         # exported, saved, run
     files = sorted(tmp_path.glob("*.bin"))
     # candidates, Levenberg-Marquardt (robust, then plain), outliers, the report, the 6DOF
     assert len(files) >= 6, files
+    # the candidates, the first round and the report were prepared ahead (traced then,
+    # compiled in the background) and their calls found them: no kernel traced twice
+    assert prepared == [1, 2, 3]
+    assert len(exported) == len(files)
+    assert not _exported._ahead                            # each one found by its call
     monkeypatch.setattr(_exported, "_memory", {})          # a new process: read back
-    export = _exported._export
     exported_again = []
     monkeypatch.setattr(_exported, "_export", lambda *a: exported_again.append(a) or export(*a))
     read = _answer(jr.resect(CAM, X, uv, **kw))

@@ -100,6 +100,39 @@ def _rebuild(out, leaves):
     return out(*leaves)
 
 
+def _key(name: str, statics, leaves: list, treedef) -> str | None:
+    """The entry's key for arguments ``leaves`` (arrays or ``jax.ShapeDtypeStruct``s with a
+    sharding), or ``None`` when there is none that lasts past this process."""
+    devices = leaves[0].sharding.device_set if leaves else None
+    if leaves and not devices:
+        # seen in several benchmark runs on 2026-12-21, then not reproduced: an input whose
+        # sharding named no device; the caller then runs its plain jit, as for traced inputs
+        return None
+    platform = next(iter(devices)).platform if leaves else "cpu"
+    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"
+                     for a in leaves)
+    text = _static_repr(statics)
+    if " at 0x" in text:  # an object known by its address: no key that lasts past this process
+        return None
+    return hashlib.sha256("|".join((
+        _source_hash(), name, text, str(treedef), avals, platform)).encode()
+    ).hexdigest()[:40]
+
+
+def _program(folder: Path, key: str, statics, leaves, treedef, traced_fn, out):
+    """The entry's jitted program (read back, else traced and saved), or ``False``."""
+    exp = _memory.get(key)
+    if exp is None:
+        exp = _load(folder / f"{key}.bin")
+        if exp is None:
+            exp = _export(folder / f"{key}.bin", statics, leaves, treedef, traced_fn, out)
+        # one jit of the call, kept: its lowering and executable are then cached in memory
+        # like any jitted function's (Exported.call alone looks them up again every call)
+        exp = False if exp is None else jax.jit(exp.call, **_compile_options())
+        _memory[key] = exp
+    return exp
+
+
 def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     """``traced_fn(statics, *tree_unflatten(treedef, leaves))`` through a saved export, or
     ``None`` when there is none to use (the caller then traces as usual).
@@ -111,37 +144,55 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     if folder is None or not all(isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer)
                                  for a in leaves):
         return None
-    devices = leaves[0].devices() if leaves else None
-    if leaves and not devices:
-        # seen in several benchmark runs on 2026-12-21, then not reproduced: an input whose
-        # sharding named no device; the caller then runs its plain jit, as for traced inputs
+    key = _key(name, statics, leaves, treedef)
+    if key is None:
         return None
-    platform = next(iter(devices)).platform if leaves else "cpu"
-    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"
-                     for a in leaves)
-    text = _static_repr(statics)
-    if " at 0x" in text:  # an object known by its address: no key that lasts past this process
-        return None
-    key = hashlib.sha256("|".join((
-        _source_hash(), name, text, str(treedef), avals, platform)).encode()
-    ).hexdigest()[:40]
-    exp = _memory.get(key)
-    if exp is None:
-        exp = _load(folder / f"{key}.bin")
-        if exp is None:
-            exp = _export(folder / f"{key}.bin", statics, leaves, treedef, traced_fn, out)
-        # one jit of the call, kept: its lowering and executable are then cached in memory
-        # like any jitted function's (Exported.call alone looks them up again every call)
-        exp = False if exp is None else jax.jit(exp.call, **_compile_options())
-        _memory[key] = exp
+    exp = _program(folder, key, statics, leaves, treedef, traced_fn, out)
     if exp is False:
         return None
+    compiling = _ahead.pop(key, None)
+    if compiling is not None:  # compiled ahead (in the persistent cache once it is done)
+        compiling.exception()
     try:
         result = exp(*leaves)
     except Exception:  # a program this jaxlib cannot run after all: trace (a real error recurs)
         _memory[key] = False
         return None
     return result if out == PLAIN else _rebuild(out, list(result))
+
+
+_ahead: dict = {}
+_workers: list = []
+
+
+def ahead(name: str, statics, specs: list, treedef, traced_fn, out) -> None:
+    """Prepare the program of a later :func:`call` whose arguments look like ``specs``
+    (``jax.ShapeDtypeStruct``s with their device's sharding): trace it (or read it back) now,
+    and compile it in a background thread, so that its XLA compilation overlaps the tracing
+    and compiling of the kernels needed before it.  The compiled executable lands in the
+    persistent compilation cache, where the later call finds it (it waits for a compilation
+    still under way).  A first run of a one-minute job compiles its three kernels side by side
+    on two cores instead of one after the other.  Does nothing without the cache, for a key
+    that is already known, or when anything goes wrong (the call then does what it always
+    did)."""
+    folder = _folder()
+    if folder is None:
+        return
+    try:
+        key = _key(name, statics, specs, treedef)
+        if key is None or key in _memory:
+            return
+        exp = _program(folder, key, statics, specs, treedef, traced_fn, out)
+        if exp is False:
+            return
+        if not _workers:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _workers.append(ThreadPoolExecutor(max_workers=2,
+                                               thread_name_prefix="jaxresect-compile"))
+        _ahead[key] = _workers[0].submit(lambda: exp.lower(*specs).compile())
+    except Exception:
+        return
 
 
 def kept(name: str, out):

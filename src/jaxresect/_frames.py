@@ -120,6 +120,25 @@ class Frames:
                 progress(start + m, idx.size)
         return result
 
+    def ahead(self, kernel: _Batched, statics, *extra) -> None:
+        """Eagerly, prepare ``kernel``'s program for the first batch of a later
+        ``apply(partial(kernel, statics), ...)`` over (about) every frame: ``extra`` are the
+        per-frame arguments' shapes and dtypes (``jax.ShapeDtypeStruct`` pytrees with a leading
+        frame axis).  Its tracing happens now and its compilation in the background
+        (:func:`jaxresect._exported.ahead`); nothing is computed.  Traced, nothing happens."""
+        if self.traced:
+            return
+        size = chunk_sizes(self.n, self.chunk, self.small)[0]
+        dev = self.devices[0]
+        sharding = jax.sharding.SingleDeviceSharding(dev)
+
+        def spec(a):
+            return None if a is None else jax.ShapeDtypeStruct(
+                (size,) + tuple(a.shape[1:]), a.dtype, sharding=sharding)
+        data, extra = jax.tree_util.tree_map(spec, (self.data, extra),
+                                             is_leaf=lambda a: a is None)
+        kernel.ahead(statics, self._shared(dev), *data, *extra)
+
     def _apply_compacted(self, kernel, mask, default, extra):
         """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
         ``while_loop`` over ``ceil(count / chunk)`` batches), ``default`` elsewhere."""
@@ -145,24 +164,42 @@ class Frames:
         return jax.lax.fori_loop(0, (count + size - 1) // size, body, default)
 
 
-def batched(fn: Callable, out=None) -> Callable:
+class _Batched:
+    """A per-frame kernel over a batch of frames: see :func:`batched`."""
+
+    def __init__(self, fn: Callable, out):
+        self.fn, self.out = fn, out
+        self.name = f"{fn.__module__}.{fn.__qualname__}"
+
+        @_compile.filter_jit
+        def run(statics, shared, *per_frame):
+            axes = tuple(None if a is None else 0 for a in per_frame)
+            return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
+        self.run = run
+
+    def __call__(self, statics, shared, *per_frame):
+        from . import _exported
+
+        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
+        result = _exported.call(self.name, statics, leaves, treedef, self.run, self.out)
+        return self.run(statics, shared, *per_frame) if result is None else result
+
+    def ahead(self, statics, shared, *per_frame_specs):
+        """Prepare the program of a later call with arguments shaped like these
+        (``per_frame_specs``: ``jax.ShapeDtypeStruct``s or ``None``; see
+        :func:`jaxresect._exported.ahead`)."""
+        from . import _exported
+
+        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
+        _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
+
+
+def batched(fn: Callable, out=None) -> _Batched:
     """``fn(statics, shared, *per_frame)`` -> a jitted function of a batch of frames
     (``vmap`` over the per-frame arguments, ``None`` entries passed through).
 
     ``out`` is the type of its output (an equinox Module of arrays, ``tuple``, or ``None`` for
     one array): with concrete arguments and the compilation cache on, the batch's program is
     then kept on disk between processes (:mod:`jaxresect._exported`), so a later run does not
-    trace it again."""
-    @_compile.filter_jit
-    def run(statics, shared, *per_frame):
-        axes = tuple(None if a is None else 0 for a in per_frame)
-        return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
-
-    def call(statics, shared, *per_frame):
-        from . import _exported
-
-        leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
-        result = _exported.call(f"{fn.__module__}.{fn.__qualname__}", statics, leaves, treedef,
-                                run, out)
-        return run(statics, shared, *per_frame) if result is None else result
-    return call
+    trace it again, and :meth:`Frames.ahead` can prepare it before it is needed."""
+    return _Batched(fn, out)

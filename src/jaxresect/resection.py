@@ -567,6 +567,26 @@ def _search(fr: Frames, stages: list, state: _Search, refine) -> _Search:
         state)
 
 
+def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
+    """Eagerly, the kernels every solve runs -- the candidates, Levenberg-Marquardt's round,
+    the report -- traced now and compiled side by side in the background
+    (:meth:`Frames.ahead`: a first run compiles on every core, not one kernel at a time)."""
+    if fr.traced:
+        return
+    n, m = fr.data[3].shape
+
+    def like(*shape, dtype=np.float64):
+        return jax.ShapeDtypeStruct((n,) + shape, dtype)
+    f64, i32 = np.float64, np.int32
+    fr.ahead(_candidates_batch, st)
+    if not st.at_init:
+        fr.ahead(_refine_batch, rsetup,
+                 adj.Refined(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
+                             steps=like(dtype=i32), objective=like(dtype=f64)), like(m))
+    fr.ahead(_report_batch, st, like(3, 3), like(3), like(3), like(dtype=i32),
+             like(dtype=i32), like(dtype=bool), like(m, dtype=bool), like(m), like(dtype=i32))
+
+
 def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     """The whole-video solve: candidates, the search (refinement in rounds from each stage's
     starts, the best kept), the robust re-adjustment, the report.  One algorithm for eager and
@@ -576,6 +596,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     round_steps = max(1, min(int(opts.round_steps), int(opts.max_steps)))
     rounds = -(-int(opts.max_steps) // round_steps)
     rsetup = dataclasses.replace(setup, max_steps=round_steps)
+    _ahead(fr, st, rsetup)
     cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
     ok0 = cand.status == Status.OK
     zero = xp.zeros(cand.cost1.shape, np.int32)
