@@ -174,7 +174,9 @@ def test_calibration_derivatives(views):
         return jnp.concatenate([c.values, c.std, c.rms[None]]), c.tvecs
 
     (v, t), (dv, dt) = jax.jvp(by_square, (1.0,), (1.0,))
-    assert np.max(np.abs(np.asarray(dv))) < 1e-9 * np.max(np.abs(np.asarray(v)))  # 3e-11
+    # zero at an exact minimum; at the eager one, of the order of its convergence error:
+    # measured 3e-11 (XLA's default CPU emitters), 1.5e-9 (the classic ones, jaxresect._compile)
+    assert np.max(np.abs(np.asarray(dv))) < 5e-9 * np.max(np.abs(np.asarray(v)))
     np.testing.assert_allclose(np.asarray(dt), np.asarray(t), rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="outside jax.jit"):
         jax.jit(f)(jnp.asarray(imgs[0]))

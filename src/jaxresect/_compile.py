@@ -2,11 +2,12 @@
 
 A first run of a one-minute job is mostly XLA compiling the whole-video solve's few large
 programs (the closed-form starts, Levenberg-Marquardt, the report; issue 14).  On the CPU,
-XLA's newer "fusion emitters" take about twice as long to compile these programs as its classic
-emitters, and the programs run no faster (experiments/results/time_to_result.md: the four
-kernels of the one-minute job compile in 8.0 s against 13.3-17.1 s; the hard scenes' warm
-throughput within the run-to-run noise).  So every program jaxresect jits is compiled with
-``xla_cpu_use_fusion_emitters=False`` (it is a CPU option: other backends ignore it).
+XLA's newer "fusion emitters" take a half again as long to compile these programs as its
+classic emitters, and the programs run no faster (experiments/results/time_to_result.md: the
+four kernels of the one-minute job compile in 10.9-12.5 s against 13.3-18.6 s; compiled both
+ways in one process, they run in 0.84-1.03 of the time).  So every program jaxresect jits is
+compiled with ``xla_cpu_use_fusion_emitters=False`` (it is a CPU option: other backends ignore
+it).
 
 The option is passed per program (``jax.jit(..., compiler_options=)``), never through
 ``XLA_FLAGS``: nothing global changes, and a jaxlib that no longer knows the option is found
