@@ -229,8 +229,6 @@ class Resection(eqx.Module):
         return cols
 
 
-
-
 # ------------------------------------------------------------------------- per-frame kernels
 class _Statics(eqx.Module):
     """Everything static about one solve (one compiled kernel set per distinct value)."""
