@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import os
 
-__all__ = ["filter_jit", "jit", "options"]
+__all__ = ["filter_jit", "jit", "jit_options", "options"]
 
 QUICK = (("xla_cpu_use_fusion_emitters", False),)
 """The compile options asked for (name, value)."""
@@ -47,6 +47,16 @@ def options() -> dict | None:
             opts = None
         _probed.append(opts)
     return None if _probed[0] is None else dict(_probed[0])
+
+
+def _as_kwargs(opts: dict | None) -> dict:
+    return {} if opts is None else {"compiler_options": opts}
+
+
+def jit_options() -> dict:
+    """``jax.jit``'s keyword arguments for :func:`options` (``{}``: XLA's defaults), for a
+    program jitted at the top level by hand."""
+    return _as_kwargs(options())
 
 
 class _Lazy:
@@ -87,7 +97,7 @@ def jit(fun=None, **kwargs):
     def build(f, opts):
         import jax
 
-        return jax.jit(f, **kwargs, **({} if opts is None else {"compiler_options": opts}))
+        return jax.jit(f, **kwargs, **_as_kwargs(opts))
     return _Lazy(build, fun)
 
 
@@ -99,5 +109,5 @@ def filter_jit(fun=None, **kwargs):
     def build(f, opts):
         import equinox as eqx
 
-        return eqx.filter_jit(f, **kwargs, **({} if opts is None else {"compiler_options": opts}))
+        return eqx.filter_jit(f, **kwargs, **_as_kwargs(opts))
     return _Lazy(build, fun)

@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _compile
+
 __all__ = ["call", "kept", "kept_filtered"]
 
 _OFF = ("0", "false", "no", "off")
@@ -128,7 +130,7 @@ def _program(folder: Path, key: str, statics, leaves, treedef, traced_fn, out):
             exp = _export(folder / f"{key}.bin", statics, leaves, treedef, traced_fn, out)
         # one jit of the call, kept: its lowering and executable are then cached in memory
         # like any jitted function's (Exported.call alone looks them up again every call)
-        exp = False if exp is None else jax.jit(exp.call, **_compile_options())
+        exp = False if exp is None else jax.jit(exp.call, **_compile.jit_options())
         _memory[key] = exp
     return exp
 
@@ -229,13 +231,6 @@ def kept_filtered(name: str):
             return jitted(*args, **kwargs) if result is None else result
         return run
     return wrap
-
-
-def _compile_options() -> dict:
-    from . import _compile
-
-    opts = _compile.options()
-    return {} if opts is None else {"compiler_options": opts}
 
 
 def _load(path: Path):

@@ -568,19 +568,18 @@ def _search(fr: Frames, stages: list, state: _Search, refine) -> _Search:
 def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
     """Eagerly, the kernels every solve runs -- the candidates, Levenberg-Marquardt's round,
     the report -- traced now and compiled side by side in the background
-    (:meth:`Frames.ahead`: a first run compiles on every core, not one kernel at a time)."""
-    if fr.traced:
-        return
+    (:meth:`Frames.ahead`: a first run compiles on every core, not one kernel at a time;
+    traced, nothing happens)."""
     n, m = fr.data[3].shape
 
     def like(*shape, dtype=np.float64):
         return jax.ShapeDtypeStruct((n,) + shape, dtype)
-    f64, i32 = np.float64, np.int32
+    i32 = np.int32
     fr.ahead(_candidates_batch, st)
     if not st.at_init:
         fr.ahead(_refine_batch, rsetup,
                  adj.Refined(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
-                             steps=like(dtype=i32), objective=like(dtype=f64)), like(m))
+                             steps=like(dtype=i32), objective=like()), like(m))
     fr.ahead(_report_batch, st, like(3, 3), like(3), like(3), like(dtype=i32),
              like(dtype=i32), like(dtype=bool), like(m, dtype=bool), like(m), like(dtype=i32))
 
