@@ -27,7 +27,7 @@ from .. import _compile
 from ..rotations import matrix_to_rpy as _matrix_to_rpy
 from ..rotations import rpy_to_matrix as _rpy_to_matrix
 from ..rotations import so3_exp as _so3_exp
-from ..rotations import so3_log as _so3_log
+from ..rotations import so3_log_compiled as so3_log
 
 __all__ = [
     "DOF_NAMES",
@@ -209,7 +209,7 @@ class JonswapWaves:
 rpy_to_matrix = _compile.jit(_rpy_to_matrix)
 matrix_to_rpy = _compile.jit(_matrix_to_rpy)
 so3_exp = _compile.jit(_so3_exp)
-so3_log = _compile.jit(_so3_log)
+# so3_log: rotations.so3_log_compiled
 
 
 def _np(x) -> np.ndarray:
