@@ -405,7 +405,7 @@ def test_sparse_frames_cost_rows_not_memory(tmp_path):
 def test_smoothing_bridges_a_huge_gap(world, tmp_path, capsys):
     """``resect --smooth`` over sparse frames: 40 frames, then two frames a billion frames
     later (one seen, one with a single target).  The smoother steps through the true
-    intervals, its prior restarting over a gap that long (``Prior.steps``): every frame's
+    intervals, its prior restarting over a gap that long (``AbstractPrior.steps``): every frame's
     answer is finite, the far frame's from its own observations."""
     X = io.read_targets(world / "targets.csv")[1]
     K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])

@@ -435,8 +435,17 @@ def test_smooth_errors_name_the_argument(waves):
     X, rv, tv, uv, res = waves
     with pytest.raises(ValueError, match="argument 'fps'"):
         jr.smooth(CAM, X, uv, fps=0, init=res)
-    with pytest.raises(ValueError, match="argument 'object_points'"):
+    # the frames layer's checks, the same as jr.resect's (issue 17)
+    with pytest.raises(ValueError, match="12 points per frame but 'object_points' has 5"):
         jr.smooth(CAM, X[:5], uv, init=res)
+    with pytest.raises(ValueError, match="argument 'object_points': last axis must have length 3"):
+        jr.smooth(CAM, X[:, :2], uv, init=res)
+    with pytest.raises(ValueError, match=r"argument 'object_points': shape \(4, 12, 3\) does not"):
+        jr.smooth(CAM, np.repeat(X[None], 4, 0), uv, init=res)
+    with pytest.raises(ValueError, match="argument 'image_points': expected at least 2 frames"):
+        jr.smooth(CAM, X, uv[:1], init=res)
+    with pytest.raises(ValueError, match="argument 'visible': expected a boolean array"):
+        jr.smooth(CAM, X, uv, np.ones(uv.shape[:2]), init=res)
     with pytest.raises(ValueError, match="argument 'prior': unknown prior 'spline'"):
         jr.smooth(CAM, X, uv, init=res, prior="spline")  # names are taken (issue 17)
     with pytest.raises(ValueError, match="argument 'prior': expected a prior"):

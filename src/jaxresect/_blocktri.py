@@ -85,16 +85,12 @@ def _mv(A, x):
     return jnp.einsum("...ij,...j->...i", A, x)
 
 
-def _sym(M):
-    return 0.5 * (M + _t(M))
-
-
 def _inverse(A):
     """Batched SPD inverse, log-determinant and success flag (unrolled Cholesky)."""
     def one(a):
         L, ok = _la.cholesky(a)
         inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype))
-        return _sym(inv), 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))), ok
+        return _la.sym(inv), 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))), ok
 
     f = one
     for _ in range(A.ndim - 2):
@@ -156,7 +152,7 @@ def _sequential(A, B, b, marginals: bool):
         if marginals:
             G = _mm(Sinv_k, _t(B_k))
             cross = -_mm(Sig_next, _t(G))  # Sigma[k+1, k]
-            Sig = _sym(Sinv_k - _mm(G, cross))
+            Sig = _la.sym(Sinv_k - _mm(G, cross))
             return (x, Sig), (x, Sig, cross)
         return (x, Sig_next), (x,)
 
@@ -189,8 +185,8 @@ def _reduce(A, B, b, levels: int, marginals: bool):
     G2 = _mm(Ainv, _t(Br))              # A_i^-1 Lambda[i, i+1]
     zero = jnp.zeros((1, D, D), dtype)
     zero_v = jnp.zeros((1, D), dtype)
-    A_red = Ae - jnp.concatenate([_sym(_mm(_t(Bl), G1)), zero], 0) \
-        - jnp.concatenate([zero, _sym(_mm(Br, G2))], 0)
+    A_red = Ae - jnp.concatenate([_la.sym(_mm(_t(Bl), G1)), zero], 0) \
+        - jnp.concatenate([zero, _la.sym(_mm(Br, G2))], 0)
     B_red = -_mm(Br, G1)
     u = _mv(Ainv, bo)
     b_red = be - jnp.concatenate([_mv(_t(Bl), u), zero_v], 0) \
@@ -208,7 +204,7 @@ def _reduce(A, B, b, levels: int, marginals: bool):
         S21 = Se_sub                    # Sigma[right, left]
         C1 = -(_mm(G1, S11) + _mm(G2, S21))          # Sigma[i, i-1]
         C2 = -(_mm(G1, _t(S21)) + _mm(G2, S22))      # Sigma[i, i+1]
-        So = _sym(Ainv - _mm(C1, _t(G1)) - _mm(C2, _t(G2)))
+        So = _la.sym(Ainv - _mm(C1, _t(G1)) - _mm(C2, _t(G2)))
         cov_diag = jnp.concatenate([jnp.stack([S11, So], 1).reshape(2 * m, D, D), Se[-1:]], 0)
         cov_sub = jnp.stack([C1, _t(C2)], 1).reshape(2 * m, D, D)
     if pad:

@@ -210,11 +210,14 @@ def kept(name: str, out):
     return wrap
 
 
-def kept_filtered(name: str):
+def kept_filtered(name: str, out=None):
     """Decorator: an ``equinox.filter_jit`` function whose program is kept like the kernels'.
     As for ``filter_jit``, its arrays (JAX or NumPy) are traced and everything else is static
-    (part of the key, by its text); its output must be plain dicts, tuples and lists of
-    arrays."""
+    (part of the key, by its text).  Its output is ``out``, an equinox Module whose fields are
+    arrays or None (kept as the dict of its array fields, rebuilt on the way out), or, when
+    ``out`` is None, plain dicts, tuples and lists of arrays."""
+    import dataclasses
+
     import equinox as eqx
 
     def wrap(jitted):
@@ -226,9 +229,15 @@ def kept_filtered(name: str):
 
             def traced(st, d):
                 a, k = eqx.combine(d, st)
-                return jitted(*a, **k)
+                result = jitted(*a, **k)
+                if out is None:
+                    return result
+                return {f.name: getattr(result, f.name) for f in dataclasses.fields(result)
+                        if getattr(result, f.name) is not None}
             result = call(name, static, arrays, treedef, traced, PLAIN)
-            return jitted(*args, **kwargs) if result is None else result
+            if result is None:
+                return jitted(*args, **kwargs)
+            return result if out is None else out(**result)
         return run
     return wrap
 

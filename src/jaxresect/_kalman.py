@@ -35,6 +35,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from . import _linalg as _la
+
 __all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik", "predict"]
 
 
@@ -112,10 +114,6 @@ class Smoothed(eqx.Module):
     gains: Gains | None = None
 
 
-def _sym(M):
-    return 0.5 * (M + M.T)
-
-
 def _prepare(model: Model, L, nu, used):
     u = used.astype(L.dtype)
     G = jnp.einsum("fji,jd->fid", L, model.C) * u[:, None, None]   # (F, 6, D) = L^T C
@@ -145,8 +143,8 @@ def _filter(model: Model, G, nu, u, unroll):
             x = x + Pg * (e / sv)
             P = P - jnp.outer(Pg, Pg) / sv
             ll = ll - 0.5 * (e * e / sv + jnp.log(sv) + log2pi)
-        P = _sym(P)
-        return (A @ x, _sym(A @ P @ A.T + Q)), (x, P, ll * uk, ok)
+        P = _la.sym(P)
+        return (A @ x, _la.sym(A @ P @ A.T + Q)), (x, P, ll * uk, ok)
 
     init = (model.initial_mean().astype(dtype), model.P0)
     _, out = jax.lax.scan(step, init, (G, nu, u) + model.transitions(), unroll=unroll)
@@ -166,7 +164,7 @@ def predict(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
         Q = jax.lax.dynamic_index_in_dim(Q, k - 1, keepdims=False)
     x = jax.lax.dynamic_index_in_dim(xf, k - 1, keepdims=False)
     P = jax.lax.dynamic_index_in_dim(Pf, k - 1, keepdims=False)
-    return A @ x, _sym(A @ P @ A.T + Q)
+    return A @ x, _la.sym(A @ P @ A.T + Q)
 
 
 def loglik(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
@@ -204,10 +202,10 @@ def smooth(model: Model, L: Float[Array, "F 6 6"], nu: Float[Array, "F 6"],
         lt = Hk @ xk - bk + lh - Hk @ (Pk @ lh)
         if covariance:
             IPH = eye - Pk @ Hk
-            Ps = _sym(Pk - Pk @ Lh @ Pk)
-            Lt = _sym(Hk - Hk @ Pk @ Hk + IPH.T @ Lh @ IPH)
+            Ps = _la.sym(Pk - Pk @ Lh @ Pk)
+            Lt = _la.sym(Hk - Hk @ Pk @ Hk + IPH.T @ Lh @ IPH)
             outs = (mean, C @ Ps @ C.T, jnp.diagonal(Ps))
-            return (A.T @ lt, _sym(A.T @ Lt @ A)), outs
+            return (A.T @ lt, _la.sym(A.T @ Lt @ A)), outs
         return (A.T @ lt, Lh), (mean,)
 
     init_b = (jnp.zeros(D, dtype), jnp.zeros((D, D), dtype) if covariance else jnp.zeros(()))

@@ -41,7 +41,7 @@ import optimistix as optx
 from . import _compile, _exported
 from . import _kalman as kal
 from . import _linalg as _la
-from .priors import DampedOscillator, Prior
+from .priors import AbstractPrior, DampedOscillator
 
 __all__ = ["Spectrum", "periodogram", "spectral_density", "whittle", "learn", "LearnInfo"]
 
@@ -163,7 +163,7 @@ def _row_solve(M, c):
     return jnp.stack(h, -1)
 
 
-def spectral_density(prior: Prior, omega, dt) -> jax.Array:
+def spectral_density(prior: AbstractPrior, omega, dt) -> jax.Array:
     """``(M, 6)`` spectral density of each pose coordinate's ``d``-th difference (``d`` the
     prior's unit roots), for the process sampled at ``dt``: ``|1 - e^{-iw}|^{2d} h Q h^H`` with
     ``h = c (e^{iw} I - A)^-1``; the convention ``S(w) = sum_h gamma(h) e^{-iwh}``."""
@@ -186,7 +186,7 @@ _density_compiled = _compile.filter_jit(spectral_density)
 """spectral_density as one compiled program (for the initial values: no eager operations)."""
 
 
-def whittle(prior: Prior, spec: Spectrum, R, dt) -> jax.Array:
+def whittle(prior: AbstractPrior, spec: Spectrum, R, dt) -> jax.Array:
     """Whittle's negative log likelihood per Fourier frequency (constants dropped):
     ``sum_b count_b log det S(w_b) + tr(S(w_b)^-1 P_b)``, divided by the frequencies."""
     d = prior.differences
@@ -211,8 +211,8 @@ def _smooth_periodogram(P: np.ndarray, width: int) -> np.ndarray:
     return np.stack([np.convolve(P[:, i], k, mode="same") for i in range(P.shape[1])], 1)
 
 
-def initial_values(prior: Prior, y: np.ndarray, valid: np.ndarray, R: np.ndarray,
-                   dt: float) -> Prior:
+def initial_values(prior: AbstractPrior, y: np.ndarray, valid: np.ndarray, R: np.ndarray,
+                   dt: float) -> AbstractPrior:
     """The prior with every missing parameter filled from the data (moments / periodogram)."""
     R = np.asarray(R)
     yf = _fill_gaps(np.asarray(y, float), np.asarray(valid, bool))
@@ -254,7 +254,7 @@ def initial_values(prior: Prior, y: np.ndarray, valid: np.ndarray, R: np.ndarray
     return _rebuild(prior, kw)
 
 
-def _rebuild(prior: Prior, values: dict) -> Prior:
+def _rebuild(prior: AbstractPrior, values: dict) -> AbstractPrior:
     out = prior
     for name, v in values.items():
         v = jnp.asarray(v, dtype=float)
@@ -264,11 +264,11 @@ def _rebuild(prior: Prior, values: dict) -> Prior:
 
 
 # --------------------------------------------------------------------------------- learning
-def _pack(prior: Prior):
+def _pack(prior: AbstractPrior):
     return {n: jnp.log(getattr(prior, n)) for n in prior.free}
 
 
-def _unpack(prior: Prior, u):
+def _unpack(prior: AbstractPrior, u):
     out = prior
     for n, v in u.items():
         out = eqx.tree_at(lambda p, n=n: getattr(p, n), out, jnp.exp(jnp.clip(v, -40.0, 40.0)))
@@ -279,7 +279,7 @@ def _unpack(prior: Prior, u):
 # plain containers, so that their programs are kept between processes (jaxresect._exported)
 @_exported.kept_filtered("_learning._fit_whittle")
 @_compile.filter_jit
-def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
+def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps):
     def fn(u, _):
         return whittle(_unpack(prior, u), spec, R, dt)
 
@@ -291,7 +291,7 @@ def _fit_whittle(prior: Prior, spec: Spectrum, R, dt, rtol, atol, max_steps):
 
 @_exported.kept_filtered("_learning._fit_evidence")
 @_compile.filter_jit
-def _fit_evidence(prior: Prior, L, nu, used, dt, rtol, atol, max_steps):
+def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps):
     n = jnp.maximum(jnp.sum(used), 1)
 
     def fn(u, _):
@@ -309,7 +309,7 @@ def _on_host(u: dict) -> dict:
     return {k: v if isinstance(v, jax.core.Tracer) else np.asarray(v) for k, v in u.items()}
 
 
-def learn(prior: Prior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
+def learn(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
           used=None, steps=None, rtol: float = 1e-6, atol: float = 1e-6, max_steps: int = 256):
     """Fit the free parameters of ``prior`` to the pose series.
 

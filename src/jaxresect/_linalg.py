@@ -26,8 +26,13 @@ import jax.numpy as jnp
 import lineax as lx
 from jaxtyping import Array, Float
 
-__all__ = ["cholesky", "cho_solve", "spd_inverse", "det3", "inv3", "eigh3", "rq3", "polar3",
+__all__ = ["sym", "cholesky", "cho_solve", "spd_inverse", "det3", "inv3", "eigh3", "rq3", "polar3",
            "NormalCholesky"]
+
+
+def sym(M: Float[Array, "*b n n"]) -> Float[Array, "*b n n"]:
+    """The symmetric part ``(M + M^T) / 2`` (of each matrix of a batch)."""
+    return 0.5 * (M + jnp.swapaxes(M, -1, -2))
 
 
 def cholesky(A: Float[Array, "n n"], jitter: float = 0.0, loop: bool = False):

@@ -40,8 +40,8 @@ import numpy as np
 from . import _compile
 from ._chart import mean_chart
 from ._eager_derivative import at_eager_answer, is_traced
-from .smoothing._frames import _frames_bucket
-from .smoothing._map import _solve_core, _Start
+from ._frames import bucket
+from .smoothing._map import MapSolution, _solve_core, _Start
 from .smoothing._measurement import Linearisation, _Data, _linearise_initial
 from .smoothing.smoother import _frame_steps, smooth
 from .status import Status
@@ -156,7 +156,7 @@ class _Config(eqx.Module):
     @property
     def window_size(self) -> int:
         """The compiled frame count of one window (as :func:`~jaxresect.smooth` pads it)."""
-        return _frames_bucket(sum(self.windows))
+        return bucket(sum(self.windows))
 
 
 def _setup(theta, held: _Held, cfg: _Config, size: int):
@@ -222,13 +222,13 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     return data, z0, chart, prior, lin
 
 
-def _outputs(out: dict, sigma) -> dict:
-    """:func:`~jaxresect.smoothing._map._solve_core`'s outputs under the names of
-    :class:`~jaxresect.smoothing.Smoothed`'s fields."""
-    return {"R": out["R"], "t": out["t"], "covariance": out["cov"],
-            "pose_covariance": out["pose_cov"], "coordinates": out["z"], "state": out["s"],
-            "state_sigmas": jnp.sqrt(jnp.clip(out["state_var"], 0.0)), "rms_px": out["rms"],
-            "sigma_px": sigma, "log_evidence_value": out["log_evidence"]}
+def _outputs(sol: MapSolution, sigma, log_evidence) -> dict:
+    """A solution's fields under the names of :class:`~jaxresect.smoothing.Smoothed`'s (the
+    ones that carry derivatives, :data:`_FIELDS`)."""
+    return {"R": sol.R, "t": sol.t, "covariance": sol.covariance,
+            "pose_covariance": sol.pose_covariance, "coordinates": sol.coordinates,
+            "state": sol.state, "state_sigmas": jnp.sqrt(jnp.clip(sol.state_variance, 0.0)),
+            "rms_px": sol.rms_px, "sigma_px": sigma, "log_evidence_value": log_evidence}
 
 
 @_compile.filter_jit
@@ -238,13 +238,12 @@ def _resolve(theta, held: _Held, cfg: _Config) -> dict:
     shape and set of choices, so repeated derivatives (an optimisation over the targets, a
     sensitivity study) reuse it."""
     F = theta[2].shape[0]
-    size = _frames_bucket(F)
+    size = bucket(F)
     data, _, chart, prior, lin = _setup(theta, held, cfg, size)
     # the refinement starts at the eager MAP states (the minimum under the prior's value)
-    out = _solve_core(prior, lin.interval, data, chart, lin, cfg.options, None, None,
+    sol = _solve_core(prior, lin.interval, data, chart, lin, cfg.options, None, None,
                       s_known=_padded_states(held, size), known=jnp.arange(size) < F)
-    return {k: v if k in ("sigma_px", "log_evidence_value") else v[:F]
-            for k, v in _outputs(out, data.sigma).items()}
+    return _outputs(_cut(sol, F), data.sigma, sol.log_evidence)
 
 
 @_compile.filter_jit
@@ -261,21 +260,30 @@ def _resolve_windows(theta, held: _Held, cfg: _Config) -> dict:
     s_known = _padded_states(held, int(starts[-1]) + size)
     _, _, P0, _ = prior.state_space(lin.dt)
 
-    def one(carry, window):
-        m, P = carry
+    def one(start, window):
         a, n_in, keep = window
-        out = _window(data, z0, lin.steps, chart, prior, s_known, m, P, a, n_in, keep,
-                      size=size, options=cfg.options, dt=lin.dt)
-        nxt = (out.pop("m_next"), out.pop("P_next"))
-        return nxt, {key: v if key == "log_evidence" else v[:chunk] for key, v in out.items()}
+        sol, kept_evidence = _window(data, z0, lin.steps, chart, prior, s_known, start, a,
+                                     n_in, keep, size=size, options=cfg.options, dt=lin.dt)
+        return sol.next_start(), (_cut(sol, chunk), kept_evidence)
 
     windows = (jnp.asarray(starts), jnp.asarray(np.minimum(chunk + overlap, F - starts)),
                jnp.asarray(np.minimum(chunk, F - starts), jnp.int32))
-    _, parts = jax.lax.scan(one, (jnp.zeros(P0.shape[0], P0.dtype), P0), windows)
-    out = {key: v.reshape((-1,) + v.shape[2:])[:F] for key, v in parts.items()
-           if key != "log_evidence"}
-    out["log_evidence"] = jnp.sum(parts["log_evidence"])
-    return _outputs(out, data.sigma)
+    first = _Start.of_prediction(jnp.zeros(P0.shape[0], P0.dtype), P0)
+    _, (parts, evidence) = jax.lax.scan(one, first, windows)
+    # the windows' kept frames, one after the other
+    sol = eqx.tree_at(lambda q: [getattr(q, k) for k in MapSolution.PER_FRAME], parts,
+                      [getattr(parts, k).reshape((-1,) + getattr(parts, k).shape[2:])
+                       for k in MapSolution.PER_FRAME])
+    return _outputs(_cut(sol, F), data.sigma, jnp.sum(evidence))
+
+
+def _cut(sol: MapSolution, k: int) -> MapSolution:
+    """The solution's first ``k`` frames (its :attr:`MapSolution.PER_FRAME` fields cut); the
+    next window's start is dropped."""
+    sol = eqx.tree_at(lambda q: [getattr(q, f) for f in MapSolution.PER_FRAME], sol,
+                      [getattr(sol, f)[:k] for f in MapSolution.PER_FRAME])
+    return eqx.tree_at(lambda q: (q.next_mean, q.next_covariance), sol, (None, None),
+                       is_leaf=lambda a: a is None)
 
 
 def _padded_states(held: _Held, size: int):
@@ -284,11 +292,12 @@ def _padded_states(held: _Held, size: int):
     return jnp.zeros((size, D), held.state.dtype).at[:F].set(held.state)
 
 
-def _window(data, z0, steps, chart, prior, s_known, m, P, a, n_in, keep, *, size: int,
-            options, dt: float) -> dict:
+def _window(data, z0, steps, chart, prior, s_known, start: _Start, a, n_in, keep, *,
+            size: int, options, dt: float) -> tuple[MapSolution, jax.Array]:
     """One window of :func:`_resolve_windows`: frames ``a .. a + n_in - 1`` of the padded
-    record (``data``, ``z0``, ``steps``), solved with the first state's prior ``N(m, P)``;
-    the outputs of its ``keep`` first frames are the answer's."""
+    record (``data``, ``z0``, ``steps``), solved with the first state's prior ``start``; the
+    outputs of its ``keep`` first frames are the answer's.  Returns the solution and the
+    kept frames' evidence."""
     def part(arr):
         return jax.lax.dynamic_slice_in_dim(arr, a, size, 0)
 
@@ -302,12 +311,10 @@ def _window(data, z0, steps, chart, prior, s_known, m, P, a, n_in, keep, *, size
     L, nu, u, const, const_f, *_ = _linearise_initial(d, chart, zw, None)
     st = None if steps is None else jnp.where(inside, part(steps), dt)
     lin = Linearisation(L=L, nu=nu, used=u, constant=const, dt=dt, steps=st)
-    out = _solve_core(prior, lin.interval, d, chart, lin, options, _Start.of_prediction(m, P),
-                      None, keep, s_known=part(s_known), known=inside)
+    sol = _solve_core(prior, lin.interval, d, chart, lin, options, start, None, keep,
+                      s_known=part(s_known), known=inside)
     kept = jnp.arange(size) < keep
-    out["log_evidence"] = out.pop("kept_loglik") + jnp.sum(jnp.where(kept, const_f, 0.0))
-    return {key: out[key] for key in ("R", "t", "z", "s", "cov", "pose_cov", "state_var",
-                                      "rms", "log_evidence", "m_next", "P_next")}
+    return sol, sol.kept_log_likelihood + jnp.sum(jnp.where(kept, const_f, 0.0))
 
 
 def _learned_prior(prior, y, valid, R, dt, steps=None):

@@ -36,9 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile, _config  # noqa: F401  (_config: float64)
+from . import _compile
 from . import _linalg as _la
 from ._adjustment import safe_sqrt
+from ._config import require_x64
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, DOF_UNITS, relative_motion, sixdof
 from .rotations import so3_exp
@@ -186,6 +187,7 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     The frames' validity, the visibility and the reference frame are selections: they need
     concrete values (not under :func:`jax.jit`).
     """
+    require_x64("jaxresect.uncertainty_budget")
     from ._eager_derivative import is_traced
     from ._validate import concrete
 

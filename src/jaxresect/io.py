@@ -37,9 +37,13 @@ __all__ = [
     "write_observations",
     "read_seeds",
     "write_seeds",
+    "pose_columns",
     "write_table",
     "read_table",
     "read_times_csv",
+    "Residuals",
+    "read_residuals",
+    "write_residuals",
 ]
 
 DEFAULT_FPS = 29.97
@@ -60,7 +64,9 @@ def _one_line(text: str) -> str:
     return text if text.isprintable() else repr(text)
 
 
-def _open_csv(path: Path, required: tuple[str, ...], kind: str):
+def csv_rows(path: Path, required: tuple[str, ...], kind: str):
+    """``(header, [(line number, {column: text}), ...])`` of the CSV file ``path`` of ``kind``
+    (for messages) with the ``required`` columns; errors name the file (and the line)."""
     if not path.exists():
         raise ValueError(f"{path}: {kind} file not found")
     try:
@@ -102,7 +108,9 @@ def _open_csv(path: Path, required: tuple[str, ...], kind: str):
     return header, rows
 
 
-def _num(path, line, col, text, *, integer=False):
+def csv_number(path, line, col, text, *, integer=False):
+    """The finite number (``integer``: the integer) a cell holds; errors name the file, the
+    line and the column."""
     try:
         if integer:
             v = float(text)
@@ -138,7 +146,7 @@ def read_target_circles(path: str | os.PathLike):
     from .eccentricity import TargetCircles
 
     path = Path(path)
-    header, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    header, rows = csv_rows(path, ("id", "X", "Y", "Z"), "targets")
     have = [c for c in CIRCLE_COLUMNS if c in header]
     if not have:
         return None
@@ -158,8 +166,8 @@ def read_target_circles(path: str | os.PathLike):
         if empty:
             raise ValueError(f"{path}, line {line}, column {empty[0]!r}: empty (give all of "
                              f"nX,nY,nZ,radius for a circular target, or none)")
-        n = np.array([_num(path, line, c, r[c]) for c in CIRCLE_COLUMNS[:3]])
-        rad = _num(path, line, "radius", r["radius"])
+        n = np.array([csv_number(path, line, c, r[c]) for c in CIRCLE_COLUMNS[:3]])
+        rad = csv_number(path, line, "radius", r["radius"])
         if not rad > 0:
             raise ValueError(f"{path}, line {line}, column 'radius': {r['radius']!r} is not a "
                              f"positive radius in metres")
@@ -185,7 +193,7 @@ def read_surveyed_targets(path: str | os.PathLike):
 
 
 def _read_targets(path: Path):
-    header, rows = _open_csv(path, ("id", "X", "Y", "Z"), "targets")
+    header, rows = csv_rows(path, ("id", "X", "Y", "Z"), "targets")
     have = [c for c in SIGMA_COLUMNS if c in header]
     if have and len(have) < 3:
         missing = [c for c in SIGMA_COLUMNS if c not in header]
@@ -202,14 +210,14 @@ def _read_targets(path: Path):
                              f"(first on line {seen[tid]})")
         seen[tid] = line
         ids.append(tid)
-        pts.append([_num(path, line, c, r[c]) for c in ("X", "Y", "Z")])
+        pts.append([csv_number(path, line, c, r[c]) for c in ("X", "Y", "Z")])
         if have:
             row = []
             for c in SIGMA_COLUMNS:
                 if r[c] == "":
                     raise ValueError(f"{path}, line {line}, column {c!r}: empty (give the "
                                      "standard deviation in metres, 0 for an exact target)")
-                v = _num(path, line, c, r[c])
+                v = csv_number(path, line, c, r[c])
                 if v < 0:
                     raise ValueError(f"{path}, line {line}, column {c!r}: {r[c]!r} is negative "
                                      "(a standard deviation in metres)")
@@ -322,7 +330,7 @@ class Observations:
 
 
 def _frame_number(path, line, text) -> int:
-    fr = _num(path, line, "frame", text, integer=True)
+    fr = csv_number(path, line, "frame", text, integer=True)
     if fr < 0:
         raise ValueError(f"{path}, line {line}, column 'frame': negative frame {fr}")
     if fr > MAX_FRAME:
@@ -343,7 +351,7 @@ def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
     (:data:`FILL_GAPS_UP_TO`).  A ``time`` column must increase with the frame number.
     """
     path = Path(path)
-    header, rows = _open_csv(path, ("frame", "id", "x", "y"), "observations")
+    header, rows = csv_rows(path, ("frame", "id", "x", "y"), "observations")
     if not rows:
         raise ValueError(f"{path}: no observations (only a header)")
     known = None if ids is None else {t: j for j, t in enumerate(ids)}
@@ -367,10 +375,10 @@ def read_observations(path: str | os.PathLike, ids: list[str] | None = None,
             raise ValueError(f"{path}, line {line}: duplicate observation of target {tid!r} in "
                              f"frame {fr} (first on line {seen[key]})")
         seen[key] = line
-        x = _num(path, line, "x", r["x"])
-        y = _num(path, line, "y", r["y"])
+        x = csv_number(path, line, "x", r["x"])
+        y = csv_number(path, line, "y", r["y"])
         if "time" in r and r["time"] != "":
-            t = _num(path, line, "time", r["time"])
+            t = csv_number(path, line, "time", r["time"])
             t0, l0 = times.setdefault(fr, (t, line))
             if abs(t - t0) > 1e-9 * max(1.0, abs(t0)):
                 raise ValueError(f"{path}, line {line}, column 'time': {r['time']!r} differs from "
@@ -456,7 +464,7 @@ def read_seeds(path: str | os.PathLike, ids: list[str] | None = None,
                targets_path=None) -> tuple[list[str], np.ndarray]:
     """Read a seeds file ``id,x,y`` (first-frame clicks): returns ``(ids, xy (k, 2))``."""
     path = Path(path)
-    _, rows = _open_csv(path, ("id", "x", "y"), "seeds")
+    _, rows = csv_rows(path, ("id", "x", "y"), "seeds")
     out_ids, pts, seen = [], [], {}
     known = None if ids is None else set(ids)
     for line, r in rows:
@@ -469,7 +477,7 @@ def read_seeds(path: str | os.PathLike, ids: list[str] | None = None,
                              f"(first on line {seen[tid]})")
         seen[tid] = line
         out_ids.append(tid)
-        pts.append([_num(path, line, "x", r["x"]), _num(path, line, "y", r["y"])])
+        pts.append([csv_number(path, line, "x", r["x"]), csv_number(path, line, "y", r["y"])])
     if not out_ids:
         raise ValueError(f"{path}: no seeds (only a header)")
     return out_ids, np.asarray(pts, dtype=np.float64)
@@ -491,6 +499,24 @@ def _fmt(v) -> str:
     if not math.isfinite(v):
         return ""
     return f"{v:.10g}"
+
+
+def pose_columns(status, rms_px, rvecs, tvecs, sixdof: dict[str, np.ndarray], *,
+                 hide_invalid: bool = False) -> dict[str, np.ndarray]:
+    """The leading columns of the motion table after ``frame, time`` (:data:`MOTION_COLUMNS`):
+    ``status, rms_px, rvec_*, tvec_*`` from the per-frame arrays, then the 6DOF and its sigmas
+    (``sixdof``, :meth:`jaxresect.motion.Motion.columns`).  ``hide_invalid``: the pose is NaN
+    where ``status`` is not 0."""
+    status = np.asarray(status).astype(int)
+    rvecs, tvecs = np.asarray(rvecs, float), np.asarray(tvecs, float)
+    if hide_invalid:
+        rvecs = np.where(status[:, None] == 0, rvecs, np.nan)
+        tvecs = np.where(status[:, None] == 0, tvecs, np.nan)
+    cols = {"status": status, "rms_px": np.asarray(rms_px)}
+    cols.update({f"rvec_{c}": rvecs[:, i] for i, c in enumerate("xyz")})
+    cols.update({f"tvec_{c}": tvecs[:, i] for i, c in enumerate("xyz")})
+    cols.update(sixdof)
+    return cols
 
 
 def write_table(path, columns: dict[str, np.ndarray], order: tuple[str, ...] = MOTION_COLUMNS,
@@ -521,12 +547,12 @@ def write_table(path, columns: dict[str, np.ndarray], order: tuple[str, ...] = M
 def read_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read a per-frame table (e.g. ``motion.csv``) into float arrays (empty cells are NaN)."""
     path = Path(path)
-    header, rows = _open_csv(path, ("frame",), "table")
+    header, rows = csv_rows(path, ("frame",), "table")
     out = {c: np.full(len(rows), np.nan) for c in header}
     for i, (line, r) in enumerate(rows):
         for c in header:
             if r[c] != "":
-                out[c][i] = _num(path, line, c, r[c])
+                out[c][i] = csv_number(path, line, c, r[c])
     return out
 
 
@@ -538,14 +564,14 @@ def read_times_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if path.exists() and not path.is_file():
         raise ValueError(f"{path}: not a file (expected a times CSV frame,time)")
-    _, rows = _open_csv(path, ("frame", "time"), "times")
+    _, rows = csv_rows(path, ("frame", "time"), "times")
     frames, times, lines = [], [], []
     for line, r in rows:
-        f = _num(path, line, "frame", r["frame"], integer=True)
+        f = csv_number(path, line, "frame", r["frame"], integer=True)
         if f < 0:
             raise ValueError(f"{path}, line {line}, column 'frame': {f} is negative")
         frames.append(f)
-        times.append(_num(path, line, "time", r["time"]))
+        times.append(csv_number(path, line, "time", r["time"]))
         lines.append(line)
     if not frames:
         raise ValueError(f"{path}: no rows after the header")
@@ -565,3 +591,77 @@ def read_times_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
                          f"frame {int(frames_a[i + 1])} ({times_a[i + 1]:g} s, after "
                          f"{times_a[i]:g} s for frame {int(frames_a[i])} on line {lines_a[i]})")
     return frames_a, times_a
+
+
+# ------------------------------------------------------------------------ residuals.csv
+@dataclass(frozen=True)
+class Residuals:
+    """Reprojection residuals of a run: one row per (frame, target) observation.
+
+    ``frame`` ``(m,)``, ``ids`` ``(m,)`` target ids, ``res`` ``(m, 2)`` pixels (observed minus
+    model), ``outlier`` ``(m,)`` bool.
+    """
+
+    frame: np.ndarray
+    ids: np.ndarray
+    res: np.ndarray
+    outlier: np.ndarray
+
+    def per_target(self):
+        """``(ids, rms_xy (n, 2), norms per target, n_outliers (n,))`` in first-seen order."""
+        order = list(dict.fromkeys(self.ids.tolist()))
+        rms, norms, nout = [], [], []
+        for t in order:
+            m = (self.ids == t) & ~self.outlier
+            r = self.res[m]
+            rms.append(np.sqrt(np.mean(r ** 2, axis=0)) if len(r) else [np.nan, np.nan])
+            norms.append(np.hypot(r[:, 0], r[:, 1]))
+            nout.append(int(((self.ids == t) & self.outlier).sum()))
+        return order, np.asarray(rms, float).reshape(-1, 2), norms, np.asarray(nout)
+
+
+def _flag(path, line, text: str) -> bool:
+    v = text.strip().lower()
+    if v in ("true", "yes"):
+        return True
+    if v in ("false", "no"):
+        return False
+    try:
+        return float(v) != 0
+    except ValueError:
+        raise ValueError(f"{path}, line {line}, column 'outlier': {text!r} is not 0/1") from None
+
+
+def read_residuals(path: str | os.PathLike) -> Residuals:
+    """Read ``residuals.csv`` (``frame,id,res_x,res_y[,outlier]``); errors name file, line and
+    column."""
+    path = Path(path)
+    header, rows = csv_rows(path, ("frame", "id", "res_x", "res_y"), "residuals")
+    n = len(rows)
+    frame = np.zeros(n, int)
+    ids = np.empty(n, dtype=object)
+    res = np.full((n, 2), np.nan)
+    out = np.zeros(n, bool)
+    for i, (line, r) in enumerate(rows):
+        frame[i] = csv_number(path, line, "frame", r["frame"], integer=True)
+        ids[i] = r["id"]
+        for j, c in enumerate(("res_x", "res_y")):
+            if r[c] != "":
+                res[i, j] = csv_number(path, line, c, r[c])
+        if "outlier" in r and r["outlier"] != "":
+            out[i] = _flag(path, line, r["outlier"])
+    ok = np.isfinite(res).all(1)
+    return Residuals(frame=frame[ok], ids=ids[ok].astype(str), res=res[ok], outlier=out[ok])
+
+
+def write_residuals(path, frames, ids, residuals, outliers):
+    """Write ``frame,id,res_x,res_y,outlier`` for every visible target-frame, atomically."""
+    res = np.asarray(residuals, float)
+    out = np.asarray(outliers, bool)
+    lines = ["frame,id,res_x,res_y,outlier"]
+    for fi, fr in enumerate(np.asarray(frames)):
+        for j, tid in enumerate(ids):
+            dx, dy = res[fi, j]
+            if np.isfinite(dx) and np.isfinite(dy):
+                lines.append(f"{int(fr)},{tid},{dx:.5f},{dy:.5f},{int(out[fi, j])}")
+    return atomic_write_text(path, "\n".join(lines) + "\n")

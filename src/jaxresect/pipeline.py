@@ -22,12 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from ._fs import atomic_write_text
 from ._json import write_json
 from ._progress import progress_bar
 
 __all__ = ["PIPELINE_FILES", "RunResult", "Solved", "run_pipeline", "solve_observations",
            "write_residuals"]
+
+write_residuals = io.write_residuals
+"""``residuals.csv``'s writer lives in :mod:`jaxresect.io`; the name stays."""
 
 PIPELINE_FILES = ("observations.csv", "motion.csv", "residuals.csv", "summary.json",
                   "overlay.png", "report.html")
@@ -173,19 +175,6 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
                   image_points=pixels if corr is None else corr.image_points,
                   readout=0.0 if corr is None else corr.readout, timings=timings,
                   warnings=warnings)
-
-
-def write_residuals(path, frames, ids, residuals, outliers):
-    """Write ``frame,id,res_x,res_y,outlier`` for every visible target-frame, atomically."""
-    res = np.asarray(residuals, float)
-    out = np.asarray(outliers, bool)
-    lines = ["frame,id,res_x,res_y,outlier"]
-    for fi, fr in enumerate(np.asarray(frames)):
-        for j, tid in enumerate(ids):
-            dx, dy = res[fi, j]
-            if np.isfinite(dx) and np.isfinite(dy):
-                lines.append(f"{int(fr)},{tid},{dx:.5f},{dy:.5f},{int(out[fi, j])}")
-    return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
@@ -375,7 +364,7 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     cols = {k: v for k, v in sol.columns.items() if k not in ("frame", "time")}
     prior_info = None if smoothed is None else smoothed.prior_summary()
     rolling = None if sol.correction is None else sol.correction.summary()
-    paths["residuals"] = write_residuals(out / "residuals.csv", frames, ids, res.residuals,
+    paths["residuals"] = io.write_residuals(out / "residuals.csv", frames, ids, res.residuals,
                                          res.outliers)
     from .tracking.timestamps import time_summary
 

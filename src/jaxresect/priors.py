@@ -35,7 +35,7 @@ discretisation of LTI SDEs) and 12; Barfoot, *State Estimation for Robotics* (20
 from __future__ import annotations
 
 import abc
-from typing import ClassVar
+from typing import ClassVar, final
 
 import equinox as eqx
 import jax
@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _prior_names
 from ._validate import concrete
 
 __all__ = [
@@ -82,12 +83,21 @@ def _check_fixed(cls, fixed) -> tuple[str, ...]:
     return fixed
 
 
-class Prior(eqx.Module):
+def dof_blockdiag(B: Float[Array, "*b 6 m m"]) -> Float[Array, "*b D D"]:
+    """The ``(D, D)`` block-diagonal matrix (``D = 6 m``, DOF-major) of six per-DOF blocks."""
+    m = B.shape[-1]
+    eye = jnp.eye(6, dtype=B.dtype)
+    return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m, 6 * m))
+
+
+class AbstractPrior(eqx.Module):
     """Abstract base: an independent linear SDE per DOF, sampled exactly at the frame rate.
 
-    Subclasses define :attr:`parameter_names` (all positive, physical units), the states per
-    DOF :attr:`order`, the number of unit roots :attr:`differences` (how many times the
-    sampled process must be differenced to become stationary), and :meth:`discretise`.
+    As in equinox's abstract/final pattern, the priors below are its final subclasses; a new
+    prior subclasses this one.  Subclasses define :attr:`parameter_names` (all positive,
+    physical units), the states per DOF :attr:`order`, the number of unit roots
+    :attr:`differences` (how many times the sampled process must be differenced to become
+    stationary), and :meth:`discretise`.
     """
 
     fixed: tuple[str, ...] = eqx.field(static=True)
@@ -122,15 +132,8 @@ class Prior(eqx.Module):
         sample ``k`` to ``k + 1``: a record with dropped frames or a variable rate); then
         ``A`` and ``Q`` are ``(F, D, D)`` (:meth:`steps`)."""
         A, Q, P0 = self.per_dof(dt)
-        m = self.order
-        eye = jnp.eye(6, dtype=A.dtype)
-
-        def blockdiag(B):  # (..., 6, m, m) -> (..., 6m, 6m)
-            return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m,
-                                                                                   6 * m))
-
         C = jnp.asarray(np.kron(np.eye(6), self.emission()[None, :]), dtype=A.dtype)
-        return blockdiag(A), blockdiag(Q), blockdiag(P0), C
+        return dof_blockdiag(A), dof_blockdiag(Q), dof_blockdiag(P0), C
 
     def per_dof(self, dt):
         """``(A, Q, P0)`` per DOF (``(6, m, m)`` each) for one interval ``dt``, or for ``(F,)``
@@ -181,6 +184,10 @@ class Prior(eqx.Module):
         return "\n".join(lines)
 
 
+Prior = AbstractPrior
+"""The name :class:`AbstractPrior` had before (``isinstance(p, Prior)`` still answers)."""
+
+
 def _integrator(m: int, dt, sigma):
     """``A, Q`` of an ``m``-fold integrated white noise of intensity ``sigma^2`` (per DOF)."""
     dt = jnp.asarray(dt, dtype=float)
@@ -205,7 +212,8 @@ def _initial_diffuse(m: int):
     return jnp.broadcast_to(jnp.diag(s), (6, m, m))
 
 
-class RandomWalk(Prior):
+@final
+class RandomWalk(AbstractPrior):
     """Brownian motion of each pose coordinate: ``x(t + dt) - x(t) ~ N(0, sigma^2 dt)``.
 
     Attributes:
@@ -235,7 +243,8 @@ class RandomWalk(Prior):
         return np.ones(1)
 
 
-class ConstantVelocity(Prior):
+@final
+class ConstantVelocity(AbstractPrior):
     """White-noise acceleration (the "constant velocity" Gaussian-process prior).
 
     ``d^2 x / dt^2 = w(t)`` with ``E[w(t) w(s)] = sigma^2 delta(t - s)``; the state per DOF is
@@ -269,7 +278,8 @@ class ConstantVelocity(Prior):
         return np.array([1.0, 0.0])
 
 
-class ConstantAcceleration(Prior):
+@final
+class ConstantAcceleration(AbstractPrior):
     """White-noise jerk: ``d^3 x / dt^3 = w(t)``; the state per DOF is ``(x, x', x'')``.
 
     Attributes:
@@ -338,7 +348,8 @@ def oscillator_transition(frequency, damping, dt):
     return jnp.stack([jnp.stack([a11, a12], -1), jnp.stack([a21, a22], -1)], -2)
 
 
-class DampedOscillator(Prior):
+@final
+class DampedOscillator(AbstractPrior):
     """A stochastic damped harmonic oscillator per DOF, or a sum of independent ones.
 
     Each component obeys ``x'' + 2 zeta w x' + w^2 x = q w(t)`` (``w = 2 pi frequency``,
@@ -409,11 +420,11 @@ class DampedOscillator(Prior):
         return np.tile(np.array([1.0, 0.0]), self.n_components)
 
 
-PRIOR_NAMES = ("random-walk", "constant-velocity", "constant-acceleration", "oscillator")
+PRIOR_NAMES = _prior_names.PRIOR_NAMES
 """The names :func:`prior_from_name` accepts (the CLI's ``--smooth`` choices)."""
 
 
-def prior_from_name(name: str, **parameters) -> Prior:
+def prior_from_name(name: str, **parameters) -> AbstractPrior:
     """The prior a command-line name stands for, with its parameters to be learned.
 
     ``"random-walk"`` -> :class:`RandomWalk`, ``"constant-velocity"`` ->

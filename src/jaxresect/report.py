@@ -58,65 +58,9 @@ from .motion import display_scale
 
 __all__ = ["build_report", "load_run", "RunData", "Residuals", "read_residuals"]
 
-
-@dataclass(frozen=True)
-class Residuals:
-    """Reprojection residuals of a run: one row per (frame, target) observation.
-
-    ``frame`` ``(m,)``, ``ids`` ``(m,)`` target ids, ``res`` ``(m, 2)`` pixels (observed minus
-    model), ``outlier`` ``(m,)`` bool.
-    """
-
-    frame: np.ndarray
-    ids: np.ndarray
-    res: np.ndarray
-    outlier: np.ndarray
-
-    def per_target(self):
-        """``(ids, rms_xy (n, 2), norms per target, n_outliers (n,))`` in first-seen order."""
-        order = list(dict.fromkeys(self.ids.tolist()))
-        rms, norms, nout = [], [], []
-        for t in order:
-            m = (self.ids == t) & ~self.outlier
-            r = self.res[m]
-            rms.append(np.sqrt(np.mean(r ** 2, axis=0)) if len(r) else [np.nan, np.nan])
-            norms.append(np.hypot(r[:, 0], r[:, 1]))
-            nout.append(int(((self.ids == t) & self.outlier).sum()))
-        return order, np.asarray(rms, float).reshape(-1, 2), norms, np.asarray(nout)
-
-
-def _flag(path, line, text: str) -> bool:
-    v = text.strip().lower()
-    if v in ("true", "yes"):
-        return True
-    if v in ("false", "no"):
-        return False
-    try:
-        return float(v) != 0
-    except ValueError:
-        raise ValueError(f"{path}, line {line}, column 'outlier': {text!r} is not 0/1") from None
-
-
-def read_residuals(path: str | os.PathLike) -> Residuals:
-    """Read ``residuals.csv`` (``frame,id,res_x,res_y[,outlier]``); errors name file, line and
-    column."""
-    path = Path(path)
-    header, rows = _io._open_csv(path, ("frame", "id", "res_x", "res_y"), "residuals")
-    n = len(rows)
-    frame = np.zeros(n, int)
-    ids = np.empty(n, dtype=object)
-    res = np.full((n, 2), np.nan)
-    out = np.zeros(n, bool)
-    for i, (line, r) in enumerate(rows):
-        frame[i] = _io._num(path, line, "frame", r["frame"], integer=True)
-        ids[i] = r["id"]
-        for j, c in enumerate(("res_x", "res_y")):
-            if r[c] != "":
-                res[i, j] = _io._num(path, line, c, r[c])
-        if "outlier" in r and r["outlier"] != "":
-            out[i] = _flag(path, line, r["outlier"])
-    ok = np.isfinite(res).all(1)
-    return Residuals(frame=frame[ok], ids=ids[ok].astype(str), res=res[ok], outlier=out[ok])
+Residuals = _io.Residuals
+read_residuals = _io.read_residuals
+"""``residuals.csv``'s type and reader live in :mod:`jaxresect.io`; these names stay."""
 
 
 @dataclass(frozen=True)
@@ -128,7 +72,7 @@ class RunData:
     series: MotionSeries
     raw: MotionSeries | None
     summary: dict
-    residuals: Residuals | None
+    residuals: _io.Residuals | None
     overlay: Path | None
 
 
@@ -157,7 +101,7 @@ def load_run(run_dir: str | os.PathLike, *, fps: float | None = None) -> RunData
     series = motion_series(table, fps=fps)
     raw = motion_series(table, raw=True, fps=fps) if has_raw(table) else None
     rp = run_dir / "residuals.csv"
-    residuals = read_residuals(rp) if rp.exists() else None
+    residuals = _io.read_residuals(rp) if rp.exists() else None
     ov = run_dir / "overlay.png"
     return RunData(run_dir=run_dir, table=table, series=series, raw=raw, summary=summary,
                    residuals=residuals, overlay=ov if ov.exists() else None)

@@ -27,12 +27,13 @@ from jaxtyping import Array, Bool, Float, Int
 from . import _adjustment as adj
 from . import _compile
 from ._config import require_x64
-from ._frames import Frames, batched
-from ._validate import check_resect_inputs, concrete
+from ._frames import Frames, batched, check_observations
+from ._validate import concrete
 from .camera import Camera
 from .candidates import Candidates
 from .collinearity import PARAMETER_NAMES
 from .dlt import PLANAR_TOL
+from .io import pose_columns
 from .motion import Motion, relative_motion
 from .rotations import so3_exp, so3_log_compiled
 from .status import Status
@@ -213,14 +214,9 @@ class Resection(eqx.Module):
         plus ``X0, Y0, Z0, omega, phi, kappa`` (degrees), ``f, x0, y0``, ``n_points``,
         ``sigma0``, ``iterations``."""
         motion = self.motion() if motion is None else motion
-        rvec, tvec = np.asarray(so3_log_compiled(self.R)), np.asarray(self.t)
         p = np.asarray(self.parameters)
-        cols = {"status": np.asarray(self.status).astype(int), "rms_px": np.asarray(self.rms_px)}
-        for i, c in enumerate("xyz"):
-            cols[f"rvec_{c}"] = rvec[:, i]
-        for i, c in enumerate("xyz"):
-            cols[f"tvec_{c}"] = tvec[:, i]
-        cols.update(motion.columns())
+        cols = pose_columns(self.status, self.rms_px, so3_log_compiled(self.R), self.t,
+                            motion.columns())
         for i, name in enumerate(PARAMETER_NAMES):
             cols[name] = np.degrees(p[:, i]) if name in adj.ANGLES else p[:, i]
         cols["n_points"] = np.asarray(self.n_points).astype(int)
@@ -277,6 +273,17 @@ class _Report(eqx.Module):
     iterations: Array
     planar: Array
     starts: Array
+
+    def resection(self, camera: Camera) -> Resection:
+        """The :class:`Resection` of these frames (every field a JAX array)."""
+        a = jnp.asarray
+        return Resection(
+            R=a(self.R), t=a(self.t), status=a(self.status), rms_px=a(self.rms_px),
+            sigma0=a(self.sigma0), redundancy=a(self.redundancy), residuals=a(self.residuals),
+            outliers=a(self.outliers), n_points=a(self.n_points), parameters=a(self.parameters),
+            covariance=a(self.covariance), pose_covariance=a(self.pose_covariance),
+            iterations=a(self.iterations), planar=a(self.planar), starts=a(self.starts),
+            camera=camera)
 
 
 def _points(shared: _Shared, pts):
@@ -686,10 +693,10 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
         sigma_px: a-priori pixel noise; the covariance then uses it instead of sigma0.
         init: optional approximate poses ``(rvecs, tvecs)``, each ``(F, 3)``, instead of the DLT.
         options: :class:`AdjustmentOptions`.
-        devices: the JAX devices to shard the frames over (default: all local devices; see
-            :mod:`jaxresect._config` for how many CPU devices jaxresect asks JAX for; inside
-            ``jax.jit``/``grad``, one device).  The result is the same whatever the number of
-            devices.
+        devices: the JAX devices the chunks of frames are handed to in turn (default: the
+            first local device; see :mod:`jaxresect._config` for how many CPU devices
+            jaxresect asks JAX for; inside ``jax.jit``/``grad``, one device).  The result is
+            the same whatever the number of devices.
         progress: a :data:`~jaxresect._progress.Progress` callback, called as
             ``progress("resect", frames reported, F)`` as the report's blocks finish (eager
             calls only).
@@ -716,45 +723,18 @@ def report_at(camera: Camera, object_points, image_points, visible, poses) -> Re
 def _resect(camera, object_points, image_points, visible, *, interior, fix, robust, sigma_px,
             init, options, devices, progress, at_init: bool = False) -> Resection:
     opts = AdjustmentOptions() if options is None else options
-    if not isinstance(camera, Camera):
-        raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
-                         f"{type(camera).__name__}")
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
     require_x64("jaxresect.resect")
-    check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
+    ob = check_observations(camera, object_points, image_points, visible, sigma_px=sigma_px,
+                            also=(init,))
     free, use_opk = _free_indices(interior, fix)
-    traced = any(isinstance(a, jax.core.Tracer) for a in
-                 jax.tree_util.tree_leaves((object_points, image_points, camera, visible, init,
-                                            sigma_px)))
     # concrete inputs stay NumPy until each block is handed to the devices (no full-size JAX
     # copies of a long video); traced ones (jit / grad / vmap) stay JAX
-    xp = jnp if traced else np
-    X = xp.asarray(object_points, dtype=float)
-    x = xp.asarray(image_points, dtype=float)
-    if X.ndim not in (2, 3) or X.shape[-1] != 3:
-        raise ValueError(f"argument 'object_points': expected shape (n, 3) or (F, n, 3), got "
-                         f"{X.shape}")
-    if x.ndim == 2:
-        x = x[None]
-    if x.ndim != 3 or x.shape[-1] != 2:
-        raise ValueError(f"argument 'image_points': expected shape (F, n, 2) or (n, 2), got "
-                         f"{x.shape}")
-    F, n = x.shape[:2]
-    if X.shape[-2] != n or (X.ndim == 3 and X.shape[0] != F):
-        raise ValueError(f"argument 'object_points': shape {X.shape} does not match "
-                         f"image_points {x.shape} (expected ({n}, 3) or ({F}, {n}, 3))")
-    vis = xp.all(xp.isfinite(x), -1)
-    if visible is not None:
-        v = xp.asarray(visible)
-        if v.dtype != bool or v.shape not in ((F, n), (n,)):
-            raise ValueError(f"argument 'visible': expected a boolean array of shape {(F, n)}")
-        vis = vis & xp.broadcast_to(v, (F, n))
+    traced, xp = ob.traced, ob.xp
+    X, x, vis = ob.points, ob.pixels, ob.visible
+    F = ob.frames
     Xc = concrete(X)
-    if Xc is not None and not np.all(np.isfinite(Xc)):
-        bad = np.argwhere(~np.isfinite(Xc))[0]
-        raise ValueError(f"argument 'object_points': non-finite value at index "
-                         f"{tuple(int(i) for i in bad)}")
     if init is not None:
         try:
             rv, tv = init
@@ -807,5 +787,4 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
             lambda done, total: progress("resect", done, total))
         out = _solve_frames(Frames(data, shared, traced=False, devices=devices, chunk=chunk), st,
                             opts, progress=report)
-    fields = {f.name: jnp.asarray(getattr(out, f.name)) for f in dataclasses.fields(_Report)}
-    return Resection(camera=camera, **fields)
+    return out.resection(camera)

@@ -35,7 +35,7 @@ def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,
         ``"<file>, line <n>, column '<c>': ..."`` for the first problem.
     """
     path = Path(path)
-    _, rows = _io._open_csv(path, required, kind)
+    _, rows = _io.csv_rows(path, required, kind)
     header_cols = list(required) + [c for c in optional if rows and c in rows[0][1]]
     out = {c: np.full(len(rows), np.nan) for c in header_cols}
     lines = np.zeros(len(rows), dtype=int)
@@ -46,7 +46,7 @@ def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,
         if r[tcol] == "":
             raise ValueError(f"{path}, line {line}, column {tcol!r}: empty (every row needs a "
                              "time)")
-        t = _io._num(path, line, tcol, r[tcol])
+        t = _io.csv_number(path, line, tcol, r[tcol])
         if t <= prev_t:
             raise ValueError(f"{path}, line {line}, column {tcol!r}: time {r[tcol]} is not after "
                              f"the previous row's (line {prev_line}); times must increase")
@@ -60,7 +60,7 @@ def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,
                              "all empty for a lost sample)")
         for c in header_cols[1:]:
             if r[c] != "":
-                out[c][i] = _io._num(path, line, c, r[c])
+                out[c][i] = _io.csv_number(path, line, c, r[c])
     if len(rows) < min_rows:
         raise ValueError(f"{path}: {len(rows)} data row(s); a {kind} record needs at least "
                          f"{min_rows}")

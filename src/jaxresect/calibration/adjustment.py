@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import lineax as lx
 
-from .. import _compile, _config  # noqa: F401  (_config: float64)
+from .. import _compile
 from .. import _linalg as _la
 from .model import Model, view_residuals
 

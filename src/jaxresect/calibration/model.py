@@ -23,7 +23,6 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _config  # noqa: F401  (float64)
 from ..camera import N_DIST, distort
 from ..rotations import so3_exp
 

@@ -24,7 +24,7 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _config  # noqa: F401  (float64)
+from .._config import require_x64
 from ..camera import Camera
 from .adjustment import adjust
 from .model import Model
@@ -92,6 +92,7 @@ def calibrate(object_points: Sequence[np.ndarray], image_points: Sequence[np.nda
     the implicit function theorem at the adjustment's minimum, the rejected views and the
     blunders held (:mod:`.gradients`).
     """
+    require_x64("jaxresect.calibrate")
     from .._eager_derivative import is_traced
 
     if is_traced(object_points, image_points):

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .._prior_names import SMOOTH_CHOICES
+
 MARKER = ".jaxresect-demo"
 
 
@@ -24,8 +26,7 @@ def register(sub):
     p.add_argument("--seconds", type=float, default=5.0, help="video length (default 5 s)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     p.add_argument("--smooth", default="auto",
-                   choices=("auto", "none", "random-walk", "constant-velocity",
-                            "constant-acceleration", "oscillator"),
+                   choices=SMOOTH_CHOICES,
                    help="motion prior of the smoothing pass (default auto)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
     p.add_argument("--force", action="store_true",

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from .._prior_names import SMOOTH_CHOICES
+
 
 def register(sub):
     p = sub.add_parser(
@@ -25,8 +27,7 @@ def register(sub):
     p.add_argument("--out", required=True, metavar="POSES.csv", help="motion table to write")
     add_solver_arguments(p)
     p.add_argument("--smooth", nargs="?", const="auto", default="none",
-                   choices=("none", "auto", "random-walk", "constant-velocity",
-                            "constant-acceleration", "oscillator"), metavar="PRIOR",
+                   choices=SMOOTH_CHOICES, metavar="PRIOR",
                    help="smoothing pass with a motion prior learned from the data: auto "
                         "(the default prior, constant-velocity), random-walk, "
                         "constant-velocity, constant-acceleration or oscillator; the table "

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-SMOOTH_CHOICES = ("auto", "none", "random-walk", "constant-velocity", "constant-acceleration",
-                  "oscillator")
+from .._prior_names import SMOOTH_CHOICES
 
 
 def register(sub):

@@ -34,7 +34,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .. import _compile
 from ..camera import Camera
 from .criterion import Criterion
-from .precision import _as_rotations, _predict_one, pose_jacobians
+from .precision import Prediction, _as_rotations, _predict_one, pose_jacobians
 from .regions import Region, region_grid
 
 __all__ = ["LayoutOptions", "Layout", "PlacementMap", "optimise_layout", "placement_map",
@@ -151,16 +151,14 @@ class _Problem(eqx.Module):
     interior_free: bool = eqx.field(static=True)
     options: LayoutOptions = eqx.field(static=True)
 
-    def prediction(self, X, weights=None, prior=None):
-        from .precision import Prediction
-
+    def prediction(self, X, weights=None, prior=None) -> Prediction:
         P = self.R.shape[0]
         w = jnp.ones((P, X.shape[0])) if weights is None else \
             jnp.broadcast_to(weights, (P, X.shape[0]))
         fn = jax.vmap(lambda Ri, ti, wi, G, Js: _predict_one(
             self.camera, X, Ri, ti, self.sigma_px, wi, self.R_ref, self.t_ref, self.origin,
             self.interior_free, prior, (G, Js)))
-        return Prediction(**fn(self.R, self.t, w, self.G, self.Js))
+        return fn(self.R, self.t, w, self.G, self.Js)
 
     def place(self, z, reg):
         ab = self.lo[reg] + (self.hi[reg] - self.lo[reg]) * jax.nn.sigmoid(z)

@@ -252,9 +252,9 @@ def _predict_one(camera, points, R, t, sigma_px, weights, R_ref, t_ref, origin, 
     cov9 = G @ C @ G.T
     cov_pose = C[:6, :6]
     cov_m = Js @ cov_pose @ Js.T
-    return dict(pose_covariance=cov_pose, covariance=0.5 * (cov9 + cov9.T),
-                motion_covariance=0.5 * (cov_m + cov_m.T), information=N,
-                regular=ok, n_visible=jnp.sum(weights))
+    return Prediction(pose_covariance=cov_pose, covariance=0.5 * (cov9 + cov9.T),
+                      motion_covariance=0.5 * (cov_m + cov_m.T), information=N,
+                      regular=ok, n_visible=jnp.sum(weights))
 
 
 def _as_rotations(rvec, name):
@@ -347,4 +347,4 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
 def _predict_batch(camera, X, R, t, sigma_px, w, R_ref, t_ref, p0, interior_free, prior):
     fn = jax.vmap(lambda Ri, ti, wi: _predict_one(camera, X, Ri, ti, sigma_px, wi, R_ref, t_ref,
                                                   p0, interior_free, prior))
-    return Prediction(**fn(R, t, w))
+    return fn(R, t, w)

@@ -11,7 +11,7 @@ displacement and rotation vector in the chart centre's structure axes, :mod:`jax
 and, depending on the prior, their derivatives or oscillator states (:mod:`jaxresect.priors`):
 six independent linear SDEs sampled exactly at ``dt = 1 / fps``, or over each frame's own
 interval when the frames' ``times`` are given (dropped frames, variable rate: a transition
-and process noise per step, :meth:`~jaxresect.priors.Prior.state_space`).  The measurements
+and process noise per step, :meth:`~jaxresect.priors.AbstractPrior.state_space`).  The measurements
 are the reprojection residuals of every visible target of every frame with a valid per-frame
 pose, through the same camera model as :func:`jaxresect.resect` (OpenCV distortion), with the
 pixel noise ``sigma_px`` (default: the pooled ``sigma0`` of the per-frame resections) and an

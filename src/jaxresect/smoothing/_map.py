@@ -4,20 +4,21 @@ implicit derivative of the optimum (:func:`_map_states`)."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax.sharding import Mesh
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float, Int
 
 from .. import _blocktri as bt
-from .. import _compile, _exported
+from .. import _compile, _exported, _frames
 from .. import _kalman as kal
 from .. import _linalg as _la
 from .._chart import Chart
-from ..priors import Prior
+from ..priors import AbstractPrior, dof_blockdiag
 from ..status import Status
-from ._frames import _per_frame, _replicated
 from ._measurement import (
     Linearisation,
     _Data,
@@ -40,42 +41,37 @@ class _Start(eqx.Module):
     @classmethod
     def of_prediction(cls, m, P) -> _Start:
         """From the filter's prediction ``(m, P)`` (``P`` symmetrised, and its inverse)."""
-        P = 0.5 * (jnp.asarray(P) + jnp.asarray(P).T)
+        P = _la.sym(jnp.asarray(P))
         Pinv = jnp.linalg.inv(P)
-        return cls(m0=jnp.asarray(m), P0=P, P0inv=0.5 * (Pinv + Pinv.T))
+        return cls(m0=jnp.asarray(m), P0=P, P0inv=_la.sym(Pinv))
 
 
-def _model(prior: Prior, dt, start: _Start | None = None) -> kal.Model:
+def _model(prior: AbstractPrior, dt, start: _Start | None = None) -> kal.Model:
     A, Q, P0, C = prior.state_space(dt)
     if start is None:
         return kal.Model(A=A, Q=Q, P0=P0, C=C)
     return kal.Model(A=A, Q=Q, P0=start.P0, C=C, m0=start.m0)
 
 
-def _prior_inverses(prior: Prior, dt):
+def _prior_inverses(prior: AbstractPrior, dt):
     """``Q^-1`` (``(D, D)``, or ``(F, D, D)`` for per-step intervals ``dt (F,)``) and
     ``P0^-1``, inverted per DOF block."""
     _, Q, P0 = prior.per_dof(dt)
     m = prior.order
     inv = jax.vmap(lambda M: _la.spd_inverse(M)[0])
-    eye = jnp.eye(6, dtype=Q.dtype)
-
-    def blockdiag(B):
-        return jnp.einsum("ij,...iab->...iajb", eye, B).reshape(B.shape[:-3] + (6 * m, 6 * m))
-
     Qinv = inv(Q.reshape(-1, m, m)).reshape(Q.shape)
-    return blockdiag(Qinv), blockdiag(inv(P0))
+    return dof_blockdiag(Qinv), dof_blockdiag(inv(P0))
 
 
-def _objective(s, prior: Prior, dt, data: _Data, chart: Chart, start: _Start | None = None,
+def _objective(s, prior: AbstractPrior, dt, data: _Data, chart: Chart, start: _Start | None = None,
                mesh: Mesh | None = None):
     """The MAP objective of the state trajectory ``s (F, D)`` (the first state's prior from
     ``start`` when given)."""
     model = _model(prior, dt, start)
     z = s @ model.C.T
     w = data.weights * data.used[:, None].astype(s.dtype)
-    meas = _per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data, mesh,
-                      z, w)
+    meas = _frames.per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data,
+                             mesh, z, w)
     return _prior_cost(s, prior, dt, start) + jnp.sum(meas)
 
 
@@ -88,10 +84,10 @@ def _hessian_blocks(matvec, F: int, D: int, dtype):
     out = jax.vmap(matvec)(probes.reshape(3 * D, F, D)).reshape(3, D, F, D)
     diag = jnp.swapaxes(out[k % 3, :, k, :], -1, -2)
     sub = jnp.swapaxes(out[(k[:-1]) % 3, :, k[:-1] + 1, :], -1, -2)
-    return bt.BlockTridiagonal(diag=0.5 * (diag + jnp.swapaxes(diag, -1, -2)), sub=sub)
+    return bt.BlockTridiagonal(diag=_la.sym(diag), sub=sub)
 
 
-def _objective_hessian(s, prior: Prior, dt, data: _Data, chart: Chart,
+def _objective_hessian(s, prior: AbstractPrior, dt, data: _Data, chart: Chart,
                        start: _Start | None = None, mesh: Mesh | None = None):
     """The exact Hessian of :func:`_objective` at ``s``, block tridiagonal: the prior's part
     (quadratic: its blocks from ``3 D`` products of the prior's cost alone, O(F D^2) each) plus
@@ -104,14 +100,14 @@ def _objective_hessian(s, prior: Prior, dt, data: _Data, chart: Chart,
     zeros = jnp.zeros_like(s)
     T = _hessian_blocks(lambda v: jax.jvp(prior_gradient, (zeros,), (v,))[1], F, D, s.dtype)
     w = data.weights * data.used[:, None].astype(s.dtype)
-    Hz = _per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
+    Hz = _frames.per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
         data, chart, zz, p, o, ww), data, mesh, s @ model.C.T, w)
     Hm = jnp.einsum("di,fde,ej->fij", model.C, Hz, model.C)
-    Hm = 0.5 * (Hm + jnp.swapaxes(Hm, -1, -2))
+    Hm = _la.sym(Hm)
     return bt.BlockTridiagonal(diag=T.diag + Hm, sub=T.sub)
 
 
-def _prior_cost(s, prior: Prior, dt, start: _Start | None = None):
+def _prior_cost(s, prior: AbstractPrior, dt, start: _Start | None = None):
     """The prior's part of :func:`_objective`."""
     model = _model(prior, dt, start)
     Qinv, P0inv = _prior_inverses(prior, dt)
@@ -159,7 +155,7 @@ def _map_states_jvp(primals, tangents, *, dt, opts, mesh):
     return (s, aux), (ds, jnp.zeros_like(aux))
 
 
-def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
+def _refine(prior: AbstractPrior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
             start: _Start | None = None, mesh: Mesh | None = None):
     """Quasi-Newton steps from ``s1`` with the exact gradient and the frozen Gauss-Newton
     Hessian of the first step; returns ``(s, steps, converged)``."""
@@ -169,8 +165,8 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
     used = jnp.any(Hs != 0, axis=(1, 2))
 
     def b_at(s):
-        g = _per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww), data,
-                       mesh, s @ C.T, data.weights * used[:, None])
+        g = _frames.per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww),
+                              data, mesh, s @ C.T, data.weights * used[:, None])
         return jnp.einsum("fde,fe->fd", Hs, s) + (g * used[:, None]) @ C
 
     def cost(s):
@@ -202,11 +198,52 @@ def _refine(prior: Prior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, o
     return s, it, done
 
 
-@_exported.kept_filtered("smoothing._map._solve_core")
+class MapSolution(eqx.Module):
+    """What :func:`_solve_core` returns: the MAP solve of one padded record (or window),
+    leading axis the padded frames.  The per-frame fields (:attr:`PER_FRAME`) are named as
+    :class:`~jaxresect.smoothing.Smoothed`'s, except ``state_variance`` (``Smoothed`` holds its
+    square root, ``state_sigmas``)."""
+
+    R: Float[Array, "F 3 3"]
+    t: Float[Array, "F 3"]
+    coordinates: Float[Array, "F 6"]
+    """The MAP pose coordinates ``z = C s``."""
+    state: Float[Array, "F D"]
+    """The MAP states ``s``."""
+    covariance: Float[Array, "F 6 6"]
+    """The posterior covariance of the pose coordinates (Kalman smoother at the first
+    linearisation)."""
+    pose_covariance: Float[Array, "F 6 6"]
+    """The same, in the tangent of ``Resection.pose_covariance``."""
+    state_variance: Float[Array, "F D"]
+    """The posterior variance of each state component."""
+    rms_px: Float[Array, " F"]
+    status: Int[Array, " F"]
+    log_evidence: Float[Array, ""]
+    """The whole record's evidence (linearised at the per-frame poses)."""
+    iterations: Int[Array, ""]
+    converged: Bool[Array, ""]
+    next_mean: Float[Array, " D"] | None = None
+    """Windows (``keep``): the filter's prediction of frame ``keep`` from the kept frames,
+    the next window's first-state prior (with :attr:`next_covariance`); else None."""
+    next_covariance: Float[Array, "D D"] | None = None
+    kept_log_likelihood: Float[Array, ""] | None = None
+    """Windows: the kept frames' log-likelihood terms; else None."""
+
+    PER_FRAME: ClassVar[tuple[str, ...]] = (
+        "R", "t", "coordinates", "state", "covariance", "pose_covariance", "state_variance",
+        "rms_px", "status")
+
+    def next_start(self) -> _Start:
+        """The next window's first-state prior."""
+        return _Start.of_prediction(self.next_mean, self.next_covariance)
+
+
+@_exported.kept_filtered("smoothing._map._solve_core", out=MapSolution)
 @_compile.filter_jit
-def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
+def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
                 start: _Start | None = None, mesh: Mesh | None = None, keep=None,
-                s_known=None, known=None):
+                s_known=None, known=None) -> MapSolution:
     """The MAP solve.  ``start``: the first state's prior (windows); ``mesh``: shard the
     per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
     frames of this window that are kept (windows; then the filter's prediction for the next
@@ -220,40 +257,42 @@ def _solve_core(prior: Prior, dt, data: _Data, chart: Chart, lin: Linearisation,
     s1 = jax.lax.stop_gradient(first.mean)
     if s_known is not None:
         s1 = jnp.where(known[:, None], jax.lax.stop_gradient(s_known), s1)
-    aux = {}
 
-    s, aux_f = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)
-    aux_f = jax.lax.stop_gradient(aux_f)
-    aux.update(iterations=aux_f[0].astype(jnp.int32), converged=aux_f[1] > 0.5)
+    s, aux = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)
+    aux = jax.lax.stop_gradient(aux)
     z = s @ model.C.T
     R, t = jax.vmap(chart.to_pose)(z)
     Jc = jax.vmap(chart.camera_jacobian)(z)
     pose_cov = jnp.einsum("fij,fjk,flk->fil", Jc, first.pose_cov, Jc)
     # RMS reprojection error at the smoothed poses (all visible targets)
-    proj = _per_frame(lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p),
-                      data, mesh, z, data.weights)
+    proj = _frames.per_frame(
+        lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p), data, mesh, z,
+        data.weights)
     vis = data.weights > 0
     e2 = jnp.where(vis, jnp.sum((data.observed - proj) ** 2, -1), 0.0)
     rms = jnp.sqrt(jnp.sum(e2, -1) / jnp.maximum(jnp.sum(vis, -1), 1))
     rms = jnp.where(jnp.sum(vis, -1) > 0, rms, jnp.nan)
     finite = jnp.all(jnp.isfinite(z), -1) & jnp.all(jnp.isfinite(first.pose_cov), (-1, -2))
     status = jnp.where(finite & first.ok, Status.OK, Status.DEGENERATE_GEOMETRY)
-    logev = first.loglik + lin.constant
+    m_next = P_next = kept_loglik = None
     if keep is not None:
         # the next window's prior: the filter's prediction of frame `keep` from the kept
         # frames, their measurements linearised at the MAP trajectory (the point of
         # linearisation moves with the inputs too: the windows' derivative is exact)
         H, g, _, _ = _measurements(data, chart, z, mesh, replicate=False)
         eta = jnp.einsum("fij,fj->fi", H, z) + g
-        Lz, nuz, usedz = _replicated(_whiten(H, eta, data.used), mesh)
-        aux["m_next"], aux["P_next"] = kal.predict(model, Lz, nuz, usedz, keep)
+        Lz, nuz, usedz = _frames.replicated(_whiten(H, eta, data.used), mesh)
+        m_next, P_next = kal.predict(model, Lz, nuz, usedz, keep)
         kept = jnp.arange(z.shape[0]) < keep
-        aux["kept_loglik"] = jnp.sum(jnp.where(kept, first.frame_loglik, 0.0))
-    return dict(R=R, t=t, z=z, s=s, cov=first.pose_cov, pose_cov=pose_cov,
-                state_var=first.state_var, rms=rms, status=status.astype(jnp.int32),
-                log_evidence=logev, **aux)
+        kept_loglik = jnp.sum(jnp.where(kept, first.frame_loglik, 0.0))
+    return MapSolution(
+        R=R, t=t, coordinates=z, state=s, covariance=first.pose_cov, pose_covariance=pose_cov,
+        state_variance=first.state_var, rms_px=rms, status=status.astype(jnp.int32),
+        log_evidence=first.loglik + lin.constant, iterations=aux[0].astype(jnp.int32),
+        converged=aux[1] > 0.5, next_mean=m_next, next_covariance=P_next,
+        kept_log_likelihood=kept_loglik)
 
 
 @_compile.filter_jit
-def _log_evidence(prior: Prior, lin: Linearisation):
+def _log_evidence(prior: AbstractPrior, lin: Linearisation):
     return kal.loglik(_model(prior, lin.interval), lin.L, lin.nu, lin.used) + lin.constant

@@ -11,11 +11,10 @@ import jax.numpy as jnp
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float
 
-from .. import _compile, _exported, _robust
+from .. import _compile, _exported, _frames, _robust
 from .. import _linalg as _la
 from .._chart import Chart, mean_chart
 from ..camera import Camera, distort
-from ._frames import _per_frame, _replicated
 
 
 class _Data(eqx.Module):
@@ -104,8 +103,8 @@ def _frame_gradient(data: _Data, chart: Chart, z, pts, obs, w):
 def _measurements(data: _Data, chart: Chart, z, mesh: Mesh | None = None,
                   replicate: bool = True):
     """``H, g, |v|^2 / sigma^2, m`` of every frame at ``z (F, 6)``."""
-    return _per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data, mesh,
-                      z, data.weights, replicate)
+    return _frames.per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data,
+                             mesh, z, data.weights, replicate)
 
 
 def _whiten(H, eta, used):
@@ -144,7 +143,7 @@ def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     Hinv = jax.vmap(lambda h: _la.spd_inverse(h)[0])(H + (1.0 - u)[:, None, None] * jnp.eye(6))
     Hinv = Hinv * u[:, None, None]
     y = z + jnp.einsum("fij,fj->fi", Hinv, g)
-    L, nu, used, const_f, Hinv, y = _replicated((L, nu, used, const_f, Hinv, y), mesh)
+    L, nu, used, const_f, Hinv, y = _frames.replicated((L, nu, used, const_f, Hinv, y), mesh)
     n_used = jnp.sum(used.astype(H.dtype))
     Rbar = jnp.sum(Hinv, 0) / jnp.maximum(n_used, 1.0)
     return L, nu, used, jnp.sum(const_f), const_f, Rbar, y, n_used

@@ -9,8 +9,9 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import _learning as lrn
 from .._chart import Chart
+from ..io import pose_columns
 from ..motion import Motion, relative_motion
-from ..priors import Prior
+from ..priors import AbstractPrior
 from ..resection import Resection, _renamed
 from ..rotations import so3_log_compiled
 from ..status import Status
@@ -80,7 +81,7 @@ class Smoothed(eqx.Module):
     state_sigmas: Float[Array, "F D"]
     rms_px: Float[Array, " F"]
     n_points: Int[Array, " F"]
-    prior: Prior
+    prior: AbstractPrior
     raw: Resection
     chart: Chart
     sigma_px: Float[Array, ""]
@@ -151,7 +152,7 @@ class Smoothed(eqx.Module):
             raise ValueError(f"argument 'self': {what}() needs the whole record in one window; "
                              f"this result was smoothed in windows (chunk_frames)")
 
-    def resolve(self, prior: Prior | None = None) -> Float[Array, "F 6"]:
+    def resolve(self, prior: AbstractPrior | None = None) -> Float[Array, "F 6"]:
         """The MAP pose coordinates (``(F, 6)``, as :attr:`coordinates`) of the same
         observations under ``prior`` (default: the fitted one), without re-learning.
 
@@ -161,20 +162,20 @@ class Smoothed(eqx.Module):
         """
         self._whole("resolve")
         prior = self.prior if prior is None else prior
-        if not isinstance(prior, Prior) or not prior.is_complete:
+        if not isinstance(prior, AbstractPrior) or not prior.is_complete:
             raise ValueError("argument 'prior': expected a jaxresect prior with every "
                              "parameter given")
-        out = _solve_core(prior, self.linearisation.interval, self.data, self.chart,
+        sol = _solve_core(prior, self.linearisation.interval, self.data, self.chart,
                           self.linearisation, self.options)
-        return out["z"][:self.R.shape[0]]
+        return sol.coordinates[:self.R.shape[0]]
 
-    def log_evidence(self, prior: Prior | None = None) -> Float[Array, ""]:
+    def log_evidence(self, prior: AbstractPrior | None = None) -> Float[Array, ""]:
         """Log marginal likelihood of the observations (pixels) under ``prior`` (default: the
         fitted one), the measurements linearised at the per-frame poses.  Differentiable
         with respect to the prior's parameters (``jax.grad(sm.log_evidence)(sm.prior)``)."""
         self._whole("log_evidence")
         prior = self.prior if prior is None else prior
-        if not isinstance(prior, Prior):
+        if not isinstance(prior, AbstractPrior):
             raise ValueError(f"argument 'prior': expected a jaxresect prior, got "
                              f"{type(prior).__name__}")
         if not prior.is_complete:
@@ -205,13 +206,8 @@ class Smoothed(eqx.Module):
         else:
             raise ValueError("argument 'motion': its reference pose is unknown; pass "
                              "reference=(rvec, tvec) as well")
-        status = np.asarray(self.status).astype(int)
-        cols = {"status": status, "rms_px": np.asarray(self.rms_px)}
-        for i, c in enumerate("xyz"):
-            cols[f"rvec_{c}"] = np.where(status == 0, rvec[:, i], np.nan)
-        for i, c in enumerate("xyz"):
-            cols[f"tvec_{c}"] = np.where(status == 0, tvec[:, i], np.nan)
-        cols.update(motion.columns())
+        cols = pose_columns(self.status, self.rms_px, rvec, tvec, motion.columns(),
+                            hide_invalid=True)
         cols["bridged"] = np.asarray(self.bridged).astype(int)
         cols["n_points"] = np.asarray(self.n_points).astype(int)
         if raw:

@@ -3,32 +3,29 @@ learning, one window or many) and :func:`smooth_resection` (the pipeline's)."""
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from .. import _learning as lrn
+from .._frames import check_observations, placement
 from .._validate import concrete
 from ..camera import Camera
 from ..io import DEFAULT_FPS
-from ..priors import ConstantVelocity, Prior
+from ..priors import AbstractPrior, ConstantVelocity
 from ..resection import AdjustmentOptions, Resection, resect
 from ..status import Status
-from ._frames import _frames_bucket, _placement
-from ._map import _solve_core
-from ._measurement import Linearisation, _chart_of, _Data, _from_pose, _linearise_initial
-from ._windows import _smooth_windows
+from ._measurement import _chart_of
+from ._windows import _Record, _smooth_whole, _smooth_windows
 from .result import Smoothed, SmoothOptions
 
 
-def default_prior() -> Prior:
+def default_prior() -> AbstractPrior:
     """The prior :func:`smooth` uses when none is given: :class:`ConstantVelocity`, learned."""
     return ConstantVelocity()
 
 
 def smooth(camera: Camera, object_points, image_points, visible=None, *,
            fps: float = DEFAULT_FPS,
-           times=None, prior: Prior | str | None = None, init=None, learn: bool | str = True,
+           times=None, prior: AbstractPrior | str | None = None, init=None,
+           learn: bool | str = True,
            robust: str | None = None, sigma_px: float | None = None, pivot=None,
            options: SmoothOptions | None = None, resect_options=None, devices=None,
            chunk_frames: int | None = None, overlap: int | None = None,
@@ -126,7 +123,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         raise ValueError(f"argument 'resect_options': expected jaxresect.AdjustmentOptions, "
                          f"got {type(resect_options).__name__}")
     prior = _prior_of(prior)
-    if not isinstance(prior, Prior):
+    if not isinstance(prior, AbstractPrior):
         raise ValueError(f"argument 'prior': expected a prior from jaxresect.priors, got "
                          f"{type(prior).__name__}")
     if learn is False and not prior.is_complete:
@@ -153,30 +150,16 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
             fps=fps, times=times, prior=prior, init=init, learn=learn, robust=robust,
             sigma_px=sigma_px, pivot=pivot, options=opts, resect_options=resect_options,
             devices=devices, chunk_frames=chunk_frames, overlap=overlap, progress=progress))
-    mesh, put = _placement(devices)
-    n_dev = 1 if mesh is None else mesh.devices.size
-    X = np.asarray(object_points, dtype=float)
-    x = np.asarray(image_points, dtype=float)
-    if x.ndim != 3 or x.shape[-1] != 2:
-        raise ValueError(f"argument 'image_points': expected shape (F, n, 2), got {x.shape}")
-    F, n = x.shape[:2]
-    if X.ndim not in (2, 3) or X.shape[-1] != 3 or X.shape[-2] != n or (
-            X.ndim == 3 and X.shape[0] != F):
-        raise ValueError(f"argument 'object_points': expected shape ({n}, 3) or ({F}, {n}, 3), "
-                         f"got {X.shape}")
-    if F < 2:
-        raise ValueError(f"argument 'image_points': smoothing needs at least 2 frames, got {F}")
+    mesh, put = placement(devices)
+    ob = check_observations(camera, object_points, image_points, visible, sigma_px=sigma_px,
+                            one_frame=False, min_frames=2)
+    X, x, vis = ob.points, ob.pixels, ob.visible
+    F = ob.frames
     fps, steps = _frame_steps(times, F, fps)
     windowed = chunk_frames is not None and chunk_frames < F
     if windowed and learn == "evidence":
         raise ValueError("argument 'learn': 'evidence' needs the whole record in one window; "
                          "with chunk_frames use True ('whittle') or False")
-    vis = np.all(np.isfinite(x), -1)
-    if visible is not None:
-        v = np.asarray(visible)
-        if v.dtype != bool or v.shape not in ((F, n), (n,)):
-            raise ValueError(f"argument 'visible': expected a boolean array of shape {(F, n)}")
-        vis = vis & np.broadcast_to(v, (F, n))
 
     # (1) per-frame resections
     if isinstance(init, Resection):
@@ -211,81 +194,14 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
         raise ValueError(f"argument 'pivot': expected three finite numbers (m), got {pivot!r}")
 
-    # (2) chart (on the host's default device: the same whatever `devices`) and padded data
-    R_raw, t_raw = np.asarray(raw.R), np.asarray(raw.t)
-    chart = _chart_of(R_raw, t_raw, valid, pivot)
-    dt = 1.0 / fps
-    distorted = camera.has_distortion
-    shared = X.ndim == 2
-    X_shared = jnp.asarray(X) if shared else None
-
-    def window(a, e, size):
-        """Frames ``a .. e-1`` padded to ``size``: the data and the initial coordinates."""
-        pad = size - (e - a)
-
-        def padded(arr, fill=0.0):
-            arr = np.asarray(arr)
-            if pad == 0:
-                return arr
-            return np.concatenate([arr, np.full((pad,) + arr.shape[1:], fill, arr.dtype)], 0)
-
-        ww = w[a:e]
-        obs = np.where(ww[..., None], x[a:e], 0.0)
-        vk = padded(valid[a:e], False)
-        Rw = np.where(vk[:, None, None], padded(R_raw[a:e]), np.eye(3))
-        tw = np.where(vk[:, None], padded(t_raw[a:e]), 0.0)
-        z0 = np.where(vk[:, None], np.asarray(_from_pose(chart, Rw, tw)), 0.0)
-        data = _Data(points=X_shared if shared else put(padded(X[a:e])),
-                     observed=put(padded(obs)), weights=put(padded(ww.astype(float))),
-                     used=put(vk), camera=camera, sigma=jnp.asarray(sigma),
-                     distorted=distorted, robust=robust,
-                     robust_scale=float(opts.robust_scale), shared_points=shared)
-        return data, put(z0)
-
-    def window_steps(a, e, size):
-        """The intervals of frames ``a .. e-1`` padded to ``size`` (at ``dt``), or None."""
-        if steps is None:
-            return None
-        return jnp.asarray(np.concatenate([steps[a:e], np.full(size - (e - a), dt)]))
-
+    # (2) chart (on the host's default device: the same whatever `devices`) and the record
+    chart = _chart_of(np.asarray(raw.R), np.asarray(raw.t), valid, pivot)
+    rec = _Record(camera=camera, points=X, observed=x, weights=w, valid=valid, raw=raw,
+                  chart=chart, sigma=sigma, robust=robust, options=opts, fps=fps, steps=steps,
+                  mesh=mesh, put=put)
     if windowed:
-        return _smooth_windows(window, window_steps, F, chunk_frames, overlap, n_dev, mesh,
-                               prior, learn, dt, chart, raw, valid, w, sigma, opts, fps, tick)
-
-    Fb = _frames_bucket(F, n_dev)
-    data, z0 = window(0, F, Fb)
-    L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, mesh)
-    lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt,
-                        steps=window_steps(0, F, Fb))
-    tick(2)
-
-    # (3) the prior's parameters
-    info = None
-    if learn:
-        prior, info = lrn.learn(prior, np.asarray(y)[:F], valid, np.asarray(Rbar), dt,
-                                method=learn, L=L, nu=nu, used=used, steps=lin.steps,
-                                rtol=opts.learn_tol, atol=opts.learn_tol,
-                                max_steps=opts.learn_max_steps)
-
-    tick(3)
-
-    # (4) the MAP solve
-    out = _solve_core(prior, lin.interval, data, chart, lin, opts, None, mesh)
-    jax.block_until_ready(out["R"])
-    tick(4)
-    # the video's frames of the padded solve, cut on the host (no eager operations to compile)
-    head = {k: jnp.asarray(np.asarray(out[k])[:F]) for k in
-            ("R", "t", "status", "cov", "pose_cov", "z", "s", "rms")}
-    state_var = np.asarray(out["state_var"])[:F]
-    return Smoothed(
-        R=head["R"], t=head["t"], status=head["status"], bridged=jnp.asarray(~valid),
-        covariance=head["cov"], pose_covariance=head["pose_cov"],
-        coordinates=head["z"], state=head["s"],
-        state_sigmas=jnp.asarray(np.sqrt(np.clip(state_var, 0.0, None))), rms_px=head["rms"],
-        n_points=jnp.asarray(w.sum(1).astype(np.int32)), prior=prior, raw=raw, chart=chart,
-        sigma_px=jnp.asarray(sigma), log_evidence_value=out["log_evidence"],
-        iterations=out["iterations"], converged=out["converged"], linearisation=lin,
-        data=data, learning=info, fps=fps, options=opts)
+        return _smooth_windows(rec, prior, learn, chunk_frames, overlap, tick)
+    return _smooth_whole(rec, prior, learn, tick)
 
 
 def _frame_steps(times, F: int, fps: float):
@@ -326,7 +242,7 @@ than twice as many frames (about 18 minutes at 30 fps): bounded working memory p
 
 def _prior_of(prior):
     """A prior, a name of :data:`~jaxresect.priors.PRIOR_NAMES`, or ``None``/``"auto"`` (the
-    default prior) as a :class:`~jaxresect.priors.Prior` (anything else is returned as is,
+    default prior) as a :class:`~jaxresect.priors.AbstractPrior` (anything else is returned as is,
     for the caller's own error)."""
     if prior is None or (isinstance(prior, str) and prior == "auto"):
         return default_prior()
@@ -360,11 +276,11 @@ def advancing_times(times):
 
 
 def smooth_resection(camera: Camera, object_points, image_points, resection: Resection, *,
-                     fps: float, prior: Prior | str | None = "auto", times=None, robust=None,
-                     sigma_px=None, devices=None, chunk_frames=None, overlap=None,
+                     fps: float, prior: AbstractPrior | str | None = "auto", times=None,
+                     robust=None, sigma_px=None, devices=None, chunk_frames=None, overlap=None,
                      progress=None) -> Smoothed:
     """The smoothing pass of the pipeline and the CLI: :func:`smooth` started from an existing
-    per-frame ``resection``; ``prior`` is a :class:`~jaxresect.priors.Prior`, a name of
+    per-frame ``resection``; ``prior`` is a :class:`~jaxresect.priors.AbstractPrior`, a name of
     :data:`~jaxresect.priors.PRIOR_NAMES` or ``"auto"``/``None`` (the default prior).
     ``times`` (seconds per frame, the container's time stamps), when given, are
     :func:`smooth`'s: the prior steps through the true intervals (dropped frames, a variable

@@ -1,6 +1,7 @@
-"""The smoother's frames layer: the padded frame count and the devices the frames are sharded
-over (a ``jax.sharding.Mesh`` on a ``"frames"`` axis), and every per-frame computation vmapped
-(and sharded) over the frames."""
+"""A whole record's frames on the devices (the smoother's): the padded frame count
+(:func:`bucket`), the devices the frames are sharded over (a ``jax.sharding.Mesh`` on a
+``"frames"`` axis, :func:`placement`), and a per-frame computation vmapped (and sharded) over
+the frames (:func:`per_frame`)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 if TYPE_CHECKING:
-    from ._measurement import _Data
+    from ..smoothing._measurement import _Data
+
+__all__ = ["bucket", "devices_of", "per_frame", "placement", "replicated", "shardings"]
 
 
 def _vmap_frames(fn, data: _Data):
@@ -20,36 +23,36 @@ def _vmap_frames(fn, data: _Data):
     return jax.vmap(fn, in_axes=(0, pts_axis, 0, 0))
 
 
-def _shardings(mesh: Mesh):
+def shardings(mesh: Mesh):
     """``(frames, replicated)`` shardings of the mesh's ``"frames"`` axis."""
     return NamedSharding(mesh, PartitionSpec("frames")), NamedSharding(mesh, PartitionSpec())
 
 
-def _replicated(tree, mesh: Mesh | None):
+def replicated(tree, mesh: Mesh | None):
     """Gather per-frame results onto every device of ``mesh`` (for the sequential scans and the
     sums over frames, which then run in the same order as on one device)."""
     if mesh is None:
         return tree
-    _, rep = _shardings(mesh)
+    _, rep = shardings(mesh)
     return jax.tree_util.tree_map(lambda a: jax.lax.with_sharding_constraint(a, rep), tree)
 
 
-def _per_frame(fn, data: _Data, mesh: Mesh | None, z, w, replicate: bool = True):
+def per_frame(fn, data: _Data, mesh: Mesh | None, z, w, replicate: bool = True):
     """``fn(z_k, points_k, observed_k, w_k)`` vmapped over the frames.  With a ``mesh`` the
     frames are sharded over its devices (each device computes its own frames, no
     communication) and the outputs gathered afterwards (unless ``replicate`` is False)."""
     pts, obs = data.points, data.observed
     if mesh is not None:
-        frames, _ = _shardings(mesh)
+        frames, _ = shardings(mesh)
         c = jax.lax.with_sharding_constraint
         z, obs, w = c(z, frames), c(obs, frames), c(w, frames)
         if not data.shared_points:
             pts = c(pts, frames)
     out = _vmap_frames(fn, data)(z, pts, obs, w)
-    return _replicated(out, mesh) if replicate else out
+    return replicated(out, mesh) if replicate else out
 
 
-def _frames_bucket(F: int, n_dev: int = 1) -> int:
+def bucket(F: int, n_dev: int = 1) -> int:
     """Padded frame count: a power of two from 64 up to 1024, then multiples of 1024 (calls of
     similar length share one compiled solver), rounded up to a multiple of the number of
     devices the frames are sharded over."""
@@ -60,22 +63,34 @@ def _frames_bucket(F: int, n_dev: int = 1) -> int:
     return -(-size // n_dev) * n_dev
 
 
-def _placement(devices):
-    """``(mesh, put)`` for ``devices`` (default: all local devices): ``mesh`` is None for one
-    device; ``put(a)`` places a per-frame array, sharded over the mesh's ``"frames"`` axis
-    or committed to the one device."""
+def devices_of(devices, default=None) -> list:
+    """The argument ``devices`` as a list of JAX devices (``default``, else every local
+    device, when it is None), or a one-line error naming it."""
+    if devices is None:
+        devices = jax.local_devices() if default is None else default
     try:
-        devices = jax.local_devices() if devices is None else list(devices)
+        devices = list(devices)
     except TypeError:
         raise ValueError(f"argument 'devices': expected a list of JAX devices, got "
                          f"{devices!r}") from None
     if not devices:
         raise ValueError("argument 'devices': no device given")
+    bad = [d for d in devices if not isinstance(d, jax.Device)]
+    if bad:
+        raise ValueError(f"argument 'devices': expected JAX devices, got {bad[0]!r}")
+    return devices
+
+
+def placement(devices):
+    """``(mesh, put)`` for ``devices`` (default: all local devices): ``mesh`` is None for one
+    device; ``put(a)`` places a per-frame array, sharded over the mesh's ``"frames"`` axis
+    or committed to the one device."""
+    devices = devices_of(devices)
     if len(devices) == 1:
         d = devices[0]
         if d == jax.local_devices()[0]:  # the default device: uncommitted, like resect's
             return None, jnp.asarray
         return None, (lambda a: jax.device_put(a, d))
     mesh = Mesh(np.array(devices), ("frames",))
-    frames, _ = _shardings(mesh)
+    frames, _ = shardings(mesh)
     return mesh, (lambda a: jax.device_put(a, frames))

@@ -1,4 +1,4 @@
-"""The frames layer: run a per-frame kernel over a subset of a video's frames.
+"""Per-frame kernels over a subset of a video's frames (the per-frame resection's stages).
 
 One algorithm, two executions, the same answer per frame:
 
@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile
+from .. import _compile
+from .mesh import devices_of
 
 __all__ = ["Frames", "batched", "chunk_sizes"]
 
@@ -54,9 +55,7 @@ class Frames:
         self.shared = shared
         self.traced = traced
         self.n = next(a for a in data if a is not None).shape[0]
-        self.devices = list(devices) if devices is not None else jax.local_devices()[:1]
-        if not self.devices:
-            raise ValueError("argument 'devices': no device given")
+        self.devices = devices_of(devices, default=jax.local_devices()[:1])
         self.chunk = max(int(chunk), 1)
         self.small = min(32, self.chunk)
         self._shared_on = {}
@@ -178,7 +177,7 @@ class _Batched:
         self.run = run
 
     def __call__(self, statics, shared, *per_frame):
-        from . import _exported
+        from .. import _exported
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
         result = _exported.call(self.name, statics, leaves, treedef, self.run, self.out)
@@ -188,7 +187,7 @@ class _Batched:
         """Prepare the program of a later call with arguments shaped like these
         (``per_frame_specs``: ``jax.ShapeDtypeStruct``s or ``None``; see
         :func:`jaxresect._exported.ahead`)."""
-        from . import _exported
+        from .. import _exported
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
         _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
