@@ -218,3 +218,29 @@ def test_run_pipeline_writes_the_budget_to_summary_and_report(demo_run, tmp_path
     assert "sigma_sys_heave" in (out / "motion.csv").read_text().splitlines()[0]
     page = (out / "report.html").read_text()
     assert 'id="budget"' in page and (out / "figures" / "budget.png").is_file()
+
+
+def test_run_takes_the_solver_options_of_resect(demo_run, tmp_path, capsys):
+    """`jaxresect run` has resect's --fix and --sigma-px (issue 17: one set of solver
+    options): a-priori sigmas scale the 6DOF's sigmas exactly, the held parameter is recorded,
+    and an unknown parameter is refused in one line before tracking starts."""
+    inp = demo_run / "input"
+    base = ["run", str(inp / "video.avi"), "--camera", str(inp / "camera.json"), "--targets",
+            str(inp / "targets.csv"), "--seeds", str(inp / "seeds.csv"), "--smooth", "none",
+            "--no-report", "--no-progress", "--fix", "kappa"]
+    sig = {}
+    for s in (0.5, 1.0):
+        out = tmp_path / f"run{s}"
+        assert main([*base, "--sigma-px", str(s), "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["fix"] == ["kappa"] and summary["sigma_px"] == s
+        sig[s] = io.read_table(out / "motion.csv")["sigma_heave"]
+    ok = np.isfinite(sig[1.0]) & (sig[1.0] > 0)
+    assert ok.sum() > 20
+    # exact to the table's 10 significant digits (each value rounded to 5e-10 relative)
+    np.testing.assert_allclose(sig[1.0][ok], 2.0 * sig[0.5][ok], rtol=1.5e-9)
+    capsys.readouterr()
+    assert main([*base[:-1], "omega,bogus", "--out", str(tmp_path / "bad")]) != 0
+    err = capsys.readouterr().err
+    assert "--fix" in err and "'bogus'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()

@@ -180,7 +180,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
 def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                  smooth: str | None = "auto", reference_frame: int | None = None,
                  origin=None, fps: float | None = None, interior: str = "fixed",
-                 robust: str | None = None, sigma_px: float | None = None,
+                 fix=(), robust: str | None = None, sigma_px: float | None = None,
                  track_options=None, report: bool = True, report_kwargs: dict | None = None,
                  force: bool = False, progress: bool = True, sync_led=None,
                  readout: float | str = 0.0) -> RunResult:
@@ -202,7 +202,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
         reference_frame: the 6DOF reference (video frame number; default the first valid one).
         origin: reference point of surge/sway/heave (structure coordinates, m).
         fps: frame-rate override.
-        interior, robust, sigma_px: passed to :func:`jaxresect.resect`.
+        interior, fix, robust, sigma_px: passed to :func:`jaxresect.resect`.
         track_options: :class:`~jaxresect.tracking.TrackOptions`.
         report: build ``report.html``; ``report_kwargs`` go to
             :func:`jaxresect.report.build_report`.
@@ -228,16 +228,16 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     # 0. every argument and input file, before the first stage ------------------------------
     checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
                                smooth=smooth, reference_frame=reference_frame, origin=origin,
-                               fps=fps, interior=interior, robust=robust, sigma_px=sigma_px,
-                               report=report, report_kwargs=report_kwargs, force=force,
-                               sync_led=sync_led, readout=readout)
+                               fps=fps, interior=interior, fix=fix, robust=robust,
+                               sigma_px=sigma_px, report=report, report_kwargs=report_kwargs,
+                               force=force, sync_led=sync_led, readout=readout)
     cam, ids, X, source, origin, budget, led, circles = checked
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
         result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
                              seeds=seeds, pattern=pattern, smooth=smooth,
                              reference_frame=reference_frame, origin=origin, fps=fps,
-                             interior=interior, robust=robust, sigma_px=sigma_px,
-                             track_options=track_options, report=report,
+                             interior=interior, fix=tuple(fix), robust=robust,
+                             sigma_px=sigma_px, track_options=track_options, report=report,
                              report_kwargs=report_kwargs, progress=progress,
                              shown_as=out_dir, budget=budget, led=led, circles=circles,
                              readout=parse_readout(readout))
@@ -250,7 +250,7 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
 
 def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                      smooth="auto", reference_frame=None, origin=None, fps=None,
-                     interior="fixed", robust=None, sigma_px=None, report=True,
+                     interior="fixed", fix=(), robust=None, sigma_px=None, report=True,
                      report_kwargs=None, force=False, sync_led=None, readout=0.0):
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
     the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
@@ -288,6 +288,12 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
                              f"metres, got {origin!r}")
     if interior not in ("fixed", "free"):
         raise ValueError(f"argument --interior: expected 'fixed' or 'free', got {interior!r}")
+    from .resection import _free_indices
+
+    try:
+        _free_indices(interior, tuple(fix))
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("argument 'fix'", "argument --fix")) from None
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument --robust: expected 'huber' or 'cauchy', got {robust!r}")
     if smooth not in (None, "none", "auto"):
@@ -300,7 +306,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
     check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
     check_readout_use(readout, cam, "given" if isinstance(camera, jr.Camera) else str(camera),
-                      interior)
+                      interior, tuple(fix))
     ids, X, target_sigmas = io.read_surveyed_targets(targets)
     check_targets(X, str(targets), interior)
     circles = io.read_target_circles(targets)
@@ -331,7 +337,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
 
 
 def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
-                pattern, smooth, reference_frame, origin, fps, interior, robust, sigma_px,
+                pattern, smooth, reference_frame, origin, fps, interior, fix, robust, sigma_px,
                 track_options, report, report_kwargs, progress, shown_as, budget, led=None,
                 readout=0.0, circles=None) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
@@ -354,8 +360,8 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
 
     # 2-3. DLT + vmapped adjustment (+ rolling shutter), smoothing ---------------------------
     sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,
-                             robust=robust, sigma_px=sigma_px, readout=readout, smooth=smooth,
-                             reference=obs.row_of(reference_frame), origin=origin,
+                             fix=fix, robust=robust, sigma_px=sigma_px, readout=readout,
+                             smooth=smooth, reference=obs.row_of(reference_frame), origin=origin,
                              circles=circles, progress=progress)
     timings.update(sol.timings)
     warnings.extend(sol.warnings)
@@ -403,6 +409,8 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
         "reference_frame": int(frames[motion.reference]) if motion.reference >= 0 else None,
         "origin": origin or [0.0, 0.0, 0.0],
         "interior": interior,
+        "fix": list(fix),
+        "sigma_px": sigma_px,
         "robust": robust,
         "smoothing": smooth if smooth not in (None, "none") else None,
         "prior": prior_info,

@@ -43,13 +43,13 @@ def register(sub):
     p.set_defaults(func=run)
 
 
-def add_solver_arguments(p):
-    """Options shared by ``resect`` and ``run``."""
+def add_solver_arguments(p, fps_help: str | None = None):
+    """Options shared by ``resect`` and ``run`` (``fps_help``: what ``--fps`` means there)."""
     from ..io import DEFAULT_FPS
 
     p.add_argument("--fps", type=float, default=None,
-                   help="frame rate for the time column when the observations have none "
-                        f"(default {DEFAULT_FPS})")
+                   help=fps_help or "frame rate for the time column when the observations have "
+                                    f"none (default {DEFAULT_FPS})")
     p.add_argument("--reference", type=int, default=None, metavar="FRAME",
                    help="reference frame of the 6DOF (default: the first valid frame)")
     p.add_argument("--origin", default=None, metavar="X,Y,Z",

@@ -6,7 +6,7 @@ from .._prior_names import SMOOTH_CHOICES
 
 
 def register(sub):
-    from .resect import parse_origin  # noqa: F401  (shared parsing)
+    from .resect import add_solver_arguments
 
     p = sub.add_parser(
         "run",
@@ -26,15 +26,7 @@ def register(sub):
     p.add_argument("--smooth", choices=SMOOTH_CHOICES, default="auto",
                    help="motion prior of the smoothing pass (default auto: the smoother's "
                         "default, parameters learned from the data; none: per-frame values)")
-    p.add_argument("--reference", type=int, default=None, metavar="FRAME",
-                   help="reference frame of the 6DOF (default: the first valid frame)")
-    p.add_argument("--origin", default=None, metavar="X,Y,Z",
-                   help="reference point of surge/sway/heave, structure coordinates, m")
-    p.add_argument("--fps", type=float, default=None, help="frame rate (default: the file's)")
-    p.add_argument("--interior", choices=("fixed", "free"), default="fixed",
-                   help="hold the interior orientation (default) or also adjust f, x0, y0")
-    p.add_argument("--robust", choices=("huber", "cauchy"), default=None,
-                   help="robust loss against tracking blunders")
+    add_solver_arguments(p, fps_help="frame rate (default: the video's)")
     p.add_argument("--period", type=float, default=None,
                    help="wave period (s) for the report's harmonic analysis")
     p.add_argument("--sensor", metavar="TS.csv", default=None,
@@ -59,7 +51,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..pipeline import run_pipeline
-    from .resect import parse_origin, print_eccentricity, print_rolling_shutter
+    from .resect import parse_fix, parse_origin, print_eccentricity, print_rolling_shutter
 
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
@@ -71,7 +63,8 @@ def run(args) -> int:
     result = run_pipeline(args.video, args.camera, args.targets, args.out, seeds=args.seeds,
                           pattern=args.pattern, smooth=args.smooth,
                           reference_frame=args.reference, origin=parse_origin(args.origin),
-                          fps=args.fps, interior=args.interior, robust=args.robust,
+                          fps=args.fps, interior=args.interior, fix=parse_fix(args.fix),
+                          robust=args.robust, sigma_px=args.sigma_px,
                           report=not args.no_report, report_kwargs=report_kwargs,
                           force=args.force, progress=not args.no_progress,
                           sync_led=args.sync_led, readout=args.readout)
