@@ -27,8 +27,9 @@ def _same(a, b, atol=1e-8):
 
 def test_one_and_two_devices_agree(frames):
     X, uv = frames
-    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see conftest.py)"
-    two = jr.resect(CAM, X, uv)                       # default: all local devices
+    if len(jax.devices()) < 2:   # conftest.py asks for two CPU devices; one accelerator
+        pytest.skip("one device: nothing to shard over")
+    two = jr.resect(CAM, X, uv, devices=jax.devices()[:2])   # the chunks in turn on each
     one = jr.resect(CAM, X, uv, devices=jax.devices()[:1])
     _same(one, two)
     assert int(two.status[5]) == jr.Status.TOO_FEW_POINTS

@@ -535,7 +535,8 @@ def test_one_and_two_devices_agree(waves, smoothed):
     """The per-frame parts sharded over all devices (two CPU devices here, see conftest.py)
     give the same answer as one device."""
     X, rv, tv, uv, res = waves
-    assert len(jax.devices()) >= 2, "tests run with two CPU devices (see conftest.py)"
+    if len(jax.devices()) < 2:   # conftest.py asks for two CPU devices; one accelerator
+        pytest.skip("one device: nothing to shard over")
     assert len(smoothed.data.observed.sharding.device_set) == len(jax.devices())  # sharded
     one = jr.smooth(CAM, X, uv, fps=FPS, init=res, devices=jax.devices()[:1])
     assert len(one.data.observed.sharding.device_set) == 1

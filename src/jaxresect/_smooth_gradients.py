@@ -210,7 +210,7 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     data = _Data(points=X if shared else padded(X), observed=padded(obs),
                  weights=padded(jnp.asarray(w, dtype=float)), used=jnp.asarray(vk),
                  camera=camera, sigma=sigma, robust=cfg.robust,
-                 distorted=cfg.distorted or is_traced(camera.dist),
+                 distorted=cfg.distorted or camera.has_distortion,
                  robust_scale=float(opts.robust_scale), shared_points=shared)
     L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, None)
     dt = 1.0 / cfg.fps

@@ -4,7 +4,7 @@ A frame's 6DOF sigma from :func:`jaxresect.resect` counts only the pixel noise o
 Two more sources are *common to all frames of a video*: the error of the camera's intrinsics
 (their covariance from ``jaxresect calibrate``) and the error of the surveyed target
 coordinates (``sX, sY, sZ`` per target, or a full covariance).  They are propagated here to the
-motion relative to the reference frame (``shared/CONVENTIONS.md``), where much of them cancels.
+motion relative to the reference frame (docs/conventions.md), where much of them cancels.
 
 For every frame, the pose ``y`` (the perturbation ``R = exp(eps_r) R^, t = t^ + eps_t`` of
 jr.resect's solution) minimises ``|r(y, theta, X)|^2`` with ``r`` the reprojection residuals,

@@ -35,7 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._fs import atomic_write, atomic_write_text
+from ._fs import atomic_write
+from ._json import write_json
 from .rotations import so3_exp
 
 __all__ = ["Camera", "distort", "undistort"]
@@ -196,7 +197,7 @@ class Camera(eqx.Module):
                    "cy": float(self.cy), "dist": dist}
             if self.width is not None:
                 doc["width"], doc["height"] = self.width, self.height
-            return atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+            return write_json(path, doc)
         if suffix in (".yml", ".yaml", ".xml"):
             import cv2
 
@@ -293,11 +294,14 @@ class Camera(eqx.Module):
         uv = jnp.asarray(uv)
         return jnp.stack([(uv[..., 0] - self.cx) / self.fx, (uv[..., 1] - self.cy) / self.fy], -1)
 
-    def project_camera(self, points_cam: Float[Array, "*b 3"]) -> Float[Array, "*b 2"]:
-        """Project points given in camera coordinates (OpenCV axes) to pixels."""
+    def project_camera(self, points_cam: Float[Array, "*b 3"], distorted: bool = True
+                       ) -> Float[Array, "*b 2"]:
+        """Project points given in camera coordinates (OpenCV axes) to pixels;
+        ``distorted=False`` skips the distortion model (for a camera without it,
+        :attr:`has_distortion`)."""
         points_cam = jnp.asarray(points_cam)
         xn = points_cam[..., :2] / points_cam[..., 2:3]
-        return self.normalised_to_pixels(distort(self.dist, xn))
+        return self.normalised_to_pixels(distort(self.dist, xn) if distorted else xn)
 
     def project(self, points: Float[Array, "*b 3"], rvec: Float[Array, 3],
                 tvec: Float[Array, 3]) -> Float[Array, "*b 2"]:

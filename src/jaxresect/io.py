@@ -44,6 +44,8 @@ __all__ = [
     "Residuals",
     "read_residuals",
     "write_residuals",
+    "csv_rows",
+    "csv_number",
 ]
 
 DEFAULT_FPS = 29.97

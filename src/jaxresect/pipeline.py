@@ -161,7 +161,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
             # with a rolling shutter: the moved pixels, then again with the smoothed velocity
             smoothed, corr = smooth_corrected(camera, object_points, pixels, res, corr, times,
                                               fps=fps, prior=smooth, robust=robust,
-                                              progress=update)
+                                              sigma_px=sigma_px, progress=update)
         timings["smoothing_s"] = time.perf_counter() - t0
     final = res if corr is None else corr.resection
     # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred to

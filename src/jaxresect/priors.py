@@ -47,8 +47,8 @@ from . import _prior_names
 from ._validate import concrete
 
 __all__ = [
-    "Prior", "RandomWalk", "ConstantVelocity", "ConstantAcceleration", "DampedOscillator",
-    "PRIOR_NAMES", "prior_from_name", "INITIAL_SIGMA",
+    "AbstractPrior", "Prior", "RandomWalk", "ConstantVelocity", "ConstantAcceleration",
+    "DampedOscillator", "PRIOR_NAMES", "prior_from_name", "INITIAL_SIGMA",
 ]
 
 INITIAL_SIGMA = (1.0, 1.0, 10.0)
@@ -432,8 +432,8 @@ def prior_from_name(name: str, **parameters) -> AbstractPrior:
     ``"oscillator"`` -> :class:`DampedOscillator`; keyword arguments go to its constructor
     (e.g. ``n_components=2``).
     """
-    classes = {"random-walk": RandomWalk, "constant-velocity": ConstantVelocity,
-               "constant-acceleration": ConstantAcceleration, "oscillator": DampedOscillator}
+    classes = dict(zip(PRIOR_NAMES, (RandomWalk, ConstantVelocity, ConstantAcceleration,
+                                     DampedOscillator)))
     if name not in classes:
         raise ValueError(f"argument 'name': unknown prior {name!r} (expected one of "
                          f"{', '.join(PRIOR_NAMES)})")

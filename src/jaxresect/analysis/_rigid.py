@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
+from .._json import write_json
 
 __all__ = ["RigidTransform", "fit_rigid_transform", "read_transform"]
 
@@ -44,7 +44,7 @@ class RigidTransform:
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write as JSON ``{"rotation": [[...]], "translation": [...]}`` atomically."""
-        return atomic_write_text(path, json.dumps(self.as_dict(), indent=2) + "\n")
+        return write_json(path, self.as_dict())
 
 
 def _check_rotation(R, where):

@@ -17,7 +17,6 @@ REGIONS.json.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -206,7 +205,8 @@ def run(args) -> int:
     import jax.numpy as jnp
 
     from .. import design
-    from .._fs import atomic_write_text, names, staged_dir
+    from .._fs import names, staged_dir
+    from .._json import write_json
     from .._validate import check_camera, check_targets, positive
     from ..camera import Camera
     from ..design.figures import plot_layouts, plot_placement_map
@@ -344,7 +344,7 @@ def run(args) -> int:
                       f"predicted sigma " + ", ".join(f"{d} {mc.ratio[i]:.3f}"
                                                       for i, d in enumerate(DOF_NAMES)))
         _write_csv(out / "sigmas.csv", rows)
-        atomic_write_text(out / "design.json", json.dumps(summary, indent=2) + "\n")
+        write_json(out / "design.json", summary)
     print(f"wrote {args.out}/sigmas.csv, design.json, layout.png"
           + (", map.png, targets_optimised.csv" if layout is not None else ""))
     return 0

@@ -29,8 +29,8 @@ def register(sub):
     p.add_argument("--smooth", nargs="?", const="auto", default="none",
                    choices=SMOOTH_CHOICES, metavar="PRIOR",
                    help="smoothing pass with a motion prior learned from the data: auto "
-                        "(the default prior, constant-velocity), random-walk, "
-                        "constant-velocity, constant-acceleration or oscillator; the table "
+                        "(the default prior, constant-velocity) or one of "
+                        f"{', '.join(SMOOTH_CHOICES[2:])}; the table "
                         "then holds smoothed values with posterior sigmas and the per-frame "
                         "solution as raw_* columns (default none; --smooth alone: auto)")
     p.add_argument("--readout", default=None, metavar="SECONDS|estimate",

@@ -140,9 +140,7 @@ def run(args) -> int:
 
 def _report_time(source, led, out, readout: float) -> None:
     """Warnings on the frame times, the sync LED's switches, and ``OBS.timing.json``."""
-    import json
-
-    from .._fs import atomic_write_text
+    from .._json import write_json
     from ..tracking.timestamps import time_summary
 
     doc = time_summary(source, led, readout=readout)
@@ -154,4 +152,4 @@ def _report_time(source, led, out, readout: float) -> None:
     if led is not None and not doc["sync_led"]["switches"]:
         print(f"sync LED at ({led.x:g}, {led.y:g}): no switch found")
     path = out.with_name(out.stem + ".timing.json")
-    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    write_json(path, doc)

@@ -14,7 +14,7 @@ from jaxtyping import Array, Bool, Float
 from .. import _compile, _exported, _frames, _robust
 from .. import _linalg as _la
 from .._chart import Chart, mean_chart
-from ..camera import Camera, distort
+from ..camera import Camera
 
 
 class _Data(eqx.Module):
@@ -61,11 +61,7 @@ class Linearisation(eqx.Module):
 
 def _project(camera: Camera, distorted: bool, chart: Chart, z, points):
     R, t = chart.to_pose(z)
-    Xc = points @ R.T + t
-    xn = Xc[:, :2] / Xc[:, 2:3]
-    if distorted:
-        xn = distort(camera.dist, xn)
-    return jnp.stack([camera.fx * xn[:, 0] + camera.cx, camera.fy * xn[:, 1] + camera.cy], -1)
+    return camera.project_camera(points @ R.T + t, distorted)
 
 
 def _frame_cost(data: _Data, chart: Chart, z, pts, obs, w):

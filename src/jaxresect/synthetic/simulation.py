@@ -33,7 +33,6 @@ the motion about the scene's reference point relative to the rest pose (``rvec``
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -45,6 +44,7 @@ import numpy as np
 
 from .. import _compile
 from .._fs import atomic_write, atomic_write_text, prepare_output_dir
+from .._json import write_json
 from .._progress import Progress
 from .._rows import row_delay
 from ..io import write_observations, write_seeds, write_table, write_targets
@@ -236,8 +236,7 @@ class Simulation:
         for k, j in zip(*np.nonzero(self.visibility != Visibility.VISIBLE)):
             lines.append(f"{k},{self.ids[j]},{Visibility(self.visibility[k, j]).name.lower()}")
         paths["hidden"] = atomic_write_text(out / "hidden.csv", "\n".join(lines) + "\n")
-        paths["scene"] = atomic_write_text(out / "scene.json",
-                                           json.dumps(self.metadata(), indent=2) + "\n")
+        paths["scene"] = write_json(out / "scene.json", self.metadata())
         if progress:
             progress("files", 1, 1)
         return paths
