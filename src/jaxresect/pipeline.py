@@ -25,8 +25,8 @@ from . import io
 from ._json import write_json
 from ._progress import progress_bar
 
-__all__ = ["PIPELINE_FILES", "RunResult", "Solved", "run_pipeline", "solve_observations",
-           "write_residuals"]
+__all__ = ["PIPELINE_FILES", "RunInputs", "RunResult", "RunSettings", "Solved",
+           "check_run_inputs", "run_pipeline", "solve_observations", "write_residuals"]
 
 write_residuals = io.write_residuals
 """``residuals.csv``'s writer lives in :mod:`jaxresect.io`; the name stays."""
@@ -51,6 +51,49 @@ class RunResult:
     smoothed: object | None = None
     tracking: object | None = None
     paths: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """What :func:`check_run_inputs` read and checked before the first stage."""
+
+    camera: object
+    """The :class:`~jaxresect.camera.Camera`."""
+    ids: list
+    points: np.ndarray
+    """``(n, 3)`` the targets (m)."""
+    source: object
+    """The video's :class:`~jaxresect.tracking.video.FrameSource`."""
+    origin: list | None
+    budget: tuple
+    """:func:`jaxresect.budget.budget_inputs`'s ``(intrinsics, targets, sources)``."""
+    led: object | None
+    """The sync LED's sampler (tapping ``source``), or None."""
+    circles: object | None
+    """:func:`jaxresect.io.read_target_circles`'s answer, or None."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """:func:`run_pipeline`'s options, as its stages use them."""
+
+    video: object
+    seeds: object
+    pattern: object
+    smooth: str | None
+    reference_frame: int | None
+    fps: float | None
+    interior: str
+    fix: tuple
+    robust: str | None
+    sigma_px: float | None
+    track_options: object
+    report: bool
+    report_kwargs: dict | None
+    progress: bool
+    readout: float
+    shown_as: object
+    """The run directory as the report names it (the final one, not the staging one)."""
 
 
 @dataclass
@@ -217,13 +260,8 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
             smoother the pixels moved to each frame's time, and the sync LED's row time the
             same readout.  Default 0: a global shutter.
     """
-    import jax
-
-    import jaxresect as jr
-
     from ._fs import names, staged_dir
     from .rolling_shutter import parse_readout
-    from .tracking import TrackOptions, track
 
     # 0. every argument and input file, before the first stage ------------------------------
     checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
@@ -231,16 +269,14 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
                                fps=fps, interior=interior, fix=fix, robust=robust,
                                sigma_px=sigma_px, report=report, report_kwargs=report_kwargs,
                                force=force, sync_led=sync_led, readout=readout)
-    cam, ids, X, source, origin, budget, led, circles = checked
+    settings = RunSettings(video=video, seeds=seeds, pattern=pattern, smooth=smooth,
+                           reference_frame=reference_frame, fps=fps, interior=interior,
+                           fix=tuple(fix), robust=robust, sigma_px=sigma_px,
+                           track_options=track_options, report=report,
+                           report_kwargs=report_kwargs, progress=progress,
+                           readout=parse_readout(readout), shown_as=out_dir)
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
-        result = _run_stages(jax, jr, TrackOptions, track, stage, video, cam, ids, X, source,
-                             seeds=seeds, pattern=pattern, smooth=smooth,
-                             reference_frame=reference_frame, origin=origin, fps=fps,
-                             interior=interior, fix=tuple(fix), robust=robust,
-                             sigma_px=sigma_px, track_options=track_options, report=report,
-                             report_kwargs=report_kwargs, progress=progress,
-                             shown_as=out_dir, budget=budget, led=led, circles=circles,
-                             readout=parse_readout(readout))
+        result = _run_stages(stage, checked, settings)
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -255,10 +291,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
     the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
     the reference frame within it), the smoothing prior and the report's arguments and files.
-    Returns ``(camera, ids, X, frame source, origin, budget inputs, LED sampler, circles)``
-    (the budget's from :func:`jaxresect.budget.budget_inputs`; the LED sampler, tapping the
-    frame source, None without ``sync_led``; the targets' circles,
-    :func:`jaxresect.io.read_target_circles`, None without them)."""
+    Returns the :class:`RunInputs`."""
     import jaxresect as jr
 
     from ._fs import check_output_dir, names
@@ -333,14 +366,22 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
 
         led = LedSampler(*led_spec)
         source.add_tap(led)
-    return cam, ids, X, source, origin, budget, led, circles
+    return RunInputs(camera=cam, ids=ids, points=X, source=source, origin=origin,
+                     budget=budget, led=led, circles=circles)
 
 
-def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *, seeds,
-                pattern, smooth, reference_frame, origin, fps, interior, fix, robust, sigma_px,
-                track_options, report, report_kwargs, progress, shown_as, budget, led=None,
-                readout=0.0, circles=None) -> RunResult:
+def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
+    import jax
+
+    import jaxresect as jr
+
+    from .tracking import TrackOptions, track
+
+    cam, ids, X, source, origin = inp.camera, inp.ids, inp.points, inp.source, inp.origin
+    budget, led, circles = inp.budget, inp.led, inp.circles
+    video, smooth, fix, readout = cfg.video, cfg.smooth, cfg.fix, cfg.readout
+    interior, robust, sigma_px, progress = cfg.interior, cfg.robust, cfg.sigma_px, cfg.progress
     timings = {}
     paths = {}
     warnings = []
@@ -348,20 +389,21 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     # 1. tracking -------------------------------------------------------------------------
     t0 = time.perf_counter()
     with progress_bar("tracking", progress) as update:
-        tr = track(source, seeds=seeds, pattern=pattern, camera=cam, targets=(ids, X),
-                   options=track_options or TrackOptions(), overlay=out / "overlay.png",
+        tr = track(source, seeds=cfg.seeds, pattern=cfg.pattern, camera=cam, targets=(ids, X),
+                   options=cfg.track_options or TrackOptions(), overlay=out / "overlay.png",
                    progress=update)
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
     obs = io.read_observations(paths["observations"], ids=ids)
     frames = obs.frames
-    fps_used = fps or tr.fps or io.DEFAULT_FPS
+    fps_used = cfg.fps or tr.fps or io.DEFAULT_FPS
 
     # 2-3. DLT + vmapped adjustment (+ rolling shutter), smoothing ---------------------------
     sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,
                              fix=fix, robust=robust, sigma_px=sigma_px, readout=readout,
-                             smooth=smooth, reference=obs.row_of(reference_frame), origin=origin,
+                             smooth=smooth, reference=obs.row_of(cfg.reference_frame),
+                             origin=origin,
                              circles=circles, progress=progress)
     timings.update(sol.timings)
     warnings.extend(sol.warnings)
@@ -432,12 +474,13 @@ def _run_stages(jax, jr, TrackOptions, track, out, video, cam, ids, X, source, *
     paths["summary"] = write_json(out / "summary.json", summary)
 
     # 5. report ----------------------------------------------------------------------------
-    if report:
+    if cfg.report:
         from .report import build_report
 
         t0 = time.perf_counter()
         with progress_bar("report", progress, total=1) as update:
-            paths["report"] = build_report(out, **{"shown_as": shown_as, **(report_kwargs or {})})
+            paths["report"] = build_report(out, **{"shown_as": cfg.shown_as,
+                                                   **(cfg.report_kwargs or {})})
             update("report", 1, 1)
         timings["report_s"] = time.perf_counter() - t0
         summary["timings"] = timings
