@@ -594,16 +594,18 @@ def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes
     rs = rs_resect(camera, X, _fit_pixels(xy, resection), resection.R,
                    resection.t, times, readout, valid=valid, refine=refine, passes=passes,
                    order=order, velocity=velocity)
-    common = {"readout": float(readout), "order": int(order), "velocity": source,
-              "solve_options": opts}
-    if not readout:  # a global shutter: nothing moves, nothing to solve again
-        return Correction(resection=resection, image_points=xy, rolling=rs, **common)
-    moved = np.asarray(deshear(camera, X, xy, rs))
-    shift = np.abs(moved - xy)
-    shift = float(np.max(shift[np.isfinite(shift)])) if np.isfinite(shift).any() else 0.0
-    again = resect(camera, X, moved, progress=progress, **opts)
-    return Correction(resection=again, image_points=moved, rolling=rs, max_shift_px=shift,
-                      **common)
+    if readout:
+        moved = np.asarray(deshear(camera, X, xy, rs))
+        shift = np.abs(moved - xy)
+        shift = float(np.max(shift[np.isfinite(shift)])) if np.isfinite(shift).any() else 0.0
+        again = resect(camera, X, moved, progress=progress, fix=opts["fix"],
+                       robust=opts["robust"], sigma_px=opts["sigma_px"],
+                       options=opts["options"])
+    else:  # a global shutter: nothing moves, nothing to solve again
+        again, moved, shift = resection, xy, 0.0
+    return Correction(resection=again, image_points=moved, rolling=rs, readout=float(readout),
+                      order=int(order), velocity=source, max_shift_px=shift,
+                      solve_options=opts)
 
 
 def smooth_corrected(camera: Camera, object_points, image_points, resection, correction,
