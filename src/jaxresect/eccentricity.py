@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _compile
+from ._eager_derivative import is_traced
+from ._frames import Frames
 from .camera import Camera
 
 __all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
@@ -97,16 +99,21 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     r = jnp.asarray(np.where(known, np.asarray(circles.radii, float), 1e-6))
     e1, e2 = _axes(jnp.asarray(normals))
     theta = jnp.linspace(0.0, 2 * jnp.pi, int(vertices), endpoint=False)
-    R, t, C = jnp.asarray(R), jnp.asarray(t), jnp.asarray(centres, float)
-    F = R.shape[0]
-    # blocks of frames (the outlines of a long video would not fit at once), the last one
-    # padded with its last pose so that one shape is compiled
-    parts = []
-    for a in range(0, F, _BLOCK):
-        idx = jnp.minimum(jnp.arange(a, a + _BLOCK), F - 1)
-        parts.append(_bias_frames(camera, R[idx], t[idx], C, e1, e2, r, theta)[:F - a])
-    b = jnp.concatenate(parts) if parts else jnp.zeros((0, C.shape[0], 2))
-    return jnp.where(jnp.asarray(known)[None, :, None], b, 0.0)
+    C = jnp.asarray(centres, float)
+    traced = is_traced(camera, R, t, C)
+    xp = jnp if traced else np
+    R, t = xp.asarray(R, float), xp.asarray(t, float)
+    # the frames layer's chunks (the outlines of a long video would not fit at once), the
+    # last one padded with its last pose, so that one shape is compiled
+    frames = Frames((R, t), (camera, C, e1, e2, r, theta), traced=traced, chunk=_BLOCK)
+    b = frames.apply(_bias_chunk, None, None) if R.shape[0] else None
+    b = xp.zeros((0, C.shape[0], 2)) if b is None else b
+    return jnp.where(jnp.asarray(known)[None, :, None], jnp.asarray(b), 0.0)
+
+
+def _bias_chunk(shared, R, t):
+    camera, *rest = shared
+    return _bias_frames(camera, R, t, *rest)
 
 
 _BLOCK = 256
