@@ -7,6 +7,12 @@ surge, sway, heave and degrees for roll, pitch, yaw; frequencies in Hz, periods 
 phases in degrees (cosine phase, ``x = A cos(2 pi f (t - t_ref) + phase)``).
 """
 
+from ..io import SensorRecord as SensorRecord
+from ..io import WaveRecord as WaveRecord
+from ..io import read_sensor as read_sensor
+from ..io import read_wave_record as read_wave_record
+from ..io import write_sensor as write_sensor
+from ..io import write_wave_record as write_wave_record
 from ._clock import ClockOffset as ClockOffset
 from ._clock import estimate_clock_offset as estimate_clock_offset
 from ._compare import AxisAgreement as AxisAgreement
@@ -24,19 +30,13 @@ from ._harmonic import harmonic_fit as harmonic_fit
 from ._prism import point_track as point_track
 from ._rao import RaoEstimate as RaoEstimate
 from ._rao import SpectralRao as SpectralRao
-from ._rao import WaveRecord as WaveRecord
-from ._rao import read_wave_record as read_wave_record
 from ._rao import regular_wave_rao as regular_wave_rao
 from ._rao import spectral_rao as spectral_rao
 from ._rao import transfer_function as transfer_function
 from ._rao import wave_record_rao as wave_record_rao
-from ._rao import write_wave_record as write_wave_record
 from ._rigid import RigidTransform as RigidTransform
 from ._rigid import fit_rigid_transform as fit_rigid_transform
 from ._rigid import read_transform as read_transform
-from ._sensor_io import SensorRecord as SensorRecord
-from ._sensor_io import read_sensor as read_sensor
-from ._sensor_io import write_sensor as write_sensor
 from ._series import DOF_UNITS as DOF_UNITS
 from ._series import DOFS as DOFS
 from ._series import MotionSeries as MotionSeries

@@ -31,10 +31,10 @@ import numpy as np
 from scipy import optimize
 from scipy.spatial.transform import Rotation
 
+from ..io import SensorRecord
 from ._clock import ClockOffset, estimate_clock_offset
 from ._prism import point_track
 from ._rigid import RigidTransform, fit_rigid_transform
-from ._sensor_io import SensorRecord
 from ._series import MotionSeries, resample
 
 __all__ = ["AxisAgreement", "SensorComparison", "compare_with_sensor", "bland_altman"]

@@ -23,14 +23,11 @@ wherever the wave probe is, and a phase is only meaningful relative to that poin
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
-from ._csv import read_numeric_csv
+from ..io import WaveRecord, read_wave_record, write_wave_record
 from ._harmonic import HarmonicFit, harmonic_fit
 from ._series import DOF_UNITS, DOFS, MotionSeries, resample
 from ._spectra import cross_spectrum, welch_spectrum
@@ -38,33 +35,6 @@ from ._spectra import cross_spectrum, welch_spectrum
 __all__ = ["WaveRecord", "read_wave_record", "write_wave_record", "RaoEstimate",
            "regular_wave_rao", "wave_record_rao", "SpectralRao", "spectral_rao",
            "transfer_function"]
-
-
-@dataclass(frozen=True)
-class WaveRecord:
-    """A wave-elevation record: ``time`` (s, video clock) and ``elevation`` (m; NaN gaps)."""
-
-    time: np.ndarray
-    elevation: np.ndarray
-    path: str | None = None
-
-
-def read_wave_record(path: str | os.PathLike) -> WaveRecord:
-    """Read a wave record CSV ``time,elevation`` (seconds, metres).
-
-    Raises ``ValueError`` naming the file, line and column of the first problem (missing column,
-    a cell that is not a number, times that do not increase, fewer than 8 rows).
-    """
-    cols = read_numeric_csv(path, ("time", "elevation"), "wave record", min_rows=8)
-    return WaveRecord(time=cols["time"], elevation=cols["elevation"], path=str(path))
-
-
-def write_wave_record(path: str | os.PathLike, time, elevation) -> Path:
-    """Write a wave record CSV ``time,elevation`` atomically (NaN elevation -> empty cell)."""
-    lines = ["time,elevation"]
-    for t, e in zip(np.asarray(time, float), np.asarray(elevation, float)):
-        lines.append(f"{t:.6f}," + (f"{e:.7g}" if np.isfinite(e) else ""))
-    return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 @dataclass(frozen=True)
