@@ -106,8 +106,8 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     # the frames layer's chunks (the outlines of a long video would not fit at once), the
     # last one padded with its last pose, so that one shape is compiled
     frames = Frames((R, t), (camera, C, e1, e2, r, theta), traced=traced, chunk=_BLOCK)
-    b = frames.apply(_bias_chunk, None, None) if R.shape[0] else None
-    b = xp.zeros((0, C.shape[0], 2)) if b is None else b
+    b = frames.apply(_bias_chunk, None, None)
+    b = xp.zeros((0, C.shape[0], 2)) if b is None else b     # no frames
     return jnp.where(jnp.asarray(known)[None, :, None], jnp.asarray(b), 0.0)
 
 

@@ -4,11 +4,11 @@ each error one line naming the argument."""
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import check_resect_inputs, concrete
+from .._eager_derivative import is_traced
+from .._validate import check_resect_inputs
 
 __all__ = ["CheckedObservations", "check_observations"]
 
@@ -33,21 +33,14 @@ class CheckedObservations:
         return self.pixels.shape[0]
 
     @property
-    def targets(self) -> int:
-        return self.pixels.shape[1]
-
-    @property
     def xp(self):
         """The array module of the arrays: ``jax.numpy`` when traced, else NumPy."""
         return jnp if self.traced else np
 
 
-def _is_traced(*args) -> bool:
-    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args))
-
-
 def check_observations(camera, object_points, image_points, visible=None, *, sigma_px=None,
-                 also=(), one_frame: bool = True, min_frames: int = 1) -> CheckedObservations:
+                       also=(), one_frame: bool = True, min_frames: int = 1
+                       ) -> CheckedObservations:
     """``object_points``, ``image_points``, ``visible`` and ``sigma_px`` checked, each alone
     (:func:`~jaxresect._validate.check_resect_inputs`: real, finite, at least 4 targets) and
     against each other.
@@ -56,21 +49,19 @@ def check_observations(camera, object_points, image_points, visible=None, *, sig
     frames the solve needs; ``also``: further inputs whose tracing makes the whole traced.
     Raises ``ValueError`` naming the argument, its expected shape and what was given.
     """
+    # each array alone: shapes, real finite numbers (NaN pixels allowed), n >= 4, and the same n
     check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
-    traced = _is_traced(object_points, image_points, camera, visible, sigma_px, *also)
+    traced = is_traced(object_points, image_points, camera, visible, sigma_px, *also)
     xp = jnp if traced else np
     X = xp.asarray(object_points, dtype=float)
     x = xp.asarray(image_points, dtype=float)
-    if X.ndim not in (2, 3) or X.shape[-1] != 3:
-        raise ValueError(f"argument 'object_points': expected shape (n, 3) or (F, n, 3), got "
-                         f"{X.shape}")
     if x.ndim == 2 and one_frame:
         x = x[None]
     if x.ndim != 3 or x.shape[-1] != 2:
         shapes = "(F, n, 2) or (n, 2)" if one_frame else "(F, n, 2)"
         raise ValueError(f"argument 'image_points': expected shape {shapes}, got {x.shape}")
     F, n = x.shape[:2]
-    if X.shape[-2] != n or (X.ndim == 3 and X.shape[0] != F):
+    if X.ndim == 3 and X.shape[0] != F:
         raise ValueError(f"argument 'object_points': shape {X.shape} does not match "
                          f"image_points {x.shape} (expected ({n}, 3) or ({F}, {n}, 3))")
     if F < min_frames:
@@ -82,9 +73,4 @@ def check_observations(camera, object_points, image_points, visible=None, *, sig
         if v.dtype != bool or v.shape not in ((F, n), (n,)):
             raise ValueError(f"argument 'visible': expected a boolean array of shape {(F, n)}")
         vis = vis & xp.broadcast_to(v, (F, n))
-    Xc = concrete(X)
-    if Xc is not None and not np.all(np.isfinite(Xc)):
-        bad = np.argwhere(~np.isfinite(Xc))[0]
-        raise ValueError(f"argument 'object_points': non-finite value at index "
-                         f"{tuple(int(i) for i in bad)}")
     return CheckedObservations(X, x, vis, traced)

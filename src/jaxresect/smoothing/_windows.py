@@ -39,7 +39,10 @@ class _Record:
     valid: np.ndarray
     """``(F,)`` the frames with a valid per-frame pose."""
     raw: Resection
-    """The per-frame resection (its poses start each window's linearisation)."""
+    """The per-frame resection."""
+    poses: tuple[np.ndarray, np.ndarray]
+    """``raw``'s poses ``(R (F, 3, 3), t (F, 3))`` on the host, once: they start each
+    window's linearisation."""
     chart: Chart
     sigma: float
     """The pixel noise of the measurements."""
@@ -77,8 +80,9 @@ class _Record:
         ww = self.weights[a:e]
         obs = np.where(ww[..., None], self.observed[a:e], 0.0)
         vk = padded(self.valid[a:e], False)
-        Rw = np.where(vk[:, None, None], padded(np.asarray(self.raw.R)[a:e]), np.eye(3))
-        tw = np.where(vk[:, None], padded(np.asarray(self.raw.t)[a:e]), 0.0)
+        R_raw, t_raw = self.poses
+        Rw = np.where(vk[:, None, None], padded(R_raw[a:e]), np.eye(3))
+        tw = np.where(vk[:, None], padded(t_raw[a:e]), 0.0)
         z0 = np.where(vk[:, None], np.asarray(_from_pose(self.chart, Rw, tw)), 0.0)
         shared = self.points.ndim == 2
         data = _Data(points=jnp.asarray(self.points) if shared else self.put(

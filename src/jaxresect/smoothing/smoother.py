@@ -195,8 +195,10 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         raise ValueError(f"argument 'pivot': expected three finite numbers (m), got {pivot!r}")
 
     # (2) chart (on the host's default device: the same whatever `devices`) and the record
-    chart = _chart_of(np.asarray(raw.R), np.asarray(raw.t), valid, pivot)
+    poses = (np.asarray(raw.R), np.asarray(raw.t))
+    chart = _chart_of(*poses, valid, pivot)
     rec = _Record(camera=camera, points=X, observed=x, weights=w, valid=valid, raw=raw,
+                  poses=poses,
                   chart=chart, sigma=sigma, robust=robust, options=opts, fps=fps, steps=steps,
                   mesh=mesh, put=put)
     if windowed:
