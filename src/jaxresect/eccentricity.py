@@ -111,8 +111,9 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     return jnp.where(jnp.asarray(known)[None, :, None], jnp.asarray(b), 0.0)
 
 
-def _bias_chunk(shared, R, t):
+def _bias_chunk(shared, poses):
     camera, *rest = shared
+    R, t = poses
     return _bias_frames(camera, R, t, *rest)
 
 

@@ -255,6 +255,32 @@ class _Shared(eqx.Module):
     sigma_px: Array | None
 
 
+class _FrameData(eqx.Module):
+    """One video's per-frame inputs (leading axis: frames); a kernel sees one frame of them."""
+
+    points: Array | None    # (F, n, 3) targets per frame; None when shared (_Shared.points)
+    pixels: Array           # (F, n, 2) OpenCV pixels, 0 where not seen
+    obs: Array              # (F, n, 2) photogrammetric: relative to the principal point, y up
+    weights: Array          # (F, n) 1 seen, 0 not
+    geometry: Array         # (F,) 0 general, 1 planar, 2 degenerate (the visible targets)
+    R_init: Array | None    # (F, 3, 3) the user's starts (init=), else None
+    t_init: Array | None    # (F, 3)
+
+
+class _Solved(eqx.Module):
+    """Per frame, what the search ends with: the report is computed there."""
+
+    R: Array                # (F, 3, 3) world -> camera
+    t: Array                # (F, 3)
+    interior: Array         # (F, 3) corrections to f, x0, y0
+    status: Array           # (F,) the search's Status
+    steps: Array            # (F,) Levenberg-Marquardt steps spent
+    planar: Array           # (F,) the targets were handled as a plane
+    outliers: Array         # (F, n) flagged by the robust loss (dropped from weights_fit)
+    weights_fit: Array      # (F, n) the weights of the final, plain adjustment
+    starts: Array           # (F,) starts refined
+
+
 class _Report(eqx.Module):
     """The adjustment report of one frame (the fields of :class:`Resection`)."""
 
@@ -286,50 +312,52 @@ class _Report(eqx.Module):
             camera=camera)
 
 
-def _points(shared: _Shared, pts):
-    return shared.points if pts is None else pts
+def _points(shared: _Shared, fd: _FrameData):
+    return shared.points if fd.points is None else fd.points
 
 
-def _k_candidates(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti):
+def _k_candidates(st: _Statics, sh: _Shared, fd: _FrameData) -> Candidates:
     from .candidates import frame_candidates
 
     # the search for the minimum carries no derivative: that comes from the report's
     # implicit function theorem at the minimum (jaxresect._adjustment.at_optimum)
-    sh, pts, uv = jax.lax.stop_gradient((sh, pts, uv))
+    sh, pts, uv = jax.lax.stop_gradient((sh, _points(sh, fd), fd.pixels))
 
     mode = st.mode
     return frame_candidates(
-        sh.dist, sh.K, _points(sh, pts), uv, w, planar_tol=st.planar_tol,
-        distorted=st.setup.distorted, geometry=None if mode == "auto" else geo,
+        sh.dist, sh.K, pts, uv, fd.weights, planar_tol=st.planar_tol,
+        distorted=st.setup.distorted, geometry=None if mode == "auto" else fd.geometry,
         branches="both" if mode == "auto" else mode,
-        init=(Ri, ti) if st.has_init else None)
+        init=(fd.R_init, fd.t_init) if st.has_init else None)
 
 
-def _k_search(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R1, R2):
+def _k_search(st: _Statics, sh: _Shared, fd: _FrameData, R1, R2):
     """The rotation search's start (:mod:`jaxresect.rotation_search`), the closed forms'
     rotations among its starts: ``(R, t, ok)``."""
     from .candidates import normalised
     from .rotation_search import search_pose
 
-    sh, pts, uv = jax.lax.stop_gradient((sh, pts, uv))
-    xn = normalised(sh.dist, sh.K, uv, w, st.setup.distorted)
-    R, t, cost = search_pose(_points(sh, pts), xn, w, extra_starts=jnp.stack([R1, R2]))
+    sh, fd = jax.lax.stop_gradient((sh, fd))
+    xn = normalised(sh.dist, sh.K, fd.pixels, fd.weights, st.setup.distorted)
+    R, t, cost = search_pose(_points(sh, fd), xn, fd.weights, extra_starts=jnp.stack([R1, R2]))
     return R, t, jnp.isfinite(cost)
 
 
-def _k_refine(setup: adj.Setup, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, start: adj.Refined,
-              weights):
-    sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
-    return adj.refine(setup, sh.k, _points(sh, pts), obs, weights, start.R, start.t,
+def _k_refine(setup: adj.Setup, sh: _Shared, fd: _FrameData, start: adj.Refined,
+              weights) -> adj.Refined:
+    """Levenberg-Marquardt from ``start`` with these point ``weights``."""
+    sh, fd = jax.lax.stop_gradient((sh, fd))
+    return adj.refine(setup, sh.k, _points(sh, fd), fd.obs, weights, start.R, start.t,
                       start.interior)
 
 
-def _k_outliers(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior):
+def _k_outliers(st: _Statics, sh: _Shared, fd: _FrameData, at: adj.Refined):
     """Outliers at a pose: residual norms against a robust scale (Rayleigh median)."""
+    w = fd.weights
     n = w.shape[0]
-    sh, pts, obs = jax.lax.stop_gradient((sh, pts, obs))
-    frame = adj.frame_at(R, t, _points(sh, pts), obs, w, interior)
-    r = adj.residuals(st.plain, jnp.zeros(len(st.setup.free), obs.dtype), frame, sh.k)
+    sh, fd = jax.lax.stop_gradient((sh, fd))
+    frame = adj.frame_at(at.R, at.t, _points(sh, fd), fd.obs, w, at.interior)
+    r = adj.residuals(st.plain, jnp.zeros(len(st.setup.free), fd.obs.dtype), frame, sh.k)
     return _flagged(st, jnp.sqrt(jnp.sum(r.reshape(2, n).T ** 2, -1)), w)
 
 
@@ -365,17 +393,17 @@ def _poor(fr: Frames, st: _Statics, sol: adj.Refined, w):
     return _fit_fails(st, sol.objective, 2.0 * xp.sum(w, -1) - len(st.setup.free), sig, xp)
 
 
-def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, interior,
-              status_in, steps, planar, outliers, w_fit, starts):
+def _k_report(st: _Statics, sh: _Shared, fd: _FrameData, sol: _Solved) -> _Report:
     """Everything reported for one frame at its solution, with the derivative of the minimum
     (:func:`jaxresect._adjustment.at_optimum`)."""
     setup, plain = st.setup, st.plain
     k = sh.k
-    pts = _points(sh, pts)
+    pts = _points(sh, fd)
+    w, obs = fd.weights, fd.obs
     n = pts.shape[0]
-    if setup.robust is None:
-        w_fit = w
-    frame = adj.frame_at(R, t, pts, obs, w_fit, interior)
+    w_fit = w if setup.robust is None else sol.weights_fit
+    status_in, outliers = sol.status, sol.outliers
+    frame = adj.frame_at(sol.R, sol.t, pts, obs, w_fit, sol.interior)
     valid = (status_in == Status.OK).astype(obs.dtype)
     y = adj.at_optimum(plain, frame, k, valid)
     r, J = adj.linearise(plain, y, frame, k)
@@ -409,8 +437,8 @@ def _k_report(st: _Statics, sh: _Shared, pts, uv, obs, w, geo, Ri, ti, R, t, int
     return _Report(R=R, t=t, status=status.astype(jnp.int32), rms_px=rms, sigma0=sigma0,
                    redundancy=redundancy, residuals=res_px, outliers=outliers,
                    n_points=n_vis.astype(jnp.int32), parameters=p9, covariance=G @ cov_y @ G.T,
-                   pose_covariance=E @ cov_y @ E.T, iterations=steps.astype(jnp.int32),
-                   planar=planar, starts=starts.astype(jnp.int32))
+                   pose_covariance=E @ cov_y @ E.T, iterations=sol.steps.astype(jnp.int32),
+                   planar=sol.planar, starts=sol.starts.astype(jnp.int32))
 
 
 _candidates_batch = batched(_k_candidates, out=Candidates)
@@ -577,7 +605,7 @@ def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
     the report -- traced now and compiled side by side in the background
     (:meth:`Frames.ahead`: a first run compiles on every core, not one kernel at a time;
     traced, nothing happens)."""
-    n, m = fr.data[3].shape
+    n, m = fr.data.weights.shape
 
     def like(*shape, dtype=np.float64):
         return jax.ShapeDtypeStruct((n,) + shape, dtype)
@@ -587,8 +615,10 @@ def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
         fr.ahead(_refine_batch, rsetup,
                  adj.Refined(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
                              steps=like(dtype=i32), objective=like()), like(m))
-    fr.ahead(_report_batch, st, like(3, 3), like(3), like(3), like(dtype=i32),
-             like(dtype=i32), like(dtype=bool), like(m, dtype=bool), like(m), like(dtype=i32))
+    fr.ahead(_report_batch, st,
+             _Solved(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
+                     steps=like(dtype=i32), planar=like(dtype=bool),
+                     outliers=like(m, dtype=bool), weights_fit=like(m), starts=like(dtype=i32)))
 
 
 def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
@@ -604,13 +634,16 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
     ok0 = cand.status == Status.OK
     zero = xp.zeros(cand.cost1.shape, np.int32)
-    w = fr.data[3]
+    w = fr.data.weights
+    report = functools.partial(_report_batch, st)
     if st.at_init:
         # the starts are the minima: only the report (its derivative is the implicit
         # function theorem's there)
-        return fr.apply(functools.partial(_report_batch, st), None, None, cand.R1, cand.t1,
-                        xp.zeros(cand.R1.shape[:1] + (3,)), cand.status, zero, cand.planar,
-                        xp.zeros(w.shape, bool), w, ok0.astype(np.int32), progress=progress)
+        at = _Solved(R=cand.R1, t=cand.t1, interior=xp.zeros(cand.R1.shape[:1] + (3,)),
+                     status=cand.status, steps=zero, planar=cand.planar,
+                     outliers=xp.zeros(w.shape, bool), weights_fit=w,
+                     starts=ok0.astype(np.int32))
+        return fr.apply(report, None, None, at, progress=progress)
     stages = _stages(fr, st, opts, cand, w)
     first, _, _ = stages[0](_Search(best=None, steps=zero, starts=zero, ok0=ok0))
     found = _search(fr, stages, _Search(best=first, steps=zero, starts=zero, ok0=ok0),
@@ -621,21 +654,21 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     outliers = xp.zeros(w.shape, bool)
     if setup.robust is not None:
         good = status == Status.OK
-        outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best.R,
-                            best.t, best.interior)
+        outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best)
         w_fit = xp.where(outliers, 0.0, w)
         plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), rounds, best, good,
                                w_fit)
         steps = steps + xp.where(good, plain.steps, 0)
         best = fr.where(good, plain, best)
         status = xp.where(good, plain.status, status)
-    return fr.apply(functools.partial(_report_batch, st), None, None, best.R, best.t,
-                    best.interior, status,
-                    steps, cand.planar, outliers, w_fit, starts, progress=progress)
+    at = _Solved(R=best.R, t=best.t, interior=best.interior, status=status, steps=steps,
+                 planar=cand.planar, outliers=outliers, weights_fit=w_fit, starts=starts)
+    return fr.apply(report, None, None, at, progress=progress)
 
 
 @_compile.filter_jit
-def _solve_traced(data, shared, st: _Statics, opts, devices: tuple, chunk: int) -> _Report:
+def _solve_traced(data: _FrameData, shared: _Shared, st: _Statics, opts, devices: tuple,
+                  chunk: int) -> _Report:
     """The traced solve as one jitted function: under ``jax.grad`` or ``jax.jacfwd`` without
     an outer ``jit``, its trace, its derivative's trace and their compilations are cached per
     configuration and shape, so a second gradient costs the computation only (without it,
@@ -778,7 +811,8 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
             Ri, ti = np.asarray(Ri), np.asarray(ti)
     else:
         Ri = ti = None
-    data = (None if X.ndim == 2 else X, x0, obs, vis.astype(float), xp.asarray(geo), Ri, ti)
+    data = _FrameData(points=None if X.ndim == 2 else X, pixels=x0, obs=obs,
+                      weights=vis.astype(float), geometry=xp.asarray(geo), R_init=Ri, t_init=ti)
     chunk = opts.chunk_size or 256
     if traced:
         out = _solve_traced(data, shared, st, opts, tuple(devices), chunk)

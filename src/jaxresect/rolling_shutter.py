@@ -163,45 +163,65 @@ def trajectory_derivatives(R, t, times, valid=None, order: int = 2):
     return _derivatives_jit(R, t, jnp.asarray(times, R.dtype), valid, int(order))
 
 
-def _project(camera: Camera, R0, t0, omega, v, y, X, delta):
+class _Observed(eqx.Module):
+    """The observations, per frame (leading axis: frames; one frame inside a ``vmap``)."""
+
+    X: Array    # (F, n, 3) targets (m)
+    uv: Array   # (F, n, 2) pixels, 0 where not seen
+    w: Array    # (F, n) 1 seen, 0 not
+
+
+class _Moving(eqx.Module):
+    """A pose at the frame time (top row) and its motion over the readout, per frame."""
+
+    R: Array      # (F, 3, 3) world -> camera
+    t: Array      # (F, 3)
+    omega: Array  # (F, 2, 3) rotation rate and acceleration, camera axes (rad/s, rad/s^2)
+    v: Array      # (F, 2, 3) translation rate and acceleration (m/s, m/s^2)
+
+    @classmethod
+    def of(cls, rs: RollingShutterResult) -> _Moving:
+        return cls(R=rs.R, t=rs.t, omega=_packed(rs.omega, rs.alpha), v=_packed(rs.v, rs.accel))
+
+
+def _project(camera: Camera, m: _Moving, y, X, delta):
     """Pixels ``(n, 2)`` of points ``X`` seen ``delta (n,)`` s after the frame time, pose
-    correction ``y = (rotation (3), translation (3))`` applied to ``(R0, t0)``; ``omega, v``
-    ``(2, 3)``: rate and acceleration of the rotation and the translation."""
-    R = so3_exp(y[:3]) @ R0
+    correction ``y = (rotation (3), translation (3))`` applied to ``m``'s pose, moving by its
+    rates and accelerations."""
+    R = so3_exp(y[:3]) @ m.R
     d1, d2 = delta[:, None], 0.5 * delta[:, None] ** 2
-    Rd = so3_exp(omega[0] * d1 + omega[1] * d2) @ R  # (n, 3, 3)
-    td = t0 + y[3:] + v[0] * d1 + v[1] * d2
+    Rd = so3_exp(m.omega[0] * d1 + m.omega[1] * d2) @ R  # (n, 3, 3)
+    td = m.t + y[3:] + m.v[0] * d1 + m.v[1] * d2
     Xc = jnp.einsum("nij,nj->ni", Rd, X) + td
     return camera.project_camera(Xc)
 
 
 def _frame_residuals(y, args):
-    camera, R0, t0, omega, v, X, uv, w, readout = args
-    delta = row_delay(uv[:, 1], camera.height, readout)
-    model = _project(camera, R0, t0, omega, v, y, X, delta)
-    return ((uv - model) * w[:, None]).reshape(-1)
+    camera, m, ob, readout = args
+    delta = row_delay(ob.uv[:, 1], camera.height, readout)
+    model = _project(camera, m, y, ob.X, delta)
+    return ((ob.uv - model) * ob.w[:, None]).reshape(-1)
 
 
-def _solve_frame(camera, R0, t0, omega, v, X, uv, w, readout, max_steps):
+def _solve_frame(camera, m: _Moving, ob: _Observed, readout, max_steps):
     solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12,
                                      linear_solver=_la.NormalCholesky())
-    args = (camera, R0, t0, omega, v, X, uv, w, readout)
-    sol = optx.least_squares(_frame_residuals, solver, jnp.zeros(6, t0.dtype), args=args,
+    y0 = jnp.zeros(6, m.t.dtype)
+    sol = optx.least_squares(_frame_residuals, solver, y0, args=(camera, m, ob, readout),
                              max_steps=max_steps, throw=False)
     y = sol.value
-    R = so3_exp(y[:3]) @ R0
-    t = t0 + y[3:]
-    r = _frame_residuals(jnp.zeros(6, t0.dtype), (camera, R, t, omega, v, X, uv, w, readout))
-    return R, t, jnp.sum(r * r)
+    at = eqx.tree_at(lambda z: (z.R, z.t), m, (so3_exp(y[:3]) @ m.R, m.t + y[3:]))
+    r = _frame_residuals(y0, (camera, at, ob, readout))
+    return at.R, at.t, jnp.sum(r * r)
 
 
-def _inputs(X, xy):
+def _inputs(X, xy) -> _Observed:
     xy = jnp.asarray(xy)
     vis = jnp.all(jnp.isfinite(xy), -1)
     uv = jnp.where(vis[..., None], xy, 0.0)
     X = jnp.asarray(X)
     Xf = jnp.broadcast_to(X, xy.shape[:-1] + (3,)) if X.ndim == 2 else X
-    return Xf, uv, vis.astype(uv.dtype)
+    return _Observed(X=Xf, uv=uv, w=vis.astype(uv.dtype))
 
 
 def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine=None,
@@ -231,7 +251,7 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine
     """
     if camera.height is None:
         raise ValueError("argument 'camera': the camera must have an image height (rows)")
-    Xf, uv, w = _inputs(X, xy)
+    ob = _inputs(X, xy)
     R, t = jnp.asarray(R), jnp.asarray(t)
     times = jnp.asarray(times, R.dtype)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
@@ -244,22 +264,35 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine
         velocity = tuple(a if a.ndim == 3 else jnp.stack([a, jnp.zeros_like(a)], 1)
                          for a in velocity)
         passes = 1
-    return _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout,
-                    max(1, int(passes)), int(max_steps), velocity, int(order))
+    track = _Track(R=R, t=t, times=times, valid=valid, refine=refine)
+    return _rs_core(camera, ob, track, readout, max(1, int(passes)), int(max_steps), velocity,
+                    int(order))
+
+
+class _Track(eqx.Module):
+    """The starting poses of :func:`rs_resect`, per frame, and which frames take part."""
+
+    R: Array        # (F, 3, 3) global-shutter poses
+    t: Array        # (F, 3)
+    times: Array    # (F,) frame times (s)
+    valid: Array    # (F,) usable poses: they give the velocities
+    refine: Array   # (F,) frames re-solved
 
 
 @_compile.filter_jit
-def _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout, passes: int,
-             max_steps: int, velocity=None, order: int = 1):
-    seen = jnp.sum(w, -1) >= 3
-    valid, refine = valid & seen, refine & seen
-    solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None, None))
+def _rs_core(camera, ob: _Observed, track: _Track, readout, passes: int, max_steps: int,
+             velocity=None, order: int = 1):
+    R, t, times = track.R, track.t, track.times
+    seen = jnp.sum(ob.w, -1) >= 3
+    valid, refine = track.valid & seen, track.refine & seen
+    solve = jax.vmap(_solve_frame, in_axes=(None, 0, 0, None, None))
 
     def one_pass(_, carry):  # a loop, not unrolled: the solver is compiled once
         Rk, tk, _o, _v, _c = carry
         omega, v = (_derivatives(Rk, tk, times, valid, order, refine) if velocity is None
                     else tuple(jnp.where(refine[:, None, None], a, 0.0) for a in velocity))
-        Rn, tn, cost = solve(camera, Rk, tk, omega, v, Xf, uv, w, readout, max_steps)
+        Rn, tn, cost = solve(camera, _Moving(R=Rk, t=tk, omega=omega, v=v), ob, readout,
+                             max_steps)
         Rk = jnp.where(refine[:, None, None], Rn, R)
         tk = jnp.where(refine[:, None], tn, t)
         return Rk, tk, omega, v, cost
@@ -267,19 +300,20 @@ def _rs_core(camera, Xf, uv, w, R, t, times, valid, refine, readout, passes: int
     z = jnp.zeros((t.shape[0], 2, 3), t.dtype)
     Rk, tk, omega, v, cost = jax.lax.fori_loop(
         0, passes, one_pass, (R, t, z, z, jnp.zeros(t.shape[0], t.dtype)))
-    n = jnp.maximum(jnp.sum(w, -1), 1.0)
+    n = jnp.maximum(jnp.sum(ob.w, -1), 1.0)
     cost = jnp.where(refine, cost, 0.0)
     return RollingShutterResult(R=Rk, t=tk, omega=omega[:, 0], v=v[:, 0],
                                 alpha=omega[:, 1], accel=v[:, 1], rms_px=jnp.sqrt(cost / n),
                                 cost=jnp.sum(cost), readout=readout)
 
 
-def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
+def _schur_terms(camera, m: _Moving, ob: _Observed, readout):
     """Per frame: ``(g, h)`` with ``g = J_rho^T r`` and ``h`` the Schur complement
     ``J_rho^T J_rho - J_rho^T J_p (J_p^T J_p)^-1 J_p^T J_rho`` at the solved pose."""
     def res(y, rho):
-        return _frame_residuals(y, (camera, R, t, omega, v, X, uv, w, rho))
+        return _frame_residuals(y, (camera, m, ob, rho))
 
+    t = m.t
     y0 = jnp.zeros(6, t.dtype)
     r = res(y0, readout)
     Jp = jax.jacfwd(res, 0)(y0, readout)
@@ -290,7 +324,7 @@ def _schur_terms(camera, R, t, omega, v, X, uv, w, readout):
     return Jr @ r, h
 
 
-_schur_all = _compile.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+_schur_all = _compile.filter_jit(jax.vmap(_schur_terms, in_axes=(None, 0, 0, None)))
 
 
 def _packed(rate, acc):
@@ -308,9 +342,9 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     the step.  ``sigma = sigma0 / sqrt(sum S_k)`` with ``sigma0^2 = C / (m - 6 F - 1)``.  The
     record needs motion: without it the readout is not observable (sigma grows without bound).
     """
-    Xf, uv, w = _inputs(X, xy)
-    terms = _schur_all
-    used = np.ones(uv.shape[0], bool) if valid is None else np.asarray(valid, bool)
+    ob = _inputs(X, xy)
+    w = ob.w
+    used = np.ones(w.shape[0], bool) if valid is None else np.asarray(valid, bool)
 
     def run(rho):
         return rs_resect(camera, X, xy, R, t, times, rho, valid=valid, order=order)
@@ -319,8 +353,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     res = run(rho)
     steps = 0
     for steps in range(1, iterations + 1):
-        g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
-                     _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
+        g, h = _schur_all(camera, _Moving.of(res), ob, jnp.asarray(rho))
         ok = np.asarray(jnp.sum(w, -1) >= 3) & used
         G, H = float(np.sum(np.asarray(g)[ok])), float(np.sum(np.asarray(h)[ok]))
         if not H > 0:
@@ -330,8 +363,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
         res = run(rho)
         if abs(step) < tol:
             break
-    g, h = terms(camera, res.R, res.t, _packed(res.omega, res.alpha),
-                 _packed(res.v, res.accel), Xf, uv, w, jnp.asarray(rho))
+    g, h = _schur_all(camera, _Moving.of(res), ob, jnp.asarray(rho))
     ok = np.asarray(jnp.sum(w, -1) >= 3) & used
     H = float(np.sum(np.asarray(h)[ok]))
     m = float(np.sum(np.asarray(w)[ok])) * 2
@@ -342,16 +374,15 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
                            steps=steps)
 
 
-def _deshear_frame(camera, R0, t0, omega, v, X, uv, w, readout):
-    delta = row_delay(uv[:, 1], camera.height, readout)
-    y0 = jnp.zeros(6, t0.dtype)
-    at_row = _project(camera, R0, t0, omega, v, y0, X, delta)
-    at_frame = _project(camera, R0, t0, omega, v, y0, X, jnp.zeros_like(delta))
-    return jnp.where(w[:, None] > 0, uv - (at_row - at_frame), jnp.nan)
+def _deshear_frame(camera, m: _Moving, ob: _Observed, readout):
+    delta = row_delay(ob.uv[:, 1], camera.height, readout)
+    y0 = jnp.zeros(6, m.t.dtype)
+    at_row = _project(camera, m, y0, ob.X, delta)
+    at_frame = _project(camera, m, y0, ob.X, jnp.zeros_like(delta))
+    return jnp.where(ob.w[:, None] > 0, ob.uv - (at_row - at_frame), jnp.nan)
 
 
-_deshear_all = _compile.filter_jit(jax.vmap(_deshear_frame,
-                                       in_axes=(None, 0, 0, 0, 0, 0, 0, 0, None)))
+_deshear_all = _compile.filter_jit(jax.vmap(_deshear_frame, in_axes=(None, 0, 0, None)))
 
 
 def deshear(camera: Camera, X, xy, rs: RollingShutterResult):
@@ -363,9 +394,7 @@ def deshear(camera: Camera, X, xy, rs: RollingShutterResult):
     adjustment of the moved pixels then has the rolling-shutter model's residuals at ``rs``'s
     poses.  NaN (not seen) stays NaN; a frame with zero velocity is unchanged.
     """
-    Xf, uv, w = _inputs(X, xy)
-    return _deshear_all(camera, rs.R, rs.t, _packed(rs.omega, rs.alpha),
-                        _packed(rs.v, rs.accel), Xf, uv, w, rs.readout)
+    return _deshear_all(camera, _Moving.of(rs), _inputs(X, xy), rs.readout)
 
 
 SIGNIFICANT = 3.0

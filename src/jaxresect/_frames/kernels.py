@@ -46,15 +46,19 @@ def chunk_sizes(n: int, chunk: int, small: int = 32) -> list[int]:
 class Frames:
     """Per-frame arrays of one video (leading axis: frames) and how to run kernels over them.
 
-    ``data`` is a tuple of per-frame arrays (``None`` entries allowed), ``shared`` a pytree
-    passed whole to every call (camera constants, shared target coordinates).
+    ``data`` is one pytree of per-frame arrays (an equinox Module of the frames' inputs, say,
+    ``None`` fields allowed), a kernel's second argument; ``shared`` a pytree passed whole to
+    every call (camera constants, shared target coordinates).
     """
 
-    def __init__(self, data: tuple, shared, *, traced: bool, devices=None, chunk: int = 256):
+    def __init__(self, data, shared, *, traced: bool, devices=None, chunk: int = 256):
+        leaves = jax.tree_util.tree_leaves(data)
+        if not leaves:
+            raise ValueError("Frames: the per-frame data holds no array")
         self.data = data
         self.shared = shared
         self.traced = traced
-        self.n = next(a for a in data if a is not None).shape[0]
+        self.n = leaves[0].shape[0]
         self.devices = devices_of(devices, default=jax.local_devices()[:1])
         self.chunk = max(int(chunk), 1)
         self.small = min(32, self.chunk)
@@ -77,12 +81,12 @@ class Frames:
         return jax.tree_util.tree_map(pick, new, old)
 
     def apply(self, kernel: Callable, mask, default, *extra, progress=None):
-        """``kernel(shared, *data_frame, *extra_frame)`` for each frame where ``mask`` (a
-        jitted, ``vmap``-ed function of a batch); ``default`` (a pytree of per-frame arrays)
+        """``kernel(shared, data, *extra)`` for the frames where ``mask`` (a jitted,
+        ``vmap``-ed function of a batch of them); ``default`` (a pytree of per-frame arrays)
         elsewhere.  ``extra`` are further per-frame arrays (pytrees) aligned with the frames."""
         if self.traced:
             if mask is None:
-                return kernel(self.shared, *self.data, *extra)
+                return kernel(self.shared, self.data, *extra)
             return self._apply_compacted(kernel, mask, default, extra)
         idx = np.arange(self.n) if mask is None else np.flatnonzero(np.asarray(mask))
         if default is None:
@@ -97,11 +101,9 @@ class Frames:
             rows = np.concatenate([sel, np.full(size - sel.size, sel[-1])]) \
                 if sel.size < size else sel
             dev = self.devices[j % len(self.devices)]
-            args = jax.tree_util.tree_map(
-                lambda a: None if a is None else np.asarray(a)[rows], (self.data, extra),
-                is_leaf=lambda a: a is None)
-            args = jax.device_put(args, dev)
-            out = kernel(self._shared(dev), *args[0], *args[1])
+            args = jax.tree_util.tree_map(lambda a: np.asarray(a)[rows], (self.data, extra))
+            data, more = jax.device_put(args, dev)
+            out = kernel(self._shared(dev), data, *more)
             pending.append((start, sel.size, out))
             start += sel.size
         for start, m, out in pending:
@@ -132,11 +134,10 @@ class Frames:
         sharding = jax.sharding.SingleDeviceSharding(dev)
 
         def spec(a):
-            return None if a is None else jax.ShapeDtypeStruct(
-                (size,) + tuple(a.shape[1:]), a.dtype, sharding=sharding)
-        data, extra = jax.tree_util.tree_map(spec, (self.data, extra),
-                                             is_leaf=lambda a: a is None)
-        kernel.ahead(statics, self._shared(dev), *data, *extra)
+            return jax.ShapeDtypeStruct((size,) + tuple(a.shape[1:]), a.dtype,
+                                        sharding=sharding)
+        data, extra = jax.tree_util.tree_map(spec, (self.data, extra))
+        kernel.ahead(statics, self._shared(dev), data, *extra)
 
     def _apply_compacted(self, kernel, mask, default, extra):
         """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
@@ -153,8 +154,8 @@ class Frames:
         def body(i, result):
             slot = i * size + jnp.arange(size)
             rows = jax.lax.dynamic_slice(idx, (i * size,), (size,))
-            args = jax.tree_util.tree_map(lambda a: a[rows], (data, extra))
-            out = kernel(shared, *args[0], *args[1])
+            frame, more = jax.tree_util.tree_map(lambda a: a[rows], (data, extra))
+            out = kernel(shared, frame, *more)
             # padding slots write nowhere (an index past the end is dropped)
             dest = jnp.where(slot < count, rows, n)
             return jax.tree_util.tree_map(
@@ -172,8 +173,8 @@ class _Batched:
 
         @_compile.filter_jit
         def run(statics, shared, *per_frame):
-            axes = tuple(None if a is None else 0 for a in per_frame)
-            return jax.vmap(lambda *a: fn(statics, shared, *a), in_axes=axes)(*per_frame)
+            # ``None`` (an empty pytree) needs no axis; anything else is mapped over its first
+            return jax.vmap(lambda *a: fn(statics, shared, *a))(*per_frame)
         self.run = run
 
     def __call__(self, statics, shared, *per_frame):
@@ -195,7 +196,7 @@ class _Batched:
 
 def batched(fn: Callable, out=None) -> _Batched:
     """``fn(statics, shared, *per_frame)`` -> a jitted function of a batch of frames
-    (``vmap`` over the per-frame arguments, ``None`` entries passed through).
+    (``vmap`` over the per-frame arguments -- pytrees, ``None`` fields passed through).
 
     ``out`` is the type of its output (an equinox Module of arrays, ``tuple``, or ``None`` for
     one array): with concrete arguments and the compilation cache on, the batch's program is
