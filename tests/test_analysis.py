@@ -31,7 +31,7 @@ from jaxresect.analysis import (
     welch_spectrum,
     write_sensor,
 )
-from jaxresect.io import read_table
+from jaxresect.io import read_motion, read_table
 from jaxresect.synthetic.total_station import (
     TotalStation,
     random_station_frame,
@@ -401,6 +401,16 @@ def test_export_csv_npz_mat_round_trip(tmp_path):
     m = scipy_io.loadmat(tmp_path / "m.mat", simplify_cells=True)
     np.testing.assert_array_equal(m["motion"]["heave"], cols["heave"])
     assert m["units"]["sigma_heave"] == "m" and list(m["columns"])[:2] == ["frame", "time"]
+    # jaxresect's own reader gives back the CSV's table from every format
+    for name in ("m.npz", "m.mat"):
+        got = read_motion(tmp_path / name)
+        assert list(got) == names and set(got) == set(back)
+        for c in names:
+            np.testing.assert_array_equal(got[c], z[c])
+            np.testing.assert_allclose(got[c], back[c], rtol=1e-9, atol=0)
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"bad.npz: not a motion table in NPZ format"):
+        read_motion(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match="'format'"):
         export_motion(cols, tmp_path / "m.xyz", "xlsx")
 

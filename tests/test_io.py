@@ -96,3 +96,38 @@ def test_table_blanks_invalid_rows_and_is_atomic(tmp_path):
     back = io.read_table(p)
     assert np.isnan(back["surge"][1]) and back["surge"][0] == pytest.approx(0.001)
     assert not list(tmp_path.glob(".m.csv*"))  # no temporary file left behind
+
+
+def test_simulator_and_design_records_roundtrip_and_errors(tmp_path):
+    """hidden.csv, sigmas.csv and the JSON records read back what was written; a bad file
+    gets one line naming the file, the line and the column."""
+    p = io.write_hidden(tmp_path / "hidden.csv", [0, 3, 3], ["T1", "T2", "T7"],
+                        ["occluded", "outside", "behind"])
+    h = io.read_hidden(p)
+    assert h.frames.tolist() == [0, 3, 3] and h.ids == ["T1", "T2", "T7"]
+    assert h.reasons == ["occluded", "outside", "behind"]
+    p.write_text("frame,id,reason\n0,T1,occluded\nx,T2,outside\n")
+    with pytest.raises(ValueError, match=r"hidden.csv, line 3, column 'frame'"):
+        io.read_hidden(p)
+    rows = [{"layout": "given", "pose": k, "heave": 0.1 * k, "n_visible": 6,
+             "sigma_heave": 1.234567890123e-4 * (k + 1)} for k in range(3)]
+    rows[1]["sigma_heave"] = float("nan")           # an empty cell, read back as NaN
+    s = io.read_sigmas(io.write_sigmas(tmp_path / "sigmas.csv", rows))
+    assert s["layout"] == ["given"] * 3 and s["pose"].tolist() == [0, 1, 2]
+    np.testing.assert_allclose(s["sigma_heave"], [1.234567890e-4, np.nan, 3.703703670e-4],
+                               rtol=1e-9)
+    (tmp_path / "sigmas.csv").write_text("layout,pose,sigma_heave\ngiven,0,abc\n")
+    with pytest.raises(ValueError, match=r"sigmas.csv, line 2, column 'sigma_heave'"):
+        io.read_sigmas(tmp_path / "sigmas.csv")
+    summary = {"optimised": {"before": 1.5, "after": float("nan")}}
+    assert io.read_design_summary(io.write_design_summary(tmp_path / "d.json", summary)) == \
+        {"optimised": {"before": 1.5, "after": None}}
+    assert io.read_scene(io.write_scene(tmp_path / "scene.json", {"fps": 30.0, "n_frames": 4}))\
+        == {"fps": 30.0, "n_frames": 4}
+    (tmp_path / "scene.json").write_text('{"fps": 30.0,\n "n_frames": }')
+    with pytest.raises(ValueError, match=r"scene.json, line 2, column \d+: not JSON") as e:
+        io.read_scene(tmp_path / "scene.json")
+    assert "\n" not in str(e.value)
+    (tmp_path / "scene.json").write_text('{"fps": 30.0}')
+    with pytest.raises(ValueError, match=r"scene.json: key 'n_frames' is missing"):
+        io.read_scene(tmp_path / "scene.json")

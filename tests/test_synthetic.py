@@ -16,7 +16,14 @@ import pytest
 
 from jaxresect.camera import Camera
 from jaxresect.cli import main
-from jaxresect.io import read_observations, read_seeds, read_table, read_targets
+from jaxresect.io import (
+    read_hidden,
+    read_observations,
+    read_scene,
+    read_seeds,
+    read_table,
+    read_targets,
+)
 from jaxresect.synthetic import (
     JonswapWaves,
     RegularWaves,
@@ -283,7 +290,12 @@ def test_simulate_cli_writes_readable_files(tmp_path, capsys):
     s_ids, _ = read_seeds(out / "seeds.csv", ids)
     obs = read_observations(out / "true_observations.csv", ids)
     truth = read_table(out / "truth.csv")
-    meta = json.loads((out / "scene.json").read_text())
+    meta = read_scene(out / "scene.json")
+    assert meta == json.loads((out / "scene.json").read_text())
+    # hidden.csv lists exactly the target-frames the true observations lack
+    hidden = read_hidden(out / "hidden.csv")
+    assert sorted(zip(hidden.frames.tolist(), hidden.ids)) == sorted(
+        (int(k), ids[j]) for k, j in zip(*np.nonzero(~obs.visible)))
     cap = cv2.VideoCapture(str(out / "video.avi"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 15 == len(truth["frame"])
     assert cap.get(cv2.CAP_PROP_FOURCC) == cv2.VideoWriter_fourcc(*"MJPG")

@@ -19,7 +19,7 @@ import numpy as np
 
 from ._fs import atomic_write_text
 
-__all__ = ["dumps", "jsonable", "write_json"]
+__all__ = ["dumps", "jsonable", "read_json", "write_json"]
 
 
 def jsonable(obj):
@@ -58,3 +58,20 @@ def dumps(obj, indent: int | None = 2) -> str:
 def write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> Path:
     """Write ``obj`` as JSON (see :func:`jsonable`) to ``path``, atomically."""
     return atomic_write_text(path, dumps(obj, indent=indent))
+
+
+def read_json(path: str | os.PathLike, kind: str = "JSON file") -> object:
+    """The JSON document at ``path``; a one-line ``ValueError`` naming the file (and the line
+    and column of a syntax error) otherwise."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such {kind}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read the {kind} ({type(e).__name__})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}, line {e.lineno}, column {e.colno}: not JSON ({e.msg})") \
+            from None

@@ -13,6 +13,10 @@ from ..io import read_sensor as read_sensor
 from ..io import read_wave_record as read_wave_record
 from ..io import write_sensor as write_sensor
 from ..io import write_wave_record as write_wave_record
+from ..io.export import COLUMN_UNITS as COLUMN_UNITS
+from ..io.export import EXPORT_FORMATS as EXPORT_FORMATS
+from ..io.export import column_unit as column_unit
+from ..io.export import export_motion as export_motion
 from ._clock import ClockOffset as ClockOffset
 from ._clock import estimate_clock_offset as estimate_clock_offset
 from ._compare import AxisAgreement as AxisAgreement
@@ -21,10 +25,6 @@ from ._compare import bland_altman as bland_altman
 from ._compare import compare_with_sensor as compare_with_sensor
 from ._decay import FreeDecay as FreeDecay
 from ._decay import free_decay as free_decay
-from ._export import COLUMN_UNITS as COLUMN_UNITS
-from ._export import EXPORT_FORMATS as EXPORT_FORMATS
-from ._export import column_unit as column_unit
-from ._export import export_motion as export_motion
 from ._harmonic import HarmonicFit as HarmonicFit
 from ._harmonic import harmonic_fit as harmonic_fit
 from ._prism import point_track as point_track

@@ -190,27 +190,15 @@ def _sigma_rows(layout_name, pred, offsets, n_visible, interior):
     return rows
 
 
-def _write_csv(path, rows):
-    from .._fs import atomic_write_text
-
-    keys = list(rows[0].keys())
-    lines = [",".join(keys)]
-    for r in rows:
-        lines.append(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k])
-                              for k in keys))
-    return atomic_write_text(path, "\n".join(lines) + "\n")
-
-
 def run(args) -> int:
     import jax.numpy as jnp
 
     from .. import design
     from .._fs import names, staged_dir
-    from .._json import write_json
     from .._validate import check_camera, check_targets, positive
     from ..camera import Camera
     from ..design.figures import plot_layouts, plot_placement_map
-    from ..io import read_targets, write_targets
+    from ..io import read_targets, write_design_summary, write_sigmas, write_targets
     from ..motion import DOF_NAMES
     from ..plots import save_png
     from ..rotations import so3_log
@@ -343,8 +331,8 @@ def run(args) -> int:
                 print(f"Monte Carlo ({name}, {mc.n_valid} of {mc.n_trials} frames): empirical / "
                       f"predicted sigma " + ", ".join(f"{d} {mc.ratio[i]:.3f}"
                                                       for i, d in enumerate(DOF_NAMES)))
-        _write_csv(out / "sigmas.csv", rows)
-        write_json(out / "design.json", summary)
+        write_sigmas(out / "sigmas.csv", rows)
+        write_design_summary(out / "design.json", summary)
     print(f"wrote {args.out}/sigmas.csv, design.json, layout.png"
           + (", map.png, targets_optimised.csv" if layout is not None else ""))
     return 0

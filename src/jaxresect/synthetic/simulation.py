@@ -43,11 +43,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _compile
-from .._fs import atomic_write, atomic_write_text, prepare_output_dir
-from .._json import write_json
+from .._fs import atomic_write, prepare_output_dir
 from .._progress import Progress
 from .._rows import row_delay
-from ..io import write_observations, write_seeds, write_table, write_targets
+from ..io import (
+    write_hidden,
+    write_observations,
+    write_scene,
+    write_seeds,
+    write_table,
+    write_targets,
+)
 from .geometry import SceneGeometry, Visibility
 from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
 from .occlusion import Occluder, occluded_by, plan_occlusions
@@ -232,11 +238,11 @@ class Simulation:
         paths["true_observations"] = write_observations(
             out / "true_observations.csv", np.arange(self.n_frames), self.ids, self.xy,
             time=self.time, extra={"bias_x": self.bias[..., 0], "bias_y": self.bias[..., 1]})
-        lines = ["frame,id,reason"]
-        for k, j in zip(*np.nonzero(self.visibility != Visibility.VISIBLE)):
-            lines.append(f"{k},{self.ids[j]},{Visibility(self.visibility[k, j]).name.lower()}")
-        paths["hidden"] = atomic_write_text(out / "hidden.csv", "\n".join(lines) + "\n")
-        paths["scene"] = write_json(out / "scene.json", self.metadata())
+        frames, cols = np.nonzero(self.visibility != Visibility.VISIBLE)
+        paths["hidden"] = write_hidden(
+            out / "hidden.csv", frames, [self.ids[j] for j in cols],
+            [Visibility(self.visibility[k, j]).name.lower() for k, j in zip(frames, cols)])
+        paths["scene"] = write_scene(out / "scene.json", self.metadata())
         if progress:
             progress("files", 1, 1)
         return paths

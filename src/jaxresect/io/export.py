@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write
-from ..io import MOTION_COLUMNS, read_table, write_table
+from .tables import MOTION_COLUMNS, read_table, write_table
 
-__all__ = ["COLUMN_UNITS", "column_unit", "export_motion", "EXPORT_FORMATS"]
+__all__ = ["COLUMN_UNITS", "column_unit", "export_motion", "read_motion", "EXPORT_FORMATS"]
 
 EXPORT_FORMATS = ("csv", "npz", "mat")
 
@@ -123,3 +123,52 @@ def export_motion(table, path: str | os.PathLike, format: str | None = None) -> 
             savemat(fh, data, do_compression=True, oned_as="column")
 
     return atomic_write(path, write_mat)
+
+
+def read_motion(path: str | os.PathLike, format: str | None = None) -> dict[str, np.ndarray]:
+    """Read a motion table written by :func:`export_motion` (CSV, NPZ or MAT): its columns in
+    order, as float arrays (NaN where a frame is invalid), ``frame`` as int.  One-line
+    ``ValueError`` naming the file otherwise."""
+    path = Path(path)
+    fmt = (format or path.suffix.lstrip(".") or "csv").lower()
+    if fmt not in EXPORT_FORMATS:
+        fmt = "csv" if format is None else fmt
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"argument 'format': {format!r} is not one of {', '.join(EXPORT_FORMATS)}")
+    if fmt == "csv":
+        return read_table(path)
+    if not path.exists():
+        raise ValueError(f"{path}: motion table not found")
+    try:
+        if fmt == "npz":
+            with np.load(path, allow_pickle=False) as z:
+                names = [str(c) for c in z["columns"]]
+                cols = {c: np.asarray(z[c]) for c in names}
+        else:
+            try:
+                from scipy.io import loadmat
+            except ImportError:  # pragma: no cover - scipy is installed with the 'mat' extra
+                raise ValueError("MATLAB import needs SciPy: pip install 'jaxresect[mat]'") \
+                    from None
+            m = loadmat(path, simplify_cells=True)
+            names = [str(c) for c in np.atleast_1d(m["columns"])]
+            cols = {c: np.atleast_1d(np.asarray(m["motion"][c], float)) for c in names}
+    except ValueError as e:
+        if str(e).startswith("MATLAB"):
+            raise
+        raise ValueError(f"{path}: not a motion table in {fmt.upper()} format "
+                         f"({_first_line(e)})") from None
+    except (KeyError, OSError, EOFError) as e:
+        raise ValueError(f"{path}: not a motion table in {fmt.upper()} format "
+                         f"({type(e).__name__}: {_first_line(e)})") from None
+    n = {a.shape for a in cols.values()}
+    if len(n) != 1 or len(next(iter(n))) != 1:
+        raise ValueError(f"{path}: the columns are not one length")
+    if "frame" in cols:
+        cols["frame"] = cols["frame"].astype(int)
+    return cols
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__

@@ -1,0 +1,59 @@
+"""The design study's records (``jaxresect design``): ``sigmas.csv``, one row per layout and
+pose (``layout,pose``, the pose's offsets ``surge..yaw``, ``n_visible``, the predicted
+``sigma_<dof>`` of the 6DOF and ``sigma_<parameter>`` of the adjustment's parameters, angles in
+degrees), and ``design.json``, the study's summary."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .._fs import atomic_write_text
+from .._json import read_json, write_json
+from ._csv import _fmt, csv_number, csv_rows
+
+TEXT_COLUMNS = ("layout",)
+"""The columns of ``sigmas.csv`` that hold text (the others are numbers)."""
+
+
+def write_sigmas(path: str | os.PathLike, rows: list[dict]) -> Path:
+    """Write ``sigmas.csv`` from one dict per row (the same keys in every row, in order),
+    atomically."""
+    if not rows:
+        raise ValueError("argument 'rows': no rows to write")
+    keys = list(rows[0])
+    lines = [",".join(keys)]
+    for r in rows:
+        lines.append(",".join(str(r[k]) if k in TEXT_COLUMNS else _fmt(r[k]) for k in keys))
+    return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_sigmas(path: str | os.PathLike) -> dict[str, np.ndarray | list[str]]:
+    """Read ``sigmas.csv``: its columns by name (``layout`` a list of text, the others float
+    arrays, NaN for an empty cell)."""
+    path = Path(path)
+    header, rows = csv_rows(path, ("layout", "pose"), "design sigmas")
+    cols: dict[str, list] = {c: [] for c in header}
+    for line, row in rows:
+        for c in header:
+            text = row[c]
+            if c in TEXT_COLUMNS:
+                cols[c].append(text)
+            else:
+                cols[c].append(csv_number(path, line, c, text) if text else np.nan)
+    return {c: (v if c in TEXT_COLUMNS else np.asarray(v, float)) for c, v in cols.items()}
+
+
+def write_design_summary(path: str | os.PathLike, summary: dict) -> Path:
+    """Write ``design.json``, atomically (``null`` where a number is not finite)."""
+    return write_json(path, summary)
+
+
+def read_design_summary(path: str | os.PathLike) -> dict:
+    """Read ``design.json`` (a JSON object)."""
+    summary = read_json(path, "design summary")
+    if not isinstance(summary, dict):
+        raise ValueError(f"{path}: expected a JSON object, got {type(summary).__name__}")
+    return summary
