@@ -42,7 +42,13 @@ from ._chart import mean_chart
 from ._eager_derivative import at_eager_answer, is_traced
 from ._frames import bucket
 from .smoothing._map import MapSolution, _solve_core, _Start
-from .smoothing._measurement import Linearisation, _Data, _linearise_initial
+from .smoothing._measurement import (
+    Linearisation,
+    _linearise_initial,
+    record_data,
+    start_coordinates,
+    window_of,
+)
 from .smoothing.smoother import _frame_steps, smooth
 from .status import Status
 
@@ -188,33 +194,17 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     vR = jnp.asarray(valid)
     chart = mean_chart(jnp.where(vR[:, None, None], raw.R, jnp.eye(3)),
                        jnp.where(vR[:, None], raw.t, 0.0), vR, pivot)
-    pad = size - F
-
-    def padded(a, fill=0.0):
-        if pad == 0:
-            return a
-        return jnp.concatenate([a, jnp.full((pad,) + a.shape[1:], fill, a.dtype)], 0)
-
-    # frames without a pose (invalid, padded) stand at the chart's centre: coordinates 0, where
-    # every derivative is finite (the identity would be ~180 degrees from a camera's pose, where
-    # the rotation's logarithm is singular: NaN times a zero cotangent is still NaN)
-    vk = np.concatenate([valid, np.zeros(pad, bool)])
-    Rc = jax.lax.stop_gradient(chart.R_c)
-    tc = jax.lax.stop_gradient(chart.t_c)
-    Rw = jnp.where(vk[:, None, None], padded(jnp.where(vR[:, None, None], raw.R, Rc)), Rc)
-    tw = jnp.where(vk[:, None], padded(jnp.where(vR[:, None], raw.t, tc)), tc)
-    z0 = jnp.where(vk[:, None], jax.vmap(chart.from_pose)(Rw, tw), 0.0)
-    obs = jnp.where(jnp.asarray(w)[..., None], x, 0.0)
-    shared = X.ndim == 2
-    # one device: the tangent program is not sharded (the answer was, with ``devices``)
-    data = _Data(points=X if shared else padded(X), observed=padded(obs),
-                 weights=padded(jnp.asarray(w, dtype=float)), used=jnp.asarray(vk),
-                 camera=camera, sigma=sigma, robust=cfg.robust,
-                 distorted=cfg.distorted or camera.has_distortion,
-                 robust_scale=float(opts.robust_scale), shared_points=shared)
+    # the record and its start coordinates as the eager smoother builds them
+    # (jaxresect.smoothing._measurement: one builder), padded to ``size`` frames; one device
+    # (the tangent program is not sharded; the answer was, with ``devices``)
+    record = record_data(camera, X, x, jnp.asarray(w), valid, sigma, robust=cfg.robust,
+                         distorted=cfg.distorted or camera.has_distortion,
+                         robust_scale=opts.robust_scale)
+    data, z0 = window_of(record, start_coordinates(chart, raw.R, raw.t, valid), 0, F, size)
     L, nu, used, const, _, Rbar, y, _ = _linearise_initial(data, chart, z0, None)
     dt = 1.0 / cfg.fps
-    steps = None if cfg.steps is None else padded(jnp.asarray(cfg.steps.a), dt)
+    steps = None if cfg.steps is None else jnp.concatenate(
+        [jnp.asarray(cfg.steps.a), jnp.full(size - F, dt)])
     lin = Linearisation(L=L, nu=nu, used=used, constant=const, dt=dt, steps=steps)
     if learned:
         prior = _learned_prior(prior, y[:F], valid, Rbar, dt,
@@ -302,12 +292,7 @@ def _window(data, z0, steps, chart, prior, s_known, start: _Start, a, n_in, keep
         return jax.lax.dynamic_slice_in_dim(arr, a, size, 0)
 
     inside = jnp.arange(size) < n_in
-    used = part(data.used) & inside
-    d = eqx.tree_at(lambda q: (q.observed, q.weights, q.used), data,
-                    (part(data.observed), part(data.weights) * inside[:, None], used))
-    if not data.shared_points:
-        d = eqx.tree_at(lambda q: q.points, d, part(data.points))
-    zw = jnp.where(used[:, None], part(z0), 0.0)
+    d, zw = window_of(data, z0, a, n_in, size)
     L, nu, u, const, const_f, *_ = _linearise_initial(d, chart, zw, None)
     st = None if steps is None else jnp.where(inside, part(steps), dt)
     lin = Linearisation(L=L, nu=nu, used=u, constant=const, dt=dt, steps=st)

@@ -79,7 +79,9 @@ def csv_number(path, line, col, text, *, integer=False):
     return v
 
 
-def _fmt(v) -> str:
+def csv_cell(v) -> str:
+    """A number as a CSV cell: an int as is, a float to 10 significant digits, empty for
+    ``None`` or a number that is not finite."""
     if v is None:
         return ""
     if isinstance(v, (int, np.integer)):

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._fs import atomic_write_text
 from .._json import read_json, write_json
-from ._csv import _fmt, csv_number, csv_rows
+from ._csv import csv_cell, csv_number, csv_rows
 
 TEXT_COLUMNS = ("layout",)
 """The columns of ``sigmas.csv`` that hold text (the others are numbers)."""
@@ -26,7 +26,7 @@ def write_sigmas(path: str | os.PathLike, rows: list[dict]) -> Path:
     keys = list(rows[0])
     lines = [",".join(keys)]
     for r in rows:
-        lines.append(",".join(str(r[k]) if k in TEXT_COLUMNS else _fmt(r[k]) for k in keys))
+        lines.append(",".join(str(r[k]) if k in TEXT_COLUMNS else csv_cell(r[k]) for k in keys))
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write_text
-from ._csv import _fmt, csv_number, csv_rows
+from ._csv import csv_cell, csv_number, csv_rows
 
 DEFAULT_FPS = 29.97
 """The frame rate assumed when neither the file (a ``time`` column, the container) nor the user
@@ -62,7 +62,7 @@ def write_table(path, columns: dict[str, np.ndarray], order: tuple[str, ...] = M
         row = []
         for c in names:
             v = columns[c][i]
-            row.append("" if (bad and c not in keep) else _fmt(v))
+            row.append("" if (bad and c not in keep) else csv_cell(v))
         out.append(",".join(row))
     return atomic_write_text(path, "\n".join(out) + "\n")
 

@@ -28,7 +28,7 @@ def read_target_circles(path: str | os.PathLike):
     that are not circles), or ``None`` when the file has none.  One-line ``ValueError``
     naming the line and column: some of the columns without the others, a row with some of
     the four cells, a radius not positive, a zero normal."""
-    from .eccentricity import TargetCircles
+    from ..eccentricity import TargetCircles
 
     path = Path(path)
     header, rows = csv_rows(path, ("id", "X", "Y", "Z"), "targets")

@@ -7,6 +7,7 @@ built from the solution (:func:`_smoothed`)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax
@@ -20,7 +21,14 @@ from .._frames import bucket
 from ..camera import Camera
 from ..resection import Resection
 from ._map import MapSolution, _solve_core, _Start
-from ._measurement import Linearisation, _Data, _from_pose, _linearise_initial
+from ._measurement import (
+    Linearisation,
+    _Data,
+    _linearise_initial,
+    record_data,
+    start_coordinates,
+    window_of,
+)
 from .result import Smoothed, SmoothOptions
 
 
@@ -41,8 +49,8 @@ class _Record:
     raw: Resection
     """The per-frame resection."""
     poses: tuple[np.ndarray, np.ndarray]
-    """``raw``'s poses ``(R (F, 3, 3), t (F, 3))`` on the host, once: they start each
-    window's linearisation."""
+    """``raw``'s poses ``(R (F, 3, 3), t (F, 3))`` on the host, once: each window's
+    linearisation starts there."""
     chart: Chart
     sigma: float
     """The pixel noise of the measurements."""
@@ -66,32 +74,19 @@ class _Record:
     def n_devices(self) -> int:
         return 1 if self.mesh is None else self.mesh.devices.size
 
+    @functools.cached_property
+    def record(self) -> tuple[_Data, np.ndarray]:
+        """The whole record on the host, once: its data (:func:`record_data`) and each frame's
+        start coordinates (:func:`start_coordinates`, at the per-frame poses)."""
+        data = record_data(self.camera, self.points, self.observed, self.weights, self.valid,
+                           self.sigma, distorted=self.camera.has_distortion,
+                           robust=self.robust, robust_scale=self.options.robust_scale)
+        return data, start_coordinates(self.chart, *self.poses, self.valid)
+
     def window(self, a: int, e: int, size: int) -> tuple[_Data, jax.Array]:
         """Frames ``a .. e-1`` padded to ``size``, placed: the data and the initial pose
-        coordinates (the per-frame poses; 0, the chart's centre, where there is none)."""
-        pad = size - (e - a)
-
-        def padded(arr, fill=0.0):
-            arr = np.asarray(arr)
-            if pad == 0:
-                return arr
-            return np.concatenate([arr, np.full((pad,) + arr.shape[1:], fill, arr.dtype)], 0)
-
-        ww = self.weights[a:e]
-        obs = np.where(ww[..., None], self.observed[a:e], 0.0)
-        vk = padded(self.valid[a:e], False)
-        R_raw, t_raw = self.poses
-        Rw = np.where(vk[:, None, None], padded(R_raw[a:e]), np.eye(3))
-        tw = np.where(vk[:, None], padded(t_raw[a:e]), 0.0)
-        z0 = np.where(vk[:, None], np.asarray(_from_pose(self.chart, Rw, tw)), 0.0)
-        shared = self.points.ndim == 2
-        data = _Data(points=jnp.asarray(self.points) if shared else self.put(
-                         padded(self.points[a:e])),
-                     observed=self.put(padded(obs)), weights=self.put(padded(ww.astype(float))),
-                     used=self.put(vk), camera=self.camera, sigma=jnp.asarray(self.sigma),
-                     distorted=self.camera.has_distortion, robust=self.robust,
-                     robust_scale=float(self.options.robust_scale), shared_points=shared)
-        return data, self.put(z0)
+        coordinates (:func:`window_of`)."""
+        return window_of(*self.record, a, e - a, size, self.put)
 
     def window_steps(self, a: int, e: int, size: int):
         """The intervals of frames ``a .. e-1`` padded to ``size`` (at ``dt``), or None."""
