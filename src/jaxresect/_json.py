@@ -19,7 +19,7 @@ import numpy as np
 
 from ._fs import atomic_write_text
 
-__all__ = ["dumps", "jsonable", "read_json", "write_json"]
+__all__ = ["dumps", "jsonable", "read_json", "read_json_object", "write_json"]
 
 
 def jsonable(obj):
@@ -58,6 +58,17 @@ def dumps(obj, indent: int | None = 2) -> str:
 def write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> Path:
     """Write ``obj`` as JSON (see :func:`jsonable`) to ``path``, atomically."""
     return atomic_write_text(path, dumps(obj, indent=indent))
+
+
+def read_json_object(path: str | os.PathLike, kind: str, required: tuple[str, ...] = ()) -> dict:
+    """:func:`read_json` of a file that must hold a JSON object with the ``required`` keys."""
+    doc = read_json(path, kind)
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a JSON object, got {type(doc).__name__}")
+    for key in required:
+        if key not in doc:
+            raise ValueError(f"{path}: key {key!r} is missing")
+    return doc
 
 
 def read_json(path: str | os.PathLike, kind: str = "JSON file") -> object:

@@ -90,3 +90,15 @@ def csv_cell(v) -> str:
     if not math.isfinite(v):
         return ""
     return f"{v:.10g}"
+
+
+def unique_id(path, line: int, tid: str, seen: dict[str, int]) -> str:
+    """``tid``, recorded in ``seen`` (id -> line); a one-line error when it is empty or was
+    seen on an earlier line."""
+    if not tid:
+        raise ValueError(f"{path}, line {line}, column 'id': empty target id")
+    if tid in seen:
+        raise ValueError(f"{path}, line {line}, column 'id': duplicate target id {tid!r} "
+                         f"(first on line {seen[tid]})")
+    seen[tid] = line
+    return tid

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write_text
-from .._json import read_json, write_json
+from .._json import read_json_object, write_json
 from ._csv import csv_cell, csv_number, csv_rows
 
 TEXT_COLUMNS = ("layout",)
@@ -53,7 +53,4 @@ def write_design_summary(path: str | os.PathLike, summary: dict) -> Path:
 
 def read_design_summary(path: str | os.PathLike) -> dict:
     """Read ``design.json`` (a JSON object)."""
-    summary = read_json(path, "design summary")
-    if not isinstance(summary, dict):
-        raise ValueError(f"{path}: expected a JSON object, got {type(summary).__name__}")
-    return summary
+    return read_json_object(path, "design summary")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write_text
-from ._csv import csv_number, csv_rows
+from ._csv import csv_number, csv_rows, unique_id
 
 MAX_FRAME = 2**53
 """The largest frame number the readers accept (exactly representable as a float)."""
@@ -235,11 +235,7 @@ def read_seeds(path: str | os.PathLike, ids: list[str] | None = None,
         if known is not None and tid not in known:
             src = f" (not in {targets_path})" if targets_path else ""
             raise ValueError(f"{path}, line {line}, column 'id': unknown target id {tid!r}{src}")
-        if tid in seen:
-            raise ValueError(f"{path}, line {line}, column 'id': duplicate target id {tid!r} "
-                             f"(first on line {seen[tid]})")
-        seen[tid] = line
-        out_ids.append(tid)
+        out_ids.append(unique_id(path, line, tid, seen))
         pts.append([csv_number(path, line, "x", r["x"]), csv_number(path, line, "y", r["y"])])
     if not out_ids:
         raise ValueError(f"{path}: no seeds (only a header)")

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write_text
-from .._json import read_json, write_json
+from .._json import read_json_object, write_json
 from ._csv import csv_number, csv_rows
 
 HIDDEN_COLUMNS = ("frame", "id", "reason")
@@ -57,10 +57,4 @@ def write_scene(path: str | os.PathLike, metadata: dict) -> Path:
 
 def read_scene(path: str | os.PathLike) -> dict:
     """Read ``scene.json``: a JSON object with at least ``fps`` and ``n_frames``."""
-    meta = read_json(path, "scene file")
-    if not isinstance(meta, dict):
-        raise ValueError(f"{path}: expected a JSON object, got {type(meta).__name__}")
-    for key in ("fps", "n_frames"):
-        if key not in meta:
-            raise ValueError(f"{path}: key {key!r} is missing")
-    return meta
+    return read_json_object(path, "scene file", ("fps", "n_frames"))

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .._fs import atomic_write_text
-from ._csv import csv_number, csv_rows
+from ._csv import csv_number, csv_rows, unique_id
 
 SIGMA_COLUMNS = ("sX", "sY", "sZ")
 """Optional columns of a targets file: the survey's standard deviations of ``X, Y, Z`` (m)."""
@@ -88,13 +88,7 @@ def _read_targets(path: Path):
     ids, pts, seen = [], [], {}
     for line, r in rows:
         tid = r["id"]
-        if not tid:
-            raise ValueError(f"{path}, line {line}, column 'id': empty target id")
-        if tid in seen:
-            raise ValueError(f"{path}, line {line}, column 'id': duplicate target id {tid!r} "
-                             f"(first on line {seen[tid]})")
-        seen[tid] = line
-        ids.append(tid)
+        ids.append(unique_id(path, line, tid, seen))
         pts.append([csv_number(path, line, c, r[c]) for c in ("X", "Y", "Z")])
         if have:
             row = []

@@ -281,8 +281,10 @@ def smooth_resection(camera: Camera, object_points, image_points, resection: Res
                      fps: float, prior: AbstractPrior | str | None = "auto", times=None,
                      robust=None, sigma_px=None, devices=None, chunk_frames=None, overlap=None,
                      progress=None) -> Smoothed:
-    """The smoothing pass of the pipeline and the CLI: :func:`smooth` started from an existing
-    per-frame ``resection``; ``prior`` is a :class:`~jaxresect.priors.AbstractPrior`, a name of
+    """:func:`smooth` started from an existing per-frame ``resection``, with a video
+    container's time stamps as they come (what the pipeline, ``jaxresect resect --smooth``
+    and the rolling-shutter correction's smoothed velocities call); ``prior`` is a
+    :class:`~jaxresect.priors.AbstractPrior`, a name of
     :data:`~jaxresect.priors.PRIOR_NAMES` or ``"auto"``/``None`` (the default prior).
     ``times`` (seconds per frame, the container's time stamps), when given, are
     :func:`smooth`'s: the prior steps through the true intervals (dropped frames, a variable
