@@ -408,9 +408,18 @@ def test_export_csv_npz_mat_round_trip(tmp_path):
         for c in names:
             np.testing.assert_array_equal(got[c], z[c])
             np.testing.assert_allclose(got[c], back[c], rtol=1e-9, atol=0)
+    # a torn copy, another NumPy file under the name, garbage: one line each, no traceback
+    whole = (tmp_path / "m.npz").read_bytes()
+    (tmp_path / "torn.npz").write_bytes(whole[:len(whole) // 2])
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match=r"bad.npz: not a motion table in NPZ format"):
-        read_motion(tmp_path / "bad.npz")
+    (tmp_path / "bad.mat").write_bytes(b"garbage")
+    for name in ("torn.npz", "array.npz", "bad.npz", "bad.mat"):
+        with pytest.raises(ValueError, match=rf"{name}: not a motion table in") as e:
+            read_motion(tmp_path / name)
+        assert "\n" not in str(e.value)
+    assert read_motion(tmp_path / "m.csv")["frame"].dtype.kind == "i"
     with pytest.raises(ValueError, match="'format'"):
         export_motion(cols, tmp_path / "m.xyz", "xlsx")
 

@@ -111,11 +111,15 @@ def test_simulator_and_design_records_roundtrip_and_errors(tmp_path):
         io.read_hidden(p)
     rows = [{"layout": "given", "pose": k, "heave": 0.1 * k, "n_visible": 6,
              "sigma_heave": 1.234567890123e-4 * (k + 1)} for k in range(3)]
-    rows[1]["sigma_heave"] = float("nan")           # an empty cell, read back as NaN
-    s = io.read_sigmas(io.write_sigmas(tmp_path / "sigmas.csv", rows))
+    rows[1]["sigma_heave"] = float("nan")
+    rows[2]["heave"] = float("inf")                 # a singular pose's sigma: kept as inf
+    p = io.write_sigmas(tmp_path / "sigmas.csv", rows)
+    assert p.read_text().splitlines()[2:] == ["given,1,0.1,6,nan", "given,2,inf,6,0.000370370367"]
+    s = io.read_sigmas(p)
     assert s["layout"] == ["given"] * 3 and s["pose"].tolist() == [0, 1, 2]
     np.testing.assert_allclose(s["sigma_heave"], [1.234567890e-4, np.nan, 3.703703670e-4],
                                rtol=1e-9)
+    assert s["heave"][2] == np.inf
     (tmp_path / "sigmas.csv").write_text("layout,pose,sigma_heave\ngiven,0,abc\n")
     with pytest.raises(ValueError, match=r"sigmas.csv, line 2, column 'sigma_heave'"):
         io.read_sigmas(tmp_path / "sigmas.csv")

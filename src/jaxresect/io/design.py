@@ -12,7 +12,7 @@ import numpy as np
 
 from .._fs import atomic_write_text
 from .._json import read_json_object, write_json
-from ._csv import csv_cell, csv_number, csv_rows
+from ._csv import csv_rows
 
 TEXT_COLUMNS = ("layout",)
 """The columns of ``sigmas.csv`` that hold text (the others are numbers)."""
@@ -26,13 +26,29 @@ def write_sigmas(path: str | os.PathLike, rows: list[dict]) -> Path:
     keys = list(rows[0])
     lines = [",".join(keys)]
     for r in rows:
-        lines.append(",".join(str(r[k]) if k in TEXT_COLUMNS else csv_cell(r[k]) for k in keys))
+        lines.append(",".join(str(r[k]) if k in TEXT_COLUMNS else _cell(r[k]) for k in keys))
     return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _cell(v) -> str:
+    """A number of ``sigmas.csv``: an int as is, a float to 10 digits, ``inf`` for a sigma of
+    an unobservable direction (a singular pose) and ``nan`` kept as written."""
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    return f"{float(v):.10g}"
+
+
+def _number(path, line, col, text) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not a number") \
+            from None
 
 
 def read_sigmas(path: str | os.PathLike) -> dict[str, np.ndarray | list[str]]:
     """Read ``sigmas.csv``: its columns by name (``layout`` a list of text, the others float
-    arrays, NaN for an empty cell)."""
+    arrays; ``inf``, ``nan`` and an empty cell (NaN) are read as written)."""
     path = Path(path)
     header, rows = csv_rows(path, ("layout", "pose"), "design sigmas")
     cols: dict[str, list] = {c: [] for c in header}
@@ -42,7 +58,7 @@ def read_sigmas(path: str | os.PathLike) -> dict[str, np.ndarray | list[str]]:
             if c in TEXT_COLUMNS:
                 cols[c].append(text)
             else:
-                cols[c].append(csv_number(path, line, c, text) if text else np.nan)
+                cols[c].append(_number(path, line, c, text) if text else np.nan)
     return {c: (v if c in TEXT_COLUMNS else np.asarray(v, float)) for c, v in cols.items()}
 
 

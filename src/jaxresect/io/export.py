@@ -136,7 +136,10 @@ def read_motion(path: str | os.PathLike, format: str | None = None) -> dict[str,
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"argument 'format': {format!r} is not one of {', '.join(EXPORT_FORMATS)}")
     if fmt == "csv":
-        return read_table(path)
+        cols = read_table(path)
+        if "frame" in cols:
+            cols["frame"] = cols["frame"].astype(int)
+        return cols
     if not path.exists():
         raise ValueError(f"{path}: motion table not found")
     try:
@@ -148,17 +151,14 @@ def read_motion(path: str | os.PathLike, format: str | None = None) -> dict[str,
             try:
                 from scipy.io import loadmat
             except ImportError:  # pragma: no cover - scipy is installed with the 'mat' extra
-                raise ValueError("MATLAB import needs SciPy: pip install 'jaxresect[mat]'") \
+                raise _NeedsScipy("MATLAB import needs SciPy: pip install 'jaxresect[mat]'") \
                     from None
             m = loadmat(path, simplify_cells=True)
             names = [str(c) for c in np.atleast_1d(m["columns"])]
             cols = {c: np.atleast_1d(np.asarray(m["motion"][c], float)) for c in names}
-    except ValueError as e:
-        if str(e).startswith("MATLAB"):
-            raise
-        raise ValueError(f"{path}: not a motion table in {fmt.upper()} format "
-                         f"({_first_line(e)})") from None
-    except (KeyError, OSError, EOFError) as e:
+    except _NeedsScipy:
+        raise
+    except Exception as e:  # noqa: BLE001 - numpy's and scipy's errors of a bad file vary
         raise ValueError(f"{path}: not a motion table in {fmt.upper()} format "
                          f"({type(e).__name__}: {_first_line(e)})") from None
     n = {a.shape for a in cols.values()}
@@ -167,6 +167,10 @@ def read_motion(path: str | os.PathLike, format: str | None = None) -> dict[str,
     if "frame" in cols:
         cols["frame"] = cols["frame"].astype(int)
     return cols
+
+
+class _NeedsScipy(ValueError):
+    pass
 
 
 def _first_line(e: BaseException) -> str:
