@@ -179,7 +179,7 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     w = held.w
     X = jnp.asarray(X, dtype=float)
     x = jnp.asarray(x, dtype=float)
-    F, n = x.shape[:2]
+    F = x.shape[0]
     valid = cfg.valid.a
     # the per-frame minima: the eager poses, differentiated through the implicit function
     # theorem there (the final eager adjustment is plain least squares on the fitted targets)

@@ -61,9 +61,9 @@ def csv_rows(path: Path, required: tuple[str, ...], kind: str):
     return header, rows
 
 
-def csv_number(path, line, col, text, *, integer=False):
-    """The finite number (``integer``: the integer) a cell holds; errors name the file, the
-    line and the column."""
+def csv_number(path, line, col, text, *, integer=False, finite=True):
+    """The finite number (``integer``: the integer; ``finite=False``: also ``inf``/``nan``) a
+    cell holds; errors name the file, the line and the column."""
     try:
         if integer:
             v = float(text)
@@ -74,7 +74,7 @@ def csv_number(path, line, col, text, *, integer=False):
     except ValueError:
         want = "an integer" if integer else "a number"
         raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not {want}") from None
-    if not math.isfinite(v):
+    if finite and not math.isfinite(v):
         raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not finite")
     return v
 

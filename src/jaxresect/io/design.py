@@ -12,7 +12,7 @@ import numpy as np
 
 from .._fs import atomic_write_text
 from .._json import read_json_object, write_json
-from ._csv import csv_rows
+from ._csv import csv_number, csv_rows
 
 TEXT_COLUMNS = ("layout",)
 """The columns of ``sigmas.csv`` that hold text (the others are numbers)."""
@@ -38,14 +38,6 @@ def _cell(v) -> str:
     return f"{float(v):.10g}"
 
 
-def _number(path, line, col, text) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise ValueError(f"{path}, line {line}, column {col!r}: {text!r} is not a number") \
-            from None
-
-
 def read_sigmas(path: str | os.PathLike) -> dict[str, np.ndarray | list[str]]:
     """Read ``sigmas.csv``: its columns by name (``layout`` a list of text, the others float
     arrays; ``inf``, ``nan`` and an empty cell (NaN) are read as written)."""
@@ -58,7 +50,8 @@ def read_sigmas(path: str | os.PathLike) -> dict[str, np.ndarray | list[str]]:
             if c in TEXT_COLUMNS:
                 cols[c].append(text)
             else:
-                cols[c].append(_number(path, line, c, text) if text else np.nan)
+                cols[c].append(csv_number(path, line, c, text, finite=False) if text
+                               else np.nan)
     return {c: (v if c in TEXT_COLUMNS else np.asarray(v, float)) for c, v in cols.items()}
 
 

@@ -68,6 +68,16 @@ def _columns(table) -> dict[str, np.ndarray]:
     return {k: out[k] for k in names}
 
 
+def _format(path: Path, format: str | None) -> str:
+    """``format``, else the suffix of ``path`` (CSV when it is none of :data:`EXPORT_FORMATS`)."""
+    fmt = (format or path.suffix.lstrip(".") or "csv").lower()
+    if format is None and fmt not in EXPORT_FORMATS:
+        fmt = "csv"
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"argument 'format': {format!r} is not one of {', '.join(EXPORT_FORMATS)}")
+    return fmt
+
+
 def export_motion(table, path: str | os.PathLike, format: str | None = None) -> Path:
     """Write a motion table as CSV, NPZ or MAT, atomically.
 
@@ -83,11 +93,7 @@ def export_motion(table, path: str | os.PathLike, format: str | None = None) -> 
         none of these).
     """
     path = Path(path)
-    fmt = (format or path.suffix.lstrip(".") or "csv").lower()
-    if format is None and fmt not in EXPORT_FORMATS:
-        fmt = "csv"
-    if fmt not in EXPORT_FORMATS:
-        raise ValueError(f"argument 'format': {format!r} is not one of {', '.join(EXPORT_FORMATS)}")
+    fmt = _format(path, format)
     cols = _columns(table)
     names = list(cols)
     units = [column_unit(c) for c in names]
@@ -130,11 +136,7 @@ def read_motion(path: str | os.PathLike, format: str | None = None) -> dict[str,
     order, as float arrays (NaN where a frame is invalid), ``frame`` as int.  One-line
     ``ValueError`` naming the file otherwise."""
     path = Path(path)
-    fmt = (format or path.suffix.lstrip(".") or "csv").lower()
-    if fmt not in EXPORT_FORMATS:
-        fmt = "csv" if format is None else fmt
-    if fmt not in EXPORT_FORMATS:
-        raise ValueError(f"argument 'format': {format!r} is not one of {', '.join(EXPORT_FORMATS)}")
+    fmt = _format(path, format)
     if fmt == "csv":
         cols = read_table(path)
         if "frame" in cols:

@@ -41,9 +41,9 @@ def read_hidden(path: str | os.PathLike) -> Hidden:
     frames, ids, reasons = [], [], []
     _, rows = csv_rows(path, HIDDEN_COLUMNS, "hidden-targets")
     for line, row in rows:
-        frames.append(int(csv_number(path, line, "frame", row["frame"], integer=True)))
+        frames.append(csv_number(path, line, "frame", row["frame"], integer=True))
         for col, into in (("id", ids), ("reason", reasons)):
-            text = row[col].strip()
+            text = row[col]   # csv_rows strips the cells
             if not text:
                 raise ValueError(f"{path}, line {line}, column {col!r}: empty")
             into.append(text)

@@ -175,19 +175,20 @@ def start_coordinates(chart: Chart, R, t, used):
     """``(F, 6)``: each frame's per-frame pose in the chart's coordinates, where the windows'
     linearisations start; 0 (the chart's centre) where ``used`` is False.  Host arrays give a
     host answer (computed at the bucketed frame count: one compiled shape per bucket)."""
-    Rc, tc = jax.lax.stop_gradient((chart.R_c, chart.t_c))
     if isinstance(R, np.ndarray):
+        Rc, tc = np.asarray(chart.R_c), np.asarray(chart.t_c)
         F = R.shape[0]
         pad = _frames.bucket(F) - F
         u = np.concatenate([np.asarray(used, bool), np.zeros(pad, bool)])
         Rw = np.concatenate([np.asarray(R, float), np.zeros((pad, 3, 3))])
         tw = np.concatenate([np.asarray(t, float), np.zeros((pad, 3))])
-        Rw = np.where(u[:, None, None], Rw, np.asarray(Rc))
-        tw = np.where(u[:, None], tw, np.asarray(tc))
+        Rw = np.where(u[:, None, None], Rw, Rc)
+        tw = np.where(u[:, None], tw, tc)
         return np.where(u[:, None], np.asarray(_from_pose(chart, Rw, tw)), 0.0)[:F]
     # frames without a pose stand at the chart's centre, where every derivative is finite (a
     # pose ~180 degrees from a camera's would make the rotation's logarithm singular: NaN
     # times a zero cotangent is still NaN)
+    Rc, tc = jax.lax.stop_gradient((chart.R_c, chart.t_c))
     u = jnp.asarray(used)
     Rw = jnp.where(u[:, None, None], R, Rc)
     tw = jnp.where(u[:, None], t, tc)
