@@ -94,8 +94,8 @@ def test_free_interior_matches_the_adjustment_linearisation(scene):
     @jax.jit
     def adjustment_covariance(frame, k):
         y = jnp.zeros(9)
-        r, J = adj.linearise(setup, y, frame, k)
-        cov_y, *_ = adj.precision(J, r, frame.weights, SIGMA)
+        r, JT = adj.jacobian_t(setup, y, frame, k)
+        cov_y, *_ = adj.precision(JT, r, frame.weights, SIGMA)
         _, G = adj.parameters_jacobian(setup, y, frame, k)
         return G @ cov_y @ G.T
 

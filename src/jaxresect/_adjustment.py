@@ -9,12 +9,13 @@ moves the image by about ``UNIT`` pixels:
 * projection centre: ``X0 = X0_start + UNIT * y[3:6] * depth / f`` (metres);
 * interior orientation (self-calibrating mode): ``f, x0, y0`` corrections of ``UNIT * y`` px.
 
-Residuals ``v = observed - model`` are photogrammetric image coordinates in pixels.  With
-``UNIT = 32`` the normal matrix is ~1000 times Levenberg-Marquardt's initial damping (1), so the
-first steps are nearly Gauss-Newton steps; the termination norm measures both the step and the
-change of the residuals in pixels (:class:`PixelNorm`).  The solver is
-``optimistix.LevenbergMarquardt`` with the :class:`~jaxresect._linalg.NormalCholesky` linear
-solver, ``throw=False``: every frame keeps its own result code.
+Residuals ``v = observed - model`` are photogrammetric image coordinates in pixels.  The B
+matrix comes from forward-mode autodiff, by the chain rule through the camera frame
+(:func:`jacobian_t`).  The solver is the Levenberg-Marquardt loop of
+:mod:`jaxresect._levenberg_marquardt` on the normal equations (its initial damping 1e-6 of the
+normal matrix's largest diagonal element: the first steps are nearly Gauss-Newton steps); a
+frame has converged when the Gauss-Newton step still open would move the residuals by less
+than ``tol`` pixels (``|J s|``).  Every frame keeps its own result code.
 """
 
 from __future__ import annotations
@@ -24,12 +25,12 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jaxtyping import Array, Float
 
+from . import _levenberg_marquardt as _lm
 from . import _linalg as _la
 from . import _robust
-from .collinearity import collinearity_points
+from .collinearity import camera_frame, collinearity_points, image_of
 from .rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
 from .status import Status
 
@@ -49,11 +50,11 @@ class Setup(eqx.Module):
     """Apply the camera's distortion model (``False`` for an ideal camera: cheaper)."""
     robust: str | None = eqx.field(static=True, default=None)
     """``None``, ``"huber"`` or ``"cauchy"``."""
-    tol: float = eqx.field(static=True, default=3e-3)
-    """Stop when the last accepted step moved every unknown by less than this and changed
-    every residual by less than this (pixels: the unknowns are scaled to pixels too)."""
+    tol: float = eqx.field(static=True, default=1e-3)
+    """Converged when the Gauss-Newton step still open would move the residuals by less than
+    this (``|J s|``, pixels)."""
     max_steps: int = eqx.field(static=True, default=50)
-    """Iteration limit of Levenberg-Marquardt (accepted and rejected steps)."""
+    """Evaluations of the residuals and their Jacobian allowed (the start's included)."""
 
 
 class Frame(eqx.Module):
@@ -134,6 +135,49 @@ def residuals(setup: Setup, y, frame: Frame, k: Constants, robust: bool = True):
     return r.T.reshape(-1)
 
 
+def jacobian(setup: Setup, y, frame: Frame, k: Constants):
+    """Non-robust residuals ``r (2n,)`` and their Jacobian ``J (2n, k)`` at ``y`` (the B matrix
+    in the scaled unknowns): :func:`jacobian_t` transposed."""
+    r, JT = jacobian_t(setup, y, frame, k)
+    return r, JT.T
+
+
+def jacobian_t(setup: Setup, y, frame: Frame, k: Constants):
+    """Non-robust residuals ``r (2n,)`` and the transposed Jacobian ``J^T (k, 2n)`` at ``y``, by
+    the chain rule through the camera frame.
+
+    Forward-mode autodiff runs twice on small pieces instead of once through the whole model:
+    through :func:`orientation` (per frame: ``dM/dy``, ``dX0/dy``, ``d(f, x0, y0)/dy``) and,
+    one tangent per unknown, through the image formation of each point
+    (:func:`~jaxresect.collinearity.image_of`); between them the camera-frame coordinates'
+    derivative ``d(M (X - X0)) = dM (X - X0) - M dX0`` is formed directly.  Equal to
+    :func:`jax.jacfwd` of :func:`residuals` (tests/test_adjustment.py) at two thirds of its
+    cost; the unknowns as the
+    leading axis keep the normal equations' sums over the points contiguous.
+    """
+    ny = y.shape[0]
+
+    def orient(yy):
+        M, X0, (f, x0, y0) = orientation(setup, yy, frame, k)
+        return M, X0, jnp.stack([f, x0, y0])
+
+    (M, X0, interior), lin = jax.linearize(orient, y)
+    dM, dX0, dI = jax.vmap(lin)(jnp.eye(ny, dtype=y.dtype))  # (k, 3, 3), (k, 3), (k, 3)
+    d = frame.points - X0
+    UVW = camera_frame(M, X0, frame.points)
+    MdX0 = dX0 @ M.T  # (k, 3)
+    dUVW = jnp.stack([dM[:, i, 0, None] * d[:, 0] + dM[:, i, 1, None] * d[:, 1]
+                      + dM[:, i, 2, None] * d[:, 2] - MdX0[:, i, None]
+                      for i in range(3)], 1)  # (k, 3, n)
+    dist = k.dist if setup.distorted else None
+    model, lin_img = jax.linearize(
+        lambda uvw, ii: image_of(uvw, ii[0], ii[1], ii[2], k.aspect, dist), UVW, interior)
+    dmodel = jax.vmap(lin_img)(dUVW, dI)  # (k, 2, n)
+    w = frame.weights
+    r = (frame.observed.T - model) * w
+    return r.reshape(-1), (-dmodel * w).reshape(ny, -1)
+
+
 class Solved(eqx.Module):
     """The outcome of one frame's adjustment."""
 
@@ -149,28 +193,39 @@ class Solved(eqx.Module):
     """The minimised objective: ``cost``, or the sum of the robust losses."""
 
 
-def solve(setup: Setup, frame: Frame, k: Constants, y0=None) -> Solved:
-    """Levenberg-Marquardt on one frame, from ``y0`` (default: the approximate values)."""
+def system(setup: Setup, y, frame: Frame, k: Constants) -> _lm.Normal:
+    """The minimised objective at ``y`` and its normal equations: the residuals and the B
+    matrix of :func:`jacobian_t`, robust-rescaled (their exact derivative) when robust."""
+    r, JT = jacobian_t(setup, y, frame, k)
+    if setup.robust is not None:
+        n = frame.weights.shape[0]
+        rescale = lambda rr: _robust_rescale(  # noqa: E731
+            setup.robust, rr.reshape(2, n).T, frame.weights, k.robust_scale).T.reshape(-1)
+        r, lin = jax.linearize(rescale, r)
+        JT = jax.vmap(lin)(JT)
+    return _lm.Normal.of(r, JT)
+
+
+def solve(setup: Setup, frame: Frame, k: Constants, y0=None, max_steps=None) -> Solved:
+    """Levenberg-Marquardt on one frame (:mod:`jaxresect._levenberg_marquardt`), from ``y0``
+    (default: the approximate values), for at most ``max_steps`` evaluations (default
+    ``setup.max_steps``; may be traced)."""
     n_unknown = len(setup.free)
     y0 = jnp.zeros(n_unknown, frame.points.dtype) if y0 is None else y0
-    solver = optx.LevenbergMarquardt(rtol=0.0, atol=setup.tol, norm=PixelNorm(n_unknown),
-                                     linear_solver=_la.NormalCholesky())
-    fn = lambda y, args: residuals(setup, y, *args)  # noqa: E731
-    sol = optx.least_squares(fn, solver, y0, args=(frame, k), max_steps=setup.max_steps,
-                             throw=False)
-    y = sol.value
+    sol = _lm.levenberg_marquardt(lambda yy: system(setup, yy, frame, k), y0, tol=setup.tol,
+                                  max_steps=setup.max_steps if max_steps is None else max_steps)
+    y = sol.y
     r = residuals(setup, y, frame, k, robust=False)
-    ok = sol.result == optx.RESULTS.successful
-    finite = jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(r))
+    finite = sol.finite & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(r))
     status = jnp.where(~finite, Status.DEGENERATE_GEOMETRY,
-                       jnp.where(ok, Status.OK, Status.NO_CONVERGENCE))
+                       jnp.where(sol.converged, Status.OK, Status.NO_CONVERGENCE))
     y = jnp.where(finite, y, 0.0)
     if setup.robust is None:
         objective = jnp.sum(r * r)
     else:
         rr = residuals(setup, y, frame, k, robust=True)
         objective = jnp.sum(rr * rr)
-    return Solved(y=y, status=status.astype(jnp.int32), steps=sol.stats["num_steps"],
+    return Solved(y=y, status=status.astype(jnp.int32), steps=sol.steps,
                   cost=jnp.where(finite, jnp.sum(r * r), jnp.inf),
                   objective=jnp.where(finite & jnp.isfinite(objective), objective, jnp.inf))
 
@@ -208,13 +263,13 @@ class Refined(eqx.Module):
 
 
 def refine(setup: Setup, k: Constants, points, observed, weights, R0, t0,
-           interior0=None) -> Refined:
-    """Levenberg-Marquardt for at most ``setup.max_steps`` steps from the OpenCV pose
-    ``(R0, t0)``; returns the OpenCV pose reached.  Called again from that pose, it continues
-    (the whole-video solve runs every frame in short rounds, so a batch never waits for its
-    slowest frame)."""
+           interior0=None, max_steps=None) -> Refined:
+    """Levenberg-Marquardt for at most ``max_steps`` evaluations (default ``setup.max_steps``)
+    from the OpenCV pose ``(R0, t0)``; returns the OpenCV pose reached.  Called again from
+    that pose, it continues (the whole-video solve runs every frame in short rounds, so a
+    batch never waits for its slowest frame)."""
     frame = frame_at(R0, t0, points, observed, weights, interior0)
-    sol = solve(setup, frame, k)
+    sol = solve(setup, frame, k, max_steps=max_steps)
     R, t = pose_opencv(setup, sol.y, frame, k)
     _, _, (f, x0, y0) = orientation(setup, sol.y, frame, k)
     status = jnp.where((sol.status == Status.OK) & ~depth_ok(setup, sol.y, frame, k),
@@ -261,50 +316,26 @@ def _at_optimum_jvp(setup, primals, tangents):
     return y0, -(Hinv @ dg)
 
 
-class PixelNorm(eqx.Module):
-    """Max norm in pixels, for the termination test of Levenberg-Marquardt.
-
-    optimistix applies one norm to the last step (the unknowns, ``n_unknown`` entries, in units
-    of ``UNIT`` pixels) and to the change of the residuals (``2n`` entries, pixels); this norm
-    converts the former to pixels, so ``atol`` is a tolerance in pixels for both.
-    """
-
-    n_unknown: int = eqx.field(static=True)
-
-    def __call__(self, x):
-        x = jnp.asarray(x)
-        scale = UNIT if x.size == self.n_unknown else 1.0
-        return scale * jnp.max(jnp.abs(x))
-
-
 def safe_sqrt(x):
     """``sqrt(max(x, 0))`` whose derivative is finite at 0 (zero there)."""
     pos = x > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
-def linearise(setup: Setup, y, frame: Frame, k: Constants):
-    """Residuals ``r (2n,)`` and their Jacobian ``J (2n, k)`` (non-robust) at ``y``: the seeds'
-    B matrix in the scaled unknowns, by forward-mode autodiff."""
-    f = lambda yy: residuals(setup, yy, frame, k, robust=False)  # noqa: E731
-    r, lin = jax.linearize(f, y)
-    J = jax.vmap(lin, out_axes=-1)(jnp.eye(y.shape[0], dtype=y.dtype))
-    return r, J
-
-
-def precision(J, r, weights, sigma_px=None):
-    """The adjustment report of one frame from its linearisation at the solution.
+def precision(JT, r, weights, sigma_px=None):
+    """The adjustment report of one frame from its linearisation at the solution (``JT``: the
+    transposed Jacobian, :func:`jacobian_t`).
 
     Returns ``(cov_y, sigma0, redundancy, ok, gn_step)``: the covariance of the unknowns
     (units of ``UNIT`` px, squared), the a-posteriori standard deviation of unit weight
     ``sigma0`` (pixels), the redundancy ``2 n_visible - n_unknowns``, whether the normal matrix
-    was regular, and the largest component of the Gauss-Newton step still open at ``y``
-    (pixels; the stationarity test).  With ``sigma_px`` (a-priori pixel noise) the covariance
-    is scaled by
-    ``sigma_px^2`` instead of ``sigma0^2``.
+    was regular, and how far the Gauss-Newton step still open at ``y`` would move the
+    residuals, ``|J s|`` (pixels; the stationarity test).  With ``sigma_px`` (a-priori pixel
+    noise) the covariance is scaled by ``sigma_px^2`` instead of ``sigma0^2``.
     """
-    N = jnp.sum(J[:, :, None] * J[:, None, :], axis=0)
-    redundancy = 2 * jnp.sum(weights) - J.shape[1]
+    normal = _lm.Normal.of(r, JT)
+    N = normal.N
+    redundancy = 2 * jnp.sum(weights) - JT.shape[0]
     sigma0 = safe_sqrt(jnp.sum(r * r) / jnp.maximum(redundancy, 1))
     # a singular system (too few points, a frame that failed) is replaced by the identity before
     # the inversion, so that no derivative through it is ever NaN; ``ok`` reports it
@@ -314,8 +345,9 @@ def precision(J, r, weights, sigma_px=None):
     Ninv, ok = _la.spd_inverse(jnp.where(regular, N, jnp.eye(N.shape[0], dtype=N.dtype)))
     ok = ok & regular
     s2 = sigma0 ** 2 if sigma_px is None else jnp.asarray(sigma_px) ** 2
-    # the Gauss-Newton step still open at y, in pixels (0 at an exact minimum)
-    gn_step = UNIT * jnp.max(jnp.abs(Ninv @ jnp.sum(J * r[:, None], axis=0)))
+    # the Gauss-Newton step still open at y moves the residuals by |J s| = sqrt(g^T N^-1 g)
+    # pixels (0 at an exact minimum)
+    gn_step = safe_sqrt(jnp.dot(normal.g, Ninv @ normal.g))
     return Ninv * s2, sigma0, redundancy, ok & (redundancy > 0), gn_step
 
 
@@ -370,7 +402,7 @@ def planar_flip(R0, t0, points, w):
     wsum = jnp.maximum(jnp.sum(w), 1.0)
     c = jnp.sum(points * w[:, None], 0) / wsum
     A = (points - c) * w[:, None]
-    _, V = _la.eigh3(jnp.sum(A[:, :, None] * A[:, None, :], axis=0))
+    _, V = _la.eigh3(_la.gram(A))
     normal = R0 @ V[:, 0]
     centre = R0 @ c + t0
     v = centre / jnp.linalg.norm(centre)

@@ -102,17 +102,38 @@ def _rebuild(out, leaves):
     return out(*leaves)
 
 
+_keys: dict = {}
+
+
 def _key(name: str, statics, leaves: list, treedef) -> str | None:
     """The entry's key for arguments ``leaves`` (arrays or ``jax.ShapeDtypeStruct``s with a
-    sharding), or ``None`` when there is none that lasts past this process."""
+    sharding), or ``None`` when there is none that lasts past this process.
+
+    Remembered for the same statics object (by identity: two equal configurations may still
+    differ in type), the arguments' structure and their shapes, dtypes and layouts: the texts
+    and hash cost ~1 ms a call, and the whole-video solve calls each kernel once per 256-frame
+    chunk with one statics object."""
     devices = leaves[0].sharding.device_set if leaves else None
     if leaves and not devices:
         # seen in several benchmark runs on 2026-12-21, then not reproduced: an input whose
         # sharding named no device; the caller then runs its plain jit, as for traced inputs
         return None
     platform = next(iter(devices)).platform if leaves else "cpu"
-    avals = ";".join(f"{a.shape}:{a.dtype}:{int(a.weak_type)}{_sharding_text(a)}"
-                     for a in leaves)
+    layout = tuple((a.shape, a.dtype, a.weak_type, _sharding_text(a)) for a in leaves)
+    memo = (name, id(statics), treedef, layout, platform)
+    known = _keys.get(memo)
+    if known is not None and known[0] is statics:
+        return known[1]
+    key = _fresh_key(name, statics, layout, treedef, platform)
+    if len(_keys) > 512:  # the statics it holds stay alive: keep the memo small
+        _keys.clear()
+    _keys[memo] = (statics, key)
+    return key
+
+
+def _fresh_key(name, statics, layout, treedef, platform) -> str | None:
+    avals = ";".join(f"{shape}:{dtype}:{int(weak)}{sharding}"
+                     for shape, dtype, weak, sharding in layout)
     text = _static_repr(statics)
     if " at 0x" in text:  # an object known by its address: no key that lasts past this process
         return None

@@ -51,15 +51,27 @@ def collinearity_points(M: Float[Array, "3 3"], X0: Float[Array, 3], f, x0, y0,
     interior orientation in pixels.  Written element by element (no batched matrix products),
     the form the whole-video adjustment evaluates millions of times.
     """
+    return image_of(camera_frame(M, X0, points), f, x0, y0, aspect, dist).T
+
+
+def camera_frame(M: Float[Array, "3 3"], X0: Float[Array, 3],
+                 points: Float[Array, "n 3"]) -> Float[Array, "3 n"]:
+    """``[U, V, W] = M @ (X - X0)`` for every point, as three rows (element by element)."""
     d0, d1, d2 = (points[:, i] - X0[i] for i in range(3))
-    U = M[0, 0] * d0 + M[0, 1] * d1 + M[0, 2] * d2
-    V = M[1, 0] * d0 + M[1, 1] * d1 + M[1, 2] * d2
-    W = M[2, 0] * d0 + M[2, 1] * d1 + M[2, 2] * d2
+    return jnp.stack([M[j, 0] * d0 + M[j, 1] * d1 + M[j, 2] * d2 for j in range(3)])
+
+
+def image_of(UVW: Float[Array, "3 n"], f, x0, y0, aspect=1.0,
+             dist: Float[Array, 12] | None = None) -> Float[Array, "2 n"]:
+    """Photogrammetric image coordinates ``(x, y)`` (two rows) of camera-frame points ``UVW``
+    (:func:`camera_frame`): the collinearity equations' perspective division, distortion and
+    interior orientation."""
+    U, V, W = UVW[0], UVW[1], UVW[2]
     inv_w = 1.0 / W
     if dist is None:
-        return jnp.stack([x0 - f * U * inv_w, y0 - f * aspect * V * inv_w], -1)
+        return jnp.stack([x0 - f * U * inv_w, y0 - f * aspect * V * inv_w])
     xd = distort(dist, jnp.stack([-U * inv_w, V * inv_w], -1))
-    return jnp.stack([x0 + f * xd[:, 0], y0 - f * aspect * xd[:, 1]], -1)
+    return jnp.stack([x0 + f * xd[:, 0], y0 - f * aspect * xd[:, 1]])
 
 
 def collinearity(params: Float[Array, 9], point: Float[Array, 3], aspect=1.0,

@@ -81,11 +81,14 @@ def _design_matrix(Xh, xn, w):
 
 def _normal_matrix(Xh, xn, w):
     """``A^T A`` of :func:`_design_matrix` assembled from four moment matrices of ``X~`` (weighted
-    by 1, x, y and x^2 + y^2): 4 d^2 n products instead of 9 d^2 n."""
+    by 1, x, y and x^2 + y^2): 4 d^2 n products instead of 9 d^2 n.  The sums run over the
+    points as the last (contiguous) axis: under ``vmap`` on a CPU that is several times faster
+    than summing over a middle axis."""
     x, y = xn[:, 0], xn[:, 1]
     C = jnp.stack([w, w * x, w * y, w * (x * x + y * y)])
-    outer = Xh[:, :, None] * Xh[:, None, :]
-    S0, Sx, Sy, S2 = jnp.sum(C[:, :, None, None] * outer[None], axis=1)
+    XT = Xh.T
+    S0, Sx, Sy, S2 = jnp.sum(C[:, None, None, :] * (XT[:, None, :] * XT[None, :, :])[None],
+                             axis=-1)
     Z = jnp.zeros_like(S0)
     return jnp.block([[S0, Z, -Sx], [Z, S0, -Sy], [-Sx, -Sy, S2]])
 
@@ -170,7 +173,7 @@ def _point_cloud_shape(points, w):
     wsum = jnp.maximum(jnp.sum(w), 1.0)
     c = jnp.sum(points * w[:, None], 0) / wsum
     A = (points - c) * w[:, None]
-    evals, evecs = _la.eigh3(jnp.sum(A[:, :, None] * A[:, None, :], axis=0))
+    evals, evecs = _la.eigh3(_la.gram(A))
     s = jnp.sqrt(jnp.maximum(evals[::-1], 0.0))
     return c, s, evecs[:, ::-1].T
 

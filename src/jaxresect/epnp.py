@@ -48,7 +48,7 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     r1 = jnp.stack([alpha, zero, -alpha * u[:, None]], -1).reshape(-1, 12)
     r2 = jnp.stack([zero, alpha, -alpha * v[:, None]], -1).reshape(-1, 12)
     wc = w[:, None]
-    MtM = (r1 * wc).T @ r1 + (r2 * wc).T @ r2
+    MtM = _la.gram(r1, w) + _la.gram(r2, w)
     mu = 1e-10 * jnp.trace(MtM) / 12.0
     L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype), loop=True)
     inv = _la.cho_solve(L, jnp.eye(12, dtype=MtM.dtype), loop=True)
@@ -71,7 +71,7 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     n = jnp.maximum(jnp.sum(w), 1.0)
     mc = jnp.sum(Xc * wc, 0) / n
     mw = jnp.sum(points * wc, 0) / n
-    S = ((Xc - mc) * wc).T @ (points - mw)
+    S = _la.gram(Xc - mc, w, points - mw)
     R, _ = _la.polar3(S)
     R = jnp.where(_la.det3(R) < 0, jnp.nan, R)               # a reflection: no valid pose
     t = mc - R @ mw

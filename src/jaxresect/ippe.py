@@ -49,9 +49,8 @@ def _translation(R, ab, xn, w):
     A2 = jnp.stack([zero, one, -v], -1)
     b1 = u * P[:, 2] - P[:, 0]
     b2 = v * P[:, 2] - P[:, 1]
-    wc = w[:, None]
-    N = (A1 * wc).T @ A1 + (A2 * wc).T @ A2
-    g = (A1 * wc).T @ b1 + (A2 * wc).T @ b2
+    N = _la.gram(A1, w) + _la.gram(A2, w)
+    g = _la.gram(A1, w, b1) + _la.gram(A2, w, b2)
     return _la.inv3(N) @ g
 
 

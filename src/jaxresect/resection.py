@@ -28,6 +28,7 @@ from . import _adjustment as adj
 from . import _compile
 from ._config import require_x64
 from ._frames import Frames, batched, check_observations
+from ._median import median
 from ._validate import concrete
 from .camera import Camera
 from .candidates import Candidates
@@ -51,18 +52,21 @@ def _renamed(old: str, new: str) -> None:
 class AdjustmentOptions(eqx.Module):
     """Options of the per-frame adjustment (all static: each distinct set compiles once)."""
 
-    tol: float = eqx.field(static=True, default=3e-3)
-    """Termination tolerance in pixels: Levenberg-Marquardt stops when its last accepted step
-    moved every unknown (scaled to pixels) and every residual by less than this."""
+    tol: float = eqx.field(static=True, default=1e-3)
+    """Termination tolerance in pixels: a frame has converged when the Gauss-Newton step still
+    open would move its residuals by less than this (``|J s|``)."""
     max_steps: int = eqx.field(static=True, default=100)
-    """Iteration limit per frame; a frame that reaches it gets ``Status.NO_CONVERGENCE``."""
+    """Evaluations of the residuals and their Jacobian allowed per start (every round's start
+    counts as one); a frame that reaches it gets ``Status.NO_CONVERGENCE``."""
     chunk_size: int | None = eqx.field(static=True, default=256)
     """Frames per compiled batch (eager inputs); a stage that only some frames need runs on
     those frames alone, in batches of this size (or one batch of 32 when fewer)."""
-    round_steps: int = eqx.field(static=True, default=8)
-    """Levenberg-Marquardt steps per round: every frame gets this many, then only the frames
-    still unconverged go on, round after round, up to ``max_steps`` (rounded up to whole
-    rounds).  A batch pays for its typical frame, not its slowest."""
+    round_steps: int = eqx.field(static=True, default=4)
+    """Levenberg-Marquardt evaluations in the first round: every frame gets this many, then
+    only the frames still unconverged go on from where they stopped, in rounds of twice the
+    last round's evaluations, up to ``max_steps`` in all.  A batch pays for its typical frame,
+    not its slowest: a closed-form start converges in two (a board) to three (a narrow 3D
+    field) evaluations, and every round's start is evaluated again."""
     block_size: int = eqx.field(static=True, default=65536)
     """Kept for compatibility: results are written to host buffers chunk by chunk, so the
     working memory does not grow with the video's length whatever this is."""
@@ -142,7 +146,8 @@ class Resection(eqx.Module):
         covariance: ``(F, 9, 9)`` covariance of ``parameters`` (zero rows for fixed ones).
         pose_covariance: ``(F, 6, 6)`` covariance of the OpenCV pose perturbation
             ``R = exp(eps_r) R^, t = t^ + eps_t`` (camera axes; rad, m).
-        iterations: ``(F,)`` Levenberg-Marquardt steps taken (over every start refined).
+        iterations: ``(F,)`` Levenberg-Marquardt evaluations of the residuals and their
+            Jacobian (over every start refined, each round's start included).
         planar: ``(F,)`` whether the frame was initialised as planar.
         starts: ``(F,)`` candidate starts refined (1: the best closed form alone; more: the
             second closed form, the neighbours' solutions).
@@ -344,11 +349,12 @@ def _k_search(st: _Statics, sh: _Shared, fd: _FrameData, R1, R2):
 
 
 def _k_refine(setup: adj.Setup, sh: _Shared, fd: _FrameData, start: adj.Refined,
-              weights) -> adj.Refined:
-    """Levenberg-Marquardt from ``start`` with these point ``weights``."""
-    sh, fd = jax.lax.stop_gradient((sh, fd))
+              weights, budget) -> adj.Refined:
+    """Levenberg-Marquardt from ``start`` with these point ``weights``, for at most ``budget``
+    evaluations (a per-frame number: one program serves every round)."""
+    sh, fd, weights = jax.lax.stop_gradient((sh, fd, weights))
     return adj.refine(setup, sh.k, _points(sh, fd), fd.obs, weights, start.R, start.t,
-                      start.interior)
+                      start.interior, max_steps=budget)
 
 
 def _k_outliers(st: _Statics, sh: _Shared, fd: _FrameData, at: adj.Refined):
@@ -364,7 +370,7 @@ def _k_outliers(st: _Statics, sh: _Shared, fd: _FrameData, at: adj.Refined):
 def _flagged(st: _Statics, norms, w):
     """The outlier test of one frame's residual norms (px): beyond ``outlier_threshold``
     robust scales (the Rayleigh median, median / 1.1774) and ``outlier_min_px``."""
-    scale = jnp.nanmedian(jnp.where(w > 0, norms, jnp.nan)) / 1.1774
+    scale = median(norms, w > 0) / 1.1774
     return (w > 0) & (norms > jnp.maximum(st.outlier_threshold * scale, st.outlier_min_px))
 
 
@@ -406,7 +412,7 @@ def _k_report(st: _Statics, sh: _Shared, fd: _FrameData, sol: _Solved) -> _Repor
     frame = adj.frame_at(sol.R, sol.t, pts, obs, w_fit, sol.interior)
     valid = (status_in == Status.OK).astype(obs.dtype)
     y = adj.at_optimum(plain, frame, k, valid)
-    r, J = adj.linearise(plain, y, frame, k)
+    r, JT = adj.jacobian_t(plain, y, frame, k)
     res2 = r.reshape(2, n).T
     if setup.robust is None:
         outliers = _flagged(st, adj.safe_sqrt(jnp.sum(res2 * res2, -1)), w)
@@ -414,7 +420,7 @@ def _k_report(st: _Statics, sh: _Shared, fd: _FrameData, sol: _Solved) -> _Repor
     else:
         res_all = adj.residuals(plain, y, eqx.tree_at(lambda z: z.weights, frame, w),
                                 k).reshape(2, n).T
-    cov_y, sigma0, redundancy, ok, gn_step = adj.precision(J, r, w_fit, sh.sigma_px)
+    cov_y, sigma0, redundancy, ok, gn_step = adj.precision(JT, r, w_fit, sh.sigma_px)
     # Levenberg-Marquardt can run out of steps at the rounding floor when asked for a tolerance
     # below it: a frame whose Gauss-Newton step is below max(tol, 1e-6 px) is converged.
     stationary = gn_step <= max(setup.tol, 1e-6)
@@ -449,39 +455,53 @@ _report_batch = batched(_k_report, out=_Report)
 
 
 # ------------------------------------------------------------------------- the staged solve
-def _refine_rounds(fr: Frames, setup: adj.Setup, rounds: int, start: adj.Refined, mask,
+def _budgets(first: int, total: int) -> list[int]:
+    """The evaluations allowed in each round: ``first``, then twice the last round's, until
+    ``total`` are spent."""
+    out, b = [], max(1, first)
+    while sum(out) < total:
+        out.append(min(b, total - sum(out)))
+        b *= 2
+    return out
+
+
+def _refine_rounds(fr: Frames, setup: adj.Setup, budgets: list[int], start: adj.Refined, mask,
                    weights) -> adj.Refined:
-    """Levenberg-Marquardt from ``start`` on the frames of ``mask``, in rounds of
-    ``setup.max_steps`` steps: after each round only the frames still unconverged go on, so a
-    batch never waits for its slowest frame (eager), or are updated (traced)."""
+    """Levenberg-Marquardt from ``start`` on the frames of ``mask``, in rounds of ``budgets``
+    evaluations (:func:`_budgets`): after each round only the frames still unconverged go on,
+    from where they stopped, so a batch never waits for its slowest frame (eager), or are
+    updated (traced)."""
     kernel = functools.partial(_refine_batch, setup)
     xp = fr.xp
+    n = start.status.shape[0]
     cur = eqx.tree_at(lambda z: z.status, start,
                       xp.full(start.status.shape, int(Status.NO_CONVERGENCE), np.int32))
     cur = eqx.tree_at(lambda z: z.steps, cur, xp.zeros(start.steps.shape, np.int32))
     pending = mask
 
-    def one_round(cur, pending):
-        out = fr.apply(kernel, pending, cur, cur, weights)
+    def one_round(cur, pending, budget):
+        out = fr.apply(kernel, pending, cur, cur, weights, xp.full((n,), budget, np.int32))
         out = eqx.tree_at(lambda z: z.steps, out,
                           xp.where(pending, cur.steps + out.steps, cur.steps))
         return out, pending & (out.status == Status.NO_CONVERGENCE)
 
     if fr.traced:
         # rounds until no frame is pending (a stage no frame needs costs nothing)
+        table = jnp.asarray(budgets, jnp.int32)
+
         def cond(carry):
             i, _, pend = carry
-            return (i < rounds) & jnp.any(pend)
+            return (i < len(budgets)) & jnp.any(pend)
 
         def body(carry):
             i, c, pend = carry
-            return (i + 1,) + one_round(c, pend)
+            return (i + 1,) + one_round(c, pend, table[i])
         _, cur, _ = jax.lax.while_loop(cond, body, (0, cur, pending))
         return cur
-    for _ in range(rounds):
+    for budget in budgets:
         if not np.any(pending):
             break
-        cur, pending = one_round(cur, pending)
+        cur, pending = one_round(cur, pending, budget)
     return cur
 
 
@@ -614,7 +634,8 @@ def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
     if not st.at_init:
         fr.ahead(_refine_batch, rsetup,
                  adj.Refined(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
-                             steps=like(dtype=i32), objective=like()), like(m))
+                             steps=like(dtype=i32), objective=like()), like(m),
+                 like(dtype=i32))
     fr.ahead(_report_batch, st,
              _Solved(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
                      steps=like(dtype=i32), planar=like(dtype=bool),
@@ -627,9 +648,8 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     traced inputs."""
     xp = fr.xp
     setup = st.setup
-    round_steps = max(1, min(int(opts.round_steps), int(opts.max_steps)))
-    rounds = -(-int(opts.max_steps) // round_steps)
-    rsetup = dataclasses.replace(setup, max_steps=round_steps)
+    budgets = _budgets(int(opts.round_steps), int(opts.max_steps))
+    rsetup = dataclasses.replace(setup, max_steps=budgets[0])
     _ahead(fr, st, rsetup)
     cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
     ok0 = cand.status == Status.OK
@@ -647,7 +667,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     stages = _stages(fr, st, opts, cand, w)
     first, _, _ = stages[0](_Search(best=None, steps=zero, starts=zero, ok0=ok0))
     found = _search(fr, stages, _Search(best=first, steps=zero, starts=zero, ok0=ok0),
-                    lambda start, need: _refine_rounds(fr, rsetup, rounds, start, need, w))
+                    lambda start, need: _refine_rounds(fr, rsetup, budgets, start, need, w))
     best, steps, starts, ok0 = found.best, found.steps, found.starts, found.ok0
     status = xp.where(ok0, best.status, cand.status)
     w_fit = w
@@ -656,8 +676,8 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
         good = status == Status.OK
         outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best)
         w_fit = xp.where(outliers, 0.0, w)
-        plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), rounds, best, good,
-                               w_fit)
+        plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), budgets, best,
+                               good, w_fit)
         steps = steps + xp.where(good, plain.steps, 0)
         best = fr.where(good, plain, best)
         status = xp.where(good, plain.status, status)

@@ -1,0 +1,145 @@
+"""Levenberg-Marquardt for one small least-squares problem, written for ``vmap`` over a video.
+
+The per-frame adjustment has k <= 9 unknowns and a few hundred residuals, and the whole video
+runs it in one batch.  Under ``vmap`` a ``while_loop`` carries every frame's state through
+every step, and optimistix's Gauss-Newton family carries the residuals and the Jacobian (twice:
+the function information and the descent's copy) and evaluates both branches of each
+accept/reject ``cond``: measured on a 9x6 board (2048 frames, 54 points, 2-core CPU) a step
+cost ~15 us per frame where the Jacobian itself costs ~4 us.  This loop carries only the
+normal equations ``N = J^T J``, ``g = J^T r`` and the objective (k^2 + k + 1 numbers), and it
+ends when the Gauss-Newton step still open would change the residuals by less than the
+tolerance, without evaluating that last step: a frame started by a closed form (IPPE, the
+DLT) typically needs two evaluations of the system where the Cauchy test on the last accepted
+step needs four.
+
+The algorithm (Madsen, Nielsen & Tingleff, *Methods for non-linear least squares problems*,
+2004, section 3.2; the damping is ``lambda I`` on unknowns scaled to comparable units):
+
+* at ``y`` with ``N, g``: the Gauss-Newton step ``s = -N^-1 g``; when ``|J s| = sqrt(s^T N s)
+  < tol`` (no residual would move by ``tol``; a weakly determined direction -- a narrow
+  field's rotation against translation -- may still move far in the unknowns, well inside its
+  standard deviation) the frame has converged at ``y + s``;
+* otherwise the damped step ``d = -(N + lambda I)^-1 g`` is evaluated; the gain ratio
+  ``rho = (F(y) - F(y + d)) / (L(0) - L(d))`` (``F`` half the objective, ``L`` its
+  Gauss-Newton model) accepts it when ``rho > 0`` and scales ``lambda`` by
+  ``max(1/3, 1 - (2 rho - 1)^3)``; a rejected step multiplies ``lambda`` by ``nu`` (at least
+  to ``tau_rejected`` of ``N``'s largest diagonal element) and doubles ``nu``.
+
+Every frame keeps its own result: ``converged``, the evaluations it took, and whether the
+objective stayed finite.  ``tests/test_adjustment.py`` checks the minimum against
+``optimistix.LevenbergMarquardt`` and against OpenCV's ``solvePnPRefineLM``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from . import _linalg as _la
+
+
+class Normal(eqx.Module):
+    """A least-squares system at one point: the objective ``|r|^2`` and the normal equations
+    ``N = J^T J``, ``g = J^T r`` of the residuals ``r`` and their Jacobian ``J``, given as
+    ``J^T`` (the unknowns leading: the sums over the residuals run along contiguous memory,
+    three times faster under ``vmap`` on a CPU than over ``J``'s short rows)."""
+
+    objective: Array
+    N: Array
+    g: Array
+
+    @classmethod
+    def of(cls, r, JT) -> Normal:
+        return cls(objective=jnp.sum(r * r), N=jnp.sum(JT[:, None, :] * JT[None, :, :], axis=-1),
+                   g=jnp.sum(JT * r, axis=-1))
+
+
+class Result(eqx.Module):
+    y: Array
+    """The unknowns reached."""
+    converged: Array
+    """The Gauss-Newton step still open at ``y`` was below the tolerance."""
+    steps: Array
+    """Evaluations of the system (the start included)."""
+    finite: Array
+    """Every evaluation accepted was finite."""
+
+
+class _State(eqx.Module):
+    y: Array
+    at: Normal
+    lam: Array
+    nu: Array
+    steps: Array
+    done: Array
+    floor: Array
+
+
+def _solve(N, g, lam):
+    k = N.shape[0]
+    L, ok = _la.cholesky(N + lam * jnp.eye(k, dtype=N.dtype))
+    return -_la.cho_solve(L, g), ok
+
+
+def _open_step(at: Normal, tol):
+    """The Gauss-Newton step still open and whether it moves the residuals by less than
+    ``tol``."""
+    gn, ok = _solve(at.N, at.g, jnp.zeros((), at.N.dtype))
+    return gn, ok & (jnp.dot(gn, at.N @ gn) < tol * tol)
+
+
+def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
+                        max_steps: int, tau: float = 1e-6,
+                        tau_rejected: float = 1e-3) -> Result:
+    """Minimise ``system(y).objective`` from ``y0``.
+
+    Args:
+        system: ``y -> Normal`` at ``y``.
+        tol: the frame has converged when the Gauss-Newton step ``s`` still open would change
+            the residuals by ``|J s| = sqrt(s^T N s)`` less than this (the residuals' units).
+        max_steps: at most this many evaluations of ``system`` (the start's included).
+        tau: the initial damping relative to the largest diagonal element of ``N`` (small:
+            a start from a closed form is close, so the first step is nearly Gauss-Newton).
+        tau_rejected: after a rejected step the damping is at least this much of that element
+            (the usual start of Madsen et al.), so that a far start -- a neighbour's pose, a
+            mirrored plane -- is not spent doubling a tiny damping until it bites.
+    """
+    at0 = system(y0)
+    dtype = y0.dtype
+    state = _State(y=y0, at=at0, lam=tau * jnp.max(jnp.diagonal(at0.N)), nu=jnp.asarray(2.0, dtype),
+                   steps=jnp.asarray(1, jnp.int32), done=jnp.asarray(False),
+                   floor=tau_rejected * jnp.max(jnp.diagonal(at0.N)))
+
+    def cond(s: _State):
+        return ~s.done & (s.steps < max_steps) & jnp.isfinite(s.at.objective)
+
+    def body(s: _State) -> _State:
+        at = s.at
+        gn, small = _open_step(at, tol)
+        d, _ = _solve(at.N, at.g, s.lam)
+        new = system(s.y + d)
+        predicted = -(jnp.dot(at.g, d) + 0.5 * jnp.dot(d, at.N @ d))
+        actual = 0.5 * (at.objective - new.objective)
+        rho = actual / jnp.where(predicted > 0, predicted, jnp.inf)
+        accept = ~small & jnp.isfinite(new.objective) & (actual > 0) & (rho > 0)
+        lam_ok = s.lam * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
+            lambda u, v: jnp.where(accept, u, v), a, b)
+        y = jnp.where(small, s.y + gn, jnp.where(accept, s.y + d, s.y))
+        return _State(y=y, at=keep(new, at),
+                      lam=jnp.where(accept, lam_ok, jnp.maximum(s.lam * s.nu, s.floor)),
+                      nu=jnp.where(accept, 2.0, 2.0 * s.nu),
+                      steps=s.steps + jnp.where(small, 0, 1).astype(jnp.int32),
+                      done=small, floor=s.floor)
+
+    out = jax.lax.while_loop(cond, body, state)
+    # the step budget spent: is the Gauss-Newton step open at the last point small after all?
+    gn, small = _open_step(out.at, tol)
+    last = ~out.done & small
+    y = jnp.where(last, out.y + gn, out.y)
+    return Result(y=y, converged=out.done | last, steps=out.steps,
+                  finite=jnp.isfinite(out.at.objective))
