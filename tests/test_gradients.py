@@ -168,17 +168,20 @@ def test_grad_robust_free_interior_and_sigma_px(request):
     uv = uv.copy()
     uv[1, 0] += 25.0               # a blunder, rejected by the robust loss
 
+    # the minimum converged below the default tolerance (1e-3 px of residual motion): nine
+    # unknowns from nine points leave a weakly determined direction, along which a 1e-3 px stop
+    # moves the parameters enough to blur a finite difference at this step (relative error
+    # 1.1e-2 at 1e-3 px, 9.5e-5 at 1e-5 px, measured 2026-12-23)
+    tight = jr.AdjustmentOptions(tol=1e-5)
+
     def f(XX, s):
-        res = jr.resect(CAM, XX, uv, robust="huber", interior="free", sigma_px=s)
+        res = jr.resect(CAM, XX, uv, robust="huber", interior="free", sigma_px=s,
+                        options=tight)
         return res.X0[1, 2] + 10.0 * res.parameter_sigmas[1, 2]
 
     g = np.asarray(jax.grad(f)(jnp.asarray(X), 0.3))
-    # nine unknowns are less well conditioned: a step of 0.1 mm keeps the differences above the
-    # minimum's convergence tolerance (3e-3 px)
     fd = central_difference(lambda XX: f(XX, 0.3), X, h=1e-4)
-    # nine unknowns from nine points (three frames' worth of geometry in one frame): measured
-    # 1.6e-3 here, below 1e-4 on the CI machine; not a well-conditioned problem
-    assert _rel(g, fd) < 5e-3, _rel(g, fd)
+    assert _rel(g, fd) < 5e-4, _rel(g, fd)
     gs = float(jax.grad(f, argnums=1)(jnp.asarray(X), 0.3))
     fds = float(central_difference(lambda s: f(X, float(s)), np.array(0.3), h=1e-5))
     assert abs(gs - fds) < 1e-4 * abs(fds)

@@ -152,8 +152,8 @@ def jacobian_t(setup: Setup, y, frame: Frame, k: Constants):
     (:func:`~jaxresect.collinearity.image_of`); between them the camera-frame coordinates'
     derivative ``d(M (X - X0)) = dM (X - X0) - M dX0`` is formed directly.  Equal to
     :func:`jax.jacfwd` of :func:`residuals` (tests/test_adjustment.py) at two thirds of its
-    cost; the unknowns as the
-    leading axis keep the normal equations' sums over the points contiguous.
+    cost; the unknowns as the leading axis keep the normal equations' sums over the points
+    contiguous.
     """
     ny = y.shape[0]
 

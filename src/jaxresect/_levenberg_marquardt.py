@@ -46,7 +46,7 @@ class Normal(eqx.Module):
     """A least-squares system at one point: the objective ``|r|^2`` and the normal equations
     ``N = J^T J``, ``g = J^T r`` of the residuals ``r`` and their Jacobian ``J``, given as
     ``J^T`` (the unknowns leading: the sums over the residuals run along contiguous memory,
-    three times faster under ``vmap`` on a CPU than over ``J``'s short rows)."""
+    2.5 times faster under ``vmap`` on a CPU than over ``J``'s short rows, ``_linalg.gram``)."""
 
     objective: Array
     N: Array
@@ -54,8 +54,7 @@ class Normal(eqx.Module):
 
     @classmethod
     def of(cls, r, JT) -> Normal:
-        return cls(objective=jnp.sum(r * r), N=jnp.sum(JT[:, None, :] * JT[None, :, :], axis=-1),
-                   g=jnp.sum(JT * r, axis=-1))
+        return cls(objective=jnp.sum(r * r), N=_la.gram(JT.T), g=_la.gram(JT.T, None, r))
 
 
 class Result(eqx.Module):
