@@ -17,6 +17,7 @@ rejects).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -50,13 +51,13 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     MtM = _la.gram(r1, w) + _la.gram(r2, w)
     mu = 1e-10 * jnp.trace(MtM) / 12.0
     L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype), loop=True)
-    # inverse iteration, two unrolled triangular solves a step, unrolled: under vmap a
-    # fori_loop over these tiny steps, or an explicit inverse, cost 6-9 us per frame on the
-    # narrow field (2-core CPU), this 0.3 us
-    x = jnp.ones(12, MtM.dtype) / jnp.sqrt(12.0)
-    for _ in range(iterations):
-        x = _la.cho_solve(L, x)
-        x = x / jnp.linalg.norm(x)
+    inv = _la.cho_solve(L, jnp.eye(12, dtype=MtM.dtype), loop=True)
+    def inverse_iteration(_, x):
+        x = inv @ x
+        return x / jnp.linalg.norm(x)
+
+    x = jax.lax.fori_loop(0, iterations, inverse_iteration,
+                          jnp.ones(12, MtM.dtype) / jnp.sqrt(12.0))
     Cc = x.reshape(4, 3)
     # scale: the distances between control points are those of the object
     pairs = [(i, j) for i in range(4) for j in range(i + 1, 4)]
