@@ -58,7 +58,8 @@ def test_chain_rule_b_matrix_equals_autodiff_and_finite_differences(name):
     X, uv, R, t = _scene(1)
     fr, k = _frame(X, uv, R, t, np.r_[np.ones(19), 0.0]), _constants()
     y = jnp.asarray(np.random.default_rng(2).normal(0, 0.4, len(setup.free)))
-    r, J = adj.jacobian(setup, y, fr, k)
+    r, JT = adj.jacobian_t(setup, y, fr, k)
+    J = JT.T
     res = lambda yy: adj.residuals(setup, yy, fr, k, robust=False)  # noqa: E731
     np.testing.assert_allclose(r, res(y), rtol=0, atol=1e-12)
     J_ad = jax.jacfwd(res)(y)

@@ -135,13 +135,6 @@ def residuals(setup: Setup, y, frame: Frame, k: Constants, robust: bool = True):
     return r.T.reshape(-1)
 
 
-def jacobian(setup: Setup, y, frame: Frame, k: Constants):
-    """Non-robust residuals ``r (2n,)`` and their Jacobian ``J (2n, k)`` at ``y`` (the B matrix
-    in the scaled unknowns): :func:`jacobian_t` transposed."""
-    r, JT = jacobian_t(setup, y, frame, k)
-    return r, JT.T
-
-
 def jacobian_t(setup: Setup, y, frame: Frame, k: Constants):
     """Non-robust residuals ``r (2n,)`` and the transposed Jacobian ``J^T (k, 2n)`` at ``y``, by
     the chain rule through the camera frame.
@@ -336,7 +329,7 @@ def precision(JT, r, weights, sigma_px=None):
     normal = _lm.Normal.of(r, JT)
     N = normal.N
     redundancy = 2 * jnp.sum(weights) - JT.shape[0]
-    sigma0 = safe_sqrt(jnp.sum(r * r) / jnp.maximum(redundancy, 1))
+    sigma0 = safe_sqrt(normal.objective / jnp.maximum(redundancy, 1))
     # a singular system (too few points, a frame that failed) is replaced by the identity before
     # the inversion, so that no derivative through it is ever NaN; ``ok`` reports it
     fin = jnp.all(jnp.isfinite(N))

@@ -620,7 +620,7 @@ def _search(fr: Frames, stages: list, state: _Search, refine) -> _Search:
         state)
 
 
-def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
+def _ahead(fr: Frames, st: _Statics) -> None:
     """Eagerly, the kernels every solve runs -- the candidates, Levenberg-Marquardt's round,
     the report -- traced now and compiled side by side in the background
     (:meth:`Frames.ahead`: a first run compiles on every core, not one kernel at a time;
@@ -632,7 +632,7 @@ def _ahead(fr: Frames, st: _Statics, rsetup: adj.Setup) -> None:
     i32 = np.int32
     fr.ahead(_candidates_batch, st)
     if not st.at_init:
-        fr.ahead(_refine_batch, rsetup,
+        fr.ahead(_refine_batch, st.setup,
                  adj.Refined(R=like(3, 3), t=like(3), interior=like(3), status=like(dtype=i32),
                              steps=like(dtype=i32), objective=like()), like(m),
                  like(dtype=i32))
@@ -649,8 +649,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     xp = fr.xp
     setup = st.setup
     budgets = _budgets(int(opts.round_steps), int(opts.max_steps))
-    rsetup = dataclasses.replace(setup, max_steps=budgets[0])
-    _ahead(fr, st, rsetup)
+    _ahead(fr, st)
     cand = fr.apply(functools.partial(_candidates_batch, st), None, None)
     ok0 = cand.status == Status.OK
     zero = xp.zeros(cand.cost1.shape, np.int32)
@@ -667,7 +666,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
     stages = _stages(fr, st, opts, cand, w)
     first, _, _ = stages[0](_Search(best=None, steps=zero, starts=zero, ok0=ok0))
     found = _search(fr, stages, _Search(best=first, steps=zero, starts=zero, ok0=ok0),
-                    lambda start, need: _refine_rounds(fr, rsetup, budgets, start, need, w))
+                    lambda start, need: _refine_rounds(fr, setup, budgets, start, need, w))
     best, steps, starts, ok0 = found.best, found.steps, found.starts, found.ok0
     status = xp.where(ok0, best.status, cand.status)
     w_fit = w
@@ -676,8 +675,7 @@ def _solve_frames(fr: Frames, st: _Statics, opts, progress=None) -> _Report:
         good = status == Status.OK
         outliers = fr.apply(functools.partial(_outliers_batch, st), good, outliers, best)
         w_fit = xp.where(outliers, 0.0, w)
-        plain = _refine_rounds(fr, dataclasses.replace(rsetup, robust=None), budgets, best,
-                               good, w_fit)
+        plain = _refine_rounds(fr, st.plain, budgets, best, good, w_fit)
         steps = steps + xp.where(good, plain.steps, 0)
         best = fr.where(good, plain, best)
         status = xp.where(good, plain.status, status)
