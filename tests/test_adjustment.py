@@ -144,3 +144,33 @@ def test_levenberg_marquardt_on_a_quadratic_is_one_gauss_newton_step():
     np.testing.assert_allclose(out.y, np.linalg.lstsq(np.asarray(A), np.asarray(b),
                                                       rcond=None)[0], atol=1e-12)
     assert bool(out.converged) and int(out.steps) == 2 and bool(out.finite)
+
+
+@pytest.mark.parametrize("name", ["exterior", "self-calibrating"])
+def test_contraction_stop_ends_at_the_minimum_in_fewer_evaluations(name, monkeypatch):
+    # forty frames from starts a few pixels off: the stop on Gauss-Newton's observed rate
+    # (RATE, SAFETY) ends within 2e-8 of the minimum's objective (optimistix's, converged to
+    # 1e-12), in no more evaluations than the test on the open step alone, and fewer in all
+    setup = SETUPS[name]
+    rng = np.random.default_rng(11)
+    frames, refs = [], []
+    for i in range(40):
+        X, uv, R, t = _scene(100 + i, n=20, noise=0.5)
+        R0 = cv2.Rodrigues(rng.normal(0, 4e-3, 3))[0] @ R
+        frames.append(_frame(X, uv, R0, t + rng.normal(0, 4e-3, 3)))
+    fr = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *frames)
+    k = _constants()
+    solve = jax.jit(jax.vmap(lambda f: adj.solve(setup, f, k)))
+    sol = solve(fr)
+    ref = jax.vmap(lambda f: _optimistix_minimum(setup, f, k))(fr)
+    r_ref = jax.vmap(lambda y, f: adj.residuals(setup, y, f, k))(ref, fr)
+    c_ref = np.sum(np.asarray(r_ref) ** 2, -1)
+    assert np.all(np.asarray(sol.status) == Status.OK)
+    excess = (np.asarray(sol.cost) - c_ref) / c_ref
+    # reached: 2.4e-10 exterior, 3.7e-9 self-calibrating
+    assert np.max(excess) < 2e-8
+    monkeypatch.setattr(lm, "RATE", 0.0)
+    plain = jax.jit(jax.vmap(lambda f: adj.solve(setup, f, k)))(fr)
+    steps, steps_plain = np.asarray(sol.steps), np.asarray(plain.steps)
+    # reached: 112 against 119 evaluations exterior, 124 against 147 self-calibrating
+    assert np.all(steps <= steps_plain) and steps.sum() < steps_plain.sum()

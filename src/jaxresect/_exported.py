@@ -93,16 +93,34 @@ def _sharding_text(a) -> str:
     return ""
 
 
+_trees: dict = {}
+
+
 def _rebuild(out, leaves):
-    """The kernel's output from its flat leaves: ``out`` is the output's type."""
+    """The kernel's output from its flat leaves: ``out`` is the output's type (a Module is
+    built once through its ``__init__``, then from its tree structure: ~0.5 ms a call less)."""
     if out is None:
         return leaves[0]
     if out is tuple:
         return tuple(leaves)
-    return out(*leaves)
+    tree = _trees.get((out, len(leaves)))
+    if tree is None:
+        built = out(*leaves)
+        _trees[(out, len(leaves))] = jax.tree_util.tree_structure(built)
+        return built
+    return tree.unflatten(leaves)
 
 
 _keys: dict = {}
+
+
+def _devices(leaves) -> set:
+    """The devices of the JAX arrays among ``leaves`` (NumPy ones go to the default device)."""
+    for a in leaves:
+        sh = getattr(a, "sharding", None)
+        if sh is not None:
+            return sh.device_set
+    return {jax.local_devices()[0]} if leaves else set()
 
 
 def _key(name: str, statics, leaves: list, treedef) -> str | None:
@@ -113,13 +131,14 @@ def _key(name: str, statics, leaves: list, treedef) -> str | None:
     differ in type), the arguments' structure and their shapes, dtypes and layouts: the texts
     and hash cost ~1 ms a call, and the whole-video solve calls each kernel once per 256-frame
     chunk with one statics object."""
-    devices = leaves[0].sharding.device_set if leaves else None
+    devices = _devices(leaves)
     if leaves and not devices:
         # seen in several benchmark runs on 2026-12-21, then not reproduced: an input whose
         # sharding named no device; the caller then runs its plain jit, as for traced inputs
         return None
     platform = next(iter(devices)).platform if leaves else "cpu"
-    layout = tuple((a.shape, a.dtype, a.weak_type, _sharding_text(a)) for a in leaves)
+    layout = tuple((a.shape, a.dtype, getattr(a, "weak_type", False), _sharding_text(a))
+                   for a in leaves)
     memo = (name, id(statics), treedef, layout, platform)
     known = _keys.get(memo)
     if known is not None and known[0] is statics:
@@ -131,15 +150,27 @@ def _key(name: str, statics, leaves: list, treedef) -> str | None:
     return key
 
 
+_texts: dict = {}
+
+
 def _fresh_key(name, statics, layout, treedef, platform) -> str | None:
-    avals = ";".join(f"{shape}:{dtype}:{int(weak)}{sharding}"
-                     for shape, dtype, weak, sharding in layout)
     text = _static_repr(statics)
     if " at 0x" in text:  # an object known by its address: no key that lasts past this process
         return None
-    return hashlib.sha256("|".join((
+    # a configuration met again in a later call (a new statics object of the same text)
+    memo = (name, text, treedef, layout, platform)
+    known = _texts.get(memo)
+    if known is not None:
+        return known
+    avals = ";".join(f"{shape}:{dtype}:{int(weak)}{sharding}"
+                     for shape, dtype, weak, sharding in layout)
+    key = hashlib.sha256("|".join((
         _source_hash(), name, text, str(treedef), avals, platform)).encode()
     ).hexdigest()[:40]
+    if len(_texts) > 512:
+        _texts.clear()
+    _texts[memo] = key
+    return key
 
 
 def _program(folder: Path, key: str, statics, leaves, treedef, traced_fn, out):
@@ -163,9 +194,11 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out):
     ``out`` is the output's type (an equinox Module whose fields are arrays, ``tuple``, or
     ``None`` for one array)."""
     folder = _folder()
-    # concrete arrays only: traced calls (jit, grad, vmap) go through jit as before
-    if folder is None or not all(isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer)
-                                 for a in leaves):
+    # concrete arrays only (JAX's, or NumPy's for the default device): traced calls (jit,
+    # grad, vmap) go through jit as before
+    if folder is None or not all(
+            isinstance(a, np.ndarray) or (isinstance(a, jax.Array) and
+                                          not isinstance(a, jax.core.Tracer)) for a in leaves):
         return None
     key = _key(name, statics, leaves, treedef)
     if key is None:
@@ -286,7 +319,7 @@ def _export(path: Path, statics, leaves, treedef, traced_fn, out):
         return tuple(leaves_out)
 
     try:
-        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type,
+        specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=getattr(a, "weak_type", False),
                                       sharding=a.sharding if _sharding_text(a) else None)
                  for a in leaves]
         exp = jax.export.export(jax.jit(flat))(*specs)

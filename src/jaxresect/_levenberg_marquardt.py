@@ -7,18 +7,25 @@ the function information and the descent's copy) and evaluates both branches of 
 accept/reject ``cond``: measured on a 9x6 board (2048 frames, 54 points, 2-core CPU) a step
 cost ~15 us per frame where the Jacobian itself costs ~4 us.  This loop carries only the
 normal equations ``N = J^T J``, ``g = J^T r`` and the objective (k^2 + k + 1 numbers), and it
-ends when the Gauss-Newton step still open would change the residuals by less than the
-tolerance, without evaluating that last step: a frame started by a closed form (IPPE, the
-DLT) typically needs two evaluations of the system where the Cauchy test on the last accepted
-step needs four.
+ends when the Gauss-Newton step still open closes the problem, without evaluating that last
+step: a frame started by a closed form (IPPE, the DLT) typically needs two evaluations of the
+system where the Cauchy test on the last accepted step needs four.  Each step is tested right
+after its evaluation, so a batch whose frames have all converged runs no further evaluation.
 
 The algorithm (Madsen, Nielsen & Tingleff, *Methods for non-linear least squares problems*,
 2004, section 3.2; the damping is ``lambda I`` on unknowns scaled to comparable units):
 
-* at ``y`` with ``N, g``: the Gauss-Newton step ``s = -N^-1 g``; when ``|J s| = sqrt(s^T N s)
-  < tol`` (no residual would move by ``tol``; a weakly determined direction -- a narrow
-  field's rotation against translation -- may still move far in the unknowns, well inside its
-  standard deviation) the frame has converged at ``y + s``;
+* at ``y`` with ``N, g``: the Gauss-Newton step ``s = -N^-1 g`` moves the residuals by
+  ``|J s| = sqrt(s^T N s)``; the frame has converged at ``y + s`` when that is below ``tol``
+  (no residual would move by ``tol``; a weakly determined direction -- a narrow field's
+  rotation against translation -- may still move far in the unknowns, well inside its standard
+  deviation), or when Gauss-Newton's local convergence shows -- ``|J s|`` at most ``RATE``
+  (0.1) of the previous point's -- and the step after ``s`` predicted at that rate is below
+  ``tol / SAFETY`` (1e-4 px).  The second test saves the evaluation that only confirms a
+  converging frame: on a 9x6 board 86 % of the frames stop after two evaluations, against 68 %
+  with the first test alone, and on a narrow 3D field 11 % need a second round, against 24 %;
+  the minimum moves by less than 1e-7 of its objective (tests/test_adjustment.py checks it
+  against optimistix);
 * otherwise the damped step ``d = -(N + lambda I)^-1 g`` is evaluated; the gain ratio
   ``rho = (F(y) - F(y + d)) / (L(0) - L(d))`` (``F`` half the objective, ``L`` its
   Gauss-Newton model) accepts it when ``rho > 0`` and scales ``lambda`` by
@@ -71,6 +78,7 @@ class Result(eqx.Module):
 class _State(eqx.Module):
     y: Array
     at: Normal
+    open: Array
     lam: Array
     nu: Array
     steps: Array
@@ -84,11 +92,26 @@ def _solve(N, g, lam):
     return -_la.cho_solve(L, g), ok
 
 
-def _open_step(at: Normal, tol):
-    """The Gauss-Newton step still open and whether it moves the residuals by less than
-    ``tol``."""
+def _open_step(at: Normal):
+    """The Gauss-Newton step still open and how far it would move the residuals, ``|J s|``."""
     gn, ok = _solve(at.N, at.g, jnp.zeros((), at.N.dtype))
-    return gn, ok & (jnp.dot(gn, at.N @ gn) < tol * tol)
+    js = jnp.sqrt(jnp.maximum(jnp.dot(gn, at.N @ gn), 0.0))
+    return gn, jnp.where(ok, js, jnp.inf)
+
+
+RATE = 0.1
+"""Gauss-Newton's local convergence is seen when the open step moves the residuals by at most
+this fraction of the previous point's open step."""
+SAFETY = 10.0
+"""... and the step after the open one, predicted from that rate, is below ``tol / SAFETY``."""
+
+
+def _converged(js, previous, tol):
+    """The open step ``s`` (``|J s| = js``) closes the problem: it is below ``tol``, or the
+    contraction from the previous point (``previous``) shows Gauss-Newton's local convergence
+    and predicts the step after ``s`` far below ``tol``."""
+    rate = js / jnp.where(previous > 0, previous, jnp.inf)
+    return (js < tol) | ((rate <= RATE) & (SAFETY * rate * js < tol))
 
 
 def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
@@ -99,7 +122,8 @@ def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
     Args:
         system: ``y -> Normal`` at ``y``.
         tol: the frame has converged when the Gauss-Newton step ``s`` still open would change
-            the residuals by ``|J s| = sqrt(s^T N s)`` less than this (the residuals' units).
+            the residuals by ``|J s| = sqrt(s^T N s)`` less than this (the residuals' units),
+            or when the contraction seen predicts the next step below ``tol / SAFETY``.
         max_steps: at most this many evaluations of ``system`` (the start's included).
         tau: the initial damping relative to the largest diagonal element of ``N`` (small:
             a start from a closed form is close, so the first step is nearly Gauss-Newton).
@@ -109,36 +133,40 @@ def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
     """
     at0 = system(y0)
     dtype = y0.dtype
-    state = _State(y=y0, at=at0, lam=tau * jnp.max(jnp.diagonal(at0.N)), nu=jnp.asarray(2.0, dtype),
-                   steps=jnp.asarray(1, jnp.int32), done=jnp.asarray(False),
+    gn0, js0 = _open_step(at0)
+    small0 = js0 < tol
+    state = _State(y=jnp.where(small0, y0 + gn0, y0), at=at0, open=js0,
+                   lam=tau * jnp.max(jnp.diagonal(at0.N)), nu=jnp.asarray(2.0, dtype),
+                   steps=jnp.asarray(1, jnp.int32), done=small0,
                    floor=tau_rejected * jnp.max(jnp.diagonal(at0.N)))
 
     def cond(s: _State):
         return ~s.done & (s.steps < max_steps) & jnp.isfinite(s.at.objective)
 
     def body(s: _State) -> _State:
+        # every frame in the loop is open (not converged): one damped step, evaluated, then
+        # the test of the step open at the point kept, so that a frame stops at the
+        # evaluation that shows it has converged (a batch runs no evaluation beyond it)
         at = s.at
-        gn, small = _open_step(at, tol)
         d, _ = _solve(at.N, at.g, s.lam)
         new = system(s.y + d)
         predicted = -(jnp.dot(at.g, d) + 0.5 * jnp.dot(d, at.N @ d))
         actual = 0.5 * (at.objective - new.objective)
         rho = actual / jnp.where(predicted > 0, predicted, jnp.inf)
-        accept = ~small & jnp.isfinite(new.objective) & (actual > 0) & (rho > 0)
+        accept = jnp.isfinite(new.objective) & (actual > 0) & (rho > 0)
         lam_ok = s.lam * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
         keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
             lambda u, v: jnp.where(accept, u, v), a, b)
-        y = jnp.where(small, s.y + gn, jnp.where(accept, s.y + d, s.y))
-        return _State(y=y, at=keep(new, at),
+        y = jnp.where(accept, s.y + d, s.y)
+        # a rejected step leaves the point, whose open step was not small
+        gn, js = _open_step(new)
+        small = accept & _converged(js, s.open, tol)
+        return _State(y=jnp.where(small, y + gn, y), at=keep(new, at),
+                      open=jnp.where(accept, js, s.open),
                       lam=jnp.where(accept, lam_ok, jnp.maximum(s.lam * s.nu, s.floor)),
                       nu=jnp.where(accept, 2.0, 2.0 * s.nu),
-                      steps=s.steps + jnp.where(small, 0, 1).astype(jnp.int32),
-                      done=small, floor=s.floor)
+                      steps=s.steps + 1, done=small, floor=s.floor)
 
     out = jax.lax.while_loop(cond, body, state)
-    # the step budget spent: is the Gauss-Newton step open at the last point small after all?
-    gn, small = _open_step(out.at, tol)
-    last = ~out.done & small
-    y = jnp.where(last, out.y + gn, out.y)
-    return Result(y=y, converged=out.done | last, steps=out.steps,
+    return Result(y=out.y, converged=out.done, steps=out.steps,
                   finite=jnp.isfinite(out.at.objective))

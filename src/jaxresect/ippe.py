@@ -40,17 +40,32 @@ def _axis_to_ray(p, q):
                       [-ky, kx, c]])
 
 
-def _translation(R, ab, xn, w):
-    """Least-squares ``t`` of ``x_n ~ R (a, b, 0) + t`` over the visible points (linear)."""
-    P = R[:, 0][None] * ab[:, 0:1] + R[:, 1][None] * ab[:, 1:2]   # (n, 3)
+def _moments(ab, xn, w):
+    """The weighted sums over the visible points that both poses' translations are built from:
+    ``_translation`` is linear in the rotation's first two columns, so one pass over the points
+    serves both IPPE poses (two passes cost 2.5 us a frame each on a 9x6 board)."""
+    a, b = ab[:, 0], ab[:, 1]
     u, v = xn[:, 0], xn[:, 1]
-    one, zero = jnp.ones_like(u), jnp.zeros_like(u)
-    A1 = jnp.stack([one, zero, -u], -1)
-    A2 = jnp.stack([zero, one, -v], -1)
-    b1 = u * P[:, 2] - P[:, 0]
-    b2 = v * P[:, 2] - P[:, 1]
-    N = _la.gram(A1, w) + _la.gram(A2, w)
-    g = _la.gram(A1, w, b1) + _la.gram(A2, w, b2)
+    # the outer product of (w, w a, w b) and (1, u, v, u^2 + v^2), summed over the points (as
+    # _linalg.gram: 0.7 us a frame against 1.7 for the same sums as a matrix product)
+    P = jnp.stack([w, w * a, w * b], 0)
+    Q = jnp.stack([jnp.ones_like(u), u, v, u * u + v * v], 0)
+    return jnp.sum(P[:, None, :] * Q[None, :, :], -1).reshape(-1)
+
+
+def _translation(R, m):
+    """Least-squares ``t`` of ``x_n ~ R (a, b, 0) + t`` over the visible points (linear), from
+    their :func:`_moments` ``m``: the normal equations of the residuals
+    ``(u P_z - P_x + t_x - u t_z, v P_z - P_y + t_y - v t_z)`` with ``P = R (a, b, 0)``."""
+    s1, su, sv, sr2, sa, sua, sva, sr2a, sb, sub, svb, sr2b = (m[i] for i in range(12))
+    zero = jnp.zeros_like(s1)
+    N = jnp.array([[s1, zero, -su], [zero, s1, -sv], [-su, -sv, sr2]])
+    # g = sum(A^T b): rows A1 = (1, 0, -u), A2 = (0, 1, -v); b1 = u P_z - P_x, b2 = v P_z - P_y
+    g = jnp.stack([
+        R[2, 0] * sua + R[2, 1] * sub - R[0, 0] * sa - R[0, 1] * sb,
+        R[2, 0] * sva + R[2, 1] * svb - R[1, 0] * sa - R[1, 1] * sb,
+        -(R[2, 0] * sr2a + R[2, 1] * sr2b) + R[0, 0] * sua + R[0, 1] * sub
+        + R[1, 0] * sva + R[1, 1] * svb])
     return _la.inv3(N) @ g
 
 
@@ -92,8 +107,9 @@ def ippe_plane(H: Float[Array, "3 3"], ab: Float[Array, "n 2"], xn: Float[Array,
         c2 = jnp.array([Rt[0, 1], Rt[1, 1], sign * b1])
         Rtil = jnp.stack([c1, c2, jnp.cross(c1, c2)], -1)
         R, _ = _la.polar3(Rv @ Rtil)          # re-orthonormalise (rounding only)
-        return R, _translation(R, ab, xn, w)
+        return R, _translation(R, m)
 
+    m = _moments(ab, xn, w)
     R1, t1 = completed(1.0)
     R2, t2 = completed(-1.0)
     c1, c2 = _cost(R1, t1, ab, xn, w), _cost(R2, t2, ab, xn, w)

@@ -816,7 +816,11 @@ def _resect(camera, object_points, image_points, visible, *, interior, fix, robu
     if traced:
         devices = jax.local_devices()[:1] if devices is None else devices
     sig = None if sigma_px is None else jnp.asarray(sigma_px, dtype=float)
-    shared = _Shared(k=k, dist=camera.dist, K=camera.K,
+    # a concrete camera's matrix in NumPy (Camera.K's eager stacks cost ~3 ms a call)
+    K = camera.K if traced else np.array(
+        [[float(camera.fx), 0.0, float(camera.cx)], [0.0, float(camera.fy), float(camera.cy)],
+         [0.0, 0.0, 1.0]])
+    shared = _Shared(k=k, dist=camera.dist, K=K,
                      points=xp.asarray(X) if X.ndim == 2 else None, sigma_px=sig)
     # per-frame inputs: pixels (0 where not seen), photogrammetric observations relative to the
     # principal point (y up), visibility weights, geometry class, user starts

@@ -63,6 +63,7 @@ class Frames:
         self.chunk = max(int(chunk), 1)
         self.small = min(32, self.chunk)
         self._shared_on = {}
+        self._default = jax.local_devices()[0]
         self.xp = jnp if traced else np
 
     # ------------------------------------------------------------------ helpers
@@ -102,7 +103,9 @@ class Frames:
                 if sel.size < size else sel
             dev = self.devices[j % len(self.devices)]
             args = jax.tree_util.tree_map(lambda a: np.asarray(a)[rows], (self.data, extra))
-            data, more = jax.device_put(args, dev)
+            # the default device takes NumPy arguments straight into the jitted call (its C++
+            # path copies them in a third of the time of a device_put of the same arrays)
+            data, more = args if dev == self._default else jax.device_put(args, dev)
             out = kernel(self._shared(dev), data, *more)
             pending.append((start, sel.size, out))
             start += sel.size
