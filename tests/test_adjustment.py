@@ -153,7 +153,7 @@ def test_contraction_stop_ends_at_the_minimum_in_fewer_evaluations(name, monkeyp
     # 1e-12), in no more evaluations than the test on the open step alone, and fewer in all
     setup = SETUPS[name]
     rng = np.random.default_rng(11)
-    frames, refs = [], []
+    frames = []
     for i in range(40):
         X, uv, R, t = _scene(100 + i, n=20, noise=0.5)
         R0 = cv2.Rodrigues(rng.normal(0, 4e-3, 3))[0] @ R

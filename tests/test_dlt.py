@@ -122,3 +122,28 @@ def test_planar_detection_uses_singular_values(rng):
     Xb, rb, tb = random_frame(rng, n=10)
     *_, planar = jr.initial_pose(IDEAL, Xb, np.asarray(IDEAL.project(Xb, rb, tb)))
     assert not bool(planar)
+
+
+def test_epnp_normal_matrix_from_moments_equals_dense_rows_and_pose_is_exact(rng):
+    # EPnP's 12x12 M^T M from four 4x4 moment matrices against the dense sum over its rows,
+    # and the noise-free pose against OpenCV's (both exact)
+    from jaxresect import epnp
+
+    for _ in range(5):
+        X, rvec, tvec = random_frame(rng, n=10)
+        uv = np.asarray(IDEAL.project(X, rvec, tvec))
+        xn = (uv - K[:2, 2]) / np.diag(K)[:2]
+        w = np.r_[np.ones(9), 0.0]
+        alpha = rng.uniform(-1, 1, (10, 4))
+        rows = np.concatenate([
+            np.stack([alpha, 0 * alpha, -alpha * xn[:, :1]], -1).reshape(-1, 12),
+            np.stack([0 * alpha, alpha, -alpha * xn[:, 1:]], -1).reshape(-1, 12)])
+        dense = rows.T @ (np.r_[w, w][:, None] * rows)
+        got = epnp._normal_matrix(jnp.asarray(alpha), jnp.asarray(xn[:, 0]),
+                                  jnp.asarray(xn[:, 1]), jnp.asarray(w))
+        np.testing.assert_allclose(np.asarray(got), dense, rtol=0, atol=1e-12 * np.abs(dense).max())
+        R, t = epnp.epnp_pose(jnp.asarray(X), jnp.asarray(xn), jnp.ones(10))
+        ok, rv, tv = cv2.solvePnP(X, uv, K, None, flags=cv2.SOLVEPNP_EPNP)
+        # reached: 1.5e-13
+        np.testing.assert_allclose(np.asarray(R), cv2.Rodrigues(rv)[0], atol=1e-11)
+        np.testing.assert_allclose(np.asarray(t), tv.ravel(), atol=1e-11)

@@ -33,11 +33,14 @@ from .mesh import devices_of
 __all__ = ["Frames", "batched", "chunk_sizes"]
 
 
-def chunk_sizes(n: int, chunk: int, small: int = 32) -> list[int]:
+def chunk_sizes(n: int, chunk: int, small: int = 32, tiny: int | None = None) -> list[int]:
     """Padded chunk sizes for ``n`` frames: one ``small`` chunk when ``n <= small``, else chunks
-    of ``chunk`` (two compiled shapes in all)."""
+    of ``chunk`` (two compiled shapes in all); with ``tiny``, one ``tiny`` chunk when
+    ``n <= tiny`` (a third shape, for a costly kernel that a handful of frames need)."""
     if n <= 0:
         return []
+    if tiny is not None and n <= min(tiny, small):
+        return [min(tiny, small)]
     if n <= small:
         return [small]
     return [chunk] * (-(-n // chunk))
@@ -81,10 +84,13 @@ class Frames:
             return xp.where(m, a, b)
         return jax.tree_util.tree_map(pick, new, old)
 
-    def apply(self, kernel: Callable, mask, default, *extra, progress=None):
+    def apply(self, kernel: Callable, mask, default, *extra, progress=None,
+              tiny: int | None = None):
         """``kernel(shared, data, *extra)`` for the frames where ``mask`` (a jitted,
         ``vmap``-ed function of a batch of them); ``default`` (a pytree of per-frame arrays)
-        elsewhere.  ``extra`` are further per-frame arrays (pytrees) aligned with the frames."""
+        elsewhere.  ``extra`` are further per-frame arrays (pytrees) aligned with the frames.
+        ``tiny``: eagerly, a chunk of this size serves a handful of frames (see
+        :func:`chunk_sizes`)."""
         if self.traced:
             if mask is None:
                 return kernel(self.shared, self.data, *extra)
@@ -97,7 +103,7 @@ class Frames:
         if idx.size == 0:
             return result
         pending, start = [], 0
-        for j, size in enumerate(chunk_sizes(idx.size, self.chunk, self.small)):
+        for j, size in enumerate(chunk_sizes(idx.size, self.chunk, self.small, tiny)):
             sel = idx[start:start + size]
             rows = np.concatenate([sel, np.full(size - sel.size, sel[-1])]) \
                 if sel.size < size else sel
