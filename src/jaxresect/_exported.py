@@ -221,7 +221,7 @@ _ahead: dict = {}
 _workers: list = []
 
 
-def ahead(name: str, statics, specs: list, treedef, traced_fn, out) -> None:
+def ahead(name: str, statics, specs: list, treedef, traced_fn, out) -> str | None:
     """Prepare the program of a later :func:`call` whose arguments look like ``specs``
     (``jax.ShapeDtypeStruct``s with their device's sharding): trace it (or read it back) now,
     and compile it in a background thread, so that its XLA compilation overlaps the tracing
@@ -230,25 +230,26 @@ def ahead(name: str, statics, specs: list, treedef, traced_fn, out) -> None:
     still under way).  A first run of a one-minute job compiles its three kernels side by side
     on two cores instead of one after the other.  Does nothing without the cache, for a key
     that is already known, or when anything goes wrong (the call then does what it always
-    did)."""
+    did).  Returns the program's key when it is known or prepared, else ``None``."""
     folder = _folder()
     if folder is None:
-        return
+        return None
     try:
         key = _key(name, statics, specs, treedef)
         if key is None or key in _memory:
-            return
+            return key
         exp = _program(folder, key, statics, specs, treedef, traced_fn, out)
         if exp is False:
-            return
+            return None
         if not _workers:
             from concurrent.futures import ThreadPoolExecutor
 
             _workers.append(ThreadPoolExecutor(max_workers=2,
                                                thread_name_prefix="jaxresect-compile"))
         _ahead[key] = _workers[0].submit(lambda: exp.lower(*specs).compile())
+        return key
     except Exception:
-        return
+        return None
 
 
 def kept(name: str, out):

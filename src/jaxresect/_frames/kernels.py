@@ -46,6 +46,11 @@ def chunk_sizes(n: int, chunk: int, small: int = 32, tiny: int | None = None) ->
     return [chunk] * (-(-n // chunk))
 
 
+_prepared: dict = {}
+"""The kernels :meth:`Frames.ahead` has prepared in this process: (configuration, layout) ->
+the export key of their program."""
+
+
 class Frames:
     """Per-frame arrays of one video (leading axis: frames) and how to run kernels over them.
 
@@ -140,13 +145,31 @@ class Frames:
             return
         size = chunk_sizes(self.n, self.chunk, self.small)[0]
         dev = self.devices[0]
+        # once per configuration and layout while its program is known: the specs and the
+        # export key cost ~7 ms a call of jr.resect
+        from .. import _exported
+
+        layout = tuple((tuple(a.shape[1:]), str(a.dtype))
+                       for a in jax.tree_util.tree_leaves((self.data, extra)))
+        try:
+            seen = (kernel.name, statics, size, dev, layout,
+                    jax.tree_util.tree_structure((self.data, extra)))
+            hash(seen)
+        except TypeError:  # statics that cannot be hashed: prepare every time
+            seen = None
+        if seen is not None and _prepared.get(seen) in _exported._memory:
+            return
         sharding = jax.sharding.SingleDeviceSharding(dev)
 
         def spec(a):
             return jax.ShapeDtypeStruct((size,) + tuple(a.shape[1:]), a.dtype,
                                         sharding=sharding)
         data, extra = jax.tree_util.tree_map(spec, (self.data, extra))
-        kernel.ahead(statics, self._shared(dev), data, *extra)
+        key = kernel.ahead(statics, self._shared(dev), data, *extra)
+        if seen is not None and key is not None:
+            if len(_prepared) > 256:
+                _prepared.clear()
+            _prepared[seen] = key
 
     def _apply_compacted(self, kernel, mask, default, extra):
         """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
@@ -200,7 +223,7 @@ class _Batched:
         from .. import _exported
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
-        _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
+        return _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
 
 
 def batched(fn: Callable, out=None) -> _Batched:
