@@ -307,14 +307,20 @@ class _Report(eqx.Module):
 
     def resection(self, camera: Camera) -> Resection:
         """The :class:`Resection` of these frames (every field a JAX array)."""
-        a = jnp.asarray
+        fields = [f.name for f in dataclasses.fields(self)]
+        values = [getattr(self, f) for f in fields]
+        if all(isinstance(v, np.ndarray) for v in values):
+            # eager: the host buffers in one transfer (a third of 15 jnp.asarray calls)
+            moved = dict(zip(fields, jax.device_put(values)))
+        else:
+            moved = {f: jnp.asarray(v) for f, v in zip(fields, values)}
+        a = moved.__getitem__
         return Resection(
-            R=a(self.R), t=a(self.t), status=a(self.status), rms_px=a(self.rms_px),
-            sigma0=a(self.sigma0), redundancy=a(self.redundancy), residuals=a(self.residuals),
-            outliers=a(self.outliers), n_points=a(self.n_points), parameters=a(self.parameters),
-            covariance=a(self.covariance), pose_covariance=a(self.pose_covariance),
-            iterations=a(self.iterations), planar=a(self.planar), starts=a(self.starts),
-            camera=camera)
+            R=a("R"), t=a("t"), status=a("status"), rms_px=a("rms_px"), sigma0=a("sigma0"),
+            redundancy=a("redundancy"), residuals=a("residuals"), outliers=a("outliers"),
+            n_points=a("n_points"), parameters=a("parameters"), covariance=a("covariance"),
+            pose_covariance=a("pose_covariance"), iterations=a("iterations"),
+            planar=a("planar"), starts=a("starts"), camera=camera)
 
 
 def _points(shared: _Shared, fd: _FrameData):
