@@ -56,7 +56,7 @@ def _moments(ab, xn, w):
 def _translation(R, m):
     """Least-squares ``t`` of ``x_n ~ R (a, b, 0) + t`` over the visible points (linear), from
     their :func:`_moments` ``m``: the normal equations of the residuals
-    ``(u P_z - P_x + t_x - u t_z, v P_z - P_y + t_y - v t_z)`` with ``P = R (a, b, 0)``."""
+    ``(t_x - u t_z - (u P_z - P_x), t_y - v t_z - (v P_z - P_y))`` with ``P = R (a, b, 0)``."""
     s1, su, sv, sr2, sa, sua, sva, sr2a, sb, sub, svb, sr2b = (m[i] for i in range(12))
     zero = jnp.zeros_like(s1)
     N = jnp.array([[s1, zero, -su], [zero, s1, -sv], [-su, -sv, sr2]])

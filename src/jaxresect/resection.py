@@ -578,8 +578,8 @@ def _stages(fr: Frames, st: _Statics, opts, cand, w) -> list:
                                (s.ok0 & ((s.best.status != Status.OK) |
                                          _poor(fr, st, s.best, w))))
         eye = xp.broadcast_to(xp.eye(3), cand.R1.shape)
-        # the search costs ~40 times a refinement per frame and a handful of frames need it
-        # (a narrow 3D field: 1 in 1000): a chunk of 8 for them, not 32
+        # a handful of frames need the search (a narrow 3D field: 1 in 1000) and it costs ~0.6
+        # ms a frame there (a refinement round ~11 us): a chunk of 8 for them, not 32
         Rs, ts, oks = fr.apply(functools.partial(_search_batch, st), need,
                                (eye, xp.zeros(cand.t1.shape), xp.zeros(need.shape, bool)),
                                cand.R1, cand.R2, tiny=8)
