@@ -24,7 +24,7 @@ The algorithm (Madsen, Nielsen & Tingleff, *Methods for non-linear least squares
   ``tol / SAFETY`` (1e-4 px).  The second test saves the evaluation that only confirms a
   converging frame: on a 9x6 board 86 % of the frames stop after two evaluations, against 68 %
   with the first test alone, and on a narrow 3D field 11 % need a second round, against 24 %;
-  the minimum moves by less than 1e-7 of its objective (tests/test_adjustment.py checks it
+  the minimum moves by less than 2e-8 of its objective (tests/test_adjustment.py checks it
   against optimistix);
 * otherwise the damped step ``d = -(N + lambda I)^-1 g`` is evaluated; the gain ratio
   ``rho = (F(y) - F(y + d)) / (L(0) - L(d))`` (``F`` half the objective, ``L`` its

@@ -307,20 +307,13 @@ class _Report(eqx.Module):
 
     def resection(self, camera: Camera) -> Resection:
         """The :class:`Resection` of these frames (every field a JAX array)."""
-        fields = [f.name for f in dataclasses.fields(self)]
-        values = [getattr(self, f) for f in fields]
-        if all(isinstance(v, np.ndarray) for v in values):
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if all(isinstance(v, np.ndarray) for v in fields.values()):
             # eager: the host buffers in one transfer (a third of 15 jnp.asarray calls)
-            moved = dict(zip(fields, jax.device_put(values)))
+            moved = dict(zip(fields, jax.device_put(list(fields.values()))))
         else:
-            moved = {f: jnp.asarray(v) for f, v in zip(fields, values)}
-        a = moved.__getitem__
-        return Resection(
-            R=a("R"), t=a("t"), status=a("status"), rms_px=a("rms_px"), sigma0=a("sigma0"),
-            redundancy=a("redundancy"), residuals=a("residuals"), outliers=a("outliers"),
-            n_points=a("n_points"), parameters=a("parameters"), covariance=a("covariance"),
-            pose_covariance=a("pose_covariance"), iterations=a("iterations"),
-            planar=a("planar"), starts=a("starts"), camera=camera)
+            moved = {name: jnp.asarray(v) for name, v in fields.items()}
+        return Resection(**moved, camera=camera)
 
 
 def _points(shared: _Shared, fd: _FrameData):
