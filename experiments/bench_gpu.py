@@ -1,15 +1,22 @@
-"""Accelerator benchmark: frames per second of the vectorised resection (and the smoother)
-against batch size, in float64 and float32.
+"""Accelerator benchmark: frames per second of the whole-video resection against batch size, on
+the benign 12-target scene and on issue 13's hard scenes (the 9x6 chessboard video and the
+narrow 3D field of ``experiments/scenes.py``), with the smoother on the benign scene.
 
 One short command on a machine with a GPU (or on the CPU, with smaller batches):
 
-    python experiments/bench_gpu.py                 # both precisions, default batch sizes
+    python experiments/bench_gpu.py                 # every scene, default batch sizes
     python experiments/bench_gpu.py --batches 10000 100000 1000000 --record
+    python experiments/bench_gpu.py --scenes board narrow --no-smoother --batches 1000 10000
 
-Each precision runs in its own process (float32 needs ``JAXRESECT_X64=0`` before JAX starts).
-The goal of issue 9 is at least 1,000,000 frames per second for the 12-target resection on one
-H100-class GPU.  Results (with the device named) go to experiments/results/gpu.md with
-``--record``.
+The adjustment runs in float64 (``jr.resect`` refuses JAX's 32-bit mode), in a child process
+so that the parent's JAX stays unconfigured. Per scene and batch it reports the warm frames per
+second (best of three), the first call of the process (tracing and compilation included), the
+valid fraction and the LM evaluations' p50/p99. The peer is the OpenCV loop that issue 13 names
+for the scene (ITERATIVE on the benign scene, the IPPE loop on the board, SQPNP on the narrow
+field), one ``cv2.solvePnP`` per frame on the host's CPU, timed in the same process on up to
+5,000 frames of the scene (the ratio is jaxresect's frames/s over the loop's). The goal of
+issues 9 and 13 is 1,000,000 frames per second on one H100-class GPU. With ``--record`` the
+table (device, commit and machine named) is appended to experiments/results/gpu.md.
 """
 
 from __future__ import annotations
@@ -17,108 +24,196 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
-CHILD = r"""
-import json, sys, time
-import numpy as np
-import jax
-import jaxresect as jr
-jr.configure()
-batches = [int(b) for b in sys.argv[1].split(",")]
-with_smoother = sys.argv[2] == "1"
-n = 12
-dtype = jax.numpy.zeros(0).dtype
-rng = np.random.default_rng(0)
-K = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
-cam = jr.Camera.from_opencv(K, None, (640, 480))
-X = rng.uniform(-1.5, 1.5, (n, 3))
-out = {"device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
-       "n_devices": len(jax.devices()), "dtype": str(dtype), "resect": {}, "smooth": {}}
-for F in batches:
+HERE = Path(__file__).resolve().parent
+SCENES = ("benign", "board", "narrow")
+PEER = {"benign": "ITERATIVE", "board": "IPPE", "narrow": "SQPNP"}
+PEER_FRAMES = 5000
+
+
+def make_scene(name: str, F: int, seed: int = 0):
+    """``(K, object points, pixels, image size)`` of ``F`` frames of one scene."""
+    import numpy as np
+
+    sys.path.insert(0, str(HERE))
+    import scenes
+
+    if name == "board":
+        K, X, _, _, uv = scenes.chessboard_video(F, seed=seed)
+        return K, X, uv, (1280, 720)
+    if name == "narrow":
+        K, X, _, _, uv = scenes.narrow_field(F, seed=seed)
+        return K, X, uv, (1280, 720)
+    if name != "benign":
+        raise SystemExit(f"argument --scenes: unknown scene {name!r} (expected one of "
+                         f"{', '.join(SCENES)})")
+    # 12 well-spread targets at ~6 m, smooth motion, 1 px noise (the first round's benchmark)
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
+    X = rng.uniform(-1.5, 1.5, (12, 3))
     t = np.arange(F) / 30.0
     rv = np.stack([0.05 * np.sin(0.9 * t), 0.04 * np.sin(1.3 * t + 1),
                    0.03 * np.sin(0.7 * t)], -1)
     tv = np.stack([0.1 * np.sin(0.5 * t), 0.05 * np.sin(0.8 * t),
                    6 + 0.1 * np.sin(1.1 * t)], -1)
-    R = np.asarray(jr.rotations.so3_exp(rv))
+    R = Rotation.from_rotvec(rv).as_matrix()
     Xc = np.einsum("fij,nj->fni", R, X) + tv[:, None]
     uv = 800.0 * Xc[..., :2] / Xc[..., 2:3] + np.array([320.0, 240.0])
-    uv = uv + rng.normal(0, 1, (F, n, 2))
-    opts = jr.AdjustmentOptions(block_size=max(F, 65536), chunk_size=min(F, 65536))
-    t0 = time.perf_counter()
-    res = jr.resect(cam, X, uv, options=opts)
-    jax.block_until_ready(res.R)
-    first = time.perf_counter() - t0
-    ts = []
+    return K, X, uv + rng.normal(0, 1, (F, 12, 2)), (640, 480)
+
+
+def peer_us(name: str, K, X, uv) -> float:
+    """Microseconds per frame of the scene's OpenCV loop (best of three passes)."""
+    import cv2
+    import numpy as np
+
+    flag = getattr(cv2, f"SOLVEPNP_{PEER[name]}")
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    frames = [np.ascontiguousarray(f) for f in uv[:PEER_FRAMES]]
+    best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        res = jr.resect(cam, X, uv, options=opts)
-        jax.block_until_ready(res.R)
-        ts.append(time.perf_counter() - t0)
-    out["resect"][F] = {"frames_per_s": F / min(ts), "first_call_s": first,
-                        "valid": float(np.mean(np.asarray(res.status) == 0))}
-    if with_smoother:
-        try:
-            from jaxresect import smoothing
-        except ImportError:
-            with_smoother = False
-        else:
-            t0 = time.perf_counter(); sm = smoothing.smooth(cam, X, uv, fps=30.0, init=res)
-            jax.block_until_ready(sm.R); first = time.perf_counter() - t0
-            t0 = time.perf_counter(); sm = smoothing.smooth(cam, X, uv, fps=30.0, init=res)
-            jax.block_until_ready(sm.R)
-            out["smooth"][F] = {"frames_per_s": F / (time.perf_counter() - t0),
-                                "first_call_s": first}
-print("RESULT " + json.dumps(out))
-"""
+        for x in frames:
+            cv2.solvePnP(X, x, K, None, flags=flag)
+        best = min(best, time.perf_counter() - t0)
+    return best / len(frames) * 1e6
 
 
-def run_child(x64: bool, batches, with_smoother: bool):
-    env = dict(os.environ, JAXRESECT_X64="1" if x64 else "0")
-    proc = subprocess.run([sys.executable, "-c", CHILD, ",".join(map(str, batches)),
-                           "1" if with_smoother else "0"], env=env, capture_output=True,
-                          text=True)
+def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
+    """The measurements, in this process (``jr.configure()``: float64, the devices)."""
+    import jax
+    import numpy as np
+
+    import jaxresect as jr
+
+    jr.configure()
+    dev = jax.devices()[0]
+    gpu = dev.platform != "cpu"
+    chunk = chunk or (65536 if gpu else None)
+    out = {"device": str(dev), "device_kind": dev.device_kind, "n_devices": len(jax.devices()),
+           "dtype": str(jax.numpy.zeros(0).dtype), "scenes": {}}
+    for name in scene_names:
+        rows = {}
+        K, X, uv, size = make_scene(name, max(batches))
+        cam = jr.Camera.from_opencv(K, None, size)
+        peer = peer_us(name, K, X, uv)
+        for F in batches:
+            opts = (jr.AdjustmentOptions() if chunk is None else
+                    jr.AdjustmentOptions(block_size=max(F, 65536), chunk_size=min(F, chunk)))
+            x = uv[:F]
+            t0 = time.perf_counter()
+            res = jr.resect(cam, X, x, options=opts)
+            jax.block_until_ready(res.R)
+            first = time.perf_counter() - t0
+            ts = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                res = jr.resect(cam, X, x, options=opts)
+                jax.block_until_ready(res.R)
+                ts.append(time.perf_counter() - t0)
+            fps = F / min(ts)
+            it = np.asarray(res.iterations)
+            row = {"frames_per_s": fps, "first_call_s": first,
+                   "valid": float(np.mean(np.asarray(res.status) == 0)),
+                   "evals_p50": float(np.percentile(it, 50)),
+                   "evals_p99": float(np.percentile(it, 99)),
+                   "peer_frames_per_s": 1e6 / peer, "ratio": fps * peer / 1e6}
+            if with_smoother and name == "benign":
+                t0 = time.perf_counter()
+                sm = jr.smooth(cam, X, x, fps=30.0, init=res)
+                jax.block_until_ready(sm.R)
+                row["smooth_first_s"] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                sm = jr.smooth(cam, X, x, fps=30.0, init=res)
+                jax.block_until_ready(sm.R)
+                row["smooth_frames_per_s"] = F / (time.perf_counter() - t0)
+            rows[F] = row
+            print(f"  {out['dtype']} {name} {F}: {fps:,.0f} frames/s warm "
+                  f"({row['ratio']:.2f}x the {PEER[name]} loop), first call {first:.1f} s, "
+                  f"{100 * row['valid']:.2f} % valid", file=sys.stderr, flush=True)
+        out["scenes"][name] = rows
+    return out
+
+
+def run_child(args) -> dict:
+    cmd = [sys.executable, __file__, "--child", "--scenes", *args.scenes,
+           "--batches", *map(str, args.batches)]
+    if args.no_smoother:
+        cmd.append("--no-smoother")
+    if args.chunk:
+        cmd += ["--chunk", str(args.chunk)]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
-    raise SystemExit(f"benchmark child failed:\n{proc.stderr[-3000:]}")
+    raise SystemExit(f"benchmark child failed with exit code {proc.returncode} (its messages "
+                     "are above)")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, nargs="+", default=None,
-                    help="frame counts (default: 1e3..1e6 on a GPU, 1e3..1e5 on a CPU)")
+                    help="frame counts (default: 1e3..1e6 on a GPU, 1e3 and 1e4 on a CPU)")
+    ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="frames per chunk (default: 65536 on a GPU, the library's on a CPU)")
     ap.add_argument("--no-smoother", action="store_true")
     ap.add_argument("--record", action="store_true")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.batches is not None and min(args.batches) < 1:
+        ap.error("argument --batches: frame counts must be positive")
+    if args.child:
+        print("RESULT " + json.dumps(child(args.scenes, args.batches, not args.no_smoother,
+                                           args.chunk)), flush=True)
+        return
     import jax
 
+    sys.path.insert(0, str(HERE))
+    import _machine
+
     gpu = jax.default_backend() != "cpu"
-    batches = args.batches or ([1000, 10_000, 100_000, 1_000_000] if gpu else
-                               [1000, 10_000, 100_000])
-    results = [run_child(x64, batches, not args.no_smoother) for x64 in (True, False)]
-    lines = [f"# {dt.date.today().isoformat()} on {results[0]['device_kind']} "
-             f"({results[0]['n_devices']} device(s))", "",
-             "| dtype | frames | resect frames/s | smoother frames/s |", "|---|---|---|---|"]
+    args.batches = args.batches or ([1000, 10_000, 100_000, 1_000_000] if gpu else
+                                    [1000, 10_000])
+    results = [run_child(args)]
+    head = results[0]
+    lines = [f"\n## {dt.date.today().isoformat()} on {head['device_kind']} "
+             f"({head['n_devices']} device(s)), code at {_machine.commit()}\n",
+             f"Machine: {_machine.machine()}\n",
+             "| dtype | scene | frames | jr.resect frames/s (warm) | first call (s) | OpenCV "
+             "loop frames/s (ratio) | LM evaluations p50/p99 | valid | smoother frames/s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    best = {}
     for r in results:
-        for F, v in r["resect"].items():
-            sm = r["smooth"].get(F, {}).get("frames_per_s")
-            lines.append(f"| {r['dtype']} | {F} | {v['frames_per_s']:,.0f} | "
-                         f"{'' if sm is None else f'{sm:,.0f}'} |")
+        for name, rows in r["scenes"].items():
+            for F, v in rows.items():
+                sm = v.get("smooth_frames_per_s")
+                lines.append(
+                    f"| {r['dtype']} | {name} | {F} | {v['frames_per_s']:,.0f} | "
+                    f"{v['first_call_s']:.1f} | {PEER[name]} {v['peer_frames_per_s']:,.0f} "
+                    f"({v['ratio']:.2f}x) | {v['evals_p50']:.0f}/{v['evals_p99']:.0f} | "
+                    f"{100 * v['valid']:.2f} % | {'' if sm is None else f'{sm:,.0f}'} |")
+                best[name] = max(best.get(name, 0.0), v["frames_per_s"])
     text = "\n".join(lines)
     print(text)
-    best = max(v["frames_per_s"] for r in results for v in r["resect"].values())
-    print(f"\nbest resection throughput {best:,.0f} frames/s "
-          f"({best / 1e6:.2f}x the 1,000,000 frames/s goal)")
+    for name, fps in best.items():
+        print(f"best {name} throughput {fps:,.0f} frames/s ({fps / 1e6:.3f}x the 1,000,000 "
+              f"frames/s goal)")
     if args.record:
-        path = Path(__file__).parent / "results" / "gpu.md"
-        path.parent.mkdir(exist_ok=True)
+        path = HERE / "results" / "gpu.md"
+        new = not path.exists()
         with open(path, "a") as f:
-            f.write(text + "\n\n")
+            if new:
+                f.write("# Accelerator benchmark (experiments/bench_gpu.py)\n\nFrames per second "
+                        "of jr.resect by scene and batch; the ratio is against the scene's "
+                        "OpenCV loop on the same machine's CPU, timed in the same process.\n")
+            f.write(text + "\n")
 
 
 if __name__ == "__main__":
