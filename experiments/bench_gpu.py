@@ -93,11 +93,14 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
     import jaxresect as jr
 
     jr.configure()
+    sys.path.insert(0, str(HERE))
+    import _machine
+
     dev = jax.devices()[0]
     gpu = dev.platform != "cpu"
     chunk = chunk or (65536 if gpu else None)
     out = {"device": str(dev), "device_kind": dev.device_kind, "n_devices": len(jax.devices()),
-           "dtype": str(jax.numpy.zeros(0).dtype), "scenes": {}}
+           "machine": _machine.machine(), "scenes": {}}
     for name in scene_names:
         rows = {}
         K, X, uv, size = make_scene(name, max(batches))
@@ -134,7 +137,7 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
                 jax.block_until_ready(sm.R)
                 row["smooth_frames_per_s"] = F / (time.perf_counter() - t0)
             rows[F] = row
-            print(f"  {out['dtype']} {name} {F}: {fps:,.0f} frames/s warm "
+            print(f"  {name} {F}: {fps:,.0f} frames/s warm "
                   f"({row['ratio']:.2f}x the {PEER[name]} loop), first call {first:.1f} s, "
                   f"{100 * row['valid']:.2f} % valid", file=sys.stderr, flush=True)
         out["scenes"][name] = rows
@@ -181,25 +184,24 @@ def main():
     gpu = jax.default_backend() != "cpu"
     args.batches = args.batches or ([1000, 10_000, 100_000, 1_000_000] if gpu else
                                     [1000, 10_000])
-    results = [run_child(args)]
-    head = results[0]
-    lines = [f"\n## {dt.date.today().isoformat()} on {head['device_kind']} "
-             f"({head['n_devices']} device(s)), code at {_machine.commit()}\n",
-             f"Machine: {_machine.machine()}\n",
-             "| dtype | scene | frames | jr.resect frames/s (warm) | first call (s) | OpenCV "
+    r = run_child(args)
+    where = "" if gpu else " (no GPU: the CPU's devices)"
+    lines = [f"\n## {dt.date.today().isoformat()} on {r['device_kind']}{where}, "
+             f"{r['n_devices']} device(s), float64, code at {_machine.commit()}\n",
+             f"Machine: {r['machine']}\n",
+             "| scene | frames | jr.resect frames/s (warm) | first call (s) | OpenCV "
              "loop frames/s (ratio) | LM evaluations p50/p99 | valid | smoother frames/s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|"]
     best = {}
-    for r in results:
-        for name, rows in r["scenes"].items():
-            for F, v in rows.items():
-                sm = v.get("smooth_frames_per_s")
-                lines.append(
-                    f"| {r['dtype']} | {name} | {F} | {v['frames_per_s']:,.0f} | "
-                    f"{v['first_call_s']:.1f} | {PEER[name]} {v['peer_frames_per_s']:,.0f} "
-                    f"({v['ratio']:.2f}x) | {v['evals_p50']:.0f}/{v['evals_p99']:.0f} | "
-                    f"{100 * v['valid']:.2f} % | {'' if sm is None else f'{sm:,.0f}'} |")
-                best[name] = max(best.get(name, 0.0), v["frames_per_s"])
+    for name, rows in r["scenes"].items():
+        for F, v in rows.items():
+            sm = v.get("smooth_frames_per_s")
+            lines.append(
+                f"| {name} | {F} | {v['frames_per_s']:,.0f} | "
+                f"{v['first_call_s']:.1f} | {PEER[name]} {v['peer_frames_per_s']:,.0f} "
+                f"({v['ratio']:.2f}x) | {v['evals_p50']:.0f}/{v['evals_p99']:.0f} | "
+                f"{100 * v['valid']:.2f} % | {'' if sm is None else f'{sm:,.0f}'} |")
+            best[name] = max(best.get(name, 0.0), v["frames_per_s"])
     text = "\n".join(lines)
     print(text)
     for name, fps in best.items():
@@ -212,7 +214,9 @@ def main():
             if new:
                 f.write("# Accelerator benchmark (experiments/bench_gpu.py)\n\nFrames per second "
                         "of jr.resect by scene and batch; the ratio is against the scene's "
-                        "OpenCV loop on the same machine's CPU, timed in the same process.\n")
+                        "OpenCV loop on the same machine's CPU, timed in the same process. The "
+                        "first call is the process's first at that batch size, with the "
+                        "persistent caches as found.\n")
             f.write(text + "\n")
 
 
