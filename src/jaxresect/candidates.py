@@ -104,7 +104,7 @@ def frame_candidates(dist, K, points, uv, w, *, planar_tol=PLANAR_TOL, distorted
         cg1 = cg2 = cp1 = cp2 = inf
         if branches in ("general", "both"):
             Rg1, tg1 = _pose_from_P_normalised(dlt_matrix(points, xn, w, "normal"))
-            Rg2, tg2 = epnp_pose(points, xn, w)
+            Rg2, tg2 = epnp_pose(points, xn, w, shape=(c, s, Vt))
             cg1, cg2 = _cost(Rg1, tg1, points, xn, w), _cost(Rg2, tg2, points, xn, w)
         if branches in ("planar", "both"):
             ab = jnp.stack([(points - c) @ Vt[0], (points - c) @ Vt[1]], -1)

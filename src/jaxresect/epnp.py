@@ -9,8 +9,11 @@ absolute orientation between the two point sets.
 
 This is EPnP's one-null-vector solution (``N = 1``), an *independent* start beside the DLT: it
 uses the known interior orientation (the DLT estimates it), so it is better conditioned with
-few points.  The null vector is found by inverse iteration with the inverse of ``M^T M`` from a
-Cholesky factor written out in loops (no LAPACK under ``vmap``; see :mod:`jaxresect._linalg`).
+few points.  The null vector is found by inverse iteration, each step two triangular solves
+(written out) with the Cholesky factor of ``M^T M`` (a loop over its columns), with no LAPACK
+under ``vmap`` (see :mod:`jaxresect._linalg`).  Forming the inverse first, as before, cost more
+than the six steps: the candidates' kernel on the narrow 3D field of 12 targets went from
+9.3-10.2 to 8.6-8.8 us a frame (best of 400 chunks of 256 frames), at the same compile time.
 Written for ``vmap``; never raises (a degenerate frame gives a non-finite pose that the caller
 rejects).
 """
@@ -27,8 +30,8 @@ from .dlt import _point_cloud_shape
 __all__ = ["epnp_pose"]
 
 
-def _control_points(points, w):
-    c, s, Vt = _point_cloud_shape(points, w)
+def _control_points(points, w, shape=None):
+    c, s, Vt = _point_cloud_shape(points, w) if shape is None else shape
     n = jnp.maximum(jnp.sum(w), 1.0)
     scale = s / jnp.sqrt(n)                                  # RMS extent along each axis
     scale = jnp.maximum(scale, 1e-9 * jnp.maximum(scale[0], 1e-300))
@@ -52,9 +55,11 @@ def _normal_matrix(alpha, u, v, w):
 
 
 def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Array, " n"],
-              iterations: int = 6):
-    """Object -> camera pose ``(R, t)`` of one frame from normalised image points ``xn``."""
-    C, c, scale, Vt = _control_points(points, w)
+              iterations: int = 6, shape=None):
+    """Object -> camera pose ``(R, t)`` of one frame from normalised image points ``xn``;
+    ``shape``: the point cloud's ``(centroid, singular values, axes)`` when the caller has them
+    (:func:`jaxresect.dlt._point_cloud_shape` of the same points and ``w``)."""
+    C, c, scale, Vt = _control_points(points, w, shape)
     beta = ((points - c) @ Vt.T) / scale                    # (n, 3) coordinates on the axes
     alpha = jnp.concatenate([1.0 - jnp.sum(beta, -1, keepdims=True), beta], -1)   # (n, 4)
     u, v = xn[:, 0], xn[:, 1]
@@ -62,9 +67,9 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     MtM = _normal_matrix(alpha, u, v, w)
     mu = 1e-10 * jnp.trace(MtM) / 12.0
     L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype), loop=True)
-    inv = _la.cho_solve(L, jnp.eye(12, dtype=MtM.dtype), loop=True)
+
     def inverse_iteration(_, x):
-        x = inv @ x
+        x = _la.cho_solve(L, x)
         return x / jnp.linalg.norm(x)
 
     x = jax.lax.fori_loop(0, iterations, inverse_iteration,
