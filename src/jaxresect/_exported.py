@@ -28,6 +28,7 @@ import functools
 import hashlib
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,11 +46,22 @@ _memory: dict[str, object] = {}
 _source: list[str] = []
 
 
+_folders: dict = {}
+
+
 def _folder() -> Path | None:
-    if os.environ.get("JAXRESECT_EXPORT", "1").lower() in _OFF:
-        return None
-    cache = jax.config.jax_compilation_cache_dir
-    return Path(str(cache).rstrip("/\\") + "-exports") if cache else None
+    """``<compilation cache>-exports``, or ``None`` (no cache, or ``JAXRESECT_EXPORT=0``); by
+    the setting's text (a ``Path`` costs ~20 us, and every chunk's call asks)."""
+    setting = (os.environ.get("JAXRESECT_EXPORT", "1"), jax.config.jax_compilation_cache_dir)
+    known = _folders.get(setting, False)
+    if known is not False:
+        return known
+    if setting[0].lower() in _OFF or not setting[1]:
+        path = None
+    else:
+        path = Path(str(setting[1]).rstrip("/\\") + "-exports")
+    _folders[setting] = path
+    return path
 
 
 def _source_hash() -> str:
@@ -205,12 +217,17 @@ def _on_device(key: str, leaves: list, device, prepare: bool):
         return None
     if job is None:
         sharding = jax.sharding.SingleDeviceSharding(device)
-        specs = [jax.ShapeDtypeStruct(np.shape(a), a.dtype,
-                                      weak_type=getattr(a, "weak_type", False),
-                                      sharding=sharding) for a in leaves]
         placed = jax.jit(_exports[key].call, in_shardings=sharding, out_shardings=sharding,
                          **_compile.jit_options())
-        job = _placed[(key, device)] = _pool().submit(lambda: placed.lower(*specs).compile())
+        # compiled by a first call on a copy of these arguments (its answer is not used): later
+        # calls then take jit's C++ path (a Compiled object's own call is Python, ~150 us a
+        # chunk more)
+        first = [np.array(a) if isinstance(a, np.ndarray) else a for a in leaves]
+
+        def compile_for_device():
+            jax.block_until_ready(placed(*first))
+            return placed
+        job = _placed[(key, device)] = _pool().submit(compile_for_device)
     if not job.done():
         return None
     try:
@@ -235,6 +252,72 @@ def _pool():
     return _workers[0]
 
 
+class Program(NamedTuple):
+    """A kernel's saved program for one layout of its arguments (:func:`resolve`)."""
+
+    key: str
+    exp: object     # the jit of its Exported's call, on the default device
+    out: object     # the output's type, as for :func:`call`
+
+
+_kinds: dict = {}
+
+
+def _concrete(a) -> bool:
+    """A NumPy array or a JAX array that is no tracer (known by the type: ~0.1 us a leaf)."""
+    kind = _kinds.get(type(a))
+    if kind is None:
+        kind = _kinds[type(a)] = isinstance(a, np.ndarray) or (
+            isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer))
+    return kind
+
+
+def resolve(name: str, statics, leaves: list, treedef, traced_fn, out) -> Program | None:
+    """The saved program of ``traced_fn(statics, *tree_unflatten(treedef, leaves))`` (read back,
+    else traced and saved), or ``None`` when there is none to use: no cache, a traced argument
+    (jit, grad, vmap go through jit as before), a configuration without a lasting key, or a
+    program that failed.  Calls with arguments of the same layout share it
+    (:func:`run`)."""
+    folder = _folder()
+    # concrete arrays only (JAX's, or NumPy's, which go to the device of the committed ones
+    # or the default device)
+    if folder is None or not all(_concrete(a) for a in leaves):
+        return None
+    key = _key(name, statics, leaves, treedef)
+    if key is None:
+        return None
+    exp = _program(folder, key, statics, leaves, treedef, traced_fn, out)
+    return None if exp is False else Program(key, exp, out)
+
+
+def run(program: Program, leaves: list, fallback=None, prepare: bool = True):
+    """``program`` on ``leaves`` (laid out as when it was resolved): the output's flat leaves
+    (its structure for ``PLAIN``), or ``None`` when it cannot run (the caller then traces).
+    ``fallback`` and ``prepare`` as for :func:`call`."""
+    key, exp = program.key, program.exp
+    if _memory.get(key) is False:   # it failed in an earlier call
+        return None
+    if fallback is not None:
+        device = next(iter(_devices(leaves)))
+        placed = _on_device(key, leaves, device, prepare)
+        if placed is not None:
+            try:
+                result = placed(*leaves)
+                return result if program.out == PLAIN else list(result)
+            except Exception:  # that device cannot run it after all: the default device does
+                _placed[(key, device)] = False
+        leaves = fallback
+    compiling = _ahead.pop(key, None)
+    if compiling is not None:  # compiled ahead (in the persistent cache once it is done)
+        compiling.exception()
+    try:
+        result = exp(*leaves)
+    except Exception:  # a program this jaxlib cannot run after all: trace (a real error recurs)
+        _memory[key] = False
+        return None
+    return result if program.out == PLAIN else list(result)
+
+
 def call(name: str, statics, leaves: list, treedef, traced_fn, out, fallback=None,
          prepare: bool = True):
     """``traced_fn(statics, *tree_unflatten(treedef, leaves))`` through a saved export, or
@@ -247,39 +330,15 @@ def call(name: str, statics, leaves: list, treedef, traced_fn, out, fallback=Non
     joins a long video's solve once its program is ready, and a first run compiles nothing
     in the foreground for it); the other device runs the call once it is ready.  Without
     ``prepare`` that compilation is not started by this call (one started before still
-    counts)."""
-    folder = _folder()
-    # concrete arrays only (JAX's, or NumPy's, which go to the device of the committed ones
-    # or the default device): traced calls (jit, grad, vmap) go through jit as before
-    if folder is None or not all(
-            isinstance(a, np.ndarray) or (isinstance(a, jax.Array) and
-                                          not isinstance(a, jax.core.Tracer)) for a in leaves):
+    counts).  :func:`resolve` and :func:`run` are its two halves, for a caller that makes
+    many calls of one layout."""
+    program = resolve(name, statics, leaves, treedef, traced_fn, out)
+    if program is None:
         return None
-    key = _key(name, statics, leaves, treedef)
-    if key is None:
-        return None
-    exp = _program(folder, key, statics, leaves, treedef, traced_fn, out)
-    if exp is False:
-        return None
-    if fallback is not None:
-        device = next(iter(_devices(leaves)))
-        placed = _on_device(key, leaves, device, prepare)
-        if placed is not None:
-            try:
-                result = placed(*leaves)
-                return result if out == PLAIN else _rebuild(out, list(result))
-            except Exception:  # that device cannot run it after all: the default device does
-                _placed[(key, device)] = False
-        leaves = fallback
-    compiling = _ahead.pop(key, None)
-    if compiling is not None:  # compiled ahead (in the persistent cache once it is done)
-        compiling.exception()
-    try:
-        result = exp(*leaves)
-    except Exception:  # a program this jaxlib cannot run after all: trace (a real error recurs)
-        _memory[key] = False
-        return None
-    return result if out == PLAIN else _rebuild(out, list(result))
+    result = run(program, leaves, fallback, prepare)
+    if result is None or out == PLAIN:
+        return result
+    return _rebuild(out, result)
 
 
 _ahead: dict = {}

@@ -21,6 +21,7 @@ agree frame by frame.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax
@@ -88,6 +89,7 @@ class Frames:
         self.small = min(32, self.chunk)
         self.join_when_ready = join_when_ready and len(self.devices) > 1
         self._shared_on = {}
+        self._shared_flat = {}
         self.xp = jnp if traced else np
 
     # ------------------------------------------------------------------ helpers
@@ -95,6 +97,11 @@ class Frames:
         if dev not in self._shared_on:
             self._shared_on[dev] = jax.device_put(self.shared, dev)
         return self._shared_on[dev]
+
+    def _shared_leaves(self, dev) -> list:
+        if dev not in self._shared_flat:
+            self._shared_flat[dev] = jax.tree_util.tree_leaves(self._shared(dev))
+        return self._shared_flat[dev]
 
     def where(self, mask, new, old):
         """Per frame: ``new`` where ``mask`` else ``old`` (pytrees of per-frame arrays)."""
@@ -125,11 +132,22 @@ class Frames:
             return self._apply_compacted(kernel, mask, default, extra)
         idx = np.arange(self.n) if mask is None else np.flatnonzero(np.asarray(mask))
         if default is None:
-            result = None
+            result, out_def = None, None
         else:
-            result = jax.tree_util.tree_map(lambda a: np.array(a, copy=True), default)
+            result, out_def = jax.tree_util.tree_flatten(default)
+            result = [np.array(a, copy=True) for a in result]
         if idx.size == 0:
-            return result
+            return default if default is None else jax.tree_util.tree_unflatten(out_def, result)
+        from .. import _exported
+
+        # the per-frame arguments as flat leaves, cut per chunk; a kernel bound to its statics
+        # (``partial(batched_kernel, statics)``) runs its saved program, resolved once per chunk
+        # size, on the shared arguments' leaves and the chunk's (~0.3 ms a chunk less in
+        # Python than a call through the pytrees, ~3 us a frame on the narrow 3D field)
+        flat, data_def = jax.tree_util.tree_flatten((self.data, extra))
+        flat = [np.asarray(a) for a in flat]
+        bound = _bound(kernel)
+        programs: dict = {}
         pending, start = [], 0
         sizes = chunk_sizes(idx.size, self.chunk, self.small, tiny)
         first = self.devices[0]
@@ -140,31 +158,45 @@ class Frames:
             else:  # a run of frames (every frame's stage): views, not copies
                 rows = _run(sel)
             dev = self.devices[j % len(self.devices)]
+            other = self.join_when_ready and dev != first
             # NumPy arguments go straight into the jitted call, which runs on the device the
             # shared arrays are committed to (its C++ path copies them there in a third of the
             # time of a device_put of the same arrays)
-            data, more = jax.tree_util.tree_map(lambda a: np.asarray(a)[rows], (self.data, extra))
-            if self.join_when_ready and dev != first:
-                out = kernel(self._shared(dev), data, *more, fallback=self._shared(first),
-                             prepare=len(sizes) >= self.SPREAD)
-            else:
-                out = kernel(self._shared(dev), data, *more)
+            chunk = [a[rows] for a in flat]
+            if bound is not None and size not in programs:
+                data, more = jax.tree_util.tree_unflatten(data_def, chunk)
+                leaves, treedef = jax.tree_util.tree_flatten((self._shared(first), data, *more))
+                programs[size] = _exported.resolve(bound[0].name, bound[1], leaves, treedef,
+                                                   bound[0].run, bound[0].out)
+            program = programs.get(size)
+            out = None
+            if program is not None:
+                out = _exported.run(program, self._shared_leaves(dev) + chunk,
+                                    fallback=self._shared_leaves(first) + chunk if other else None,
+                                    prepare=len(sizes) >= self.SPREAD)
+                if out is not None and out_def is None:
+                    out_def = jax.tree_util.tree_structure(_exported._rebuild(program.out, out))
+            if out is None:
+                data, more = jax.tree_util.tree_unflatten(data_def, chunk)
+                if other:
+                    tree = kernel(self._shared(dev), data, *more, fallback=self._shared(first),
+                                  prepare=len(sizes) >= self.SPREAD)
+                else:
+                    tree = kernel(self._shared(dev), data, *more)
+                out, tree_def = jax.tree_util.tree_flatten(tree)
+                out_def = tree_def if out_def is None else out_def
             pending.append((start, sel.size, out))
             start += sel.size
         for start, m, out in pending:
-            out = jax.tree_util.tree_map(lambda a: np.asarray(a)[:m], out)
+            out = [np.asarray(a)[:m] for a in out]
             if result is None:
-                result = jax.tree_util.tree_map(
-                    lambda a: np.zeros((self.n,) + a.shape[1:], a.dtype), out)
+                result = [np.zeros((self.n,) + a.shape[1:], a.dtype) for a in out]
             rows = _run(idx[start:start + m])
-
-            def put(dst, src):
+            for dst, src in zip(result, out):
                 dst[rows] = src
-                return dst
-            result = jax.tree_util.tree_map(put, result, out)
             if progress is not None:
                 progress(start + m, idx.size)
-        return result
+        return jax.tree_util.tree_unflatten(out_def, result)
 
     def ahead(self, kernel: _Batched, statics, *extra) -> None:
         """Eagerly, prepare ``kernel``'s program for the first batch of a later
@@ -263,6 +295,15 @@ class _Batched:
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
         return _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
+
+
+def _bound(kernel):
+    """``(batched kernel, statics)`` of ``functools.partial(batched_kernel, statics)`` (how the
+    resection binds its kernels), else ``None``."""
+    if (isinstance(kernel, functools.partial) and isinstance(kernel.func, _Batched)
+            and len(kernel.args) == 1 and not kernel.keywords and kernel.func.out != "plain"):
+        return kernel.func, kernel.args[0]
+    return None
 
 
 def batched(fn: Callable, out=None) -> _Batched:
