@@ -142,8 +142,9 @@ class Frames:
 
         # the per-frame arguments as flat leaves, cut per chunk; a kernel bound to its statics
         # (``partial(batched_kernel, statics)``) runs its saved program, resolved once per chunk
-        # size, on the shared arguments' leaves and the chunk's (~0.3 ms a chunk less in
-        # Python than a call through the pytrees, ~3 us a frame on the narrow 3D field)
+        # size, on the shared arguments' leaves and the chunk's (~0.2 ms of Python a chunk less
+        # than a call through the pytrees: the dispatching thread's CPU on the narrow 3D field
+        # went from 7.6 to 5.2 us a frame)
         flat, data_def = jax.tree_util.tree_flatten((self.data, extra))
         flat = [np.asarray(a) for a in flat]
         bound = _bound(kernel)
@@ -300,8 +301,10 @@ class _Batched:
 def _bound(kernel):
     """``(batched kernel, statics)`` of ``functools.partial(batched_kernel, statics)`` (how the
     resection binds its kernels), else ``None``."""
+    from .._exported import PLAIN
+
     if (isinstance(kernel, functools.partial) and isinstance(kernel.func, _Batched)
-            and len(kernel.args) == 1 and not kernel.keywords and kernel.func.out != "plain"):
+            and len(kernel.args) == 1 and not kernel.keywords and kernel.func.out != PLAIN):
         return kernel.func, kernel.args[0]
     return None
 
