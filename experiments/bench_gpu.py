@@ -99,8 +99,9 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
     dev = jax.devices()[0]
     gpu = dev.platform != "cpu"
     chunk = chunk or (65536 if gpu else None)
+    batches = batches or ([1000, 10_000, 100_000, 1_000_000] if gpu else [1000, 10_000])
     out = {"device": str(dev), "device_kind": dev.device_kind, "n_devices": len(jax.devices()),
-           "machine": _machine.machine(), "scenes": {}}
+           "gpu": gpu, "machine": _machine.machine(), "scenes": {}}
     for name in scene_names:
         rows = {}
         K, X, uv, size = make_scene(name, max(batches))
@@ -145,8 +146,9 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
 
 
 def run_child(args) -> dict:
-    cmd = [sys.executable, __file__, "--child", "--scenes", *args.scenes,
-           "--batches", *map(str, args.batches)]
+    cmd = [sys.executable, __file__, "--child", "--scenes", *args.scenes]
+    if args.batches:
+        cmd += ["--batches", *map(str, args.batches)]
     if args.no_smoother:
         cmd.append("--no-smoother")
     if args.chunk:
@@ -176,16 +178,12 @@ def main():
         print("RESULT " + json.dumps(child(args.scenes, args.batches, not args.no_smoother,
                                            args.chunk)), flush=True)
         return
-    import jax
-
+    # no JAX in this process: on a GPU it would take most of the device's memory from the child
     sys.path.insert(0, str(HERE))
     import _machine
 
-    gpu = jax.default_backend() != "cpu"
-    args.batches = args.batches or ([1000, 10_000, 100_000, 1_000_000] if gpu else
-                                    [1000, 10_000])
     r = run_child(args)
-    where = "" if gpu else " (no GPU: the CPU's devices)"
+    where = "" if r["gpu"] else " (no GPU: the CPU's devices)"
     lines = [f"\n## {dt.date.today().isoformat()} on {r['device_kind']}{where}, "
              f"{r['n_devices']} device(s), float64, code at {_machine.commit()}\n",
              f"Machine: {r['machine']}\n",
