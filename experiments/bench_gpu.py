@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))   # scenes.py and _machine.py beside this file
 SCENES = ("benign", "board", "narrow")
 PEER = {"benign": "ITERATIVE", "board": "IPPE", "narrow": "SQPNP"}
 PEER_FRAMES = 5000
@@ -39,7 +40,6 @@ def make_scene(name: str, F: int, seed: int = 0):
     """``(K, object points, pixels, image size)`` of ``F`` frames of one scene."""
     import numpy as np
 
-    sys.path.insert(0, str(HERE))
     import scenes
 
     if name == "board":
@@ -93,7 +93,6 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
     import jaxresect as jr
 
     jr.configure()
-    sys.path.insert(0, str(HERE))
     import _machine
 
     dev = jax.devices()[0]
@@ -179,7 +178,6 @@ def main():
                                            args.chunk)), flush=True)
         return
     # no JAX in this process: on a GPU it would take most of the device's memory from the child
-    sys.path.insert(0, str(HERE))
     import _machine
 
     r = run_child(args)
