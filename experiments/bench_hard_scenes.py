@@ -6,7 +6,11 @@ Scenes (experiments/scenes.py): a 9x6 chessboard video (54 coplanar points, 5 cm
 (12 targets in 2 x 2 x 0.6 m at 8 m, f = 800 px, 1 px); few points (6 non-coplanar targets,
 1 px).  For each: jr.resect cold (first call in the process, compile included) and warm
 (median of repeats, once the background compilations the first call started are done: the
-second device's programs, ``docs/resection.md``), the LM iteration distribution
+second device's programs, ``docs/resection.md``); each repeat times jr.resect and then each
+OpenCV loop on the same frames, so that every ratio pairs measurements a second apart (the
+figure is the median of the repeats' ratios, with their range: on a shared machine the speed
+drifts by tens of per cent within a minute, and a ratio of two medians taken minutes apart
+carries that drift); the LM iteration distribution
 (p50/p99/max over every start refined), how many frames refined more than one start, valid
 frames, and the global sense: frames whose
 cost ends above the best *refined* OpenCV solution (IPPE's two solutions, or SQPnP / EPnP /
@@ -80,18 +84,19 @@ def run_scene(name, K, X, uv, planar, repeats):
     # the second device's programs, compiling in the background since the first call, done:
     # the warm figures are the steady state (a later process reads them from the cache)
     _exported.wait()
-    warm = []
+    flags = ({"IPPE": cv2.SOLVEPNP_IPPE} if planar else {}) | {
+        "SQPNP": cv2.SOLVEPNP_SQPNP, "ITERATIVE": cv2.SOLVEPNP_ITERATIVE}
+    warm, times = [], {k: [] for k in flags}
     for _ in range(repeats):
         t0 = time.perf_counter()
         res = jr.resect(cam, X, uv)
         jax.block_until_ready(res.R)
-        warm.append(time.perf_counter() - t0)
-    us = float(np.median(warm)) / len(uv) * 1e6
-    peers = {}
-    if planar:
-        peers["IPPE"], _ = loop(X, uv, K, cv2.SOLVEPNP_IPPE)
-    peers["SQPNP"], _ = loop(X, uv, K, cv2.SOLVEPNP_SQPNP)
-    peers["ITERATIVE"], _ = loop(X, uv, K, cv2.SOLVEPNP_ITERATIVE)
+        warm.append((time.perf_counter() - t0) / len(uv) * 1e6)
+        for k, flag in flags.items():
+            times[k].append(loop(X, uv, K, flag)[0])
+    us = float(np.median(warm))
+    peers = {k: float(np.median(v)) for k, v in times.items()}
+    ratios = {k: np.asarray(v) / np.asarray(warm) for k, v in times.items()}
     it = np.asarray(res.iterations)
     status = np.asarray(res.status)
     ok = status == 0
@@ -101,10 +106,13 @@ def run_scene(name, K, X, uv, planar, repeats):
     c_cv = best_opencv_cost(X, uv, K, planar)
     above = int(np.sum(c_jr > c_cv * (1 + 1e-6) + 1e-9))
     row = dict(scene=name, frames=len(uv), points=len(X), us=us, cold=cold, peers=peers,
+               ratio={k: float(np.median(v)) for k, v in ratios.items()},
+               spread={k: (float(v.min()), float(v.max())) for k, v in ratios.items()},
                it=np.percentile(it, [50, 99, 100]),
                multi=float(np.mean(np.asarray(res.starts) > 1)),
                valid=float(np.mean(ok)), above=above)
-    ratios = ", ".join(f"{k} {v:.1f} us = {v / us:.2f}x" for k, v in peers.items())
+    ratios = ", ".join(f"{k} {v:.1f} us = {row['ratio'][k]:.2f}x ({row['spread'][k][0]:.2f}-"
+                       f"{row['spread'][k][1]:.2f})" for k, v in peers.items())
     print(f"{name}: jr {us:.1f} us/frame warm, cold {cold:.1f} s; {ratios}; iterations "
           f"p50/p99/max {row['it'][0]:.0f}/{row['it'][1]:.0f}/{row['it'][2]:.0f}; "
           f"{100 * row['multi']:.2f} % frames with extra starts; {100 * row['valid']:.2f} % "
@@ -115,7 +123,7 @@ def run_scene(name, K, X, uv, planar, repeats):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scale", type=float, default=1.0, help="fraction of the frame counts")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args()
     n = lambda F: max(int(F * a.scale), 10)  # noqa: E731
@@ -134,12 +142,17 @@ def main():
         commit = _machine.commit()
         lines = [f"\n## {dt.date.today()}: hard scenes (code at {commit})\n",
                  f"Machine: {machine}\n",
+                 f"{a.repeats} repeats, each timing jr.resect and then the OpenCV loops; the "
+                 "ratio is the median of the repeats' ratios (peer / jr), their range in "
+                 "brackets.\n",
                  "| scene | frames x points | jr.resect warm (us/frame) | cold (s) | OpenCV loops "
                  "(us/frame, ratio = peer / jr) | LM iterations p50/p99/max | extra starts | "
                  "valid | above best refined OpenCV |",
                  "|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            peers = "; ".join(f"{k} {v:.1f} ({v / r['us']:.2f}x)" for k, v in r["peers"].items())
+            peers = "; ".join(
+                f"{k} {v:.1f} ({r['ratio'][k]:.2f}x, {r['spread'][k][0]:.2f}-"
+                f"{r['spread'][k][1]:.2f})" for k, v in r["peers"].items())
             lines.append(f"| {r['scene']} | {r['frames']} x {r['points']} | {r['us']:.1f} | "
                          f"{r['cold']:.1f} | {peers} | {r['it'][0]:.0f}/{r['it'][1]:.0f}/"
                          f"{r['it'][2]:.0f} | {100 * r['multi']:.2f} % | "

@@ -26,13 +26,24 @@ def pytest_collection_modifyitems(config, items):
     """Scheduling over the two xdist workers (``--dist loadgroup``): a test file is one group
     (its module fixtures and compiled solvers stay shared), except test_gradients.py, whose
     checks each run in a fresh interpreter and so spread over both workers one by one."""
+    size = {}
     for item in items:
         name = item.path.name
         group = item.nodeid if name == "test_gradients.py" else name
         item.add_marker(pytest.mark.xdist_group(group))
-    # the longest first (the smoother's gradient check, then the other gradient checks: each a
-    # few minutes on one core), so the suite does not end waiting on one of them
-    items.sort(key=lambda it: (it.path.name != "test_gradients.py", "smooth" not in it.name))
+        size[name] = size.get(name, 0) + 1
+    # the longest first, so that the suite does not end with one worker waiting on the other:
+    # the smoother's gradient checks, then the other gradient checks (each a few minutes on
+    # one core), test_exported.py (three fresh interpreters), then the files, most tests
+    # first; xdist keeps this order (``--no-loadscope-reorder``; its own order, by tests per
+    # group, put the one-test gradient groups last)
+    first = {"test_gradients.py": 0, "test_exported.py": 1}
+
+    def order(it):
+        name = it.path.name
+        smooth_gradient = name == "test_gradients.py" and "smooth" in it.name
+        return first.get(name, 2), not smooth_gradient, -size[name], name
+    items.sort(key=order)
 
 
 class compiles:

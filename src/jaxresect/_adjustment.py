@@ -301,12 +301,13 @@ def _at_optimum_jvp(setup, primals, tangents):
     dframe, dk, _ = tangents
     y0 = jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
     H = jax.jacfwd(lambda yy: _gradient(setup, yy, frame, k))(y0)
-    Hinv, ok = _la.spd_inverse(H)
-    use = ok & (valid > 0) & jnp.all(jnp.isfinite(Hinv))
-    Hinv = jnp.where(use, Hinv, 0.0)
+    L, ok = _la.cholesky(H)
+    use = ok & (valid > 0) & jnp.all(jnp.isfinite(L))
     _, dg = jax.jvp(lambda fr, kk: _gradient(setup, y0, fr, kk), (frame, k), (dframe, dk))
-    dg = jnp.where(use, dg, 0.0)
-    return y0, -(Hinv @ dg)
+    # two triangular solves with H's factor (not H^-1 formed, then applied: a sixth of the
+    # arithmetic the derivative programs carry, and of their compile time)
+    L = jnp.where(use, L, jnp.eye(L.shape[0], dtype=L.dtype))
+    return y0, -_la.cho_solve(L, jnp.where(use, dg, 0.0))
 
 
 def safe_sqrt(x):
@@ -332,11 +333,12 @@ def precision(JT, r, weights, sigma_px=None):
     sigma0 = safe_sqrt(normal.objective / jnp.maximum(redundancy, 1))
     # a singular system (too few points, a frame that failed) is replaced by the identity before
     # the inversion, so that no derivative through it is ever NaN; ``ok`` reports it
+    eye = jnp.eye(N.shape[0], dtype=N.dtype)
     fin = jnp.all(jnp.isfinite(N))
-    _, regular = _la.cholesky(jnp.where(fin, N, jnp.eye(N.shape[0], dtype=N.dtype)))
-    regular = regular & fin
-    Ninv, ok = _la.spd_inverse(jnp.where(regular, N, jnp.eye(N.shape[0], dtype=N.dtype)))
-    ok = ok & regular
+    L, regular = _la.cholesky(jnp.where(fin, N, eye))
+    ok = regular & fin
+    # one factorisation serves the test and the inverse (the identity's where it failed)
+    Ninv = _la.cho_solve(jnp.where(ok, L, eye), eye)
     s2 = sigma0 ** 2 if sigma_px is None else jnp.asarray(sigma_px) ** 2
     # the Gauss-Newton step still open at y moves the residuals by |J s| = sqrt(g^T N^-1 g)
     # pixels (0 at an exact minimum)
