@@ -304,8 +304,8 @@ def _at_optimum_jvp(setup, primals, tangents):
     L, ok = _la.cholesky(H)
     use = ok & (valid > 0) & jnp.all(jnp.isfinite(L))
     _, dg = jax.jvp(lambda fr, kk: _gradient(setup, y0, fr, kk), (frame, k), (dframe, dk))
-    # two triangular solves with H's factor (not H^-1 formed, then applied: a sixth of the
-    # arithmetic the derivative programs carry, and of their compile time)
+    # two triangular solves with H's factor for the one right-hand side (H^-1 was formed,
+    # then applied; the gradient programs' compile time measured the same)
     L = jnp.where(use, L, jnp.eye(L.shape[0], dtype=L.dtype))
     return y0, -_la.cho_solve(L, jnp.where(use, dg, 0.0))
 
