@@ -9,11 +9,12 @@ Everything in this module is plain arithmetic, unrolled at trace time: it vector
 ``vmap``, differentiates, and never calls LAPACK.
 
 Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.  XLA's compile time
-grows with them: the closed-form starts' factorisations of 11x11 and 12x12 normal matrices (DLT,
-EPnP), which run once per frame, ask for ``loop=True`` -- the same arithmetic in a
-``fori_loop`` over columns or rows, one small body each.  That halves the compile of the
-candidates' kernel at the same warm speed (the first call of ``jr.resect`` on the 9x6 board
-video: 20.9 s -> 9.4 s, experiments/results/hard_scenes.md).  The Levenberg-Marquardt steps,
+grows with them: the closed-form starts' factorisation of EPnP's 12x12 normal matrix, which runs
+once per frame, asks for ``loop=True`` -- the same arithmetic in a ``fori_loop`` over columns
+or rows, one small body each.  That halved the compile of the candidates' kernel at the same
+warm speed (the first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
+experiments/results/hard_scenes.md, when the DLT's 11x11 system was solved the same way; it
+is now solved by its blocks, ``jaxresect.dlt._solve_normal``).  The Levenberg-Marquardt steps,
 run tens of times per frame, stay unrolled.
 """
 

@@ -93,6 +93,30 @@ def _normal_matrix(Xh, xn, w):
     return jnp.block([[S0, Z, -Sx], [Z, S0, -Sy], [-Sx, -Sy, S2]])
 
 
+def _solve_normal(N, d: int):
+    """The coefficients ``p = (a, b, c, 1)`` (``a, b``: ``d``, ``c``: ``d - 1``) that solve the
+    first ``3 d - 1`` rows of ``N p = 0``, ``N`` from :func:`_normal_matrix`, by its blocks.
+
+    ``N = [[S0, 0, -Sx], [0, S0, -Sy], [-Sx, -Sy, S2]]``: the rows of ``a`` and ``b`` give
+    ``a = S0^-1 Sx (c, 1)`` and ``b = S0^-1 Sy (c, 1)``, and the rest the Schur complement's
+    system ``M (c, 1) = 0`` in its first ``d - 1`` rows, ``M = S2 - Sx S0^-1 Sx - Sy S0^-1 Sy``.
+    That is the elimination a Cholesky factorisation of the whole ``(3 d - 1)``-square system
+    performs, with its zero blocks skipped: one ``d x d`` factor (4x4 for the DLT) and one of
+    ``d - 1``, unrolled, instead of an 11x11 one in a loop (256 narrow-field frames, best of
+    300: the DLT 6.4 -> 3.2-3.7 us a frame, the homography 3.1 -> 1.9; the starts differ by
+    ~1e-13).  The diagonal gets the same relative jitter as the whole system's factorisation
+    had (``1e-12`` of its mean diagonal)."""
+    S0, Sx, Sy, S2 = N[:d, :d], -N[:d, 2 * d:], -N[d:2 * d, 2 * d:], N[2 * d:, 2 * d:]
+    m = d - 1
+    jitter = 1e-12 * (2.0 * jnp.trace(S0) + jnp.trace(S2[:m, :m])) / (3 * d - 1)
+    L0, _ = _la.cholesky(S0 + jitter * jnp.eye(d, dtype=N.dtype))
+    Ax, Ay = _la.cho_solve(L0, Sx), _la.cho_solve(L0, Sy)
+    M = S2 - Sx.T @ Ax - Sy.T @ Ay
+    Lm, _ = _la.cholesky(M[:m, :m] + jitter * jnp.eye(m, dtype=N.dtype))
+    c = jnp.concatenate([_la.cho_solve(Lm, -M[:m, m]), jnp.ones(1, N.dtype)])
+    return jnp.concatenate([Ax @ c, Ay @ c, c])
+
+
 def _solve_homogeneous(Xh, xn, w, method):
     """Minimise ``|A p|`` over the DLT/homography coefficients ``p``; returns ``p / |p|``.
 
@@ -105,10 +129,7 @@ def _solve_homogeneous(Xh, xn, w, method):
         _, _, Vt = jnp.linalg.svd(_design_matrix(Xh, xn, w), full_matrices=False)
         return Vt[-1]
     if method == "normal":
-        N = _normal_matrix(Xh, xn, w)
-        k = N.shape[0] - 1
-        L, _ = _la.cholesky(N[:k, :k], jitter=1e-12, loop=True)
-        p = jnp.concatenate([_la.cho_solve(L, -N[:k, k], loop=True), jnp.ones(1, N.dtype)])
+        p = _solve_normal(_normal_matrix(Xh, xn, w), Xh.shape[-1])
         return p / jnp.linalg.norm(p)
     raise ValueError(f"argument 'method': expected 'svd' or 'normal', got {method!r}")
 
