@@ -111,9 +111,9 @@ def run_scene(name, K, X, uv, planar, repeats):
                it=np.percentile(it, [50, 99, 100]),
                multi=float(np.mean(np.asarray(res.starts) > 1)),
                valid=float(np.mean(ok)), above=above)
-    ratios = ", ".join(f"{k} {v:.1f} us = {row['ratio'][k]:.2f}x ({row['spread'][k][0]:.2f}-"
-                       f"{row['spread'][k][1]:.2f})" for k, v in peers.items())
-    print(f"{name}: jr {us:.1f} us/frame warm, cold {cold:.1f} s; {ratios}; iterations "
+    against = ", ".join(f"{k} {v:.1f} us = {row['ratio'][k]:.2f}x ({row['spread'][k][0]:.2f}-"
+                        f"{row['spread'][k][1]:.2f})" for k, v in peers.items())
+    print(f"{name}: jr {us:.1f} us/frame warm, cold {cold:.1f} s; {against}; iterations "
           f"p50/p99/max {row['it'][0]:.0f}/{row['it'][1]:.0f}/{row['it'][2]:.0f}; "
           f"{100 * row['multi']:.2f} % frames with extra starts; {100 * row['valid']:.2f} % "
           f"valid; {above} above the best refined OpenCV", flush=True)

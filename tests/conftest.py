@@ -5,6 +5,7 @@ the number of cores (so the sharded paths are exercised, and compared with one d
 machine; a device count chosen through ``XLA_FLAGS`` is kept).
 """
 
+import collections
 import os
 import subprocess
 import sys
@@ -26,12 +27,11 @@ def pytest_collection_modifyitems(config, items):
     """Scheduling over the two xdist workers (``--dist loadgroup``): a test file is one group
     (its module fixtures and compiled solvers stay shared), except test_gradients.py, whose
     checks each run in a fresh interpreter and so spread over both workers one by one."""
-    size = {}
     for item in items:
         name = item.path.name
         group = item.nodeid if name == "test_gradients.py" else name
         item.add_marker(pytest.mark.xdist_group(group))
-        size[name] = size.get(name, 0) + 1
+    size = collections.Counter(item.path.name for item in items)
     # the longest first, so that the suite does not end with one worker waiting on the other:
     # the smoother's gradient checks, then the other gradient checks (each a few minutes on
     # one core), test_exported.py (three fresh interpreters), then the files, most tests

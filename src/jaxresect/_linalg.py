@@ -10,8 +10,8 @@ Everything in this module is plain arithmetic, unrolled at trace time: it vector
 
 Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.  XLA's compile time
 grows with them: the closed-form starts' factorisation of EPnP's 12x12 normal matrix, which runs
-once per frame, asks for ``loop=True`` -- the same arithmetic in a ``fori_loop`` over columns
-or rows, one small body each.  That halved the compile of the candidates' kernel at the same
+once per frame, asks for ``loop=True`` -- the same arithmetic in a ``fori_loop`` over columns,
+one small body each.  That halved the compile of the candidates' kernel at the same
 warm speed (the first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
 experiments/results/hard_scenes.md, when the DLT's 11x11 system was solved the same way; it
 is now solved by its blocks, ``jaxresect.dlt._solve_normal``).  The Levenberg-Marquardt steps,
@@ -50,16 +50,14 @@ def gram(A: Float[Array, "m k"], w: Float[Array, " m"] | None = None,
     return jnp.sum(AT[:, None, :] * BT[None, :, :], -1)
 
 
-def cholesky(A: Float[Array, "n n"], jitter: float = 0.0, loop: bool = False):
+def cholesky(A: Float[Array, "n n"], loop: bool = False):
     """Lower Cholesky factor ``L`` of a symmetric positive definite ``A`` and a success flag.
 
     Non-positive pivots are replaced by a tiny positive number so the result stays finite;
-    ``ok`` is then False.  ``jitter`` adds ``jitter * mean(diag A)`` to the diagonal.
-    ``loop``: one column per step of a ``fori_loop`` (see the module docstring).
+    ``ok`` is then False.  ``loop``: one column per step of a ``fori_loop`` (see the module
+    docstring).
     """
     n = A.shape[-1]
-    if jitter:
-        A = A + jitter * jnp.trace(A) / n * jnp.eye(n, dtype=A.dtype)
     tiny = jnp.finfo(A.dtype).tiny ** 0.5
     if loop:
         rows = jnp.arange(n)
@@ -91,14 +89,9 @@ def cholesky(A: Float[Array, "n n"], jitter: float = 0.0, loop: bool = False):
     return jnp.stack(rows), ok
 
 
-def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"],
-                loop: bool = False) -> Float[Array, " n *k"]:
-    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled, or a
-    ``fori_loop`` over the rows with ``loop``)."""
+def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
+    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled)."""
     n = L.shape[-1]
-    if loop:
-        return jax.lax.fori_loop(
-            0, n, lambda i, z: z.at[i].set((b[i] - L[i] @ z) / L[i, i]), jnp.zeros_like(b))
     z = [None] * n
     for i in range(n):
         s = b[i]
@@ -108,17 +101,10 @@ def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"],
     return jnp.stack(z)
 
 
-def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"],
-              loop: bool = False) -> Float[Array, " n *k"]:
-    """Solve ``(L L^T) x = b`` given the lower Cholesky factor (``loop``: as
-    :func:`solve_lower`)."""
+def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
+    """Solve ``(L L^T) x = b`` given the lower Cholesky factor (unrolled)."""
     n = L.shape[-1]
-    z = solve_lower(L, b, loop)
-    if loop:
-        def back(k, x):
-            i = n - 1 - k
-            return x.at[i].set((z[i] - L[:, i] @ x) / L[i, i])
-        return jax.lax.fori_loop(0, n, back, jnp.zeros_like(z))
+    z = solve_lower(L, b)
     x = [None] * n
     for i in reversed(range(n)):
         s = z[i]
