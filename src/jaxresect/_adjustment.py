@@ -301,13 +301,15 @@ def _at_optimum_jvp(setup, primals, tangents):
     dframe, dk, _ = tangents
     y0 = jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
     H = jax.jacfwd(lambda yy: _gradient(setup, yy, frame, k))(y0)
-    L, ok = _la.cholesky(H)
+    # in loops: only derivative programs run this, and their compile time is what counts
+    # (jaxresect._linalg)
+    L, ok = _la.cholesky(H, loop=True)
     use = ok & (valid > 0) & jnp.all(jnp.isfinite(L))
     _, dg = jax.jvp(lambda fr, kk: _gradient(setup, y0, fr, kk), (frame, k), (dframe, dk))
     # two triangular solves with H's factor for the one right-hand side (H^-1 was formed,
     # then applied; the gradient programs' compile time measured the same)
     L = jnp.where(use, L, jnp.eye(L.shape[0], dtype=L.dtype))
-    return y0, -_la.cho_solve(L, jnp.where(use, dg, 0.0))
+    return y0, -_la.cho_solve(L, jnp.where(use, dg, 0.0), loop=True)
 
 
 def safe_sqrt(x):

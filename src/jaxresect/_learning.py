@@ -195,8 +195,8 @@ def whittle(prior: AbstractPrior, spec: Spectrum, R, dt) -> jax.Array:
     S = jax.vmap(jnp.diag)(Ssig) + g[:, None, None] * R[None]
 
     def one(S, P, n):
-        L, ok = _la.cholesky(S)
-        Sinv = _la.cho_solve(L, jnp.eye(6, dtype=S.dtype))
+        L, ok = _la.cholesky(S, loop=True)
+        Sinv = _la.cho_solve(L, jnp.eye(6, dtype=S.dtype), loop=True)
         return n * 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + jnp.sum(Sinv * P)
 
     vals = jax.vmap(one)(S, spec.P, spec.count)

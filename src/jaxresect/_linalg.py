@@ -15,7 +15,17 @@ one small body each.  That halved the compile of the candidates' kernel at the s
 warm speed (the first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
 experiments/results/hard_scenes.md, when the DLT's 11x11 system was solved the same way; it
 is now solved by its blocks, ``jaxresect.dlt._solve_normal``).  The Levenberg-Marquardt steps,
-run tens of times per frame, stay unrolled.
+run tens of times per frame, and the per-frame report stay unrolled.
+
+The smoother's factorisations (the measurements' 6x6 whitening, Whittle's 6x6 spectral
+matrices, the block-tridiagonal solve's D x D pivots) and the implicit derivative at a
+per-frame minimum (:func:`jaxresect._adjustment.at_optimum`) run once per frame or per
+frequency, and their unrolled graphs are differentiated again in every traced gradient
+through ``jr.smooth``: they use ``loop=True``.  The first ``jax.grad`` of the last frame's
+heave through ``jr.smooth`` at F = 100 (learned prior) compiled its tangent programs in
+80-93 s unrolled and in 55 s with these loops (first gradient 102-118 s -> 76 s; the
+gradients agree to 5e-11 relative, the eager 6,000-frame smoothing was as fast within this
+VM's noise).
 """
 
 from __future__ import annotations
@@ -89,9 +99,14 @@ def cholesky(A: Float[Array, "n n"], loop: bool = False):
     return jnp.stack(rows), ok
 
 
-def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
-    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled)."""
+def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"],
+                loop: bool = False) -> Float[Array, " n *k"]:
+    """Solve ``L z = b`` for a lower-triangular ``L`` (forward substitution, unrolled, or a
+    ``fori_loop`` over the rows with ``loop``)."""
     n = L.shape[-1]
+    if loop:
+        return jax.lax.fori_loop(
+            0, n, lambda i, z: z.at[i].set((b[i] - L[i] @ z) / L[i, i]), jnp.zeros_like(b))
     z = [None] * n
     for i in range(n):
         s = b[i]
@@ -101,10 +116,17 @@ def solve_lower(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array
     return jnp.stack(z)
 
 
-def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, " n *k"]:
-    """Solve ``(L L^T) x = b`` given the lower Cholesky factor (unrolled)."""
+def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"],
+              loop: bool = False) -> Float[Array, " n *k"]:
+    """Solve ``(L L^T) x = b`` given the lower Cholesky factor (``loop``: as
+    :func:`solve_lower`)."""
     n = L.shape[-1]
-    z = solve_lower(L, b)
+    z = solve_lower(L, b, loop)
+    if loop:
+        def back(k, x):
+            i = n - 1 - k
+            return x.at[i].set((z[i] - L[:, i] @ x) / L[i, i])
+        return jax.lax.fori_loop(0, n, back, jnp.zeros_like(z))
     x = [None] * n
     for i in reversed(range(n)):
         s = z[i]
@@ -114,10 +136,12 @@ def cho_solve(L: Float[Array, "n n"], b: Float[Array, " n *k"]) -> Float[Array, 
     return jnp.stack(x)
 
 
-def spd_inverse(A: Float[Array, "n n"]):
-    """Inverse of a symmetric positive definite matrix and a success flag."""
-    L, ok = cholesky(A)
-    return cho_solve(L, jnp.eye(A.shape[-1], dtype=A.dtype)), ok
+def spd_inverse(A: Float[Array, "n n"], loop: bool = False):
+    """Inverse of a symmetric positive definite matrix and a success flag (``loop``: as
+    :func:`cholesky`)."""
+    L, ok = cholesky(A, loop)
+    return cho_solve(L, jnp.eye(A.shape[-1], dtype=A.dtype), loop), ok
+
 
 
 def det3(M: Float[Array, "3 3"]) -> Float[Array, ""]:

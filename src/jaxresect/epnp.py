@@ -9,18 +9,22 @@ absolute orientation between the two point sets.
 
 This is EPnP's one-null-vector solution (``N = 1``), an *independent* start beside the DLT: it
 uses the known interior orientation (the DLT estimates it), so it is better conditioned with
-few points.  The null vector is found by inverse iteration, each step two triangular solves
-(written out) with the Cholesky factor of ``M^T M`` (a loop over its columns), with no LAPACK
-under ``vmap`` (see :mod:`jaxresect._linalg`).  Forming the inverse first, as before, cost more
-than the six steps: the candidates' kernel on the narrow 3D field of 12 targets went from
-9.3-10.2 to 8.6-8.8 us a frame (best of 400 chunks of 256 frames), at the same compile time.
+few points.  The null vector is found by six steps of inverse iteration with ``M^T M`` solved by
+its blocks (:func:`_block_inverse`: two 4x4 inverses, then sums written out element by
+element), with no LAPACK under ``vmap`` (see :mod:`jaxresect._linalg`).  Before, each step
+was two triangular solves with a 12x12 Cholesky factor computed in a loop over its columns.
+On the narrow 3D field of 12 targets (256 frames, best of 300, both in one process) EPnP went
+from 8.9 to 7.7 us a frame and the candidates' kernel from 14.0 to 12.6; the whole solve
+was 1.04x as fast in an in-process A/B.  The small products are written as sums of element-wise
+products, not ``jnp.sum`` over a short axis: under ``vmap`` on a CPU each such reduction
+ends a fused kernel, and at 256 frames a chunk the kernels' number, not their arithmetic,
+sets the time.
 Written for ``vmap``; never raises (a degenerate frame gives a non-finite pose that the caller
 rejects).
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -39,19 +43,56 @@ def _control_points(points, w, shape=None):
     return C, c, scale, Vt
 
 
-def _normal_matrix(alpha, u, v, w):
-    """``M^T M`` of EPnP's rows ``(alpha_j, 0, -alpha_j u)`` and ``(0, alpha_j, -alpha_j v)``
-    (j = 0..3, 12 columns ordered control point by coordinate), assembled from the four 4x4
-    moment matrices of ``alpha`` weighted by ``1, u, v, u^2 + v^2``: 64 products a point
-    instead of 288 (0.7 against 3 us a frame on a narrow 3D field of 12 targets)."""
+def _moments(alpha, u, v, w):
+    """The four 4x4 moment matrices ``S0, Su, Sv, S2`` of ``alpha`` weighted by ``1, u, v,
+    u^2 + v^2``, of which EPnP's ``M^T M`` is made (:func:`_normal_matrix`): 64 products a
+    point instead of the 288 of ``M^T M`` from its rows (0.7 against 3 us a frame on a narrow
+    3D field of 12 targets)."""
     Cw = jnp.stack([w, w * u, w * v, w * (u * u + v * v)])                 # (4, n)
     AA = alpha.T[:, None, :] * alpha.T[None, :, :]                          # (4, 4, n)
-    S0, Su, Sv, S2 = jnp.sum(Cw[:, None, None, :] * AA[None], -1)          # (4, 4) each
+    return jnp.sum(Cw[:, None, None, :] * AA[None], -1)                    # (4, 4, 4)
+
+
+def _normal_matrix(alpha, u, v, w):
+    """``M^T M`` of EPnP's rows ``(alpha_j, 0, -alpha_j u)`` and ``(0, alpha_j, -alpha_j v)``
+    (j = 0..3, 12 columns ordered control point by coordinate) from :func:`_moments` (the
+    solve uses its blocks, :func:`_block_inverse`; this dense form is for tests)."""
+    S0, Su, Sv, S2 = _moments(alpha, u, v, w)
     Z = jnp.zeros_like(S0)
     # blocks [j, l, a, b]: (x, x) = (y, y) = S0, (x, z) = -Su, (y, z) = -Sv, (z, z) = S2
     B = jnp.stack([jnp.stack([S0, Z, -Su], -1), jnp.stack([Z, S0, -Sv], -1),
                    jnp.stack([-Su, -Sv, S2], -1)], -2)
     return B.transpose(0, 2, 1, 3).reshape(12, 12)
+
+
+def _mm(A, B):
+    return sum(A[:, k, None] * B[None, k, :] for k in range(A.shape[1]))
+
+
+def _mv(A, x):
+    return sum(A[:, k] * x[k] for k in range(A.shape[1]))
+
+
+def _block_inverse(S, mu):
+    """``b -> (M^T M + mu I)^-1 b`` for ``b`` of shape ``(4, 3)`` (control point by
+    coordinate), by the blocks of ``M^T M = [[S0, 0, -Su], [0, S0, -Sv], [-Su, -Sv, S2]]``
+    (coordinate by coordinate, :func:`_normal_matrix`): ``x_x = S0^-1 (b_x + Su x_z)``, the
+    same for ``y``, and ``x_z`` from the 4x4 Schur complement ``S2 - Su S0^-1 Su - Sv S0^-1 Sv``.
+    That is the elimination a Cholesky factorisation of the 12x12 matrix performs, with its
+    zero blocks skipped: two unrolled 4x4 factors and their inverses, then ~110 products a
+    step, instead of a 12x12 factor in a loop over its columns and two triangular solves of
+    it a step."""
+    S0, Su, Sv, S2 = S
+    eye = jnp.eye(4, dtype=S0.dtype)
+    S0inv = _la.spd_inverse(S0 + mu * eye)[0]
+    Au, Av = _mm(S0inv, Su), _mm(S0inv, Sv)
+    Sinv = _la.spd_inverse(S2 + mu * eye - _mm(Su, Au) - _mm(Sv, Av))[0]
+
+    def solve(b):
+        cx, cy = _mv(S0inv, b[:, 0]), _mv(S0inv, b[:, 1])
+        z = _mv(Sinv, b[:, 2] + _mv(Su, cx) + _mv(Sv, cy))
+        return jnp.stack([cx + _mv(Au, z), cy + _mv(Av, z), z], -1)
+    return solve
 
 
 def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Array, " n"],
@@ -64,17 +105,14 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     alpha = jnp.concatenate([1.0 - jnp.sum(beta, -1, keepdims=True), beta], -1)   # (n, 4)
     u, v = xn[:, 0], xn[:, 1]
     wc = w[:, None]
-    MtM = _normal_matrix(alpha, u, v, w)
-    mu = 1e-10 * jnp.trace(MtM) / 12.0
-    L, _ = _la.cholesky(MtM + mu * jnp.eye(12, dtype=MtM.dtype), loop=True)
+    S = _moments(alpha, u, v, w)
+    mu = 1e-10 * (2.0 * jnp.trace(S[0]) + jnp.trace(S[3])) / 12.0     # of trace(M^T M)
+    solve = _block_inverse(S, mu)
 
-    def inverse_iteration(_, x):
-        x = _la.cho_solve(L, x)
-        return x / jnp.linalg.norm(x)
-
-    x = jax.lax.fori_loop(0, iterations, inverse_iteration,
-                          jnp.ones(12, MtM.dtype) / jnp.sqrt(12.0))
-    Cc = x.reshape(4, 3)
+    Cc = jnp.full((4, 3), 1.0 / jnp.sqrt(12.0), S.dtype)
+    for _ in range(iterations):             # unrolled: one fused kernel, no loop's launches
+        Cc = solve(Cc)
+        Cc = Cc / jnp.linalg.norm(Cc)
     # scale: the distances between control points are those of the object
     pairs = [(i, j) for i in range(4) for j in range(i + 1, 4)]
     dc = jnp.stack([jnp.linalg.norm(Cc[i] - Cc[j]) for i, j in pairs])
