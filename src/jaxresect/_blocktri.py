@@ -86,11 +86,10 @@ def _mv(A, x):
 
 
 def _inverse(A):
-    """Batched SPD inverse, log-determinant and success flag (a Cholesky factor by columns in a
-    loop: the smoother's traced gradients compile faster, :mod:`jaxresect._linalg`)."""
+    """Batched SPD inverse, log-determinant and success flag (unrolled Cholesky)."""
     def one(a):
-        L, ok = _la.cholesky(a, loop=True)
-        inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype), loop=True)
+        L, ok = _la.cholesky(a)
+        inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype))
         return _la.sym(inv), 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))), ok
 
     f = one

@@ -9,23 +9,24 @@ Everything in this module is plain arithmetic, unrolled at trace time: it vector
 ``vmap``, differentiates, and never calls LAPACK.
 
 Sizes are static; the unrolled graphs grow as n^3 / 6, fine up to n ~ 20.  XLA's compile time
-grows with them: the closed-form starts' factorisation of EPnP's 12x12 normal matrix, which runs
-once per frame, asks for ``loop=True`` -- the same arithmetic in a ``fori_loop`` over columns,
-one small body each.  That halved the compile of the candidates' kernel at the same
-warm speed (the first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
-experiments/results/hard_scenes.md, when the DLT's 11x11 system was solved the same way; it
-is now solved by its blocks, ``jaxresect.dlt._solve_normal``).  The Levenberg-Marquardt steps,
-run tens of times per frame, and the per-frame report stay unrolled.
+grows with them.  ``loop=True`` computes the same arithmetic in a ``fori_loop`` over columns
+(or rows), one small body each.  Factoring EPnP's 12x12 normal matrix and the DLT's 11x11
+system that way once halved the compile of the candidates' kernel at the same warm speed (the
+first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
+experiments/results/hard_scenes.md); both are now solved by their blocks
+(``jaxresect.epnp._block_inverse``, ``jaxresect.dlt._solve_normal``).  The
+Levenberg-Marquardt steps, run tens of times per frame, and the per-frame report stay
+unrolled.
 
-The smoother's factorisations (the measurements' 6x6 whitening, Whittle's 6x6 spectral
-matrices, the block-tridiagonal solve's D x D pivots) and the implicit derivative at a
-per-frame minimum (:func:`jaxresect._adjustment.at_optimum`) run once per frame or per
-frequency, and their unrolled graphs are differentiated again in every traced gradient
-through ``jr.smooth``: they use ``loop=True``.  The first ``jax.grad`` of the last frame's
-heave through ``jr.smooth`` at F = 100 (learned prior) compiled its tangent programs in
-80-93 s unrolled and in 55 s with these loops (first gradient 102-118 s -> 76 s; the
-gradients agree to 5e-11 relative, the eager 6,000-frame smoothing was as fast within this
-VM's noise).
+Two factorisations run once per frame or per frequency and are differentiated again in every
+traced gradient through ``jr.smooth``, so they use ``loop=True``: Whittle's 6x6 spectral
+matrices (:func:`jaxresect._learning.whittle`) and the implicit derivative at a per-frame
+minimum (:func:`jaxresect._adjustment.at_optimum`).  The first ``jax.grad`` of the last
+frame's heave through ``jr.smooth`` at F = 100 (learned prior) then compiled its tangent
+programs in 67 s instead of 80-93 (first gradient 91 s instead of 102-118; the gradients
+agree to 1e-10 relative).  Looping the measurements' 6x6 whitening and the block-tridiagonal
+solve's D x D pivots as well brought the compile to 55 s, but the eager smoothing of 60,000
+frames was then 0.91-0.95x as fast (in-process A/Bs), so those stay unrolled.
 """
 
 from __future__ import annotations

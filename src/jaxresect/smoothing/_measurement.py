@@ -113,8 +113,8 @@ def _whiten(H, eta, used):
         # an unused (padded, invalid) frame factors the identity: no zero pivots, whose
         # derivatives would put inf * 0 = NaN into the backward pass
         Hk = jnp.where(uk, Hk, eye)
-        Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * eye, loop=True)
-        return Lk, _la.solve_lower(Lk, jnp.where(uk, ek, 0.0), loop=True), ok
+        Lk, ok = _la.cholesky(Hk + 1e-12 * jnp.trace(Hk) / n * eye)
+        return Lk, _la.solve_lower(Lk, jnp.where(uk, ek, 0.0)), ok
 
     L, nu, ok = jax.vmap(one)(H, eta, used)
     u = used & ok
@@ -137,8 +137,7 @@ def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     const_f = jnp.where(used, 3.0 * jnp.log(2 * jnp.pi) - 0.5 * m * jnp.log(
         2 * jnp.pi * data.sigma ** 2) - 0.5 * (rho2 - nu2), 0.0)
     u = used.astype(H.dtype)
-    Hinv = jax.vmap(lambda h: _la.spd_inverse(h, loop=True)[0])(
-        H + (1.0 - u)[:, None, None] * jnp.eye(6))
+    Hinv = jax.vmap(lambda h: _la.spd_inverse(h)[0])(H + (1.0 - u)[:, None, None] * jnp.eye(6))
     Hinv = Hinv * u[:, None, None]
     y = z + jnp.einsum("fij,fj->fi", Hinv, g)
     L, nu, used, const_f, Hinv, y = _frames.replicated((L, nu, used, const_f, Hinv, y), mesh)
