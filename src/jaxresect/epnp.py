@@ -66,10 +66,12 @@ def _normal_matrix(alpha, u, v, w):
 
 
 def _mm(A, B):
+    """``A @ B`` of small matrices as a sum of element-wise products (see the module)."""
     return sum(A[:, k, None] * B[None, k, :] for k in range(A.shape[1]))
 
 
 def _mv(A, x):
+    """``A @ x`` as a sum of element-wise products."""
     return sum(A[:, k] * x[k] for k in range(A.shape[1]))
 
 
@@ -105,12 +107,13 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
     alpha = jnp.concatenate([1.0 - jnp.sum(beta, -1, keepdims=True), beta], -1)   # (n, 4)
     u, v = xn[:, 0], xn[:, 1]
     wc = w[:, None]
-    S = _moments(alpha, u, v, w)
-    mu = 1e-10 * (2.0 * jnp.trace(S[0]) + jnp.trace(S[3])) / 12.0     # of trace(M^T M)
-    solve = _block_inverse(S, mu)
+    moments = _moments(alpha, u, v, w)
+    # the jitter: 1e-10 of the mean diagonal of M^T M
+    mu = 1e-10 * (2.0 * jnp.trace(moments[0]) + jnp.trace(moments[3])) / 12.0
+    solve = _block_inverse(moments, mu)
 
-    Cc = jnp.full((4, 3), 1.0 / jnp.sqrt(12.0), S.dtype)
-    for _ in range(iterations):             # unrolled: one fused kernel, no loop's launches
+    Cc = jnp.full((4, 3), 1.0 / jnp.sqrt(12.0), moments.dtype)
+    for _ in range(iterations):             # unrolled (a fori_loop measured the same)
         Cc = solve(Cc)
         Cc = Cc / jnp.linalg.norm(Cc)
     # scale: the distances between control points are those of the object
