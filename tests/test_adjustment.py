@@ -174,3 +174,52 @@ def test_contraction_stop_ends_at_the_minimum_in_fewer_evaluations(name, monkeyp
     steps, steps_plain = np.asarray(sol.steps), np.asarray(plain.steps)
     # reached: 112 against 119 evaluations exterior, 124 against 147 self-calibrating
     assert np.all(steps <= steps_plain) and steps.sum() < steps_plain.sum()
+
+
+@pytest.mark.parametrize("n", [4, 6, 12])
+def test_small_factorisations_unrolled_and_in_loops_match_numpy(n):
+    """jaxresect._linalg's Cholesky factor, triangular solves and SPD inverse, written out and
+    as ``fori_loop``s (``loop=True``: the smoother's Whittle matrices, the implicit
+    derivative), vmapped over a batch, against NumPy's dense algebra; and both EPnP's block
+    solve of ``M^T M`` and the dense 12x12 system give the same solution."""
+    from jaxresect import _linalg as la
+
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(8, n, n + 3))
+    A = np.einsum("bij,bkj->bik", A, A) + 0.1 * np.eye(n)
+    b = rng.normal(size=(8, n, 2))
+    L_np = np.linalg.cholesky(A)
+    x_np = np.linalg.solve(A, b)
+    z_np = np.stack([np.linalg.solve(L, bb) for L, bb in zip(L_np, b)])
+    for loop in (False, True):
+        L, ok = jax.vmap(lambda a: la.cholesky(a, loop))(A)
+        assert np.all(np.asarray(ok))
+        np.testing.assert_allclose(L, L_np, rtol=0, atol=2e-14 * np.abs(L_np).max())
+        z = jax.vmap(lambda L, bb: la.solve_lower(L, bb, loop))(L, b)
+        np.testing.assert_allclose(z, z_np, rtol=0, atol=2e-14 * np.abs(z_np).max())
+        x = jax.vmap(lambda L, bb: la.cho_solve(L, bb, loop))(L, b)
+        np.testing.assert_allclose(x, x_np, rtol=0, atol=2e-14 * np.abs(x_np).max())
+        inv, ok = jax.vmap(lambda a: la.spd_inverse(a, loop))(A)
+        inv_np = np.linalg.inv(A)
+        np.testing.assert_allclose(inv, inv_np, rtol=0, atol=2e-14 * np.abs(inv_np).max())
+    # a non-positive-definite matrix: finite, and reported
+    _, ok = la.cholesky(jnp.asarray(-np.eye(n)), loop=True)
+    assert not bool(ok)
+
+
+def test_epnp_block_solve_equals_the_dense_system():
+    """EPnP's inverse-iteration step by the blocks of ``M^T M`` (two 4x4 inverses) against
+    NumPy's solve of the dense 12x12 ``M^T M + mu I`` (measured 3.4e-15 of the largest
+    element)."""
+    from jaxresect import epnp
+
+    rng = np.random.default_rng(3)
+    alpha = rng.uniform(-0.5, 1.0, (10, 4))
+    u, v, w = rng.normal(0, 0.3, 10), rng.normal(0, 0.3, 10), np.ones(10)
+    args = [jnp.asarray(a) for a in (alpha, u, v, w)]
+    N = np.asarray(epnp._normal_matrix(*args))
+    mu = 1e-6 * np.trace(N) / 12
+    rhs = rng.normal(size=(4, 3))
+    got = np.asarray(epnp._block_inverse(epnp._moments(*args), mu)(jnp.asarray(rhs)))
+    want = np.linalg.solve(N + mu * np.eye(12), rhs.reshape(12)).reshape(4, 3)
+    np.testing.assert_allclose(got, want, rtol=0, atol=3e-14 * np.abs(want).max())

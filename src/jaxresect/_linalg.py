@@ -144,7 +144,6 @@ def spd_inverse(A: Float[Array, "n n"], loop: bool = False):
     return cho_solve(L, jnp.eye(A.shape[-1], dtype=A.dtype), loop), ok
 
 
-
 def det3(M: Float[Array, "3 3"]) -> Float[Array, ""]:
     """Determinant of a 3x3 matrix."""
     return jnp.dot(M[0], jnp.cross(M[1], M[2]))
