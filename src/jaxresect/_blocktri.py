@@ -85,11 +85,12 @@ def _mv(A, x):
     return jnp.einsum("...ij,...j->...i", A, x)
 
 
-def _inverse(A):
-    """Batched SPD inverse, log-determinant and success flag (unrolled Cholesky)."""
+def _inverse(A, loop: bool = False):
+    """Batched SPD inverse, log-determinant and success flag (unrolled Cholesky, or in loops:
+    :mod:`jaxresect._linalg`)."""
     def one(a):
-        L, ok = _la.cholesky(a)
-        inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype))
+        L, ok = _la.cholesky(a, loop)
+        inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype), loop)
         return _la.sym(inv), 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))), ok
 
     f = one
@@ -129,7 +130,7 @@ def default_levels(n: int, base: int = 256, most: int = 8) -> int:
 
 
 # ---------------------------------------------------------------- sequential block elimination
-def _sequential(A, B, b, marginals: bool):
+def _sequential(A, B, b, marginals: bool, loop: bool = False):
     D = A.shape[-1]
     dtype = A.dtype
     Bnext = jnp.concatenate([B, jnp.zeros((1, D, D), dtype)], 0)  # Bnext[k] = Lambda[k+1, k]
@@ -139,7 +140,7 @@ def _sequential(A, B, b, marginals: bool):
         A_k, B_k, b_k = inp
         S = A_k - _mm(K_prev, _t(B_prev))
         c = b_k - _mv(K_prev, c_prev)
-        Sinv, logdet, ok = _inverse(S)
+        Sinv, logdet, ok = _inverse(S, loop)
         return (_mm(B_k, Sinv), c, B_k), (Sinv, c, logdet, ok)
 
     init = (jnp.zeros((D, D), dtype), jnp.zeros(D, dtype), jnp.zeros((D, D), dtype))
@@ -167,10 +168,10 @@ def _sequential(A, B, b, marginals: bool):
 
 
 # ------------------------------------------------------------------------ block cyclic reduction
-def _reduce(A, B, b, levels: int, marginals: bool):
+def _reduce(A, B, b, levels: int, marginals: bool, loop: bool = False):
     n, D = A.shape[0], A.shape[-1]
     if levels == 0 or n <= 2:
-        return _sequential(A, B, b, marginals)
+        return _sequential(A, B, b, marginals, loop)
     dtype = A.dtype
     pad = n % 2 == 0
     if pad:  # a decoupled identity block at the end: every odd block gets two neighbours
@@ -180,7 +181,7 @@ def _reduce(A, B, b, levels: int, marginals: bool):
     Ae, Ao = A[0::2], A[1::2]           # m + 1 even, m odd blocks
     Bl, Br = B[0::2], B[1::2]           # Lambda[i, i-1], Lambda[i+1, i] for odd i
     be, bo = b[0::2], b[1::2]
-    Ainv, logdet_o, ok_o = _inverse(Ao)
+    Ainv, logdet_o, ok_o = _inverse(Ao, loop)
     G1 = _mm(Ainv, Bl)                  # A_i^-1 Lambda[i, i-1]
     G2 = _mm(Ainv, _t(Br))              # A_i^-1 Lambda[i, i+1]
     zero = jnp.zeros((1, D, D), dtype)
@@ -191,7 +192,7 @@ def _reduce(A, B, b, levels: int, marginals: bool):
     u = _mv(Ainv, bo)
     b_red = be - jnp.concatenate([_mv(_t(Bl), u), zero_v], 0) \
         - jnp.concatenate([zero_v, _mv(Br, u)], 0)
-    xe, logdet_e, ok_e, Se, Se_sub = _reduce(A_red, B_red, b_red, levels - 1, marginals)
+    xe, logdet_e, ok_e, Se, Se_sub = _reduce(A_red, B_red, b_red, levels - 1, marginals, loop)
     xo = u - _mv(G1, xe[:-1]) - _mv(G2, xe[1:])
     m = Ao.shape[0]
     x = jnp.stack([xe[:-1], xo], 1).reshape(2 * m, D)
@@ -215,7 +216,7 @@ def _reduce(A, B, b, levels: int, marginals: bool):
 
 
 def solve(T: BlockTridiagonal, b: Float[Array, "n D"], *, marginals: bool = False,
-          levels: int | None = None) -> Solution:
+          levels: int | None = None, loop: bool = False) -> Solution:
     """Solve ``Lambda x = b`` for a symmetric positive definite block-tridiagonal ``Lambda``.
 
     Args:
@@ -225,6 +226,9 @@ def solve(T: BlockTridiagonal, b: Float[Array, "n D"], *, marginals: bool = Fals
         levels: cyclic-reduction levels before the sequential scan takes over (default
             :func:`default_levels`: at most 256 blocks left; 0 is the purely sequential
             block Thomas / RTS form).
+        loop: factor the pivot blocks in ``fori_loop``s instead of unrolled (the same
+            arithmetic; a smaller graph for programs that are compiled more often than they
+            run, such as the implicit derivative of the MAP states).
 
     Returns:
         A :class:`Solution`.  A pivot that is not positive definite sets ``ok`` False (the
@@ -239,5 +243,5 @@ def solve(T: BlockTridiagonal, b: Float[Array, "n D"], *, marginals: bool = Fals
     if b.shape != T.diag.shape[:2]:
         raise ValueError(f"argument 'b': expected shape {T.diag.shape[:2]}, got {b.shape}")
     levels = default_levels(n) if levels is None else int(levels)
-    x, logdet, ok, cd, cs = _reduce(T.diag, T.sub, b, levels, marginals)
+    x, logdet, ok, cd, cs = _reduce(T.diag, T.sub, b, levels, marginals, loop)
     return Solution(x=x, logdet=logdet, ok=ok, cov_diag=cd, cov_sub=cs)

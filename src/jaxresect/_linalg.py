@@ -18,15 +18,18 @@ experiments/results/hard_scenes.md); both are now solved by their blocks
 Levenberg-Marquardt steps, run tens of times per frame, and the per-frame report stay
 unrolled.
 
-Two factorisations run once per frame or per frequency and are differentiated again in every
-traced gradient through ``jr.smooth``, so they use ``loop=True``: Whittle's 6x6 spectral
-matrices (:func:`jaxresect._learning.whittle`) and the implicit derivative at a per-frame
-minimum (:func:`jaxresect._adjustment.at_optimum`).  The first ``jax.grad`` of the last
-frame's heave through ``jr.smooth`` at F = 100 (learned prior) then compiled its tangent
-programs in 67 s instead of 80-93 (first gradient 91 s instead of 102-118; the gradients
-agree to 1e-10 relative).  Looping the measurements' 6x6 whitening and the block-tridiagonal
-solve's D x D pivots as well brought the compile to 55 s, but the eager smoothing of 60,000
-frames was then 0.91-0.95x as fast (in-process A/Bs), so those stay unrolled.
+Three factorisations run once per frame, per frequency or per derivative and are
+differentiated again in every traced gradient through ``jr.smooth``, so they use
+``loop=True``: Whittle's 6x6 spectral matrices (:func:`jaxresect._learning.whittle`), the
+implicit derivative at a per-frame minimum (:func:`jaxresect._adjustment.at_optimum`) and the
+block-tridiagonal solve of the MAP states' implicit derivative
+(``jaxresect.smoothing._map._map_states``).  The first ``jax.grad`` of the last frame's heave
+through ``jr.smooth`` at F = 100 (learned prior) compiled its tangent programs in 80-93 s
+unrolled, 67 s with the first two in loops and 50 s with all three (61 s for the first two in
+the same hour; first gradient 102-118 s -> 67 s; the gradients agree to 1e-10 relative).
+Looping the measurements' 6x6 whitening and the block-tridiagonal
+solve's D x D pivots everywhere (the eager MAP iterations too) made the eager smoothing of
+60,000 frames 0.91-0.95x as fast (in-process A/Bs), so those stay unrolled.
 """
 
 from __future__ import annotations

@@ -151,7 +151,8 @@ def _map_states_jvp(primals, tangents, *, dt, opts, mesh):
     _, dg = jax.jvp(grad_at_s, (diff,), (t_diff,))
     T = _objective_hessian(s, prior, dt, data, chart, start, mesh)
     ds = jax.lax.custom_linear_solve(lambda v: bt.matvec(T, v), -dg,
-                                     lambda _, b: bt.solve(T, b, levels=0).x, symmetric=True)
+                                     lambda _, b: bt.solve(T, b, levels=0, loop=True).x,
+                                     symmetric=True)
     return (s, aux), (ds, jnp.zeros_like(aux))
 
 
