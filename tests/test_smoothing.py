@@ -254,8 +254,8 @@ def test_kalman_with_uneven_intervals_matches_dense_gaussian_algebra():
     np.testing.assert_allclose(np.asarray(P5), Pref, rtol=1e-5, atol=1e-8 * np.abs(Pref).max())
 
 
-@pytest.mark.parametrize("levels", [0, 2])
-def test_block_tridiagonal_solver_matches_dense(levels):
+@pytest.mark.parametrize("levels, loop", [(0, False), (2, False), (0, True), (2, True)])
+def test_block_tridiagonal_solver_matches_dense(levels, loop):
     rng = np.random.default_rng(5)
     n, D = 11, 4
     B = rng.normal(size=(n - 1, D, D))
@@ -263,7 +263,7 @@ def test_block_tridiagonal_solver_matches_dense(levels):
     T = bt.BlockTridiagonal(diag=jnp.asarray(diag), sub=jnp.asarray(B))
     dense = np.asarray(bt.to_dense(T))
     b = rng.normal(size=(n, D))
-    sol = jax.jit(lambda T, b: bt.solve(T, b, marginals=True, levels=levels))(
+    sol = jax.jit(lambda T, b: bt.solve(T, b, marginals=True, levels=levels, loop=loop))(
         T, jnp.asarray(b))
     np.testing.assert_allclose(np.asarray(sol.x).ravel(), np.linalg.solve(dense, b.ravel()),
                                rtol=1e-9)
