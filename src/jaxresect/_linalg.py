@@ -27,9 +27,9 @@ block-tridiagonal solve of the MAP states' implicit derivative
 through ``jr.smooth`` at F = 100 (learned prior) compiled its tangent programs in 80-93 s
 unrolled, 67 s with the first two in loops and 50 s with all three (61 s for the first two in
 the same hour; first gradient 102-118 s -> 67 s; the gradients agree to 1e-10 relative).
-Looping the measurements' 6x6 whitening and the block-tridiagonal
-solve's D x D pivots everywhere (the eager MAP iterations too) made the eager smoothing of
-60,000 frames 0.91-0.95x as fast (in-process A/Bs), so those stay unrolled.
+Looping the measurements' 6x6 whitening and the block-tridiagonal solve's D x D pivots
+everywhere (the eager MAP iterations too) made the eager smoothing of 60,000 frames
+0.91-0.95x as fast (in-process A/Bs), so those stay unrolled.
 """
 
 from __future__ import annotations
