@@ -3,9 +3,18 @@
 The suite configures JAX once, before any test module runs: float64, and two CPU devices whatever
 the number of cores (so the sharded paths are exercised, and compared with one device, on every
 machine; a device count chosen through ``XLA_FLAGS`` is kept).
+
+The suite is compile-bound, so it asks XLA's CPU compiler for quicker compiles (``XLA_FLAGS``,
+see :data:`SUITE_XLA_FLAGS`): the classic emitters in every program (jaxresect's own programs
+use them already, ``jaxresect._compile``; this extends them to the tests' ``jax.jit`` and
+``jax.grad`` programs), and no LLVM optimisation in the fresh interpreters of the traced-gradient
+checks, whose programs are compiled once and run on a few frames.  Neither changes the
+arithmetic (XLA's CPU backend does no fast-math unless asked); the benchmarks in experiments/
+run with XLA's defaults and check their answers there.
 """
 
 import collections
+import functools
 import os
 import subprocess
 import sys
@@ -13,7 +22,47 @@ import sys
 import numpy as np
 import pytest
 
-import jaxresect
+SUITE_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+"""``XLA_FLAGS`` for every test process.  Measured on the 2-core VM (2026-12-24, two checks
+run side by side): test_grad_wrt_targets_any_length[1] took 62 s with XLA's defaults, 43 s
+with this, 35 s with :data:`FRESH_XLA_FLAGS` added."""
+FRESH_XLA_FLAGS = "--xla_backend_optimization_level=0"
+"""... and for the fresh interpreters (:func:`in_fresh_process`): the smoother's gradient check
+(test_grad_through_smooth_targets_focal_length_and_sigma) took 288 s with XLA's defaults and
+157 s with both.  Not for the whole suite: a narrow-field solve of 10,000 frames ran 2.7x
+slower without LLVM's optimisation."""
+
+
+@functools.cache
+def _xla_flags_work(flags: str) -> bool:
+    """Whether a fresh interpreter with these ``XLA_FLAGS`` compiles and runs a program: XLA
+    aborts the process on a flag its jaxlib does not know, so a jaxlib that dropped one runs
+    the suite with its defaults instead."""
+    code = "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"
+    try:
+        return subprocess.run([sys.executable, "-c", code], env=dict(os.environ, XLA_FLAGS=flags),
+                              capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+def _with_flags(flags: str) -> str:
+    """``XLA_FLAGS`` with ``flags`` added (the options already chosen are kept)."""
+    current = os.environ.get("XLA_FLAGS", "")
+    names = [f.split("=")[0] for f in flags.split()]
+    if all(name in current for name in names):
+        return current
+    return (current + " " + flags).strip()
+
+
+if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") is None:  # once, in the first test process
+    wanted = _with_flags(SUITE_XLA_FLAGS)
+    ok = _xla_flags_work(wanted)
+    os.environ["JAXRESECT_SUITE_XLA_FLAGS"] = "1" if ok else "0"
+    if ok:
+        os.environ["XLA_FLAGS"] = wanted
+
+import jaxresect  # noqa: E402
 
 # no persistent compilation cache in the suite: with it, XLA's CPU compiler crashed
 # (segfault / abort in backend_compile_and_load) on the large traced-gradient programs of
@@ -79,6 +128,9 @@ def in_fresh_process(request) -> bool:
     if os.environ.get("JAXRESECT_FRESH_PROCESS") == "1":
         return False
     env = dict(os.environ, JAXRESECT_FRESH_PROCESS="1")
+    fresh = _with_flags(FRESH_XLA_FLAGS)
+    if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") == "1" and _xla_flags_work(fresh):
+        env["XLA_FLAGS"] = fresh
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
                            "no:cacheprovider", request.node.nodeid],
                           cwd=str(request.config.rootpath), env=env, capture_output=True,
