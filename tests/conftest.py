@@ -8,9 +8,12 @@ The suite is compile-bound, so it asks XLA's CPU compiler for quicker compiles (
 see :data:`SUITE_XLA_FLAGS`): the classic emitters in every program (jaxresect's own programs
 use them already, ``jaxresect._compile``; this extends them to the tests' ``jax.jit`` and
 ``jax.grad`` programs), and no LLVM optimisation in the fresh interpreters of the traced-gradient
-checks, whose programs are compiled once and run on a few frames.  Neither changes the
-arithmetic (XLA's CPU backend does no fast-math unless asked); the benchmarks in experiments/
-run with XLA's defaults and check their answers there.
+checks, whose programs are compiled once and run on a few frames.  Both change how XLA compiles,
+not what it computes: no fast-math either way, so the results agree with XLA's defaults to
+rounding.  Without LLVM's optimisation the rounding differs a little more (see
+:data:`FRESH_XLA_FLAGS`), so it stays on in the other tests, some of which compare two
+derivative modes at 1e-12.  The benchmarks in experiments/ run with XLA's defaults and check
+their answers there.
 """
 
 import collections
@@ -29,8 +32,11 @@ with this, 35 s with :data:`FRESH_XLA_FLAGS` added."""
 FRESH_XLA_FLAGS = "--xla_backend_optimization_level=0"
 """... and for the fresh interpreters (:func:`in_fresh_process`): the smoother's gradient check
 (test_grad_through_smooth_targets_focal_length_and_sigma) took 288 s with XLA's defaults and
-157 s with both.  Not for the whole suite: a narrow-field solve of 10,000 frames ran 2.7x
-slower without LLVM's optimisation."""
+157 s with both.  The whole suite took 20:22 with these, against 34:21 with XLA's defaults
+(both runs on clean clones, 2-core VM).  Not for every test: without LLVM's optimisation the
+suite took 16:44 but test_calibration_derivatives' jacfwd and jacrev differed by 2e-12 of the
+largest element (its bound is 1e-12), and a narrow-field solve of 10,000 frames ran 2.7x
+slower."""
 
 
 @functools.cache
@@ -49,10 +55,8 @@ def _xla_flags_work(flags: str) -> bool:
 def _with_flags(flags: str) -> str:
     """``XLA_FLAGS`` with ``flags`` added (the options already chosen are kept)."""
     current = os.environ.get("XLA_FLAGS", "")
-    names = [f.split("=")[0] for f in flags.split()]
-    if all(name in current for name in names):
-        return current
-    return (current + " " + flags).strip()
+    missing = [f for f in flags.split() if f.split("=")[0] not in current]
+    return " ".join([current, *missing]).strip()
 
 
 if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") is None:  # once, in the first test process
