@@ -13,7 +13,7 @@ from pathlib import Path
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 CHILD = r"""
-import json, sys
+import json, os, sys
 out = {}
 import jaxresect as jr
 from jaxresect.cli import main
@@ -35,6 +35,7 @@ try:
 except ValueError as e:
     out["error"] = str(e)
 out["config"] = list(vars(jr.configure(cpu_devices=3, cache=sys.argv[1])).values())
+out["xla_flags"] = os.environ.get("XLA_FLAGS", "")
 jr._config.require_x64("jaxresect.resect")
 out["devices"] = len(jax.devices("cpu"))
 out["dtype"] = str(jax.numpy.asarray(1.0).dtype)
@@ -42,15 +43,19 @@ print(json.dumps(out))
 """
 
 
-def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
+def _child(cache, **extra):
     env = {k: v for k, v in os.environ.items()
            if not k.startswith(("JAX_", "JAXRESECT_", "XLA_"))}
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
-    cache = tmp_path / "cache"
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(cache)], env=env,
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(cache)], env={**env, **extra},
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
+    cache = tmp_path / "cache"
+    out = _child(cache)
     assert out["jax_after_help"] is False                       # --help loads no JAX
     assert out["backend_started_on_import"] is False            # no array made at import
     assert out["x64_on_import"] is False
@@ -58,10 +63,35 @@ def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
     assert out["cpu_devices_on_import"] == -1                   # JAX's default left alone
     assert "jaxresect.resect needs float64" in out["error"]
     assert "jaxresect.configure()" in out["error"]
-    assert out["config"] == [True, 3, str(cache)]
+    assert out["config"] == [True, 3, str(cache), True]
     assert cache.is_dir()
     assert out["devices"] == 3
     assert out["dtype"] == "float64"
+    # the quick-compile flag, tried once in a short-lived interpreter, its answer kept
+    from jaxresect._config import QUICK_FLAG
+
+    assert out["xla_flags"] == QUICK_FLAG
+    (known,) = (tmp_path / "cache-flags").iterdir()
+    assert known.read_text() == "1"
+    # the answer kept is used (a "0" there: no flag), and the switch turns it off
+    known.write_text("0")
+    assert _child(cache)["config"][3] is False
+    off = _child(tmp_path / "other", JAXRESECT_QUICK_COMPILE="0")
+    assert off["config"][3] is False and off["xla_flags"] == ""
+    # a flag the user chose is left as it is
+    mine = _child(cache, XLA_FLAGS="--xla_cpu_use_fusion_emitters=true")
+    assert mine["config"][3] is False
+    assert mine["xla_flags"] == "--xla_cpu_use_fusion_emitters=true"
+
+
+def test_a_flag_this_jaxlib_does_not_know_is_not_set(tmp_path):
+    """XLA ends a process on an unknown ``XLA_FLAGS`` entry: the probe sees that in its own
+    interpreter, and says so (and keeps the answer)."""
+    from jaxresect._config import _flag_works
+
+    known = tmp_path / "flags" / "bogus"
+    assert _flag_works("--xla_no_such_flag_here=true", known) is False
+    assert known.read_text() == "0"
 
 
 def test_compile_options_reach_top_level_programs_only_and_fall_back(monkeypatch):

@@ -22,10 +22,24 @@ suite, a notebook) calls :func:`jaxresect.configure` once, before its first JAX 
   the solver's traced programs are kept too (``jax.export``, :mod:`jaxresect._exported`), so a
   later run neither traces nor compiles them (``JAXRESECT_EXPORT=0`` turns that off).
 
+* **Quick compiles** (``quick_compile``).  jaxresect compiles its own programs with XLA's classic
+  CPU emitters (:mod:`jaxresect._compile`), but JAX accepts compile options on a top-level ``jit``
+  only, so the programs that ``jax.grad`` or a user's ``jax.jit`` build from jaxresect's get XLA's
+  defaults.  :func:`configure` therefore asks for the classic emitters process-wide
+  (``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``), which shortens a first gradient: on the
+  2-core VM (2026-12-24), the gradient of the last frame's heave through ``jr.resect`` on 3
+  frames took 18.7 s against 30.9 s, and through ``jr.smooth`` on 100 frames 48.6 s against
+  63.1 s, agreeing to 1e-14.  ``XLA_FLAGS`` is read when JAX's backend starts, so this only
+  works before the first JAX computation, and a flag that ``XLA_FLAGS`` already names is left as
+  it is.  XLA ends the process on a flag its jaxlib does not know, so the flag is first tried in
+  a short-lived interpreter, once per jaxlib version while the cache is on (the answer is kept
+  in ``<cache>-flags``); a jaxlib without it keeps its defaults.
+
 Environment variables override the arguments, so that a command-line run can be steered:
 ``JAXRESECT_X64=0`` leaves JAX's 64-bit setting alone, ``JAXRESECT_CPU_DEVICES=N`` chooses N CPU
-devices (1: leave JAX's default), ``JAXRESECT_CACHE=0`` disables the cache and
-``JAXRESECT_CACHE_DIR`` moves it.
+devices (1: leave JAX's default), ``JAXRESECT_CACHE=0`` disables the cache,
+``JAXRESECT_CACHE_DIR`` moves it and ``JAXRESECT_QUICK_COMPILE=0`` keeps XLA's compile defaults
+(for jaxresect's own programs too).
 
 Nothing here imports JAX at module level: the command line reads this module before it knows
 whether the command needs JAX at all.
@@ -58,11 +72,13 @@ class Configuration:
         cpu_devices: the number of CPU devices asked of JAX, or ``None`` when left to JAX (or to
             ``XLA_FLAGS``, or to an earlier choice).
         cache_dir: the persistent compilation cache directory in use, or ``None``.
+        quick_compile: ``XLA_FLAGS`` asks for XLA's classic CPU emitters (set here, or before).
     """
 
     x64: bool
     cpu_devices: int | None
     cache_dir: str | None
+    quick_compile: bool = False
 
 
 def default_cache_dir() -> Path:
@@ -127,8 +143,69 @@ def _configure_cache(jax, cache) -> str | None:
     return str(path)
 
 
+QUICK_FLAG = "--xla_cpu_use_fusion_emitters=false"
+"""The ``XLA_FLAGS`` entry of a quick compile."""
+
+
+def _flag_works(flag: str, known: Path | None) -> bool:
+    """Whether a fresh interpreter with ``flag`` added to ``XLA_FLAGS`` compiles and runs a
+    program; the answer is kept in the file ``known`` (per jaxlib version and flag) when given."""
+    import subprocess
+
+    if known is not None:
+        try:
+            return known.read_text().strip() == "1"
+        except OSError:
+            pass
+    code = "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + flag).strip())
+    try:
+        ok = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            timeout=120).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+    if known is not None:
+        try:
+            known.parent.mkdir(parents=True, exist_ok=True)
+            part = known.with_name(f"{known.name}.{os.getpid()}.part")
+            part.write_text("1" if ok else "0")
+            os.replace(part, known)
+        except OSError:
+            pass
+    return ok
+
+
+def _configure_quick_compile(quick: bool, cache_dir: str | None) -> bool:
+    name = QUICK_FLAG.split("=")[0]
+    current = os.environ.get("XLA_FLAGS", "")
+    if name in current:  # chosen before (by the user, or an earlier configure)
+        return QUICK_FLAG in current
+    if not quick or (_env("JAXRESECT_QUICK_COMPILE") or "1").lower() in _OFF:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        started = xla_bridge.backends_are_initialized()
+    except (ImportError, AttributeError):  # a JAX that moved it: assume not yet
+        started = False
+    if started:  # too late: XLA read its flags at start-up
+        return False
+    import jaxlib
+
+    known = None
+    if cache_dir is not None:
+        tag = "".join(c if c.isalnum() or c in "._-" else "_" for c in
+                      f"jaxlib-{jaxlib.__version__}{QUICK_FLAG}")
+        known = Path(f"{cache_dir}-flags") / tag
+    if not _flag_works(QUICK_FLAG, known):
+        return False
+    os.environ["XLA_FLAGS"] = (current + " " + QUICK_FLAG).strip()
+    return True
+
+
 def configure(x64: bool = True, cpu_devices: int | None = None,
-              cache: bool | str | os.PathLike = True) -> Configuration:
+              cache: bool | str | os.PathLike = True,
+              quick_compile: bool = True) -> Configuration:
     """Set JAX up for jaxresect: float64, one CPU device per core, a compilation cache.
 
     Call it once, at the start of a program, before the first JAX computation (the CPU device
@@ -142,12 +219,16 @@ def configure(x64: bool = True, cpu_devices: int | None = None,
         cache: ``True``: JAX's persistent compilation cache in :func:`default_cache_dir`; a path:
             that directory; ``False``: no cache.  A cache directory configured for JAX already is
             kept.
+        quick_compile: ask XLA for its classic CPU emitters process-wide (``XLA_FLAGS``), so
+            that the programs ``jax.grad`` builds compile as quickly as jaxresect's own; only
+            before JAX's backend has started.
 
     Returns:
         a :class:`Configuration` saying what is in effect.
 
     Environment variables override the arguments: ``JAXRESECT_X64=0``,
-    ``JAXRESECT_CPU_DEVICES=N``, ``JAXRESECT_CACHE=0``, ``JAXRESECT_CACHE_DIR=PATH``.
+    ``JAXRESECT_CPU_DEVICES=N``, ``JAXRESECT_CACHE=0``, ``JAXRESECT_CACHE_DIR=PATH``,
+    ``JAXRESECT_QUICK_COMPILE=0``.
     """
     import jax
 
@@ -155,8 +236,9 @@ def configure(x64: bool = True, cpu_devices: int | None = None,
         jax.config.update("jax_enable_x64", True)
     devices = _configure_cpu_devices(jax, cpu_devices)
     cache_dir = _configure_cache(jax, cache)
+    quick = _configure_quick_compile(quick_compile, cache_dir)
     return Configuration(x64=bool(jax.config.jax_enable_x64), cpu_devices=devices,
-                         cache_dir=cache_dir)
+                         cache_dir=cache_dir, quick_compile=quick)
 
 
 def x64_enabled() -> bool:

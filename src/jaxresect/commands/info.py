@@ -49,5 +49,6 @@ def run(args) -> int:
 
     cache = config.cache_dir or "off"
     print(f"devices: {', '.join(str(d) for d in jax.devices())}   default float: "
-          f"{'float64' if config.x64 else 'float32'}   compilation cache: {cache}")
+          f"{'float64' if config.x64 else 'float32'}   compilation cache: {cache}   "
+          f"quick compile: {'on' if config.quick_compile else 'off'}")
     return 0
