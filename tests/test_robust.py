@@ -50,15 +50,18 @@ def test_sorting_network_median_equals_numpy():
     # around the powers of two, with ties, masked values and NaN
     from jaxresect._median import median, sort
 
+    # jitted, as in the solver's kernels (op by op, each of the network's steps compiled on its
+    # own: 19 s against 9 s for these sizes)
+    median_f, sort_f = jax.jit(jax.vmap(median)), jax.jit(sort)
     rng = np.random.default_rng(0)
     for n in (1, 2, 3, 5, 8, 17, 54, 64, 65, 130):
         x = rng.normal(size=(200, n))
         x[:, ::3] = np.round(x[:, ::3], 1)
         valid = rng.uniform(size=(200, n)) > 0.3
         x[:, -1] = np.where(rng.uniform(size=200) > 0.8, np.nan, x[:, -1])
-        got = np.asarray(jax.vmap(median)(jnp.asarray(x), jnp.asarray(valid)))
+        got = np.asarray(median_f(jnp.asarray(x), jnp.asarray(valid)))
         ref = np.array([np.median(a[m & ~np.isnan(a)]) if np.any(m & ~np.isnan(a)) else np.nan
                         for a, m in zip(x, valid)])
         np.testing.assert_array_equal(got, ref)
         finite = np.nan_to_num(x, nan=np.inf)
-        np.testing.assert_array_equal(np.asarray(sort(jnp.asarray(finite))), np.sort(finite, -1))
+        np.testing.assert_array_equal(np.asarray(sort_f(jnp.asarray(finite))), np.sort(finite, -1))
