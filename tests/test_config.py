@@ -78,6 +78,8 @@ def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
     assert _child(cache)["config"][3] is False
     off = _child(tmp_path / "other", JAXRESECT_QUICK_COMPILE="0")
     assert off["config"][3] is False and off["xla_flags"] == ""
+    no_cache = _child(tmp_path / "third", JAXRESECT_CACHE="0")   # no trial run at every start
+    assert no_cache["config"][2:] == [None, False] and no_cache["xla_flags"] == ""
     # a flag the user chose is left as it is
     mine = _child(cache, XLA_FLAGS="--xla_cpu_use_fusion_emitters=true")
     assert mine["config"][3] is False

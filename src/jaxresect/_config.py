@@ -32,8 +32,9 @@ suite, a notebook) calls :func:`jaxresect.configure` once, before its first JAX 
   63.1 s, agreeing to 1e-14.  ``XLA_FLAGS`` is read when JAX's backend starts, so this only
   works before the first JAX computation, and a flag that ``XLA_FLAGS`` already names is left as
   it is.  XLA ends the process on a flag its jaxlib does not know, so the flag is first tried in
-  a short-lived interpreter, once per jaxlib version while the cache is on (the answer is kept
-  in ``<cache>-flags``); a jaxlib without it keeps its defaults.
+  a short-lived interpreter (1.8 s), once per jaxlib version: the answer is kept in
+  ``<cache>-flags``, so this needs the cache on (without it, XLA's defaults, and no trial run
+  at every start); a jaxlib without the flag keeps its defaults.
 
 Environment variables override the arguments, so that a command-line run can be steered:
 ``JAXRESECT_X64=0`` leaves JAX's 64-bit setting alone, ``JAXRESECT_CPU_DEVICES=N`` chooses N CPU
@@ -190,14 +191,13 @@ def _configure_quick_compile(quick: bool, cache_dir: str | None) -> bool:
         started = False
     if started:  # too late: XLA read its flags at start-up
         return False
+    if cache_dir is None:  # nowhere to keep the trial's answer: no trial at every start
+        return False
     import jaxlib
 
-    known = None
-    if cache_dir is not None:
-        tag = "".join(c if c.isalnum() or c in "._-" else "_" for c in
-                      f"jaxlib-{jaxlib.__version__}{QUICK_FLAG}")
-        known = Path(f"{cache_dir}-flags") / tag
-    if not _flag_works(QUICK_FLAG, known):
+    tag = "".join(c if c.isalnum() or c in "._-" else "_" for c in
+                  f"jaxlib-{jaxlib.__version__}{QUICK_FLAG}")
+    if not _flag_works(QUICK_FLAG, Path(f"{cache_dir}-flags") / tag):
         return False
     os.environ["XLA_FLAGS"] = (current + " " + QUICK_FLAG).strip()
     return True
@@ -221,7 +221,7 @@ def configure(x64: bool = True, cpu_devices: int | None = None,
             kept.
         quick_compile: ask XLA for its classic CPU emitters process-wide (``XLA_FLAGS``), so
             that the programs ``jax.grad`` builds compile as quickly as jaxresect's own; only
-            before JAX's backend has started.
+            before JAX's backend has started, and with the cache on.
 
     Returns:
         a :class:`Configuration` saying what is in effect.
