@@ -12,8 +12,8 @@ checks, whose programs are compiled once and run on a few frames.  Both change h
 not what it computes: no fast-math either way, so the results agree with XLA's defaults to
 rounding.  Without LLVM's optimisation the rounding differs a little more (see
 :data:`FRESH_XLA_FLAGS`), so it stays on in the other tests, some of which compare two
-derivative modes at 1e-12.  The benchmarks in experiments/ run with XLA's defaults and check
-their answers there.
+derivative modes at 1e-12.  The benchmarks in experiments/ run as ``jaxresect.configure()``
+sets XLA up (the classic emitters, LLVM's optimisation on) and check their answers there.
 """
 
 import collections
@@ -24,6 +24,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from jaxresect._config import _flag_works
 
 SUITE_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 """``XLA_FLAGS`` for every test process.  Measured on the 2-core VM (2026-12-24, two checks
@@ -39,32 +41,24 @@ largest element (its bound is 1e-12), and a narrow-field solve of 10,000 frames 
 slower."""
 
 
-@functools.cache
-def _xla_flags_work(flags: str) -> bool:
-    """Whether a fresh interpreter with these ``XLA_FLAGS`` compiles and runs a program: XLA
-    aborts the process on a flag its jaxlib does not know, so a jaxlib that dropped one runs
-    the suite with its defaults instead."""
-    code = "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"
-    try:
-        return subprocess.run([sys.executable, "-c", code], env=dict(os.environ, XLA_FLAGS=flags),
-                              capture_output=True, timeout=120).returncode == 0
-    except (OSError, subprocess.SubprocessError):
-        return False
-
-
-def _with_flags(flags: str) -> str:
-    """``XLA_FLAGS`` with ``flags`` added (the options already chosen are kept)."""
+def _missing(flags: str) -> str:
+    """The entries of ``flags`` whose option ``XLA_FLAGS`` does not name yet (a choice made
+    there is kept)."""
     current = os.environ.get("XLA_FLAGS", "")
-    missing = [f for f in flags.split() if f.split("=")[0] not in current]
-    return " ".join([current, *missing]).strip()
+    return " ".join(f for f in flags.split() if f.split("=")[0] not in current)
 
+
+# XLA ends a process on a flag its jaxlib does not know: each addition is tried first in a
+# short-lived interpreter (jaxresect._config's trial, which imports no JAX here), and a jaxlib
+# that dropped one runs the suite with its defaults
+_flags_work = functools.cache(lambda flags: _flag_works(flags, None))
 
 if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") is None:  # once, in the first test process
-    wanted = _with_flags(SUITE_XLA_FLAGS)
-    ok = _xla_flags_work(wanted)
+    add = _missing(SUITE_XLA_FLAGS)
+    ok = not add or _flags_work(add)
     os.environ["JAXRESECT_SUITE_XLA_FLAGS"] = "1" if ok else "0"
-    if ok:
-        os.environ["XLA_FLAGS"] = wanted
+    if ok and add:
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + add).strip()
 
 import jaxresect  # noqa: E402
 
@@ -132,9 +126,9 @@ def in_fresh_process(request) -> bool:
     if os.environ.get("JAXRESECT_FRESH_PROCESS") == "1":
         return False
     env = dict(os.environ, JAXRESECT_FRESH_PROCESS="1")
-    fresh = _with_flags(FRESH_XLA_FLAGS)
-    if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") == "1" and _xla_flags_work(fresh):
-        env["XLA_FLAGS"] = fresh
+    add = _missing(FRESH_XLA_FLAGS)
+    if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") == "1" and add and _flags_work(add):
+        env["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + add).strip()
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
                            "no:cacheprovider", request.node.nodeid],
                           cwd=str(request.config.rootpath), env=env, capture_output=True,

@@ -9,12 +9,15 @@ ways in one process, they run in 0.84-1.03 of the time).  So every program jaxre
 compiled with ``xla_cpu_use_fusion_emitters=False`` (it is a CPU option: other backends ignore
 it).
 
-The option is passed per program (``jax.jit(..., compiler_options=)``), never through
-``XLA_FLAGS``: nothing global changes, and a jaxlib that no longer knows the option is found
-by one probe compile (the first time a program is built) and then gets no option at all,
-rather than an abort at start-up.  ``JAXRESECT_QUICK_COMPILE=0`` turns it off (XLA's
-defaults).  The persistent compilation cache keys executables by their options, so the two
-settings never share an entry.
+The option is passed per program (``jax.jit(..., compiler_options=)``), not through
+``XLA_FLAGS``: importing or calling jaxresect changes nothing global, and a jaxlib that no
+longer knows the option is found by one probe compile (the first time a program is built) and
+then gets no option at all, rather than an abort at start-up.  JAX takes the option on a
+top-level ``jit`` only, so the programs ``jax.grad`` builds from these get XLA's defaults;
+:func:`jaxresect.configure`, which sets JAX up for a program, asks for the classic emitters
+process-wide as well (:mod:`jaxresect._config`, ``quick_compile``).
+``JAXRESECT_QUICK_COMPILE=0`` turns both off (XLA's defaults).  The persistent compilation
+cache keys executables by their options, so the two settings never share an entry.
 
 The decorators build the jitted function at its first call (the probe needs JAX's backend,
 which importing jaxresect never starts).
