@@ -159,7 +159,10 @@ def _flag_works(flag: str, known: Path | None) -> bool:
         except OSError:
             pass
     code = "import jax; jax.jit(lambda x: x + 1)(1.0).block_until_ready()"
-    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + flag).strip())
+    # on the CPU alone: XLA reads its flags whichever backend starts, and an accelerator's
+    # start-up (and its memory) is not needed for the trial
+    env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + flag).strip(),
+               JAX_PLATFORMS="cpu")
     try:
         ok = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                             timeout=120).returncode == 0
