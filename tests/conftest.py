@@ -25,10 +25,11 @@ import sys
 import numpy as np
 import pytest
 
-from jaxresect._config import _flag_works
+from jaxresect._config import QUICK_FLAG, _flag_works
 
-SUITE_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
-"""``XLA_FLAGS`` for every test process.  Measured on the 2-core VM (2026-12-24, two checks
+SUITE_XLA_FLAGS = QUICK_FLAG
+"""``XLA_FLAGS`` for every test process (``--xla_cpu_use_fusion_emitters=false``, what
+``jaxresect.configure()`` sets).  Measured on the 2-core VM (2026-12-24, two checks
 run side by side): test_grad_wrt_targets_any_length[1] took 62 s with XLA's defaults, 43 s
 with this, 35 s with :data:`FRESH_XLA_FLAGS` added."""
 FRESH_XLA_FLAGS = "--xla_backend_optimization_level=0"

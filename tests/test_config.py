@@ -68,9 +68,7 @@ def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
     assert out["devices"] == 3
     assert out["dtype"] == "float64"
     # the quick-compile flag, tried once in a short-lived interpreter, its answer kept
-    from jaxresect._config import QUICK_FLAG
-
-    assert out["xla_flags"] == QUICK_FLAG
+    assert out["xla_flags"] == "--xla_cpu_use_fusion_emitters=false"
     (known,) = (tmp_path / "cache-flags").iterdir()
     assert known.read_text() == "1"
     # the answer kept is used (a "0" there: no flag), and the switch turns it off

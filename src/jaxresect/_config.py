@@ -53,6 +53,8 @@ import os
 import sys
 from pathlib import Path
 
+from . import _compile  # imports no JAX
+
 __all__ = ["Configuration", "configure", "default_cache_dir", "float_dtype", "require_x64",
            "x64_enabled"]
 
@@ -144,8 +146,9 @@ def _configure_cache(jax, cache) -> str | None:
     return str(path)
 
 
-QUICK_FLAG = "--xla_cpu_use_fusion_emitters=false"
-"""The ``XLA_FLAGS`` entry of a quick compile."""
+QUICK_FLAG = " ".join(f"--{name}={str(value).lower()}" for name, value in _compile.QUICK)
+"""The ``XLA_FLAGS`` entry of a quick compile: the option jaxresect's own programs are compiled
+with (:data:`jaxresect._compile.QUICK`), process-wide."""
 
 
 def _flag_works(flag: str, known: Path | None) -> bool:
