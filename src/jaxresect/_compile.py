@@ -35,10 +35,17 @@ QUICK = (("xla_cpu_use_fusion_emitters", False),)
 _probed: list = []
 
 
+def requested() -> bool:
+    """Quick compiles are asked for: ``JAXRESECT_QUICK_COMPILE`` is not ``0`` / ``false`` /
+    ``no`` / ``off`` (read here, for these programs, and by :func:`jaxresect.configure` for the
+    process)."""
+    return os.environ.get("JAXRESECT_QUICK_COMPILE", "1").strip().lower() not in (
+        "0", "false", "no", "off")
+
+
 def options() -> dict | None:
     """The compile options jaxresect's programs use, or ``None`` (XLA's defaults)."""
-    if os.environ.get("JAXRESECT_QUICK_COMPILE", "1").strip().lower() in ("0", "false", "no",
-                                                                           "off"):
+    if not requested():
         return None
     if not _probed:
         import jax

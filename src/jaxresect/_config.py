@@ -187,7 +187,7 @@ def _configure_quick_compile(quick: bool, cache_dir: str | None) -> bool:
     current = os.environ.get("XLA_FLAGS", "")
     if name in current:  # chosen before (by the user, or an earlier configure)
         return QUICK_FLAG in current
-    if not quick or (_env("JAXRESECT_QUICK_COMPILE") or "1").lower() in _OFF:
+    if not quick or not _compile.requested():
         return False
     try:
         from jax._src import xla_bridge
