@@ -252,7 +252,7 @@ def main():
               f"as reported {fmt(r['expected_rmse_reported_mm'])} mm")
     print(f"\nwall time {res['wall_s']:.1f} s")
     if args.json:
-        from jaxresect._fs import atomic_write_text
+        from jaxresect.io.fs import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(res, indent=1) + "\n")
 

@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 import jaxresect as jr
-from jaxresect import _exported
+from jaxresect._runtime import exported as _exported
 
 jr.configure()
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

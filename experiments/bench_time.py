@@ -42,8 +42,8 @@ import cv2
 import numpy as np
 
 import jaxresect as jr
-from jaxresect.eccentricity import TargetCircles, correct_eccentricity
-from jaxresect.rolling_shutter import (
+from jaxresect.resection.eccentricity import TargetCircles, correct_eccentricity
+from jaxresect.resection.rolling_shutter import (
     correct_resection,
     estimate_readout,
     rs_resect,
@@ -133,7 +133,7 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
         so3_log(rs2.R), rs2.t, sim, ok)
     try:  # velocity from the smoothed (global-shutter) trajectory instead of the neighbours
         from jaxresect import smoothing
-        from jaxresect.rolling_shutter import pose_velocity
+        from jaxresect.resection.rolling_shutter import pose_velocity
 
         sm = smoothing.smooth_resection(sc.camera, X, xy, gs, fps=FPS, times=sim.time)
         vel = pose_velocity(sm.R, sm.t, sim.time)

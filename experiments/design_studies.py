@@ -50,7 +50,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402  (experiments/_machine.py)
 import pnp_benchmark  # noqa: E402  (its frame generator: the standard PnP benchmark)
 from jaxresect import design
-from jaxresect._fs import atomic_write, atomic_write_text
+from jaxresect.io.fs import atomic_write, atomic_write_text
 from jaxresect.synthetic import default_scene
 
 jr.configure()  # float64, one CPU device per core, the compilation cache

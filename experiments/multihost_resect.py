@@ -83,7 +83,7 @@ def main():
             lines += text if p == 0 else text[1:]
             path.unlink()
         ref_file.unlink()
-        from jaxresect._fs import atomic_write_text
+        from jaxresect.io.fs import atomic_write_text
 
         atomic_write_text(out, "\n".join(lines) + "\n")
         print(f"{out}: {F} frames from {args.num_processes} processes "

@@ -370,7 +370,7 @@ def figures(rows, path_prefix):
         axes[0, 0].legend(fontsize=8)
         fig.tight_layout()
         p = Path(f"{path_prefix}_{layout}.png")
-        from jaxresect._fs import atomic_write
+        from jaxresect.io.fs import atomic_write
 
         atomic_write(p, lambda tmp: fig.savefig(tmp, dpi=100))
         plt.close(fig)
@@ -419,7 +419,7 @@ def main(argv=None):
             "machine": machine(), "frames": F, "elapsed_s": time.time() - t_start,
             "commit": _machine.commit(),
             "command": " ".join([Path(sys.argv[0]).name] + (argv or sys.argv[1:]))}
-    from jaxresect._fs import atomic_write, atomic_write_text
+    from jaxresect.io.fs import atomic_write, atomic_write_text
 
     atomic_write_text(args.json, json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
     if failures:
@@ -434,7 +434,7 @@ def main(argv=None):
 
 def render(rows, meta):
     """Figures and pnp_benchmark.md from the rows (also ``--from-json``)."""
-    from jaxresect._fs import atomic_write_text
+    from jaxresect.io.fs import atomic_write_text
 
     figures(rows, RESULTS / f"pnp_benchmark{TAG}")
     F = meta["frames"]

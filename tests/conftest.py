@@ -25,7 +25,7 @@ import sys
 import numpy as np
 import pytest
 
-from jaxresect._config import QUICK_FLAG, _flag_works
+from jaxresect._runtime.config import QUICK_FLAG, _flag_works
 
 SUITE_XLA_FLAGS = QUICK_FLAG
 """``XLA_FLAGS`` for every test process (``--xla_cpu_use_fusion_emitters=false``, what

@@ -12,8 +12,8 @@ import numpy as np
 import optimistix as optx
 import pytest
 
-from jaxresect import _adjustment as adj
-from jaxresect import _levenberg_marquardt as lm
+from jaxresect._numerics import levenberg_marquardt as lm
+from jaxresect.resection import adjustment as adj
 from jaxresect.status import Status
 
 F0 = 900.0
@@ -182,7 +182,7 @@ def test_small_factorisations_unrolled_and_in_loops_match_numpy(n):
     as ``fori_loop``s (``loop=True``: the smoother's Whittle matrices, the implicit
     derivatives), vmapped over a batch, against NumPy's dense algebra (measured: at most
     3.5e-15 of the largest element, 12x12)."""
-    from jaxresect import _linalg as la
+    from jaxresect._numerics import linalg as la
 
     rng = np.random.default_rng(n)
     A = rng.normal(size=(8, n, n + 3))
@@ -211,7 +211,7 @@ def test_epnp_block_solve_equals_the_dense_system():
     """EPnP's inverse-iteration step by the blocks of ``M^T M`` (two 4x4 inverses) against
     NumPy's solve of the dense 12x12 ``M^T M + mu I`` (measured 3.4e-15 of the largest
     element)."""
-    from jaxresect import epnp
+    from jaxresect.resection.starts import epnp
 
     rng = np.random.default_rng(3)
     alpha = rng.uniform(-0.5, 1.0, (10, 4))

@@ -31,12 +31,12 @@ out["x64_on_import"] = bool(jax.config.jax_enable_x64)
 out["cache_on_import"] = jax.config.jax_compilation_cache_dir
 out["cpu_devices_on_import"] = jax.config.jax_num_cpu_devices
 try:
-    jr._config.require_x64("jaxresect.resect")
+    jr._runtime.config.require_x64("jaxresect.resect")
 except ValueError as e:
     out["error"] = str(e)
 out["config"] = list(vars(jr.configure(cpu_devices=3, cache=sys.argv[1])).values())
 out["xla_flags"] = os.environ.get("XLA_FLAGS", "")
-jr._config.require_x64("jaxresect.resect")
+jr._runtime.config.require_x64("jaxresect.resect")
 out["devices"] = len(jax.devices("cpu"))
 out["dtype"] = str(jax.numpy.asarray(1.0).dtype)
 print(json.dumps(out))
@@ -87,7 +87,7 @@ def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
 def test_a_flag_this_jaxlib_does_not_know_is_not_set(tmp_path):
     """XLA ends a process on an unknown ``XLA_FLAGS`` entry: the probe sees that in its own
     interpreter, and says so (and keeps the answer)."""
-    from jaxresect._config import _flag_works
+    from jaxresect._runtime.config import _flag_works
 
     known = tmp_path / "flags" / "bogus"
     assert _flag_works("--xla_no_such_flag_here=true", known) is False
@@ -103,7 +103,7 @@ def test_compile_options_reach_top_level_programs_only_and_fall_back(monkeypatch
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxresect import _compile
+    from jaxresect._runtime import compile as _compile
 
     fn = lambda x, n=2: jnp.sin(x) * n  # noqa: E731
     ref = jax.jit(fn)

@@ -77,7 +77,7 @@ def test_prediction_matches_monte_carlo(monte):
 def test_free_interior_matches_the_adjustment_linearisation(scene):
     """Self-calibrating mode: the 9x9 covariance against resect's own linearisation
     (``_adjustment.linearise`` / ``precision`` / ``parameters_jacobian``) at the truth."""
-    from jaxresect import _adjustment as adj
+    from jaxresect.resection import adjustment as adj
     from jaxresect.rotations import FLIP_YZ
 
     sc, cam, X = scene["scene"], scene["camera"], scene["X"]

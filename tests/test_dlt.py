@@ -127,7 +127,7 @@ def test_planar_detection_uses_singular_values(rng):
 def test_epnp_normal_matrix_from_moments_equals_dense_rows_and_pose_is_exact(rng):
     # EPnP's 12x12 M^T M from four 4x4 moment matrices against the dense sum over its rows,
     # and the noise-free pose against OpenCV's (both exact)
-    from jaxresect import epnp
+    from jaxresect.resection.starts import epnp
 
     for _ in range(5):
         X, rvec, tvec = random_frame(rng, n=10)

@@ -13,7 +13,7 @@ import pytest
 
 import jaxresect as jr
 from jaxresect import io
-from jaxresect.eccentricity import TargetCircles, circle_bias, correct_eccentricity
+from jaxresect.resection.eccentricity import TargetCircles, circle_bias, correct_eccentricity
 from jaxresect.synthetic import RegularWaves, RenderOptions, default_scene, simulate
 from jaxresect.synthetic.geometry import polygon_centroid, target_axes
 
@@ -96,7 +96,7 @@ def test_circle_bias_is_the_imaged_outlines_centroid(record):
 
 def test_long_videos_are_taken_in_blocks(record, monkeypatch):
     """Blocks of frames (the last one padded) give the answer of one block."""
-    from jaxresect import eccentricity
+    from jaxresect.resection import eccentricity
 
     sim, C, circles = record
     R, t = _rotations(sim.rvec), sim.tvec

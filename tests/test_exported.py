@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import jaxresect as jr
-from jaxresect import _exported
-from jaxresect._frames.kernels import Frames
+from jaxresect._runtime import exported as _exported
+from jaxresect.resection.frames import Frames
 from jaxresect.resection import AdjustmentOptions
 
 from conftest import in_fresh_process

@@ -510,7 +510,7 @@ LIBRARY_CASES = [
 def test_check_resect_inputs_names_the_argument(case):
     """The checks :func:`jaxresect.resect` is to make first (``_validate.check_resect_inputs``),
     on each bad input; the good input passes."""
-    from jaxresect._validate import check_resect_inputs
+    from jaxresect._runtime.validate import check_resect_inputs
 
     _, make, kw, message = case
     cam, X, uv = _resect_inputs()

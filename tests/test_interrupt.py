@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from jaxresect import pipeline
-from jaxresect._fs import OutputError, atomic_write_text, check_writable, staged_dir
+from jaxresect.io.fs import OutputError, atomic_write_text, check_writable, staged_dir
 
 
 def _tree(root: Path) -> dict:
@@ -146,7 +146,7 @@ def test_a_swallowed_interrupt_still_stops_every_commit(tmp_path):
     """Python may raise the ``KeyboardInterrupt`` of a SIGINT inside a callback that swallows it
     (JAX's garbage-collector hook printed "Exception ignored" and the run went on to exit 0):
     the latch makes the next commit raise instead of writing the interrupted run."""
-    from jaxresect import _fs
+    from jaxresect.io import fs as _fs
 
     f = tmp_path / "out.txt"
     f.write_text("old")
@@ -180,7 +180,7 @@ def test_an_interrupt_swallowed_in_a_gc_callback_prints_no_traceback(tmp_path):
     "Exception ignored ... Traceback" on stderr.  Reproduced with a gc callback of our own."""
     code = (
         "import gc, os, signal, sys, time\n"
-        "from jaxresect import _fs\n"
+        "from jaxresect.io import fs as _fs\n"
         "_fs.catch_interrupts()\n"
         "def cb(phase, info):\n"
         "    if phase == 'start':\n"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxresect._json import write_json
+from jaxresect.io.json import write_json
 
 
 def _strict(text):

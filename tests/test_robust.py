@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxresect import _robust
+from jaxresect._numerics import robust as _robust
 
 
 @pytest.mark.parametrize("kind", [None, "huber", "cauchy"])
@@ -30,7 +30,7 @@ def test_rho_closed_forms_and_derivative(kind):
 def test_rescaled_residuals_square_to_the_loss():
     """The adjustment's rescaled 2D residual squares to rho(|r|^2), and its Jacobian at
     r = 0 is finite (no square root of zero differentiated)."""
-    from jaxresect._adjustment import _robust_rescale
+    from jaxresect.resection.adjustment import _robust_rescale
 
     r = jnp.array([[0.0, 0.0], [0.3, -0.4], [3.0, 4.0]])
     for kind in ("huber", "cauchy"):
@@ -48,7 +48,7 @@ def test_rescaled_residuals_square_to_the_loss():
 def test_sorting_network_median_equals_numpy():
     # the outlier test's median (jaxresect._median): a bitonic network, against numpy, on sizes
     # around the powers of two, with ties, masked values and NaN
-    from jaxresect._median import median, sort
+    from jaxresect._numerics.median import median, sort
 
     # jitted, as in the solver's kernels (op by op, each of the network's steps compiled on its
     # own: 19 s against 9 s for these sizes)

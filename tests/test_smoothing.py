@@ -14,9 +14,9 @@ import pytest
 import scipy.linalg
 
 import jaxresect as jr
-from jaxresect import _blocktri as bt
-from jaxresect import _kalman as kal
-from jaxresect import priors as P
+from jaxresect.smoothing import blocktri as bt
+from jaxresect.smoothing import kalman as kal
+from jaxresect.smoothing import priors as P
 
 from conftest import central_difference
 
@@ -86,7 +86,7 @@ def test_long_steps_stay_finite_and_restart_only_past_the_first_state():
     prior restarts only when the process noise alone makes the pose coordinate more
     uncertain than the first state (1 m), and Whittle's grid keeps a short drop when a far
     frame is off the grid."""
-    from jaxresect import _learning as lrn
+    from jaxresect.smoothing import learning as lrn
 
     for f, z, dt in ((2.0, 1.5, 100.0), (0.3, 2.0, 3.0), (0.5, 0.3, 40.0)):
         w = 2 * np.pi * f

@@ -365,7 +365,7 @@ def _pose_errors(sim, R, t):
 
 
 def test_pose_velocity_against_the_motion(rs_record):
-    from jaxresect.rolling_shutter import pose_velocity
+    from jaxresect.resection.rolling_shutter import pose_velocity
 
     sim = rs_record[0]
 
@@ -388,7 +388,7 @@ def test_pose_velocity_against_the_motion(rs_record):
 
     import jax
 
-    from jaxresect.rolling_shutter import _derivatives
+    from jaxresect.resection.rolling_shutter import _derivatives
 
     h = 1e-4
     a_true = (sim.poses_at(sim.time + h)[1] - 2 * sim.tvec + sim.poses_at(sim.time - h)[1]) / h**2
@@ -403,7 +403,7 @@ def test_rolling_shutter_solve_and_readout_estimate(rs_record):
     """On a rolling-shutter record the RS model's error is a fraction of the global-shutter
     model's (OpenCV's solvePnP); the readout is recovered from the record with a consistent
     sigma; with readout 0 the model is the global-shutter one."""
-    from jaxresect.rolling_shutter import estimate_readout, rs_resect
+    from jaxresect.resection.rolling_shutter import estimate_readout, rs_resect
 
     sim, X, xy, R, t = rs_record
     cam = sim.scene.camera
@@ -427,7 +427,7 @@ def test_rolling_shutter_solve_is_differentiable_in_readout(rs_record):
     import jax
     import jax.numpy as jnp
 
-    from jaxresect.rolling_shutter import rs_resect
+    from jaxresect.resection.rolling_shutter import rs_resect
 
     sim, X, xy, R, t = rs_record
 
@@ -458,7 +458,7 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     global-shutter model's 6DOF error; the estimate of the readout too; with readout 0
     nothing moves."""
     import jaxresect as jr
-    from jaxresect.rolling_shutter import correct_resection, deshear, rs_resect
+    from jaxresect.resection.rolling_shutter import correct_resection, deshear, rs_resect
 
     sim, X, xy, _, _ = rs_record
     cam = sim.scene.camera
@@ -535,7 +535,7 @@ def test_rows_read_bottom_to_top(rs_record):
     direction does not, and the estimate finds the sign and the duration."""
     import jaxresect as jr
     from jaxresect._rows import row_delay
-    from jaxresect.rolling_shutter import correct_resection
+    from jaxresect.resection.rolling_shutter import correct_resection
 
     sim_top = rs_record[0]
     sc = default_scene()

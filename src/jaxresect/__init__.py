@@ -1,7 +1,8 @@
 """jaxresect: differentiable single-camera 6DOF of floating structures, in JAX.
 
 Targets tracked in a video (:mod:`jaxresect.tracking`) -> DLT initial values
-(:mod:`jaxresect.dlt`) -> vmapped least-squares space resection (:mod:`jaxresect.resection`)
+(:mod:`jaxresect.resection.starts.dlt`) -> vmapped least-squares space resection
+(:mod:`jaxresect.resection`)
 -> motion-prior smoothing (:mod:`jaxresect.smoothing`) -> inverse resection to the structure's
 six degrees of freedom (:mod:`jaxresect.motion`).  Conventions: ``docs/conventions.md``.
 
@@ -15,19 +16,21 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from ._config import Configuration as Configuration
-from ._config import configure as configure
+from ._runtime.config import Configuration as Configuration
+from ._runtime.config import configure as configure
 
 __version__ = "0.1.0"
 
-_SUBPACKAGES = ("analysis", "design", "priors", "synthetic", "tracking")
+_SUBPACKAGES = {"analysis": "analysis", "design": "design", "priors": "smoothing.priors",
+                "synthetic": "synthetic", "tracking": "tracking"}
+"""Public subpackage -> the module it is (imported on first use)."""
 
 _NAMES = {
     "Camera": "camera",
     "PARAMETER_NAMES": "collinearity",
-    "DLTResult": "dlt",
-    "initial_pose": "dlt",
-    "solve_dlt": "dlt",
+    "DLTResult": "resection.starts.dlt",
+    "initial_pose": "resection.starts.dlt",
+    "solve_dlt": "resection.starts.dlt",
     "DOF_NAMES": "motion",
     "Motion": "motion",
     "build_report": "report",
@@ -48,7 +51,7 @@ __all__ = sorted(["Configuration", "configure", *_SUBPACKAGES, *_NAMES])
 
 def __getattr__(name: str):
     if name in _SUBPACKAGES:
-        return importlib.import_module(f".{name}", __name__)
+        return importlib.import_module(f".{_SUBPACKAGES[name]}", __name__)
     module = _NAMES.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -64,21 +67,21 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # the same names, for type checkers and editors
     from . import analysis as analysis
     from . import design as design
-    from . import priors as priors
     from . import synthetic as synthetic
     from . import tracking as tracking
     from .camera import Camera as Camera
     from .collinearity import PARAMETER_NAMES as PARAMETER_NAMES
-    from .dlt import DLTResult as DLTResult
-    from .dlt import initial_pose as initial_pose
-    from .dlt import solve_dlt as solve_dlt
     from .motion import DOF_NAMES as DOF_NAMES
     from .motion import Motion as Motion
     from .report import build_report as build_report
-    from .resection import AdjustmentOptions as AdjustmentOptions
-    from .resection import Resection as Resection
-    from .resection import resect as resect
+    from .resection.solve import AdjustmentOptions as AdjustmentOptions
+    from .resection.solve import Resection as Resection
+    from .resection.solve import resect as resect
+    from .resection.starts.dlt import DLTResult as DLTResult
+    from .resection.starts.dlt import initial_pose as initial_pose
+    from .resection.starts.dlt import solve_dlt as solve_dlt
     from .smoothing import Smoothed as Smoothed
+    from .smoothing import priors as priors
     from .smoothing import smooth as smooth
     from .status import Status as Status
     from .tracking import TrackOptions as TrackOptions

@@ -37,18 +37,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile
-from ._chart import mean_chart
 from ._eager_derivative import at_eager_answer, is_traced
-from ._frames import bucket
-from .smoothing._map import MapSolution, _solve_core, _Start
-from .smoothing._measurement import (
+from ._runtime import compile as _compile
+from .smoothing.chart import mean_chart
+from .smoothing.map import MapSolution, _solve_core, _Start
+from .smoothing.measurement import (
     Linearisation,
     _linearise_initial,
     record_data,
     start_coordinates,
     window_of,
 )
+from .smoothing.mesh import bucket
 from .smoothing.smoother import _frame_steps, smooth
 from .status import Status
 
@@ -170,7 +170,7 @@ def _setup(theta, held: _Held, cfg: _Config, size: int):
     held: the per-frame data and starting coordinates padded to ``size`` frames, the chart,
     ``sigma_px``, the whole record's linearisation and the prior (learned: its response to
     the data).  Shared by the one-window and the windowed tangents."""
-    from .resection import report_at
+    from .resection.solve import report_at
 
     camera, X, x, sig, prior, pivot = theta
     learned = prior is None and cfg.learned
@@ -310,7 +310,7 @@ def _learned_prior(prior, y, valid, R, dt, steps=None):
     removed, so the value stays the eager call's."""
     from jax.flatten_util import ravel_pytree
 
-    from . import _learning as lrn
+    from .smoothing import learning as lrn
 
     if not prior.free:
         return prior

@@ -36,12 +36,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile
-from . import _linalg as _la
-from ._adjustment import safe_sqrt
-from ._config import require_x64
+from ._numerics import linalg as _la
+from ._runtime import compile as _compile
+from ._runtime.config import require_x64
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, DOF_UNITS, relative_motion, sixdof
+from .resection.adjustment import safe_sqrt
 from .rotations import so3_exp
 
 __all__ = ["Budget", "uncertainty_budget", "budget_inputs", "INTRINSIC_NAMES"]
@@ -189,7 +189,7 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     """
     require_x64("jaxresect.uncertainty_budget")
     from ._eager_derivative import is_traced
-    from ._validate import concrete
+    from ._runtime.validate import concrete
 
     res_arrays = resection if isinstance(resection, tuple) else (
         resection.R, resection.t, resection.status, resection.pose_covariance)

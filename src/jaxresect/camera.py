@@ -35,8 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._fs import atomic_write
-from ._json import write_json
+from .io.fs import atomic_write
+from .io.json import write_json
 from .rotations import so3_exp
 
 __all__ = ["Camera", "distort", "undistort"]

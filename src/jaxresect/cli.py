@@ -67,7 +67,7 @@ def uses_jax(args: argparse.Namespace) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ._fs import catch_interrupts, raise_if_interrupted
+    from .io.fs import catch_interrupts, raise_if_interrupted
 
     catch_interrupts()
     try:
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = os.environ.get("JAXRESECT_DEBUG", "") not in ("", "0")
     try:
         if uses_jax(args):
-            from ._config import configure
+            from ._runtime.config import configure
 
             configure()
         rc = args.func(args)

@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from . import _compile
-from ._exported import kept
-from ._validate import concrete, status_breakdown
+from ._runtime import compile as _compile
+from ._runtime.exported import kept
+from ._runtime.validate import concrete, status_breakdown
 from .rotations import matrix_to_rpy, so3_exp
 
 __all__ = ["DOF_NAMES", "DOF_UNITS", "Motion", "display_scale", "sixdof", "relative_motion"]

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from ._json import write_json
-from ._progress import progress_bar
+from ._runtime.progress import progress_bar
+from .io.json import write_json
 
 __all__ = ["PIPELINE_FILES", "RunInputs", "RunResult", "RunSettings", "Solved",
            "check_run_inputs", "run_pipeline", "solve_observations", "write_residuals"]
@@ -156,7 +156,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
 
     import jaxresect as jr
 
-    from ._validate import check_resect_inputs, status_breakdown
+    from ._runtime.validate import check_resect_inputs, status_breakdown
 
     check_resect_inputs(camera, object_points, obs.xy, sigma_px=sigma_px)
     times = obs.times(fps)
@@ -171,7 +171,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
         raise ValueError(f"{name}: no frame has a valid pose ({status_breakdown(res.status)})")
     pixels, ecc = obs.xy, None
     if circles is not None and circles.known.any():
-        from .eccentricity import correct_eccentricity
+        from .resection.eccentricity import correct_eccentricity
 
         t0 = time.perf_counter()
         with progress_bar("eccentricity", progress, total=len(obs.frames)) as update:
@@ -183,7 +183,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
         timings["eccentricity_s"] = time.perf_counter() - t0
     corr = None
     if readout:
-        from .rolling_shutter import correct_resection
+        from .resection.rolling_shutter import correct_resection
 
         t0 = time.perf_counter()
         with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
@@ -197,7 +197,7 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
         timings["rolling_shutter_s"] = time.perf_counter() - t0
     smoothed = None
     if smooth not in (None, "none"):
-        from .rolling_shutter import smooth_corrected
+        from .resection.rolling_shutter import smooth_corrected
 
         t0 = time.perf_counter()
         with progress_bar("smoothing", progress) as update:
@@ -260,8 +260,8 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
             smoother the pixels moved to each frame's time, and the sync LED's row time the
             same readout.  Default 0: a global shutter.
     """
-    from ._fs import names, staged_dir
-    from .rolling_shutter import parse_readout
+    from .io.fs import names, staged_dir
+    from .resection.rolling_shutter import parse_readout
 
     # 0. every argument and input file, before the first stage ------------------------------
     checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
@@ -294,14 +294,14 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     Returns the :class:`RunInputs`."""
     import jaxresect as jr
 
-    from ._fs import check_output_dir, names
-    from ._validate import check_camera, check_targets, option_number
+    from ._runtime.validate import check_camera, check_targets, option_number
+    from .io.fs import check_output_dir, names
     from .tracking import open_frames, parse_pattern
 
     option_number("--fps", fps, minimum=0, strict=True)
     option_number("--sigma-px", sigma_px, minimum=0, strict=True)
     option_number("--reference", reference_frame, minimum=0, integer=True)
-    from .rolling_shutter import check_readout_use, parse_readout
+    from .resection.rolling_shutter import check_readout_use, parse_readout
 
     readout = parse_readout(readout)
     led_spec = None
@@ -321,7 +321,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
                              f"metres, got {origin!r}")
     if interior not in ("fixed", "free"):
         raise ValueError(f"argument --interior: expected 'fixed' or 'free', got {interior!r}")
-    from .resection import _free_indices
+    from .resection.solve import _free_indices
 
     try:
         _free_indices(interior, tuple(fix))
@@ -330,7 +330,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"argument --robust: expected 'huber' or 'cauchy', got {robust!r}")
     if smooth not in (None, "none", "auto"):
-        from .priors import prior_from_name
+        from .smoothing.priors import prior_from_name
 
         prior_from_name(smooth)
     if (seeds is None) == (pattern is None):

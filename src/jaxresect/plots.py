@@ -14,8 +14,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ._fs import atomic_write
 from .analysis import DOF_UNITS, DOFS
+from .io.fs import atomic_write
 from .motion import display_scale
 
 __all__ = [

@@ -31,8 +31,6 @@ from pathlib import Path
 import numpy as np
 
 from . import io as _io
-from ._fs import OutputError, atomic_write_text
-from ._json import write_json
 from ._rows import direction
 from .analysis import (
     DOF_UNITS,
@@ -54,6 +52,8 @@ from .analysis import (
     wave_record_rao,
     welch_spectrum,
 )
+from .io.fs import OutputError, atomic_write_text
+from .io.json import write_json
 from .motion import display_scale
 
 __all__ = ["build_report", "load_run", "RunData", "Residuals", "read_residuals"]
@@ -697,7 +697,7 @@ def _check_report_arguments(*, period=None, wave_amplitude=None, wave_phase_deg=
                             sensor_sigma=None, decay_start=None, window=None, fps=None):
     """Every numeric argument of :func:`build_report`, checked before anything is read or
     written (one-line ``ValueError`` naming the argument)."""
-    from ._validate import option_number
+    from ._runtime.validate import option_number
 
     option_number("'period'", period, minimum=0, strict=True)
     option_number("'wave_amplitude'", wave_amplitude, minimum=0, strict=True)

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _compile
+from ._runtime import compile as _compile
 
 __all__ = [
     "hat",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._json import write_json
+from ..io.json import write_json
 
 __all__ = ["RigidTransform", "fit_rigid_transform", "read_transform"]
 

@@ -37,8 +37,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import lineax as lx
 
-from .. import _compile
-from .. import _linalg as _la
+from .._numerics import linalg as _la
+from .._runtime import compile as _compile
 from .model import Model, view_residuals
 
 __all__ = ["Adjusted", "adjust", "solve_dense", "normal_blocks", "precision"]

@@ -27,10 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _compile
-from .._adjustment import safe_sqrt
 from .._eager_derivative import at_eager_answer
+from .._runtime import compile as _compile
 from ..camera import Camera
+from ..resection.adjustment import safe_sqrt
 from .adjustment import _residuals_all, normal_blocks, precision
 from .model import view_residuals
 

@@ -24,7 +24,7 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
-from .._config import require_x64
+from .._runtime.config import require_x64
 from ..camera import Camera
 from .adjustment import adjust
 from .model import Model

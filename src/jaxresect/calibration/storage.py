@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write
+from ..io.fs import atomic_write
 
 __all__ = ["write_calibration", "read_covariance", "optional_covariance"]
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._progress import Progress
+from .._runtime.progress import Progress
 
 __all__ = ["BoardView", "detect_views", "select_views", "view_features", "coverage_cells"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._prior_names import SMOOTH_CHOICES
+from ..smoothing.prior_names import SMOOTH_CHOICES
 
 MARKER = ".jaxresect-demo"
 
@@ -77,7 +77,7 @@ def run(args) -> int:
     import numpy as np
 
     from .. import io
-    from .._progress import progress_bar
+    from .._runtime.progress import progress_bar
     from ..motion import DOF_NAMES
     from ..pipeline import run_pipeline
     from ..synthetic import RegularWaves, default_scene, simulate

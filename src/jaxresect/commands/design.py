@@ -194,11 +194,11 @@ def run(args) -> int:
     import jax.numpy as jnp
 
     from .. import design
-    from .._fs import names, staged_dir
-    from .._validate import check_camera, check_targets, positive
+    from .._runtime.validate import check_camera, check_targets, positive
     from ..camera import Camera
     from ..design.figures import plot_layouts, plot_placement_map
     from ..io import read_targets, write_design_summary, write_sigmas, write_targets
+    from ..io.fs import names, staged_dir
     from ..motion import DOF_NAMES
     from ..plots import save_png
     from ..rotations import so3_log

@@ -42,7 +42,7 @@ def run(args) -> int:
     print(Status.describe(), flush=True)
     if args.no_devices:
         return 0
-    from .._config import configure
+    from .._runtime.config import configure
 
     config = configure()
     import jax

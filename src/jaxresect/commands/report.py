@@ -94,7 +94,7 @@ def register(sub):
 
 def check_report_options(args) -> None:
     """The numeric options, checked before anything is read or written."""
-    from .._validate import option_number
+    from .._runtime.validate import option_number
     from ..report import MAX_HARMONICS
 
     option_number("--period", args.period, minimum=0, strict=True)
@@ -120,7 +120,7 @@ def check_report_options(args) -> None:
 
 
 def run(args) -> int:
-    from .._fs import check_output_dir
+    from ..io.fs import check_output_dir
     from ..report import build_report
 
     check_report_options(args)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .._prior_names import SMOOTH_CHOICES
+from ..smoothing.prior_names import SMOOTH_CHOICES
 
 
 def register(sub):
@@ -82,14 +82,14 @@ def parse_origin(text):
 
 def check_solver_arguments(args) -> None:
     """The solver options' values, checked before any file is read (one-line ``ValueError``)."""
-    from .._validate import option_number
+    from .._runtime.validate import option_number
 
     option_number("--fps", args.fps, minimum=0, strict=True)
     option_number("--sigma-px", getattr(args, "sigma_px", None), minimum=0, strict=True)
     if args.reference is not None and args.reference < 0:
         raise ValueError(f"argument --reference: a frame number, at least 0, got {args.reference}")
     parse_origin(args.origin)
-    from ..rolling_shutter import parse_readout
+    from ..resection.rolling_shutter import parse_readout
 
     args.readout = parse_readout(getattr(args, "readout", None))
 
@@ -122,7 +122,7 @@ def print_rolling_shutter(info) -> None:
 
 
 def check_output(path: Path, force: bool):
-    from .._fs import check_writable
+    from ..io.fs import check_writable
 
     check_writable(path, force)
 
@@ -152,14 +152,14 @@ def run(args) -> int:
     import jaxresect as jr
     from jaxresect import io
 
-    from .._validate import check_camera, check_targets
+    from .._runtime.validate import check_camera, check_targets
 
     out = Path(args.out)
     check_solver_arguments(args)
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
-    from ..rolling_shutter import check_readout_use
+    from ..resection.rolling_shutter import check_readout_use
 
     check_readout_use(args.readout, camera, args.camera, args.interior, parse_fix(args.fix))
     ids, X, target_sigmas = io.read_surveyed_targets(args.targets)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .._prior_names import SMOOTH_CHOICES
+from ..smoothing.prior_names import SMOOTH_CHOICES
 
 
 def register(sub):

@@ -70,7 +70,7 @@ def _size(text: str) -> tuple[int, int]:
 def check_recording(seconds, fps) -> None:
     """``--seconds`` and ``--fps`` of a simulated recording (``simulate``, ``demo``): finite,
     positive, at most 1000 fps and :data:`MAX_FRAMES` frames, before any work."""
-    from .._validate import option_number
+    from .._runtime.validate import option_number
 
     option_number("--seconds", seconds, minimum=0, strict=True)
     option_number("--fps", fps, minimum=0, maximum=1000, strict=True)
@@ -112,8 +112,8 @@ def _progress(enabled: bool):
 def run(args) -> int:
     import dataclasses
 
-    from .._fs import check_output_dir, names, staged_dir
-    from .._validate import option_number
+    from .._runtime.validate import option_number
+    from ..io.fs import check_output_dir, names, staged_dir
     from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
     from ..synthetic.simulation import drift_out_of_view
 

@@ -83,7 +83,7 @@ def _progress(enabled: bool, label: str):
 def run(args) -> int:
     from pathlib import Path
 
-    from .._fs import check_writable
+    from ..io.fs import check_writable
     from ..tracking import TrackOptions, open_frames, track
 
     out = Path(args.out)
@@ -140,7 +140,7 @@ def run(args) -> int:
 
 def _report_time(source, led, out, readout: float) -> None:
     """Warnings on the frame times, the sync LED's switches, and ``OBS.timing.json``."""
-    from .._json import write_json
+    from ..io.json import write_json
     from ..tracking.timestamps import time_summary
 
     doc = time_summary(source, led, readout=readout)

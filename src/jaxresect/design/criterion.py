@@ -22,7 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .. import _linalg as _la
+from .._numerics import linalg as _la
 from ..collinearity import PARAMETER_NAMES
 from ..motion import DOF_NAMES
 

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import _compile
+from .._runtime import compile as _compile
 from ..camera import Camera
 from .criterion import Criterion
 from .precision import Prediction, _as_rotations, _predict_one, pose_jacobians

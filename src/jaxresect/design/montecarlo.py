@@ -72,7 +72,7 @@ def monte_carlo(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_p
             ``resect``).
         options, devices: passed to :func:`jaxresect.resect`.
     """
-    from ..resection import resect
+    from ..resection.solve import resect
 
     n_trials = int(n_trials)
     if n_trials < 2:

@@ -30,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from .. import _compile
-from .. import _linalg as _la
-from .._validate import concrete
+from .._numerics import linalg as _la
+from .._runtime import compile as _compile
+from .._runtime.validate import concrete
 from ..camera import Camera, distort
 from ..motion import sixdof
 from ..rotations import FLIP_YZ, matrix_to_opk, rpy_to_matrix, so3_exp

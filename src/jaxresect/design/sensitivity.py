@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .. import _compile
+from .._runtime import compile as _compile
 from ..camera import Camera
 from ..rotations import so3_exp
 from .criterion import Criterion

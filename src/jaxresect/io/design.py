@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
-from .._json import read_json_object, write_json
 from ._csv import csv_number, csv_rows
+from .fs import atomic_write_text
+from .json import read_json_object, write_json
 
 TEXT_COLUMNS = ("layout",)
 """The columns of ``sigmas.csv`` that hold text (the others are numbers)."""

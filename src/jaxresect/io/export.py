@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write
+from .fs import atomic_write
 from .tables import MOTION_COLUMNS, read_table, write_table
 
 __all__ = ["COLUMN_UNITS", "column_unit", "export_motion", "read_motion", "EXPORT_FORMATS"]

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
 from ._csv import csv_number, csv_rows, unique_id
+from .fs import atomic_write_text
 
 MAX_FRAME = 2**53
 """The largest frame number the readers accept (exactly representable as a float)."""

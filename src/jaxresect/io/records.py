@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
 from ._csv import csv_number, csv_rows
+from .fs import atomic_write_text
 
 
 def read_numeric_csv(path, required: tuple[str, ...], kind: str, *,

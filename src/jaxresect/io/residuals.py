@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
 from ._csv import csv_number, csv_rows
+from .fs import atomic_write_text
 
 
 @dataclass(frozen=True)

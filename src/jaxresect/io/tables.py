@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
 from ._csv import csv_cell, csv_number, csv_rows
+from .fs import atomic_write_text
 
 DEFAULT_FPS = 29.97
 """The frame rate assumed when neither the file (a ``time`` column, the container) nor the user

@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
 import numpy as np
 
-from .._fs import atomic_write_text
 from ._csv import csv_number, csv_rows, unique_id
+from .fs import atomic_write_text
 
 SIGMA_COLUMNS = ("sX", "sY", "sZ")
 """Optional columns of a targets file: the survey's standard deviations of ``X, Y, Z`` (m)."""
@@ -18,18 +19,35 @@ SIGMA_COLUMNS = ("sX", "sY", "sZ")
 CIRCLE_COLUMNS = ("nX", "nY", "nZ", "radius")
 """Optional columns of a targets file: a circular target's plane normal (structure
 coordinates, either side, any length) and its radius (m), for the eccentricity correction
-(:mod:`jaxresect.eccentricity`).  All four columns or none; a row with the four cells empty is
+(:mod:`jaxresect.resection.eccentricity`).  All four columns or none; a row with the four cells empty is
 a target that is not a circle."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetCircles:
+    """The circles of circular targets (:func:`read_target_circles`).
+
+    Attributes:
+        normals: ``(n, 3)`` unit normals of the target planes (structure coordinates; either
+            side); NaN rows for targets that are not circles (points, coded patterns).
+        radii: ``(n,)`` circle radii (m); NaN for targets that are not circles.
+    """
+
+    normals: np.ndarray
+    radii: np.ndarray
+
+    @property
+    def known(self) -> np.ndarray:
+        """``(n,)`` the targets whose circle is known."""
+        return np.isfinite(self.radii) & np.all(np.isfinite(self.normals), -1)
 
 
 def read_target_circles(path: str | os.PathLike):
     """The optional ``nX,nY,nZ,radius`` columns of a targets file as
-    :class:`~jaxresect.eccentricity.TargetCircles` (in the file's order, NaN rows for targets
+    :class:`TargetCircles` (in the file's order, NaN rows for targets
     that are not circles), or ``None`` when the file has none.  One-line ``ValueError``
     naming the line and column: some of the columns without the others, a row with some of
     the four cells, a radius not positive, a zero normal."""
-    from ..eccentricity import TargetCircles
-
     path = Path(path)
     header, rows = csv_rows(path, ("id", "X", "Y", "Z"), "targets")
     have = [c for c in CIRCLE_COLUMNS if c in header]
@@ -110,7 +128,7 @@ def _read_targets(path: Path):
 
 def write_targets(path, ids, xyz, sigmas=None, circles=None) -> Path:
     """Write a targets file ``id,X,Y,Z`` atomically; with ``sigmas (n, 3)`` also ``sX,sY,sZ``,
-    with ``circles`` (:class:`~jaxresect.eccentricity.TargetCircles`) ``nX,nY,nZ,radius``
+    with ``circles`` (:class:`TargetCircles`) ``nX,nY,nZ,radius``
     (empty cells for a target that is not a circle)."""
     xyz = np.asarray(xyz, dtype=float)
     head = "id,X,Y,Z" + (",sX,sY,sZ" if sigmas is not None else "") + \

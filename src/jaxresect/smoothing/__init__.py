@@ -57,9 +57,33 @@ one window, whatever the video's length.  :meth:`Smoothed.resolve` and
 :meth:`Smoothed.log_evidence` (which may be traced, inside ``jit``/``grad``) use no mesh.
 """
 
-from ._measurement import Linearisation
-from .result import Smoothed, SmoothOptions
-from .smoother import AUTO_CHUNK_FRAMES, advancing_times, default_prior, smooth, smooth_resection
+import importlib
+from typing import TYPE_CHECKING
 
-__all__ = ["SmoothOptions", "Smoothed", "Linearisation", "smooth", "smooth_resection",
-           "default_prior", "advancing_times", "AUTO_CHUNK_FRAMES"]
+_NAMES = {"Linearisation": "measurement", "Smoothed": "result", "SmoothOptions": "result",
+          "AUTO_CHUNK_FRAMES": "smoother", "advancing_times": "smoother",
+          "default_prior": "smoother", "smooth": "smoother", "smooth_resection": "smoother"}
+"""Public name -> its module, imported on first use (PEP 562): the command line reads the
+priors' names (:mod:`.prior_names`) without JAX."""
+
+__all__ = sorted(_NAMES)
+
+
+def __getattr__(name: str):
+    module = _NAMES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+if TYPE_CHECKING:
+    from .measurement import Linearisation as Linearisation
+    from .result import Smoothed as Smoothed
+    from .result import SmoothOptions as SmoothOptions
+    from .smoother import AUTO_CHUNK_FRAMES as AUTO_CHUNK_FRAMES
+    from .smoother import advancing_times as advancing_times
+    from .smoother import default_prior as default_prior
+    from .smoother import smooth as smooth
+    from .smoother import smooth_resection as smooth_resection

@@ -7,16 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import _learning as lrn
-from .._chart import Chart
 from ..io import pose_columns
 from ..motion import Motion, relative_motion
-from ..priors import AbstractPrior
-from ..resection import Resection, _renamed
+from ..resection.solve import Resection, _renamed
 from ..rotations import so3_log_compiled
 from ..status import Status
-from ._map import _log_evidence, _solve_core
-from ._measurement import Linearisation, _Data
+from . import learning as lrn
+from .chart import Chart
+from .map import _log_evidence, _solve_core
+from .measurement import Linearisation, _Data
+from .priors import AbstractPrior
 
 
 class SmoothOptions(eqx.Module):

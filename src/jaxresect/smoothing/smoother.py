@@ -5,16 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._frames import check_observations, placement
-from .._validate import concrete
+from .._runtime.validate import concrete
 from ..camera import Camera
 from ..io import DEFAULT_FPS
-from ..priors import AbstractPrior, ConstantVelocity
-from ..resection import AdjustmentOptions, Resection, resect
+from ..resection.observations import check_observations
+from ..resection.solve import AdjustmentOptions, Resection, resect
 from ..status import Status
-from ._measurement import _chart_of
-from ._windows import _Record, _smooth_whole, _smooth_windows
+from .measurement import _chart_of
+from .mesh import placement
+from .priors import AbstractPrior, ConstantVelocity
 from .result import Smoothed, SmoothOptions
+from .windows import _Record, _smooth_whole, _smooth_windows
 
 
 def default_prior() -> AbstractPrior:
@@ -97,7 +98,7 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     Returns:
         A :class:`Smoothed`.
     """
-    from .._config import require_x64
+    from .._runtime.config import require_x64
 
     require_x64("jaxresect.smooth")
     tick = ((lambda done: progress("smooth", done, 4)) if progress is not None
@@ -249,7 +250,7 @@ def _prior_of(prior):
     if prior is None or (isinstance(prior, str) and prior == "auto"):
         return default_prior()
     if isinstance(prior, str):
-        from ..priors import prior_from_name
+        from .priors import prior_from_name
 
         try:
             return prior_from_name(prior)

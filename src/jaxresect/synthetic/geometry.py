@@ -21,7 +21,7 @@ import enum
 import cv2
 import numpy as np
 
-from .. import _compile
+from .._runtime import compile as _compile
 from .scene import Scene
 
 __all__ = ["Visibility", "SceneGeometry", "polygon_centroid", "target_axes"]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import _compile
+from .._runtime import compile as _compile
 from ..rotations import matrix_to_rpy as _matrix_to_rpy
 from ..rotations import rpy_to_matrix as _rpy_to_matrix
 from ..rotations import so3_exp as _so3_exp

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .. import _compile
 from .._rows import row_delay
+from .._runtime import compile as _compile
 from .geometry import SceneGeometry, rotation
 from .scene import Scene
 from .textures import smooth_noise

@@ -42,10 +42,9 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _compile
-from .._fs import atomic_write, prepare_output_dir
-from .._progress import Progress
 from .._rows import row_delay
+from .._runtime import compile as _compile
+from .._runtime.progress import Progress
 from ..io import (
     write_hidden,
     write_observations,
@@ -54,6 +53,7 @@ from ..io import (
     write_table,
     write_targets,
 )
+from ..io.fs import atomic_write, prepare_output_dir
 from .geometry import SceneGeometry, Visibility
 from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
 from .occlusion import Occluder, occluded_by, plan_occlusions
@@ -183,7 +183,7 @@ class Simulation:
     def target_circles(self):
         """The circles of :attr:`ids` (:class:`~jaxresect.eccentricity.TargetCircles`): the
         targets' normals and radii, NaN for the truth points."""
-        from ..eccentricity import TargetCircles
+        from ..io.targets import TargetCircles
 
         m = len(self.ids) - len(self.scene.target_ids)
         sc = self.scene

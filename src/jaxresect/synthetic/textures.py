@@ -14,7 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .._aruco import aruco_dictionary
+from ..tracking.aruco import aruco_dictionary
 
 __all__ = [
     "smooth_noise",

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._fs import atomic_write
+from ..io.fs import atomic_write
 
 __all__ = ["Overlay", "annotate"]
 

@@ -35,7 +35,7 @@ import re
 import cv2
 import numpy as np
 
-from .._aruco import aruco_dictionary
+from .aruco import aruco_dictionary
 from .chessboard import (
     check_board_corners,
     check_corners,

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from .._progress import Progress
+from .._runtime.progress import Progress
 from ..io import read_seeds, read_targets, write_observations
 from .circles import CircleModel, Drop, detect_circle, measure_circle, relocate_circle
 from .features import find_by_template, lk_track, make_template, refine_ecc

@@ -22,8 +22,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import _linalg as _la
-from .collinearity import normalised_cost
+from ..._numerics import linalg as _la
+from ...collinearity import normalised_cost
 
 __all__ = ["ippe_plane", "ippe_poses"]
 

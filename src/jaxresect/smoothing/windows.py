@@ -15,13 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
 
-from .. import _learning as lrn
-from .._chart import Chart
-from .._frames import bucket
 from ..camera import Camera
-from ..resection import Resection
-from ._map import MapSolution, _solve_core, _Start
-from ._measurement import (
+from ..resection.solve import Resection
+from . import learning as lrn
+from .chart import Chart
+from .map import MapSolution, _solve_core, _Start
+from .measurement import (
     Linearisation,
     _Data,
     _linearise_initial,
@@ -29,6 +28,7 @@ from ._measurement import (
     start_coordinates,
     window_of,
 )
+from .mesh import bucket
 from .result import Smoothed, SmoothOptions
 
 

@@ -12,10 +12,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-if TYPE_CHECKING:
-    from ..smoothing._measurement import _Data
+from ..resection.frames import devices_of
 
-__all__ = ["bucket", "devices_of", "per_frame", "placement", "replicated", "shardings"]
+if TYPE_CHECKING:
+    from .measurement import _Data
+
+__all__ = ["bucket", "per_frame", "placement", "replicated", "shardings"]
 
 
 def _vmap_frames(fn, data: _Data):
@@ -61,24 +63,6 @@ def bucket(F: int, n_dev: int = 1) -> int:
     else:
         size = -(-F // 1024) * 1024
     return -(-size // n_dev) * n_dev
-
-
-def devices_of(devices, default=None) -> list:
-    """The argument ``devices`` as a list of JAX devices (``default``, else every local
-    device, when it is None), or a one-line error naming it."""
-    if devices is None:
-        devices = jax.local_devices() if default is None else default
-    try:
-        devices = list(devices)
-    except TypeError:
-        raise ValueError(f"argument 'devices': expected a list of JAX devices, got "
-                         f"{devices!r}") from None
-    if not devices:
-        raise ValueError("argument 'devices': no device given")
-    bad = [d for d in devices if not isinstance(d, jax.Device)]
-    if bad:
-        raise ValueError(f"argument 'devices': expected JAX devices, got {bad[0]!r}")
-    return devices
 
 
 def placement(devices):

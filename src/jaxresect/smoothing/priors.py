@@ -43,8 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _prior_names
-from ._validate import concrete
+from .._runtime.validate import concrete
+from . import prior_names as _prior_names
 
 __all__ = [
     "AbstractPrior", "Prior", "RandomWalk", "ConstantVelocity", "ConstantAcceleration",

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from . import _linalg as _la
+from .._numerics import linalg as _la
 
 __all__ = ["Model", "Gains", "Smoothed", "smooth", "resolve", "loglik", "predict"]
 

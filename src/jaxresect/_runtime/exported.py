@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile
+from . import compile as _compile
 
 __all__ = ["call", "kept", "kept_filtered"]
 

@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import _linalg as _la
-from .rotations import so3_exp, so3_log
+from .._numerics import linalg as _la
+from ..rotations import so3_exp, so3_log
 
 __all__ = ["Chart", "mean_chart"]
 

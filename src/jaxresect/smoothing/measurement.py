@@ -12,10 +12,13 @@ import numpy as np
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float
 
-from .. import _compile, _exported, _frames, _robust
-from .. import _linalg as _la
-from .._chart import Chart, mean_chart
+from .._numerics import linalg as _la
+from .._numerics import robust as _robust
+from .._runtime import compile as _compile
+from .._runtime import exported as _exported
 from ..camera import Camera
+from .chart import Chart, mean_chart
+from .mesh import bucket, per_frame, replicated
 
 
 class _Data(eqx.Module):
@@ -100,7 +103,7 @@ def _frame_gradient(data: _Data, chart: Chart, z, pts, obs, w):
 def _measurements(data: _Data, chart: Chart, z, mesh: Mesh | None = None,
                   replicate: bool = True):
     """``H, g, |v|^2 / sigma^2, m`` of every frame at ``z (F, 6)``."""
-    return _frames.per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data,
+    return per_frame(lambda zz, p, o, w: _frame_linear(data, chart, zz, p, o, w), data,
                              mesh, z, data.weights, replicate)
 
 
@@ -140,7 +143,7 @@ def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     Hinv = jax.vmap(lambda h: _la.spd_inverse(h)[0])(H + (1.0 - u)[:, None, None] * jnp.eye(6))
     Hinv = Hinv * u[:, None, None]
     y = z + jnp.einsum("fij,fj->fi", Hinv, g)
-    L, nu, used, const_f, Hinv, y = _frames.replicated((L, nu, used, const_f, Hinv, y), mesh)
+    L, nu, used, const_f, Hinv, y = replicated((L, nu, used, const_f, Hinv, y), mesh)
     n_used = jnp.sum(used.astype(H.dtype))
     Rbar = jnp.sum(Hinv, 0) / jnp.maximum(n_used, 1.0)
     return L, nu, used, jnp.sum(const_f), const_f, Rbar, y, n_used
@@ -178,7 +181,7 @@ def start_coordinates(chart: Chart, R, t, used):
     if isinstance(R, np.ndarray):
         Rc, tc = np.asarray(chart.R_c), np.asarray(chart.t_c)
         F = R.shape[0]
-        pad = _frames.bucket(F) - F
+        pad = bucket(F) - F
         u = np.concatenate([np.asarray(used, bool), np.zeros(pad, bool)])
         Rw = np.concatenate([np.asarray(R, float), np.zeros((pad, 3, 3))])
         tw = np.concatenate([np.asarray(t, float), np.zeros((pad, 3))])

@@ -47,11 +47,11 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from . import _compile
-from . import _linalg as _la
-from ._rows import direction, row_delay
-from .camera import Camera
-from .rotations import so3_exp, so3_log
+from .._numerics import linalg as _la
+from .._rows import direction, row_delay
+from .._runtime import compile as _compile
+from ..camera import Camera
+from ..rotations import so3_exp, so3_log
 
 __all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
            "ReadoutEstimate", "deshear", "Correction", "correct_resection", "parse_readout",
@@ -549,7 +549,7 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     def smoothed(corr: Correction) -> Correction:
         if derivatives == "neighbours" or not corr.readout:
             return corr
-        from .smoothing import advancing_times, smooth_resection
+        from ..smoothing import advancing_times, smooth_resection
 
         def unsmoothed(why: str) -> Correction:
             return dataclasses.replace(corr, warnings=corr.warnings + (
@@ -610,8 +610,8 @@ def _fit_pixels(xy, resection):
 def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes, opts,
                velocity=None, progress=None) -> Correction:
     """:func:`correct_resection` at a known readout (``velocity``: an external one)."""
-    from .resection import resect
-    from .status import Status
+    from ..status import Status
+    from .solve import resect
 
     status = np.asarray(resection.status)
     valid = status == Status.OK
@@ -652,7 +652,7 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother; the
     repeated per-frame solve uses the correction's own ``solve_options``.
     """
-    from .smoothing import advancing_times, smooth_resection
+    from ..smoothing import advancing_times, smooth_resection
 
     def smooth(pixels, res, report):
         return smooth_resection(camera, object_points, pixels, res, fps=fps, prior=prior,

@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .collinearity import normalised_cost
+from ...collinearity import normalised_cost
+from ...status import Status
 from .dlt import (
     COLLINEAR_TOL,
     PLANAR_TOL,
@@ -36,7 +37,6 @@ from .dlt import (
 )
 from .epnp import epnp_pose
 from .ippe import ippe_poses
-from .status import Status
 
 __all__ = ["Candidates", "frame_candidates", "normalised"]
 
@@ -60,7 +60,7 @@ class Candidates(eqx.Module):
 
 def normalised(dist, K, uv, w, distorted=True):
     """Undistorted normalised image coordinates of the visible pixels (0 where not visible)."""
-    from .camera import undistort
+    from ...camera import undistort
 
     uv = jnp.where(w[:, None] > 0, uv, 0.0)
     xn = jnp.stack([(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1]], -1)

@@ -33,9 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _linalg as _la
-from .collinearity import normalised_cost
-from .rotations import hat, so3_exp
+from ..._numerics import linalg as _la
+from ...collinearity import normalised_cost
+from ...rotations import hat, so3_exp
 
 __all__ = ["CUBE_ROTATIONS", "object_space_matrix", "search_pose"]
 

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from . import _linalg as _la
+from .._numerics import linalg as _la
 
 __all__ = ["BlockTridiagonal", "Solution", "solve", "matvec", "to_dense", "default_levels"]
 

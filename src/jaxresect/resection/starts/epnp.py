@@ -28,7 +28,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import _linalg as _la
+from ..._numerics import linalg as _la
 from .dlt import _point_cloud_shape
 
 __all__ = ["epnp_pose"]

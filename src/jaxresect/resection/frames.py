@@ -28,10 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _compile
-from .mesh import devices_of
+from .._runtime import compile as _compile
 
-__all__ = ["Frames", "batched", "chunk_sizes"]
+__all__ = ["Frames", "batched", "chunk_sizes", "devices_of"]
 
 
 def chunk_sizes(n: int, chunk: int, small: int = 32, tiny: int | None = None) -> list[int]:
@@ -53,6 +52,24 @@ def _run(rows):
     if rows.size and rows[-1] - rows[0] == rows.size - 1:
         return slice(int(rows[0]), int(rows[-1]) + 1)
     return rows
+
+
+def devices_of(devices, default=None) -> list:
+    """The argument ``devices`` as a list of JAX devices (``default``, else every local
+    device, when it is None), or a one-line error naming it."""
+    if devices is None:
+        devices = jax.local_devices() if default is None else default
+    try:
+        devices = list(devices)
+    except TypeError:
+        raise ValueError(f"argument 'devices': expected a list of JAX devices, got "
+                         f"{devices!r}") from None
+    if not devices:
+        raise ValueError("argument 'devices': no device given")
+    bad = [d for d in devices if not isinstance(d, jax.Device)]
+    if bad:
+        raise ValueError(f"argument 'devices': expected JAX devices, got {bad[0]!r}")
+    return devices
 
 
 _prepared: dict = {}
@@ -138,7 +155,7 @@ class Frames:
             result = [np.array(a, copy=True) for a in result]
         if idx.size == 0:
             return default if default is None else jax.tree_util.tree_unflatten(out_def, result)
-        from .. import _exported
+        from .._runtime import exported as _exported
 
         # the per-frame arguments as flat leaves, cut per chunk; a kernel bound to its statics
         # (``partial(batched_kernel, statics)``) runs its saved program, resolved once per chunk
@@ -211,7 +228,7 @@ class Frames:
         dev = self.devices[0]
         # once per configuration and layout while its program is known: the specs and the
         # export key cost ~7 ms a call of jr.resect
-        from .. import _exported
+        from .._runtime import exported as _exported
 
         layout = tuple((tuple(a.shape[1:]), str(a.dtype))
                        for a in jax.tree_util.tree_leaves((self.data, extra)))
@@ -278,7 +295,7 @@ class _Batched:
         batch while the program for ``shared``'s device is not ready (``prepare``: start
         compiling it; :func:`jaxresect._exported.call`), or always, when there is no saved
         program."""
-        from .. import _exported
+        from .._runtime import exported as _exported
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
         spare = None if fallback is None else jax.tree_util.tree_leaves((fallback,) + per_frame)
@@ -292,7 +309,7 @@ class _Batched:
         """Prepare the program of a later call with arguments shaped like these
         (``per_frame_specs``: ``jax.ShapeDtypeStruct``s or ``None``; see
         :func:`jaxresect._exported.ahead`)."""
-        from .. import _exported
+        from .._runtime import exported as _exported
 
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
         return _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
@@ -301,7 +318,7 @@ class _Batched:
 def _bound(kernel):
     """``(batched kernel, statics)`` of ``functools.partial(batched_kernel, statics)`` (how the
     resection binds its kernels), else ``None``."""
-    from .._exported import PLAIN
+    from .._runtime.exported import PLAIN
 
     if (isinstance(kernel, functools.partial) and isinstance(kernel.func, _Batched)
             and len(kernel.args) == 1 and not kernel.keywords and kernel.func.out != PLAIN):

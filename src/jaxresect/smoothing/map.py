@@ -12,14 +12,14 @@ import jax.numpy as jnp
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import _blocktri as bt
-from .. import _compile, _exported, _frames
-from .. import _kalman as kal
-from .. import _linalg as _la
-from .._chart import Chart
-from ..priors import AbstractPrior, dof_blockdiag
+from .._numerics import linalg as _la
+from .._runtime import compile as _compile
+from .._runtime import exported as _exported
 from ..status import Status
-from ._measurement import (
+from . import blocktri as bt
+from . import kalman as kal
+from .chart import Chart
+from .measurement import (
     Linearisation,
     _Data,
     _frame_cost,
@@ -28,6 +28,8 @@ from ._measurement import (
     _project,
     _whiten,
 )
+from .mesh import per_frame, replicated
+from .priors import AbstractPrior, dof_blockdiag
 
 
 class _Start(eqx.Module):
@@ -70,7 +72,7 @@ def _objective(s, prior: AbstractPrior, dt, data: _Data, chart: Chart, start: _S
     model = _model(prior, dt, start)
     z = s @ model.C.T
     w = data.weights * data.used[:, None].astype(s.dtype)
-    meas = _frames.per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data,
+    meas = per_frame(lambda zz, p, o, ww: _frame_cost(data, chart, zz, p, o, ww), data,
                              mesh, z, w)
     return _prior_cost(s, prior, dt, start) + jnp.sum(meas)
 
@@ -100,7 +102,7 @@ def _objective_hessian(s, prior: AbstractPrior, dt, data: _Data, chart: Chart,
     zeros = jnp.zeros_like(s)
     T = _hessian_blocks(lambda v: jax.jvp(prior_gradient, (zeros,), (v,))[1], F, D, s.dtype)
     w = data.weights * data.used[:, None].astype(s.dtype)
-    Hz = _frames.per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
+    Hz = per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
         data, chart, zz, p, o, ww), data, mesh, s @ model.C.T, w)
     Hm = jnp.einsum("di,fde,ej->fij", model.C, Hz, model.C)
     Hm = _la.sym(Hm)
@@ -166,7 +168,7 @@ def _refine(prior: AbstractPrior, dt, data: _Data, chart: Chart, gains: kal.Gain
     used = jnp.any(Hs != 0, axis=(1, 2))
 
     def b_at(s):
-        g = _frames.per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww),
+        g = per_frame(lambda zz, p, o, ww: _frame_gradient(data, chart, zz, p, o, ww),
                               data, mesh, s @ C.T, data.weights * used[:, None])
         return jnp.einsum("fde,fe->fd", Hs, s) + (g * used[:, None]) @ C
 
@@ -266,7 +268,7 @@ def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linear
     Jc = jax.vmap(chart.camera_jacobian)(z)
     pose_cov = jnp.einsum("fij,fjk,flk->fil", Jc, first.pose_cov, Jc)
     # RMS reprojection error at the smoothed poses (all visible targets)
-    proj = _frames.per_frame(
+    proj = per_frame(
         lambda zz, p, o, w: _project(data.camera, data.distorted, chart, zz, p), data, mesh, z,
         data.weights)
     vis = data.weights > 0
@@ -282,7 +284,7 @@ def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linear
         # linearisation moves with the inputs too: the windows' derivative is exact)
         H, g, _, _ = _measurements(data, chart, z, mesh, replicate=False)
         eta = jnp.einsum("fij,fj->fi", H, z) + g
-        Lz, nuz, usedz = _frames.replicated(_whiten(H, eta, data.used), mesh)
+        Lz, nuz, usedz = replicated(_whiten(H, eta, data.used), mesh)
         m_next, P_next = kal.predict(model, Lz, nuz, usedz, keep)
         kept = jnp.arange(z.shape[0]) < keep
         kept_loglik = jnp.sum(jnp.where(kept, first.frame_loglik, 0.0))

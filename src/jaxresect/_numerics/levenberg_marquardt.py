@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from . import _linalg as _la
+from . import linalg as _la
 
 
 class Normal(eqx.Module):

@@ -26,31 +26,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _compile
-from ._eager_derivative import is_traced
-from ._frames import Frames
-from .camera import Camera
+from .._eager_derivative import is_traced
+from .._runtime import compile as _compile
+from ..camera import Camera
+from ..io.targets import TargetCircles
+from .frames import Frames
 
 __all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
-
-
-@dataclasses.dataclass(frozen=True)
-class TargetCircles:
-    """The circles of circular targets (:func:`jaxresect.io.read_target_circles`).
-
-    Attributes:
-        normals: ``(n, 3)`` unit normals of the target planes (structure coordinates; either
-            side); NaN rows for targets that are not circles (points, coded patterns).
-        radii: ``(n,)`` circle radii (m); NaN for targets that are not circles.
-    """
-
-    normals: np.ndarray
-    radii: np.ndarray
-
-    @property
-    def known(self) -> np.ndarray:
-        """``(n,)`` the targets whose circle is known."""
-        return np.isfinite(self.radii) & np.all(np.isfinite(self.normals), -1)
 
 
 def _axes(normals):
@@ -160,7 +142,7 @@ def correct_eccentricity(camera: Camera, object_points, image_points, resection,
     moves (at the demo's pose errors, by ~1e-6 px).  ``resect_options`` (``interior``,
     ``fix``, ``robust``, ``sigma_px``, ``options``) go to the repeated :func:`jaxresect.resect`.
     """
-    from .resection import resect
+    from .solve import resect
 
     X = np.asarray(object_points, float)
     if X.ndim != 2:

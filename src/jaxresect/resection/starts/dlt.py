@@ -29,12 +29,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from . import _compile
-from . import _linalg as _la
-from ._validate import as_float_array
-from .camera import Camera
-from .rotations import FLIP_YZ, matrix_to_opk, so3_log
-from .status import Status
+from ..._numerics import linalg as _la
+from ..._runtime import compile as _compile
+from ..._runtime.validate import as_float_array
+from ...camera import Camera
+from ...rotations import FLIP_YZ, matrix_to_opk, so3_log
+from ...status import Status
 
 __all__ = [
     "PLANAR_TOL",
@@ -242,7 +242,7 @@ def initial_pose_kernel(dist, K, points, uv, w, planar_tol=PLANAR_TOL, distorted
     under ``vmap`` both branches cost time, so a caller that knows no frame is planar asks for
     ``"general"`` only.  Written for ``vmap`` over frames; never raises.
     """
-    from .camera import undistort
+    from ...camera import undistort
 
     n_vis = jnp.sum(w)
     finite = jnp.all(jnp.isfinite(points)) & jnp.all(jnp.isfinite(jnp.where(w[:, None] > 0,

@@ -53,7 +53,7 @@ import os
 import sys
 from pathlib import Path
 
-from . import _compile  # imports no JAX
+from . import compile as _compile  # imports no JAX
 
 __all__ = ["Configuration", "configure", "default_cache_dir", "float_dtype", "require_x64",
            "x64_enabled"]

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._eager_derivative import is_traced
-from .._validate import check_resect_inputs
+from .._runtime.validate import check_resect_inputs
 
 __all__ = ["CheckedObservations", "check_observations"]
 

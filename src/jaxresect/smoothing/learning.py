@@ -38,9 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from . import _compile, _exported
-from . import _kalman as kal
-from . import _linalg as _la
+from .._numerics import linalg as _la
+from .._runtime import compile as _compile
+from .._runtime import exported as _exported
+from . import kalman as kal
 from .priors import AbstractPrior, DampedOscillator
 
 __all__ = ["Spectrum", "periodogram", "spectral_density", "whittle", "learn", "LearnInfo"]

@@ -27,12 +27,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import _levenberg_marquardt as _lm
-from . import _linalg as _la
-from . import _robust
-from .collinearity import camera_frame, collinearity_points, image_of
-from .rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
-from .status import Status
+from .._numerics import levenberg_marquardt as _lm
+from .._numerics import linalg as _la
+from .._numerics import robust as _robust
+from ..collinearity import camera_frame, collinearity_points, image_of
+from ..rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
+from ..status import Status
 
 EXTERIOR = ("X0", "Y0", "Z0", "omega", "phi", "kappa")
 INTERIOR = ("f", "x0", "y0")
@@ -409,7 +409,7 @@ def planar_flip(R0, t0, points, w):
     cosang = jnp.clip(jnp.dot(normal, n2), -1.0, 1.0)
     angle = jnp.arctan2(s, cosang)
     axis = axis / jnp.where(s > 1e-15, s, 1.0)
-    from .rotations import so3_exp
+    from ..rotations import so3_exp
 
     Q = so3_exp(axis * angle)
     R1 = Q @ R0

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._fs import atomic_write_text
+from .fs import atomic_write_text
 
 __all__ = ["dumps", "jsonable", "read_json", "read_json_object", "write_json"]
 

@@ -24,20 +24,21 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from . import _adjustment as adj
-from . import _compile
-from ._config import require_x64
-from ._frames import Frames, batched, check_observations
-from ._median import median
-from ._validate import concrete
-from .camera import Camera
-from .candidates import Candidates
-from .collinearity import PARAMETER_NAMES
-from .dlt import PLANAR_TOL
-from .io import pose_columns
-from .motion import Motion, relative_motion
-from .rotations import so3_exp, so3_log_compiled
-from .status import Status
+from .._numerics.median import median
+from .._runtime import compile as _compile
+from .._runtime.config import require_x64
+from .._runtime.validate import concrete
+from ..camera import Camera
+from ..collinearity import PARAMETER_NAMES
+from ..io import pose_columns
+from ..motion import Motion, relative_motion
+from ..rotations import so3_exp, so3_log_compiled
+from ..status import Status
+from . import adjustment as adj
+from .frames import Frames, batched
+from .observations import check_observations
+from .starts.candidates import Candidates
+from .starts.dlt import PLANAR_TOL
 
 __all__ = ["AdjustmentOptions", "Resection", "resect"]
 
@@ -325,7 +326,7 @@ def _points(shared: _Shared, fd: _FrameData):
 
 
 def _k_candidates(st: _Statics, sh: _Shared, fd: _FrameData) -> Candidates:
-    from .candidates import frame_candidates
+    from .starts.candidates import frame_candidates
 
     # the search for the minimum carries no derivative: that comes from the report's
     # implicit function theorem at the minimum (jaxresect._adjustment.at_optimum)
@@ -342,8 +343,8 @@ def _k_candidates(st: _Statics, sh: _Shared, fd: _FrameData) -> Candidates:
 def _k_search(st: _Statics, sh: _Shared, fd: _FrameData, R1, R2):
     """The rotation search's start (:mod:`jaxresect.rotation_search`), the closed forms'
     rotations among its starts: ``(R, t, ok)``."""
-    from .candidates import normalised
-    from .rotation_search import search_pose
+    from .starts.candidates import normalised
+    from .starts.rotation_search import search_pose
 
     sh, fd = jax.lax.stop_gradient((sh, fd))
     xn = normalised(sh.dist, sh.K, fd.pixels, fd.weights, st.setup.distorted)
@@ -712,7 +713,7 @@ def _solve_traced(data: _FrameData, shared: _Shared, st: _Statics, opts, devices
 def _geometry_host(points, vis, planar_tol):
     """Per-frame 0 general / 1 planar / 2 degenerate from the visible points (NumPy, on the
     host), computing each distinct visibility pattern once."""
-    from .dlt import COLLINEAR_TOL
+    from .starts.dlt import COLLINEAR_TOL
 
     F, n = vis.shape
     if points.ndim == 2:
