@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxresect as jr
-from jaxresect.calibration import calibrate, read_covariance
+from jaxresect.calibration import CalibrationOptions, calibrate, read_covariance
 from jaxresect.calibration.synthetic import render_board, synthetic_views
 from jaxresect.calibration.views import coverage_cells, select_views
 from jaxresect.cli import main
@@ -63,7 +63,8 @@ def test_same_intrinsics_rms_and_sigmas_as_opencv(views, cal):
 def test_options_match_opencv_flags(views):
     flags = cv2.CALIB_FIX_ASPECT_RATIO | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_RATIONAL_MODEL
     ours = calibrate(views.object_points, views.image_points, views.image_size,
-                     fix_aspect=True, zero_tangent=True, rational=True)
+                     options=CalibrationOptions(fix_aspect=True, zero_tangent=True,
+                                                rational=True))
     rms, K, dist, std, _ = opencv(views, flags)
     ref = ours_vector(K, dist, 12)
     assert ours.names == ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
@@ -115,7 +116,8 @@ def test_view_far_above_the_others_is_rejected(views):
     assert abs(ours.rms - rms) < 1e-10
     np.testing.assert_allclose(ours.std, std[:9], rtol=1e-5)
     # without rejection the bad view stays in and pulls the RMS up
-    kept = calibrate(views.object_points, img, views.image_size, reject=None, blunder=None)
+    kept = calibrate(views.object_points, img, views.image_size,
+                     options=CalibrationOptions(reject=None, blunder=None))
     assert kept.used.all() and kept.rms > 2 * ours.rms
 
 
@@ -178,8 +180,9 @@ def test_calibration_derivatives(views):
     # measured 3e-11 (XLA's default CPU emitters), 1.5e-9 (the classic ones, jaxresect._compile)
     assert np.max(np.abs(np.asarray(dv))) < 5e-9 * np.max(np.abs(np.asarray(v)))
     np.testing.assert_allclose(np.asarray(dt), np.asarray(t), rtol=0, atol=1e-9)
-    with pytest.raises(ValueError, match="outside jax.jit"):
-        jax.jit(f)(jnp.asarray(imgs[0]))
+    # the same derivative inside jax.jit (the rounds decided when the program runs)
+    Jj = np.asarray(jax.jit(jax.jacrev(f))(jnp.asarray(imgs[0])))
+    np.testing.assert_allclose(Jj, J, rtol=0, atol=1e-10 * np.abs(J).max())
 
 
 def test_camera_file_read_by_opencv_and_camera_load(cal, tmp_path):
@@ -226,9 +229,9 @@ def test_bad_input_is_one_line_value_error(views):
     with pytest.raises(ValueError, match="argument 'image_size'"):
         calibrate(o, i, (0, 720))
     with pytest.raises(ValueError, match="argument 'reject'"):
-        calibrate(o, i, s, reject=0.5)
+        calibrate(o, i, s, options=CalibrationOptions(reject=0.5))
     with pytest.raises(ValueError, match="argument 'blunder'"):
-        calibrate(o, i, s, blunder=1.0)
+        calibrate(o, i, s, options=CalibrationOptions(blunder=1.0))
     with pytest.raises(ValueError, match="view view0: the corners lie on one line"):
         line = [np.c_[np.arange(8.0), np.zeros(8), np.zeros(8)]] + list(o[1:])
         calibrate(line, [np.c_[np.arange(8.0), np.zeros(8)]] + list(i[1:]), s)
@@ -248,7 +251,7 @@ def test_selection_spreads_views_over_the_image():
     assert len(cells(chosen)) > 1.3 * len(cells(range(10)))
     # better spread -> smaller sigmas (OpenCV's own, on the same corners)
     sel = calibrate([obj[i] for i in chosen], [img[i] for i in chosen], many.image_size,
-                    reject=None)
+                    options=CalibrationOptions(reject=None))
     fx_first = cv2.calibrateCameraExtended(obj[:10], [p.reshape(-1, 1, 2) for p in img[:10]],
                                            many.image_size, None, None)[5].ravel()
     assert sel.std[4] < fx_first[4] and sel.std[2] < fx_first[2]

@@ -8,8 +8,8 @@ import pytest
 
 import jaxresect as jr
 from jaxresect._runtime import exported as _exported
-from jaxresect.resection.frames import Frames
 from jaxresect.resection import AdjustmentOptions
+from jaxresect.resection.frames import Frames
 
 from conftest import in_fresh_process
 

@@ -290,8 +290,9 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     # 3.4e-5; 1e-2 6.6e-6, truncation still negligible)
     fdx = central_difference(lambda v: six_dof(float(v)), np.array(800.0), h=1e-2)
     assert _rel(gx, fdx) < 5e-5, _rel(gx, fdx)
-    with pytest.raises(ValueError, match="outside jax.jit"):
-        jax.jit(heave_sigma)(jnp.asarray(X))
+    # inside jax.jit: the same value (the host decisions made when the program runs)
+    np.testing.assert_allclose(np.asarray(jax.jit(heave_sigma)(jnp.asarray(X))),
+                               np.asarray(heave_sigma(X)), rtol=1e-10)
 
 
 def test_grad_through_smooth_in_windows(request):

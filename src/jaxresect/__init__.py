@@ -74,9 +74,9 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from .motion import DOF_NAMES as DOF_NAMES
     from .motion import Motion as Motion
     from .report import build_report as build_report
-    from .resection.solve import AdjustmentOptions as AdjustmentOptions
-    from .resection.solve import Resection as Resection
-    from .resection.solve import resect as resect
+    from .resection import AdjustmentOptions as AdjustmentOptions
+    from .resection import Resection as Resection
+    from .resection import resect as resect
     from .resection.starts.dlt import DLTResult as DLTResult
     from .resection.starts.dlt import initial_pose as initial_pose
     from .resection.starts.dlt import solve_dlt as solve_dlt

@@ -39,6 +39,7 @@ import numpy as np
 from ._numerics import linalg as _la
 from ._runtime import compile as _compile
 from ._runtime.config import require_x64
+from ._runtime.decisions import values_of
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, DOF_UNITS, relative_motion, sixdof
 from .resection.adjustment import safe_sqrt
@@ -179,25 +180,18 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         reference: the reference frame index (default: the first valid frame).
         origin: reference point ``p0`` of the 6DOF (m).
 
-    **Derivatives.**  The budget is differentiable (:func:`jax.grad`, :func:`jax.jacfwd`,
-    :func:`jax.jvp`) with respect to the camera, the targets, the observations, the poses
-    (``resection``: a traced :func:`jaxresect.resect` inside the differentiated function
-    carries the targets' effect on the poses), ``intrinsics_cov``, ``target_sigmas`` /
-    ``target_cov`` and ``origin``; the arrays of the :class:`Budget` are then JAX arrays.
-    The frames' validity, the visibility and the reference frame are selections: they need
-    concrete values (not under :func:`jax.jit`).
+    **Derivatives.**  The budget is pure JAX: differentiable (``jax.grad``, ``jacfwd``,
+    ``jvp``, ``hessian``; inside ``jax.jit`` and ``jax.vmap`` too) with respect to the camera,
+    the targets, the observations, the poses (``resection``: a :func:`jaxresect.resect`
+    inside the differentiated function carries the targets' effect on the poses),
+    ``intrinsics_cov``, ``target_sigmas`` / ``target_cov`` and ``origin``.  The frames'
+    validity, the visibility and the reference frame select: they follow the values and carry
+    no derivative.  The arrays of the :class:`Budget` are NumPy for concrete inputs, JAX
+    arrays inside a trace.
     """
     require_x64("jaxresect.uncertainty_budget")
-    from ._eager_derivative import is_traced
-    from ._runtime.validate import concrete
-
-    res_arrays = resection if isinstance(resection, tuple) else (
-        resection.R, resection.t, resection.status, resection.pose_covariance)
-    traced = is_traced(camera, object_points, image_points, res_arrays, intrinsics_cov,
-                       target_sigmas, target_cov, origin)
-    xp = jnp if traced else np
-    X = xp.asarray(object_points, dtype=float)
-    obs = xp.asarray(image_points, dtype=float)
+    X = jnp.asarray(object_points, dtype=float)
+    obs = jnp.asarray(image_points, dtype=float)
     if X.ndim != 2 or X.shape[1] != 3:
         raise ValueError(f"argument 'object_points': expected (n, 3), got shape {X.shape}")
     n = X.shape[0]
@@ -210,45 +204,33 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         raise ValueError(f"argument 'intrinsics_names': unknown {bad} (expected names from "
                          f"{' '.join(INTRINSIC_NAMES)})")
     m = len(names)
-    cov_t = xp.zeros((m, m)) if intrinsics_cov is None else xp.asarray(intrinsics_cov, float)
-    if cov_t.shape != (m, m):
-        raise ValueError(f"argument 'intrinsics_cov': expected ({m}, {m}) for {' '.join(names)},"
-                         f" got shape {cov_t.shape}")
+    cov_t = jnp.zeros((m, m)) if intrinsics_cov is None else _covariance(
+        "intrinsics_cov", intrinsics_cov, m, f"for {' '.join(names)}")
     if target_cov is not None:
-        cov_X = xp.asarray(target_cov, float)
-        if cov_X.shape != (3 * n, 3 * n):
-            raise ValueError(f"argument 'target_cov': expected ({3 * n}, {3 * n}), got shape "
-                             f"{cov_X.shape}")
+        cov_X = _covariance("target_cov", target_cov, 3 * n, "")
     elif target_sigmas is not None:
-        s = xp.asarray(target_sigmas, float)
-        s_c = concrete(s)
+        s = jnp.asarray(target_sigmas, float)
+        s_c = values_of(s)
         if s.shape != (n, 3) or (s_c is not None and (np.any(~np.isfinite(s_c))
                                                       or np.any(s_c < 0))):
             raise ValueError(f"argument 'target_sigmas': expected ({n}, 3) non-negative sX, sY, "
                              f"sZ (m), got shape {s.shape}")
-        cov_X = xp.diag((s ** 2).ravel())
+        cov_X = jnp.diag((s ** 2).ravel())
     else:
-        cov_X = xp.zeros((3 * n, 3 * n))
+        cov_X = jnp.zeros((3 * n, 3 * n))
     if isinstance(resection, tuple):
         if len(resection) not in (3, 4):
             raise ValueError("argument 'resection': expected a Resection or a tuple (R, t, "
                              "status[, pose_covariance])")
-        R_in, t_in = (xp.asarray(a, dtype=float) for a in resection[:2])
-        status = resection[2]
-        pose_cov = None if len(resection) == 3 else xp.asarray(resection[3], dtype=float)
+        R_in, t_in = (jnp.asarray(a, dtype=float) for a in resection[:2])
+        status = jnp.asarray(resection[2]).astype(int)
+        pose_cov = None if len(resection) == 3 else jnp.asarray(resection[3], dtype=float)
         outl = None
     else:
-        R_in, t_in = xp.asarray(resection.R, dtype=float), xp.asarray(resection.t, dtype=float)
+        R_in, t_in = jnp.asarray(resection.R, dtype=float), jnp.asarray(resection.t, dtype=float)
         status = resection.status
-        pose_cov = xp.asarray(resection.pose_covariance, dtype=float)
+        pose_cov = jnp.asarray(resection.pose_covariance, dtype=float)
         outl = getattr(resection, "outliers", None)
-    status_c = concrete(status)
-    if status_c is None:
-        raise ValueError("argument 'resection': the frames' status selects the reference and "
-                         "the valid frames; it must be concrete (differentiate "
-                         "uncertainty_budget with jax.grad / jax.jacfwd / jax.jvp, outside "
-                         "jax.jit)")
-    status = np.asarray(status_c, float).astype(int)
     if R_in.shape != (F, 3, 3) or t_in.shape != (F, 3):
         raise ValueError(f"argument 'resection': poses of shape {R_in.shape}, {t_in.shape}; "
                          f"expected ({F}, 3, 3), ({F}, 3)")
@@ -256,55 +238,104 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         raise ValueError(f"argument 'resection': {status.shape[0]} frames, the observations have"
                          f" {F}")
     valid = status == 0
+    known = values_of(valid)
     if reference is None:
-        if not valid.any():
+        if known is not None and not known.any():
             raise ValueError("no frame has a valid pose: there is no reference for the 6DOF")
-        ref = int(np.argmax(valid))
+        ref = jnp.argmax(valid) if known is None else int(np.argmax(known))
     else:
-        ref = int(reference) % F
-        if not valid[ref]:
+        if isinstance(reference, bool) or not isinstance(reference, (int, np.integer)):
+            raise ValueError(f"argument 'reference': expected a frame index, got {reference!r}")
+        ref = int(reference)
+        if not 0 <= ref < F:
+            raise ValueError(f"argument 'reference': frame {ref} is out of range (the video "
+                             f"has {F} frames, 0..{F - 1})")
+        if known is not None and not known[ref]:
             raise ValueError(f"argument 'reference': frame {ref} has no valid pose")
-    obs_c = concrete(obs)
-    if obs_c is None:
-        raise ValueError("argument 'image_points': which targets were seen is a selection; the "
-                         "observations must be concrete (not under jax.jit)")
-    w = np.isfinite(obs_c).all(-1)
+    # the measurements: seen, not outliers, in frames with a valid pose
+    w = jnp.all(jnp.isfinite(obs), -1)
     if visible is not None:
-        w &= np.asarray(visible, bool)
+        w = w & jnp.asarray(visible, bool)
     if outl is not None:
-        w &= ~np.asarray(outl, bool)
-    w &= valid[:, None]
+        w = w & ~jnp.asarray(outl, bool)
+    w = w & valid[:, None]
+    p0 = jnp.zeros(3) if origin is None else _origin(origin)
+    out = _budget(camera, X, obs, R_in, t_in, pose_cov, status, w, ref, p0, cov_t, cov_X,
+                  names)
+    concrete = values_of(out)
+    if concrete is not None:
+        out, ref = concrete, int(ref)
+    return Budget(*out, intrinsics_names=names, reference=ref)
+
+
+def _covariance(name: str, value, size: int, what: str):
+    """A covariance argument: ``(size, size)``, and when concrete finite, symmetric and positive
+    semi-definite (one-line ``ValueError`` naming ``name`` and the offending eigenvalue)."""
+    c = jnp.asarray(value, float)
+    if c.shape != (size, size):
+        raise ValueError(f"argument {name!r}: expected ({size}, {size})"
+                         f"{' ' + what if what else ''}, got shape {c.shape}")
+    v = values_of(c)
+    if v is not None:
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"argument {name!r}: non-finite entries")
+        scale = max(float(np.max(np.abs(v))), 1e-300)
+        if np.max(np.abs(v - v.T)) > 1e-6 * scale:
+            raise ValueError(f"argument {name!r}: not symmetric")
+        low = float(np.min(np.linalg.eigvalsh(0.5 * (v + v.T))))
+        if low < -1e-6 * scale:
+            raise ValueError(f"argument {name!r}: not positive semi-definite (eigenvalue "
+                             f"{low:.3g})")
+    return c
+
+
+def _origin(origin):
+    """The 6DOF's reference point: three finite numbers (m), or ``ValueError`` naming
+    ``origin``."""
+    if np.iscomplexobj(origin):
+        raise ValueError("argument 'origin': complex values; expected 3 real numbers (m)")
+    try:
+        p0 = jnp.asarray(origin, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"argument 'origin': expected 3 numbers (m), got {origin!r}") from None
+    if p0.shape != (3,):
+        raise ValueError(f"argument 'origin': expected 3 numbers (X, Y, Z in metres), got shape "
+                         f"{p0.shape}")
+    known = values_of(p0)
+    if known is not None and not np.all(np.isfinite(known)):
+        raise ValueError(f"argument 'origin': non-finite value {known.tolist()}")
+    return p0
+
+
+def _budget(camera, X, obs, R_in, t_in, pose_cov, status, w, ref, p0, cov_t, cov_X, names):
+    """The budget's arrays (JAX), given the selections ``w`` (the measurements) and ``ref``."""
+    F = obs.shape[0]
+    valid = status == 0
     # invalid frames get the reference frame's well-posed system (their results are masked)
-    take = np.where(valid, np.arange(F), ref)
-    obs0 = xp.where(w[..., None], obs, 0.0)[take]
+    take = jnp.where(valid, jnp.arange(F), ref)
+    obs0 = jnp.where(w[..., None], obs, 0.0)[take]
     R, t, w = R_in[take], t_in[take], w[take]
     theta = camera_vector(camera, names)
     index = np.array([INTRINSIC_NAMES.index(nm) for nm in names])
-    p0 = xp.zeros(3) if origin is None else xp.asarray(origin, dtype=float).reshape(3)
-    S_t, S_X = _sensitivities(jnp.asarray(theta), jnp.asarray(_base(camera)), jnp.asarray(index),
-                              jnp.asarray(X), jnp.asarray(R), jnp.asarray(t), jnp.asarray(obs0),
-                              jnp.asarray(w, float), ref, jnp.asarray(p0))
+    S_t, S_X = _sensitivities(theta, _base(camera), jnp.asarray(index), X, R, t, obs0,
+                              w.astype(float), ref, p0)
     cov_i = S_t @ cov_t @ jnp.swapaxes(S_t, 1, 2)
     cov_x = S_X @ cov_X @ jnp.swapaxes(S_X, 1, 2)
     cov_sys = cov_i + cov_x
     if pose_cov is None:
         var_pix = jnp.full((F, 6), jnp.nan)
     else:
-        motion = relative_motion(jnp.asarray(R_in), jnp.asarray(t_in), jnp.asarray(pose_cov),
-                                 jnp.asarray(status), ref, jnp.asarray(p0))
+        motion = relative_motion(R_in, t_in, pose_cov, status, ref, p0)
         var_pix = jnp.diagonal(motion.covariance, axis1=-2, axis2=-1)
     var = [jnp.diagonal(c, axis1=-2, axis2=-1) for c in (cov_i, cov_x, cov_sys)]
-    nan = jnp.asarray(~valid)
+    nan = ~valid
     sig_pix, sig_i, sig_x, sig_sys = (jnp.where(nan[:, None], jnp.nan, safe_sqrt(v))
                                       for v in (var_pix, *var))
     sig_tot = jnp.where(nan[:, None], jnp.nan, safe_sqrt(var_pix + var[2]))
     if pose_cov is None:
         sig_pix = sig_tot = jnp.full((F, 6), jnp.nan)
     cov_sys, S_t, S_X = (jnp.where(nan[:, None, None], jnp.nan, a) for a in (cov_sys, S_t, S_X))
-    out = (sig_pix, sig_i, sig_x, sig_sys, sig_tot, cov_sys, S_t, S_X)
-    if not traced:
-        out = tuple(np.array(a) for a in out)
-    return Budget(*out, intrinsics_names=names, reference=ref)
+    return sig_pix, sig_i, sig_x, sig_sys, sig_tot, cov_sys, S_t, S_X
 
 
 def budget_inputs(camera_path, target_sigmas, targets_path):

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._runtime.decisions import all_known, values_of
 from .io.fs import atomic_write
 from .io.json import write_json
 from .rotations import so3_exp
@@ -243,9 +244,8 @@ class Camera(eqx.Module):
         or the coefficients traced (under ``jit`` their value is not known; under ``grad`` or
         ``jacfwd`` with respect to them the model's derivative is not zero even at zero).
         The one rule of the resection, the smoother and the DLT."""
-        if isinstance(self.dist, jax.core.Tracer):
-            return True
-        return bool(np.any(np.asarray(self.dist) != 0))
+        dist = values_of(self.dist)
+        return True if dist is None else bool(np.any(dist != 0))
 
     def photogrammetric(self, origin: str = "principal_point") -> dict[str, float]:
         """The seeds' interior orientation: principal distance ``f`` and principal point.
@@ -339,7 +339,7 @@ class Camera(eqx.Module):
 def _normalise_dist(dist) -> jax.Array:
     if isinstance(dist, jax.Array) and dist.shape == (N_DIST,):
         return dist.astype(float)
-    if isinstance(dist, jax.core.Tracer):       # differentiated: zero-padded in JAX
+    if not all_known(dist):                 # traced (differentiated): zero-padded in JAX
         d = jnp.ravel(dist).astype(float)
         if d.size not in _VALID_N or d.size == 14:
             raise ValueError(f"argument 'dist': expected 0, 4, 5, 8 or 12 distortion "

@@ -27,8 +27,9 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._runtime import compile as _compile
+from ._runtime.decisions import all_known, values_of
 from ._runtime.exported import kept
-from ._runtime.validate import concrete, status_breakdown
+from ._runtime.validate import status_breakdown
 from .rotations import matrix_to_rpy, so3_exp
 
 __all__ = ["DOF_NAMES", "DOF_UNITS", "Motion", "display_scale", "sixdof", "relative_motion"]
@@ -127,7 +128,7 @@ def _origin(origin) -> jax.Array:
     if p0.shape != (3,):
         raise ValueError(f"argument 'origin': expected shape (3,) (X, Y, Z in metres), got "
                          f"shape {p0.shape}")
-    known = concrete(p0)
+    known = values_of(p0)
     if known is not None and not np.all(np.isfinite(known)):
         raise ValueError(f"argument 'origin': non-finite value {known.tolist()}")
     return p0
@@ -146,7 +147,7 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
         origin: reference point ``p0`` (structure coordinates, metres); default the origin.
     """
     status = jnp.asarray(status)
-    status_np = concrete(status)
+    status_np = values_of(status)
     n_frames = status.shape[0]
     ref_rvec = ref_tvec = np.zeros(3)
     if reference is None:
@@ -158,6 +159,9 @@ def relative_motion(R: Float[Array, "F 3 3"], t: Float[Array, "F 3"],
             ref = ref_index = int(np.argmax(valid))
         else:
             ref, ref_index = jnp.argmax(status == 0), -2
+    elif isinstance(reference, jax.Array) and reference.ndim == 0 and jnp.issubdtype(
+            reference.dtype, jnp.integer) and not all_known(reference):
+        ref, ref_index = reference, -2       # a frame index chosen inside a trace
     elif isinstance(reference, (int, np.integer)):
         ref_index = int(reference)
         if not 0 <= ref_index < n_frames:

@@ -321,7 +321,7 @@ def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=Non
                              f"metres, got {origin!r}")
     if interior not in ("fixed", "free"):
         raise ValueError(f"argument --interior: expected 'fixed' or 'free', got {interior!r}")
-    from .resection.solve import _free_indices
+    from .resection.options import free_parameters as _free_indices
 
     try:
         _free_indices(interior, tuple(fix))

@@ -53,7 +53,12 @@ class Normal(eqx.Module):
     """A least-squares system at one point: the objective ``|r|^2`` and the normal equations
     ``N = J^T J``, ``g = J^T r`` of the residuals ``r`` and their Jacobian ``J``, given as
     ``J^T`` (the unknowns leading: the sums over the residuals run along contiguous memory,
-    2.5 times faster under ``vmap`` on a CPU than over ``J``'s short rows, ``_linalg.gram``)."""
+    2.5 times faster under ``vmap`` on a CPU than over ``J``'s short rows, ``_linalg.gram``).
+
+    The loop asks a system for its damped step (:meth:`step`), the quadratic form ``d^T N d``
+    (:meth:`quadratic`) and the scale its damping starts from (:meth:`scale`); a problem with
+    structure (a bundle adjustment's Schur complement) subclasses this one and answers them
+    from its blocks."""
 
     objective: Array
     N: Array
@@ -62,6 +67,21 @@ class Normal(eqx.Module):
     @classmethod
     def of(cls, r, JT) -> Normal:
         return cls(objective=jnp.sum(r * r), N=_la.gram(JT.T), g=_la.gram(JT.T, None, r))
+
+    def step(self, lam):
+        """``(d, ok)``: the damped step ``d = -(N + lam I)^-1 g`` (unknowns scaled to comparable
+        units) and whether the damped matrix factored."""
+        k = self.N.shape[0]
+        L, ok = _la.cholesky(self.N + lam * jnp.eye(k, dtype=self.N.dtype))
+        return -_la.cho_solve(L, self.g), ok
+
+    def quadratic(self, d):
+        """``d^T N d``."""
+        return jnp.dot(d, self.N @ d)
+
+    def scale(self):
+        """What the damping is relative to: ``N``'s largest diagonal element."""
+        return jnp.max(jnp.diagonal(self.N))
 
 
 class Result(eqx.Module):
@@ -86,16 +106,10 @@ class _State(eqx.Module):
     floor: Array
 
 
-def _solve(N, g, lam):
-    k = N.shape[0]
-    L, ok = _la.cholesky(N + lam * jnp.eye(k, dtype=N.dtype))
-    return -_la.cho_solve(L, g), ok
-
-
 def _open_step(at: Normal):
     """The Gauss-Newton step still open and how far it would move the residuals, ``|J s|``."""
-    gn, ok = _solve(at.N, at.g, jnp.zeros((), at.N.dtype))
-    js = jnp.sqrt(jnp.maximum(jnp.dot(gn, at.N @ gn), 0.0))
+    gn, ok = at.step(jnp.zeros((), at.objective.dtype))
+    js = jnp.sqrt(jnp.maximum(at.quadratic(gn), 0.0))
     return gn, jnp.where(ok, js, jnp.inf)
 
 
@@ -109,14 +123,16 @@ SAFETY = 10.0
 def _converged(js, previous, tol):
     """The open step ``s`` (``|J s| = js``) closes the problem: it is below ``tol``, or the
     contraction from the previous point (``previous``) shows Gauss-Newton's local convergence
-    and predicts the step after ``s`` far below ``tol``."""
-    rate = js / jnp.where(previous > 0, previous, jnp.inf)
-    return (js < tol) | ((rate <= RATE) & (SAFETY * rate * js < tol))
+    and predicts the step after ``s`` far below ``tol`` (no contraction is seen from a point
+    whose open step did not exist: its system was not positive definite)."""
+    seen = (previous > 0) & jnp.isfinite(previous)
+    rate = js / jnp.where(seen, previous, 1.0)
+    return (js < tol) | (seen & (rate <= RATE) & (SAFETY * rate * js < tol))
 
 
 def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
                         max_steps: int, tau: float = 1e-6,
-                        tau_rejected: float = 1e-3) -> Result:
+                        tau_rejected: float = 1e-3, flat: float | None = None) -> Result:
     """Minimise ``system(y).objective`` from ``y0``.
 
     Args:
@@ -130,15 +146,18 @@ def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
         tau_rejected: after a rejected step the damping is at least this much of that element
             (the usual start of Madsen et al.), so that a far start -- a neighbour's pose, a
             mirrored plane -- is not spent doubling a tiny damping until it bites.
+        flat: also converged where a step's actual or predicted decrease is below this
+            fraction of the objective (the rounding floor of a large, ill-conditioned problem
+            -- a calibration's rational model -- reached before ``tol``); ``None``: never.
     """
     at0 = system(y0)
     dtype = y0.dtype
     gn0, js0 = _open_step(at0)
     small0 = js0 < tol
     state = _State(y=jnp.where(small0, y0 + gn0, y0), at=at0, open=js0,
-                   lam=tau * jnp.max(jnp.diagonal(at0.N)), nu=jnp.asarray(2.0, dtype),
+                   lam=tau * at0.scale(), nu=jnp.asarray(2.0, dtype),
                    steps=jnp.asarray(1, jnp.int32), done=small0,
-                   floor=tau_rejected * jnp.max(jnp.diagonal(at0.N)))
+                   floor=tau_rejected * at0.scale())
 
     def cond(s: _State):
         return ~s.done & (s.steps < max_steps) & jnp.isfinite(s.at.objective)
@@ -148,9 +167,9 @@ def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
         # the test of the step open at the point kept, so that a frame stops at the
         # evaluation that shows it has converged (a batch runs no evaluation beyond it)
         at = s.at
-        d, _ = _solve(at.N, at.g, s.lam)
+        d, _ = at.step(s.lam)
         new = system(s.y + d)
-        predicted = -(jnp.dot(at.g, d) + 0.5 * jnp.dot(d, at.N @ d))
+        predicted = -(jnp.dot(at.g, d) + 0.5 * at.quadratic(d))
         actual = 0.5 * (at.objective - new.objective)
         rho = actual / jnp.where(predicted > 0, predicted, jnp.inf)
         accept = jnp.isfinite(new.objective) & (actual > 0) & (rho > 0)
@@ -161,11 +180,15 @@ def levenberg_marquardt(system: Callable[[Array], Normal], y0, *, tol: float,
         # a rejected step leaves the point, whose open step was not small
         gn, js = _open_step(new)
         small = accept & _converged(js, s.open, tol)
+        done = small
+        if flat is not None:
+            floor = flat * at.objective
+            done = done | (accept & (2.0 * actual <= floor)) | (2.0 * predicted <= floor)
         return _State(y=jnp.where(small, y + gn, y), at=keep(new, at),
                       open=jnp.where(accept, js, s.open),
                       lam=jnp.where(accept, lam_ok, jnp.maximum(s.lam * s.nu, s.floor)),
                       nu=jnp.where(accept, 2.0, 2.0 * s.nu),
-                      steps=s.steps + 1, done=small, floor=s.floor)
+                      steps=s.steps + 1, done=done, floor=s.floor)
 
     out = jax.lax.while_loop(cond, body, state)
     return Result(y=out.y, converged=out.done, steps=out.steps,

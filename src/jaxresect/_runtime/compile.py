@@ -20,27 +20,24 @@ process-wide as well (:mod:`jaxresect._config`, ``quick_compile``).
 cache keys executables by their options, so the two settings never share an entry.
 
 The decorators build the jitted function at its first call (the probe needs JAX's backend,
-which importing jaxresect never starts).
+which importing jaxresect never starts).  The option itself and its switch are
+:mod:`jaxresect._runtime.config`'s (:data:`~jaxresect._runtime.config.QUICK`), which sets it
+process-wide too.
 """
 
 from __future__ import annotations
 
 import functools
-import os
 
-__all__ = ["filter_jit", "jit", "jit_options", "options"]
+import equinox as eqx
+import jax
 
-QUICK = (("xla_cpu_use_fusion_emitters", False),)
-"""The compile options asked for (name, value)."""
+from .config import QUICK, requested
+from .decisions import all_known
+
+__all__ = ["filter_jit", "jit", "jit_options", "options", "QUICK"]
+
 _probed: list = []
-
-
-def requested() -> bool:
-    """Quick compiles are asked for: ``JAXRESECT_QUICK_COMPILE`` is not ``0`` / ``false`` /
-    ``no`` / ``off`` (read here, for these programs, and by :func:`jaxresect.configure` for the
-    process)."""
-    return os.environ.get("JAXRESECT_QUICK_COMPILE", "1").strip().lower() not in (
-        "0", "false", "no", "off")
 
 
 def options() -> dict | None:
@@ -48,8 +45,6 @@ def options() -> dict | None:
     if not requested():
         return None
     if not _probed:
-        import jax
-
         opts = dict(QUICK)
         try:
             jax.jit(lambda x: x + 1, compiler_options=opts).lower(1.0).compile()
@@ -81,14 +76,11 @@ class _Lazy:
         functools.update_wrapper(self, fun)
 
     def __call__(self, *args, **kwargs):
-        import jax
-
         if self._nested is None:
             self._nested = self._build(self._fun, None)
             opts = options()
             self._top = self._nested if opts is None else self._build(self._fun, opts)
-        if self._top is self._nested or any(
-                isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((args, kwargs))):
+        if self._top is self._nested or not all_known((args, kwargs)):
             return self._nested(*args, **kwargs)
         try:
             return self._top(*args, **kwargs)
@@ -105,8 +97,6 @@ def jit(fun=None, **kwargs):
         return functools.partial(jit, **kwargs)
 
     def build(f, opts):
-        import jax
-
         return jax.jit(f, **kwargs, **_as_kwargs(opts))
     return _Lazy(build, fun)
 
@@ -117,7 +107,5 @@ def filter_jit(fun=None, **kwargs):
         return functools.partial(filter_jit, **kwargs)
 
     def build(f, opts):
-        import equinox as eqx
-
         return eqx.filter_jit(f, **kwargs, **_as_kwargs(opts))
     return _Lazy(build, fun)

@@ -53,8 +53,6 @@ import os
 import sys
 from pathlib import Path
 
-from . import compile as _compile  # imports no JAX
-
 __all__ = ["Configuration", "configure", "default_cache_dir", "float_dtype", "require_x64",
            "x64_enabled"]
 
@@ -146,9 +144,21 @@ def _configure_cache(jax, cache) -> str | None:
     return str(path)
 
 
-QUICK_FLAG = " ".join(f"--{name}={str(value).lower()}" for name, value in _compile.QUICK)
+QUICK = (("xla_cpu_use_fusion_emitters", False),)
+"""The compile options asked for (name, value)."""
+
+
+def requested() -> bool:
+    """Quick compiles are asked for: ``JAXRESECT_QUICK_COMPILE`` is not ``0`` / ``false`` /
+    ``no`` / ``off`` (read here, for these programs, and by :func:`jaxresect.configure` for the
+    process)."""
+    return os.environ.get("JAXRESECT_QUICK_COMPILE", "1").strip().lower() not in (
+        "0", "false", "no", "off")
+
+
+QUICK_FLAG = " ".join(f"--{name}={str(value).lower()}" for name, value in QUICK)
 """The ``XLA_FLAGS`` entry of a quick compile: the option jaxresect's own programs are compiled
-with (:data:`jaxresect._compile.QUICK`), process-wide."""
+with (:data:`QUICK`), process-wide."""
 
 
 def _flag_works(flag: str, known: Path | None) -> bool:
@@ -187,7 +197,7 @@ def _configure_quick_compile(quick: bool, cache_dir: str | None) -> bool:
     current = os.environ.get("XLA_FLAGS", "")
     if name in current:  # chosen before (by the user, or an earlier configure)
         return QUICK_FLAG in current
-    if not quick or not _compile.requested():
+    if not quick or not requested():
         return False
     try:
         from jax._src import xla_bridge

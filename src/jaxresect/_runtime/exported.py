@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import compile as _compile
+from .decisions import all_known
 
 __all__ = ["call", "kept", "kept_filtered"]
 
@@ -260,16 +261,11 @@ class Program(NamedTuple):
     out: object     # the output's type, as for :func:`call`
 
 
-_kinds: dict = {}
 
 
 def _concrete(a) -> bool:
-    """A NumPy array or a JAX array that is no tracer (known by the type: ~0.1 us a leaf)."""
-    kind = _kinds.get(type(a))
-    if kind is None:
-        kind = _kinds[type(a)] = isinstance(a, np.ndarray) or (
-            isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer))
-    return kind
+    """A NumPy array, or a JAX array that holds its data (no tracer)."""
+    return isinstance(a, np.ndarray) or (isinstance(a, jax.Array) and all_known(a))
 
 
 def resolve(name: str, statics, leaves: list, treedef, traced_fn, out) -> Program | None:

@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .decisions import all_known, values_of
+
 
 def as_float_array(name: str, value, *, ndim: Sequence[int] | int | None = None,
                    last: int | None = None, allow_nan: bool = False) -> np.ndarray:
@@ -49,17 +51,6 @@ def positive(name: str, value: float) -> float:
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"argument {name!r}: must be a positive number, got {value!r}")
     return v
-
-
-def concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or ``None`` when its value is not known (a tracer inside ``jit``
-    or ``vmap``; under ``grad``/``jvp`` alone the primal value is known and returned)."""
-    import jax
-
-    if isinstance(x, jax.core.Tracer):
-        value = getattr(x, "to_concrete_value", lambda: None)()
-        return None if value is None else np.asarray(value)
-    return np.asarray(x)
 
 
 def option_number(option: str, value, *, minimum: float | None = None,
@@ -187,7 +178,7 @@ def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -
                                           ("image_points", image_points, (2, 3), 2, True)):
         if np.iscomplexobj(value):
             raise ValueError(f"argument {name!r}: complex values; expected real numbers")
-        known = concrete(value) if hasattr(value, "shape") else value
+        known = values_of(value) if hasattr(value, "shape") else value
         if known is None:  # traced: the shape is all there is
             shape = tuple(value.shape)
             if len(shape) not in ndims or shape[-1] != last:
@@ -207,8 +198,8 @@ def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -
     if uv[-2] != n:
         raise ValueError(f"argument 'image_points': {uv[-2]} points per frame but "
                          f"'object_points' has {n}; expected shape (F, {n}, 2)")
-    if sigma_px is not None and concrete(sigma_px) is not None:
-        sigma = concrete(sigma_px)
+    if sigma_px is not None and all_known(sigma_px):
+        sigma = values_of(sigma_px)
         positive("sigma_px", sigma.item() if sigma.size == 1 else sigma)
 
 

@@ -13,11 +13,12 @@ from .adjustment import Adjusted as Adjusted
 from .adjustment import adjust as adjust
 from .model import INTRINSIC_NAMES as INTRINSIC_NAMES
 from .model import Model as Model
+from .options import CalibrationOptions as CalibrationOptions
 from .result import Calibration as Calibration
 from .result import RejectedView as RejectedView
 from .solve import calibrate as calibrate
 from .storage import read_covariance as read_covariance
 from .storage import write_calibration as write_calibration
 
-__all__ = ["Adjusted", "Calibration", "INTRINSIC_NAMES", "Model", "RejectedView", "adjust",
-           "calibrate", "read_covariance", "write_calibration"]
+__all__ = ["Adjusted", "Calibration", "CalibrationOptions", "INTRINSIC_NAMES", "Model",
+           "RejectedView", "adjust", "calibrate", "read_covariance", "write_calibration"]

@@ -86,7 +86,7 @@ def _step(args) -> int:
 
 def run(args) -> int:
     _check(args)
-    from ..calibration import calibrate
+    from ..calibration import CalibrationOptions, calibrate
     from ..calibration.figure import plot_calibration
     from ..calibration.views import detect_views, select_views
     from ..plots import save_png
@@ -109,10 +109,10 @@ def run(args) -> int:
     keep = select_views(obj, img, size, args.max_views)
     if len(keep) < len(views):
         say(f"kept {len(keep)} well-spread views of {len(views)}")
-    cal = calibrate([obj[i] for i in keep], [img[i] for i in keep], size,
-                    fix_aspect=args.fix_aspect, zero_tangent=args.zero_tangent,
-                    rational=args.rational, reject=args.reject or None,
-                    blunder=args.blunder or None,
+    options = CalibrationOptions(fix_aspect=args.fix_aspect, zero_tangent=args.zero_tangent,
+                                 rational=args.rational, reject=args.reject or None,
+                                 blunder=args.blunder or None)
+    cal = calibrate([obj[i] for i in keep], [img[i] for i in keep], size, options=options,
                     view_names=[views[i].name for i in keep])
     out = cal.save(args.out, pattern=args.pattern, square_size=args.square)
     fig_path = Path(args.figure) if args.figure else out.with_suffix(".png")

@@ -32,7 +32,7 @@ from jaxtyping import Array, Bool, Float
 
 from .._numerics import linalg as _la
 from .._runtime import compile as _compile
-from .._runtime.validate import concrete
+from .._runtime.decisions import values_of
 from ..camera import Camera, distort
 from ..motion import sixdof
 from ..rotations import FLIP_YZ, matrix_to_opk, rpy_to_matrix, so3_exp
@@ -268,7 +268,7 @@ def _as_rotations(rvec, name):
 
 
 def _check_finite(name, x):
-    xc = concrete(x)
+    xc = values_of(x)
     if xc is not None and not np.all(np.isfinite(xc)):
         bad = np.argwhere(~np.isfinite(xc))[0]
         raise ValueError(f"argument {name!r}: non-finite value at index "
@@ -317,7 +317,7 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
                          f"{jnp.shape(tvec)}")
     _check_finite("rvec", R)
     _check_finite("tvec", t)
-    s = concrete(sigma_px)
+    s = values_of(sigma_px)
     if s is not None and (np.ndim(s) != 0 or not np.isfinite(s) or s <= 0):
         raise ValueError(f"argument 'sigma_px': expected a positive number, got {s!r}")
     P, n = R.shape[0], X.shape[0]

@@ -19,8 +19,8 @@ SIGMA_COLUMNS = ("sX", "sY", "sZ")
 CIRCLE_COLUMNS = ("nX", "nY", "nZ", "radius")
 """Optional columns of a targets file: a circular target's plane normal (structure
 coordinates, either side, any length) and its radius (m), for the eccentricity correction
-(:mod:`jaxresect.resection.eccentricity`).  All four columns or none; a row with the four cells empty is
-a target that is not a circle."""
+(:mod:`jaxresect.resection.eccentricity`).  All four columns or none; a row with the four
+cells empty is a target that is not a circle."""
 
 
 @dataclasses.dataclass(frozen=True)

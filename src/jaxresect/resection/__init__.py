@@ -3,7 +3,8 @@
 The data flow, one module each: the observations checked once (:mod:`.observations`); the
 closed-form starts (:mod:`.starts`); one frame's least-squares adjustment of the collinearity
 equations (:mod:`.adjustment`); the frames layer that runs a per-frame kernel over a video
-(:mod:`.frames`); the whole-video solve (:mod:`.solve`); and beside it the targets' eccentricity
+(:mod:`.frames`); the whole-video solve (:mod:`.solve`): the minima decided on the host
+(:mod:`.search`), the report there in JAX (:mod:`.report`); and beside it the targets' eccentricity
 (:mod:`.eccentricity`) and the rolling shutter (:mod:`.rolling_shutter`).
 
 >>> res = jr.resect(cam, object_points, image_points)
@@ -11,9 +12,8 @@ equations (:mod:`.adjustment`); the frames layer that runs a per-frame kernel ov
 >>> res.motion().values                     # surge, sway, heave (m), roll, pitch, yaw (deg)
 """
 
-from .solve import AdjustmentOptions as AdjustmentOptions
-from .solve import Resection as Resection
-from .solve import report_at as report_at
+from .options import AdjustmentOptions as AdjustmentOptions
+from .result import Resection as Resection
 from .solve import resect as resect
 
-__all__ = ["AdjustmentOptions", "Resection", "report_at", "resect"]
+__all__ = ["AdjustmentOptions", "Resection", "resect"]

@@ -30,6 +30,7 @@ from jaxtyping import Array, Float
 from .._numerics import levenberg_marquardt as _lm
 from .._numerics import linalg as _la
 from .._numerics import robust as _robust
+from .._numerics.implicit import at_minimum
 from ..collinearity import camera_frame, collinearity_points, image_of
 from ..rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
 from ..status import Status
@@ -278,38 +279,41 @@ def _gradient(setup, y, frame, k):
                     )(y)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _hessian_solve(setup: Setup, y, theta, b):
+    """``H^-1 b`` with ``H`` the exact Hessian of half the sum of squares at ``y`` (zero where
+    the frame is not valid or ``H`` is not positive definite: never NaN)."""
+    frame, k, valid = theta
+    H = jax.jacfwd(lambda yy: _gradient(setup, yy, frame, k))(y)
+    # in loops: only derivative programs run this, and their compile time is what counts
+    # (jaxresect._numerics.linalg)
+    L, ok = _la.cholesky(H, loop=True)
+    use = ok & (valid > 0) & jnp.all(jnp.isfinite(L))
+    L = jnp.where(use, L, jnp.eye(L.shape[0], dtype=L.dtype))
+    return _la.cho_solve(L, jnp.where(use, b, 0.0), loop=True)
+
+
+def _stationarity(setup: Setup, y, theta):
+    frame, k, _ = theta
+    return _gradient(setup, y, frame, k)
+
+
 def at_optimum(setup: Setup, frame: Frame, k: Constants, valid):
     """The unknowns at a frame's solution, ``y = 0`` about the solved pose (``frame`` is built
     by :func:`frame_at` at the solution), carrying the derivative of the minimum.
 
     The value is always zero; its derivative with respect to the observations, the targets and
     the camera constants is the implicit function theorem at the optimum,
-    ``dy = -H^-1 d(J^T r)`` with ``H`` the exact Hessian of half the sum of squares.  It is a
-    ``custom_jvp`` (so ``jvp``, ``jacfwd`` and ``grad`` all work, and a call that is not
-    differentiated pays nothing).  Frames that are not ``valid`` (or whose Hessian is not
-    positive definite) contribute an exact zero, never NaN.
+    ``dy = -H^-1 d(J^T r)`` with ``H`` the exact Hessian of half the sum of squares
+    (:func:`jaxresect._numerics.implicit.at_minimum`: every order, so ``jax.hessian`` of a
+    result is exact too).  Frames that are not ``valid`` (or whose Hessian is not positive
+    definite) contribute an exact zero, never NaN.
     """
     # zero, batched like the frame (a vmapped custom_jvp needs its primal and tangent outputs
     # batched alike)
-    return jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
-
-
-@at_optimum.defjvp
-def _at_optimum_jvp(setup, primals, tangents):
-    frame, k, valid = primals
-    dframe, dk, _ = tangents
     y0 = jnp.zeros(len(setup.free), frame.points.dtype) * frame.depth
-    H = jax.jacfwd(lambda yy: _gradient(setup, yy, frame, k))(y0)
-    # in loops: only derivative programs run this, and their compile time is what counts
-    # (jaxresect._linalg)
-    L, ok = _la.cholesky(H, loop=True)
-    use = ok & (valid > 0) & jnp.all(jnp.isfinite(L))
-    _, dg = jax.jvp(lambda fr, kk: _gradient(setup, y0, fr, kk), (frame, k), (dframe, dk))
-    # two triangular solves with H's factor for the one right-hand side (H^-1 was formed,
-    # then applied; the gradient programs' compile time measured the same)
-    L = jnp.where(use, L, jnp.eye(L.shape[0], dtype=L.dtype))
-    return y0, -_la.cho_solve(L, jnp.where(use, dg, 0.0), loop=True)
+    valid = jnp.asarray(valid, frame.points.dtype)
+    return at_minimum(functools.partial(_stationarity, setup),
+                      functools.partial(_hessian_solve, setup), y0, (frame, k, valid))
 
 
 def safe_sqrt(x):

@@ -26,11 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._eager_derivative import is_traced
 from .._runtime import compile as _compile
+from .._runtime.decisions import all_known
 from ..camera import Camera
 from ..io.targets import TargetCircles
 from .frames import Frames
+from .solve import resect
 
 __all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
 
@@ -82,7 +83,7 @@ def circle_bias(camera: Camera, R, t, centres, circles: TargetCircles, *,
     e1, e2 = _axes(jnp.asarray(normals))
     theta = jnp.linspace(0.0, 2 * jnp.pi, int(vertices), endpoint=False)
     C = jnp.asarray(centres, float)
-    traced = is_traced(camera, R, t, C)
+    traced = not all_known((camera, R, t, C))
     xp = jnp if traced else np
     R, t = xp.asarray(R, float), xp.asarray(t, float)
     # the frames layer's chunks (the outlines of a long video would not fit at once), the
@@ -142,13 +143,11 @@ def correct_eccentricity(camera: Camera, object_points, image_points, resection,
     moves (at the demo's pose errors, by ~1e-6 px).  ``resect_options`` (``interior``,
     ``fix``, ``robust``, ``sigma_px``, ``options``) go to the repeated :func:`jaxresect.resect`.
     """
-    from .solve import resect
-
-    X = np.asarray(object_points, float)
+    X = jnp.asarray(object_points, float)
     if X.ndim != 2:
         raise ValueError("argument 'object_points': the eccentricity correction needs one "
                          "(n, 3) set of targets")
-    xy = np.asarray(image_points, float)
+    xy = jnp.asarray(image_points, float)
     n = X.shape[0]
     if np.shape(circles.normals) != (n, 3) or np.shape(circles.radii) != (n,):
         raise ValueError(f"argument 'circles': expected normals ({n}, 3) and radii ({n},), got "
@@ -159,11 +158,13 @@ def correct_eccentricity(camera: Camera, object_points, image_points, resection,
     if bad.size:
         raise ValueError(f"argument 'circles': target {int(bad[0])} has a zero normal or a "
                          f"radius that is not positive")
-    valid = np.asarray(resection.status) == 0
-    bias = np.asarray(circle_bias(camera, resection.R, resection.t, X, circles))
+    valid = resection.status == 0
+    bias = circle_bias(camera, resection.R, resection.t, X, circles)
     # a target seen edge-on (or at zero depth) has no finite centroid: left uncorrected
-    bias = np.where(valid[:, None, None] & np.isfinite(xy) & np.isfinite(bias), bias, 0.0)
+    bias = jnp.where(valid[:, None, None] & jnp.isfinite(xy) & jnp.isfinite(bias), bias, 0.0)
     corrected = xy - bias
     again = resect(camera, X, corrected, progress=progress, **resect_options)
+    if all_known((corrected, bias)):
+        corrected, bias = np.asarray(corrected), np.asarray(bias)
     return EccentricityCorrection(resection=again, image_points=corrected, bias=bias,
                                   targets=int(circles.known.sum()))

@@ -1,22 +1,14 @@
-"""Per-frame kernels over a subset of a video's frames (the per-frame resection's stages).
+"""Per-frame kernels over a video's frames (the whole-video solve's stages and its report).
 
-One algorithm, two executions, the same answer per frame:
+The frames a stage needs are gathered on the host, cut into chunks of a few fixed sizes (so one
+compiled kernel serves every video length), handed to the devices round-robin, and the results
+scattered back into host buffers: a stage that only a few frames need (the second candidate, a
+straggler's further steps) costs only those frames, and the working memory does not grow with
+the video's length.  Inside a trace (``jit``/``grad``/``vmap``: the report of a traced
+:func:`jaxresect.resect`, the eccentricity's bias) a kernel runs ``vmap``-ed over every frame.
 
-* **eager** (concrete inputs): the frames a stage needs are gathered on the host, cut into
-  chunks of a few fixed sizes (so one compiled kernel serves every video length), handed to the
-  devices round-robin, and the results scattered back into host buffers.  A stage that only a
-  few frames need (the second candidate, a straggler's further steps) costs only those frames.
-* **traced** (inside ``jit``/``grad``/``vmap``): a stage every frame needs (the candidates, the
-  report) is ``vmap``-ed over every frame, unpadded, so no frame ever carries a singular system
-  into a derivative.  A stage that only some frames need is *compacted*: the indices of those
-  frames are gathered (``jnp.nonzero`` with a static size), and a ``while_loop`` runs the kernel
-  on batches of ``chunk`` of them only and scatters the results back.  Its cost follows the
-  number of frames that need it, as eagerly.  Such stages are searches (refinement rounds, the
-  rotation search): they carry no derivative (the report's implicit function theorem does), so
-  their results are ``stop_gradient``-ed.
-
-Each frame's computation is independent of the others under ``vmap``, so the two executions
-agree frame by frame.
+Each frame's computation is independent of the others under ``vmap``, so the answer per frame
+does not depend on the chunks.
 """
 
 from __future__ import annotations
@@ -92,7 +84,7 @@ class Frames:
     than a second device saves on a shorter stage (a program that is ready is used, whatever
     the stage's length)."""
 
-    def __init__(self, data, shared, *, traced: bool, devices=None, chunk: int = 256,
+    def __init__(self, data, shared, *, traced: bool = False, devices=None, chunk: int = 256,
                  join_when_ready: bool = False):
         leaves = jax.tree_util.tree_leaves(data)
         if not leaves:
@@ -144,9 +136,9 @@ class Frames:
         persistent cache when it is there); until then, and without saved programs
         (:mod:`jaxresect._exported`), the first device takes it."""
         if self.traced:
-            if mask is None:
-                return kernel(self.shared, self.data, *extra)
-            return self._apply_compacted(kernel, mask, default, extra)
+            if mask is not None:
+                raise ValueError("Frames.apply: a traced call runs a kernel over every frame")
+            return kernel(self.shared, self.data, *extra)
         idx = np.arange(self.n) if mask is None else np.flatnonzero(np.asarray(mask))
         if default is None:
             result, out_def = None, None
@@ -251,30 +243,6 @@ class Frames:
             if len(_prepared) > 256:
                 _prepared.clear()
             _prepared[seen] = key
-
-    def _apply_compacted(self, kernel, mask, default, extra):
-        """Traced: ``kernel`` on the frames of ``mask`` only, in batches of ``chunk`` (a
-        ``while_loop`` over ``ceil(count / chunk)`` batches), ``default`` elsewhere."""
-        n = self.n
-        size = min(self.chunk, n)
-        stop = jax.lax.stop_gradient
-        mask = stop(mask)
-        count = jnp.sum(mask.astype(jnp.int32))
-        padded = -(-n // size) * size
-        idx = jnp.nonzero(mask, size=padded, fill_value=0)[0]
-        data, extra, default, shared = stop((self.data, extra, default, self.shared))
-
-        def body(i, result):
-            slot = i * size + jnp.arange(size)
-            rows = jax.lax.dynamic_slice(idx, (i * size,), (size,))
-            frame, more = jax.tree_util.tree_map(lambda a: a[rows], (data, extra))
-            out = kernel(shared, frame, *more)
-            # padding slots write nowhere (an index past the end is dropped)
-            dest = jnp.where(slot < count, rows, n)
-            return jax.tree_util.tree_map(
-                lambda r, o: r.at[dest].set(o.astype(r.dtype), mode="drop"), result, out)
-
-        return jax.lax.fori_loop(0, (count + size - 1) // size, body, default)
 
 
 class _Batched:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .._eager_derivative import is_traced
+from .._runtime.decisions import all_known
 from .._runtime.validate import check_resect_inputs
 
 __all__ = ["CheckedObservations", "check_observations"]
@@ -51,7 +51,7 @@ def check_observations(camera, object_points, image_points, visible=None, *, sig
     """
     # each array alone: shapes, real finite numbers (NaN pixels allowed), n >= 4, and the same n
     check_resect_inputs(camera, object_points, image_points, sigma_px=sigma_px)
-    traced = is_traced(object_points, image_points, camera, visible, sigma_px, *also)
+    traced = not all_known((object_points, image_points, camera, visible, sigma_px, *also))
     xp = jnp if traced else np
     X = xp.asarray(object_points, dtype=float)
     x = xp.asarray(image_points, dtype=float)

@@ -39,6 +39,7 @@ residuals of the rolling-shutter model), and the smoother works on the moved pix
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import equinox as eqx
 import jax
@@ -48,10 +49,15 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from .._numerics import linalg as _la
+from .._numerics.implicit import at_minimum
 from .._rows import direction, row_delay
 from .._runtime import compile as _compile
+from .._runtime.decisions import all_known, decide, values_of
 from ..camera import Camera
 from ..rotations import so3_exp, so3_log
+from ..smoothing.smoother import advancing_times, smooth_resection
+from ..status import Status
+from .solve import resect
 
 __all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
            "ReadoutEstimate", "deshear", "Correction", "correct_resection", "parse_readout",
@@ -535,21 +541,25 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     if derivatives not in ("smoothed", "neighbours"):
         raise ValueError(f"argument 'derivatives': 'smoothed' or 'neighbours', got "
                          f"{derivatives!r}")
-    xy = np.asarray(image_points, float)
+    xy = jnp.asarray(image_points, float)
     F = xy.shape[0]
-    times = np.asarray(times, float)
+    known = values_of(times)
+    if known is None:
+        raise ValueError("argument 'times': cannot be traced (the rows' times place each "
+                         "observation; they have no derivative); pass the frames' times as "
+                         "numbers")
+    times = np.asarray(known, float)
     if times.shape != (F,) or not np.all(np.isfinite(times)):
         raise ValueError(f"argument 'times': expected {F} finite frame times, got shape "
                          f"{times.shape}")
-    if np.asarray(resection.R).shape != (F, 3, 3):
-        raise ValueError(f"argument 'resection': {np.asarray(resection.R).shape[0]} frames, "
+    if resection.R.shape != (F, 3, 3):
+        raise ValueError(f"argument 'resection': {resection.R.shape[0]} frames, "
                          f"the observations have {F}")
     opts = {"fix": tuple(fix), "robust": robust, "sigma_px": sigma_px, "options": options}
 
     def smoothed(corr: Correction) -> Correction:
-        if derivatives == "neighbours" or not corr.readout:
+        if derivatives == "neighbours" or values_of(corr.readout) == 0:
             return corr
-        from ..smoothing import advancing_times, smooth_resection
 
         def unsmoothed(why: str) -> Correction:
             return dataclasses.replace(corr, warnings=corr.warnings + (
@@ -571,15 +581,23 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         return smoothed(_corrected(camera, object_points, xy, resection, times,
                                    float(readout), order=order, passes=passes, opts=opts,
                                    progress=progress))
-    R, t = np.asarray(resection.R), np.asarray(resection.t)
-    est = estimate_readout(camera, object_points, _fit_pixels(xy, resection), R, t,
-                           times, valid=np.asarray(resection.status) == 0, order=order)
-    ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
-    estimate, sigma = (float(est.readout), float(est.sigma)) if ok else (None, None)
-    told = f"estimated {1e3 * est.readout:.2f} +- {1e3 * est.sigma:.2f} ms"
+    est = _estimated(camera, object_points, _fit_pixels(xy, resection), resection.R,
+                     resection.t, times, resection.status == 0, order)
+    values = values_of(est)
+    if values is None:
+        # traced: the readout used is the estimate where the record tells it (decided when the
+        # program runs), 0 elsewhere; its derivative is the estimate's
+        used = jnp.where(est.use, est.readout, 0.0)
+        corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
+                          passes=passes, opts=opts, progress=progress)
+        return smoothed(dataclasses.replace(corr, estimated=True, estimate=est.readout,
+                                            sigma=est.sigma))
+    ok = bool(values.ok)
+    estimate, sigma = (float(values.readout), float(values.sigma)) if ok else (None, None)
+    told = f"estimated {1e3 * float(values.readout):.2f} +- {1e3 * float(values.sigma):.2f} ms"
     notes = ()
-    if ok and abs(estimate) > SIGNIFICANT * sigma:
-        warning, used = None, estimate
+    if bool(values.use):
+        warning, used = None, est.readout
         if estimate < 0:  # the shear of rows read bottom to top
             notes = (f"the readout time, {told}, is negative: the rows are read bottom to top "
                      f"(a camera upside down?), each frame's time taken as its bottom row's; "
@@ -598,22 +616,66 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
                                         warnings=notes if warning is None else (warning,)))
 
 
+class _Estimate(eqx.Module):
+    """The readout estimate as its decision step returns it: the estimate and its sigma (s),
+    whether it exists (``ok``) and whether the record tells it from 0 (``use``: more than
+    :data:`SIGNIFICANT` sigma)."""
+
+    readout: Array
+    sigma: Array
+    ok: Array
+    use: Array
+
+    @classmethod
+    def like(cls) -> _Estimate:
+        f, b = jax.ShapeDtypeStruct((), np.float64), jax.ShapeDtypeStruct((), bool)
+        return cls(readout=f, sigma=f, ok=b, use=b)
+
+
+def _estimated(camera, X, xy, R, t, times, valid, order) -> _Estimate:
+    """The readout estimated from the record (:func:`estimate_readout`, on the host) and
+    carrying its derivative: the implicit function theorem at the profile cost's minimum
+    (its gradient, ``sum_k J_rho^T r_k`` at each frame's re-solved pose, and that gradient's
+    derivative in ``rho``)."""
+    def step(camera, X, xy, R, t, valid):
+        est = estimate_readout(camera, X, xy, R, t, times, valid=valid, order=order)
+        ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
+        return _Estimate(readout=np.float64(est.readout), sigma=np.float64(est.sigma),
+                         ok=np.bool_(ok),
+                         use=np.bool_(ok and abs(est.readout) > SIGNIFICANT * est.sigma))
+
+    est = decide(step, _Estimate.like(), camera, X, xy, R, t, valid)
+    theta = (camera, jnp.asarray(X, float), jnp.asarray(xy, float), jnp.asarray(R),
+             jnp.asarray(t), jnp.asarray(valid))
+    gradient = functools.partial(_profile_gradient, times=np.asarray(times), order=order)
+    rho = at_minimum(gradient, None, jnp.reshape(est.readout, (1,)), theta)[0]
+    return eqx.tree_at(lambda e: e.readout, est, rho)
+
+
+def _profile_gradient(rho, theta, *, times, order):
+    """``dC/drho`` of the profile cost at ``rho (1,)``: the frames' poses re-solved there
+    (:func:`rs_resect`), ``2 sum_k J_rho^T r_k`` over the frames that count."""
+    camera, X, xy, R, t, valid = theta
+    res = rs_resect(camera, X, xy, R, t, times, rho[0], valid=valid, order=order)
+    ob = _inputs(X, xy)
+    g, _ = _schur_all(camera, _Moving.of(res), ob, rho[0])
+    ok = (jnp.sum(ob.w, -1) >= 3) & valid
+    return jnp.reshape(2.0 * jnp.sum(jnp.where(ok, g, 0.0)), (1,))
+
+
 def _fit_pixels(xy, resection):
     """The pixels the rolling-shutter solve fits: without the global-shutter adjustment's
     outliers, flagged (or, with a robust loss, rejected).  On a 320x180 record with 5 % of its
     points flagged (a 0.55 px RMS tracker) they took the readout's sigma0 from 0.05 to 0.37 px
     and its sigma from 2.7 to 15 ms; the shear itself (at most ~1.5 px over the frame) rarely
     passes the flag's 1 px floor."""
-    return np.where(np.asarray(resection.outliers)[..., None], np.nan, xy)
+    return jnp.where(resection.outliers[..., None], jnp.nan, xy)
 
 
 def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes, opts,
                velocity=None, progress=None) -> Correction:
     """:func:`correct_resection` at a known readout (``velocity``: an external one)."""
-    from ..status import Status
-    from .solve import resect
-
-    status = np.asarray(resection.status)
+    status = resection.status
     valid = status == Status.OK
     refine = valid | (status == Status.POOR_FIT)
     source = ("the neighbouring frames (central differences, two passes)"
@@ -623,16 +685,19 @@ def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes
     rs = rs_resect(camera, X, _fit_pixels(xy, resection), resection.R,
                    resection.t, times, readout, valid=valid, refine=refine, passes=passes,
                    order=order, velocity=velocity)
-    if readout:
-        moved = np.asarray(deshear(camera, X, xy, rs))
-        shift = np.abs(moved - xy)
-        shift = float(np.max(shift[np.isfinite(shift)])) if np.isfinite(shift).any() else 0.0
+    known = values_of(readout)
+    if known is None or known != 0:
+        moved = deshear(camera, X, xy, rs)
+        shift = jnp.abs(moved - xy)
+        shift = jnp.max(jnp.where(jnp.isfinite(shift), shift, 0.0))
         again = resect(camera, X, moved, progress=progress, fix=opts["fix"],
                        robust=opts["robust"], sigma_px=opts["sigma_px"],
                        options=opts["options"])
     else:  # a global shutter: nothing moves, nothing to solve again
         again, moved, shift = resection, xy, 0.0
-    return Correction(resection=again, image_points=moved, rolling=rs, readout=float(readout),
+    if all_known((moved, shift, readout)):
+        moved, shift, readout = np.asarray(moved), float(shift), float(readout)
+    return Correction(resection=again, image_points=moved, rolling=rs, readout=readout,
                       order=int(order), velocity=source, max_shift_px=shift,
                       solve_options=opts)
 
@@ -652,8 +717,6 @@ def smooth_corrected(camera: Camera, object_points, image_points, resection, cor
     ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother; the
     repeated per-frame solve uses the correction's own ``solve_options``.
     """
-    from ..smoothing import advancing_times, smooth_resection
-
     def smooth(pixels, res, report):
         return smooth_resection(camera, object_points, pixels, res, fps=fps, prior=prior,
                                 times=times, robust=robust, sigma_px=sigma_px,
@@ -681,7 +744,7 @@ def _again(camera, object_points, image_points, resection, times, correction: Co
     ``smoothed`` trajectory's velocity and acceleration (at the frames' times ``steps``); it
     keeps ``correction``'s readout estimate and warnings."""
     vel = trajectory_derivatives(smoothed.R, smoothed.t, steps, smoothed.valid, order=2)
-    again = _corrected(camera, object_points, np.asarray(image_points, float), resection,
+    again = _corrected(camera, object_points, jnp.asarray(image_points, float), resection,
                        np.asarray(times, float), correction.readout, order=2, passes=1,
                        opts=correction.solve_options, velocity=vel)
     return dataclasses.replace(again, estimated=correction.estimated,

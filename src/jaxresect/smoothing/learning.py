@@ -37,14 +37,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from jax.flatten_util import ravel_pytree
 
 from .._numerics import linalg as _la
+from .._numerics.implicit import at_minimum
 from .._runtime import compile as _compile
 from .._runtime import exported as _exported
 from . import kalman as kal
 from .priors import AbstractPrior, DampedOscillator
 
-__all__ = ["Spectrum", "periodogram", "spectral_density", "whittle", "learn", "LearnInfo"]
+__all__ = ["Spectrum", "periodogram", "spectral_density", "whittle", "fit", "learned", "Fitted",
+           "LearnInfo"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,51 +90,46 @@ class Spectrum(eqx.Module):
     n: jax.Array
 
 
-def _gap_weights(valid: np.ndarray):
+def _gap_weights(valid):
     """Linear interpolation over the gaps of a series as ``(i0, i1, a)``: the filled series is
-    ``(1 - a) y[i0] + a y[i1]`` (``np.interp``'s: constant beyond the ends), for NumPy and
-    JAX (traced) series alike."""
-    idx = np.flatnonzero(valid)
-    t = np.arange(len(valid))
-    p = np.searchsorted(idx, t)
-    i0 = idx[np.clip(p - 1, 0, idx.size - 1)]
-    i1 = idx[np.clip(p, 0, idx.size - 1)]
-    i0 = np.where(p == 0, i1, i0)
+    ``(1 - a) y[i0] + a y[i1]`` (``np.interp``'s: constant beyond the ends).  ``valid`` may
+    be traced (a decision of the solve): the indices come from running maxima and minima."""
+    valid = jnp.asarray(valid, bool)
+    F = valid.shape[0]
+    t = jnp.arange(F)
+    before = jax.lax.cummax(jnp.where(valid, t, -1))                  # last valid <= t
+    after = jax.lax.cummin(jnp.where(valid, t, F), reverse=True)      # first valid >= t
+    i0 = jnp.where(before < 0, after, before)
+    i1 = jnp.where(after >= F, i0, after)
+    i0 = jnp.clip(i0, 0, F - 1)
+    i1 = jnp.clip(i1, 0, F - 1)
     span = i1 - i0
-    a = np.where(span > 0, (t - i0) / np.maximum(span, 1), 0.0)
+    a = jnp.where(span > 0, (t - i0) / jnp.maximum(span, 1), 0.0)
     return i0, i1, a
 
 
-def _fill_gaps(y, valid: np.ndarray):
-    if np.all(valid):
-        return y
-    i0, i1, a = _gap_weights(np.asarray(valid, bool))
+def _fill_gaps(y, valid):
+    i0, i1, a = _gap_weights(valid)
     return (1.0 - a)[:, None] * y[i0] + a[:, None] * y[i1]
 
 
 def periodogram(y, valid: np.ndarray, d: int, bins: int = N_BINS) -> Spectrum:
     """Binned cross-periodogram of the ``d``-times differenced series ``y (F, 6)`` (gaps
-    filled by linear interpolation).  ``y`` may be a JAX array, traced (the spectrum is then
-    differentiable with respect to it: see :mod:`jaxresect._smooth_gradients`)."""
-    xp = jnp if isinstance(y, jax.Array) else np
-    y = y if xp is jnp else np.asarray(y, float)
-    x = xp.diff(_fill_gaps(y, np.asarray(valid, bool)), n=d, axis=0)
+    filled by linear interpolation), differentiable with respect to ``y`` (JAX; ``y`` and
+    ``valid`` may be traced)."""
+    x = jnp.diff(_fill_gaps(jnp.asarray(y, float), valid), n=d, axis=0)
     N = x.shape[0]
     M = (N - 1) // 2
     if M < 1:
         raise ValueError(f"argument 'image_points': {N + d} frames are too few to learn a prior")
-    Y = xp.fft.fft(x, axis=0)[1:M + 1]
+    Y = jnp.fft.fft(x, axis=0)[1:M + 1]
     edges = np.unique(np.round(np.geomspace(1, M + 1, bins + 1)).astype(int))
     edges[0], edges[-1] = 1, M + 1
     j = np.arange(1, M + 1)
     which = np.searchsorted(edges, j, side="right") - 1
     K = len(edges) - 1
     cross = (Y.real[:, :, None] * Y.real[:, None, :] + Y.imag[:, :, None] * Y.imag[:, None, :])
-    if xp is jnp:
-        P = jax.ops.segment_sum(cross / N, jnp.asarray(which), num_segments=bins)
-    else:
-        P = np.zeros((bins, 6, 6))
-        np.add.at(P, which, cross / N)
+    P = jax.ops.segment_sum(cross / N, jnp.asarray(which), num_segments=bins)
     count = np.zeros(bins)
     np.add.at(count, which, 1.0)
     omega = np.full(bins, np.pi / 2)
@@ -272,7 +270,8 @@ def _pack(prior: AbstractPrior):
 def _unpack(prior: AbstractPrior, u):
     out = prior
     for n, v in u.items():
-        out = eqx.tree_at(lambda p, n=n: getattr(p, n), out, jnp.exp(jnp.clip(v, -40.0, 40.0)))
+        out = eqx.tree_at(lambda p, n=n: getattr(p, n), out, jnp.exp(jnp.clip(v, -40.0, 40.0)),
+                          is_leaf=lambda x: x is None)
     return out
 
 
@@ -305,14 +304,36 @@ def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps):
         fn(sol.value, None)
 
 
-def _on_host(u: dict) -> dict:
-    """Concrete parameters as NumPy values (traced ones as they are)."""
-    return {k: v if isinstance(v, jax.core.Tracer) else np.asarray(v) for k, v in u.items()}
+class Fitted(eqx.Module):
+    """The prior's learning as its decision step returns it: the free parameters' logarithms
+    at the optimum (``u``) and how the fit went."""
+
+    u: dict
+    """Free parameter name -> its logarithm at the optimum (``prior.parameter_shape``)."""
+    steps: jax.Array
+    """BFGS iterations (both stages together for ``"evidence"``)."""
+    converged: jax.Array
+    objective: jax.Array
+
+    @classmethod
+    def like(cls, prior: AbstractPrior) -> Fitted:
+        """The decision's shapes and dtypes for ``prior`` (its free parameters)."""
+        return cls(u={n: jax.ShapeDtypeStruct(prior.parameter_shape(n), np.float64)
+                      for n in prior.free},
+                   steps=jax.ShapeDtypeStruct((), np.int32),
+                   converged=jax.ShapeDtypeStruct((), bool),
+                   objective=jax.ShapeDtypeStruct((), np.float64))
+
+    def info(self, method: str) -> LearnInfo:
+        """The fit as :class:`LearnInfo` (concrete values: an eager call)."""
+        return LearnInfo(method, int(self.steps), bool(self.converged), float(self.objective))
 
 
-def learn(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle", L=None, nu=None,
-          used=None, steps=None, rtol: float = 1e-6, atol: float = 1e-6, max_steps: int = 256):
-    """Fit the free parameters of ``prior`` to the pose series.
+def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle", L=None,
+        nu=None, used=None, steps=None, rtol: float = 1e-6, atol: float = 1e-6,
+        max_steps: int = 256) -> Fitted:
+    """The decision step of the prior's learning (NumPy in, on the host): the free parameters
+    of ``prior`` fitted to the pose series.
 
     Args:
         prior: the prior; ``None`` parameters are initialised from the data, given ones are
@@ -321,7 +342,7 @@ def learn(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittl
         R: ``(6, 6)`` mean measurement covariance of ``y`` (for ``"whittle"``).
         dt: frame interval, seconds (the nominal one when ``steps`` are given).
         method: ``"whittle"`` or ``"evidence"`` (then ``L, nu`` — the whitened measurements of
-            :mod:`jaxresect._kalman` — are needed).
+            :mod:`jaxresect.smoothing.kalman` — are needed).
         steps: ``(F,)`` (or longer, padded) intervals from each frame to the next, when the
             frames are not evenly spaced.  Whittle's likelihood needs a uniform series: when
             every interval is a whole number of ``dt`` (dropped frames), the series is placed
@@ -330,29 +351,53 @@ def learn(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittl
             intervals exactly.
 
     Returns:
-        ``(prior, LearnInfo)``.
+        :class:`Fitted` (:func:`learned` turns it into the prior, with its derivative).
     """
-    if method not in ("whittle", "evidence"):
-        raise ValueError(f"argument 'learn': expected True, False, 'whittle' or 'evidence', got "
-                         f"{method!r}")
-    measured = np.asarray(valid)
-    y, valid = gridded(np.asarray(y), measured, steps, dt)
-    prior = initial_values(prior, y, valid, R, dt)
-    if not prior.free:
-        return prior, LearnInfo("none", 0, True, float("nan"))
-    spec = periodogram(y, valid, prior.differences)
-    u, n, ok, obj = _fit_whittle(prior, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
-    # the fitted parameters by value (a kept program's outputs are committed to its device,
-    # and the smoother's sharded solve takes them beside arrays on every device)
-    fitted = _unpack(prior, _on_host(u))
+    measured = np.asarray(valid, bool)
+    yg, vg = gridded(np.asarray(y, float), measured, steps, dt)
+    start = initial_values(prior, yg, vg, R, dt)
+    if not start.free:
+        return Fitted(u={}, steps=np.int32(0), converged=np.bool_(True),
+                      objective=np.float64(np.nan))
+    spec = periodogram(yg, vg, start.differences)
+    u, n, ok, obj = _fit_whittle(start, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
     n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
+        fitted = _unpack(start, {k: np.asarray(v) for k, v in u.items()})
         used = jnp.asarray(measured) if used is None else used
         u, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
                                        rtol, atol, max_steps)
-        fitted = _unpack(fitted, _on_host(u))
         n, ok, obj = n + int(n2), bool(ok), float(obj)
-    return fitted, LearnInfo(method, n, ok, obj)
+    return Fitted(u={k: np.asarray(v) for k, v in u.items()}, steps=np.int32(n),
+                  converged=np.bool_(ok), objective=np.float64(obj))
+
+
+def learned(prior: AbstractPrior, fitted: Fitted, y, valid, R, dt: float, *, method: str,
+            steps=None) -> AbstractPrior:
+    """The learned prior: ``prior`` with its free parameters at the fit (``fitted``, the
+    decision of :func:`fit`), carrying their response to the data.
+
+    With Whittle's likelihood the optimum ``u*`` moves with the pose series ``y`` and its
+    covariance ``R``: the implicit function theorem there
+    (:func:`jaxresect._numerics.implicit.at_minimum`, the gradient of Whittle's objective in
+    ``u``).  With ``"evidence"`` the learned prior is held at its fitted value (the derivative
+    of the MAP trajectory under that prior).
+    """
+    if not prior.free:
+        return prior
+    u, unravel = ravel_pytree(fitted.u)
+    if method != "whittle":
+        return _unpack(prior, unravel(jax.lax.stop_gradient(u)))
+    yg, vg = gridded(y, valid, steps, dt)
+
+    # everything the optimum depends on passes through ``theta`` (a custom_jvp's rule must not
+    # close over traced values)
+    def gradient(uu, theta):
+        yy, RR, vv, pp = theta
+        spec = periodogram(yy, vv, pp.differences)
+        return jax.grad(lambda v: whittle(_unpack(pp, unravel(v)), spec, RR, dt))(uu)
+
+    return _unpack(prior, unravel(at_minimum(gradient, None, u, (yg, R, vg, prior))))
 
 
 MAX_GRID_GAP = 64
@@ -366,7 +411,7 @@ def gridded(y, valid, steps, dt: float):
     """``(y, valid)`` on the uniform grid of ``dt`` when every interval in ``steps`` is a whole
     number of ``dt`` (to a quarter of one; dropped frames), the missing samples unmeasured
     (at most :data:`MAX_GRID_GAP` per gap, and the grid at most four times the frames);
-    else (or ``steps`` None) as given.  ``y`` may be a JAX array (traced)."""
+    else (or ``steps`` None) as given.  ``y`` and ``valid`` may be JAX arrays (traced)."""
     if steps is None:
         return y, valid
     F = len(y)
@@ -381,10 +426,11 @@ def gridded(y, valid, steps, dt: float):
     if k.sum() > 4 * F:
         return y, valid
     at = np.concatenate([[0], np.cumsum(k)]).astype(int)
-    vg = np.zeros(at[-1] + 1, bool)
-    vg[at] = valid
-    if isinstance(y, jax.Array):
-        return jnp.zeros((at[-1] + 1,) + y.shape[1:], y.dtype).at[at].set(y), vg
-    yg = np.zeros((at[-1] + 1,) + y.shape[1:], y.dtype)
-    yg[at] = y
-    return yg, vg
+    if isinstance(y, np.ndarray) and isinstance(valid, np.ndarray):   # the decision step's
+        vg = np.zeros(at[-1] + 1, bool)
+        vg[at] = valid
+        yg = np.zeros((at[-1] + 1,) + y.shape[1:], y.dtype)
+        yg[at] = y
+        return yg, vg
+    vg = jnp.zeros(at[-1] + 1, bool).at[at].set(valid)
+    return jnp.zeros((at[-1] + 1,) + y.shape[1:], y.dtype).at[at].set(y), vg

@@ -8,7 +8,6 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float
 
@@ -154,87 +153,66 @@ def _chart_of(R, t, valid, pivot):
     return mean_chart(R, t, valid, pivot)
 
 
-@_compile.jit
-def _from_pose(chart: Chart, R, t):
-    return jax.vmap(chart.from_pose)(R, t)
-
-
 # ----------------------------------------------------------------- a record and its windows
 def record_data(camera: Camera, points, pixels, weights, used, sigma, *, distorted: bool,
                 robust: str | None, robust_scale: float) -> _Data:
-    """The whole record's measurement data, unpadded and unplaced: host NumPy (the eager
-    smoother, :class:`~jaxresect.smoothing._windows._Record`) or JAX (the tangent program,
-    :mod:`jaxresect._smooth_gradients`).  ``pixels (F, n, 2)`` are zeroed where ``weights
-    (F, n)`` (the measurements used) are 0; ``used (F,)``: the frames with a per-frame pose."""
-    xp = np if isinstance(pixels, np.ndarray) and isinstance(weights, np.ndarray) else jnp
-    w = weights > 0 if weights.dtype != bool else weights
-    return _Data(points=points, observed=xp.where(w[..., None], pixels, 0.0),
-                 weights=w.astype(float), used=used, camera=camera, sigma=sigma,
-                 distorted=distorted, robust=robust, robust_scale=float(robust_scale),
-                 shared_points=points.ndim == 2)
+    """The whole record's measurement data, unpadded: ``pixels (F, n, 2)`` zeroed where
+    ``weights (F, n)`` (the measurements used) are 0; ``used (F,)``: the frames with a
+    per-frame pose."""
+    w = jnp.asarray(weights)
+    w = w > 0 if w.dtype != bool else w
+    return _Data(points=jnp.asarray(points, float),
+                 observed=jnp.where(w[..., None], jnp.asarray(pixels, float), 0.0),
+                 weights=w.astype(float), used=jnp.asarray(used, bool), camera=camera,
+                 sigma=jnp.asarray(sigma, float), distorted=distorted, robust=robust,
+                 robust_scale=float(robust_scale), shared_points=jnp.ndim(points) == 2)
 
 
-def start_coordinates(chart: Chart, R, t, used):
-    """``(F, 6)``: each frame's per-frame pose in the chart's coordinates, where the windows'
-    linearisations start; 0 (the chart's centre) where ``used`` is False.  Host arrays give a
-    host answer (computed at the bucketed frame count: one compiled shape per bucket)."""
-    if isinstance(R, np.ndarray):
-        Rc, tc = np.asarray(chart.R_c), np.asarray(chart.t_c)
-        F = R.shape[0]
-        pad = bucket(F) - F
-        u = np.concatenate([np.asarray(used, bool), np.zeros(pad, bool)])
-        Rw = np.concatenate([np.asarray(R, float), np.zeros((pad, 3, 3))])
-        tw = np.concatenate([np.asarray(t, float), np.zeros((pad, 3))])
-        Rw = np.where(u[:, None, None], Rw, Rc)
-        tw = np.where(u[:, None], tw, tc)
-        return np.where(u[:, None], np.asarray(_from_pose(chart, Rw, tw)), 0.0)[:F]
+@_compile.jit
+def _start_coordinates(chart: Chart, R, t, used):
     # frames without a pose stand at the chart's centre, where every derivative is finite (a
     # pose ~180 degrees from a camera's would make the rotation's logarithm singular: NaN
     # times a zero cotangent is still NaN)
     Rc, tc = jax.lax.stop_gradient((chart.R_c, chart.t_c))
-    u = jnp.asarray(used)
-    Rw = jnp.where(u[:, None, None], R, Rc)
-    tw = jnp.where(u[:, None], t, tc)
-    return jnp.where(u[:, None], jax.vmap(chart.from_pose)(Rw, tw), 0.0)
+    Rw = jnp.where(used[:, None, None], R, Rc)
+    tw = jnp.where(used[:, None], t, tc)
+    return jnp.where(used[:, None], jax.vmap(chart.from_pose)(Rw, tw), 0.0)
 
 
-def window_of(data: _Data, z0, a, n_in, size: int, put=None) -> tuple[_Data, Array]:
+def start_coordinates(chart: Chart, R, t, used):
+    """``(F, 6)``: each frame's per-frame pose in the chart's coordinates, where the windows'
+    linearisations start; 0 (the chart's centre) where ``used`` is False (computed at the
+    bucketed frame count: one compiled shape per bucket)."""
+    F = R.shape[0]
+    pad = bucket(F) - F
+    z = _start_coordinates(chart, _padded(jnp.asarray(R, float), pad),
+                           _padded(jnp.asarray(t, float), pad),
+                           _padded(jnp.asarray(used, bool), pad))
+    return z[:F]
+
+
+def _padded(a, pad: int):
+    """``a`` with ``pad`` zero frames after its last."""
+    if pad == 0:
+        return a
+    return jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)], 0)
+
+
+def window_of(data: _Data, z0, a: int, n_in: int, size: int, put=None) -> tuple[_Data, Array]:
     """Frames ``a .. a + n_in - 1`` of a record (``data``, :func:`record_data`; ``z0``,
     :func:`start_coordinates`) as a window of ``size`` frames: its data and start coordinates,
-    the slots past ``n_in`` carrying no weight, not used, at 0.  The one builder of the
-    smoother's windows, two executions:
-
-    * host records (NumPy; ``a``, ``n_in`` ints): sliced and padded on the host, then placed
-      by ``put`` (:func:`jaxresect._frames.placement`), so the devices hold one window;
-    * JAX records (the tangent program; ``a``, ``n_in`` may be traced, inside a ``scan``): a
-      ``dynamic_slice`` of ``size`` frames (a record shorter than ``size`` is padded first).
-    """
+    the slots past ``n_in`` carrying no weight, not used, at 0, placed by ``put``
+    (:func:`jaxresect.smoothing.mesh.placement`: sharded over the devices eagerly)."""
     put = (lambda x: x) if put is None else put
-    if isinstance(data.observed, np.ndarray):
-        a, n_in = int(a), int(n_in)
-        pad = size - n_in
+    pad = size - n_in
 
-        def take(arr):
-            arr = np.asarray(arr)[a:a + n_in]
-            return arr if pad == 0 else np.concatenate(
-                [arr, np.zeros((pad,) + arr.shape[1:], arr.dtype)], 0)
-        inside = np.arange(size) < n_in
-        xp = np
-    else:
-        def take(arr):
-            if arr.shape[0] < size:
-                arr = jnp.concatenate(
-                    [arr, jnp.zeros((size - arr.shape[0],) + arr.shape[1:], arr.dtype)], 0)
-            return jax.lax.dynamic_slice_in_dim(arr, a, size, 0)
-        inside = jnp.arange(size) < n_in
-        xp = jnp
+    def take(arr):
+        return _padded(arr[a:a + n_in], pad)
+    inside = jnp.arange(size) < n_in
     used = take(data.used) & inside
     fields = (take(data.observed), take(data.weights) * inside[:, None], used)
     d = eqx.tree_at(lambda q: (q.observed, q.weights, q.used), data,
                     tuple(put(f) for f in fields))
     if not data.shared_points:
         d = eqx.tree_at(lambda q: q.points, d, put(take(data.points)))
-    elif xp is np:
-        d = eqx.tree_at(lambda q: q.points, d, jnp.asarray(data.points))
-    d = eqx.tree_at(lambda q: q.sigma, d, jnp.asarray(data.sigma))
-    return d, put(xp.where(used[:, None], take(z0), 0.0))
+    return d, put(jnp.where(used[:, None], take(z0), 0.0))

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._runtime.validate import concrete
+from .._runtime.decisions import values_of
 from . import prior_names as _prior_names
 
 __all__ = [
@@ -66,7 +66,7 @@ def _param(name: str, value, shape: tuple[int, ...]):
     except ValueError:
         raise ValueError(f"argument {name!r}: expected a scalar or shape {shape} (one value "
                          f"per DOF surge, sway, heave, roll, pitch, yaw), got {v.shape}") from None
-    c = concrete(v)
+    c = values_of(v)
     if c is not None and not (np.all(np.isfinite(c)) and np.all(c > 0)):
         raise ValueError(f"argument {name!r}: every value must be positive and finite, got {c}")
     return v
@@ -162,6 +162,10 @@ class AbstractPrior(eqx.Module):
         A = jnp.where(over[..., None, None], 0.0, A)
         Q = jnp.where(over[..., None, None], jnp.broadcast_to(P0, Q.shape), Q)
         return A, Q
+
+    def parameter_shape(self, name: str) -> tuple[int, ...]:
+        """The shape of parameter ``name`` (one value per DOF)."""
+        return (6,)
 
     @property
     def is_complete(self) -> bool:
@@ -386,6 +390,9 @@ class DampedOscillator(AbstractPrior):
         self.damping = _param("damping", damping, (c, 6))
         self.sigma = _param("sigma", sigma, (c, 6))
         self.fixed = _check_fixed(type(self), fixed)
+
+    def parameter_shape(self, name: str) -> tuple[int, ...]:
+        return (self.n_components, 6)
 
     @property
     def order(self) -> int:

@@ -7,9 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from .._runtime.decisions import values_of
 from ..io import pose_columns
 from ..motion import Motion, relative_motion
-from ..resection.solve import Resection, _renamed
+from ..resection.result import Resection
+from ..resection.result import renamed as _renamed
 from ..rotations import so3_log_compiled
 from ..status import Status
 from . import learning as lrn
@@ -123,9 +125,12 @@ class Smoothed(eqx.Module):
         (structure coordinates), with standard deviations from the posterior (the reference
         pose counts as exact)."""
         if reference is None:
-            measured = np.flatnonzero((np.asarray(self.status) == Status.OK)
-                                      & ~np.asarray(self.bridged))
-            reference = int(measured[0]) if measured.size else None
+            measured = (self.status == Status.OK) & ~self.bridged
+            known = values_of(measured)
+            if known is None:        # traced: the first measured frame, chosen in the program
+                reference = jnp.argmax(measured)
+            elif known.any():
+                reference = int(np.flatnonzero(known)[0])
         return relative_motion(self.R, self.t, self.pose_covariance, self.status, reference,
                                origin)
 

@@ -3,19 +3,22 @@ learning, one window or many) and :func:`smooth_resection` (the pipeline's)."""
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 
-from .._runtime.validate import concrete
+from .._runtime import compile as _compile
+from .._runtime.config import require_x64
+from .._runtime.decisions import all_known, values_of
 from ..camera import Camera
 from ..io import DEFAULT_FPS
+from ..resection import AdjustmentOptions, Resection, resect
 from ..resection.observations import check_observations
-from ..resection.solve import AdjustmentOptions, Resection, resect
 from ..status import Status
 from .measurement import _chart_of
 from .mesh import placement
-from .priors import AbstractPrior, ConstantVelocity
+from .priors import AbstractPrior, ConstantVelocity, prior_from_name
 from .result import Smoothed, SmoothOptions
-from .windows import _Record, _smooth_whole, _smooth_windows
+from .windows import Record, smooth_whole, smooth_windows
 
 
 def default_prior() -> AbstractPrior:
@@ -98,8 +101,6 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
     Returns:
         A :class:`Smoothed`.
     """
-    from .._runtime.config import require_x64
-
     require_x64("jaxresect.smooth")
     tick = ((lambda done: progress("smooth", done, 4)) if progress is not None
             else (lambda done: None))
@@ -143,18 +144,9 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         raise ValueError(f"argument 'overlap': expected a non-negative integer (frames), got "
                          f"{overlap!r}")
     overlap = int(overlap)
-    from .._eager_derivative import is_traced
-    from .._smooth_gradients import smooth_traced
-
-    if is_traced(camera, object_points, image_points, sigma_px, prior, pivot, visible, init):
-        return smooth_traced(camera, object_points, image_points, visible, dict(
-            fps=fps, times=times, prior=prior, init=init, learn=learn, robust=robust,
-            sigma_px=sigma_px, pivot=pivot, options=opts, resect_options=resect_options,
-            devices=devices, chunk_frames=chunk_frames, overlap=overlap, progress=progress))
-    mesh, put = placement(devices)
     ob = check_observations(camera, object_points, image_points, visible, sigma_px=sigma_px,
                             one_frame=False, min_frames=2)
-    X, x, vis = ob.points, ob.pixels, ob.visible
+    X, x = ob.points, ob.pixels
     F = ob.frames
     fps, steps = _frame_steps(times, F, fps)
     windowed = chunk_frames is not None and chunk_frames < F
@@ -162,49 +154,105 @@ def smooth(camera: Camera, object_points, image_points, visible=None, *,
         raise ValueError("argument 'learn': 'evidence' needs the whole record in one window; "
                          "with chunk_frames use True ('whittle') or False")
 
-    # (1) per-frame resections
+    plan = _Plan(fps=fps, steps=None if steps is None else tuple(float(v) for v in steps),
+                 learn=learn, robust=robust, options=opts, resect_options=resect_options,
+                 devices=None if devices is None else tuple(devices),
+                 windows=(chunk_frames, overlap) if windowed else None)
+    inputs = (camera, X, x, visible, init, sigma_px, pivot, prior)
+    if not all_known(inputs):
+        # traced (jit, vmap, grad): one program, so that a second derivative reuses the first's
+        # trace and compilations
+        return _smooth_traced(*inputs, plan)
+    return _smooth(*inputs, plan, tick)
+
+
+class _Plan:
+    """The static choices of one call (hashable: a traced call's program is cached per plan
+    and shape)."""
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+        self._key = tuple(sorted(kw.items(), key=lambda kv: kv[0]))
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Plan) and self._key == other._key
+
+    @property
+    def step_array(self):
+        return None if self.steps is None else np.asarray(self.steps)
+
+
+def _smooth(camera, X, x, visible, init, sigma_px, pivot, prior, plan: _Plan,
+            tick=lambda done: None) -> Smoothed:
+    """The smoothing solve after :func:`smooth`'s checks: the same code eagerly and traced."""
+    robust, opts = plan.robust, plan.options
+    F = x.shape[0]
+    vis = jnp.all(jnp.isfinite(jnp.asarray(x)), -1)
+    if visible is not None:
+        vis = vis & jnp.broadcast_to(jnp.asarray(visible), vis.shape)
+
+
+    # (1) per-frame resections (their minima decided on the host, the report in JAX)
     if isinstance(init, Resection):
         if init.R.shape[0] != F:
             raise ValueError(f"argument 'init': the Resection has {init.R.shape[0]} frames, the "
                              f"observations {F}")
         raw = init
     else:
-        raw = resect(camera, X, x, visible, robust=robust, init=init, options=resect_options,
-                     devices=devices)
+        raw = resect(camera, X, x, visible, robust=robust, init=init,
+                     options=plan.resect_options, devices=plan.devices)
     tick(1)
-    status_raw = np.asarray(raw.status)
-    valid = status_raw == Status.OK
-    if valid.sum() < 2:
-        raise ValueError(f"argument 'image_points': {int(valid.sum())} frame(s) have a valid "
+    valid = raw.status == Status.OK
+    known = values_of(valid)
+    if known is not None and known.sum() < 2:
+        raise ValueError(f"argument 'image_points': {int(known.sum())} frame(s) have a valid "
                          f"per-frame pose; smoothing needs at least 2")
-    w = vis & valid[:, None]
+    # the measurements: visible targets of the frames with a valid per-frame pose, the
+    # outliers out
+    w = jnp.asarray(vis) & valid[:, None]
     if robust is not None:
-        w = w & ~np.asarray(raw.outliers)
+        w = w & ~raw.outliers
     if sigma_px is None:
-        red = np.asarray(raw.redundancy)[valid]
-        s0 = np.asarray(raw.sigma0)[valid]
-        sigma = float(np.sqrt(np.sum(s0 ** 2 * red) / max(np.sum(red), 1.0)))
-        sigma = sigma if np.isfinite(sigma) and sigma > 0 else 1.0
+        sigma = _pooled_sigma(raw.sigma0, raw.redundancy, valid)
     else:
-        sigma = float(sigma_px)
-        if not np.isfinite(sigma) or sigma <= 0:
+        sigma = jnp.asarray(sigma_px, dtype=float)
+        s = values_of(sigma)
+        if s is not None and not (np.isfinite(s) and s > 0):
             raise ValueError(f"argument 'sigma_px': must be positive, got {sigma_px!r}")
-    if pivot is None:
-        pivot = X.reshape(-1, 3).mean(0)
-    pivot = np.asarray(pivot, dtype=float)
-    if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
+    X = jnp.asarray(X, dtype=float)
+    pivot = X.reshape(-1, 3).mean(0) if pivot is None else jnp.asarray(pivot, dtype=float)
+    p = values_of(pivot)
+    if pivot.shape != (3,) or (p is not None and not np.all(np.isfinite(p))):
         raise ValueError(f"argument 'pivot': expected three finite numbers (m), got {pivot!r}")
 
-    # (2) chart (on the host's default device: the same whatever `devices`) and the record
-    poses = (np.asarray(raw.R), np.asarray(raw.t))
-    chart = _chart_of(*poses, valid, pivot)
-    rec = _Record(camera=camera, points=X, observed=x, weights=w, valid=valid, raw=raw,
-                  poses=poses,
-                  chart=chart, sigma=sigma, robust=robust, options=opts, fps=fps, steps=steps,
-                  mesh=mesh, put=put)
-    if windowed:
-        return _smooth_windows(rec, prior, learn, chunk_frames, overlap, tick)
-    return _smooth_whole(rec, prior, learn, tick)
+    # (2) the chart and the record; eagerly the frames sharded over the devices
+    traced = not all_known((raw, X, x, sigma, pivot, prior, camera))
+    mesh, put = (None, None) if traced else placement(plan.devices)
+    chart = _chart_of(raw.R, raw.t, valid, pivot)
+    rec = Record.of(camera, X, x, w, valid, raw, chart, sigma, robust=robust, options=opts,
+                    fps=plan.fps, steps=plan.step_array, mesh=mesh, put=put)
+    if plan.windows is not None:
+        return smooth_windows(rec, prior, plan.learn, *plan.windows, tick)
+    return smooth_whole(rec, prior, plan.learn, tick)
+
+
+_smooth_traced = _compile.filter_jit(_smooth)
+
+
+
+
+
+@_compile.jit
+def _pooled_sigma(sigma0, redundancy, valid):
+    """The pixel noise of the measurements: the per-frame resections' ``sigma0`` pooled over
+    the valid frames by their redundancy (1 px when none is finite)."""
+    red = jnp.where(valid, redundancy, 0.0)
+    s0 = jnp.where(valid, sigma0, 0.0)
+    sigma = jnp.sqrt(jnp.sum(s0 ** 2 * red) / jnp.maximum(jnp.sum(red), 1.0))
+    return jnp.where(jnp.isfinite(sigma) & (sigma > 0), sigma, 1.0)
 
 
 def _frame_steps(times, F: int, fps: float):
@@ -213,7 +261,7 @@ def _frame_steps(times, F: int, fps: float):
     spaced (then ``fps`` is its rate)."""
     if times is None:
         return fps, None
-    if concrete(times) is None:
+    if not all_known(times):
         raise ValueError("argument 'times': cannot be traced (the smoother has no derivative "
                          "with respect to time); pass the frames' times as numbers")
     t = np.asarray(times, dtype=float)
@@ -250,8 +298,6 @@ def _prior_of(prior):
     if prior is None or (isinstance(prior, str) and prior == "auto"):
         return default_prior()
     if isinstance(prior, str):
-        from .priors import prior_from_name
-
         try:
             return prior_from_name(prior)
         except ValueError as exc:
