@@ -40,8 +40,13 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _machine  # noqa: E402
 from jaxresect.calibration import calibrate  # noqa: E402
-from jaxresect.calibration.adjustment import solve_dense  # noqa: E402
-from jaxresect.calibration.synthetic import render_board, synthetic_views  # noqa: E402
+from jaxresect.calibration.adjustment import BoardViews, residuals_all  # noqa: E402
+from jaxresect.calibration.synthetic import (  # noqa: E402
+    Board,
+    OpenCVCamera,
+    render_board,
+    synthetic_views,
+)
 from jaxresect.calibration.views import detect_views  # noqa: E402
 
 NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
@@ -79,11 +84,21 @@ def speed(out):
     poses = np.array([np.r_[r.ravel(), t.ravel() / L] for r, t in
                       (cv2.solvePnP(o, i, K0, None)[1:] for o, i in zip(obj, img))])
     args = (jnp.asarray(m.pack(np.r_[K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2], np.zeros(5)], s)),
-            jnp.asarray(poses), jnp.asarray(np.stack(obj)), jnp.asarray(np.stack(img)),
-            jnp.ones((40, 54)), s, L)
+            jnp.asarray(poses))
+    bv = BoardViews(points=jnp.asarray(np.stack(obj)), observed=jnp.asarray(np.stack(img)),
+                    weights=jnp.ones((40, 54)), active=jnp.ones(40, bool),
+                    scale=jnp.asarray(s), length=jnp.asarray(L))
     import jax
+    import optimistix as optx
 
-    dense = jax.jit(lambda *a: solve_dense(m, *a))
+    def solve_dense(z0, poses0):
+        """The same problem stacked whole, optimistix's dense Levenberg-Marquardt."""
+        fn = lambda y, _: residuals_all(m, y[0], y[1], bv)  # noqa: E731
+        solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
+        sol = optx.least_squares(fn, solver, (z0, poses0), None, max_steps=300, throw=False)
+        return sol.value, sol.stats["num_steps"]  # arrays only: jit returns no solver state
+
+    dense = jax.jit(solve_dense)
     jax.block_until_ready(dense(*args))
     t_dense = median_time(lambda: jax.block_until_ready(dense(*args)), 3)
     (z, _), dense_steps = dense(*args)
@@ -208,9 +223,10 @@ def _seeds_rendered(out, n_rendered, supersample):
     import tempfile
 
     for seed in range(n_rendered):
-        tv = synthetic_views(np.random.default_rng(200 + seed), n_views=12, K=K, dist=dist,
-                             image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
-        frames = [render_board(9, 6, 0.025, K, dist, (640, 480), tv.rvecs[v], tv.tvecs[v],
+        camera = OpenCVCamera(K, dist, (640, 480))
+        tv = synthetic_views(np.random.default_rng(200 + seed), n_views=12, camera=camera,
+                             noise_px=0.0, max_tilt_deg=50)
+        frames = [render_board(Board(9, 6, 0.025), camera, tv.rvecs[v], tv.tvecs[v],
                                supersample=supersample) for v in range(12)]
         rng = np.random.default_rng(seed)
         frames = [np.clip(f + rng.normal(scale=2.0, size=f.shape), 0, 255).astype(np.uint8)

@@ -24,7 +24,7 @@ import jaxresect
 from jaxresect import io
 from jaxresect.commands.demo import truth_errors
 from jaxresect.motion import DOF_NAMES
-from jaxresect.pipeline import run_pipeline
+from jaxresect.pipeline import RunOptions, SolveOptions, run_pipeline
 from jaxresect.synthetic import JonswapWaves, RegularWaves, default_scene, simulate
 
 jaxresect.configure()  # float64, one CPU device per core, the compilation cache
@@ -37,9 +37,10 @@ def one(name, motion, seconds, smooth, seed, work: Path):
     sim = simulate(scene, motion, seconds=seconds, fps=30.0, seed=seed)
     files = sim.write(work / name / "input")
     origin = [float(v) for v in scene.reference_point]
+    options = RunOptions(seeds=files["seeds"], report=None,
+                         solve=SolveOptions(smooth=smooth, origin=origin))
     res = run_pipeline(files["video"], files["camera"], files["targets"], work / name / "run",
-                       seeds=files["seeds"], smooth=smooth, origin=origin, report=False,
-                       progress=False)
+                       options=options, progress=False)
     truth = io.read_table(files["truth"])
     ref = res.summary["reference_frame"] - res.summary["first_frame"]
     return truth_errors(res.table, truth, ref, origin), res.summary

@@ -108,7 +108,7 @@ def child(scene_names, batches, with_smoother: bool, chunk: int | None) -> dict:
         peer = peer_us(name, K, X, uv)
         for F in batches:
             opts = (jr.AdjustmentOptions() if chunk is None else
-                    jr.AdjustmentOptions(block_size=max(F, 65536), chunk_size=min(F, chunk)))
+                    jr.AdjustmentOptions(chunk_size=min(F, chunk)))
             x = uv[:F]
             t0 = time.perf_counter()
             res = jr.resect(cam, X, x, options=opts)

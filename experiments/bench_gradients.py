@@ -103,8 +103,9 @@ def main():
                      *timed(lambda: jax.grad(s_heave)(X), a.repeats)))
         if a.windows:
             def w_heave(XX):
-                return jr.smooth(cam, XX, uv, fps=30.0, chunk_frames=a.windows,
-                                 overlap=256).motion().values[-1, 2]
+                return jr.smooth(cam, XX, uv, fps=30.0,
+                                 options=jr.SmoothOptions(chunk_frames=a.windows,
+                                                          overlap=256)).motion().values[-1, 2]
 
             suffix = f", windows of {a.windows} + 256"
             rows.append(("smooth forward, eager" + suffix,

@@ -1,6 +1,6 @@
 """Peak memory of jr.resect on a long video: 1,000,000 frames x 12 targets (issue 9).
 
-The frames are solved block by block (``AdjustmentOptions.block_size``), so the working memory
+The frames are solved chunk by chunk into host buffers, so the working memory
 does not grow with the video's length; what grows is the result itself (poses, covariances,
 residuals).  Prints the peak resident set size of this process and the bytes per frame.
 

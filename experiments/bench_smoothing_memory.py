@@ -117,7 +117,8 @@ def one(F, chunk, overlap):
     reset = _reset_peak()
     before = _status_kb("VmRSS")
     t0 = time.perf_counter()
-    sm = jr.smooth(cam, X, uv, fps=30.0, init=raw, chunk_frames=chunk, overlap=overlap)
+    sm = jr.smooth(cam, X, uv, fps=30.0, init=raw, options=jr.SmoothOptions(chunk_frames=chunk,
+                                                                            overlap=overlap))
     jax.block_until_ready(sm.R)
     t_smooth = time.perf_counter() - t0
     peak_smooth = _status_kb("VmHWM") if reset else float("nan")
@@ -138,9 +139,10 @@ def compare(F, chunk, overlap):
 
     cam, X, uv = scene(F, seed=1)
     full = jr.smooth(cam, X, uv, fps=30.0)
-    win = jr.smooth(cam, X, uv, fps=30.0, init=full.raw, chunk_frames=chunk, overlap=overlap)
-    fixed = jr.smooth(cam, X, uv, fps=30.0, init=full.raw, prior=full.prior, learn=False,
-                      chunk_frames=chunk, overlap=overlap)
+    win = jr.smooth(cam, X, uv, fps=30.0, init=full.raw,
+                    options=jr.SmoothOptions(chunk_frames=chunk, overlap=overlap))
+    fixed = jr.smooth(cam, X, uv, fps=30.0, init=full.raw, prior=full.prior,
+                      options=jr.SmoothOptions(learn=False, chunk_frames=chunk, overlap=overlap))
     sig = np.asarray(full.sigmas)
     out = {}
     for name, sm in (("learned", win), ("fixed prior", fixed)):

@@ -4,13 +4,16 @@ A. Rolling shutter.  The demo pontoon (1280x720, f = 1400 px, ~8.5 m away) heavi
    0.3 m/s peak velocity (plus small surge, sway, roll, pitch, yaw), 30 fps, 25 ms readout,
    10 s.  The 6DOF RMS error against the truth (pose at each frame's top-row time) of:
    the global-shutter model (``jr.resect``) on the rolling-shutter record; the rolling-shutter
-   model (:func:`jaxresect.rolling_shutter.rs_resect`, velocity from the neighbouring frames,
+   model (:func:`jaxresect.resection.rolling_shutter.rs_resect`, velocity from the neighbouring
+   frames,
    one and two passes) with the true readout and with the readout estimated from the record
-   (:func:`~jaxresect.rolling_shutter.estimate_readout`); what ``resect``/``run --readout``
-   do (:func:`~jaxresect.rolling_shutter.correct_resection`: the per-frame adjustment of the
+   (:func:`~jaxresect.resection.rolling_shutter.estimate_readout`); what ``resect``/``run
+   --readout``
+   do (:func:`~jaxresect.resection.rolling_shutter.correct_resection`: the per-frame adjustment of
+   the
    pixels moved to each frame's time), per frame and smoothed (once, and as ``run`` does,
-   :func:`~jaxresect.rolling_shutter.smooth_corrected`); the same after the targets'
-   eccentricity correction (:mod:`jaxresect.eccentricity`, the circles known); and the
+   :func:`~jaxresect.resection.rolling_shutter.smooth_corrected`); the same after the targets'
+   eccentricity correction (:mod:`jaxresect.resection.eccentricity`, the circles known); and the
    global-shutter model
    on the same scene recorded with a global shutter, per frame and smoothed.
    ``--mode rendered`` renders both videos and tracks them (the tracker's own errors
@@ -44,6 +47,7 @@ import numpy as np
 import jaxresect as jr
 from jaxresect.resection.eccentricity import TargetCircles, correct_eccentricity
 from jaxresect.resection.rolling_shutter import (
+    ShutterOptions,
     correct_resection,
     estimate_readout,
     rs_resect,
@@ -123,12 +127,14 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     timings = {}
     for passes in (1, 2):
         t0 = time.perf_counter()
-        rs = rs_resect(sc.camera, X, xy, gs.R, gs.t, sim.time, READOUT, valid=ok, passes=passes)
+        rs = rs_resect(sc.camera, X, xy, (gs.R, gs.t), sim.time, READOUT, valid=ok,
+                       options=ShutterOptions(passes=passes))
         rs.R.block_until_ready()
         timings[passes] = time.perf_counter() - t0
         out[f"rolling-shutter model, true readout, {passes} pass(es)"] = errors(
             so3_log(rs.R), rs.t, sim, ok)
-    rs2 = rs_resect(sc.camera, X, xy, gs.R, gs.t, sim.time, READOUT, valid=ok, order=2)
+    rs2 = rs_resect(sc.camera, X, xy, (gs.R, gs.t), sim.time, READOUT, valid=ok,
+                    options=ShutterOptions(order=2))
     out["rolling-shutter model, true readout, 2nd order (acceleration), 2 passes"] = errors(
         so3_log(rs2.R), rs2.t, sim, ok)
     try:  # velocity from the smoothed (global-shutter) trajectory instead of the neighbours
@@ -137,18 +143,19 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
 
         sm = smoothing.smooth_resection(sc.camera, X, xy, gs, fps=FPS, times=sim.time)
         vel = pose_velocity(sm.R, sm.t, sim.time)
-        rs3 = rs_resect(sc.camera, X, xy, gs.R, gs.t, sim.time, READOUT, valid=ok,
+        rs3 = rs_resect(sc.camera, X, xy, (gs.R, gs.t), sim.time, READOUT, valid=ok,
                         velocity=vel)
         out["rolling-shutter model, true readout, velocity of the smoothed trajectory"] = \
             errors(so3_log(rs3.R), rs3.t, sim, ok)
     except Exception as exc:  # the smoother is being rewritten by the lead
         print(f"smoothed-velocity variant skipped: {exc}")
     t0 = time.perf_counter()
-    est = estimate_readout(sc.camera, X, xy, gs.R, gs.t, sim.time, valid=ok)
+    est = estimate_readout(sc.camera, X, xy, (gs.R, gs.t), sim.time, valid=ok)
     t_est = time.perf_counter() - t0
     out["rolling-shutter model, estimated readout"] = errors(so3_log(est.result.R),
                                                              est.result.t, sim, ok)
-    est2 = estimate_readout(sc.camera, X, xy, gs.R, gs.t, sim.time, valid=ok, order=2)
+    est2 = estimate_readout(sc.camera, X, xy, (gs.R, gs.t), sim.time, valid=ok,
+                    options=ShutterOptions(order=2))
     out["rolling-shutter model, estimated readout, 2nd order"] = errors(
         so3_log(est2.result.R), est2.result.t, sim, ok)
     sim_g, Xg, xyg = sims["gs"]
@@ -176,7 +183,7 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
         sm_ = smoothing.smooth_resection(sc.camera, Xs, xys, rs_, fps=FPS, times=sim_s.time)
         out[label] = errors(*sm_.to_opencv(), sim_s, np.asarray(rs_.status) == 0)
     for label, c_ in ((SM_RUN, corr), (SM_RUN + ", --readout estimate", corr_e)):
-        sm_, again = smooth_corrected(sc.camera, X, xy, gs, c_, sim.time, fps=FPS)
+        sm_, again = smooth_corrected(sc.camera, X, xy, c_, sim.time, fps=FPS)
         out[label] = errors(*sm_.to_opencv(), sim, ok)
         if c_ is corr:  # its per-frame solve with the smoothed trajectory's derivatives
             out[PF_SMD] = errors(*again.resection.to_opencv(), sim, ok)
@@ -189,12 +196,11 @@ def rolling_shutter(mode: str, seconds: float, work: Path, lines: list[str]):
     out[ECC_GS] = errors(*ecc.resection.to_opencv(), sim, ok)
     out[ECC_RS] = errors(*corr_x.resection.to_opencv(), sim, ok)
     out[ECC_REC] = errors(*ecc_g.resection.to_opencv(), sim_g, np.asarray(g2.status) == 0)
-    sm_, again = smooth_corrected(sc.camera, X, ecc.image_points, ecc.resection, corr_x,
-                                  sim.time, fps=FPS)
+    sm_, again = smooth_corrected(sc.camera, X, ecc.image_points, corr_x, sim.time, fps=FPS)
     out[ECC_RS_SM] = errors(*sm_.to_opencv(), sim, ok)
     out[ECC_PF_SMD] = errors(*again.resection.to_opencv(), sim, ok)
-    corr_s = correct_resection(sc.camera, X, ecc.image_points, ecc.resection, sim.time,
-                               READOUT, derivatives="smoothed")
+    corr_s = correct_resection(sc.camera, X, ecc.image_points, ecc.resection, sim.time, READOUT,
+                               options=ShutterOptions(derivatives="smoothed"))
     out[ECC_API_SMD] = errors(*corr_s.resection.to_opencv(), sim, ok)
     sm_ = smoothing.smooth_resection(sc.camera, Xg, ecc_g.image_points, ecc_g.resection,
                                      fps=FPS, times=sim_g.time)

@@ -74,8 +74,8 @@ def run(layout, draws, frames, seed=0):
     res = jr.resect(cam, X, obs)
     assert np.all(np.asarray(res.status) == 0)
     t0 = time.perf_counter()
-    b = uncertainty_budget(cam, X, obs, res, intrinsics_cov=cov_theta,
-                           intrinsics_names=cal.names, target_sigmas=s_xyz, reference=0)
+    b = uncertainty_budget(cam, X, obs, res, intrinsics_cov=(cal.names, cov_theta),
+                           target_sigmas=s_xyz, reference=0)
     t_budget = time.perf_counter() - t0
 
     theta = np.r_[cal.values]

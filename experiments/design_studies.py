@@ -109,7 +109,8 @@ def study_mc(quick):
     rows = []
     for k, (label, pts, rv, tv, s, interior) in enumerate(points):
         t0 = time.perf_counter()
-        mc = design.monte_carlo(cam, pts, rv, tv, s, N, seed=10 + k, interior=interior)
+        mc = design.monte_carlo(cam, pts, rv, tv, s, N, seed=10 + k,
+                                estimation=design.Estimation(interior=interior))
         dt = time.perf_counter() - t0
         r = {"label": label, "n_trials": mc.n_trials, "n_valid": mc.n_valid,
              "sigma_px": s, "interior": interior, "seconds": dt,
@@ -341,7 +342,7 @@ def _layout_sigmas(cam, X, R, t, free):
     def one(Xb):
         vis = design.visibility(cam, Xb, R[None], t[None], margin_px=0.0)[0]
         p = design.predict(cam, Xb, R, t, 1.0, visible=vis.astype(float),
-                           interior="free" if free else "fixed")
+                           estimation=design.Estimation(interior="free" if free else "fixed"))
         return p.sigmas[0], p.regular[0], jnp.sum(vis)
 
     return jax.lax.map(one, X)
@@ -487,7 +488,8 @@ def study_optimiser(quick):
     rows, figs = [], []
     for k, (label, X) in enumerate(cases.items()):
         t_start = time.perf_counter()
-        lay = design.optimise_layout(cam, regions, R, t, 1.0, points=X, options=opts)
+        lay = design.optimise_layout(cam, regions, R, t, 1.0, targets=design.Targets(X),
+                                     options=opts)
         dt = time.perf_counter() - t_start
         P = np.asarray(lay.points)
         s_before = np.asarray(design.predict(cam, X, R, t, 1.0).sigmas).max(0)
@@ -502,7 +504,8 @@ def study_optimiser(quick):
         figs.append(_save_fig(plot_layouts(cam, R0, t0, X, P, s_before, s_after, regions),
                               f"design_layout_{tag}.png"))
         if k == 0:
-            pmap = design.placement_map(cam, regions, R, t, 1.0, points=P, options=opts)
+            pmap = design.placement_map(cam, regions, R, t, 1.0, targets=design.Targets(P),
+                                        options=opts)
             figs.append(_save_fig(plot_placement_map(cam, R0, t0, pmap, P, regions),
                                   "design_placement_map.png"))
             N = 2000 if quick else 10_000

@@ -56,7 +56,8 @@ def main():
     F = len(obs.frames)
     bounds = np.linspace(0, F, args.num_processes + 1).astype(int)
     lo, hi = bounds[args.process_id], bounds[args.process_id + 1]
-    res = jr.resect(cam, X, obs.xy[lo:hi], devices=jax.local_devices())
+    res = jr.resect(cam, X, obs.xy[lo:hi],
+                    options=jr.AdjustmentOptions(devices=jax.local_devices()))
 
     # the reference pose: process 0's first valid frame, shared through a file next to --out
     out = Path(args.out)

@@ -6,7 +6,7 @@ machine; a device count chosen through ``XLA_FLAGS`` is kept).
 
 The suite is compile-bound, so it asks XLA's CPU compiler for quicker compiles (``XLA_FLAGS``,
 see :data:`SUITE_XLA_FLAGS`): the classic emitters in every program (jaxresect's own programs
-use them already, ``jaxresect._compile``; this extends them to the tests' ``jax.jit`` and
+use them already, ``jaxresect._runtime.compile``; this extends them to the tests' ``jax.jit`` and
 ``jax.grad`` programs), and no LLVM optimisation in the fresh interpreters of the traced-gradient
 checks, whose programs are compiled once and run on a few frames.  Both change how XLA compiles,
 not what it computes: no fast-math either way, so the results agree with XLA's defaults to
@@ -50,7 +50,8 @@ def _missing(flags: str) -> str:
 
 
 # XLA ends a process on a flag its jaxlib does not know: each addition is tried first in a
-# short-lived interpreter (jaxresect._config's trial, which imports no JAX here), and a jaxlib
+# short-lived interpreter (jaxresect._runtime.config's trial, which imports no JAX here), and a
+# jaxlib
 # that dropped one runs the suite with its defaults
 _flags_work = functools.cache(lambda flags: _flag_works(flags, None))
 
@@ -71,26 +72,31 @@ os.environ["JAXRESECT_CACHE"] = "0"
 jaxresect.configure(x64=True, cpu_devices=2, cache=False)
 
 
+ONE_BY_ONE = ("test_gradients.py", "test_derivatives.py")
+"""Files whose checks are scheduled one by one (each compiles its own derivative programs, a
+few minutes on one core): the slow tier spreads them over both workers."""
+
+
 def pytest_collection_modifyitems(config, items):
     """Scheduling over the two xdist workers (``--dist loadgroup``): a test file is one group
-    (its module fixtures and compiled solvers stay shared), except test_gradients.py, whose
-    checks each run in a fresh interpreter and so spread over both workers one by one."""
+    (its module fixtures and compiled solvers stay shared), except the :data:`ONE_BY_ONE`
+    files, whose checks spread over both workers one by one."""
     for item in items:
         name = item.path.name
-        group = item.nodeid if name == "test_gradients.py" else name
+        group = item.nodeid if name in ONE_BY_ONE else name
         item.add_marker(pytest.mark.xdist_group(group))
     size = collections.Counter(item.path.name for item in items)
     # the longest first, so that the suite does not end with one worker waiting on the other:
-    # the smoother's gradient checks, then the other gradient checks (each a few minutes on
-    # one core), test_exported.py (three fresh interpreters), then the files, most tests
-    # first; xdist keeps this order (``--no-loadscope-reorder``; its own order, by tests per
-    # group, put the one-test gradient groups last)
-    first = {"test_gradients.py": 0, "test_exported.py": 1}
+    # the smoother's derivative checks, then the other derivative checks, test_exported.py
+    # (three fresh interpreters), then the files, most tests first; xdist keeps this order
+    # (``--no-loadscope-reorder``; its own order, by tests per group, put the one-test groups
+    # last)
+    first = {"test_derivatives.py": 0, "test_gradients.py": 0, "test_exported.py": 1}
 
     def order(it):
         name = it.path.name
-        smooth_gradient = name == "test_gradients.py" and "smooth" in it.name
-        return first.get(name, 2), not smooth_gradient, -size[name], name
+        smooth = name in ONE_BY_ONE and ("smooth" in it.name or "budget" in it.name)
+        return first.get(name, 2), not smooth, -size[name], name
     items.sort(key=order)
 
 

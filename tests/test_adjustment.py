@@ -12,6 +12,7 @@ import numpy as np
 import optimistix as optx
 import pytest
 
+import jaxresect as jr
 from jaxresect._numerics import levenberg_marquardt as lm
 from jaxresect.resection import adjustment as adj
 from jaxresect.status import Status
@@ -39,9 +40,9 @@ def _frame(X, uv, R, t, weights=None):
                         jnp.asarray(w))
 
 
-def _constants(robust_scale=2.0):
+def _constants():
     return adj.Constants(f0=jnp.asarray(F0), aspect=jnp.asarray(K[1, 1] / K[0, 0]),
-                         dist=jnp.asarray(DIST), robust_scale=jnp.asarray(robust_scale))
+                         dist=jnp.asarray(DIST))
 
 
 SETUPS = {
@@ -71,11 +72,11 @@ def test_chain_rule_b_matrix_equals_autodiff_and_finite_differences(name):
     np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-6 * float(jnp.max(jnp.abs(J_ad))))
 
 
-@pytest.mark.parametrize("robust", ["huber", "cauchy"])
+@pytest.mark.parametrize("robust", [jr.Huber(scale=1.5), jr.Cauchy(scale=1.5)])
 def test_robust_normal_equations_equal_autodiff(robust):
     setup = adj.Setup(free=(0, 1, 2, 3, 4, 5), robust=robust)
     X, uv, R, t = _scene(3, noise=3.0)
-    fr, k = _frame(X, uv, R, t), _constants(robust_scale=1.5)
+    fr, k = _frame(X, uv, R, t), _constants()
     y = jnp.asarray(np.random.default_rng(4).normal(0, 0.2, 6))
     normal = adj.system(setup, y, fr, k)
     res = lambda yy: adj.residuals(setup, yy, fr, k, robust=True)  # noqa: E731
@@ -146,6 +147,7 @@ def test_levenberg_marquardt_on_a_quadratic_is_one_gauss_newton_step():
     assert bool(out.converged) and int(out.steps) == 2 and bool(out.finite)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["exterior", "self-calibrating"])
 def test_contraction_stop_ends_at_the_minimum_in_fewer_evaluations(name, monkeypatch):
     # forty frames from starts a few pixels off: the stop on Gauss-Newton's observed rate
@@ -178,7 +180,8 @@ def test_contraction_stop_ends_at_the_minimum_in_fewer_evaluations(name, monkeyp
 
 @pytest.mark.parametrize("n", [4, 6, 12])
 def test_small_factorisations_unrolled_and_in_loops_match_numpy(n):
-    """jaxresect._linalg's Cholesky factor, triangular solves and SPD inverse, written out and
+    """jaxresect._numerics.linalg's Cholesky factor, triangular solves and SPD inverse, written out
+    and
     as ``fori_loop``s (``loop=True``: the smoother's Whittle matrices, the implicit
     derivatives), vmapped over a batch, against NumPy's dense algebra (measured: at most
     3.5e-15 of the largest element, 12x12)."""

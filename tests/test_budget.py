@@ -110,11 +110,11 @@ def test_budget_bad_input(video):
     with pytest.raises(ValueError, match="argument 'reference': frame 2 has no valid pose"):
         uncertainty_budget(cam, X, obs, (res[0], res[1], np.array([0, 0, 4, 0, 0])),
                            reference=2)
-    with pytest.raises(ValueError, match="intrinsics_names"):
-        uncertainty_budget(cam, X, obs, res, intrinsics_names=("fx", "f"),
-                           intrinsics_cov=np.eye(2))
+    with pytest.raises(ValueError, match="argument 'intrinsics_cov': unknown intrinsics"):
+        uncertainty_budget(cam, X, obs, res, intrinsics_cov=(("fx", "f"), np.eye(2)))
 
 
+@pytest.mark.slow
 def test_budget_derivatives_match_central_differences(video):
     """Issue 20: the budget's sigmas are differentiable w.r.t. the targets' survey sigmas, the
     intrinsics' covariance, the targets and the camera (poses held; through a traced jr.resect

@@ -8,7 +8,7 @@ import pytest
 
 import jaxresect as jr
 from jaxresect.calibration import CalibrationOptions, calibrate, read_covariance
-from jaxresect.calibration.synthetic import render_board, synthetic_views
+from jaxresect.calibration.synthetic import Board, OpenCVCamera, render_board, synthetic_views
 from jaxresect.calibration.views import coverage_cells, select_views
 from jaxresect.cli import main
 
@@ -140,6 +140,7 @@ def test_blunder_corner_is_left_out(views, tmp_path):
     fs.release()
 
 
+@pytest.mark.slow
 def test_calibration_derivatives(views):
     """Issue 20: calibrate is differentiable w.r.t. the corners (jacrev == jacfwd), against
     central differences of eager calls (fx, its sigma, the RMS, a board distance); a blunder
@@ -177,7 +178,8 @@ def test_calibration_derivatives(views):
 
     (v, t), (dv, dt) = jax.jvp(by_square, (1.0,), (1.0,))
     # zero at an exact minimum; at the eager one, of the order of its convergence error:
-    # measured 3e-11 (XLA's default CPU emitters), 1.5e-9 (the classic ones, jaxresect._compile)
+    # measured 3e-11 (XLA's default CPU emitters), 1.5e-9 (the classic ones,
+    # jaxresect._runtime.compile)
     assert np.max(np.abs(np.asarray(dv))) < 5e-9 * np.max(np.abs(np.asarray(v)))
     np.testing.assert_allclose(np.asarray(dt), np.asarray(t), rtol=0, atol=1e-9)
     # the same derivative inside jax.jit (the rounds decided when the program runs)
@@ -266,13 +268,14 @@ def test_rendered_corners_integrate_each_pixel(tmp_path):
 
     K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
     dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
-    truth = synthetic_views(np.random.default_rng(201), n_views=3, K=K, dist=dist,
-                            image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
+    camera = OpenCVCamera(K, dist, (640, 480))
+    truth = synthetic_views(np.random.default_rng(201), n_views=3, camera=camera, noise_px=0.0,
+                            max_tilt_deg=50)
     rms = {}
     for s in (1, 2):
         for v in range(3):
-            img = render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[v],
-                               truth.tvecs[v], supersample=s)
+            img = render_board(Board(9, 6, 0.025), camera, truth.rvecs[v], truth.tvecs[v],
+                               supersample=s)
             cv2.imwrite(str(tmp_path / f"s{s}_{v}.png"), img)
         views, _, _ = detect_views([str(tmp_path / f"s{s}_{v}.png") for v in range(3)],
                                    "chessboard:9x6", 0.025)
@@ -285,8 +288,7 @@ def test_rendered_corners_integrate_each_pixel(tmp_path):
         rms[s] = float(np.sqrt(np.mean(err ** 2)))
     assert rms[2] < 0.02 and rms[1] > 1.5 * rms[2], rms  # 0.014 and 0.031 px measured
     with pytest.raises(ValueError, match="argument 'supersample'"):
-        render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[0], truth.tvecs[0],
-                     supersample=0)
+        render_board(Board(9, 6, 0.025), camera, truth.rvecs[0], truth.tvecs[0], supersample=0)
 
 
 @pytest.fixture(scope="module")
@@ -297,11 +299,12 @@ def rendered(tmp_path_factory):
 def _render_views(tmp_path, n=6):
     K = np.array([[600.0, 0, 322], [0, 600.0, 236], [0, 0, 1]])
     dist = np.array([-0.2, 0.08, 0.0, 0.0, 0.0])
-    truth = synthetic_views(np.random.default_rng(11), n_views=n, K=K, dist=dist,
-                            image_size=(640, 480), noise_px=0.0, max_tilt_deg=50)
+    camera = OpenCVCamera(K, dist, (640, 480))
+    truth = synthetic_views(np.random.default_rng(11), n_views=n, camera=camera, noise_px=0.0,
+                            max_tilt_deg=50)
     files = []
     for v in range(n):
-        img = render_board(9, 6, 0.025, K, dist, (640, 480), truth.rvecs[v], truth.tvecs[v])
+        img = render_board(Board(9, 6, 0.025), camera, truth.rvecs[v], truth.tvecs[v])
         files.append(tmp_path / f"board{v:02d}.png")
         cv2.imwrite(str(files[-1]), img)
     return files, truth
@@ -391,3 +394,35 @@ def test_real_photos_against_opencv():
     np.testing.assert_allclose(ours.values[4:], dist.ravel(), atol=1e-8)
     assert ours.rms == pytest.approx(rms, rel=1e-10)
     np.testing.assert_allclose(ours.std, std.ravel()[:9], rtol=1e-5)
+
+
+def test_shared_lm_reaches_optimistix_dense_minimum(views, cal):
+    """The bundle adjustment on the shared Levenberg-Marquardt loop (Schur-reduced steps) and
+    optimistix's dense Levenberg-Marquardt on the whole stacked problem, from the same start
+    (OpenCV's initial camera matrix, IPPE poses), reach the same minimum."""
+    import jax
+    import jax.numpy as jnp
+    import optimistix as optx
+
+    from jaxresect.calibration.adjustment import BoardViews, residuals_all
+
+    obj, img, size = views.object_points, views.image_points, views.image_size
+    m = cal.model
+    K0 = cv2.initCameraMatrix2D([o.astype(np.float32) for o in obj],
+                                [i.astype(np.float32).reshape(-1, 1, 2) for i in img], size, 1.0)
+    s, L = float(K0[0, 0]), float(np.ptp(obj[0][:, :2], 0).max())
+    poses = np.array([np.r_[r.ravel(), t.ravel() / L] for r, t in
+                      (cv2.solvePnP(o, i, K0, None, flags=cv2.SOLVEPNP_IPPE)[1:]
+                       for o, i in zip(obj, img))])
+    n = obj[0].shape[0]
+    bv = BoardViews(points=jnp.asarray(np.stack(obj)), observed=jnp.asarray(np.stack(img)),
+                    weights=jnp.ones((len(obj), n)), active=jnp.ones(len(obj), bool),
+                    scale=jnp.asarray(s), length=jnp.asarray(L))
+    z0 = jnp.asarray(m.pack(np.r_[K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2], np.zeros(5)], s))
+    fn = lambda y, _: residuals_all(m, y[0], y[1], bv)  # noqa: E731
+    solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12)
+    value = jax.jit(lambda y: optx.least_squares(fn, solver, y, None, max_steps=300,
+                                                 throw=False).value)((z0, jnp.asarray(poses)))
+    dense = np.asarray(m.expand(value[0], s))
+    np.testing.assert_allclose(dense[:4], cal.values[:4], rtol=0, atol=2e-6)
+    np.testing.assert_allclose(dense[4:], cal.values[4:], rtol=0, atol=2e-9)

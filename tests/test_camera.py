@@ -62,6 +62,7 @@ def test_undistort_pixels_roundtrip(rng):
     assert np.abs(back - uv).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_undistort_gradient_is_implicit_inverse(rng):
     cam = strong_camera(rng, 8)
     xd = jnp.asarray(rng.uniform(-0.3, 0.3, 2))

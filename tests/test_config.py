@@ -95,7 +95,7 @@ def test_a_flag_this_jaxlib_does_not_know_is_not_set(tmp_path):
 
 
 def test_compile_options_reach_top_level_programs_only_and_fall_back(monkeypatch):
-    """jaxresect's programs are compiled with XLA options (jaxresect._compile) where JAX
+    """jaxresect's programs are compiled with XLA options (jaxresect._runtime.compile) where JAX
     accepts them, at the top level; nested in another trace, under ``grad``, or with a jaxlib
     that does not know the option, they are compiled as plain ``jit`` would, with the same
     answer."""

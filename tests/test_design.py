@@ -86,8 +86,7 @@ def test_free_interior_matches_the_adjustment_linearisation(scene):
     uv = np.asarray(cam.project(X, sc.rvec, sc.tvec))
     obs = jnp.stack([uv[:, 0] - cam.cx, cam.cy - uv[:, 1]], -1)
     setup = adj.Setup(free=tuple(range(9)), distorted=True)
-    k = adj.Constants(f0=cam.fx, aspect=cam.fy / cam.fx, dist=cam.dist,
-                      robust_scale=jnp.asarray(2.0))
+    k = adj.Constants(f0=cam.fx, aspect=cam.fy / cam.fx, dist=cam.dist)
     frame = adj.Frame(points=jnp.asarray(X), observed=obs, weights=jnp.ones(len(X)),
                       M0=FLIP_YZ @ R, X00=-R.T @ t, depth=jnp.asarray(8.0))
 
@@ -100,7 +99,8 @@ def test_free_interior_matches_the_adjustment_linearisation(scene):
         return G @ cov_y @ G.T
 
     want = np.asarray(adjustment_covariance(frame, k))
-    pred = design.predict(cam, X, sc.rvec, sc.tvec, SIGMA, interior="free")
+    pred = design.predict(cam, X, sc.rvec, sc.tvec, SIGMA,
+                          estimation=design.Estimation(interior="free"))
     np.testing.assert_allclose(np.asarray(pred.covariance[0]), want,
                                atol=1e-7 * np.abs(want).max())
     # freeing the interior can only lose precision
@@ -129,7 +129,8 @@ def test_gradients_match_finite_differences(scene):
     def _value(Xv, intr, Rv, tv, R_ref, t_ref):
         camera = eqx.tree_at(lambda k: (k.fx, k.fy, k.cx, k.cy), cam,
                              (intr[0], intr[1], intr[2], intr[3]))
-        return criterion(design.predict(camera, Xv, Rv, tv, SIGMA, reference=(R_ref, t_ref)))
+        return criterion(design.predict(camera, Xv, Rv, tv, SIGMA,
+                                        estimation=design.Estimation(reference=(R_ref, t_ref))))
 
     intr0 = np.array([float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)])
 
@@ -228,8 +229,8 @@ def test_optimiser_rescues_a_nearly_collinear_layout(scene):
     rng = np.random.default_rng(1)
     x = np.linspace(-2.0, 2.0, 6)
     bad = np.c_[x, np.full(6, 2.0), 0.2 + 0.01 * x + rng.normal(0, 0.003, 6)]
-    lay = design.optimise_layout(cam, scene["regions"], R, t, SIGMA, points=bad,
-                                 options=LAYOUT_OPTIONS)
+    lay = design.optimise_layout(cam, scene["regions"], R, t, SIGMA,
+                                 targets=design.Targets(bad), options=LAYOUT_OPTIONS)
     opts = LAYOUT_OPTIONS
     assert lay.before > 50 * lay.after
     assert lay.improvement > 20

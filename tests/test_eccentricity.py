@@ -1,4 +1,4 @@
-"""The eccentricity of circular targets (jaxresect.eccentricity).
+"""The eccentricity of circular targets (jaxresect.resection.eccentricity).
 
 Independent references: the closed-form centre of the conic that a circle images to (no
 distortion), the area centroid of the outline projected by OpenCV's ``projectPoints`` (with
@@ -39,7 +39,7 @@ def _rotations(rvecs):
 def _opencv_centroids(sim, C, circles, vertices=4096):
     """``(F, n, 2)``: the area centroid of each circle's outline projected by OpenCV's
     ``projectPoints`` at ``vertices`` points (distortion included): what a centroid tracker
-    measures, independently of :mod:`jaxresect.eccentricity` and of the simulator."""
+    measures, independently of :mod:`jaxresect.resection.eccentricity` and of the simulator."""
     sc = sim.scene
     e1, e2 = target_axes(circles.normals)
     K, dist = np.asarray(sc.camera.K), sc.camera.dist_opencv()
@@ -175,7 +175,7 @@ def test_run_corrects_circular_targets_from_the_targets_file(tmp_path):
     summary.json, the report and the printed facts say the eccentricity was corrected."""
     import json
 
-    from jaxresect.pipeline import run_pipeline
+    from jaxresect.pipeline import RunOptions, SolveOptions, run_pipeline
 
     sim = simulate(default_scene(640, 360), seconds=0.6, fps=10.0, seed=1,
                    options=RenderOptions(occlusion_rate=0.0, lighting=0.0, water=False))
@@ -183,7 +183,8 @@ def test_run_corrects_circular_targets_from_the_targets_file(tmp_path):
     d = paths["video"].parent
     assert io.read_target_circles(d / "targets.csv").known.sum() == len(sim.scene.target_ids)
     r = run_pipeline(paths["video"], d / "camera.json", d / "targets.csv", tmp_path / "run",
-                     seeds=d / "seeds.csv", smooth="none", progress=False)
+                     options=RunOptions(seeds=d / "seeds.csv", solve=SolveOptions()),
+                     progress=False)
     ecc = json.loads((tmp_path / "run" / "summary.json").read_text())["eccentricity"]
     assert ecc == r.summary["eccentricity"]
     assert ecc["targets"] == len(sim.scene.target_ids)

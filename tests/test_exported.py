@@ -1,6 +1,8 @@
 """The solver's kernels (and the 6DOF call) kept on disk between processes
-(jaxresect._exported, issue 14): a run that reads them back gives the answer of a run that
+(jaxresect._runtime.exported, issue 14): a run that reads them back gives the answer of a run that
 traces, bit for bit, and a corrupt file only means tracing again."""
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -12,6 +14,8 @@ from jaxresect.resection import AdjustmentOptions
 from jaxresect.resection.frames import Frames
 
 from conftest import in_fresh_process
+
+pytestmark = pytest.mark.slow
 
 CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.array([-0.1, 0.02, 0, 0, 0]), width=640,
                 height=480)
@@ -41,8 +45,8 @@ def test_read_back_kernels_give_the_traced_answer(tmp_path, monkeypatch, request
     if in_fresh_process(request):
         return
     X, uv = _scene()
-    opts = AdjustmentOptions(chunk_size=8)
-    kw = dict(robust="huber", options=opts)
+    opts = AdjustmentOptions(chunk_size=8, robust="huber")
+    kw = dict(options=opts)
     monkeypatch.setattr(_exported, "_memory", {})
     monkeypatch.setattr(_exported, "_folder", lambda: None)
     traced = _answer(jr.resect(CAM, X, uv, **kw))          # the jitted kernels, no export
@@ -106,7 +110,8 @@ def test_a_second_device_joins_once_its_program_is_ready(tmp_path, monkeypatch, 
     for name in ("_memory", "_placed", "_exports"):
         monkeypatch.setattr(_exported, name, {})
     monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
-    one = _answer(jr.resect(CAM, X, uv, options=opts, devices=jax.devices()[:1]))
+    one = _answer(jr.resect(CAM, X, uv,
+                            options=dataclasses.replace(opts, devices=jax.devices()[:1])))
     assert not _exported._placed                     # chosen devices: nothing prepared
     asked = []
     on_device = _exported._on_device

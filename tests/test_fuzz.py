@@ -271,9 +271,9 @@ CASES = [
     *[(f"track-{'-'.join(a)}", lambda r, a=a: ["track", str(r / "video.avi"), "--seeds",
                                                str(r / "seeds.csv"), "--out", str(r / "old.csv"),
                                                "--no-progress", *a], m)
-      for a, m in ((("--start", "-1"), "argument 'start'"), (("--fps", "nan"), "argument 'fps'"),
-                   (("--min-quality", "2"), "argument 'min_quality'"),
-                   (("--search", "nan"), "argument 'search'"),
+      for a, m in ((("--start", "-1"), "argument --start"), (("--fps", "nan"), "argument --fps"),
+                   (("--min-quality", "2"), "argument --min-quality"),
+                   (("--search", "nan"), "argument --search"),
                    (("--overlay", "/dev/full"), "/dev/full: is a device"))],
     # simulate / demo: recordings that cannot be rendered
     *[(f"simulate-{'-'.join(a)}", lambda r, a=a: ["simulate", "--out", str(r / "oldrun"),
@@ -299,7 +299,7 @@ CASES = [
      "argument --readout: the rolling-shutter model solves the six pose parameters"),
     ("run-sync-led-bad", lambda r: run_argv(r, "--sync-led", "5,5"), "argument '--sync-led'"),
     ("run-origin-nan", lambda r: run_argv(r, "--origin", "nan,0,0"), "argument --origin"),
-    ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument 'period'"),
+    ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument --period"),
     ("run-bad-sensor", lambda r: run_argv(r, "--sensor", _file(r, "ts.csv", "time,X,Y\n1,2,3\n")),
      "ts.csv"),
     ("run-bad-seeds", lambda r: run_argv(r, seeds=_file(r, "s.csv", "id,x,y\nQ9,1,2\n")),
@@ -402,6 +402,7 @@ def test_sparse_frames_cost_rows_not_memory(tmp_path):
                        f"(at most 2^53)"
 
 
+@pytest.mark.slow
 def test_smoothing_bridges_a_huge_gap(world, tmp_path, capsys):
     """``resect --smooth`` over sparse frames: 40 frames, then two frames a billion frames
     later (one seen, one with a single target).  The smoother steps through the true

@@ -4,6 +4,8 @@ jvp; padded lengths, invalid and planar frames, a robust loss, the free interior
 d targets; the smoother (learned prior included, in windows too)."""
 
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +15,8 @@ import jaxresect as jr
 from jaxresect import Status
 
 from conftest import central_difference, compiles, in_fresh_process
+
+pytestmark = pytest.mark.slow
 
 CAM = jr.Camera(800.0, 800.0, 320.0, 240.0, np.zeros(5), width=640, height=480)
 
@@ -49,7 +53,8 @@ def test_grad_wrt_targets_any_length(F, request):
         return
     X, uv = _scene(max(F, 2))
     uv = uv[:F]
-    kw = {"devices": jax.devices()[:2]} if F == 100 and len(jax.devices()) >= 2 else {}
+    kw = ({"options": jr.AdjustmentOptions(devices=jax.devices()[:2])}
+          if F == 100 and len(jax.devices()) >= 2 else {})
 
     # the last frame relative to the first (a one-frame video: its own X0 height)
     def f(XX, xx=uv):
@@ -175,8 +180,8 @@ def test_grad_robust_free_interior_and_sigma_px(request):
     tight = jr.AdjustmentOptions(tol=1e-5)
 
     def f(XX, s):
-        res = jr.resect(CAM, XX, uv, robust="huber", interior="free", sigma_px=s,
-                        options=tight)
+        free = dataclasses.replace(tight, robust="huber", interior="free")
+        res = jr.resect(CAM, XX, uv, sigma_px=s, options=free)
         return res.X0[1, 2] + 10.0 * res.parameter_sigmas[1, 2]
 
     g = np.asarray(jax.grad(f)(jnp.asarray(X), 0.3))
@@ -271,8 +276,8 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
     keep[[20, 21, 57]] = False
 
     def heave_sigma(XX):
-        sm = jr.smooth(CAM, XX, uv[keep], times=np.flatnonzero(keep) / 30.0, options=opts,
-                       prior=prior, learn=False)
+        sm = jr.smooth(CAM, XX, uv[keep], times=np.flatnonzero(keep) / 30.0, prior=prior,
+                       options=dataclasses.replace(opts, learn=False))
         return sm.motion().sigmas[-1, 2]
 
     gs = np.asarray(jax.grad(heave_sigma)(jnp.asarray(X)))
@@ -281,8 +286,8 @@ def test_grad_through_smooth_targets_focal_length_and_sigma(request):
 
     def six_dof(fx):
         cam = jr.Camera(fx, fx, 320.0, 240.0, jnp.zeros(5), width=640, height=480)
-        return jr.smooth(cam, X, uv, fps=30, options=opts, prior=prior,
-                         learn=False).motion().values[-1]
+        held = dataclasses.replace(opts, learn=False)
+        return jr.smooth(cam, X, uv, fps=30, prior=prior, options=held).motion().values[-1]
 
     gx = np.asarray(jax.jacfwd(six_dof)(800.0))
     # h = 0.01 px of fx = 800: the eager solves' convergence noise (~1e-10 in the 6DOF) is then
@@ -305,8 +310,8 @@ def test_grad_through_smooth_in_windows(request):
     from jaxresect.smoothing import SmoothOptions
 
     X, uv = _wave_scene(200)
-    opts = SmoothOptions(tol=1e-7, max_iterations=50)
-    kw = dict(fps=30, options=opts, chunk_frames=64, overlap=32)
+    opts = SmoothOptions(tol=1e-7, max_iterations=50, chunk_frames=64, overlap=32)
+    kw = dict(fps=30, options=opts)
     assert jr.smooth(CAM, X, uv, **kw).linearisation is None     # smoothed in windows
 
     def heave(XX):

@@ -244,6 +244,7 @@ def test_report_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     import numpy as np
 
     from jaxresect import io, report
+    from jaxresect.report import sections
 
     run = tmp_path / "run"
     run.mkdir()
@@ -252,7 +253,7 @@ def test_report_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
              **{d: np.zeros(90) for d in ("surge", "sway", "roll", "pitch", "yaw")},
              "heave": 0.1 * np.sin(2 * np.pi * t)}
     io.write_table(run / "motion.csv", table)
-    report.build_report(run, period=1.0)
+    report.build_report(run, report.ReportOptions(period=1.0))
     before = _tree(run)
     assert "report.html" in before and any(k.startswith("figures/") for k in before)
 
@@ -260,7 +261,7 @@ def test_report_is_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
-        m.setattr(report, "_residuals_section", interrupted)
+        m.setattr(sections, "residuals_section", interrupted)
         with pytest.raises(KeyboardInterrupt):
             report.build_report(run)
     assert _tree(run) == before

@@ -201,13 +201,13 @@ def test_resect_command_writes_the_uncertainty_budget(demo_run, tmp_path, capsys
 def test_run_pipeline_writes_the_budget_to_summary_and_report(demo_run, tmp_path):
     """`jaxresect run` with the budget's inputs: summary.json carries the per-DOF budget, the
     motion table its columns, and the report a budget section with its figure."""
-    from jaxresect.pipeline import run_pipeline
+    from jaxresect.pipeline import RunOptions, SolveOptions, run_pipeline
 
     _, yml, _, _, tgt, _ = _budget_inputs(demo_run, tmp_path)
     inp = demo_run / "input"
     out = tmp_path / "run"
-    run_pipeline(inp / "video.avi", yml, tgt, out, seeds=inp / "seeds.csv", smooth="none",
-                 progress=False)
+    run_pipeline(inp / "video.avi", yml, tgt, out, progress=False,
+                 options=RunOptions(seeds=inp / "seeds.csv", solve=SolveOptions()))
     summary = json.loads((out / "summary.json").read_text())
     b = summary["uncertainty_budget"]
     assert len(b["sources"]) == 2 and b["reference_frame"] == summary["reference_frame"]

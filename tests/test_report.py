@@ -12,7 +12,7 @@ import pytest
 from jaxresect.analysis import DOFS, write_wave_record
 from jaxresect.cli import main
 from jaxresect.io import write_table
-from jaxresect.report import build_report, load_run
+from jaxresect.report import ReportOptions, build_report, load_run
 from jaxresect.synthetic.total_station import (
     TotalStation,
     random_station_frame,
@@ -87,9 +87,10 @@ def test_build_report_with_waves_and_sensor(tmp_path):
     st = TotalStation(prism=(2.0, 1.0, 0.5), rate=10, jitter=0.004, noise=0.001,
                       clock_offset=4.321, frame=random_station_frame(5), dropout=0.02)
     simulate_total_station(_truth, 0.2, 29.8, st, seed=1).write(tmp_path / "ts.csv")
-    html = build_report(run, waves=tmp_path / "waves.csv", sensor=tmp_path / "ts.csv",
-                        period=PERIOD, prism=(2.0, 1.0, 0.5), sensor_sigma=0.001,
-                        export=("npz", "mat"), window=(6.0, None))
+    html = build_report(run, ReportOptions(waves=tmp_path / "waves.csv", sensor=tmp_path / "ts.csv",
+                                           period=PERIOD, prism=(2.0, 1.0, 0.5),
+                                           sensor_sigma=0.001, export=("npz", "mat"),
+                                           window=(6.0, None)))
     assert html == run / "report.html"
     imgs = _images(html)
     for name in ("timeseries", "spectra", "residuals", "harmonics", "sensor_timeseries",
@@ -153,7 +154,15 @@ def test_report_cli_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and f"{bad}, line 11, column 'Y'" in err
     assert main(["report", str(run), "--wave-amplitude", "0.1"]) == 2
-    assert "period" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert err == ("jaxresect: error: argument --wave-amplitude: a regular wave needs its "
+                   "--period too")
+    assert main(["report", str(run), "--period", "1", "--prism", "nan,0,0"]) == 2
+    assert capsys.readouterr().err.strip() == ("jaxresect: error: argument --prism: must be "
+                                               "finite, got nan")
+    assert main(["report", str(run), "--window", "1,nan"]) == 2
+    assert "argument --window end: must be finite" in capsys.readouterr().err
+    assert not (run / "report.html").exists()
 
 
 def test_load_run_reads_raw_and_residuals(tmp_path):
@@ -172,8 +181,38 @@ def test_report_of_a_run_without_valid_frames_still_builds(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     write_table(run / "motion.csv", cols)
-    html = build_report(run, period=PERIOD, decay=("heave",))
+    html = build_report(run, ReportOptions(period=PERIOD, decay=("heave",)))
     page = html.read_text()
     assert "0 of 60" in page and "Not available" in page
     res = json.loads((run / "analysis.json").read_text())
     assert "harmonics" in res["failed"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"period": 0.0}, "argument 'period': must be greater than 0, got 0.0"),
+    ({"period": float("nan")}, "argument 'period': must be finite, got nan"),
+    ({"n_harmonics": 51}, "argument 'n_harmonics': must be at most 50, got 51"),
+    ({"n_harmonics": 1.5}, "argument 'n_harmonics': must be a whole number, got 1.5"),
+    ({"wave_amplitude": 0.1}, "argument 'wave_amplitude': a regular wave needs its 'period' too"),
+    ({"waves": "w.csv", "wave_amplitude": 0.1},
+     "arguments 'waves' and 'wave_amplitude': give one or the other"),
+    ({"decay": ["heave", "bob"]}, "argument 'decay': 'bob' is not one of surge"),
+    ({"export": ("xls",)}, "argument 'export': 'xls' is not one of npz, mat, csv"),
+    ({"window": (5.0, 1.0)}, "argument 'window': the end 1 s must be after the start 5 s"),
+    ({"window": (1.0,)}, "argument 'window': expected (start, end) in seconds"),
+    ({"prism": (1.0, 2.0)}, "argument 'prism': expected three numbers X,Y,Z (m)"),
+    ({"max_offset": -1.0}, "argument 'max_offset': must be greater than 0, got -1.0"),
+    ({"fps": 0}, "argument 'fps': must be greater than 0, got 0"),
+])
+def test_report_options_are_checked_when_made(kwargs, message):
+    with pytest.raises(ValueError) as info:
+        ReportOptions(**kwargs)
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_report_options_normalise_and_refuse_the_old_call(tmp_path):
+    o = ReportOptions(decay=["heave"], export=["npz"], prism=np.array([1, 2, 3]), period=2)
+    assert o.decay == ("heave",) and o.export == ("npz",) and o.prism == (1.0, 2.0, 3.0)
+    assert o == ReportOptions(decay=("heave",), export=("npz",), prism=(1, 2, 3), period=2)
+    with pytest.raises(TypeError, match="ReportOptions"):
+        build_report(_fabricate(tmp_path / "run", n=60), "waves.csv")

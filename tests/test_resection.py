@@ -168,6 +168,7 @@ def test_six_dof_against_known_motion():
         res.motion(reference=10_000)
 
 
+@pytest.mark.slow
 def test_motion_derivatives_wrt_origin():
     """Issue 20: ``Motion`` w.r.t. ``origin``: the position's Jacobian is ``R_rel - I`` (closed
     form), the angles do not move, and the sigmas' gradient matches central differences."""
@@ -202,7 +203,7 @@ def test_self_calibrating_resection_recovers_interior():
     truth = jr.Camera.from_opencv(np.array([[830.0, 0, 326.0], [0, 830.0 * 805 / 800, 236.0],
                                             [0, 0, 1]]), DIST)
     uv = np.stack([np.asarray(truth.project(X, r, t)) for r, t in zip(rv, tv)])
-    res = jr.resect(CAM, X, uv, interior="free")
+    res = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(interior="free"))
     assert np.all(np.asarray(res.status) == Status.OK)
     f, x0, y0 = (np.asarray(res.interior)[:, i] for i in range(3))
     np.testing.assert_allclose(f, 830.0, atol=1e-3)
@@ -221,11 +222,11 @@ def test_fixed_angle_and_given_start():
     X = make_targets(rng)
     rv, tv = random_poses(rng, 6)
     uv = project(X, rv, tv)
-    res = jr.resect(CAM, X, uv, fix=("kappa",), init=(rv, tv))
+    res = jr.resect(CAM, X, uv, init=(rv, tv), options=jr.AdjustmentOptions(fix=("kappa",)))
     np.testing.assert_allclose(np.asarray(res.t), tv, atol=1e-7)
     assert np.all(np.asarray(res.parameter_sigmas)[:, 5] < 1e-12)  # kappa held: no variance
     with pytest.raises(ValueError, match="argument 'fix': unknown parameter"):
-        jr.resect(CAM, X, uv, fix=("theta",))
+        jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(fix=("theta",)))
 
 
 def _front_cost(X, uv, r, t):
@@ -240,7 +241,8 @@ def _front_cost(X, uv, r, t):
 def test_few_points_and_much_noise_lose_no_frame_behind_the_camera():
     """Six targets off the optical axis, 4 px of noise (the PnP benchmark's uncentred case):
     the DLT and EPnP both end behind the camera on about a quarter of the frames; the rotation
-    search (jaxresect.rotation_search) finds every frame's best minimum, no higher than the
+    search (jaxresect.resection.starts.rotation_search) finds every frame's best minimum, no higher
+    than the
     best of OpenCV's refined ITERATIVE, SQPNP and EPNP."""
     from jaxresect.resection import AdjustmentOptions
 
@@ -313,7 +315,7 @@ def test_robust_loss_rejects_blunders(scene, solved):
     blunder = uv[:16].copy()
     blunder[:, 8] += np.array([30.0, -20.0])
     plain = jr.resect(CAM, X, blunder)
-    robust = jr.resect(CAM, X, blunder, robust="cauchy")
+    robust = jr.resect(CAM, X, blunder, options=jr.AdjustmentOptions(robust="cauchy"))
     assert np.all(np.asarray(robust.outliers)[:, 8])
     assert np.asarray(robust.outliers).sum() == 16
     assert np.all(np.asarray(robust.n_points) == 11)
@@ -365,6 +367,7 @@ def test_planar_targets_and_a_real_chessboard_image():
     assert float(res.rms_px[0]) < 0.2
 
 
+@pytest.mark.slow
 def test_gradients_of_six_dof_wrt_targets_match_finite_differences():
     rng = np.random.default_rng(17)
     X = make_targets(rng)
@@ -392,9 +395,9 @@ def test_bad_arguments_name_the_argument(scene):
     with pytest.raises(ValueError, match="argument 'image_points'"):
         jr.resect(CAM, X, uv[:4, :, :1])
     with pytest.raises(ValueError, match="argument 'interior'"):
-        jr.resect(CAM, X, uv[:4], interior="auto")
+        jr.resect(CAM, X, uv[:4], options=jr.AdjustmentOptions(interior="auto"))
     with pytest.raises(ValueError, match="argument 'robust'"):
-        jr.resect(CAM, X, uv[:4], robust="tukey")
+        jr.resect(CAM, X, uv[:4], options=jr.AdjustmentOptions(robust="tukey"))
     with pytest.raises(ValueError, match="argument 'camera'"):
         jr.resect(K, X, uv[:4])
     with pytest.raises(ValueError, match="argument 'object_points': non-finite"):

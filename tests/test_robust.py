@@ -14,16 +14,18 @@ from jaxresect._numerics import robust as _robust
 @pytest.mark.parametrize("kind", [None, "huber", "cauchy"])
 def test_rho_closed_forms_and_derivative(kind):
     c = 1.7
+    loss = _robust.robust_loss(kind)
+    loss = None if loss is None else type(loss)(scale=c)
     s = np.array([0.0, 0.3, c * c, 4.0, 90.0])
-    val, d = _robust.rho(kind, jnp.asarray(s), c)
+    val, d = _robust.rho(loss, jnp.asarray(s))
     expected = {None: s,
                 "huber": np.where(s <= c * c, s, 2 * c * np.sqrt(s) - c * c),
                 "cauchy": c * c * np.log1p(s / (c * c))}[kind]
     np.testing.assert_allclose(np.asarray(val), expected, rtol=1e-15, atol=0)
-    grad = jax.vmap(jax.grad(lambda x: _robust.rho(kind, x, c)[0]))(jnp.asarray(s))
+    grad = jax.vmap(jax.grad(lambda x: _robust.rho(loss, x)[0]))(jnp.asarray(s))
     np.testing.assert_allclose(np.asarray(d), np.asarray(grad), rtol=1e-14)
     # the second derivative is finite everywhere, zero residual included
-    hess = jax.vmap(jax.grad(jax.grad(lambda x: _robust.rho(kind, x, c)[0])))(jnp.asarray(s))
+    hess = jax.vmap(jax.grad(jax.grad(lambda x: _robust.rho(loss, x)[0])))(jnp.asarray(s))
     assert np.all(np.isfinite(np.asarray(hess)))
 
 
@@ -33,20 +35,34 @@ def test_rescaled_residuals_square_to_the_loss():
     from jaxresect.resection.adjustment import _robust_rescale
 
     r = jnp.array([[0.0, 0.0], [0.3, -0.4], [3.0, 4.0]])
-    for kind in ("huber", "cauchy"):
-        out = _robust_rescale(kind, r, jnp.ones(3), 1.0)
+    for loss in (_robust.Huber(scale=1.0), _robust.Cauchy(scale=1.0)):
+        out = _robust_rescale(loss, r, jnp.ones(3))
         s = np.sum(np.asarray(r) ** 2, -1)
         np.testing.assert_allclose(np.sum(np.asarray(out) ** 2, -1),
-                                   np.asarray(_robust.rho(kind, jnp.asarray(s), 1.0)[0]),
+                                   np.asarray(_robust.rho(loss, jnp.asarray(s))[0]),
                                    rtol=1e-14)
-        J = jax.jacfwd(lambda x: _robust_rescale(kind, x, jnp.ones(3), 1.0))(r)
+        J = jax.jacfwd(lambda x, loss=loss: _robust_rescale(loss, x, jnp.ones(3)))(r)
         assert np.all(np.isfinite(np.asarray(J)))
-    with pytest.raises(ValueError, match="robust loss"):
-        _robust.rho("tukey", jnp.ones(2), 1.0)
+
+
+def test_a_robust_loss_is_a_value_checked_once():
+    """``robust=`` takes None, a name or a loss with its scale; anything else is one line
+    naming the argument, where the options are made."""
+    import jaxresect as jr
+
+    assert _robust.robust_loss(None) is None
+    assert _robust.robust_loss("Huber") == jr.Huber(scale=2.0)
+    assert jr.AdjustmentOptions(robust="cauchy").robust == jr.Cauchy()
+    assert jr.SmoothOptions(robust=jr.Huber(scale=3.0)).robust.scale == 3.0
+    with pytest.raises(ValueError, match="argument 'robust': expected None, 'huber'"):
+        jr.AdjustmentOptions(robust="tukey")
+    with pytest.raises(ValueError, match="argument 'scale'"):
+        jr.Huber(scale=-1.0)
 
 
 def test_sorting_network_median_equals_numpy():
-    # the outlier test's median (jaxresect._median): a bitonic network, against numpy, on sizes
+    # the outlier test's median (jaxresect._numerics.median): a bitonic network, against numpy, on
+    # sizes
     # around the powers of two, with ties, masked values and NaN
     from jaxresect._numerics.median import median, sort
 

@@ -29,17 +29,25 @@ def test_one_and_two_devices_agree(frames):
     X, uv = frames
     if len(jax.devices()) < 2:   # conftest.py asks for two CPU devices; one accelerator
         pytest.skip("one device: nothing to shard over")
-    two = jr.resect(CAM, X, uv, devices=jax.devices()[:2])   # the chunks in turn on each
-    one = jr.resect(CAM, X, uv, devices=jax.devices()[:1])
+    # the chunks in turn on each device
+    two = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(devices=jax.devices()[:2]))
+    one = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(devices=jax.devices()[:1]))
     _same(one, two)
     assert int(two.status[5]) == jr.Status.TOO_FEW_POINTS
 
 
-def test_blocks_agree_with_one_call(frames):
+def test_chunks_agree_with_one_call(frames):
+    """The answer does not depend on how the frames are chunked; progress counts the frames."""
     X, uv = frames
     whole = jr.resect(CAM, X, uv)
     done = []
-    blocks = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(block_size=256),
+    chunks = jr.resect(CAM, X, uv, options=jr.AdjustmentOptions(chunk_size=64),
                        progress=lambda stage, d, total: done.append((stage, d, total)))
-    _same(whole, blocks)
-    assert done == [("resect", 256, F), ("resect", F, F)]
+    _same(whole, chunks)
+    counts = [d for stage, d, total in done if stage == "resect"]
+    assert counts == sorted(counts) and counts[-1] == F and len(counts) >= 2
+
+
+def test_block_size_is_deprecated():
+    with pytest.warns(DeprecationWarning, match="block_size"):
+        jr.AdjustmentOptions(block_size=256)

@@ -362,6 +362,7 @@ def test_gap_is_bridged_with_growing_uncertainty(waves, smoothed):
     assert tr[197] < 0.2                            # metres, across 1.2 s without data
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["oscillator"])
 def test_every_prior_learns_and_smooths(waves, name):
     """The whole learned smoother with a non-default prior (the others' state-space models
@@ -387,7 +388,7 @@ def test_learned_prior_maximises_the_evidence(waves, smoothed):
     sigma by 20 % either way lowers it.  The default Whittle fit is close to that maximum and
     gives practically the same trajectory."""
     X, rv, tv, uv, res = waves
-    ev = jr.smooth(CAM, X, uv, fps=FPS, init=res, learn="evidence")
+    ev = jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(learn="evidence"))
     assert ev.learning.method == "evidence" and ev.learning.converged
     best = float(ev.log_evidence())
     sigma = np.asarray(ev.prior.sigma)
@@ -415,6 +416,7 @@ def test_evidence_gradient_matches_finite_differences(smoothed):
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
 
+@pytest.mark.slow
 def test_map_trajectory_gradient_matches_finite_differences(smoothed):
     """Implicit differentiation through the optimum: d(MAP heave coordinates)/d(sigma)."""
     sm = smoothed
@@ -444,32 +446,37 @@ def test_smooth_errors_name_the_argument(waves):
         jr.smooth(CAM, np.repeat(X[None], 4, 0), uv, init=res)
     with pytest.raises(ValueError, match="argument 'image_points': expected at least 2 frames"):
         jr.smooth(CAM, X, uv[:1], init=res)
-    with pytest.raises(ValueError, match="argument 'visible': expected a boolean array"):
+    with pytest.raises(TypeError):        # no 'visible': NaN pixels say what is not seen
         jr.smooth(CAM, X, uv, np.ones(uv.shape[:2]), init=res)
     with pytest.raises(ValueError, match="argument 'prior': unknown prior 'spline'"):
         jr.smooth(CAM, X, uv, init=res, prior="spline")  # names are taken (issue 17)
     with pytest.raises(ValueError, match="argument 'prior': expected a prior"):
         jr.smooth(CAM, X, uv, init=res, prior=3.0)
     with pytest.raises(ValueError, match="learn=False"):
-        jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(), learn=False)
-    with pytest.raises(ValueError, match="argument 'resect_options': expected jaxresect."):
-        jr.smooth(CAM, X, uv, resect_options={"tol": 0.5})
+        jr.smooth(CAM, X, uv, init=res, prior=P.ConstantVelocity(),
+                  options=jr.SmoothOptions(learn=False))
+    with pytest.raises(ValueError, match="argument 'resect': expected jaxresect."):
+        jr.smooth(CAM, X, uv, options=jr.SmoothOptions(resect={"tol": 0.5}))
+    with pytest.raises(ValueError, match="argument 'options': expected jaxresect.SmoothOptions"):
+        jr.smooth(CAM, X, uv, options=jr.AdjustmentOptions())
 
 
+@pytest.mark.slow
 def test_smooth_takes_the_resections_options(waves, smoothed):
-    """``resect_options`` reach the per-frame resections: the smoother's ``raw`` is
+    """``SmoothOptions.resect`` reaches the per-frame resections: the smoother's ``raw`` is
     ``jr.resect`` with those options, frame for frame (issue 17: one set of solver
     arguments), and they are not the default's."""
     X, rv, tv, uv, res = waves
     opts = jr.AdjustmentOptions(tol=0.5)   # pixels: stops well before the default 3e-3
     ref = jr.resect(CAM, X, uv[:64], options=opts)
-    sm = jr.smooth(CAM, X, uv[:64], fps=FPS, prior=smoothed.prior, learn=False,
-                   resect_options=opts)
+    sm = jr.smooth(CAM, X, uv[:64], fps=FPS, prior=smoothed.prior,
+                   options=jr.SmoothOptions(learn=False, resect=opts))
     np.testing.assert_array_equal(np.asarray(sm.raw.R), np.asarray(ref.R))
     np.testing.assert_array_equal(np.asarray(sm.raw.status), np.asarray(ref.status))
     assert not np.array_equal(np.asarray(ref.R), np.asarray(res.R[:64]))
 
 
+@pytest.mark.slow
 def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves, smoothed):
     """Frames removed from the record, their times kept (``times=``): the prior stepping
     through the true intervals is the same Gauss-Markov process marginalised over the
@@ -491,8 +498,8 @@ def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves,
         np.testing.assert_array_equal(np.asarray(sub.sigmas), np.asarray(sub.pose_sigmas))
     assert abs(float(sub.log_evidence_value) - float(sm.log_evidence_value)) < 1e-8
     # learned on the exact evidence (the filter through the true intervals): the same too
-    ev = jr.smooth(CAM, X, uv[keep], times=times, learn="evidence")
-    ref = jr.smooth(CAM, X, uv, fps=FPS, init=res, learn="evidence")
+    ev = jr.smooth(CAM, X, uv[keep], times=times, options=jr.SmoothOptions(learn="evidence"))
+    ref = jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(learn="evidence"))
     np.testing.assert_allclose(np.asarray(ev.prior.sigma), np.asarray(ref.prior.sigma),
                                rtol=1e-10)
     assert abs(float(ev.log_evidence_value) - float(ref.log_evidence_value)) < 1e-8
@@ -507,19 +514,21 @@ def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves,
     fd = central_difference(heave, sigma, h=1e-4 * sigma)
     np.testing.assert_allclose(g, fd, rtol=2e-3, atol=2e-3 * np.abs(fd).max())
     # with the prior given, in windows across the 35-frame jump: the same again
-    win = jr.smooth(CAM, X, uv[keep], times=times, prior=sm.prior, learn=False,
-                    chunk_frames=128, overlap=128)
+    win = jr.smooth(CAM, X, uv[keep], times=times, prior=sm.prior,
+                    options=jr.SmoothOptions(learn=False, chunk_frames=128, overlap=128))
     dz = np.abs(np.asarray(win.coordinates) - np.asarray(sm.coordinates)[keep]) / sig
     assert dz.max() < 1e-4, dz.max()      # 1.5e-5 measured (the windows' linearisation)
     # treated as evenly spaced instead, the jump is one frame: a different (worse) answer
-    even = jr.smooth(CAM, X, uv[keep], fps=FPS, prior=sm.prior, learn=False)
+    even = jr.smooth(CAM, X, uv[keep], fps=FPS, prior=sm.prior,
+                     options=jr.SmoothOptions(learn=False))
     _, tr_sub = pose_errors(sub.R, sub.t, rv[keep], tv[keep])
     _, tr_even = pose_errors(even.R, even.t, rv[keep], tv[keep])
     assert np.sqrt(np.mean(tr_even ** 2)) > 2.5 * np.sqrt(np.mean(tr_sub ** 2))  # 3.8x
     # evenly spaced times are fps
     same = jr.smooth(CAM, X, uv[:64], times=0.5 + np.arange(64) / 25.0, prior=sm.prior,
-                     learn=False)
-    ref = jr.smooth(CAM, X, uv[:64], fps=25.0, prior=sm.prior, learn=False)
+                     options=jr.SmoothOptions(learn=False))
+    ref = jr.smooth(CAM, X, uv[:64], fps=25.0, prior=sm.prior,
+                    options=jr.SmoothOptions(learn=False))
     assert same.linearisation.steps is None and same.fps == pytest.approx(25.0, rel=1e-12)
     np.testing.assert_allclose(np.asarray(same.coordinates), np.asarray(ref.coordinates),
                                rtol=0, atol=1e-12)
@@ -531,6 +540,7 @@ def test_true_intervals_equal_the_grid_with_the_dropped_frames_unmeasured(waves,
 
 
 # ------------------------------------------------------------ scale-out: devices and windows
+@pytest.mark.slow
 def test_one_and_two_devices_agree(waves, smoothed):
     """The per-frame parts sharded over all devices (two CPU devices here, see conftest.py)
     give the same answer as one device."""
@@ -538,7 +548,8 @@ def test_one_and_two_devices_agree(waves, smoothed):
     if len(jax.devices()) < 2:   # conftest.py asks for two CPU devices; one accelerator
         pytest.skip("one device: nothing to shard over")
     assert len(smoothed.data.observed.sharding.device_set) == len(jax.devices())  # sharded
-    one = jr.smooth(CAM, X, uv, fps=FPS, init=res, devices=jax.devices()[:1])
+    one = jr.smooth(CAM, X, uv, fps=FPS, init=res,
+                    options=jr.SmoothOptions(devices=jax.devices()[:1]))
     assert len(one.data.observed.sharding.device_set) == 1
     np.testing.assert_allclose(np.asarray(one.prior.sigma), np.asarray(smoothed.prior.sigma),
                                rtol=1e-8)
@@ -551,6 +562,7 @@ def test_one_and_two_devices_agree(waves, smoothed):
     assert int(one.iterations) == int(smoothed.iterations)
 
 
+@pytest.mark.slow
 def test_windows_agree_with_one_window(waves, smoothed):
     """Smoothing in windows of 128 + 128 frames (the filter's state carried across, the gap
     inside the second window) reproduces the one-window smoother; the prior learned on the
@@ -558,9 +570,10 @@ def test_windows_agree_with_one_window(waves, smoothed):
     X, rv, tv, uv, res = waves
     sm = smoothed
     sig = np.asarray(sm.pose_sigmas)
-    fixed = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=sm.prior, learn=False,
-                      chunk_frames=128, overlap=128)
-    learned = jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, overlap=128)
+    fixed = jr.smooth(CAM, X, uv, fps=FPS, init=res, prior=sm.prior,
+                      options=jr.SmoothOptions(learn=False, chunk_frames=128, overlap=128))
+    learned = jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(chunk_frames=128,
+                                                                                overlap=128))
     np.testing.assert_allclose(np.asarray(learned.prior.sigma), np.asarray(sm.prior.sigma),
                                rtol=1e-6)
     for ch in (fixed, learned):
@@ -573,8 +586,10 @@ def test_windows_agree_with_one_window(waves, smoothed):
     with pytest.raises(ValueError, match="whole record"):
         fixed.resolve()
     with pytest.raises(ValueError, match="argument 'chunk_frames'"):
-        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=10)
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(chunk_frames=10))
     with pytest.raises(ValueError, match="argument 'overlap'"):
-        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, overlap=-1)
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(chunk_frames=128,
+                                                                          overlap=-1))
     with pytest.raises(ValueError, match="argument 'learn'"):
-        jr.smooth(CAM, X, uv, fps=FPS, init=res, chunk_frames=128, learn="evidence")
+        jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(chunk_frames=128,
+                                                                          learn="evidence"))

@@ -266,13 +266,15 @@ def test_run_reports_the_recording_clock(vfr, tmp_path):
     numbers as the track command's timing file), a warning line, and a report section; the
     sync LED's switches (``--sync-led``) in summary.json and the report, within the issue's
     2 ms of the truth."""
-    from jaxresect.pipeline import run_pipeline
+    from jaxresect.pipeline import RunOptions, SolveOptions, run_pipeline
 
     sim, path = vfr
     d = path.parent
     out = tmp_path / "run"
-    r = run_pipeline(path, d / "camera.json", d / "targets.csv", out, seeds=d / "seeds.csv",
-                     smooth="none", progress=False, sync_led="14,166,5", readout="estimate")
+    options = RunOptions(seeds=d / "seeds.csv", sync_led="14,166,5",
+                         solve=SolveOptions(readout="estimate"))
+    r = run_pipeline(path, d / "camera.json", d / "targets.csv", out, options=options,
+                     progress=False)
     summary = json.loads((out / "summary.json").read_text())
     # a global-shutter recording: the readout estimated from the record is zero within its
     # sigma, and then not used (measured 3.5 +- 2.7 ms)
@@ -296,7 +298,8 @@ def test_run_reports_the_recording_clock(vfr, tmp_path):
     assert "Sync LED at (14, 166) px" in page and "2 switch(es)" in page
     with pytest.raises(ValueError, match="argument '--sync-led'"):
         run_pipeline(path, d / "camera.json", d / "targets.csv", tmp_path / "r2",
-                     seeds=d / "seeds.csv", progress=False, sync_led="14,166")
+                     options=RunOptions(seeds=d / "seeds.csv", sync_led="14,166"),
+                     progress=False)
 
 
 def test_rolling_shutter_rendering_matches_its_truth():
@@ -408,19 +411,20 @@ def test_rolling_shutter_solve_and_readout_estimate(rs_record):
     sim, X, xy, R, t = rs_record
     cam = sim.scene.camera
     e_gs = _pose_errors(sim, R, t)
-    g0 = rs_resect(cam, X, xy, R, t, sim.time, 0.0)
+    g0 = rs_resect(cam, X, xy, (R, t), sim.time, 0.0)
     np.testing.assert_allclose(np.asarray(g0.t), t, atol=2e-6)  # the same least squares
-    rs = rs_resect(cam, X, xy, R, t, sim.time, 0.025)
+    rs = rs_resect(cam, X, xy, (R, t), sim.time, 0.025)
     e_rs = _pose_errors(sim, rs.R, rs.t)
     assert e_rs[0] < 0.3 * e_gs[0] and e_rs[1] < 0.3 * e_gs[1]
     assert float(np.median(rs.rms_px)) < 0.08  # the noise is 0.05 px per coordinate
-    est = estimate_readout(cam, X, xy, R, t, sim.time)
+    est = estimate_readout(cam, X, xy, (R, t), sim.time)
     assert abs(est.readout - 0.025) < 0.05 * 0.025
     assert 0 < est.sigma < 0.05 * 0.025  # 0.6 ms from 45 frames
     assert abs(est.readout - 0.025) < 4 * est.sigma
     assert est.sigma0 == pytest.approx(0.05, rel=0.2)
 
 
+@pytest.mark.slow
 def test_rolling_shutter_solve_is_differentiable_in_readout(rs_record):
     """Forward-mode derivative of the refined heave with respect to ``readout`` (implicit
     differentiation through the solver) against central differences."""
@@ -432,7 +436,7 @@ def test_rolling_shutter_solve_is_differentiable_in_readout(rs_record):
     sim, X, xy, R, t = rs_record
 
     def heave_sum(ro):
-        r = rs_resect(sim.scene.camera, X, xy, R, t, sim.time, ro)
+        r = rs_resect(sim.scene.camera, X, xy, (R, t), sim.time, ro)
         return jnp.sum(r.t[:, 2])
 
     _, d = jax.jvp(heave_sum, (jnp.asarray(0.025),), (jnp.asarray(1.0),))
@@ -451,6 +455,7 @@ def rs_global(rs_record):
     return jr.resect(sim.scene.camera, X, xy)
 
 
+@pytest.mark.slow
 def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     """``correct_resection``: the per-frame adjustment of the pixels moved to each frame's
     time has the rolling-shutter solve's poses, the simulator's pixel noise as its sigma0
@@ -458,13 +463,18 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     global-shutter model's 6DOF error; the estimate of the readout too; with readout 0
     nothing moves."""
     import jaxresect as jr
-    from jaxresect.resection.rolling_shutter import correct_resection, deshear, rs_resect
+    from jaxresect.resection.rolling_shutter import (
+        ShutterOptions,
+        correct_resection,
+        deshear,
+        rs_resect,
+    )
 
     sim, X, xy, _, _ = rs_record
     cam = sim.scene.camera
     g = rs_global
     c = correct_resection(cam, X, xy, g, sim.time, 0.025)
-    rs = rs_resect(cam, X, xy, g.R, g.t, sim.time, 0.025)
+    rs = rs_resect(cam, X, xy, (g.R, g.t), sim.time, 0.025)
     assert np.abs(np.asarray(c.resection.t) - np.asarray(rs.t)).max() < 1.5e-6  # m; 0.56 um
     e_gs, e_c = _pose_errors(sim, g.R, g.t), _pose_errors(sim, c.resection.R, c.resection.t)
     assert e_c[0] < 0.3 * e_gs[0] and e_c[1] < 0.2 * e_gs[1]  # measured 0.25 / 0.14
@@ -487,7 +497,7 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     at_row = cv2.projectPoints(X[j:j + 1], cv2.Rodrigues(Rd)[0], t + v * delta, K, dist)[0]
     at_frame = cv2.projectPoints(X[j:j + 1], cv2.Rodrigues(R)[0], t, K, dist)[0]
     np.testing.assert_allclose(moved[k, j], xy[k, j] - (at_row - at_frame).ravel(), atol=1e-9)
-    same = deshear(cam, X, xy, rs_resect(cam, X, xy, g.R, g.t, sim.time, 0.0))
+    same = deshear(cam, X, xy, rs_resect(cam, X, xy, (g.R, g.t), sim.time, 0.0))
     np.testing.assert_array_equal(np.asarray(same), xy)
     est = correct_resection(cam, X, xy, g, sim.time, "estimate")
     assert est.estimated and abs(est.readout - 0.025) < 4 * est.sigma < 0.1 * 0.025
@@ -512,18 +522,22 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
     # the smoothed trajectory's velocity and acceleration instead of the neighbours': rotation
     # better (0.943x measured), translation the same (1.025x); a garbage frame is bridged and
     # moves the others only through the smoothed velocity (9.9 um measured, 2 % of a sigma)
-    cs = correct_resection(cam, X, xy, g, sim.time, 0.025, derivatives="smoothed")
+    cs = correct_resection(cam, X, xy, g, sim.time, 0.025,
+                           options=ShutterOptions(derivatives="smoothed"))
     assert cs.order == 2 and "smoothed" in cs.velocity and not cs.warnings
     e_s = _pose_errors(sim, cs.resection.R, cs.resection.t)
     assert e_s[1] < 0.97 * e_c[1] and e_s[0] < 1.05 * e_c[0], (e_s, e_c)
-    cbs = correct_resection(cam, X, bad, gb, sim.time, 0.025, derivatives="smoothed")
+    cbs = correct_resection(cam, X, bad, gb, sim.time, 0.025,
+                            options=ShutterOptions(derivatives="smoothed"))
     assert np.asarray(cbs.resection.status)[20] != 0
     dt = np.abs(np.asarray(cbs.resection.t)[far] - np.asarray(cs.resection.t)[far]).max()
     assert dt < 3e-5, dt
     with pytest.raises(ValueError, match="argument 'derivatives'"):
-        correct_resection(cam, X, xy, g, sim.time, 0.025, derivatives="splines")
-    with pytest.raises(ValueError, match="argument 'interior'"):
-        correct_resection(cam, X, xy, g, sim.time, 0.025, interior="free")
+        correct_resection(cam, X, xy, g, sim.time, 0.025,
+                          options=ShutterOptions(derivatives="splines"))
+    with pytest.raises(ValueError, match="argument 'adjustment'"):
+        correct_resection(cam, X, xy, g, sim.time, 0.025,
+                          adjustment=jr.AdjustmentOptions(interior="free"))
     with pytest.raises(ValueError, match="argument 'readout': seconds in"):
         correct_resection(cam, X, xy, g, sim.time, -1.5)
 
@@ -560,6 +574,7 @@ def test_rows_read_bottom_to_top(rs_record):
     assert "bottom to top" in est.warnings[0]
 
 
+@pytest.mark.slow
 def test_resect_command_with_a_rolling_shutter(rs_record, tmp_path, capsys):
     """``jaxresect resect --readout`` (given, and estimated) on the record's observations: the
     motion table's poses carry a fraction of the global-shutter model's error, per frame

@@ -35,6 +35,7 @@ from jaxresect.tracking import (
     Pose,
     TrackOptions,
     detect_circle,
+    open_frames,
     parse_pattern,
     track,
 )
@@ -129,14 +130,15 @@ def test_pose_aided_acquisition_of_unseeded_targets(clip):
     sim, p = clip
     ids, xy = sim.seed_ids, sim.seed_xy
     keep = [k for k, t in enumerate(ids) if t not in ("P2", "H1", "F2")]
-    res = track(str(p["video"]), seeds=([ids[k] for k in keep], xy[keep]), camera=p["camera"],
-                targets=p["targets"], stop=12)
+    res = track(open_frames(str(p["video"]), stop=12), seeds=([ids[k] for k in keep], xy[keep]),
+                camera=p["camera"], targets=p["targets"])
     assert {"P2", "H1", "F2"} <= set(res.ids)
     sim12 = dataclasses.replace(sim, xy=sim.xy[:12], bias=sim.bias[:12],
                                 visibility=sim.visibility[:12])
     s = _score(sim12, res)
     assert s["tracked"] >= 0.99 and s["rms_c"] < 0.03 and s["hidden_rows"] == 0
-    without = track(str(p["video"]), seeds=([ids[k] for k in keep], xy[keep]), stop=12)
+    without = track(open_frames(str(p["video"]), stop=12), seeds=([ids[k] for k in keep],
+                                                                 xy[keep]))
     assert "P2" not in without.ids
 
 
@@ -318,11 +320,11 @@ def test_image_sequence_and_frame_range(tmp_path, clip, tracked):
     src = FrameSource(folder, start=2, stop=9, fps=30)
     assert src.count == 7 and src.size == (640, 360)
     assert [k for k, _ in src] == list(range(2, 9))
-    res = track(str(folder), seeds=str(p["seeds"]), stop=12, fps=30)
+    res = track(open_frames(str(folder), stop=12, fps=30), seeds=str(p["seeds"]))
     np.testing.assert_allclose(res.xy, tracked.xy[:12], atol=1e-9, equal_nan=True)
-    res2 = track(str(folder / "img_*.png"), seeds=str(p["seeds"]), stop=12)
+    res2 = track(open_frames(str(folder / "img_*.png"), stop=12), seeds=str(p["seeds"]))
     assert res2.time is None
-    sub = track(str(p["video"]), seeds=str(p["seeds"]), start=0, stop=5, fps=10)
+    sub = track(open_frames(str(p["video"]), start=0, stop=5, fps=10), seeds=str(p["seeds"]))
     assert list(sub.frames) == [0, 1, 2, 3, 4]
     np.testing.assert_allclose(sub.time, np.arange(5) / 10)
 

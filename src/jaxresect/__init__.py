@@ -34,11 +34,15 @@ _NAMES = {
     "DOF_NAMES": "motion",
     "Motion": "motion",
     "build_report": "report",
+    "ReportOptions": "report",
     "AdjustmentOptions": "resection",
     "Resection": "resection",
     "resect": "resection",
     "Smoothed": "smoothing",
+    "SmoothOptions": "smoothing",
     "smooth": "smoothing",
+    "Huber": "_numerics.robust",
+    "Cauchy": "_numerics.robust",
     "Status": "status",
     "TrackOptions": "tracking",
     "TrackResult": "tracking",
@@ -69,10 +73,13 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from . import design as design
     from . import synthetic as synthetic
     from . import tracking as tracking
+    from ._numerics.robust import Cauchy as Cauchy
+    from ._numerics.robust import Huber as Huber
     from .camera import Camera as Camera
     from .collinearity import PARAMETER_NAMES as PARAMETER_NAMES
     from .motion import DOF_NAMES as DOF_NAMES
     from .motion import Motion as Motion
+    from .report import ReportOptions as ReportOptions
     from .report import build_report as build_report
     from .resection import AdjustmentOptions as AdjustmentOptions
     from .resection import Resection as Resection
@@ -81,6 +88,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from .resection.starts.dlt import initial_pose as initial_pose
     from .resection.starts.dlt import solve_dlt as solve_dlt
     from .smoothing import Smoothed as Smoothed
+    from .smoothing import SmoothOptions as SmoothOptions
     from .smoothing import priors as priors
     from .smoothing import smooth as smooth
     from .status import Status as Status

@@ -40,6 +40,7 @@ from ._numerics import linalg as _la
 from ._runtime import compile as _compile
 from ._runtime.config import require_x64
 from ._runtime.decisions import values_of
+from .calibration.storage import optional_covariance
 from .camera import N_DIST, Camera, distort
 from .motion import DOF_NAMES, DOF_UNITS, relative_motion, sixdof
 from .resection.adjustment import safe_sqrt
@@ -76,7 +77,7 @@ def _frame_gains(theta, base, index, X, R, t, obs, w):
     J = jax.jacfwd(res, 0)(y0, theta, Xf)
     Jt = jax.jacfwd(res, 1)(y0, theta, Xf)
     JX = jax.jacfwd(res, 2)(y0, theta, Xf)
-    # unrolled Cholesky (jaxresect._linalg), not LAPACK: batched LAPACK kernels running
+    # unrolled Cholesky (jaxresect._numerics.linalg), not LAPACK: batched LAPACK kernels running
     # concurrently deadlock jaxlib 0.10's CPU backend (10,000 frames hung in block_until_ready)
     L, _ = _la.cholesky(J.T @ J)
     G_theta = -_la.cho_solve(L, J.T @ Jt)
@@ -159,9 +160,8 @@ class Budget:
 
 
 def uncertainty_budget(camera: Camera, object_points, image_points, resection, *,
-                       intrinsics_cov=None, intrinsics_names=INTRINSIC_NAMES[:9],
-                       target_sigmas=None, target_cov=None, visible=None, reference=None,
-                       origin=None) -> Budget:
+                       intrinsics_cov=None, target_sigmas=None, target_cov=None, visible=None,
+                       reference=None, origin=None) -> Budget:
     """The 6DOF uncertainty budget of a resected video.
 
     Args:
@@ -172,8 +172,10 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
             ``pose_covariance`` are used; its ``outliers`` are left out), or poses solved
             elsewhere as a tuple ``(R (F, 3, 3), t (F, 3), status (F,)[, pose_covariance
             (F, 6, 6)])`` (without a pose covariance the pixel part is NaN).
-        intrinsics_cov: ``(m, m)`` covariance of the intrinsics ``intrinsics_names`` (e.g. from
-            :func:`jaxresect.calibration.read_covariance`); ``None``: no intrinsics part.
+        intrinsics_cov: the intrinsics' covariance: ``(names, cov)`` with ``cov (m, m)`` of the
+            intrinsics ``names`` (from :data:`INTRINSIC_NAMES`; what
+            :func:`jaxresect.calibration.read_covariance` returns), or a ``(9, 9)`` matrix of
+            ``fx fy cx cy k1 k2 p1 p2 k3``; ``None``: no intrinsics part.
         target_sigmas: ``(n, 3)`` standard deviations ``sX, sY, sZ`` (m) of the targets, or
             ``target_cov`` ``(3n, 3n)``; neither: no target part.
         visible: optional ``(F, n)`` mask, as given to resect.
@@ -189,7 +191,7 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     no derivative.  The arrays of the :class:`Budget` are NumPy for concrete inputs, JAX
     arrays inside a trace.
     """
-    require_x64("jaxresect.uncertainty_budget")
+    require_x64("jaxresect.budget.uncertainty_budget")
     X = jnp.asarray(object_points, dtype=float)
     obs = jnp.asarray(image_points, dtype=float)
     if X.ndim != 2 or X.shape[1] != 3:
@@ -198,14 +200,14 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
     if obs.ndim != 3 or obs.shape[1:] != (n, 2):
         raise ValueError(f"argument 'image_points': expected (F, {n}, 2), got shape {obs.shape}")
     F = obs.shape[0]
-    names = tuple(intrinsics_names)
+    names, cov_in = _intrinsics(intrinsics_cov)
     bad = [nm for nm in names if nm not in INTRINSIC_NAMES]
     if bad:
-        raise ValueError(f"argument 'intrinsics_names': unknown {bad} (expected names from "
-                         f"{' '.join(INTRINSIC_NAMES)})")
+        raise ValueError(f"argument 'intrinsics_cov': unknown intrinsics {bad} (expected names "
+                         f"from {' '.join(INTRINSIC_NAMES)})")
     m = len(names)
-    cov_t = jnp.zeros((m, m)) if intrinsics_cov is None else _covariance(
-        "intrinsics_cov", intrinsics_cov, m, f"for {' '.join(names)}")
+    cov_t = jnp.zeros((m, m)) if cov_in is None else _covariance(
+        "intrinsics_cov", cov_in, m, f"for {' '.join(names)}")
     if target_cov is not None:
         cov_X = _covariance("target_cov", target_cov, 3 * n, "")
     elif target_sigmas is not None:
@@ -260,12 +262,24 @@ def uncertainty_budget(camera: Camera, object_points, image_points, resection, *
         w = w & ~jnp.asarray(outl, bool)
     w = w & valid[:, None]
     p0 = jnp.zeros(3) if origin is None else _origin(origin)
-    out = _budget(camera, X, obs, R_in, t_in, pose_cov, status, w, ref, p0, cov_t, cov_X,
+    out = _budget(camera, X, obs, (R_in, t_in, pose_cov, status), w, ref, p0, cov_t, cov_X,
                   names)
     concrete = values_of(out)
     if concrete is not None:
         out, ref = concrete, int(ref)
     return Budget(*out, intrinsics_names=names, reference=ref)
+
+
+def _intrinsics(value):
+    """``(names, covariance)`` of :func:`uncertainty_budget`'s ``intrinsics_cov``."""
+    if value is None:
+        return INTRINSIC_NAMES[:9], None
+    if isinstance(value, tuple) and len(value) == 2 and not hasattr(value[0], "shape"):
+        names, cov = value
+        if isinstance(names, str):
+            names = names.split()
+        return tuple(names), cov
+    return INTRINSIC_NAMES[:9], value
 
 
 def _covariance(name: str, value, size: int, what: str):
@@ -307,8 +321,10 @@ def _origin(origin):
     return p0
 
 
-def _budget(camera, X, obs, R_in, t_in, pose_cov, status, w, ref, p0, cov_t, cov_X, names):
-    """The budget's arrays (JAX), given the selections ``w`` (the measurements) and ``ref``."""
+def _budget(camera, X, obs, poses, w, ref, p0, cov_t, cov_X, names):
+    """The budget's arrays (JAX), given the selections ``w`` (the measurements) and ``ref``;
+    ``poses`` the resection's ``(R, t, covariance or None, status)``."""
+    R_in, t_in, pose_cov, status = poses
     F = obs.shape[0]
     valid = status == 0
     # invalid frames get the reference frame's well-posed system (their results are masked)
@@ -345,8 +361,6 @@ def budget_inputs(camera_path, target_sigmas, targets_path):
     ``target_sigmas`` the targets file's ``sX,sY,sZ`` columns
     (:func:`jaxresect.io.read_surveyed_targets`) or ``None``, and ``sources`` the list of what
     was found (for messages and ``summary.json``)."""
-    from .calibration.storage import optional_covariance
-
     intr = optional_covariance(camera_path) if camera_path is not None else None
     sources = []
     if intr is not None:
@@ -365,9 +379,9 @@ def table_budget(camera, object_points, image_points, resection, inputs, table, 
     if intr is None and sig is None:
         return {}, None
     names, cov = intr if intr is not None else (INTRINSIC_NAMES[:9], None)
-    b = uncertainty_budget(camera, object_points, image_points, resection, intrinsics_cov=cov,
-                           intrinsics_names=names, target_sigmas=sig, reference=reference,
-                           origin=origin)
+    b = uncertainty_budget(camera, object_points, image_points, resection,
+                           intrinsics_cov=None if cov is None else (names, cov),
+                           target_sigmas=sig, reference=reference, origin=origin)
     random = np.stack([np.asarray(table[f"sigma_{d}"], float) for d in DOF_NAMES], -1)
     return b.columns(random_sigmas=random), b
 

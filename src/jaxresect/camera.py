@@ -29,6 +29,7 @@ import math
 import os
 from pathlib import Path
 
+import cv2
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -200,8 +201,6 @@ class Camera(eqx.Module):
                 doc["width"], doc["height"] = self.width, self.height
             return write_json(path, doc)
         if suffix in (".yml", ".yaml", ".xml"):
-            import cv2
-
             def write(tmp: Path):
                 fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
                 if self.width is not None:
@@ -435,8 +434,6 @@ def _fs_seq(path: Path, name: str, node) -> list:
 def _fs_matrix(path: Path, name: str, node) -> np.ndarray:
     """A matrix field of an OpenCV FileStorage file: an ``!!opencv-matrix``, or plain YAML (a
     mapping ``rows, cols, data`` without the tag, a list of numbers, or a list of rows)."""
-    import cv2
-
     if node.empty() or node.isNone():
         raise ValueError(f"{path}: missing field {name!r}")
     if node.isSeq():
@@ -485,8 +482,6 @@ def _fs_size(path: Path, fs):
 
 
 def _load_filestorage(path: Path) -> Camera:
-    import cv2
-
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:

@@ -11,7 +11,7 @@ Any ``ValueError`` (bad input files, arguments) ends the program with one line
 ``jaxresect: error: ...`` and exit status 2; never a traceback from inside JAX.
 ``JAXRESECT_DEBUG=1`` shows the traceback instead.  Ctrl-C ends it with ``jaxresect:
 interrupted`` and status 130, leaving the old outputs (a latched SIGINT: see
-:func:`jaxresect._fs.catch_interrupts`).
+:func:`jaxresect.io.fs.catch_interrupts`).
 """
 
 from __future__ import annotations
@@ -66,6 +66,19 @@ def uses_jax(args: argparse.Namespace) -> bool:
     return True
 
 
+def in_users_words(message: str, parser: argparse.ArgumentParser, command: str) -> str:
+    """``message`` with each ``argument 'name'`` of the library's options that is one of the
+    command's flags written as the user typed it (``argument --sigma-px``): the options are
+    checked once, where they are made, and name their fields."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            for opt in action.choices[command]._actions:
+                if opt.option_strings and opt.dest:
+                    flag = max(opt.option_strings, key=len)
+                    message = message.replace(f"argument '{opt.dest}'", f"argument {flag}")
+    return message
+
+
 def main(argv: list[str] | None = None) -> int:
     from .io.fs import catch_interrupts, raise_if_interrupted
 
@@ -90,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         if debug:
             raise
-        msg = " ".join(str(exc).split())
+        msg = in_users_words(" ".join(str(exc).split()), parser, args.command)
         print(f"jaxresect: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

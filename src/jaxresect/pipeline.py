@@ -15,17 +15,44 @@ the run directory
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jax
 import numpy as np
 
-from . import io
+from . import __version__, io
 from ._runtime.progress import progress_bar
+from ._runtime.validate import (
+    check_camera,
+    check_resect_inputs,
+    check_targets,
+    option_number,
+    status_breakdown,
+)
+from .budget import budget_inputs, budget_record, table_budget
+from .camera import Camera
+from .io.fs import check_output_dir, names, staged_dir
 from .io.json import write_json
+from .report import ReportOptions, build_report, check_report_inputs
+from .resection import AdjustmentOptions, resect
+from .resection.eccentricity import correct_eccentricity
+from .resection.rolling_shutter import (
+    check_readout_use,
+    correct_resection,
+    parse_readout,
+    smooth_corrected,
+)
+from .smoothing.priors import prior_from_name
+from .smoothing.result import SmoothOptions
+from .status import Status
+from .tracking import TrackOptions, open_frames, parse_pattern, track
+from .tracking.sync import LedSampler, parse_led_spec
+from .tracking.timestamps import time_summary
 
-__all__ = ["PIPELINE_FILES", "RunInputs", "RunResult", "RunSettings", "Solved",
+__all__ = ["PIPELINE_FILES", "RunInputs", "RunOptions", "RunResult", "SolveOptions", "Solved",
            "check_run_inputs", "run_pipeline", "solve_observations", "write_residuals"]
 
 write_residuals = io.write_residuals
@@ -38,6 +65,102 @@ PIPELINE_FILES = ("observations.csv", "motion.csv", "residuals.csv", "summary.js
 RUN_DIR_NAMES = (*PIPELINE_FILES, "figures", "analysis.json", "motion.npz", "motion.mat")
 """Everything a run directory may hold: ``--force`` replaces a directory of only these whole,
 and refuses one that holds anything else (the user's own files)."""
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """How observations become the motion table (the chain of ``run``, ``resect`` and
+    ``demo``: :func:`solve_observations`), checked once when made: one-line ``ValueError``
+    naming the field (the command line names its option)."""
+
+    adjustment: AdjustmentOptions = AdjustmentOptions()
+    """The per-frame adjustment's options (``interior``, ``fix``, ``robust``, ...)."""
+    sigma_px: float | None = None
+    """A-priori pixel noise (default: each frame's sigma0; the smoother's: their pool)."""
+    readout: float | str = 0.0
+    """Rolling-shutter readout time top to bottom (s; negative: bottom to top), or
+    ``"estimate"``; 0: a global shutter."""
+    smooth: str | None = None
+    """``None``/``"none"`` (per-frame values only), ``"auto"`` (the smoother's default
+    learned prior) or a prior name (:func:`jaxresect.priors.prior_from_name`)."""
+    reference: int | None = None
+    """The 6DOF's reference: a video frame number (default: the first valid frame)."""
+    origin: tuple[float, float, float] | None = None
+    """Reference point of surge/sway/heave (structure coordinates, m)."""
+
+    def __post_init__(self):
+        if not isinstance(self.adjustment, AdjustmentOptions):
+            raise ValueError(f"argument 'adjustment': expected jaxresect.AdjustmentOptions, got "
+                             f"{type(self.adjustment).__name__}")
+        option_number("'sigma_px'", self.sigma_px, minimum=0, strict=True)
+        object.__setattr__(self, "readout", parse_readout(self.readout, "'readout'"))
+        if self.smooth == "none":
+            object.__setattr__(self, "smooth", None)
+        if self.smooth not in (None, "auto"):
+            prior_from_name(self.smooth)
+        ref = self.reference
+        if ref is not None and (isinstance(ref, bool) or not isinstance(ref, (int, np.integer))
+                                or ref < 0):
+            raise ValueError(f"argument 'reference': a frame number, at least 0, got {ref!r}")
+        if self.origin is not None:
+            try:
+                origin = tuple(float(v) for v in self.origin)
+            except (TypeError, ValueError):
+                raise ValueError(f"argument 'origin': expected X,Y,Z in metres, got "
+                                 f"{self.origin!r}") from None
+            if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
+                raise ValueError(f"argument 'origin': expected three finite numbers X,Y,Z in "
+                                 f"metres, got {self.origin!r}")
+            object.__setattr__(self, "origin", origin)
+        if self.readout and (self.adjustment.interior != "fixed" or self.adjustment.fix):
+            raise ValueError("argument 'readout': the rolling-shutter model solves the six pose "
+                             "parameters (not with --interior free or --fix)")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What :func:`run_pipeline` does besides solving (checked once when made)."""
+
+    seeds: str | Path | None = None
+    """First-frame clicks ``id,x,y`` (a file), or ..."""
+    pattern: str | None = None
+    """... a coded pattern (``chessboard:9x6``, ``aruco:DICT``, ``charuco:...``): exactly one."""
+    fps: float | None = None
+    """Frame-rate override (default: the video's)."""
+    solve: SolveOptions = SolveOptions(smooth="auto")
+    """The chain from observations to the motion table."""
+    track: TrackOptions = TrackOptions()
+    """The tracker's options."""
+    report: ReportOptions | None = ReportOptions()
+    """The report's options (``None``: no ``report.html``)."""
+    sync_led: str | tuple | None = None
+    """``(x, y, r)`` pixels or ``"X,Y,R"``: find the switches of a sync LED in that disc to a
+    fraction of a frame (:mod:`jaxresect.tracking.sync`), written to ``summary.json``'s
+    ``sync_led`` and the report."""
+
+    def __post_init__(self):
+        if (self.seeds is None) == (self.pattern is None):
+            raise ValueError("give exactly one of --seeds (first-frame clicks) or --pattern")
+        option_number("'fps'", self.fps, minimum=0, strict=True)
+        if not isinstance(self.solve, SolveOptions):
+            raise ValueError(f"argument 'solve': expected SolveOptions, got "
+                             f"{type(self.solve).__name__}")
+        if self.report is not None and not isinstance(self.report, ReportOptions):
+            raise ValueError(f"argument 'report': expected jaxresect.ReportOptions or None, got "
+                             f"{type(self.report).__name__}")
+        if self.pattern is not None:
+            parse_pattern(self.pattern)
+        if self.sync_led is not None:
+            spec = self.sync_led
+            parse_led_spec(spec if isinstance(spec, str) else ",".join(str(v) for v in spec))
+
+    @property
+    def led_spec(self):
+        """The sync LED's ``(x, y, r)``, or None."""
+        if self.sync_led is None:
+            return None
+        spec = self.sync_led
+        return parse_led_spec(spec if isinstance(spec, str) else ",".join(str(v) for v in spec))
 
 
 @dataclass
@@ -73,29 +196,6 @@ class RunInputs:
     """:func:`jaxresect.io.read_target_circles`'s answer, or None."""
 
 
-@dataclass(frozen=True)
-class RunSettings:
-    """:func:`run_pipeline`'s options, as its stages use them."""
-
-    video: object
-    seeds: object
-    pattern: object
-    smooth: str | None
-    reference_frame: int | None
-    fps: float | None
-    interior: str
-    fix: tuple
-    robust: str | None
-    sigma_px: float | None
-    track_options: object
-    report: bool
-    report_kwargs: dict | None
-    progress: bool
-    readout: float
-    shown_as: object
-    """The run directory as the report names it (the final one, not the staging one)."""
-
-
 @dataclass
 class Solved:
     """What :func:`solve_observations` produced: the chain from observations to the table.
@@ -105,9 +205,9 @@ class Solved:
             each frame's time).
         global_shutter: the global-shutter per-frame solve (``resection`` without a readout;
             after the eccentricity correction).
-        correction: the :class:`~jaxresect.rolling_shutter.Correction` (None without a
+        correction: the :class:`~jaxresect.resection.rolling_shutter.Correction` (None without a
             readout).
-        eccentricity: the :class:`~jaxresect.eccentricity.EccentricityCorrection` (None
+        eccentricity: the :class:`~jaxresect.resection.eccentricity.EccentricityCorrection` (None
             without the targets' circles).
         smoothed: the :class:`~jaxresect.smoothing.Smoothed` pass (None without one).
         motion: the 6DOF of the table (smoothed when smoothing).
@@ -134,83 +234,72 @@ class Solved:
 
 
 def solve_observations(camera, object_points, obs, *, name: str, fps: float,
-                       interior: str = "fixed", fix=(), robust=None, sigma_px=None,
-                       readout=0.0, smooth=None, reference=None, origin=None,
-                       circles=None, progress: bool = True) -> Solved:
+                       options: SolveOptions | None = None, circles=None,
+                       progress: bool = True) -> Solved:
     """Observations to the motion table: the one chain of ``run``, ``resect`` and ``demo``.
 
     The DLT and vmapped adjustment of every frame (:func:`jaxresect.resect`); with the
-    targets' ``circles`` (:class:`~jaxresect.eccentricity.TargetCircles`) the eccentricity
-    correction (:func:`jaxresect.eccentricity.correct_eccentricity`: every later stage sees
-    the corrected pixels); with a ``readout`` (seconds or ``"estimate"``) the
-    rolling-shutter correction (:func:`jaxresect.rolling_shutter.correct_resection`); with
-    ``smooth`` (a prior name or ``"auto"``; ``None``/``"none"``: no smoothing) the smoothing
-    pass (:func:`jaxresect.rolling_shutter.smooth_corrected`, which is
+    targets' ``circles`` (:class:`~jaxresect.io.targets.TargetCircles`) the eccentricity correction
+    (:func:`jaxresect.resection.eccentricity.correct_eccentricity`: every later stage sees the
+    corrected pixels); with a ``readout`` the rolling-shutter correction
+    (:func:`jaxresect.resection.rolling_shutter.correct_resection`); with ``smooth`` the
+    smoothing pass (:func:`jaxresect.resection.rolling_shutter.smooth_corrected`, which is
     :func:`jaxresect.smoothing.smooth_resection` without a readout); then the 6DOF relative
-    to ``reference`` (a row of ``obs``; None: the first valid frame) about ``origin``, and the
-    table's columns.  ``obs`` is :class:`jaxresect.io.Observations`; its times come from its
-    ``time`` column, else ``fps``.  ``name`` (the video or the file) starts the one-line
+    to ``reference`` about ``origin``, and the table's columns (``options``:
+    :class:`SolveOptions`).  ``obs`` is :class:`jaxresect.io.Observations`; its times come from
+    its ``time`` column, else ``fps``.  ``name`` (the video or the file) starts the one-line
     error when no frame has a valid pose.
     """
-    import jax
-
-    import jaxresect as jr
-
-    from ._runtime.validate import check_resect_inputs, status_breakdown
-
+    opts = SolveOptions() if options is None else options
+    adj, sigma_px = opts.adjustment, opts.sigma_px
     check_resect_inputs(camera, object_points, obs.xy, sigma_px=sigma_px)
+    reference = obs.row_of(opts.reference)
     times = obs.times(fps)
     timings, warnings = {}, []
     t0 = time.perf_counter()
     with progress_bar("resection", progress, total=len(obs.frames)) as update:
-        res = jr.resect(camera, object_points, obs.xy, interior=interior, fix=tuple(fix),
-                        robust=robust, sigma_px=sigma_px, progress=update)
+        res = resect(camera, object_points, obs.xy, sigma_px=sigma_px, options=adj,
+                     progress=update)
         jax.block_until_ready(res.R)
     timings["resection_s"] = time.perf_counter() - t0
     if not np.any(np.asarray(res.status) == 0):
         raise ValueError(f"{name}: no frame has a valid pose ({status_breakdown(res.status)})")
     pixels, ecc = obs.xy, None
     if circles is not None and circles.known.any():
-        from .resection.eccentricity import correct_eccentricity
-
         t0 = time.perf_counter()
         with progress_bar("eccentricity", progress, total=len(obs.frames)) as update:
             ecc = correct_eccentricity(camera, object_points, obs.xy, res, circles,
-                                       interior=interior, fix=tuple(fix), robust=robust,
-                                       sigma_px=sigma_px, progress=update)
+                                       sigma_px=sigma_px, options=adj, progress=update)
             jax.block_until_ready(ecc.resection.R)
         res, pixels = ecc.resection, ecc.image_points
         timings["eccentricity_s"] = time.perf_counter() - t0
     corr = None
-    if readout:
-        from .resection.rolling_shutter import correct_resection
-
+    if opts.readout:
         t0 = time.perf_counter()
         with progress_bar("rolling shutter", progress, total=len(obs.frames)) as update:
             # the neighbours' velocity: frames stay independent; with smoothing to follow,
             # smooth_corrected repeats it with the smoothed trajectory's derivatives
-            corr = correct_resection(camera, object_points, pixels, res, times, readout,
-                                     fix=fix, robust=robust, sigma_px=sigma_px,
-                                     progress=update)
+            corr = correct_resection(camera, object_points, pixels, res, times, opts.readout,
+                                     adjustment=adj, sigma_px=sigma_px, progress=update)
             jax.block_until_ready(corr.resection.R)
         warnings.extend(f"{name}: {w}" for w in corr.warnings)
         timings["rolling_shutter_s"] = time.perf_counter() - t0
     smoothed = None
-    if smooth not in (None, "none"):
-        from .resection.rolling_shutter import smooth_corrected
-
+    if opts.smooth is not None:
         t0 = time.perf_counter()
         with progress_bar("smoothing", progress) as update:
             # with a rolling shutter: the moved pixels, then again with the smoothed velocity
-            smoothed, corr = smooth_corrected(camera, object_points, pixels, res, corr, times,
-                                              fps=fps, prior=smooth, robust=robust,
-                                              sigma_px=sigma_px, progress=update)
+            smoothed, corr = smooth_corrected(
+                camera, object_points, pixels, res if corr is None else corr, times, fps=fps,
+                prior=opts.smooth, sigma_px=sigma_px,
+                options=SmoothOptions(robust=adj.robust, devices=adj.devices),
+                progress=update)
         timings["smoothing_s"] = time.perf_counter() - t0
     final = res if corr is None else corr.resection
     # smoothed values and posterior sigmas, then the per-frame solution (raw_*) referred to
     # the same reference pose
     table_of = final if smoothed is None else smoothed
-    motion = table_of.motion(reference=reference, origin=origin)
+    motion = table_of.motion(reference=reference, origin=opts.origin)
     cols = table_of.columns(motion)
     return Solved(resection=final, global_shutter=res, correction=corr, eccentricity=ecc,
                   smoothed=smoothed, motion=motion,
@@ -220,13 +309,8 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
                   warnings=warnings)
 
 
-def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
-                 smooth: str | None = "auto", reference_frame: int | None = None,
-                 origin=None, fps: float | None = None, interior: str = "fixed",
-                 fix=(), robust: str | None = None, sigma_px: float | None = None,
-                 track_options=None, report: bool = True, report_kwargs: dict | None = None,
-                 force: bool = False, progress: bool = True, sync_led=None,
-                 readout: float | str = 0.0) -> RunResult:
+def run_pipeline(video, camera, targets, out_dir, *, options: RunOptions | None = None,
+                 force: bool = False, progress: bool = True) -> RunResult:
     """Run the whole method on a video and write the run directory.
 
     Args:
@@ -238,45 +322,20 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
             a failure or an interrupt leaves the old directory, or nothing, and ``force``
             replaces an old run whole (no stale files).  Every argument and input file is
             checked first (:func:`check_run_inputs`), before tracking starts.
-        seeds / pattern: where the targets are (first-frame clicks, or a coded pattern).
-        smooth: ``None``/``"none"`` for per-frame values only, ``"auto"`` (default: the
-            smoother's default learned prior) or a prior name (see
-            :func:`jaxresect.priors.prior_from_name`).
-        reference_frame: the 6DOF reference (video frame number; default the first valid one).
-        origin: reference point of surge/sway/heave (structure coordinates, m).
-        fps: frame-rate override.
-        interior, fix, robust, sigma_px: passed to :func:`jaxresect.resect`.
-        track_options: :class:`~jaxresect.tracking.TrackOptions`.
-        report: build ``report.html``; ``report_kwargs`` go to
-            :func:`jaxresect.report.build_report`.
+        options: :class:`RunOptions`: where the targets are (``seeds`` or ``pattern``), the
+            frame rate, the chain from observations to the motion table (``solve``:
+            :class:`SolveOptions`; its readout also sets the sync LED's row time), the
+            tracker's and the report's options, a sync LED.
+        force: replace an existing run directory.
         progress: progress bars per stage.
-        sync_led: ``(x, y, r)`` pixels or ``"X,Y,R"``: find the switches of a sync LED in that
-            disc to a fraction of a frame (:mod:`jaxresect.tracking.sync`), written to
-            ``summary.json``'s ``sync_led`` and the report.
-        readout: rolling-shutter readout time top to bottom (s), or ``"estimate"`` (from
-            the record, with its sigma).  Each observation in row ``y`` is seen
-            ``readout * y / height`` after its frame's time: the per-frame solve uses the
-            rolling-shutter model (:func:`jaxresect.rolling_shutter.correct_resection`), the
-            smoother the pixels moved to each frame's time, and the sync LED's row time the
-            same readout.  Default 0: a global shutter.
     """
-    from .io.fs import names, staged_dir
-    from .resection.rolling_shutter import parse_readout
-
+    if options is None:
+        raise ValueError("argument 'options': a run needs RunOptions(seeds=...) or "
+                         "RunOptions(pattern=...)")
     # 0. every argument and input file, before the first stage ------------------------------
-    checked = check_run_inputs(video, camera, targets, out_dir, seeds=seeds, pattern=pattern,
-                               smooth=smooth, reference_frame=reference_frame, origin=origin,
-                               fps=fps, interior=interior, fix=fix, robust=robust,
-                               sigma_px=sigma_px, report=report, report_kwargs=report_kwargs,
-                               force=force, sync_led=sync_led, readout=readout)
-    settings = RunSettings(video=video, seeds=seeds, pattern=pattern, smooth=smooth,
-                           reference_frame=reference_frame, fps=fps, interior=interior,
-                           fix=tuple(fix), robust=robust, sigma_px=sigma_px,
-                           track_options=track_options, report=report,
-                           report_kwargs=report_kwargs, progress=progress,
-                           readout=parse_readout(readout), shown_as=out_dir)
+    checked = check_run_inputs(video, camera, targets, out_dir, options, force)
     with staged_dir(out_dir, force, names(*RUN_DIR_NAMES)) as stage:
-        result = _run_stages(stage, checked, settings)
+        result = _run_stages(stage, checked, options, video, out_dir, progress)
     final = Path(out_dir)
     result.out_dir = final
     result.paths = {k: (final / Path(v).relative_to(stage) if v is not None and
@@ -284,104 +343,51 @@ def run_pipeline(video, camera, targets, out_dir, *, seeds=None, pattern=None,
     return result
 
 
-def check_run_inputs(video, camera, targets, out_dir, *, seeds=None, pattern=None,
-                     smooth="auto", reference_frame=None, origin=None, fps=None,
-                     interior="fixed", fix=(), robust=None, sigma_px=None, report=True,
-                     report_kwargs=None, force=False, sync_led=None, readout=0.0):
+def check_run_inputs(video, camera, targets, out_dir, options: RunOptions,
+                     force: bool = False) -> RunInputs:
     """Everything :func:`run_pipeline` can check before tracking, in one-line ``ValueError``:
-    the numbers, the output directory, the camera, targets, seeds or pattern, the video (and
-    the reference frame within it), the smoothing prior and the report's arguments and files.
+    the output directory, the camera, targets, seeds or pattern, the video (and the reference
+    frame within it) and the report's files (the options checked themselves when made).
     Returns the :class:`RunInputs`."""
-    import jaxresect as jr
-
-    from ._runtime.validate import check_camera, check_targets, option_number
-    from .io.fs import check_output_dir, names
-    from .tracking import open_frames, parse_pattern
-
-    option_number("--fps", fps, minimum=0, strict=True)
-    option_number("--sigma-px", sigma_px, minimum=0, strict=True)
-    option_number("--reference", reference_frame, minimum=0, integer=True)
-    from .resection.rolling_shutter import check_readout_use, parse_readout
-
-    readout = parse_readout(readout)
-    led_spec = None
-    if sync_led is not None:
-        from .tracking.sync import parse_led_spec
-
-        led_spec = parse_led_spec(sync_led if isinstance(sync_led, str) else
-                                  ",".join(str(v) for v in sync_led))
-    if origin is not None:
-        try:
-            origin = [float(v) for v in origin]
-        except (TypeError, ValueError):
-            raise ValueError(f"argument --origin: expected X,Y,Z in metres, got {origin!r}"
-                             ) from None
-        if len(origin) != 3 or not np.all(np.isfinite(origin)):
-            raise ValueError(f"argument --origin: expected three finite numbers X,Y,Z in "
-                             f"metres, got {origin!r}")
-    if interior not in ("fixed", "free"):
-        raise ValueError(f"argument --interior: expected 'fixed' or 'free', got {interior!r}")
-    from .resection.options import free_parameters as _free_indices
-
-    try:
-        _free_indices(interior, tuple(fix))
-    except ValueError as exc:
-        raise ValueError(str(exc).replace("argument 'fix'", "argument --fix")) from None
-    if robust not in (None, "huber", "cauchy"):
-        raise ValueError(f"argument --robust: expected 'huber' or 'cauchy', got {robust!r}")
-    if smooth not in (None, "none", "auto"):
-        from .smoothing.priors import prior_from_name
-
-        prior_from_name(smooth)
-    if (seeds is None) == (pattern is None):
-        raise ValueError("give exactly one of --seeds (first-frame clicks) or --pattern")
+    solve = options.solve
     check_output_dir(out_dir, force, names(*RUN_DIR_NAMES))
-    cam = camera if isinstance(camera, jr.Camera) else jr.Camera.load(camera)
-    check_camera(cam, str(camera) if not isinstance(camera, jr.Camera) else "camera")
-    check_readout_use(readout, cam, "given" if isinstance(camera, jr.Camera) else str(camera),
-                      interior, tuple(fix))
+    cam = camera if isinstance(camera, Camera) else Camera.load(camera)
+    check_camera(cam, str(camera) if not isinstance(camera, Camera) else "camera")
+    check_readout_use(solve.readout, cam,
+                      "given" if isinstance(camera, Camera) else str(camera),
+                      solve.adjustment.interior, solve.adjustment.fix)
     ids, X, target_sigmas = io.read_surveyed_targets(targets)
-    check_targets(X, str(targets), interior)
+    check_targets(X, str(targets), solve.adjustment.interior)
     circles = io.read_target_circles(targets)
-    from .budget import budget_inputs
-
-    budget = budget_inputs(None if isinstance(camera, jr.Camera) else camera, target_sigmas,
+    budget = budget_inputs(None if isinstance(camera, Camera) else camera, target_sigmas,
                            targets)
-    if seeds is not None and isinstance(seeds, (str, Path)):
-        io.read_seeds(seeds, ids, targets)
-    if pattern is not None:
-        parse_pattern(pattern)
-    source = open_frames(video, fps=fps)
-    if (reference_frame is not None and source.count is not None
-            and not source.start <= reference_frame < source.start + source.count):
-        raise ValueError(f"argument --reference: frame {reference_frame} is not in the video "
+    if options.seeds is not None and isinstance(options.seeds, (str, Path)):
+        io.read_seeds(options.seeds, ids, targets)
+    source = open_frames(video, fps=options.fps)
+    ref = solve.reference
+    if (ref is not None and source.count is not None
+            and not source.start <= ref < source.start + source.count):
+        raise ValueError(f"argument --reference: frame {ref} is not in the video "
                          f"(frames {source.start}..{source.start + source.count - 1})")
-    if report:
-        from .report import check_report_inputs
-
-        check_report_inputs(**(report_kwargs or {}))
+    if options.report is not None:
+        check_report_inputs(options.report)
     led = None
-    if led_spec is not None:
-        from .tracking.sync import LedSampler
-
-        led = LedSampler(*led_spec)
+    if options.led_spec is not None:
+        led = LedSampler(*options.led_spec)
         source.add_tap(led)
-    return RunInputs(camera=cam, ids=ids, points=X, source=source, origin=origin,
+    return RunInputs(camera=cam, ids=ids, points=X, source=source,
+                     origin=None if solve.origin is None else list(solve.origin),
                      budget=budget, led=led, circles=circles)
 
 
-def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
-    """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory)."""
-    import jax
-
-    import jaxresect as jr
-
-    from .tracking import TrackOptions, track
-
+def _run_stages(out: Path, inp: RunInputs, cfg: RunOptions, video, shown_as,
+                progress: bool) -> RunResult:
+    """The stages of :func:`run_pipeline`, writing into ``out`` (the staging directory;
+    ``shown_as``: the run directory as the report names it)."""
     cam, ids, X, source, origin = inp.camera, inp.ids, inp.points, inp.source, inp.origin
     budget, led, circles = inp.budget, inp.led, inp.circles
-    video, smooth, fix, readout = cfg.video, cfg.smooth, cfg.fix, cfg.readout
-    interior, robust, sigma_px, progress = cfg.interior, cfg.robust, cfg.sigma_px, cfg.progress
+    solve = cfg.solve
+    adj = solve.adjustment
     timings = {}
     paths = {}
     warnings = []
@@ -390,8 +396,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     t0 = time.perf_counter()
     with progress_bar("tracking", progress) as update:
         tr = track(source, seeds=cfg.seeds, pattern=cfg.pattern, camera=cam, targets=(ids, X),
-                   options=cfg.track_options or TrackOptions(), overlay=out / "overlay.png",
-                   progress=update)
+                   options=cfg.track, overlay=out / "overlay.png", progress=update)
     paths["observations"] = tr.write(out / "observations.csv")
     paths["overlay"] = tr.overlay
     timings["tracking_s"] = time.perf_counter() - t0
@@ -400,10 +405,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     fps_used = cfg.fps or tr.fps or io.DEFAULT_FPS
 
     # 2-3. DLT + vmapped adjustment (+ rolling shutter), smoothing ---------------------------
-    sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, interior=interior,
-                             fix=fix, robust=robust, sigma_px=sigma_px, readout=readout,
-                             smooth=smooth, reference=obs.row_of(cfg.reference_frame),
-                             origin=origin,
+    sol = solve_observations(cam, X, obs, name=str(video), fps=fps_used, options=solve,
                              circles=circles, progress=progress)
     timings.update(sol.timings)
     warnings.extend(sol.warnings)
@@ -414,8 +416,6 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     rolling = None if sol.correction is None else sol.correction.summary()
     paths["residuals"] = io.write_residuals(out / "residuals.csv", frames, ids, res.residuals,
                                          res.outliers)
-    from .tracking.timestamps import time_summary
-
     frame_times = time_summary(source, led, readout=sol.readout)
     warnings.extend(f"{video}: {w}" for w in frame_times["warnings"])
     if led is not None and not frame_times["sync_led"]["switches"]:
@@ -425,8 +425,6 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     table = {"frame": frames, "time": times, **cols}
     budget_info = None
     if budget[2]:
-        from .budget import budget_record, table_budget
-
         t0 = time.perf_counter()
         bcols, b = table_budget(cam, X, xy, res, budget, table, reference=motion.reference,
                                 origin=origin)
@@ -437,7 +435,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     status = np.asarray(cols["status"])
     valid = status == 0
     summary = {
-        "jaxresect": jr.__version__,
+        "jaxresect": __version__,
         "video": str(video),
         "camera": {"fx": float(cam.fx), "fy": float(cam.fy), "cx": float(cam.cx),
                    "cy": float(cam.cy), "dist": cam.dist_opencv().tolist(),
@@ -450,11 +448,11 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
         "valid_fraction_per_frame_solve": float(np.mean(np.asarray(res.status) == 0)),
         "reference_frame": int(frames[motion.reference]) if motion.reference >= 0 else None,
         "origin": origin or [0.0, 0.0, 0.0],
-        "interior": interior,
-        "fix": list(fix),
-        "sigma_px": sigma_px,
-        "robust": robust,
-        "smoothing": smooth if smooth not in (None, "none") else None,
+        "interior": adj.interior,
+        "fix": list(adj.fix),
+        "sigma_px": solve.sigma_px,
+        "robust": None if adj.robust is None else adj.robust.name,
+        "smoothing": solve.smooth,
         "prior": prior_info,
         "uncertainty_budget": budget_info,
         "frame_times": frame_times["timing"],
@@ -465,7 +463,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
         if np.any(np.asarray(res.status) == 0) else None,
         "tracking": {"rows": int(np.isfinite(obs.xy[..., 0]).sum()),
                      "drops": tr.stats.get("drops", {})},
-        "status_counts": {jr.Status(int(c)).name.lower(): int(n)
+        "status_counts": {Status(int(c)).name.lower(): int(n)
                           for c, n in zip(*np.unique(status, return_counts=True))},
         "warnings": warnings,
         "timings": timings,
@@ -474,13 +472,10 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunSettings) -> RunResult:
     paths["summary"] = write_json(out / "summary.json", summary)
 
     # 5. report ----------------------------------------------------------------------------
-    if cfg.report:
-        from .report import build_report
-
+    if cfg.report is not None:
         t0 = time.perf_counter()
         with progress_bar("report", progress, total=1) as update:
-            paths["report"] = build_report(out, **{"shown_as": cfg.shown_as,
-                                                   **(cfg.report_kwargs or {})})
+            paths["report"] = build_report(out, cfg.report, shown_as=shown_as)
             update("report", 1, 1)
         timings["report_s"] = time.perf_counter() - t0
         summary["timings"] = timings

@@ -14,16 +14,18 @@ grows with them.  ``loop=True`` computes the same arithmetic in a ``fori_loop`` 
 system that way once halved the compile of the candidates' kernel at the same warm speed (the
 first call of ``jr.resect`` on the 9x6 board video: 20.9 s -> 9.4 s,
 experiments/results/hard_scenes.md); both are now solved by their blocks
-(``jaxresect.epnp._block_inverse``, ``jaxresect.dlt._solve_normal``).  The
+(``jaxresect.resection.starts.epnp._block_inverse``,
+``jaxresect.resection.starts.dlt._solve_normal``).  The
 Levenberg-Marquardt steps, run tens of times per frame, and the per-frame report stay
 unrolled.
 
 Three factorisations run once per frame, per frequency or per derivative and are
 differentiated again in every traced gradient through ``jr.smooth``, so they use
-``loop=True``: Whittle's 6x6 spectral matrices (:func:`jaxresect._learning.whittle`), the
-implicit derivative at a per-frame minimum (:func:`jaxresect._adjustment.at_optimum`) and the
+``loop=True``: Whittle's 6x6 spectral matrices (:func:`jaxresect.smoothing.learning.whittle`), the
+implicit derivative at a per-frame minimum (:func:`jaxresect.resection.adjustment.at_optimum`) and
+the
 block-tridiagonal solve of the MAP states' implicit derivative
-(``jaxresect.smoothing._map._map_states``).  The first ``jax.grad`` of the last frame's heave
+(``jaxresect.smoothing.map._map_states``).  The first ``jax.grad`` of the last frame's heave
 through ``jr.smooth`` at F = 100 (learned prior) compiled its tangent programs in 80-93 s
 unrolled, 67 s with the first two in loops and 50 s with all three (61 s for the first two in
 the same hour; first gradient 102-118 s -> 67 s; the gradients agree to 1e-10 relative).

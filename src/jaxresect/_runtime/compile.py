@@ -15,7 +15,7 @@ longer knows the option is found by one probe compile (the first time a program 
 then gets no option at all, rather than an abort at start-up.  JAX takes the option on a
 top-level ``jit`` only, so the programs ``jax.grad`` builds from these get XLA's defaults;
 :func:`jaxresect.configure`, which sets JAX up for a program, asks for the classic emitters
-process-wide as well (:mod:`jaxresect._config`, ``quick_compile``).
+process-wide as well (:mod:`jaxresect._runtime.config`, ``quick_compile``).
 ``JAXRESECT_QUICK_COMPILE=0`` turns both off (XLA's defaults).  The persistent compilation
 cache keys executables by their options, so the two settings never share an entry.
 

@@ -19,11 +19,13 @@ suite, a notebook) calls :func:`jaxresect.configure` once, before its first JAX 
   executable is kept, small ones too (a job adds ~2 MB; JAX's cache has no size limit unless
   you set ``jax_compilation_cache_max_size``, which needs the ``filelock`` package).  A cache
   directory you configured for JAX yourself is left alone.  Beside it, in ``<cache>-exports``,
-  the solver's traced programs are kept too (``jax.export``, :mod:`jaxresect._exported`), so a
+  the solver's traced programs are kept too (``jax.export``, :mod:`jaxresect._runtime.exported`),
+  so a
   later run neither traces nor compiles them (``JAXRESECT_EXPORT=0`` turns that off).
 
 * **Quick compiles** (``quick_compile``).  jaxresect compiles its own programs with XLA's classic
-  CPU emitters (:mod:`jaxresect._compile`), but JAX accepts compile options on a top-level ``jit``
+  CPU emitters (:mod:`jaxresect._runtime.compile`), but JAX accepts compile options on a top-level
+  ``jit``
   only, so the programs that ``jax.grad`` or a user's ``jax.jit`` build from jaxresect's get XLA's
   defaults.  :func:`configure` therefore asks for the classic emitters process-wide
   (``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``), which shortens a first gradient: on the

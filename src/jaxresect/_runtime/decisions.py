@@ -58,8 +58,9 @@ def decide(step: Callable, like, *args):
     """``step(*args)`` on the host: the decisions of a solve.
 
     Args:
-        step: a function of NumPy arrays (``args``' leaves as NumPy) returning a pytree of
-            arrays with the structure, shapes and dtypes of ``like``.
+        step: a function of ``args`` (their values: the arrays as given in an eager call,
+            NumPy arrays when traced) returning a pytree of arrays with the structure, shapes
+            and dtypes of ``like``.
         like: the decisions' pytree of :class:`jax.ShapeDtypeStruct` (fixed by the inputs'
             shapes, never by their values).
         args: pytrees of arrays, concrete or traced.
@@ -68,9 +69,8 @@ def decide(step: Callable, like, *args):
     program runs (``vmap``: once per batch element); either way the decisions carry no
     derivative.
     """
-    values = values_of(args)
-    if values is not None:
-        return _conform(step(*values), like)
+    if all_known(args):       # an eager call: the values as they are (NumPy or JAX)
+        return _conform(step(*args), like)
     leaves, treedef = jax.tree.flatten(jax.lax.stop_gradient(args))
 
     def host(*flat):

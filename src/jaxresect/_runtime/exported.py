@@ -27,12 +27,18 @@ import dataclasses
 import functools
 import hashlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import NamedTuple
 
+import equinox
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jaxlib
+import lineax
 import numpy as np
+import optimistix
 
 from . import compile as _compile
 from .decisions import all_known
@@ -68,11 +74,6 @@ def _folder() -> Path | None:
 def _source_hash() -> str:
     """jaxresect's source and the versions of the libraries that shape its programs."""
     if not _source:
-        import equinox
-        import jaxlib
-        import lineax
-        import optimistix
-
         h = hashlib.sha256()
         for lib in (jax, jaxlib, equinox, lineax, optimistix):
             h.update(f"{lib.__name__}={getattr(lib, '__version__', '?')};".encode())
@@ -247,8 +248,6 @@ def wait() -> None:
 
 def _pool():
     if not _workers:
-        from concurrent.futures import ThreadPoolExecutor
-
         _workers.append(ThreadPoolExecutor(max_workers=2, thread_name_prefix="jaxresect-compile"))
     return _workers[0]
 
@@ -386,9 +385,6 @@ def kept_filtered(name: str, out=None):
     (part of the key, by its text).  Its output is ``out``, an equinox Module whose fields are
     arrays or None (kept as the dict of its array fields, rebuilt on the way out), or, when
     ``out`` is None, plain dicts, tuples and lists of arrays."""
-    import dataclasses
-
-    import equinox as eqx
 
     def wrap(jitted):
         @functools.wraps(jitted)

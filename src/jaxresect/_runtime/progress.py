@@ -7,6 +7,16 @@ import contextlib
 import sys
 from collections.abc import Callable
 
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.progress import Progress as _Bars
+
 Progress = Callable[[str, int, "int | None"], None]
 """``progress(stage, done, total)``: the callback of every long call (``jr.resect``,
 ``jr.smooth``, tracking, the simulator, calibration's view search): ``stage`` names the work
@@ -25,18 +35,9 @@ def progress_bar(label: str, enabled: bool = True, total: int | None = None):
     if not enabled:
         yield lambda stage, done, total=None: None
         return
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
 
     console = Console(file=sys.stderr)
-    with Progress(TextColumn(f"{label:<24}"), BarColumn(), MofNCompleteColumn(),
+    with _Bars(TextColumn(f"{label:<24}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console,
                   transient=False) as bar:
         task = bar.add_task(label, total=total)

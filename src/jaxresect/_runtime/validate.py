@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..camera import Camera
+from ..status import Status
 from .decisions import all_known, values_of
 
 
@@ -168,8 +170,6 @@ def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -
     ``(F, n, 2)`` or ``(n, 2)`` real pixels with ``F >= 1``, NaN where a target is not seen
     (never inf); ``sigma_px`` ``None`` or a positive finite number.  Values that are traced
     (inside ``jit``/``vmap``) are checked for shape only."""
-    from ..camera import Camera
-
     if not isinstance(camera, Camera):
         raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
                          f"{type(camera).__name__}")
@@ -206,8 +206,6 @@ def check_resect_inputs(camera, object_points, image_points, *, sigma_px=None) -
 def status_breakdown(status) -> str:
     """``"30 frames: 24 x too_few_points, 6 x no_convergence; mostly too few visible ..."``:
     why frames have no valid pose, from their status codes."""
-    from ..status import Status
-
     status = np.asarray(status)
     codes, counts = np.unique(status, return_counts=True)
     parts = []

@@ -10,6 +10,7 @@ See ``docs/calibration.md``.
 """
 
 from .adjustment import Adjusted as Adjusted
+from .adjustment import BoardViews as BoardViews
 from .adjustment import adjust as adjust
 from .model import INTRINSIC_NAMES as INTRINSIC_NAMES
 from .model import Model as Model

@@ -43,7 +43,26 @@ from .._numerics import linalg as _la
 from .._runtime import compile as _compile
 from .model import Model, view_residuals
 
-__all__ = ["Adjusted", "SchurNormal", "adjust", "normal_blocks", "precision"]
+__all__ = ["Adjusted", "BoardViews", "SchurNormal", "adjust", "normal_blocks", "precision"]
+
+
+class BoardViews(eqx.Module):
+    """What a calibration's views observed, padded to fixed shapes: the board points
+    ``points (V, n, 3)``, the corners ``observed (V, n, 2)``, ``weights (V, n)`` (1 observed,
+    0 padding or a rejected corner), ``active (V,)`` (False: the view takes no part), the
+    scale of the focal length ``scale`` and the board's size ``length``."""
+
+    points: Array
+    observed: Array
+    weights: Array
+    active: Array
+    scale: Array
+    length: Array
+
+    @property
+    def used(self) -> Array:
+        """The weights of the views that take part (zero for inactive views)."""
+        return self.weights * self.active[:, None]
 
 
 class Adjusted(eqx.Module):
@@ -58,27 +77,29 @@ class Adjusted(eqx.Module):
     converged: jax.Array  # bool
 
 
-def _residuals_all(model, z, poses, points, observed, weights, scale, length_scale):
-    full = model.expand(z, scale)
+def residuals_all(model, z, poses, views: BoardViews):
+    """Every view's reprojection errors ``(V, n, 2)``, pixels (zero where not used)."""
+    full = model.expand(z, views.scale)
     return jax.vmap(view_residuals, (None, 0, 0, 0, 0, None))(
-        full, poses, points, observed, weights, length_scale)
+        full, poses, views.points, views.observed, views.used, views.length)
 
 
-def normal_blocks(model, z, poses, points, observed, weights, scale, length_scale):
-    """Residuals and the blocks of the normal equations.
+def normal_blocks(model, z, poses, views: BoardViews):
+    """Residuals and the blocks of the normal equations (the views that take part).
 
     Returns ``r (V, n, 2)``, ``U (m, m)``, ``W (V, m, 6)``, ``Vb (V, 6, 6)``, ``gz (m,)``,
     ``gp (V, 6)`` where ``g = J^T r``.
     """
-    full_of = lambda z: model.expand(z, scale)  # noqa: E731
+    full_of = lambda z: model.expand(z, views.scale)  # noqa: E731
 
     def one(pose, P, O, w):
-        f = lambda z, p: view_residuals(full_of(z), p, P, O, w, length_scale).reshape(-1)  # noqa: E731
+        f = lambda z, p: view_residuals(full_of(z), p, P, O, w, views.length).reshape(-1)  # noqa: E731
         r = f(z, pose)
         Jz, Jp = jax.jacfwd(f, argnums=(0, 1))(z, pose)
         return r, Jz, Jp
 
-    r, Jz, Jp = jax.vmap(one)(poses, points, observed, weights)
+    observed = views.observed
+    r, Jz, Jp = jax.vmap(one)(poses, views.points, observed, views.used)
     U = jnp.einsum("vki,vkj->ij", Jz, Jz)
     W = jnp.einsum("vki,vkj->vij", Jz, Jp)
     Vb = jnp.einsum("vki,vkj->vij", Jp, Jp)
@@ -142,33 +163,29 @@ class SchurNormal(_lm.Normal):
 
 
 @_compile.jit(static_argnames=("model", "max_steps"))
-def adjust(model: Model, z0, poses0, points, observed, weights, active, scale, length_scale,
-           max_steps: int = 100, tol: float = 1e-7) -> Adjusted:
+def adjust(model: Model, z0, poses0, views: BoardViews, max_steps: int = 100,
+           tol: float = 1e-7) -> Adjusted:
     """Levenberg-Marquardt bundle adjustment from ``(z0, poses0)``
     (:func:`jaxresect._numerics.levenberg_marquardt.levenberg_marquardt`, the per-frame
     resection's loop, on :class:`SchurNormal`).
 
-    ``points (V, n, 3)``, ``observed (V, n, 2)``, ``weights (V, n)`` (1 observed, 0 padding),
-    ``active (V,)`` (False: the view takes no part).  Converged when the Gauss-Newton step
+    ``views`` (:class:`BoardViews`): what each view observed.  Converged when the Gauss-Newton step
     still open would move the residuals by less than ``tol`` pixels, or when a step's decrease
     reaches the rounding floor (1e-15 of the objective: an ill-conditioned model, the rational
     one, crawls there); at most ``max_steps`` evaluations.
     """
-    weights = weights * active[:, None]
     m, V = z0.shape[0], poses0.shape[0]
 
     def system(y):
-        r, U, W, Vb, gz, gp = normal_blocks(model, y[:m], y[m:].reshape(V, 6), points,
-                                            observed, weights, scale, length_scale)
-        return SchurNormal.of_blocks(r, U, W, Vb, gz, gp, active)
+        r, U, W, Vb, gz, gp = normal_blocks(model, y[:m], y[m:].reshape(V, 6), views)
+        return SchurNormal.of_blocks(r, U, W, Vb, gz, gp, views.active)
 
     sol = _lm.levenberg_marquardt(system, jnp.concatenate([z0, poses0.ravel()]), tol=tol,
                                   max_steps=max_steps, tau=1e-3, tau_rejected=0.0,
                                   flat=1e-15)
     z, p = sol.y[:m], sol.y[m:].reshape(V, 6)
-    r, U, W, Vb, _, _ = normal_blocks(model, z, p, points, observed, weights, scale,
-                                      length_scale)
-    cov_z, sigma0 = precision(r, U, W, Vb, weights, active)
+    r, U, W, Vb, _, _ = normal_blocks(model, z, p, views)
+    cov_z, sigma0 = precision(r, U, W, Vb, views.used, views.active)
     return Adjusted(z=z, poses=p, residuals=r, cov_z=cov_z, sigma0=sigma0, steps=sol.steps,
                     converged=sol.converged & sol.finite)
 
@@ -179,7 +196,7 @@ def precision(r, U, W, Vb, weights, active):
     inactive views (whose pose blocks are replaced by the identity)."""
     Vd = jnp.where(active[:, None, None], Vb, jnp.eye(6))
     Wm = jnp.where(active[:, None, None], W, 0.0)
-    # unrolled Cholesky of the 6x6 blocks (jaxresect._linalg), not batched LAPACK: see
+    # unrolled Cholesky of the 6x6 blocks (jaxresect._numerics.linalg), not batched LAPACK: see
     # jaxresect.budget
     ViWt = jax.vmap(lambda A, B: _la.cho_solve(_la.cholesky(A)[0], B))(
         Vd, jnp.swapaxes(Wm, 1, 2))

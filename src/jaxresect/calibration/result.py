@@ -10,6 +10,7 @@ import numpy as np
 
 from ..camera import Camera
 from .model import Model
+from .storage import write_calibration
 
 __all__ = ["Calibration", "RejectedView"]
 
@@ -90,8 +91,6 @@ class Calibration:
 
     def save(self, path: str | os.PathLike, **meta) -> Path:
         """Write the camera file (OpenCV FileStorage YAML/XML), see :mod:`.storage`."""
-        from .storage import write_calibration
-
         return write_calibration(path, self, **meta)
 
     def summary(self) -> str:

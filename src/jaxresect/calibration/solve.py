@@ -48,7 +48,7 @@ from .._runtime.config import require_x64
 from .._runtime.decisions import decide, values_of
 from ..camera import Camera
 from ..resection.adjustment import safe_sqrt
-from .adjustment import _residuals_all, adjust, normal_blocks, precision
+from .adjustment import BoardViews, adjust, normal_blocks, precision, residuals_all
 from .model import Model, view_residuals
 from .options import CalibrationOptions
 from .result import Calibration, RejectedView
@@ -136,7 +136,7 @@ def calibrate(object_points: Sequence, image_points: Sequence, image_size: tuple
     poses carry derivatives: the implicit function theorem at the adjustment's minimum, the
     rejected views and the blunders held (module docstring).
     """
-    require_x64("jaxresect.calibrate")
+    require_x64("jaxresect.calibration.calibrate")
     opts = CalibrationOptions() if options is None else options
     if not isinstance(opts, CalibrationOptions):
         raise ValueError(f"argument 'options': expected jaxresect.calibration."
@@ -273,8 +273,10 @@ class _Plan:
         rej_rms, rej_thr = np.full(Vp, np.nan), np.full(Vp, np.nan)
         n_rejected, rounds = 0, 0
         while True:
-            res = adjust(model, jnp.asarray(z), jnp.asarray(poses), jnp.asarray(P),
-                         jnp.asarray(O), jnp.asarray(w), jnp.asarray(active), scale, length,
+            views = BoardViews(points=jnp.asarray(P), observed=jnp.asarray(O),
+                               weights=jnp.asarray(w), active=jnp.asarray(active),
+                               scale=jnp.asarray(scale), length=jnp.asarray(length))
+            res = adjust(model, jnp.asarray(z), jnp.asarray(poses), views,
                          max_steps=opts.max_steps)
             z, poses = np.asarray(res.z), np.asarray(res.poses)
             r = np.asarray(res.residuals)
@@ -308,7 +310,7 @@ class _Plan:
                       steps=np.int32(res.steps), converged=np.bool_(res.converged))
 
 
-def _hessian(model, z, poses, P, O, w, scale, length):
+def _hessian(model, z, poses, views: BoardViews):
     """The exact Hessian ``(m + 6 V, m + 6 V)`` of the summed squared reprojection errors in
     ``u = (z, poses)``, assembled from each view's ``(m + 6) x (m + 6)`` Hessian: a view's
     residuals depend on the shared ``z`` and its own pose only, so the pose blocks are block
@@ -317,11 +319,12 @@ def _hessian(model, z, poses, P, O, w, scale, length):
     m, V = z.shape[0], poses.shape[0]
 
     def view_cost(x, Pv, Ov, wv):
-        r = view_residuals(model.expand(x[:m], scale), x[m:], Pv, Ov, wv, length)
+        r = view_residuals(model.expand(x[:m], views.scale), x[m:], Pv, Ov, wv, views.length)
         return 0.5 * jnp.sum(r * r)
 
     x = jnp.concatenate([jnp.broadcast_to(z, (V, m)), poses], 1)
-    Hv = jax.vmap(jax.hessian(view_cost))(x, P, O, w)  # (V, m + 6, m + 6)
+    # (V, m + 6, m + 6)
+    Hv = jax.vmap(jax.hessian(view_cost))(x, views.points, views.observed, views.used)
     Hzz = Hv[:, :m, :m].sum(0)
     Hzp = jnp.transpose(Hv[:, :m, m:], (1, 0, 2)).reshape(m, 6 * V)
     Hpp = jnp.einsum("vij,vw->viwj", Hv[:, m:, m:], jnp.eye(V)).reshape(6 * V, 6 * V)
@@ -335,20 +338,18 @@ def _split(u, m, V):
 def _gradient(model, m, V, u, theta):
     """The gradient of the summed squared reprojection errors in ``u``; zero in the poses of
     the views that took no part (their rows of the theorem are the identity's)."""
-    P, O, w, active, scale, length = theta
-    g = jax.grad(lambda uu: 0.5 * jnp.sum(_residuals_all(
-        model, *_split(uu, m, V), P, O, w * active[:, None], scale, length) ** 2))(u)
-    fixed = jnp.concatenate([jnp.zeros(m, bool), jnp.repeat(~active, 6)])
+    g = jax.grad(lambda uu: 0.5 * jnp.sum(residuals_all(model, *_split(uu, m, V), theta)
+                                          ** 2))(u)
+    fixed = jnp.concatenate([jnp.zeros(m, bool), jnp.repeat(~theta.active, 6)])
     return jnp.where(fixed, 0.0, g)
 
 
 def _solve(model, m, V, u, theta, b):
     """``H^-1 b`` with ``H`` the exact Hessian (:func:`_hessian`), the inactive views' pose
     rows replaced by the identity's."""
-    P, O, w, active, scale, length = theta
     z, poses = _split(u, m, V)
-    H = _hessian(model, z, poses, P, O, w * active[:, None], scale, length)
-    fixed = jnp.concatenate([jnp.zeros(m, bool), jnp.repeat(~active, 6)])
+    H = _hessian(model, z, poses, theta)
+    fixed = jnp.concatenate([jnp.zeros(m, bool), jnp.repeat(~theta.active, 6)])
     H = jnp.where(fixed[:, None] | fixed[None, :], 0.0, H) + jnp.diag(fixed.astype(H.dtype))
     return jnp.linalg.solve(H, jnp.where(fixed, 0.0, b))
 
@@ -360,15 +361,15 @@ def _at_minimum(model: Model, rounds: Rounds, P, O) -> dict:
     m, V = rounds.z.shape[0], rounds.poses.shape[0]
     w, active = rounds.weights, rounds.active
     scale, length = rounds.scale, rounds.length
-    theta = (P, O, w, active, scale, length)
+    theta = BoardViews(points=P, observed=O, weights=w, active=active, scale=scale,
+                       length=length)
     u = at_minimum(functools.partial(_gradient, model, m, V),
                    functools.partial(_solve, model, m, V),
                    jnp.concatenate([rounds.z, rounds.poses.ravel()]), theta)
     z, poses = _split(u, m, V)
     # what adjust() reports at its minimum, as functions of u and the corners
-    wa = w * active[:, None]
-    r, U, Wb, Vb, _, _ = normal_blocks(model, z, poses, P, O, wa, scale, length)
-    cov_z, sigma0 = precision(r, U, Wb, Vb, wa, active)
+    r, U, Wb, Vb, _, _ = normal_blocks(model, z, poses, theta)
+    cov_z, sigma0 = precision(r, U, Wb, Vb, theta.used, active)
     r2 = jnp.sum(r * r, axis=(1, 2))
     rows = jnp.concatenate([jnp.full(4, scale), jnp.ones(model.n_full - 4)])
     A = rows[:, None] * jnp.asarray(model.design(1.0))

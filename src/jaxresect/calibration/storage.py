@@ -24,6 +24,7 @@ import datetime
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..io.fs import atomic_write
@@ -43,8 +44,6 @@ def write_calibration(path: str | os.PathLike, cal, **meta) -> Path:
 
     ``meta``: extra scalar fields (e.g. ``pattern="chessboard:9x6"``, ``square_size=0.025``).
     """
-    import cv2
-
     path = Path(path)
     if path.suffix.lower() not in (".yml", ".yaml", ".xml"):
         raise ValueError(f"{path}: a calibration is written as OpenCV FileStorage "
@@ -104,8 +103,6 @@ def optional_covariance(path: str | os.PathLike):
 
 
 def _covariance(path: Path, required: bool):
-    import cv2
-
     if not path.exists():
         if not required:
             return None

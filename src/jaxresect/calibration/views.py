@@ -26,6 +26,8 @@ import cv2
 import numpy as np
 
 from .._runtime.progress import Progress
+from ..tracking.patterns import board_targets, parse_pattern
+from ..tracking.video import IMAGE_EXTENSIONS, open_frames
 
 __all__ = ["BoardView", "detect_views", "select_views", "view_features", "coverage_cells"]
 
@@ -64,16 +66,13 @@ def detect_views(inputs: str | os.PathLike | Sequence[str | os.PathLike], patter
         square: side of a board square, metres.
         step: look at every ``step``-th frame of a video (photos are all looked at).
         min_corners: fewer corners (a partly seen ChArUco board) and the view is skipped.
-        progress: a :data:`~jaxresect._progress.Progress` callback, called as
+        progress: a :data:`~jaxresect._runtime.progress.Progress` callback, called as
             ``progress("views", frames looked at, None)`` (the frames to come are not known
             ahead).
 
     Returns ``(views, (width, height), frames looked at)``.  Raises ``ValueError`` (one line,
     naming the file) when an input cannot be read or the frames differ in size.
     """
-    from ..tracking.patterns import board_targets, parse_pattern
-    from ..tracking.video import IMAGE_EXTENSIONS, open_frames
-
     if not (isinstance(step, int) and step >= 1):
         raise ValueError(f"argument 'step': must be a positive whole number, got {step!r}")
     ids_all, XYZ = board_targets(pattern, square)

@@ -79,7 +79,8 @@ def run(args) -> int:
     from .. import io
     from .._runtime.progress import progress_bar
     from ..motion import DOF_NAMES
-    from ..pipeline import run_pipeline
+    from ..pipeline import RunOptions, SolveOptions, run_pipeline
+    from ..report import ReportOptions
     from ..synthetic import RegularWaves, default_scene, simulate
     from ..synthetic.total_station import TotalStation, simulate_total_station
     from .simulate import check_recording
@@ -105,11 +106,12 @@ def run(args) -> int:
 
     # 2. the whole job on the video, exactly as on a user's
     origin = [float(v) for v in scene.reference_point]
+    options = RunOptions(seeds=files["seeds"],
+                         solve=SolveOptions(smooth=args.smooth, origin=origin),
+                         report=ReportOptions(sensor=ts_path, prism=prism,
+                                              period=float(np.median(waves.period))))
     result = run_pipeline(files["video"], files["camera"], files["targets"], out / "run",
-                          seeds=files["seeds"], smooth=args.smooth, origin=origin,
-                          report_kwargs={"sensor": ts_path, "prism": prism,
-                                         "period": float(np.median(waves.period))},
-                          progress=progress)
+                          options=options, progress=progress)
 
     # 3. against the truth
     truth = io.read_table(files["truth"])

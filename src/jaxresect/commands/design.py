@@ -236,11 +236,11 @@ def run(args) -> int:
                                                 jnp.asarray(origin)))
                               for Ri, ti in zip(R_rest[1:], t_rest[1:])])
             offsets = np.concatenate([offsets[:1], extra, offsets[1:]])
-        reference = (R_ref, t_ref)
+        estimation = design.Estimation(reference=(R_ref, t_ref), origin=origin,
+                                       interior=args.interior)
         vis = np.asarray(design.visibility(camera, X, jnp.asarray(R), jnp.asarray(t)))
         hidden = int((~vis).sum())
-        pred = design.predict(camera, X, R, t, sigma, reference=reference, origin=origin,
-                              visible=vis, interior=args.interior)
+        pred = design.predict(camera, X, R, t, sigma, estimation=estimation, visible=vis)
         regular = np.asarray(pred.regular)
         rows = _sigma_rows("given", pred, offsets, vis.sum(1), args.interior)
         summary = {"camera": str(args.camera), "targets": str(args.targets), "sigma_px": sigma,
@@ -278,19 +278,17 @@ def run(args) -> int:
                                         margin_px=settings["margin_px"],
                                         max_view_angle=settings["max_view_angle"],
                                         steps=settings["steps"], grid=settings["grid"])
-            movable = _movable(settings["move"], ids, args.optimise)
-            pmap = design.placement_map(camera, regions, R, t, sigma, points=X, criterion=crit,
-                                        options=opts, reference=reference, origin=origin,
-                                        interior=args.interior)
+            given = design.Targets(X, ids=ids,
+                                   movable=_movable(settings["move"], ids, args.optimise))
+            pmap = design.placement_map(camera, regions, R, t, sigma, targets=given,
+                                        criterion=crit, options=opts, estimation=estimation)
             save_png(plot_placement_map(camera, R_ref, t_ref, pmap, X, regions), out / "map.png")
-            layout = design.optimise_layout(camera, regions, R, t, sigma, points=X, ids=ids,
-                                            movable=movable, n_add=settings["add"], criterion=crit,
-                                            options=opts, reference=reference, origin=origin,
-                                            interior=args.interior)
+            layout = design.optimise_layout(camera, regions, R, t, sigma, targets=given,
+                                            n_add=settings["add"], criterion=crit, options=opts,
+                                            estimation=estimation)
             Xo = np.asarray(layout.points)
             write_targets(out / "targets_optimised.csv", layout.ids, Xo)
-            pred_o = design.predict(camera, Xo, R, t, sigma, reference=reference, origin=origin,
-                                    interior=args.interior)
+            pred_o = design.predict(camera, Xo, R, t, sigma, estimation=estimation)
             rows += _sigma_rows("optimised", pred_o, offsets,
                                 np.full(len(R), len(Xo)), args.interior)
             worst_o = np.asarray(pred_o.sigmas).max(0)
@@ -322,7 +320,8 @@ def run(args) -> int:
             summary["monte_carlo"] = {}
             for name, pts in checks.items():
                 mc = design.monte_carlo(camera, pts, rv, tv, sigma, args.monte_carlo,
-                                        origin=origin, interior=args.interior)
+                                        estimation=design.Estimation(origin=origin,
+                                                                     interior=args.interior))
                 summary["monte_carlo"][name] = {
                     "n_trials": mc.n_trials, "n_valid": mc.n_valid,
                     "ratio_empirical_to_predicted": {d: float(mc.ratio[i])

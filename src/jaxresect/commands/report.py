@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import re
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..report import ReportOptions
+
 
 def _triple(text: str) -> tuple[float, float, float]:
     try:
@@ -92,46 +98,39 @@ def register(sub):
     p.set_defaults(func=run)
 
 
-def check_report_options(args) -> None:
-    """The numeric options, checked before anything is read or written."""
-    from .._runtime.validate import option_number
-    from ..report import MAX_HARMONICS
+_FLAGS = {"waves": "--waves", "sensor": "--sensor", "period": "--period",
+          "wave_amplitude": "--wave-amplitude", "wave_phase_deg": "--wave-phase",
+          "t_ref": "--t-ref", "n_harmonics": "--harmonics", "prism": "--prism",
+          "sensor_transform": "--sensor-transform", "clock_offset": "--clock-offset",
+          "max_offset": "--max-offset", "fit_prism": "--fit-prism",
+          "sensor_sigma": "--sensor-sigma", "decay": "--decay", "decay_start": "--decay-start",
+          "export": "--export", "window": "--window", "fps": "--fps"}
+"""A field of :class:`~jaxresect.ReportOptions` -> the option that sets it."""
 
-    option_number("--period", args.period, minimum=0, strict=True)
-    option_number("--wave-amplitude", args.wave_amplitude, minimum=0, strict=True)
-    option_number("--wave-phase", args.wave_phase)
-    option_number("--t-ref", args.t_ref)
-    option_number("--harmonics", args.harmonics, minimum=1, maximum=MAX_HARMONICS, integer=True)
-    option_number("--decay-start", args.decay_start)
-    option_number("--clock-offset", args.clock_offset)
-    option_number("--max-offset", args.max_offset, minimum=0, strict=True)
-    option_number("--sensor-sigma", args.sensor_sigma, minimum=0, strict=True)
-    option_number("--fps", args.fps, minimum=0, strict=True)
-    if args.window is not None:
-        lo, hi = args.window
-        option_number("--window", lo)
-        option_number("--window", hi)
-        if lo is not None and hi is not None and not hi > lo:
-            raise ValueError(f"argument --window: the end {hi:g} s must be after the start "
-                             f"{lo:g} s")
-    if args.prism is not None:
-        for v in args.prism:
-            option_number("--prism", v)
+
+def report_options(args) -> ReportOptions:
+    """The :class:`~jaxresect.ReportOptions` of the parsed options, checked before anything is
+    read or written; a ``ValueError`` names the option (``argument --period: ...``)."""
+    from ..report import ReportOptions  # here, not at the top: --help must not load JAX
+
+    try:
+        return ReportOptions(
+            waves=args.waves, sensor=args.sensor, period=args.period,
+            wave_amplitude=args.wave_amplitude, wave_phase_deg=args.wave_phase, t_ref=args.t_ref,
+            n_harmonics=args.harmonics, prism=args.prism, sensor_transform=args.sensor_transform,
+            clock_offset=args.clock_offset, max_offset=args.max_offset, fit_prism=args.fit_prism,
+            sensor_sigma=args.sensor_sigma, decay=args.decay, decay_start=args.decay_start,
+            export=args.export, window=args.window, fps=args.fps)
+    except ValueError as exc:
+        raise ValueError(re.sub(r"'(\w+)'", lambda m: _FLAGS.get(m[1], m[0]), str(exc))) from None
 
 
 def run(args) -> int:
     from ..io.fs import check_output_dir
     from ..report import build_report
 
-    check_report_options(args)
+    options = report_options(args)
     check_output_dir(args.out if args.out is not None else args.run_dir, force=True)
-
-    path = build_report(
-        args.run_dir, waves=args.waves, sensor=args.sensor, period=args.period,
-        wave_amplitude=args.wave_amplitude, wave_phase_deg=args.wave_phase, t_ref=args.t_ref,
-        n_harmonics=args.harmonics, prism=args.prism, sensor_transform=args.sensor_transform,
-        clock_offset=args.clock_offset, max_offset=args.max_offset, fit_prism=args.fit_prism,
-        sensor_sigma=args.sensor_sigma, decay=args.decay, decay_start=args.decay_start,
-        export=args.export, window=args.window, out=args.out, fps=args.fps)
+    path = build_report(args.run_dir, options, out=args.out)
     print(f"report: {path}")
     return 0

@@ -80,18 +80,20 @@ def parse_origin(text):
     return vals
 
 
-def check_solver_arguments(args) -> None:
-    """The solver options' values, checked before any file is read (one-line ``ValueError``)."""
+def solve_options(args):
+    """The solver options of ``resect`` (and ``run``) as :class:`jaxresect.pipeline.SolveOptions`,
+    checked once, before any file is read (one-line ``ValueError``; the command line names
+    the option)."""
     from .._runtime.validate import option_number
+    from ..pipeline import SolveOptions
+    from ..resection import AdjustmentOptions
 
     option_number("--fps", args.fps, minimum=0, strict=True)
-    option_number("--sigma-px", getattr(args, "sigma_px", None), minimum=0, strict=True)
-    if args.reference is not None and args.reference < 0:
-        raise ValueError(f"argument --reference: a frame number, at least 0, got {args.reference}")
-    parse_origin(args.origin)
-    from ..resection.rolling_shutter import parse_readout
-
-    args.readout = parse_readout(getattr(args, "readout", None))
+    adjustment = AdjustmentOptions(interior=args.interior, fix=parse_fix(args.fix),
+                                   robust=args.robust)
+    return SolveOptions(adjustment=adjustment, sigma_px=args.sigma_px, readout=args.readout,
+                        smooth=args.smooth, reference=args.reference,
+                        origin=parse_origin(args.origin))
 
 
 def parse_fix(text: str) -> tuple[str, ...]:
@@ -155,13 +157,13 @@ def run(args) -> int:
     from .._runtime.validate import check_camera, check_targets
 
     out = Path(args.out)
-    check_solver_arguments(args)
+    options = solve_options(args)
     check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
     from ..resection.rolling_shutter import check_readout_use
 
-    check_readout_use(args.readout, camera, args.camera, args.interior, parse_fix(args.fix))
+    check_readout_use(options.readout, camera, args.camera, args.interior, parse_fix(args.fix))
     ids, X, target_sigmas = io.read_surveyed_targets(args.targets)
     check_targets(X, args.targets, args.interior)
     circles = io.read_target_circles(args.targets)
@@ -172,15 +174,10 @@ def run(args) -> int:
     budget = budget_inputs(args.camera, target_sigmas, args.targets)
     from ..pipeline import solve_observations
 
-    if args.smooth != "none" and obs.time is None and args.fps is None:
+    if options.smooth is not None and obs.time is None and args.fps is None:
         print(f"note: no time column and no --fps: the prior assumes {io.DEFAULT_FPS} fps")
     sol = solve_observations(camera, X, obs, name=args.observations,
-                             fps=args.fps or io.DEFAULT_FPS,
-                             interior=args.interior, fix=parse_fix(args.fix),
-                             robust=args.robust, sigma_px=args.sigma_px, readout=args.readout,
-                             smooth=args.smooth, reference=obs.row_of(args.reference),
-                             origin=parse_origin(args.origin),
-                             circles=circles,
+                             fps=args.fps or io.DEFAULT_FPS, options=options, circles=circles,
                              progress=not args.no_progress)
     for w in sol.warnings:
         print(f"warning: {w}")

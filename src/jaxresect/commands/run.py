@@ -50,24 +50,19 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from ..pipeline import run_pipeline
-    from .resect import parse_fix, parse_origin, print_eccentricity, print_rolling_shutter
+    from ..pipeline import RunOptions, run_pipeline
+    from ..report import ReportOptions
+    from .resect import print_eccentricity, print_rolling_shutter, solve_options
 
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
-    report_kwargs = {}
-    if args.period is not None:
-        report_kwargs["period"] = args.period
-    if args.sensor:
-        report_kwargs["sensor"] = args.sensor
-    result = run_pipeline(args.video, args.camera, args.targets, args.out, seeds=args.seeds,
-                          pattern=args.pattern, smooth=args.smooth,
-                          reference_frame=args.reference, origin=parse_origin(args.origin),
-                          fps=args.fps, interior=args.interior, fix=parse_fix(args.fix),
-                          robust=args.robust, sigma_px=args.sigma_px,
-                          report=not args.no_report, report_kwargs=report_kwargs,
-                          force=args.force, progress=not args.no_progress,
-                          sync_led=args.sync_led, readout=args.readout)
+    solve = solve_options(args)
+    report = None if args.no_report else ReportOptions(period=args.period,
+                                                       sensor=args.sensor or None)
+    options = RunOptions(seeds=args.seeds, pattern=args.pattern, fps=args.fps, solve=solve,
+                         report=report, sync_led=args.sync_led)
+    result = run_pipeline(args.video, args.camera, args.targets, args.out, options=options,
+                          force=args.force, progress=not args.no_progress)
     s = result.summary
     for w in s.get("warnings", []):
         print(f"warning: {w}", file=sys.stderr)

@@ -1,22 +1,27 @@
 """Design studies: predicted precision, its gradients, and target-layout optimisation.
 
 * :func:`predict` — the Cramér-Rao bound of the collinearity model for a camera, a layout, one
-  or more poses and a pixel noise: covariance of the exterior orientation and of the 6DOF.
+  or more poses and a pixel noise: covariance of the exterior orientation and of the 6DOF;
+  :class:`Estimation` says which 6DOF (reference pose, origin) and whether the interior is
+  estimated too.
 * :class:`Criterion` — scalar criteria (worst sigma, rms, trace, log-det) in mm / mrad.
 * :func:`sensitivity` — gradients of a criterion with respect to the targets, the intrinsics
   and the camera's placement.
 * :func:`optimise_layout`, :func:`placement_map` — place and move targets on
   :class:`Region` rectangles over a range of expected poses, with spacing and visibility
-  constraints; the map of where one more target helps.
+  constraints (the given :class:`Targets`, :class:`LayoutOptions`); the map of where one more
+  target helps.
 * :func:`monte_carlo` — the prediction checked through the real :func:`jaxresect.resect`.
 """
 
 from .criterion import KINDS as KINDS
 from .criterion import Criterion as Criterion
 from .criterion import normalised_covariance as normalised_covariance
+from .estimation import Estimation as Estimation
 from .layout import Layout as Layout
 from .layout import LayoutOptions as LayoutOptions
 from .layout import PlacementMap as PlacementMap
+from .layout import Targets as Targets
 from .layout import layout_criterion as layout_criterion
 from .layout import optimise_layout as optimise_layout
 from .layout import placement_map as placement_map
@@ -38,9 +43,9 @@ from .sensitivity import move_camera as move_camera
 from .sensitivity import sensitivity as sensitivity
 
 __all__ = [
-    "KINDS", "Criterion", "Layout", "LayoutOptions", "MonteCarlo", "PlacementMap", "Prediction",
-    "Region", "Sensitivity", "information", "layout_criterion", "look_at", "monte_carlo",
-    "motion_poses", "move_camera", "normalised_covariance", "optimise_layout", "placement_map",
-    "pose_from_sixdof", "predict", "read_regions", "region_grid", "regions_from_scene",
-    "sensitivity", "visibility",
+    "KINDS", "Criterion", "Estimation", "Layout", "LayoutOptions", "MonteCarlo", "PlacementMap",
+    "Prediction", "Region", "Sensitivity", "Targets", "information", "layout_criterion",
+    "look_at", "monte_carlo", "motion_poses", "move_camera", "normalised_covariance",
+    "optimise_layout", "placement_map", "pose_from_sixdof", "predict", "read_regions",
+    "region_grid", "regions_from_scene", "sensitivity", "visibility",
 ]

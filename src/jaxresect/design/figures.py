@@ -9,6 +9,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from ..motion import DOF_NAMES
 
@@ -20,9 +23,6 @@ _UNIT_SCALE = (1e3, 1e3, 1e3, math.radians(1.0) * 1e3, math.radians(1.0) * 1e3,
 
 
 def _figure(w, h):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(w, h), dpi=100)
     FigureCanvasAgg(fig)
     return fig
@@ -56,8 +56,6 @@ def _frame(ax, camera, R, t, regions):
 
 
 def _rect(camera):
-    from matplotlib.patches import Rectangle
-
     return Rectangle((-0.5, -0.5), camera.width, camera.height, fill=False, ec="k", lw=0.8)
 
 

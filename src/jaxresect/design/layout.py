@@ -24,6 +24,7 @@ The best feasible iterate is returned (all constraints within ``tolerance``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import equinox as eqx
 import jax
@@ -34,11 +35,12 @@ from jaxtyping import Array, Bool, Float, Int
 from .._runtime import compile as _compile
 from ..camera import Camera
 from .criterion import Criterion
-from .precision import Prediction, _as_rotations, _predict_one, pose_jacobians
+from .estimation import Estimation, as_rotations
+from .precision import Prediction, _jacobians, _predict_one, predict, visibility
 from .regions import Region, region_grid
 
-__all__ = ["LayoutOptions", "Layout", "PlacementMap", "optimise_layout", "placement_map",
-           "layout_criterion"]
+__all__ = ["LayoutOptions", "Targets", "Layout", "PlacementMap", "optimise_layout",
+           "placement_map", "layout_criterion"]
 
 _WEAK_PRIOR = np.diag([1.0, 1.0, 1.0, 1e-2, 1e-2, 1e-2, 1e-6, 1e-6, 1e-6])  # no JAX at import
 """Prior information of the greedy placement: sigma 1 rad, 10 m, 1000 px."""
@@ -75,6 +77,42 @@ class LayoutOptions(eqx.Module):
     tolerance: float = eqx.field(static=True, default=0.01)
     """A constraint counts as met when violated by less than this fraction of its scale
     (``min_spacing``, ``max(margin_px, 10) px``, ``min_depth``, 0.1 in the cosine)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Targets:
+    """A given layout of targets for :func:`optimise_layout` and :func:`placement_map`: where
+    they are, what they are called and which may move (checked once, when made).
+
+    >>> design.optimise_layout(cam, regions, R, t, 1.0, targets=design.Targets(X, movable=m))
+    """
+
+    points: Float[np.ndarray, "n 3"]
+    """``(n, 3)`` target coordinates (structure axes, m); kept as a float array."""
+    ids: tuple[str, ...] | None = None
+    """Their names (default ``T1, T2, ...``); kept as a tuple of strings."""
+    movable: Bool[np.ndarray, " n"] | None = None
+    """``(n,)`` booleans: which of them :func:`optimise_layout` may move (default all).  A
+    moved target starts from the nearest point of the nearest region; the exchange rounds may
+    move it to another region.  (:func:`placement_map` adds to the whole layout.)"""
+
+    def __post_init__(self):
+        X = np.asarray(self.points, dtype=float)
+        if X.ndim != 2 or X.shape[1] != 3 or not np.all(np.isfinite(X)):
+            raise ValueError(f"argument 'points': expected finite coordinates of shape (n, 3), "
+                             f"got shape {X.shape}")
+        n = X.shape[0]
+        ids = tuple(f"T{i + 1}" for i in range(n)) if self.ids is None else \
+            tuple(str(i) for i in self.ids)
+        if len(ids) != n:
+            raise ValueError(f"argument 'ids': expected {n} ids, got {len(ids)}")
+        mov = np.ones(n, bool) if self.movable is None else \
+            np.asarray(self.movable, bool).reshape(-1)
+        if mov.shape != (n,):
+            raise ValueError(f"argument 'movable': expected {n} booleans, got shape {mov.shape}")
+        object.__setattr__(self, "points", X)
+        object.__setattr__(self, "ids", ids)
+        object.__setattr__(self, "movable", mov)
 
 
 class Layout(eqx.Module):
@@ -135,9 +173,8 @@ class _Problem(eqx.Module):
     camera: Camera
     R: Array
     t: Array
-    R_ref: Array
-    t_ref: Array
-    origin: Array
+    estimation: Estimation
+    """Resolved (:meth:`Estimation.resolve`)."""
     sigma_px: Array
     O: Array
     U: Array
@@ -148,7 +185,6 @@ class _Problem(eqx.Module):
     G: Array
     Js: Array
     criterion: Criterion = eqx.field(static=True)
-    interior_free: bool = eqx.field(static=True)
     options: LayoutOptions = eqx.field(static=True)
 
     def prediction(self, X, weights=None, prior=None) -> Prediction:
@@ -156,8 +192,7 @@ class _Problem(eqx.Module):
         w = jnp.ones((P, X.shape[0])) if weights is None else \
             jnp.broadcast_to(weights, (P, X.shape[0]))
         fn = jax.vmap(lambda Ri, ti, wi, G, Js: _predict_one(
-            self.camera, X, Ri, ti, self.sigma_px, wi, self.R_ref, self.t_ref, self.origin,
-            self.interior_free, prior, (G, Js)))
+            self.camera, X, Ri, ti, self.sigma_px, wi, self.estimation, prior, (G, Js)))
         return fn(self.R, self.t, w, self.G, self.Js)
 
     def place(self, z, reg):
@@ -300,9 +335,8 @@ def _layout_value(problem: _Problem, X, weights):
 
 
 @_compile.filter_jit
-def _pose_jacobians(R, t, R_ref, t_ref, origin, interior_free):
-    return jax.vmap(lambda Ri, ti: pose_jacobians(Ri, ti, R_ref, t_ref, origin,
-                                                  interior_free))(R, t)
+def _pose_jacobians(R, t, estimation: Estimation):
+    return jax.vmap(lambda Ri, ti: _jacobians(Ri, ti, estimation))(R, t)
 
 
 @_compile.filter_jit
@@ -312,29 +346,26 @@ def _candidate_violation(problem: _Problem, cands, creg):
 
 
 # ------------------------------------------------------------------ public functions
-def _problem(camera, regions, rvec, tvec, sigma_px, criterion, options, reference, origin,
-             interior):
+def _problem(camera, regions, rvec, tvec, sigma_px, criterion, options, estimation):
     if not isinstance(camera, Camera):
         raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
                          f"{type(camera).__name__}")
     regions = list(regions)
     if not regions or not all(isinstance(r, Region) for r in regions):
         raise ValueError("argument 'regions': expected a non-empty list of design.Region")
-    if interior not in ("fixed", "free"):
-        raise ValueError(f"argument 'interior': expected 'fixed' or 'free', got {interior!r}")
+    est = Estimation() if estimation is None else estimation
+    if not isinstance(est, Estimation):
+        raise ValueError(f"argument 'estimation': expected a design.Estimation, got "
+                         f"{type(est).__name__}")
     s = float(sigma_px)
     if not (np.isfinite(s) and s > 0):
         raise ValueError(f"argument 'sigma_px': expected a positive number, got {sigma_px!r}")
-    R = _as_rotations(rvec, "rvec")
+    R = as_rotations(rvec, "rvec")
     t = jnp.asarray(tvec, dtype=float).reshape(-1, 3)
     if t.shape[0] != R.shape[0]:
         raise ValueError(f"argument 'tvec': expected {R.shape[0]} translations, got "
                          f"{t.shape[0]}")
-    if reference is None:
-        R_ref, t_ref = R[0], t[0]
-    else:
-        R_ref = _as_rotations(reference[0], "reference")[0]
-        t_ref = jnp.asarray(reference[1], dtype=float).reshape(3)
+    est = est.resolve(R, t)
     lo, hi = [], []
     for r in regions:
         lu, lv = r.size
@@ -343,16 +374,14 @@ def _problem(camera, regions, rvec, tvec, sigma_px, criterion, options, referenc
         lo.append([ma, mb])
         hi.append([1 - ma, 1 - mb])
     crit = Criterion() if criterion is None else criterion
-    p0 = jnp.zeros(3) if origin is None else jnp.asarray(origin, float).reshape(3)
     # the parameters' and the 6DOF's Jacobians depend on the poses only: computed once
-    G, Js = _pose_jacobians(R, t, R_ref, t_ref, p0, interior == "free")
-    return _Problem(camera=camera, R=R, t=t, R_ref=R_ref, t_ref=t_ref, origin=p0, G=G, Js=Js,
+    G, Js = _pose_jacobians(R, t, est)
+    return _Problem(camera=camera, R=R, t=t, estimation=est, G=G, Js=Js,
                     sigma_px=jnp.asarray(s),
                     O=jnp.stack([r.origin for r in regions]),
                     U=jnp.stack([r.u for r in regions]), V=jnp.stack([r.v for r in regions]),
                     normal=jnp.stack([r.normal for r in regions]),
-                    lo=jnp.asarray(lo), hi=jnp.asarray(hi), criterion=crit,
-                    interior_free=interior == "free", options=options)
+                    lo=jnp.asarray(lo), hi=jnp.asarray(hi), criterion=crit, options=options)
 
 
 def _candidates(problem, regions):
@@ -378,23 +407,20 @@ def _nearest_region(regions, x):
 
 
 def layout_criterion(camera: Camera, points, rvec, tvec, sigma_px=1.0,
-                     criterion: Criterion | None = None, *, reference=None, origin=None,
-                     interior: str = "fixed", visible=None) -> float:
+                     criterion: Criterion | None = None, *,
+                     estimation: Estimation | None = None, visible=None) -> float:
     """The exact criterion of a layout over the poses (``inf`` when its information matrix is
-    singular in any pose)."""
-    from .precision import predict
-
-    pred = predict(camera, points, rvec, tvec, sigma_px, reference=reference, origin=origin,
-                   visible=visible, interior=interior)
+    singular in any pose); arguments as :func:`~jaxresect.design.predict`."""
+    pred = predict(camera, points, rvec, tvec, sigma_px, estimation=estimation, visible=visible)
     crit = Criterion() if criterion is None else criterion
     v = float(crit(pred))
     return v if bool(np.all(np.asarray(pred.regular))) and np.isfinite(v) else math.inf
 
 
-def optimise_layout(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *, points=None,
-                    ids=None, movable=None, n_add: int = 0, criterion: Criterion | None = None,
-                    options: LayoutOptions | None = None, reference=None, origin=None,
-                    interior: str = "fixed") -> Layout:
+def optimise_layout(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *,
+                    targets: Targets | None = None, n_add: int = 0,
+                    criterion: Criterion | None = None, options: LayoutOptions | None = None,
+                    estimation: Estimation | None = None) -> Layout:
     """Place ``n_add`` new targets and move the movable ones to minimise ``criterion``.
 
     Args:
@@ -403,38 +429,27 @@ def optimise_layout(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *, points
         rvec, tvec: the expected poses of the structure, ``(P, 3)`` each (OpenCV object ->
             camera; e.g. :func:`~jaxresect.design.pose_from_sixdof` of
             :func:`~jaxresect.design.motion_poses`); the first is the reference unless
-            ``reference`` is given.
+            ``estimation.reference`` is given.
         sigma_px: pixel noise (px); the criterion scales with it, the layout does not.
-        points: ``(n, 3)`` the current targets (optional); ``ids`` their names.
-        movable: ``(n,)`` booleans: which of them may move (default all).  A moved target starts
-            from the nearest point of the nearest region; the exchange rounds may move it to
-            another region.
+        targets: :class:`Targets`: the current targets, their ids and which of them may move
+            (optional: without, every target is added).
         n_add: new targets to place (greedily on the grid, then refined with the others).
         criterion: :class:`~jaxresect.design.Criterion` (default: worst sigma of heave, roll).
         options: :class:`LayoutOptions`.
-        reference, origin, interior: as :func:`~jaxresect.design.predict`.
+        estimation: :class:`~jaxresect.design.Estimation`, as :func:`~jaxresect.design.predict`.
 
     Returns:
         A :class:`Layout`.
     """
     opts = LayoutOptions() if options is None else options
-    problem = _problem(camera, regions, rvec, tvec, sigma_px, criterion, opts, reference,
-                       origin, interior)
+    problem = _problem(camera, regions, rvec, tvec, sigma_px, criterion, opts, estimation)
     regions = list(regions)
-    if points is None:
-        X0 = np.zeros((0, 3))
-    else:
-        X0 = np.asarray(points, dtype=float)
-        if X0.ndim != 2 or X0.shape[1] != 3 or not np.all(np.isfinite(X0)):
-            raise ValueError(f"argument 'points': expected finite coordinates of shape (n, 3), "
-                             f"got shape {X0.shape}")
+    given = Targets(np.zeros((0, 3))) if targets is None else targets
+    if not isinstance(given, Targets):
+        raise ValueError(f"argument 'targets': expected a design.Targets, got "
+                         f"{type(given).__name__}")
+    X0, ids, mov = given.points, given.ids, given.movable
     n = X0.shape[0]
-    ids = tuple(f"T{i + 1}" for i in range(n)) if ids is None else tuple(str(i) for i in ids)
-    if len(ids) != n:
-        raise ValueError(f"argument 'ids': expected {n} ids, got {len(ids)}")
-    mov = np.ones(n, bool) if movable is None else np.asarray(movable, bool).reshape(-1)
-    if mov.shape != (n,):
-        raise ValueError(f"argument 'movable': expected {n} booleans, got shape {mov.shape}")
     n_add = int(n_add)
     if n_add < 0:
         raise ValueError(f"argument 'n_add': expected a non-negative integer, got {n_add}")
@@ -444,8 +459,6 @@ def optimise_layout(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *, points
         raise ValueError(f"a layout needs at least 3 targets, got {n + n_add}")
 
     # before: the given layout, counting only the targets it would see
-    from .precision import visibility
-
     before = math.nan
     if n >= 3:
         vis = np.asarray(visibility(camera, X0, problem.R, problem.t), float)
@@ -535,19 +548,23 @@ def optimise_layout(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *, points
                   violation=worst, feasible=worst <= opts.tolerance)
 
 
-def placement_map(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *, points=None,
-                  criterion: Criterion | None = None, options: LayoutOptions | None = None,
-                  reference=None, origin=None, interior: str = "fixed") -> PlacementMap:
-    """Predicted 6DOF sigmas of the layout ``points`` plus one target at each cell of a grid
-    over the regions (``options.grid`` cells along a region's longer edge), worst over the
-    poses: the map of where one more target helps most.  (``criterion`` only lets the map
-    share its compilation with :func:`optimise_layout` called with the same one.)"""
+def placement_map(camera: Camera, regions, rvec, tvec, sigma_px=1.0, *,
+                  targets: Targets | None = None, criterion: Criterion | None = None,
+                  options: LayoutOptions | None = None,
+                  estimation: Estimation | None = None) -> PlacementMap:
+    """Predicted 6DOF sigmas of the layout ``targets`` (all of them; ``movable`` plays no part)
+    plus one target at each cell of a grid over the regions (``options.grid`` cells along a
+    region's longer edge), worst over the poses: the map of where one more target helps most.
+    Arguments as :func:`optimise_layout` (``criterion`` only lets the map share its
+    compilation with :func:`optimise_layout` called with the same one)."""
     opts = LayoutOptions() if options is None else options
-    problem = _problem(camera, regions, rvec, tvec, sigma_px, criterion, opts, reference,
-                       origin, interior)
+    problem = _problem(camera, regions, rvec, tvec, sigma_px, criterion, opts, estimation)
     regions = list(regions)
+    if targets is not None and not isinstance(targets, Targets):
+        raise ValueError(f"argument 'targets': expected a design.Targets, got "
+                         f"{type(targets).__name__}")
     cand, creg, cab, cfeas = _candidates(problem, regions)
-    X = jnp.zeros((0, 3)) if points is None else jnp.asarray(points, dtype=float).reshape(-1, 3)
+    X = jnp.zeros((0, 3)) if targets is None else jnp.asarray(targets.points, dtype=float)
     # one padding row, as optimise_layout's exchange passes (a shared compilation)
     _, sig, regular = _slot_scores(problem, X, jnp.ones(X.shape[0]),
                                    jnp.asarray(np.concatenate([cand, cand[:1]])),

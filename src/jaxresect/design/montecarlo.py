@@ -10,13 +10,18 @@ meaningful.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
 from ..camera import Camera
-from ..rotations import so3_exp
+from ..resection.options import AdjustmentOptions
+from ..resection.solve import resect
+from ..rotations import FLIP_YZ, matrix_to_opk, so3_exp
+from .estimation import Estimation
 from .precision import predict
 
 __all__ = ["MonteCarlo", "monte_carlo"]
@@ -56,8 +61,8 @@ class MonteCarlo(eqx.Module):
 
 
 def monte_carlo(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px: float = 1.0,
-                n_trials: int = 10_000, *, seed: int = 0, origin=None, interior: str = "fixed",
-                options=None, devices=None) -> MonteCarlo:
+                n_trials: int = 10_000, *, seed: int = 0, estimation: Estimation | None = None,
+                options: AdjustmentOptions | None = None) -> MonteCarlo:
     """Simulate ``n_trials`` noisy frames of one pose, solve them with :func:`jaxresect.resect`
     and compare the spread with the prediction.
 
@@ -68,12 +73,23 @@ def monte_carlo(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_p
         sigma_px: pixel noise per coordinate (px).
         n_trials: number of noisy frames.
         seed: NumPy seed of the noise.
-        origin, interior: as :func:`~jaxresect.design.predict` (``interior`` also goes to
-            ``resect``).
-        options, devices: passed to :func:`jaxresect.resect`.
+        estimation: :class:`~jaxresect.design.Estimation`: the 6DOF's ``origin`` and the
+            ``interior`` (which also goes to ``resect``); its ``reference`` must be left out
+            (it is the true pose).
+        options: :class:`jaxresect.AdjustmentOptions` of :func:`jaxresect.resect` (its
+            ``devices`` among them); its ``interior`` is replaced by ``estimation.interior``.
     """
-    from ..resection.solve import resect
-
+    est = Estimation() if estimation is None else estimation
+    if not isinstance(est, Estimation):
+        raise ValueError(f"argument 'estimation': expected a design.Estimation, got "
+                         f"{type(est).__name__}")
+    if est.reference is not None:
+        raise ValueError("argument 'estimation': the reference of a Monte-Carlo run is the true "
+                         "pose (rvec, tvec); leave reference out")
+    opts = AdjustmentOptions() if options is None else options
+    if not isinstance(opts, AdjustmentOptions):
+        raise ValueError(f"argument 'options': expected a jaxresect.AdjustmentOptions, got "
+                         f"{type(opts).__name__}")
     n_trials = int(n_trials)
     if n_trials < 2:
         raise ValueError(f"argument 'n_trials': expected at least 2, got {n_trials}")
@@ -83,13 +99,13 @@ def monte_carlo(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_p
     X = np.asarray(points, dtype=float)
     rv = np.asarray(rvec, dtype=float).reshape(3)
     tv = np.asarray(tvec, dtype=float).reshape(3)
-    pred = predict(camera, X, rv, tv, s, origin=origin, interior=interior)
+    pred = predict(camera, X, rv, tv, s, estimation=est)
     uv = np.asarray(camera.project(X, rv, tv))
     rng = np.random.default_rng(seed)
     obs = uv[None] + rng.normal(0.0, s, (n_trials,) + uv.shape)
-    res = resect(camera, X, obs, interior=interior, sigma_px=s, options=options,
-                 devices=devices)
-    motion = res.motion(reference=(rv, tv), origin=origin)
+    res = resect(camera, X, obs, sigma_px=s,
+                 options=dataclasses.replace(opts, interior=est.interior))
+    motion = res.motion(reference=(rv, tv), origin=est.origin)
     ok = np.asarray(res.status) == 0
     vals = np.asarray(motion.values)[ok]
     params = np.asarray(res.parameters)[ok]
@@ -106,8 +122,6 @@ def monte_carlo(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_p
 def predict_parameters(camera: Camera, rvec, tvec):
     """The nine photogrammetric parameters of an OpenCV pose with the camera's interior
     (``X0 = -R^T t``, omega-phi-kappa of ``diag(1, -1, -1) R``, ``f = fx``, ``x0 = y0 = 0``)."""
-    from ..rotations import FLIP_YZ, matrix_to_opk
-
     R = so3_exp(jnp.asarray(rvec, dtype=float))
     X0 = -R.T @ jnp.asarray(tvec, dtype=float)
     z = jnp.zeros(())

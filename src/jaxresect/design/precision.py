@@ -9,8 +9,8 @@ an unbiased estimator), and what :attr:`jaxresect.Resection.pose_covariance` rep
 truth.
 
 Perturbation (the tangent of :class:`jaxresect.Resection`): ``R = exp(eps_r) R^``,
-``t = t^ + eps_t`` (camera axes; radians, metres); with ``interior="free"`` also the seeds'
-interior orientation ``f, x0, y0`` (pixels, photogrammetric: ``fx = f``, ``cx += x0``,
+``t = t^ + eps_t`` (camera axes; radians, metres); with ``Estimation(interior="free")`` also
+the seeds' interior orientation ``f, x0, y0`` (pixels, photogrammetric: ``fx = f``, ``cx += x0``,
 ``cy -= y0``, ``fy / fx`` kept).  From that covariance, by autodiff (``G C G^T``):
 
 * the nine photogrammetric parameters ``X0, Y0, Z0, omega, phi, kappa, f, x0, y0`` (m, rad, px;
@@ -34,8 +34,9 @@ from .._numerics import linalg as _la
 from .._runtime import compile as _compile
 from .._runtime.decisions import values_of
 from ..camera import Camera, distort
-from ..motion import sixdof
+from ..motion import DOF_NAMES, sixdof
 from ..rotations import FLIP_YZ, matrix_to_opk, rpy_to_matrix, so3_exp
+from .estimation import Estimation, as_rotations
 
 __all__ = ["Prediction", "predict", "information", "pose_jacobians", "look_at",
            "pose_from_sixdof", "motion_poses", "visibility"]
@@ -129,8 +130,6 @@ def motion_poses(amplitudes: dict[str, float] | None = None):
 
     ``amplitudes`` maps names of :data:`jaxresect.DOF_NAMES` to amplitudes (m or deg).
     """
-    from ..motion import DOF_NAMES
-
     amplitudes = dict(amplitudes or {})
     bad = [k for k in amplitudes if k not in DOF_NAMES]
     if bad:
@@ -227,7 +226,8 @@ def pose_jacobians(R: Float[Array, "3 3"], t: Float[Array, 3], R_ref: Float[Arra
 
 @jax.custom_jvp
 def _spd_inverse(N):
-    """:func:`jaxresect._linalg.spd_inverse` (unrolled, no LAPACK) with the compact derivative
+    """:func:`jaxresect._numerics.linalg.spd_inverse` (unrolled, no LAPACK) with the compact
+    derivative
     ``dC = -C dN C``: differentiating through the unrolled factorisation instead makes graphs
     that take XLA many seconds to compile."""
     return _la.spd_inverse(N)
@@ -240,15 +240,16 @@ def _spd_inverse_jvp(primals, tangents):
     return (C, ok), (-C @ dN @ C, np.zeros(np.shape(ok), dtype=jax.dtypes.float0))
 
 
-def _predict_one(camera, points, R, t, sigma_px, weights, R_ref, t_ref, origin, interior_free,
-                 prior=None, jacobians=None):
-    N = information(camera, points, R, t, sigma_px, weights, interior_free)
+def _predict_one(camera, points, R, t, sigma_px, weights, estimation: Estimation, prior=None,
+                 jacobians=None):
+    """One pose's :class:`Prediction` (no leading axis); ``estimation`` resolved
+    (:meth:`Estimation.resolve`); ``jacobians``: :func:`pose_jacobians`' if already known."""
+    N = information(camera, points, R, t, sigma_px, weights, estimation.interior_free)
     k = N.shape[0]
     Nreg = N if prior is None else N + prior[:k, :k]
     C, ok = _spd_inverse(Nreg)
     C = 0.5 * (C + C.T)
-    G, Js = pose_jacobians(R, t, R_ref, t_ref, origin, interior_free) if jacobians is None \
-        else jacobians
+    G, Js = _jacobians(R, t, estimation) if jacobians is None else jacobians
     cov9 = G @ C @ G.T
     cov_pose = C[:6, :6]
     cov_m = Js @ cov_pose @ Js.T
@@ -257,14 +258,10 @@ def _predict_one(camera, points, R, t, sigma_px, weights, R_ref, t_ref, origin, 
                       regular=ok, n_visible=jnp.sum(weights))
 
 
-def _as_rotations(rvec, name):
-    r = jnp.asarray(rvec, dtype=float)
-    if r.shape[-2:] == (3, 3):
-        return r.reshape(-1, 3, 3)
-    if r.shape[-1:] != (3,) or r.ndim > 2:
-        raise ValueError(f"argument {name!r}: expected Rodrigues vectors (3,) or (P, 3), or "
-                         f"rotation matrices (3, 3) or (P, 3, 3); got shape {r.shape}")
-    return so3_exp(r.reshape(-1, 3))
+def _jacobians(R, t, estimation: Estimation):
+    """:func:`pose_jacobians` at one pose for a resolved ``estimation``."""
+    R_ref, t_ref = estimation.reference
+    return pose_jacobians(R, t, R_ref, t_ref, estimation.origin, estimation.interior_free)
 
 
 def _check_finite(name, x):
@@ -276,8 +273,7 @@ def _check_finite(name, x):
 
 
 def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.0, *,
-            reference=None, origin=None, visible=None, interior: str = "fixed",
-            prior=None) -> Prediction:
+            estimation: Estimation | None = None, visible=None, prior=None) -> Prediction:
     """Predicted covariance of the exterior orientation and of the 6DOF (Cramér-Rao bound).
 
     Args:
@@ -287,13 +283,11 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
             ``(3,)`` / ``(P, 3)`` or rotation matrices ``(3, 3)`` / ``(P, 3, 3)``, and
             translations ``(3,)`` / ``(P, 3)`` in metres.
         sigma_px: standard deviation of the pixel noise of each image coordinate (px).
-        reference: the pose the 6DOF are relative to, ``(rvec, tvec)`` (counts as exact);
-            default the first pose.
-        origin: ``(3,)`` the reference point of the 6DOF (structure axes, m); default the origin.
+        estimation: :class:`Estimation`: the 6DOF's reference pose (default the first pose)
+            and origin, and whether the interior ``f, x0, y0`` is estimated too (default: the
+            six exterior parameters, 6DOF about the origin relative to the first pose).
         visible: optional ``(n,)`` or ``(P, n)`` weights / booleans: which targets are observed
             (default: all, wherever they project).
-        interior: ``"fixed"`` (the six exterior parameters) or ``"free"`` (also ``f, x0, y0``,
-            the self-calibrating resection of ``jr.resect(..., interior="free")``).
         prior: optional ``(k, k)`` prior information added to the Fisher information (units as
             :attr:`Prediction.information`); e.g. a weak prior keeps a layout with too few
             targets finite while it is being built.
@@ -304,13 +298,15 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
     if not isinstance(camera, Camera):
         raise ValueError(f"argument 'camera': expected a jaxresect.Camera, got "
                          f"{type(camera).__name__}")
-    if interior not in ("fixed", "free"):
-        raise ValueError(f"argument 'interior': expected 'fixed' or 'free', got {interior!r}")
+    est = Estimation() if estimation is None else estimation
+    if not isinstance(est, Estimation):
+        raise ValueError(f"argument 'estimation': expected a design.Estimation, got "
+                         f"{type(est).__name__}")
     X = jnp.asarray(points, dtype=float)
     if X.ndim != 2 or X.shape[-1] != 3:
         raise ValueError(f"argument 'points': expected shape (n, 3), got {X.shape}")
     _check_finite("points", X)
-    R = _as_rotations(rvec, "rvec")
+    R = as_rotations(rvec, "rvec")
     t = jnp.asarray(tvec, dtype=float).reshape(-1, 3) if jnp.ndim(tvec) <= 2 else None
     if t is None or t.shape[0] != R.shape[0]:
         raise ValueError(f"argument 'tvec': expected shape (3,) or ({R.shape[0]}, 3), got "
@@ -329,22 +325,12 @@ def predict(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.
             raise ValueError(f"argument 'visible': expected shape ({n},) or ({P}, {n}), got "
                              f"{w.shape}")
         w = jnp.broadcast_to(w, (P, n))
-    if reference is None:
-        R_ref, t_ref = R[0], t[0]
-    else:
-        try:
-            r_ref, t_ref = reference
-        except (TypeError, ValueError):
-            raise ValueError("argument 'reference': expected a pose (rvec, tvec)") from None
-        R_ref = _as_rotations(r_ref, "reference")[0]
-        t_ref = jnp.asarray(t_ref, dtype=float).reshape(3)
-    p0 = jnp.zeros(3) if origin is None else jnp.asarray(origin, dtype=float).reshape(3)
-    return _predict_batch(camera, X, R, t, jnp.asarray(sigma_px, dtype=float), w, R_ref, t_ref,
-                          p0, interior == "free", prior)
+    return _predict_batch(camera, X, R, t, jnp.asarray(sigma_px, dtype=float), w,
+                          est.resolve(R, t), prior)
 
 
 @_compile.filter_jit
-def _predict_batch(camera, X, R, t, sigma_px, w, R_ref, t_ref, p0, interior_free, prior):
-    fn = jax.vmap(lambda Ri, ti, wi: _predict_one(camera, X, Ri, ti, sigma_px, wi, R_ref, t_ref,
-                                                  p0, interior_free, prior))
+def _predict_batch(camera, X, R, t, sigma_px, w, estimation, prior):
+    fn = jax.vmap(lambda Ri, ti, wi: _predict_one(camera, X, Ri, ti, sigma_px, wi, estimation,
+                                                  prior))
     return fn(R, t, w)

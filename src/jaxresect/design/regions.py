@@ -40,6 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .criterion import Criterion
+
 __all__ = ["Region", "read_regions", "regions_from_scene", "region_grid"]
 
 
@@ -187,8 +189,6 @@ def read_regions(path: str | os.PathLike) -> tuple[list[Region], dict]:
     if not isinstance(crit, dict) or set(crit) - {"kind", "dofs", "power"}:
         raise ValueError(f"{path}: key 'criterion': expected an object with 'kind', 'dofs' and "
                          f"optionally 'power'")
-    from .criterion import Criterion
-
     try:
         kw = {}
         if "kind" in crit:

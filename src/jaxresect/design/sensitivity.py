@@ -23,7 +23,8 @@ from .._runtime import compile as _compile
 from ..camera import Camera
 from ..rotations import so3_exp
 from .criterion import Criterion
-from .precision import _as_rotations, predict
+from .estimation import Estimation, as_rotations
+from .precision import predict
 
 __all__ = ["Sensitivity", "sensitivity", "move_camera"]
 
@@ -53,40 +54,39 @@ def move_camera(R: Float[Array, "P 3 3"], t: Float[Array, "P 3"], R_ref: Float[A
 
 
 def sensitivity(camera: Camera, points: Float[Array, "n 3"], rvec, tvec, sigma_px=1.0,
-                criterion: Criterion | None = None, *, reference=None, origin=None,
-                visible=None, interior: str = "fixed") -> Sensitivity:
+                criterion: Criterion | None = None, *, estimation: Estimation | None = None,
+                visible=None) -> Sensitivity:
     """The value of ``criterion`` (default :class:`Criterion`: worst sigma of heave and roll)
     and its gradients with respect to the targets, the intrinsics and the camera's placement.
 
-    Arguments as :func:`~jaxresect.design.predict`; ``reference`` defaults to the first pose
-    (it moves with the camera).
+    Arguments as :func:`~jaxresect.design.predict`; the :class:`Estimation`'s ``reference``
+    defaults to the first pose (it moves with the camera).
     """
     crit = Criterion() if criterion is None else criterion
-    R = _as_rotations(rvec, "rvec")
+    est = Estimation() if estimation is None else estimation
+    R = as_rotations(rvec, "rvec")
     t = jnp.asarray(tvec, dtype=float).reshape(-1, 3)
-    if reference is None:
-        R_ref, t_ref = R[0], t[0]
-    else:
-        R_ref = _as_rotations(reference[0], "reference")[0]
-        t_ref = jnp.asarray(reference[1], dtype=float).reshape(3)
     X = jnp.asarray(points, dtype=float)
-    p0 = None if origin is None else jnp.asarray(origin, dtype=float)
     vis = None if visible is None else jnp.asarray(visible, dtype=float)
-    return _sensitivity(camera, X, R, t, R_ref, t_ref, jnp.asarray(sigma_px, dtype=float), p0,
-                        vis, crit, interior)
+    return _sensitivity(camera, X, R, t, jnp.asarray(sigma_px, dtype=float), vis, crit,
+                        est.resolve(R, t))
 
 
 @_compile.filter_jit
-def _sensitivity(camera, X, R, t, R_ref, t_ref, sigma_px, origin, visible, crit, interior):
+def _sensitivity(camera, X, R, t, sigma_px, visible, crit, estimation: Estimation):
+    """``estimation`` resolved (:meth:`Estimation.resolve`): its reference moves with the
+    camera."""
     intr = jnp.stack([camera.fx, camera.fy, camera.cx, camera.cy])
+    R_ref, t_ref = estimation.reference
 
     def value(X, intr, c, w):
         cam = eqx.tree_at(lambda k: (k.fx, k.fy, k.cx, k.cy), camera,
                           (intr[0], intr[1], intr[2], intr[3]))
         Rm, tm = move_camera(R, t, R_ref, c, w)
         Rr, tr = move_camera(R_ref[None], t_ref[None], R_ref, c, w)
-        pred = predict(cam, X, Rm, tm, sigma_px, reference=(Rr[0], tr[0]), origin=origin,
-                       visible=visible, interior=interior)
+        moved = Estimation(reference=(Rr[0], tr[0]), origin=estimation.origin,
+                           interior=estimation.interior)
+        pred = predict(cam, X, Rm, tm, sigma_px, estimation=moved, visible=visible)
         return crit(pred)
 
     z = jnp.zeros(3)

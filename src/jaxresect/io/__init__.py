@@ -19,7 +19,7 @@ jaxresect reads or writes, one module per family.
 
 Camera files are the camera's (:meth:`jaxresect.camera.Camera.save` / ``load``; a calibration's
 OpenCV FileStorage, :mod:`jaxresect.calibration.storage`); JSON is written by one writer
-(``null`` for NaN, :mod:`jaxresect._json`).
+(``null`` for NaN, :mod:`jaxresect.io.json`).
 
 Every reader names the file, the line and the column of the first problem it finds, in one line
 (``ValueError``).  Every writer is atomic.

@@ -12,7 +12,8 @@ moves the image by about ``UNIT`` pixels:
 Residuals ``v = observed - model`` are photogrammetric image coordinates in pixels.  The B
 matrix comes from forward-mode autodiff, by the chain rule through the camera frame
 (:func:`jacobian_t`).  The solver is the Levenberg-Marquardt loop of
-:mod:`jaxresect._levenberg_marquardt` on the normal equations (its initial damping 1e-6 of the
+:mod:`jaxresect._numerics.levenberg_marquardt` on the normal equations (its initial damping 1e-6 of
+the
 normal matrix's largest diagonal element: the first steps are nearly Gauss-Newton steps); a
 frame has converged when the Gauss-Newton step still open would move the residuals by less
 than ``tol`` pixels (``|J s|``).  Every frame keeps its own result code.
@@ -32,7 +33,7 @@ from .._numerics import linalg as _la
 from .._numerics import robust as _robust
 from .._numerics.implicit import at_minimum
 from ..collinearity import camera_frame, collinearity_points, image_of
-from ..rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix
+from ..rotations import FLIP_YZ, matrix_to_opk, opk_to_matrix, so3_exp
 from ..status import Status
 
 EXTERIOR = ("X0", "Y0", "Z0", "omega", "phi", "kappa")
@@ -49,8 +50,8 @@ class Setup(eqx.Module):
     """Parametrise the rotation by omega-phi-kappa corrections (needed to hold an angle fixed)."""
     distorted: bool = eqx.field(static=True, default=True)
     """Apply the camera's distortion model (``False`` for an ideal camera: cheaper)."""
-    robust: str | None = eqx.field(static=True, default=None)
-    """``None``, ``"huber"`` or ``"cauchy"``."""
+    robust: _robust.AbstractRobustLoss | None = eqx.field(static=True, default=None)
+    """``None`` (least squares) or a robust loss (:mod:`jaxresect._numerics.robust`)."""
     tol: float = eqx.field(static=True, default=1e-3)
     """Converged when the Gauss-Newton step still open would move the residuals by less than
     this (``|J s|``, pixels)."""
@@ -77,7 +78,6 @@ class Constants(eqx.Module):
     f0: Float[Array, ""]
     aspect: Float[Array, ""]
     dist: Float[Array, 12]
-    robust_scale: Float[Array, ""]
 
 
 def _cayley(c):
@@ -115,12 +115,12 @@ def orientation(setup: Setup, y, frame: Frame, k: Constants):
     return M, frame.X00 + dX0, (k.f0 + i0[0] + dint[0], i0[1] + dint[1], i0[2] + dint[2])
 
 
-def _robust_rescale(kind, r, w, scale):
+def _robust_rescale(loss, r, w):
     """Scale each point's 2D residual so that its square is the robust loss rho(|r|^2)."""
     s = jnp.sum(r * r, -1)
     pos = s > 0
     s_safe = jnp.where(pos, s, 1.0)
-    rho, _ = _robust.rho(kind, s, scale)
+    rho, _ = _robust.rho(loss, s)
     factor = jnp.where(pos, jnp.sqrt(rho / s_safe), 1.0)
     return r * factor[:, None]
 
@@ -132,7 +132,7 @@ def residuals(setup: Setup, y, frame: Frame, k: Constants, robust: bool = True):
                                 k.dist if setup.distorted else None)
     r = (frame.observed - model) * frame.weights[:, None]
     if robust and setup.robust is not None:
-        r = _robust_rescale(setup.robust, r, frame.weights, k.robust_scale)
+        r = _robust_rescale(setup.robust, r, frame.weights)
     return r.T.reshape(-1)
 
 
@@ -194,14 +194,15 @@ def system(setup: Setup, y, frame: Frame, k: Constants) -> _lm.Normal:
     if setup.robust is not None:
         n = frame.weights.shape[0]
         rescale = lambda rr: _robust_rescale(  # noqa: E731
-            setup.robust, rr.reshape(2, n).T, frame.weights, k.robust_scale).T.reshape(-1)
+            setup.robust, rr.reshape(2, n).T, frame.weights).T.reshape(-1)
         r, lin = jax.linearize(rescale, r)
         JT = jax.vmap(lin)(JT)
     return _lm.Normal.of(r, JT)
 
 
 def solve(setup: Setup, frame: Frame, k: Constants, y0=None, max_steps=None) -> Solved:
-    """Levenberg-Marquardt on one frame (:mod:`jaxresect._levenberg_marquardt`), from ``y0``
+    """Levenberg-Marquardt on one frame (:mod:`jaxresect._numerics.levenberg_marquardt`), from
+    ``y0``
     (default: the approximate values), for at most ``max_steps`` evaluations (default
     ``setup.max_steps``; may be traced)."""
     n_unknown = len(setup.free)
@@ -413,7 +414,6 @@ def planar_flip(R0, t0, points, w):
     cosang = jnp.clip(jnp.dot(normal, n2), -1.0, 1.0)
     angle = jnp.arctan2(s, cosang)
     axis = axis / jnp.where(s > 1e-15, s, 1.0)
-    from ..rotations import so3_exp
 
     Q = so3_exp(axis * angle)
     R1 = Q @ R0

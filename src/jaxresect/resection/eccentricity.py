@@ -31,6 +31,7 @@ from .._runtime.decisions import all_known
 from ..camera import Camera
 from ..io.targets import TargetCircles
 from .frames import Frames
+from .options import AdjustmentOptions
 from .solve import resect
 
 __all__ = ["TargetCircles", "circle_bias", "correct_eccentricity", "EccentricityCorrection"]
@@ -132,16 +133,17 @@ class EccentricityCorrection:
 
 
 def correct_eccentricity(camera: Camera, object_points, image_points, resection,
-                         circles: TargetCircles, *, progress=None,
-                         **resect_options) -> EccentricityCorrection:
+                         circles: TargetCircles, *, sigma_px=None,
+                         options: AdjustmentOptions | None = None,
+                         progress=None) -> EccentricityCorrection:
     """The observations corrected for the circles' eccentricity, and the per-frame solve
     repeated on them (module docstring).
 
     ``resection`` is :func:`jaxresect.resect` of ``image_points``; the bias is evaluated at
     its valid frames' poses (other frames are not corrected, so their answer is unchanged).
     One evaluation suffices: the bias changes with the pose far more slowly than the pose
-    moves (at the demo's pose errors, by ~1e-6 px).  ``resect_options`` (``interior``,
-    ``fix``, ``robust``, ``sigma_px``, ``options``) go to the repeated :func:`jaxresect.resect`.
+    moves (at the demo's pose errors, by ~1e-6 px).  ``sigma_px``, ``options`` and ``progress``
+    go to the repeated :func:`jaxresect.resect`.
     """
     X = jnp.asarray(object_points, float)
     if X.ndim != 2:
@@ -163,7 +165,7 @@ def correct_eccentricity(camera: Camera, object_points, image_points, resection,
     # a target seen edge-on (or at zero depth) has no finite centroid: left uncorrected
     bias = jnp.where(valid[:, None, None] & jnp.isfinite(xy) & jnp.isfinite(bias), bias, 0.0)
     corrected = xy - bias
-    again = resect(camera, X, corrected, progress=progress, **resect_options)
+    again = resect(camera, X, corrected, sigma_px=sigma_px, options=options, progress=progress)
     if all_known((corrected, bias)):
         corrected, bias = np.asarray(corrected), np.asarray(bias)
     return EccentricityCorrection(resection=again, image_points=corrected, bias=bias,

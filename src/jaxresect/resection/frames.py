@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._runtime import compile as _compile
+from .._runtime import exported as _exported
 
 __all__ = ["Frames", "batched", "chunk_sizes", "devices_of"]
 
@@ -134,7 +135,7 @@ class Frames:
         the kernel's saved program is compiled for it, which starts in the background at the
         first chunk it is offered in a stage of at least :attr:`SPREAD` chunks (from the
         persistent cache when it is there); until then, and without saved programs
-        (:mod:`jaxresect._exported`), the first device takes it."""
+        (:mod:`jaxresect._runtime.exported`), the first device takes it."""
         if self.traced:
             if mask is not None:
                 raise ValueError("Frames.apply: a traced call runs a kernel over every frame")
@@ -147,8 +148,6 @@ class Frames:
             result = [np.array(a, copy=True) for a in result]
         if idx.size == 0:
             return default if default is None else jax.tree_util.tree_unflatten(out_def, result)
-        from .._runtime import exported as _exported
-
         # the per-frame arguments as flat leaves, cut per chunk; a kernel bound to its statics
         # (``partial(batched_kernel, statics)``) runs its saved program, resolved once per chunk
         # size, on the shared arguments' leaves and the chunk's (~0.2 ms of Python a chunk less
@@ -213,15 +212,14 @@ class Frames:
         ``apply(partial(kernel, statics), ...)`` over (about) every frame: ``extra`` are the
         per-frame arguments' shapes and dtypes (``jax.ShapeDtypeStruct`` pytrees with a leading
         frame axis).  Its tracing happens now and its compilation in the background
-        (:func:`jaxresect._exported.ahead`); nothing is computed.  Traced, nothing happens."""
+        (:func:`jaxresect._runtime.exported.ahead`); nothing is computed.  Traced, nothing
+        happens."""
         if self.traced:
             return
         size = chunk_sizes(self.n, self.chunk, self.small)[0]
         dev = self.devices[0]
         # once per configuration and layout while its program is known: the specs and the
         # export key cost ~7 ms a call of jr.resect
-        from .._runtime import exported as _exported
-
         layout = tuple((tuple(a.shape[1:]), str(a.dtype))
                        for a in jax.tree_util.tree_leaves((self.data, extra)))
         try:
@@ -261,10 +259,8 @@ class _Batched:
     def __call__(self, statics, shared, *per_frame, fallback=None, prepare=True):
         """The kernel on a batch; ``fallback``: ``shared`` on the default device, which runs the
         batch while the program for ``shared``'s device is not ready (``prepare``: start
-        compiling it; :func:`jaxresect._exported.call`), or always, when there is no saved
+        compiling it; :func:`jaxresect._runtime.exported.call`), or always, when there is no saved
         program."""
-        from .._runtime import exported as _exported
-
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame)
         spare = None if fallback is None else jax.tree_util.tree_leaves((fallback,) + per_frame)
         result = _exported.call(self.name, statics, leaves, treedef, self.run, self.out,
@@ -276,9 +272,7 @@ class _Batched:
     def ahead(self, statics, shared, *per_frame_specs):
         """Prepare the program of a later call with arguments shaped like these
         (``per_frame_specs``: ``jax.ShapeDtypeStruct``s or ``None``; see
-        :func:`jaxresect._exported.ahead`)."""
-        from .._runtime import exported as _exported
-
+        :func:`jaxresect._runtime.exported.ahead`)."""
         leaves, treedef = jax.tree_util.tree_flatten((shared,) + per_frame_specs)
         return _exported.ahead(self.name, statics, leaves, treedef, self.run, self.out)
 
@@ -286,10 +280,9 @@ class _Batched:
 def _bound(kernel):
     """``(batched kernel, statics)`` of ``functools.partial(batched_kernel, statics)`` (how the
     resection binds its kernels), else ``None``."""
-    from .._runtime.exported import PLAIN
-
     if (isinstance(kernel, functools.partial) and isinstance(kernel.func, _Batched)
-            and len(kernel.args) == 1 and not kernel.keywords and kernel.func.out != PLAIN):
+            and len(kernel.args) == 1 and not kernel.keywords
+            and kernel.func.out != _exported.PLAIN):
         return kernel.func, kernel.args[0]
     return None
 
@@ -300,6 +293,7 @@ def batched(fn: Callable, out=None) -> _Batched:
 
     ``out`` is the type of its output (an equinox Module of arrays, ``tuple``, or ``None`` for
     one array): with concrete arguments and the compilation cache on, the batch's program is
-    then kept on disk between processes (:mod:`jaxresect._exported`), so a later run does not
+    then kept on disk between processes (:mod:`jaxresect._runtime.exported`), so a later run does
+    not
     trace it again, and :meth:`Frames.ahead` can prepare it before it is needed."""
     return _Batched(fn, out)

@@ -42,7 +42,7 @@ def check_observations(camera, object_points, image_points, visible=None, *, sig
                        also=(), one_frame: bool = True, min_frames: int = 1
                        ) -> CheckedObservations:
     """``object_points``, ``image_points``, ``visible`` and ``sigma_px`` checked, each alone
-    (:func:`~jaxresect._validate.check_resect_inputs`: real, finite, at least 4 targets) and
+    (:func:`~jaxresect._runtime.validate.check_resect_inputs`: real, finite, at least 4 targets) and
     against each other.
 
     ``one_frame``: an ``(n, 2)`` ``image_points`` is one frame; ``min_frames``: the fewest

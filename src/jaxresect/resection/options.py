@@ -1,22 +1,58 @@
-"""The options of the whole-video resection: :class:`AdjustmentOptions` (static: each distinct set
-compiles once) and the parameters it adjusts (``interior``, ``fix``)."""
+"""The options of the whole-video resection, :class:`AdjustmentOptions` (static: each distinct
+set compiles once; checked once, when it is made), and the parameters it adjusts."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
+from typing import Literal
 
 import equinox as eqx
+import jax
 
+from .._numerics.robust import AbstractRobustLoss, robust_loss
 from ..collinearity import PARAMETER_NAMES
 from . import adjustment as adj
 from .starts.dlt import PLANAR_TOL
 
 __all__ = ["AdjustmentOptions", "free_parameters"]
 
+_BLOCK_SIZE = 65536
+
+
+def _fix(value) -> tuple[str, ...]:
+    return (value,) if isinstance(value, str) else tuple(value)
+
+
+def _devices(value):
+    return None if value is None else tuple(value)
+
 
 class AdjustmentOptions(eqx.Module):
-    """Options of the per-frame adjustment (all static: each distinct set compiles once)."""
+    """Options of the per-frame adjustment (all static: each distinct set compiles once).
 
+    >>> jr.resect(cam, X, x, options=jr.AdjustmentOptions(robust="huber", interior="free"))
+    """
+
+    interior: Literal["fixed", "free"] = eqx.field(static=True, default="fixed")
+    """``"fixed"`` (the six exterior parameters) or ``"free"`` (the self-calibrating
+    resection: also ``f, x0, y0``, the seeds' nine corrections)."""
+    fix: tuple[str, ...] = eqx.field(static=True, default=(), converter=_fix)
+    """Names from :data:`~jaxresect.PARAMETER_NAMES` held at their approximate values (e.g.
+    ``("x0", "y0")``).  Holding an angle fixed switches the rotation to omega-phi-kappa
+    corrections (singular at phi = +-90 deg)."""
+    robust: AbstractRobustLoss | None = eqx.field(static=True, default=None,
+                                                  converter=robust_loss)
+    """``None`` (least squares), ``"huber"``, ``"cauchy"`` or a loss with its scale
+    (:class:`~jaxresect.Huber`, :class:`~jaxresect.Cauchy`; 2 px by default): a robust loss
+    for tracking blunders; points flagged as outliers are then dropped and the frame
+    re-adjusted."""
+    devices: tuple | None = eqx.field(static=True, default=None, converter=_devices)
+    """The JAX devices the chunks of frames are handed to in turn.  Default: every local device,
+    each but the first taking chunks once its program is compiled for it (in the background,
+    started by a stage of at least 16 chunks, 4,096 frames at the default ``chunk_size``; from
+    the persistent cache in a later run) -- see :mod:`jaxresect._runtime.config` for how many
+    CPU devices jaxresect asks JAX for.  The answer is the same whatever the devices."""
     tol: float = eqx.field(static=True, default=1e-3)
     """Termination tolerance in pixels: a frame has converged when the Gauss-Newton step still
     open would move its residuals by less than this (``|J s|``)."""
@@ -32,13 +68,11 @@ class AdjustmentOptions(eqx.Module):
     last round's evaluations, up to ``max_steps`` in all.  A batch pays for its typical frame,
     not its slowest: a closed-form start converges in two (a board) to three (a narrow 3D
     field) evaluations, and every round's start is evaluated again."""
-    block_size: int = eqx.field(static=True, default=65536)
-    """Kept for compatibility: results are written to host buffers chunk by chunk, so the
-    working memory does not grow with the video's length whatever this is."""
+    block_size: int = eqx.field(static=True, default=_BLOCK_SIZE)
+    """Deprecated, without effect (a warning when set): results are written to host buffers
+    chunk by chunk, so the working memory does not grow with the video's length."""
     planar_tol: float = eqx.field(static=True, default=PLANAR_TOL)
     """Targets whose centred point cloud has ``s3 / s1`` below this are treated as planar."""
-    robust_scale: float = eqx.field(static=True, default=2.0)
-    """Huber / Cauchy threshold in pixels (residuals beyond it are down-weighted)."""
     outlier_threshold: float = eqx.field(static=True, default=4.0)
     """A point is an outlier when its residual exceeds this many robust standard deviations
     (``sigma = median |v| / 1.1774``, the Rayleigh median) ..."""
@@ -61,7 +95,8 @@ class AdjustmentOptions(eqx.Module):
     lies this close (as for ``same_deg``) to the minimum refined from the first: both closed
     forms estimate the one pose, and a start that near it ends there (0: never skipped)."""
     search: bool = eqx.field(static=True, default=True)
-    """The rotation search (:mod:`jaxresect.rotation_search`) for non-coplanar frames whose
+    """The rotation search (:mod:`jaxresect.resection.starts.rotation_search`) for non-coplanar
+    frames whose
     closed-form starts all end behind the camera, unconverged, or at a fit that fails the
     poor-fit test (few points, much noise: the DLT and EPnP degrade there).  It costs only the
     frames that need it, eagerly and under ``jit``."""
@@ -75,6 +110,32 @@ class AdjustmentOptions(eqx.Module):
     p = 1e-6) gets ``Status.POOR_FIT``.  Decided per frame, from that frame alone."""
     fit_z: float = eqx.field(static=True, default=4.753)
     """Normal quantile of the poor-fit test (4.753: one false alarm in a million frames)."""
+
+    def __check_init__(self):
+        if self.block_size != _BLOCK_SIZE:
+            warnings.warn("AdjustmentOptions.block_size is deprecated and has no effect (the "
+                          "results go to host buffers chunk by chunk); it will be removed",
+                          DeprecationWarning, stacklevel=3)
+        if self.interior not in ("fixed", "free"):
+            raise ValueError(f"argument 'interior': expected 'fixed' or 'free', got "
+                             f"{self.interior!r}")
+        free_parameters(self.interior, self.fix)
+        if self.devices is not None:
+            if not self.devices:
+                raise ValueError("argument 'devices': no device given")
+            bad = [d for d in self.devices if not isinstance(d, jax.Device)]
+            if bad:
+                raise ValueError(f"argument 'devices': expected JAX devices, got {bad[0]!r}")
+        for name in ("max_steps", "round_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"argument {name!r}: expected a positive integer, got {v!r}")
+
+    @property
+    def free(self) -> tuple[tuple[int, ...], bool]:
+        """The adjusted unknowns' slots and whether an angle is held
+        (:func:`free_parameters`)."""
+        return free_parameters(self.interior, self.fix)
 
 
 def free_parameters(interior: str, fix: Sequence[str]) -> tuple[tuple[int, ...], bool]:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Literal
 
 import equinox as eqx
 import jax
@@ -55,13 +56,15 @@ from .._runtime import compile as _compile
 from .._runtime.decisions import all_known, decide, values_of
 from ..camera import Camera
 from ..rotations import so3_exp, so3_log
+from ..smoothing.result import SmoothOptions
 from ..smoothing.smoother import advancing_times, smooth_resection
 from ..status import Status
+from .options import AdjustmentOptions
 from .solve import resect
 
-__all__ = ["RollingShutterResult", "pose_velocity", "rs_resect", "estimate_readout",
-           "ReadoutEstimate", "deshear", "Correction", "correct_resection", "parse_readout",
-           "trajectory_derivatives", "smooth_corrected", "check_readout_use"]
+__all__ = ["RollingShutterResult", "ShutterOptions", "pose_velocity", "rs_resect",
+           "estimate_readout", "ReadoutEstimate", "deshear", "Correction", "correct_resection",
+           "parse_readout", "trajectory_derivatives", "smooth_corrected", "check_readout_use"]
 
 
 class RollingShutterResult(eqx.Module):
@@ -230,17 +233,16 @@ def _inputs(X, xy) -> _Observed:
     return _Observed(X=Xf, uv=uv, w=vis.astype(uv.dtype))
 
 
-def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine=None,
-              passes: int = 2, max_steps: int = 50, velocity=None,
-              order: int = 1) -> RollingShutterResult:
+def rs_resect(camera: Camera, X, xy, poses, times, readout, *, valid=None, refine=None,
+              velocity=None, options: ShutterOptions | None = None) -> RollingShutterResult:
     """Per-frame poses with the first-order rolling-shutter model (module docstring).
 
     Args:
         camera: the camera (its ``height`` sets the row fraction).
         X: ``(n, 3)`` or ``(F, n, 3)`` target coordinates (m).
         xy: ``(F, n, 2)`` observed pixels, NaN where not visible.
-        R, t: ``(F, 3, 3)``, ``(F, 3)`` starting poses (e.g. ``jr.resect(...).R, .t``, the
-            global-shutter solution).
+        poses: ``(R, t)``, ``(F, 3, 3)`` and ``(F, 3)``: the starting poses (e.g.
+            ``jr.resect(...).R, .t``, the global-shutter solution).
         times: ``(F,)`` frame times (top row), seconds.
         readout: readout time top to bottom, seconds (negative: bottom to top; a JAX scalar
             to differentiate).
@@ -249,30 +251,27 @@ def rs_resect(camera: Camera, X, xy, R, t, times, readout, *, valid=None, refine
         refine: ``(F,)`` frames to re-solve (default ``valid``; e.g. also the frames whose
             global-shutter fit failed the poor-fit test); the others keep ``R, t`` and zero
             velocity.
-        passes: velocity estimates (from the input poses, then from the refined ones).
         velocity: optional ``(omega, v)`` ``(F, 3)`` each, e.g. :func:`pose_velocity` of a
             smoothed trajectory, used instead of the neighbouring frames' (one pass).
-        order: 1 (first-order pose motion over the readout) or 2 (also the acceleration,
-            from the second differences of the neighbouring frames' poses).
+        options: :class:`ShutterOptions` (``order``, ``passes``, ``max_steps``).
     """
     if camera.height is None:
         raise ValueError("argument 'camera': the camera must have an image height (rows)")
+    opts = ShutterOptions() if options is None else options
     ob = _inputs(X, xy)
-    R, t = jnp.asarray(R), jnp.asarray(t)
+    R, t = (jnp.asarray(a) for a in poses)
     times = jnp.asarray(times, R.dtype)
     valid = jnp.ones(R.shape[0], bool) if valid is None else jnp.asarray(valid, bool)
     refine = valid if refine is None else jnp.asarray(refine, bool) | valid
     readout = jnp.asarray(readout, R.dtype)
-    if order not in (1, 2):
-        raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
+    passes = opts.passes
     if velocity is not None:
         velocity = tuple(jnp.asarray(a, R.dtype) for a in velocity)
         velocity = tuple(a if a.ndim == 3 else jnp.stack([a, jnp.zeros_like(a)], 1)
                          for a in velocity)
         passes = 1
     track = _Track(R=R, t=t, times=times, valid=valid, refine=refine)
-    return _rs_core(camera, ob, track, readout, max(1, int(passes)), int(max_steps), velocity,
-                    int(order))
+    return _rs_core(camera, ob, track, readout, passes, opts.max_steps, velocity, opts.order)
 
 
 class _Track(eqx.Module):
@@ -337,9 +336,9 @@ def _packed(rate, acc):
     return jnp.stack([rate, acc], 1)
 
 
-def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.0,
+def estimate_readout(camera: Camera, X, xy, poses, times, *, readout0: float = 0.0,
                      valid=None, iterations: int = 6, tol: float = 1e-6,
-                     order: int = 1) -> ReadoutEstimate:
+                     options: ShutterOptions | None = None) -> ReadoutEstimate:
     """The readout time by least squares over the record, with its standard deviation.
 
     Gauss-Newton on the profile cost ``C(rho) = sum_k min_pose_k |r_k(pose_k, rho)|^2``: at
@@ -353,7 +352,7 @@ def estimate_readout(camera: Camera, X, xy, R, t, times, *, readout0: float = 0.
     used = np.ones(w.shape[0], bool) if valid is None else np.asarray(valid, bool)
 
     def run(rho):
-        return rs_resect(camera, X, xy, R, t, times, rho, valid=valid, order=order)
+        return rs_resect(camera, X, xy, poses, times, rho, valid=valid, options=options)
 
     rho = float(readout0)
     res = run(rho)
@@ -439,6 +438,42 @@ def check_readout_use(readout, camera: Camera, camera_name: str, interior: str =
                          f"(the rows' times need the image height)")
 
 
+class ShutterOptions(eqx.Module):
+    """How the rolling-shutter model is solved (static), checked once when made."""
+
+    derivatives: Literal["neighbours", "smoothed"] = eqx.field(static=True,
+                                                               default="neighbours")
+    """Where the pose velocity (and acceleration) over the readout come from:
+    ``"neighbours"`` (default): the neighbouring frames (``order``, ``passes``), so the
+    frames stay independent beyond their neighbours.  ``"smoothed"``: first the neighbours,
+    then once more the smoothed trajectory's velocity and acceleration
+    (:func:`trajectory_derivatives` of :func:`jaxresect.smoothing.smooth_resection` run on
+    the moved pixels: the second order without the noise that second differences amplify);
+    the answer is still each frame's own adjustment (what ``run/resect --readout --smooth``
+    write as the ``raw_*`` columns).  On the rendered 10 s record of docs/time.md with the
+    targets' circles known, the smoothed derivatives take the per-frame rotation error from
+    3.15x to 1.32x the same scene filmed with a global shutter.  When the record cannot be
+    smoothed (fewer than two valid frames) the neighbours' are used, with a warning."""
+    order: int = eqx.field(static=True, default=1)
+    """1 (the pose velocity over the readout) or 2 (also its acceleration, from the second
+    differences of the neighbouring frames' poses)."""
+    passes: int = eqx.field(static=True, default=2)
+    """Velocity estimates (from the input poses, then from the refined ones)."""
+    max_steps: int = eqx.field(static=True, default=50)
+    """Levenberg-Marquardt steps of each frame's rolling-shutter solve."""
+
+    def __check_init__(self):
+        if self.derivatives not in ("smoothed", "neighbours"):
+            raise ValueError(f"argument 'derivatives': 'smoothed' or 'neighbours', got "
+                             f"{self.derivatives!r}")
+        if self.order not in (1, 2):
+            raise ValueError(f"argument 'order': 1 or 2, got {self.order!r}")
+        for name in ("passes", "max_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"argument {name!r}: expected a positive integer, got {v!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class Correction:
     """:func:`correct_resection`'s answer.
@@ -450,6 +485,8 @@ class Correction:
             (:func:`deshear`): what the smoother should be given.
         rolling: the rolling-shutter solve (:func:`rs_resect`: velocities, accelerations).
         readout: the readout used (s; negative: the rows read bottom to top).
+        source: the global-shutter resection that was corrected (the start of a repeated
+            correction) and ``pixels`` its observations.
         estimated: whether it was estimated from the record (``readout="estimate"``).
         estimate, sigma: the estimate and its standard deviation (s; None when not
             estimated).  The estimate is used when it differs from 0 by more than
@@ -460,14 +497,16 @@ class Correction:
         velocity: where the pose velocity came from (words).
         max_shift_px: the largest move of a pixel to its frame's time.
         warnings: one line each (e.g. a readout the record cannot tell).
-        solve_options: the per-frame adjustment's ``fix``, ``robust``, ``sigma_px`` and
-            ``options`` (:func:`jaxresect.resect`), for a repeated correction.
+        adjustment, sigma_px: the repeated per-frame adjustment's options and pixel sigma
+            (:func:`jaxresect.resect`), for a repeated correction.
     """
 
     resection: object
     image_points: np.ndarray
     rolling: RollingShutterResult
     readout: float
+    source: object = None
+    pixels: object = None
     estimated: bool = False
     estimate: float | None = None
     sigma: float | None = None
@@ -475,7 +514,8 @@ class Correction:
     velocity: str = ""
     max_shift_px: float = 0.0
     warnings: tuple = ()
-    solve_options: dict = dataclasses.field(default_factory=dict)
+    adjustment: AdjustmentOptions = AdjustmentOptions()
+    sigma_px: float | None = None
 
     def summary(self) -> dict:
         """What summary.json records (``rolling_shutter``)."""
@@ -487,9 +527,9 @@ class Correction:
 
 
 def correct_resection(camera: Camera, object_points, image_points, resection, times,
-                      readout, *, derivatives: str = "neighbours", order: int = 1,
-                      passes: int = 2, interior: str = "fixed", fix=(), robust=None,
-                      sigma_px=None, options=None, progress=None) -> Correction:
+                      readout, *, options: ShutterOptions | None = None,
+                      adjustment: AdjustmentOptions | None = None, sigma_px=None,
+                      progress=None) -> Correction:
     """The per-frame solve with a rolling shutter (module docstring).
 
     Args:
@@ -502,21 +542,10 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         readout: seconds top to bottom (negative: bottom to top, :mod:`jaxresect._rows`), or
             ``"estimate"`` (:func:`estimate_readout`, with its sigma; when the record cannot
             tell it from 0, 0 is used with a warning).
-        derivatives: where the pose velocity (and acceleration) over the readout come from:
-            ``"neighbours"`` (default): the neighbouring frames (``order``, ``passes``), so
-            the frames stay independent beyond their neighbours.  ``"smoothed"``: first the
-            neighbours, then once more the smoothed trajectory's velocity and acceleration
-            (:func:`trajectory_derivatives` of :func:`jaxresect.smoothing.smooth_resection`
-            run on the moved pixels: the second order without the noise that second
-            differences amplify); the answer is still each frame's own adjustment (what
-            ``run/resect --readout --smooth`` write as the ``raw_*`` columns).  On the
-            rendered 10 s record of docs/time.md with the targets' circles known, the
-            smoothed derivatives take the per-frame rotation error from 3.15x to 1.32x the
-            same scene filmed with a global shutter.  When the record cannot be smoothed
-            (fewer than two valid frames) the neighbours' are used, with a warning.
-        order, passes: as for :func:`rs_resect` (the neighbours' solve).
-        interior, fix, robust, sigma_px, options, progress: passed to the repeated
-            :func:`jaxresect.resect` (``interior="free"`` and ``fix`` are refused: the
+        options: :class:`ShutterOptions` (where the pose velocity comes from, the order, the
+            passes).
+        adjustment, sigma_px, progress: the repeated :func:`jaxresect.resect`'s options, pixel
+            sigma and progress (``interior="free"`` and ``fix`` are refused: the
             rolling-shutter model solves the six pose parameters).
 
     The frames with a valid pose give the velocities; they and the frames that failed only
@@ -528,19 +557,21 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     smoothed trajectory: a frame the per-frame solve rejects is bridged (left out of the
     smoother), yet it still moves the others' answers a little through the learned prior
     (9.9 um, 2 % of a sigma, for a garbage frame in the 1.5 s record of tests/test_time.py).
+
+    Differentiable (``jax.grad`` ... ``jax.hessian``, inside ``jax.jit`` / ``jax.vmap``) with
+    respect to the targets, the pixels and the camera: the rolling-shutter solve is
+    optimistix's (implicit derivatives), the repeated adjustment :func:`jaxresect.resect`'s,
+    an estimated readout the implicit function theorem's at its profile cost's minimum.
     """
+    opts = ShutterOptions() if options is None else options
+    adjustment = AdjustmentOptions() if adjustment is None else adjustment
     readout = parse_readout(readout, "'readout'")
     if camera.height is None:
         raise ValueError("argument 'camera': a rolling-shutter correction needs the image "
                          "height (rows); the camera has no image size")
-    if interior != "fixed" or tuple(fix):
-        raise ValueError("argument 'interior': the rolling-shutter correction solves the six "
+    if adjustment.interior != "fixed" or adjustment.fix:
+        raise ValueError("argument 'adjustment': the rolling-shutter correction solves the six "
                          "pose parameters, the interior held ('fixed', nothing in 'fix')")
-    if order not in (1, 2):
-        raise ValueError(f"argument 'order': 1 or 2, got {order!r}")
-    if derivatives not in ("smoothed", "neighbours"):
-        raise ValueError(f"argument 'derivatives': 'smoothed' or 'neighbours', got "
-                         f"{derivatives!r}")
     xy = jnp.asarray(image_points, float)
     F = xy.shape[0]
     known = values_of(times)
@@ -555,10 +586,11 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
     if resection.R.shape != (F, 3, 3):
         raise ValueError(f"argument 'resection': {resection.R.shape[0]} frames, "
                          f"the observations have {F}")
-    opts = {"fix": tuple(fix), "robust": robust, "sigma_px": sigma_px, "options": options}
+    job = _Job(camera=camera, X=object_points, xy=xy, resection=resection, times=times,
+               shutter=opts, adjustment=adjustment, sigma_px=sigma_px)
 
     def smoothed(corr: Correction) -> Correction:
-        if derivatives == "neighbours" or values_of(corr.readout) == 0:
+        if opts.derivatives == "neighbours" or values_of(corr.readout) == 0:
             return corr
 
         def unsmoothed(why: str) -> Correction:
@@ -572,24 +604,22 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
         fps = 1.0 / float(np.median(np.diff(steps)))
         try:
             first = smooth_resection(camera, object_points, corr.image_points, corr.resection,
-                                     fps=fps, times=steps, robust=robust, sigma_px=sigma_px)
+                                     fps=fps, times=steps, sigma_px=sigma_px,
+                                     options=SmoothOptions(robust=adjustment.robust))
         except ValueError as exc:
             return unsmoothed(str(exc))
-        return _again(camera, object_points, xy, resection, times, corr, first, steps)
+        return _again(job, corr, first, steps)
 
     if readout != "estimate":
-        return smoothed(_corrected(camera, object_points, xy, resection, times,
-                                   float(readout), order=order, passes=passes, opts=opts,
-                                   progress=progress))
+        return smoothed(_corrected(job, float(readout), progress=progress))
     est = _estimated(camera, object_points, _fit_pixels(xy, resection), resection.R,
-                     resection.t, times, resection.status == 0, order)
+                     resection.t, times, resection.status == 0, opts.order)
     values = values_of(est)
     if values is None:
         # traced: the readout used is the estimate where the record tells it (decided when the
         # program runs), 0 elsewhere; its derivative is the estimate's
         used = jnp.where(est.use, est.readout, 0.0)
-        corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
-                          passes=passes, opts=opts, progress=progress)
+        corr = _corrected(job, used, progress=progress)
         return smoothed(dataclasses.replace(corr, estimated=True, estimate=est.readout,
                                             sigma=est.sigma))
     ok = bool(values.ok)
@@ -610,10 +640,25 @@ def correct_resection(camera: Camera, object_points, image_points, resection, ti
                    "the rows); a global shutter is assumed")
     if warning is not None:
         used = 0.0
-    corr = _corrected(camera, object_points, xy, resection, times, used, order=order,
-                      passes=passes, opts=opts, progress=progress)
+    corr = _corrected(job, used, progress=progress)
     return smoothed(dataclasses.replace(corr, estimated=True, estimate=estimate, sigma=sigma,
                                         warnings=notes if warning is None else (warning,)))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """What a correction works on: the observations, the global-shutter resection, the
+    frames' times and the options of the rolling-shutter solve and of the repeated
+    adjustment."""
+
+    camera: Camera
+    X: object
+    xy: object
+    resection: object
+    times: np.ndarray
+    shutter: ShutterOptions
+    adjustment: AdjustmentOptions
+    sigma_px: object
 
 
 class _Estimate(eqx.Module):
@@ -638,7 +683,8 @@ def _estimated(camera, X, xy, R, t, times, valid, order) -> _Estimate:
     (its gradient, ``sum_k J_rho^T r_k`` at each frame's re-solved pose, and that gradient's
     derivative in ``rho``)."""
     def step(camera, X, xy, R, t, valid):
-        est = estimate_readout(camera, X, xy, R, t, times, valid=valid, order=order)
+        est = estimate_readout(camera, X, xy, (R, t), times, valid=valid,
+                               options=ShutterOptions(order=order))
         ok = bool(np.isfinite(est.sigma) and np.isfinite(est.readout) and abs(est.readout) < 1)
         return _Estimate(readout=np.float64(est.readout), sigma=np.float64(est.sigma),
                          ok=np.bool_(ok),
@@ -656,7 +702,8 @@ def _profile_gradient(rho, theta, *, times, order):
     """``dC/drho`` of the profile cost at ``rho (1,)``: the frames' poses re-solved there
     (:func:`rs_resect`), ``2 sum_k J_rho^T r_k`` over the frames that count."""
     camera, X, xy, R, t, valid = theta
-    res = rs_resect(camera, X, xy, R, t, times, rho[0], valid=valid, order=order)
+    res = rs_resect(camera, X, xy, (R, t), times, rho[0], valid=valid,
+                    options=ShutterOptions(order=order))
     ob = _inputs(X, xy)
     g, _ = _schur_all(camera, _Moving.of(res), ob, rho[0])
     ok = (jnp.sum(ob.w, -1) >= 3) & valid
@@ -672,9 +719,10 @@ def _fit_pixels(xy, resection):
     return jnp.where(resection.outliers[..., None], jnp.nan, xy)
 
 
-def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes, opts,
-               velocity=None, progress=None) -> Correction:
+def _corrected(job: _Job, readout, *, velocity=None, progress=None) -> Correction:
     """:func:`correct_resection` at a known readout (``velocity``: an external one)."""
+    camera, X, xy, resection = job.camera, job.X, job.xy, job.resection
+    order = job.shutter.order
     status = resection.status
     valid = status == Status.OK
     refine = valid | (status == Status.POOR_FIT)
@@ -682,71 +730,70 @@ def _corrected(camera, X, xy, resection, times, readout: float, *, order, passes
               + ("" if order == 1 else "; acceleration from second differences"))
     if velocity is not None:
         source, order = "the smoothed trajectory (velocity and acceleration)", 2
-    rs = rs_resect(camera, X, _fit_pixels(xy, resection), resection.R,
-                   resection.t, times, readout, valid=valid, refine=refine, passes=passes,
-                   order=order, velocity=velocity)
+    rs = rs_resect(camera, X, _fit_pixels(xy, resection), (resection.R, resection.t),
+                   job.times, readout, valid=valid, refine=refine, velocity=velocity,
+                   options=dataclasses.replace(job.shutter, order=order))
     known = values_of(readout)
     if known is None or known != 0:
         moved = deshear(camera, X, xy, rs)
         shift = jnp.abs(moved - xy)
         shift = jnp.max(jnp.where(jnp.isfinite(shift), shift, 0.0))
-        again = resect(camera, X, moved, progress=progress, fix=opts["fix"],
-                       robust=opts["robust"], sigma_px=opts["sigma_px"],
-                       options=opts["options"])
+        again = resect(camera, X, moved, sigma_px=job.sigma_px, options=job.adjustment,
+                       progress=progress)
     else:  # a global shutter: nothing moves, nothing to solve again
         again, moved, shift = resection, xy, 0.0
     if all_known((moved, shift, readout)):
         moved, shift, readout = np.asarray(moved), float(shift), float(readout)
     return Correction(resection=again, image_points=moved, rolling=rs, readout=readout,
-                      order=int(order), velocity=source, max_shift_px=shift,
-                      solve_options=opts)
+                      source=resection, pixels=xy, order=int(order), velocity=source,
+                      max_shift_px=shift, adjustment=job.adjustment, sigma_px=job.sigma_px)
 
 
-def smooth_corrected(camera: Camera, object_points, image_points, resection, correction,
-                     times, *, fps: float, prior="auto", robust=None, sigma_px=None,
-                     progress=None, **smooth_options):
-    """The smoothing pass with a rolling shutter: ``(Smoothed, Correction)``.
+def smooth_corrected(camera: Camera, object_points, image_points, start, times, *,
+                     fps: float, prior="auto", sigma_px=None,
+                     options: SmoothOptions | None = None, progress=None):
+    """The smoothing pass with a rolling shutter: ``(Smoothed, Correction | None)``.
 
-    The smoother (:func:`jaxresect.smoothing.smooth_resection`) sees the pixels moved to each
-    frame's time (``correction``, from :func:`correct_resection` of the global-shutter
-    ``resection``).  Then once more: the rolling-shutter solve with the smoothed
-    trajectory's velocity and acceleration (:func:`trajectory_derivatives`, free of the
-    per-frame noise that second differences would amplify), the pixels moved again, and the
-    smoother run on them.  A correction with readout 0 is smoothed once; without one
-    (``None``: a global shutter) ``image_points`` and ``resection`` are.  ``fps``, ``prior``,
-    ``robust``, ``sigma_px``, ``progress`` and ``smooth_options`` go to the smoother; the
-    repeated per-frame solve uses the correction's own ``solve_options``.
+    ``start`` is a :class:`Correction` (from :func:`correct_resection`): the smoother
+    (:func:`jaxresect.smoothing.smooth_resection`) sees the pixels moved to each frame's
+    time; then once more: the rolling-shutter solve with the smoothed trajectory's velocity
+    and acceleration (:func:`trajectory_derivatives`, free of the per-frame noise that second
+    differences would amplify), the pixels moved again, and the smoother run on them.  A
+    correction with readout 0 is smoothed once; a :class:`~jaxresect.Resection` (a global
+    shutter) is smoothed with ``image_points``.  ``fps``, ``prior``, ``sigma_px``,
+    ``options`` and ``progress`` go to the smoother; the repeated per-frame solve uses the
+    correction's own options.
     """
     def smooth(pixels, res, report):
         return smooth_resection(camera, object_points, pixels, res, fps=fps, prior=prior,
-                                times=times, robust=robust, sigma_px=sigma_px,
-                                progress=report, **smooth_options)
+                                times=times, sigma_px=sigma_px, options=options,
+                                progress=report)
 
     def half(k):  # the two smoothing passes share one progress bar
         return None if progress is None else (
             lambda stage, done, total: progress(stage, done + k * total, 2 * total))
 
-    if correction is None:
-        return smooth(image_points, resection, progress), None
-    if not correction.readout:
-        return smooth(correction.image_points, correction.resection, progress), correction
-    first = smooth(correction.image_points, correction.resection, half(0))
+    if not isinstance(start, Correction):
+        return smooth(image_points, start, progress), None
+    if values_of(start.readout) == 0:
+        return smooth(start.image_points, start.resection, progress), start
+    first = smooth(start.image_points, start.resection, half(0))
     steps = advancing_times(times)  # the smoother's own times (a repeated stamp moved on)
     steps = np.arange(len(first.t)) / fps if steps is None else steps
-    again = _again(camera, object_points, image_points, resection, times, correction, first,
-                   steps)
+    job = _Job(camera=camera, X=object_points, xy=jnp.asarray(image_points, float),
+               resection=start.source, times=np.asarray(times, float),
+               shutter=ShutterOptions(), adjustment=start.adjustment, sigma_px=start.sigma_px)
+    again = _again(job, start, first, steps)
     return smooth(again.image_points, again.resection, half(1)), again
 
 
-def _again(camera, object_points, image_points, resection, times, correction: Correction,
-           smoothed, steps) -> Correction:
-    """The rolling-shutter correction of the global-shutter ``resection`` repeated with the
+def _again(job: _Job, correction: Correction, smoothed, steps) -> Correction:
+    """The rolling-shutter correction of the global-shutter ``job`` repeated with the
     ``smoothed`` trajectory's velocity and acceleration (at the frames' times ``steps``); it
     keeps ``correction``'s readout estimate and warnings."""
     vel = trajectory_derivatives(smoothed.R, smoothed.t, steps, smoothed.valid, order=2)
-    again = _corrected(camera, object_points, jnp.asarray(image_points, float), resection,
-                       np.asarray(times, float), correction.readout, order=2, passes=1,
-                       opts=correction.solve_options, velocity=vel)
+    job = dataclasses.replace(job, shutter=dataclasses.replace(job.shutter, order=2, passes=1))
+    again = _corrected(job, correction.readout, velocity=vel)
     return dataclasses.replace(again, estimated=correction.estimated,
                                estimate=correction.estimate, sigma=correction.sigma,
                                warnings=correction.warnings)

@@ -14,7 +14,6 @@ minima is pure JAX (:mod:`.report`), its derivative the implicit function theore
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +29,7 @@ from . import report as rep
 from .data import FrameData, Minimum, Shared
 from .frames import Frames
 from .observations import check_observations
-from .options import AdjustmentOptions, free_parameters
+from .options import AdjustmentOptions
 from .result import Resection
 from .search import Statics, geometry, search
 
@@ -38,9 +37,7 @@ __all__ = ["resect"]
 
 
 def resect(camera: Camera, object_points, image_points, visible=None, *,
-           interior: str = "fixed", fix: Sequence[str] = (), robust: str | None = None,
-           sigma_px: float | None = None, init=None,
-           options: AdjustmentOptions | None = None, devices=None,
+           sigma_px: float | None = None, init=None, options: AdjustmentOptions | None = None,
            progress=None) -> Resection:
     """Space resection of every frame of a video: exterior orientation and its precision.
 
@@ -50,23 +47,11 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
         image_points: ``(F, n, 2)`` pixels (OpenCV convention), or ``(n, 2)`` for one frame;
             NaN marks a target not visible in that frame.
         visible: optional ``(F, n)`` boolean mask, combined with the NaNs.
-        interior: ``"fixed"`` (default: the 6 exterior parameters) or ``"free"``
-            (self-calibrating resection: also ``f, x0, y0``, the seeds' nine corrections).
-        fix: names from ``PARAMETER_NAMES`` to hold at their approximate values (e.g.
-            ``("x0", "y0")``).  Holding an angle fixed switches the rotation to omega-phi-kappa
-            corrections (singular at phi = +-90 deg).
-        robust: ``None``, ``"huber"`` or ``"cauchy"``: a robust loss for tracking blunders;
-            points flagged as outliers are then dropped and the frame re-adjusted.
         sigma_px: a-priori pixel noise; the covariance then uses it instead of sigma0.
         init: optional approximate poses ``(rvecs, tvecs)``, each ``(F, 3)``, instead of the DLT.
-        options: :class:`AdjustmentOptions`.
-        devices: the JAX devices the chunks of frames are handed to in turn.  Default: every
-            local device, each but the first taking chunks once its program is compiled for
-            it (in the background, started by a stage of at least 16 chunks, 4,096 frames at
-            the default ``chunk_size``; from the persistent cache in a later run) -- see
-            :mod:`jaxresect._runtime.config` for how many CPU devices jaxresect asks JAX for.
-            The result is the same whatever the devices.
-        progress: a :data:`~jaxresect._progress.Progress` callback, called as
+        options: :class:`AdjustmentOptions`: what is adjusted (``interior``, ``fix``), a
+            robust loss (``robust``), the devices, the convergence and the search's rules.
+        progress: a :data:`~jaxresect._runtime.progress.Progress` callback, called as
             ``progress("resect", frames reported, F)`` as the report's blocks finish (eager
             calls only).
 
@@ -80,12 +65,13 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
     carries the derivative of the minimum (:mod:`.report`, the implicit function theorem).
     """
     opts = AdjustmentOptions() if options is None else options
-    if robust not in (None, "huber", "cauchy"):
-        raise ValueError(f"argument 'robust': expected None, 'huber' or 'cauchy', got {robust!r}")
+    if not isinstance(opts, AdjustmentOptions):
+        raise ValueError(f"argument 'options': expected jaxresect.AdjustmentOptions, got "
+                         f"{type(opts).__name__}")
     require_x64("jaxresect.resect")
     ob = check_observations(camera, object_points, image_points, visible, sigma_px=sigma_px,
                             also=(init,))
-    free, use_opk = free_parameters(interior, fix)
+    free, use_opk = opts.free
     # concrete inputs stay NumPy until each block is handed to the devices (no full-size JAX
     # copies of a long video); traced ones (jit / grad / vmap) stay JAX
     traced, xp = ob.traced, ob.xp
@@ -101,10 +87,9 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
                 from None
     # a traced distortion (differentiated: grad / jacfwd w.r.t. the coefficients) keeps the
     # distortion model even at zero, where its derivative is not zero
-    setup = adj.Setup(free=free, opk=use_opk, distorted=camera.has_distortion, robust=robust,
-                      tol=float(opts.tol), max_steps=int(opts.max_steps))
-    k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist,
-                      robust_scale=jnp.asarray(float(opts.robust_scale)))
+    setup = adj.Setup(free=free, opk=use_opk, distorted=camera.has_distortion,
+                      robust=opts.robust, tol=float(opts.tol), max_steps=int(opts.max_steps))
+    k = adj.Constants(f0=camera.fx, aspect=camera.fy / camera.fx, dist=camera.dist)
     sig = None if sigma_px is None else jnp.asarray(sigma_px, dtype=float)
     # a concrete camera's matrix in NumPy (Camera.K's eager stacks cost ~3 ms a call)
     K = camera.K if traced else np.array(
@@ -124,11 +109,11 @@ def resect(camera: Camera, object_points, image_points, visible=None, *,
             Ri, ti = np.asarray(Ri), np.asarray(ti)
     data = FrameData(points=None if X.ndim == 2 else X, pixels=x0, obs=obs,
                      weights=vis.astype(float), R_init=Ri, t_init=ti)
-    chosen = devices is not None
+    chosen = opts.devices is not None
     # every local device in turn, each but the first once its program is ready (on a CPU,
     # one JAX device per core after jaxresect.configure(): two chunks then run side by side,
     # where one device's program keeps both cores only partly busy; docs/resection.md)
-    devices = tuple(jax.local_devices() if devices is None else devices)
+    devices = jax.local_devices() if opts.devices is None else opts.devices
     plan = _Plan(setup=setup, tests=rep.Tests.of(opts), options=opts,
                  has_init=init is not None, devices=devices, join=not chosen)
     if traced:

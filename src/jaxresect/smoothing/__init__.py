@@ -7,7 +7,8 @@
 >>> sm.motion().values                     # surge, sway, heave (m), roll, pitch, yaw (deg)
 
 **Model.**  The state of frame ``k`` holds the structure's pose coordinates ``z_k`` (pivot
-displacement and rotation vector in the chart centre's structure axes, :mod:`jaxresect._chart`)
+displacement and rotation vector in the chart centre's structure axes,
+:mod:`jaxresect.smoothing.chart`)
 and, depending on the prior, their derivatives or oscillator states (:mod:`jaxresect.priors`):
 six independent linear SDEs sampled exactly at ``dt = 1 / fps``, or over each frame's own
 interval when the frames' ``times`` are given (dropped frames, variable rate: a transition
@@ -22,36 +23,40 @@ optional robust loss.  The estimate minimises
 
 **Solver.**  (1) Per-frame resections (``init``, default :func:`jaxresect.resect`) give each
 frame's pose and its information ``H_k = J^T J / sigma^2``; (2) the prior's parameters are
-learned from them (:mod:`jaxresect._learning`); (3) one Gauss-Newton step linearised there —
-a Kalman filter and modified Bryson-Frazier smoother (:mod:`jaxresect._kalman`), O(F) —
+learned from them (:mod:`jaxresect.smoothing.learning`); (3) one Gauss-Newton step linearised there
+—
+a Kalman filter and modified Bryson-Frazier smoother (:mod:`jaxresect.smoothing.kalman`), O(F) —
 gives the trajectory, the posterior covariances and the evidence; (4) quasi-Newton
 refinement with the *exact* gradient of the full reprojection objective and the Gauss-Newton
 Hessian of step (3) (only the cheap mean recursions rerun) until no frame's targets move by
 more than ``tol`` pixels.  Updates are additive in the pose coordinates (the chart's
-retraction, :mod:`jaxresect._chart`).
+retraction, :mod:`jaxresect.smoothing.chart`).
 
 **Gaps.**  A frame without a valid per-frame pose (too few targets, a failed resection)
 contributes no measurement: its pose is the prior's interpolation (or extrapolation at the
 ends) between the measured frames, and its posterior uncertainty grows with the distance to
 them.  It keeps ``status`` 0 with ``bridged`` True.
 
-**Derivatives.**  ``jax.grad``/``jacfwd``/``jvp`` of :func:`smooth` itself, with respect to
-the targets, the camera, the observations, ``sigma_px`` and (``learn=False``) the prior, go
-through :mod:`jaxresect._smooth_gradients` (the eager answer, with the tangent of the same
-solve).  The MAP trajectory is differentiable with respect to the prior's
-parameters (and the observations) by implicit differentiation through the optimum
-(``_map_states``, a custom JVP; the tangent system — the exact Hessian of the objective,
-block tridiagonal, assembled per block: the prior's constant blocks plus each frame's 6 x 6
-measurement Hessian — is solved by :mod:`jaxresect._blocktri`).  The evidence
-(:meth:`Smoothed.log_evidence`) is differentiable through the Kalman filter.
+**Derivatives.**  ``jax.grad``, ``jacfwd``, ``jacrev``, ``jvp``, ``hessian``, ``jit`` and
+``vmap`` of :func:`smooth` itself, with respect to the targets, the camera, the observations,
+``sigma_px`` and the prior, follow the package's one rule (docs/architecture.md): the host
+decisions (the per-frame minima, the prior's fit, the refinement's end) are values, made
+eagerly or through :func:`jax.pure_callback` under a trace
+(:func:`jaxresect._runtime.decisions.decide`), and the implicit function theorem is attached
+at each minimum (:func:`jaxresect._numerics.implicit.at_minimum`): the MAP states
+(``_map_states``: the tangent system, the exact Hessian of the objective, block tridiagonal,
+assembled per block, solved by :mod:`jaxresect.smoothing.blocktri`) and the learned prior
+(Whittle's optimum).  The evidence (:meth:`Smoothed.log_evidence`) is differentiable through
+the Kalman filter.
 
-**Scale-out.**  ``devices=`` (default: all local devices) shards the frames over a
+**Scale-out.**  ``SmoothOptions.devices`` (default: all local devices) shards the frames over a
 ``jax.sharding.Mesh`` on a ``"frames"`` axis: the padded per-frame arrays are placed with a
 ``NamedSharding`` and every per-frame part (linearisation, reprojection costs and gradients,
 RMS) is constrained to that sharding, so each device computes its own frames; their results
 are gathered (replicated) before the time recursions and the sums over frames, which
 therefore run in the same order whatever the number of devices (the answer agrees to
-rounding, 1e-8 tested).  ``chunk_frames=`` smooths a long video in windows with the Kalman
+rounding, 1e-8 tested).  ``SmoothOptions.chunk_frames`` smooths a long video in windows with the
+Kalman
 filter's state carried from one window to the next (see :func:`smooth`): working memory is
 one window, whatever the video's length.  :meth:`Smoothed.resolve` and
 :meth:`Smoothed.log_evidence` (which may be traced, inside ``jit``/``grad``) use no mesh.

@@ -27,7 +27,8 @@ Two algorithms, the same answer to rounding:
   inverse ``Sigma_kk = S_k^-1 + G_k Sigma_{k+1,k+1} G_k^T``, ``G_k = S_k^-1 B_k^T``.
 
 Every small matrix operation uses the unrolled, LAPACK-free helpers of
-:mod:`jaxresect._linalg`, so the solver vectorises, differentiates (forward and reverse mode)
+:mod:`jaxresect._numerics.linalg`, so the solver vectorises, differentiates (forward and reverse
+mode)
 and never calls a batched LAPACK kernel.
 """
 
@@ -87,7 +88,7 @@ def _mv(A, x):
 
 def _inverse(A, loop: bool = False):
     """Batched SPD inverse, log-determinant and success flag (unrolled Cholesky, or in loops:
-    :mod:`jaxresect._linalg`)."""
+    :mod:`jaxresect._numerics.linalg`)."""
     def one(a):
         L, ok = _la.cholesky(a, loop)
         inv = _la.cho_solve(L, jnp.eye(a.shape[-1], dtype=a.dtype), loop)

@@ -1,7 +1,7 @@
 """Learning a motion prior's parameters by maximising the marginal likelihood.
 
 The data are the per-frame pose coordinates ``y_k`` (the per-frame resections in the chart of
-:mod:`jaxresect._chart`) with their covariances ``R_k = H_k^-1``: the Gaussian
+:mod:`jaxresect.smoothing.chart`) with their covariances ``R_k = H_k^-1``: the Gaussian
 pseudo-measurements of the linearised state-space model ``y_k = C x_k + e_k``.  Two objectives:
 
 * ``"whittle"`` (default): Whittle's frequency-domain form of the log marginal likelihood
@@ -19,7 +19,7 @@ pseudo-measurements of the linearised state-space model ``y_k = C x_k + e_k``.  
   ``R_k`` along it (gaps are filled by linear interpolation).  One evaluation is a batch of
   6x6 Cholesky factorisations over the frequencies: no recursion over frames.
 * ``"evidence"``: the exact log marginal likelihood of the pseudo-measurements by the Kalman
-  filter (:func:`jaxresect._kalman.loglik`), started from the Whittle optimum — O(F) per
+  filter (:func:`jaxresect.smoothing.kalman.loglik`), started from the Whittle optimum — O(F) per
   evaluation with a sequential scan, differentiated in reverse mode: slower.
 
 Both minimise over the logarithms of the free parameters with ``optimistix.BFGS``; initial
@@ -276,7 +276,7 @@ def _unpack(prior: AbstractPrior, u):
 
 
 # the two fits return the free parameters' logarithms (a dict of arrays, unpacked by the caller):
-# plain containers, so that their programs are kept between processes (jaxresect._exported)
+# plain containers, so that their programs are kept between processes (jaxresect._runtime.exported)
 @_exported.kept_filtered("_learning._fit_whittle")
 @_compile.filter_jit
 def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps):
@@ -285,8 +285,28 @@ def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_st
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    return sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, \
-        fn(sol.value, None)
+    u = _polished(lambda v: fn(v, None), sol.value)
+    return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
+
+
+def _polished(objective, u, steps: int = 3):
+    """``u`` after a few Newton steps with the exact Hessian, each kept where it shrinks the
+    gradient: BFGS stops where the objective's change reaches its tolerance (the objective is
+    flat there to rounding, the optimum known to ~1e-8), Newton where the gradient reaches
+    rounding, so the learned prior is the optimum to rounding (the implicit function theorem's
+    derivative is then exact, and the same whatever rounding its inputs came with)."""
+    flat, unravel = ravel_pytree(u)
+    f = lambda v: objective(unravel(v))  # noqa: E731
+    grad = jax.grad(f)
+    g = grad(flat)
+    for _ in range(steps):
+        L, ok = _la.cholesky(jax.hessian(f)(flat), loop=True)
+        new = flat - _la.cho_solve(jnp.where(ok, L, jnp.eye(L.shape[0])), g, loop=True)
+        g_new = grad(new)
+        better = ok & jnp.all(jnp.isfinite(new)) & (jnp.sum(g_new ** 2) < jnp.sum(g ** 2))
+        flat = jnp.where(better, new, flat)
+        g = jnp.where(better, g_new, g)
+    return unravel(flat)
 
 
 @_exported.kept_filtered("_learning._fit_evidence")
@@ -329,9 +349,8 @@ class Fitted(eqx.Module):
         return LearnInfo(method, int(self.steps), bool(self.converged), float(self.objective))
 
 
-def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle", L=None,
-        nu=None, used=None, steps=None, rtol: float = 1e-6, atol: float = 1e-6,
-        max_steps: int = 256) -> Fitted:
+def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle",
+        whitened=None, steps=None, tol: float = 1e-6, max_steps: int = 256) -> Fitted:
     """The decision step of the prior's learning (NumPy in, on the host): the free parameters
     of ``prior`` fitted to the pose series.
 
@@ -341,14 +360,16 @@ def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle"
         y: ``(F, 6)`` per-frame pose coordinates; valid: ``(F,)`` which are measured.
         R: ``(6, 6)`` mean measurement covariance of ``y`` (for ``"whittle"``).
         dt: frame interval, seconds (the nominal one when ``steps`` are given).
-        method: ``"whittle"`` or ``"evidence"`` (then ``L, nu`` — the whitened measurements of
-            :mod:`jaxresect.smoothing.kalman` — are needed).
+        method: ``"whittle"`` or ``"evidence"`` (then ``whitened``, ``(L, nu, used)``: the
+            whitened measurements of :mod:`jaxresect.smoothing.kalman` and the frames they
+            count in, is needed).
         steps: ``(F,)`` (or longer, padded) intervals from each frame to the next, when the
             frames are not evenly spaced.  Whittle's likelihood needs a uniform series: when
             every interval is a whole number of ``dt`` (dropped frames), the series is placed
             on that grid with the dropped samples missing; otherwise it is taken as evenly
             spaced at ``dt`` (an approximation of the learning only).  The evidence uses the
             intervals exactly.
+        tol: relative and absolute tolerance of the fit; max_steps: its iterations at most.
 
     Returns:
         :class:`Fitted` (:func:`learned` turns it into the prior, with its derivative).
@@ -360,13 +381,14 @@ def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle"
         return Fitted(u={}, steps=np.int32(0), converged=np.bool_(True),
                       objective=np.float64(np.nan))
     spec = periodogram(yg, vg, start.differences)
-    u, n, ok, obj = _fit_whittle(start, spec, jnp.asarray(R), dt, rtol, atol, max_steps)
+    u, n, ok, obj = _fit_whittle(start, spec, jnp.asarray(R), dt, tol, tol, max_steps)
     n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
         fitted = _unpack(start, {k: np.asarray(v) for k, v in u.items()})
+        L, nu, used = whitened
         used = jnp.asarray(measured) if used is None else used
         u, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
-                                       rtol, atol, max_steps)
+                                       tol, tol, max_steps)
         n, ok, obj = n + int(n2), bool(ok), float(obj)
     return Fitted(u={k: np.asarray(v) for k, v in u.items()}, steps=np.int32(n),
                   converged=np.bool_(ok), objective=np.float64(obj))

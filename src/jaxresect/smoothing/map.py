@@ -4,17 +4,21 @@ implicit derivative of the optimum (:func:`_map_states`)."""
 
 from __future__ import annotations
 
+import functools
 from typing import ClassVar
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.sharding import Mesh
 from jaxtyping import Array, Bool, Float, Int
 
 from .._numerics import linalg as _la
+from .._numerics.implicit import at_minimum
 from .._runtime import compile as _compile
 from .._runtime import exported as _exported
+from .._runtime.decisions import decide
 from ..status import Status
 from . import blocktri as bt
 from . import kalman as kal
@@ -123,39 +127,34 @@ def _prior_cost(s, prior: AbstractPrior, dt, start: _Start | None = None):
     return 0.5 * (r0 @ P0inv @ r0 + jnp.sum((e @ Qinv) * e))
 
 
-@eqx.filter_custom_jvp
-def _map_states(s1, prior, data, chart, gains, start, *, dt, opts, mesh):
-    """The MAP states (:func:`_refine` from ``s1``) and ``[steps, converged]``.  Its
-    derivative is the implicit function theorem at the optimum: ``ds = -H^-1 d(grad)``, with
-    ``H`` the exact Hessian (:func:`_objective_hessian`, assembled per block) and
-    ``d(grad)`` the objective gradient's tangent at the optimum, the states held."""
-    s, it, done = _refine(prior, dt, data, chart, gains, s1, opts, start, mesh)
-    return s, jnp.stack([it, done]).astype(s.dtype)
+def _stationarity(s, theta, *, mesh):
+    """The MAP objective's gradient at the states ``s`` (``theta``: what the objective depends
+    on, ``(prior, dt, data, chart, start)``; ``dt`` the interval, or each frame's)."""
+    prior, dt, data, chart, start = theta
+    return jax.grad(lambda ss: _objective(ss, prior, dt, data, chart, start, mesh))(s)
 
 
-@_map_states.def_jvp
-def _map_states_jvp(primals, tangents, *, dt, opts, mesh):
-    s1, prior, data, chart, gains, start = primals
-    s, aux = _map_states(*primals, dt=dt, opts=opts, mesh=mesh)
-    theta = (prior, data, chart, start)
-    t_theta = tangents[1:4] + tangents[5:]
-    diff, nondiff = eqx.partition(theta, eqx.is_inexact_array)
-    t_diff = jax.tree_util.tree_map(
-        lambda p, t: t if p is None or t is not None else jnp.zeros_like(p), diff, t_theta,
-        is_leaf=lambda a: a is None)
-    if not jax.tree_util.tree_leaves(t_theta):
-        return (s, aux), (jnp.zeros_like(s), jnp.zeros_like(aux))
-
-    def grad_at_s(dd):
-        p, d, c, st = eqx.combine(dd, nondiff)
-        return jax.grad(lambda ss: _objective(ss, p, dt, d, c, st, mesh))(s)
-
-    _, dg = jax.jvp(grad_at_s, (diff,), (t_diff,))
+def _hessian_solve(s, theta, b, *, mesh):
+    """``H^-1 b`` with ``H`` the exact Hessian of the MAP objective at ``s``, block tridiagonal
+    (:func:`_objective_hessian`: the prior's constant blocks plus each frame's 6 x 6
+    measurement Hessian), solved by :mod:`jaxresect.smoothing.blocktri`."""
+    prior, dt, data, chart, start = theta
     T = _objective_hessian(s, prior, dt, data, chart, start, mesh)
-    ds = jax.lax.custom_linear_solve(lambda v: bt.matvec(T, v), -dg,
-                                     lambda _, b: bt.solve(T, b, levels=0, loop=True).x,
-                                     symmetric=True)
-    return (s, aux), (ds, jnp.zeros_like(aux))
+    return jax.lax.custom_linear_solve(lambda v: bt.matvec(T, v), b,
+                                       lambda _, r: bt.solve(T, r, levels=0, loop=True).x,
+                                       symmetric=True)
+
+
+def _map_states(s_star, prior, data, chart, start, *, dt, mesh):
+    """The MAP states ``s_star`` (found by the refinement, :func:`_refine`: a decision),
+    carrying the derivative of the optimum: the implicit function theorem there,
+    ``ds = -H^-1 d(grad)`` with ``H`` the exact Hessian (:func:`_hessian_solve`), to any
+    order (:func:`jaxresect._numerics.implicit.at_minimum`)."""
+    # everything the optimum depends on passes through theta (dt too: an array of intervals
+    # may be traced), never a closure
+    return at_minimum(functools.partial(_stationarity, mesh=mesh),
+                      functools.partial(_hessian_solve, mesh=mesh), s_star,
+                      (prior, jnp.asarray(dt), data, chart, start))
 
 
 def _refine(prior: AbstractPrior, dt, data: _Data, chart: Chart, gains: kal.Gains, s1, opts,
@@ -242,27 +241,75 @@ class MapSolution(eqx.Module):
         return _Start.of_prediction(self.next_mean, self.next_covariance)
 
 
-@_exported.kept_filtered("smoothing._map._solve_core", out=MapSolution)
+class _Refined(eqx.Module):
+    """The refinement's outcome, a decision of the MAP solve: the states it ends at and how."""
+
+    state: Array
+    """``(F, D)`` the MAP states."""
+    iterations: Array
+    converged: Array
+
+    @classmethod
+    def like(cls, F: int, D: int) -> _Refined:
+        return cls(state=jax.ShapeDtypeStruct((F, D), np.float64),
+                   iterations=jax.ShapeDtypeStruct((), np.int32),
+                   converged=jax.ShapeDtypeStruct((), bool))
+
+
 @_compile.filter_jit
+def _refined(prior, dt, data, chart, gains, s1, opts, start, mesh) -> _Refined:
+    """The refinement (:func:`_refine`), then one Newton step with the exact Hessian: the
+    quasi-Newton steps converge linearly and stop at ``opts.tol``; the Newton step takes the
+    states to the optimum to rounding, so that the implicit function theorem's derivative is
+    the optimum's, the same whatever rounding the refinement's inputs came with."""
+    s, it, done = _refine(prior, dt, data, chart, gains, s1, opts, start, mesh)
+    theta = (prior, dt, data, chart, start)
+    g = _stationarity(s, theta, mesh=mesh)
+    new = s - _hessian_solve(s, theta, g, mesh=mesh)
+    better = jnp.all(jnp.isfinite(new)) & (
+        jnp.sum(_stationarity(new, theta, mesh=mesh) ** 2) < jnp.sum(g ** 2))
+    return _Refined(state=jnp.where(better, new, s), iterations=it.astype(jnp.int32),
+                    converged=done)
+
+
+@_exported.kept_filtered("smoothing.map._first_pass")
+@_compile.filter_jit
+def _first_pass(prior: AbstractPrior, dt, lin: Linearisation, start: _Start | None = None):
+    """The Kalman filter and smoother at the first linearisation: the Gauss-Newton step, the
+    posterior covariances and the evidence (:func:`jaxresect.smoothing.kalman.smooth`)."""
+    return kal.smooth(_model(prior, dt, start), lin.L, lin.nu, lin.used, covariance=True)
+
+
 def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
-                start: _Start | None = None, mesh: Mesh | None = None, keep=None,
-                s_known=None, known=None) -> MapSolution:
+                start: _Start | None = None, mesh: Mesh | None = None,
+                keep=None) -> MapSolution:
     """The MAP solve.  ``start``: the first state's prior (windows); ``mesh``: shard the
     per-frame parts over its ``"frames"`` axis (the scans run replicated); ``keep``: the
     frames of this window that are kept (windows; then the filter's prediction for the next
-    window's first frame and the evidence of the kept frames are returned too);
-    ``s_known``, ``known``: ``(F, D)`` MAP states already found (an eager answer being
-    differentiated) and ``(F,)`` the frames they hold: those start the refinement instead of
-    the Kalman smoother's mean (the others, padded or beyond the answer, start there still)."""
-    model = _model(prior, dt, start)
-    first = kal.smooth(model, lin.L, lin.nu, lin.used, covariance=True)
-    gains = jax.lax.stop_gradient(first.gains)
-    s1 = jax.lax.stop_gradient(first.mean)
-    if s_known is not None:
-        s1 = jnp.where(known[:, None], jax.lax.stop_gradient(s_known), s1)
+    window's first frame and the evidence of the kept frames are returned too).
 
-    s, aux = _map_states(s1, prior, data, chart, gains, start, dt=dt, opts=opts, mesh=mesh)
-    aux = jax.lax.stop_gradient(aux)
+    Three parts: the Kalman pass (the first Gauss-Newton step, the covariances, the evidence);
+    the quasi-Newton refinement from its mean, a decision (:func:`jaxresect._runtime.decisions.
+    decide`: the same states whatever transformation the call is under); and the solution at
+    those states, with the implicit function theorem's derivative (:func:`_map_states`)."""
+    first = _first_pass(prior, dt, lin, start)
+    F, D = first.mean.shape
+
+    def step(prior, data, chart, gains, s1, start):
+        return _refined(prior, dt, data, chart, gains, s1, opts, start, mesh)
+
+    refined = decide(step, _Refined.like(F, D), prior, data, chart, first.gains, first.mean,
+                     start)
+    return _solution(prior, dt, data, chart, lin, first, refined, start, mesh, keep)
+
+
+@_exported.kept_filtered("smoothing.map._solution", out=MapSolution)
+@_compile.filter_jit
+def _solution(prior, dt, data, chart, lin, first, refined: _Refined, start, mesh,
+              keep) -> MapSolution:
+    """The MAP solution at the refined states (module docstring of :func:`_solve_core`)."""
+    model = _model(prior, dt, start)
+    s = _map_states(refined.state, prior, data, chart, start, dt=dt, mesh=mesh)
     z = s @ model.C.T
     R, t = jax.vmap(chart.to_pose)(z)
     Jc = jax.vmap(chart.camera_jacobian)(z)
@@ -291,8 +338,8 @@ def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linear
     return MapSolution(
         R=R, t=t, coordinates=z, state=s, covariance=first.pose_cov, pose_covariance=pose_cov,
         state_variance=first.state_var, rms_px=rms, status=status.astype(jnp.int32),
-        log_evidence=first.loglik + lin.constant, iterations=aux[0].astype(jnp.int32),
-        converged=aux[1] > 0.5, next_mean=m_next, next_covariance=P_next,
+        log_evidence=first.loglik + lin.constant, iterations=refined.iterations,
+        converged=refined.converged, next_mean=m_next, next_covariance=P_next,
         kept_log_likelihood=kept_loglik)
 
 

@@ -1,5 +1,6 @@
 """The smoother's measurement model: the reprojection residuals of every visible target of every
-frame at the pose coordinates ``z`` (the chart's, :mod:`jaxresect._chart`), their Gauss-Newton
+frame at the pose coordinates ``z`` (the chart's, :mod:`jaxresect.smoothing.chart`), their
+Gauss-Newton
 information per frame, and that linearisation whitened for the Kalman recursions
 (:class:`Linearisation`)."""
 
@@ -30,14 +31,13 @@ class _Data(eqx.Module):
     camera: Camera
     sigma: Float[Array, ""]
     distorted: bool = eqx.field(static=True)
-    robust: str | None = eqx.field(static=True)
-    robust_scale: float = eqx.field(static=True)
+    robust: _robust.AbstractRobustLoss | None = eqx.field(static=True)
     shared_points: bool = eqx.field(static=True)
 
 
 class Linearisation(eqx.Module):
     """The measurements linearised at the per-frame poses, whitened (see
-    :mod:`jaxresect._kalman`): what :meth:`Smoothed.log_evidence` needs.
+    :mod:`jaxresect.smoothing.kalman`): what :meth:`Smoothed.log_evidence` needs.
 
     Attributes:
         L: ``(F, 6, 6)`` ``H_k = L_k L_k^T``, the information about the pose coordinates.
@@ -71,7 +71,7 @@ def _frame_cost(data: _Data, chart: Chart, z, pts, obs, w):
     """``sum_i w_i rho(|v_i|^2) / (2 sigma^2)`` of one frame."""
     v = obs - _project(data.camera, data.distorted, chart, z, pts)
     s = jnp.sum(v * v, -1)
-    rho, _ = _robust.rho(data.robust, s, data.robust_scale)
+    rho, _ = _robust.rho(data.robust, s)
     return 0.5 * jnp.sum(w * rho) / data.sigma ** 2
 
 
@@ -86,7 +86,7 @@ def _frame_linear(data: _Data, chart: Chart, z, pts, obs, w):
     J, model = jax.jacfwd(f, has_aux=True)(z)                            # (n, 2, 6)
     v = obs - model
     s = jnp.sum(v * v, -1)
-    _, drho = _robust.rho(data.robust, s, data.robust_scale)
+    _, drho = _robust.rho(data.robust, s)
     wi = w * drho / data.sigma ** 2
     # no sqrt(w): its derivative at a weight of 0 (a target not seen) is infinite
     H = jnp.einsum("nki,n,nkj->ij", J, wi, J)
@@ -155,7 +155,7 @@ def _chart_of(R, t, valid, pivot):
 
 # ----------------------------------------------------------------- a record and its windows
 def record_data(camera: Camera, points, pixels, weights, used, sigma, *, distorted: bool,
-                robust: str | None, robust_scale: float) -> _Data:
+                robust) -> _Data:
     """The whole record's measurement data, unpadded: ``pixels (F, n, 2)`` zeroed where
     ``weights (F, n)`` (the measurements used) are 0; ``used (F,)``: the frames with a
     per-frame pose."""
@@ -165,7 +165,7 @@ def record_data(camera: Camera, points, pixels, weights, used, sigma, *, distort
                  observed=jnp.where(w[..., None], jnp.asarray(pixels, float), 0.0),
                  weights=w.astype(float), used=jnp.asarray(used, bool), camera=camera,
                  sigma=jnp.asarray(sigma, float), distorted=distorted, robust=robust,
-                 robust_scale=float(robust_scale), shared_points=jnp.ndim(points) == 2)
+                 shared_points=jnp.ndim(points) == 2)
 
 
 @_compile.jit

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .._runtime.decisions import all_known
 from ..resection.frames import devices_of
 
 if TYPE_CHECKING:
@@ -78,3 +79,15 @@ def placement(devices):
     mesh = Mesh(np.array(devices), ("frames",))
     frames, _ = shardings(mesh)
     return mesh, (lambda a: jax.device_put(a, frames))
+
+
+def on_one_device(tree):
+    """``tree`` with every array that lies on several devices (an eager smooth's sharded
+    record) gathered onto the first of them, so that a later call without a mesh (under
+    ``grad``, its decisions through :func:`jax.pure_callback`) sees one device; traced
+    leaves are left as they are."""
+    def one(a):
+        if isinstance(a, jax.Array) and all_known(a) and len(a.sharding.device_set) > 1:
+            return jax.device_put(a, sorted(a.sharding.device_set, key=lambda d: d.id)[0])
+        return a
+    return jax.tree.map(one, tree)

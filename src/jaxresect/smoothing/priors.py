@@ -2,7 +2,8 @@
 
 Every prior models each of the six pose coordinates of the structure — the displacement of a
 pivot point (surge, sway, heave; metres) and the rotation vector (roll, pitch, yaw for small
-angles; radians), both in the axes of the chart centre (see :mod:`jaxresect._chart`) — as an
+angles; radians), both in the axes of the chart centre (see :mod:`jaxresect.smoothing.chart`) — as
+an
 independent Gauss-Markov process: a linear time-invariant SDE ``dx = F x dt + L dW`` with a
 state of ``m`` numbers per DOF (position and its derivatives, or oscillator states), sampled
 **exactly** at the frame interval ``dt`` (no Euler error)::

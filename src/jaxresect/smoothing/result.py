@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Literal
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from .._numerics.robust import AbstractRobustLoss, robust_loss
 from .._runtime.decisions import values_of
 from ..io import pose_columns
 from ..motion import Motion, relative_motion
+from ..resection.options import AdjustmentOptions
 from ..resection.result import Resection
 from ..resection.result import renamed as _renamed
 from ..rotations import so3_log_compiled
@@ -18,23 +23,108 @@ from . import learning as lrn
 from .chart import Chart
 from .map import _log_evidence, _solve_core
 from .measurement import Linearisation, _Data
+from .mesh import on_one_device
 from .priors import AbstractPrior
 
 
-class SmoothOptions(eqx.Module):
-    """Options of the smoothing solve (static: each distinct set compiles once)."""
+def _learn(value):
+    return "whittle" if value is True else value
 
+
+def _pivot(value):
+    return None if value is None else jnp.asarray(value, dtype=float)
+
+
+def _devices(value):
+    return None if value is None else tuple(value)
+
+
+class SmoothOptions(eqx.Module):
+    """Options of the smoothing pass, checked once when made (static, but for ``pivot``: each
+    distinct set compiles once).
+
+    >>> jr.smooth(cam, X, x, fps=30, options=jr.SmoothOptions(learn="evidence", robust="huber"))
+    """
+
+    learn: Literal["whittle", "evidence"] | bool = eqx.field(static=True, default="whittle",
+                                                            converter=_learn)
+    """How the prior's free parameters are learned: ``"whittle"`` (default, ``True``:
+    maximise Whittle's frequency-domain evidence), ``"evidence"`` (then refine on the exact
+    Kalman-filter evidence: slower; not with ``chunk_frames``), or ``False`` (use the prior
+    as given; every parameter needs a value)."""
+    robust: AbstractRobustLoss | None = eqx.field(static=True, default=None,
+                                                  converter=robust_loss)
+    """``None``, ``"huber"``, ``"cauchy"`` or a loss with its scale: a robust loss on each
+    target's residual; the per-frame resections then reject outliers (with the same loss),
+    which stay out of the smoothing too."""
+    pivot: Float[Array, 3] | None = eqx.field(default=None, converter=_pivot)
+    """``(3,)`` the point of the structure (structure coordinates, m) whose displacement the
+    prior models (default: the centroid of the targets); differentiable."""
+    chunk_frames: int | None = eqx.field(static=True, default=None)
+    """Smooth a long video in windows of ``chunk_frames + overlap`` frames, with working
+    memory that does not grow with the video's length (:func:`~jaxresect.smooth`);
+    ``None`` (default) or at least the video's length: one window."""
+    overlap: int = eqx.field(static=True, default=256)
+    """Look-ahead frames of each window (~8.5 s at 30 fps)."""
+    resect: AdjustmentOptions | None = eqx.field(static=True, default=None)
+    """The per-frame resections' :class:`~jaxresect.AdjustmentOptions` (when ``init`` is not a
+    ``Resection``); their ``robust`` and ``devices`` are the smoother's.  ``interior="free"``
+    and ``fix`` have no place here: the smoother's state is the six exterior parameters."""
+    devices: tuple | None = eqx.field(static=True, default=None, converter=_devices)
+    """The JAX devices to shard the frames over (default: all local devices; also the per-frame
+    resections').  The per-frame parts (linearisation, reprojection costs and gradients) run
+    sharded over a mesh on the ``"frames"`` axis; the time recursions run replicated.  The
+    result is the same (to rounding) whatever the number of devices."""
     tol: float = eqx.field(static=True, default=1e-2)
     """Refinement stops when no frame's projected targets moved by more than this (pixels,
     the 2-norm over the frame) in the last step."""
     max_iterations: int = eqx.field(static=True, default=10)
     """Most refinement steps after the first Gauss-Newton step."""
-    robust_scale: float = eqx.field(static=True, default=2.0)
-    """Huber / Cauchy threshold on a target's residual (pixels)."""
     learn_tol: float = eqx.field(static=True, default=1e-6)
     """BFGS tolerance (relative and absolute) of the prior's learning."""
     learn_max_steps: int = eqx.field(static=True, default=256)
     """BFGS iteration limit of the prior's learning."""
+
+    def __check_init__(self):
+        if self.learn not in (False, "whittle", "evidence"):
+            raise ValueError(f"argument 'learn': expected True, False, 'whittle' or "
+                             f"'evidence', got {self.learn!r}")
+        if self.pivot is not None:
+            p = values_of(self.pivot)
+            if self.pivot.shape != (3,) or (p is not None and not np.all(np.isfinite(p))):
+                raise ValueError(f"argument 'pivot': expected three finite numbers (m), got "
+                                 f"{self.pivot!r}")
+        c = self.chunk_frames
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer))
+                              or c < 64):
+            raise ValueError(f"argument 'chunk_frames': expected an integer of at least 64 "
+                             f"frames (or None), got {c!r}")
+        o = self.overlap
+        if isinstance(o, bool) or not isinstance(o, (int, np.integer)) or o < 0:
+            raise ValueError(f"argument 'overlap': expected a non-negative integer (frames), "
+                             f"got {o!r}")
+        if c is not None and self.learn == "evidence":
+            raise ValueError("argument 'learn': 'evidence' needs the whole record in one "
+                             "window; with chunk_frames use True ('whittle') or False")
+        if self.resect is not None:
+            if not isinstance(self.resect, AdjustmentOptions):
+                raise ValueError(f"argument 'resect': expected jaxresect.AdjustmentOptions, "
+                                 f"got {type(self.resect).__name__}")
+            if self.resect.interior != "fixed" or self.resect.fix:
+                raise ValueError("argument 'resect': the smoother's state is the six exterior "
+                                 "parameters (interior='fixed', nothing in fix)")
+        if self.devices is not None and not self.devices:
+            raise ValueError("argument 'devices': no device given")
+        for name in ("max_iterations", "learn_max_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"argument {name!r}: expected a positive integer, got {v!r}")
+
+    def resection_options(self) -> AdjustmentOptions:
+        """The per-frame resections' options: :attr:`resect` with the smoother's robust loss
+        and devices."""
+        base = AdjustmentOptions() if self.resect is None else self.resect
+        return dataclasses.replace(base, robust=self.robust, devices=self.devices)
 
 
 class Smoothed(eqx.Module):
@@ -58,13 +148,13 @@ class Smoothed(eqx.Module):
         n_points: ``(F,)`` targets measured in each frame (0 where bridged).
         prior: the prior used (fitted unless learning was off).
         raw: the per-frame :class:`~jaxresect.resection.Resection` it started from.
-        chart: the :class:`~jaxresect._chart.Chart` of the pose coordinates.
+        chart: the :class:`~jaxresect.smoothing.chart.Chart` of the pose coordinates.
         sigma_px: pixel noise of the measurements.
         log_evidence_value: log marginal likelihood of the observations under the prior,
             linearised at the per-frame poses (pixels; the exact Gaussian integral).
         iterations: refinement steps taken after the first Gauss-Newton step.
         converged: whether the refinement met ``tol``.
-        learning: how the prior was learned (:class:`~jaxresect._learning.LearnInfo`).
+        learning: how the prior was learned (:class:`~jaxresect.smoothing.learning.LearnInfo`).
         linearisation: the :class:`Linearisation` (for :meth:`log_evidence`); None when
             smoothed in windows (``chunk_frames``).
         data: the padded observations (for :meth:`resolve`); None when smoothed in windows.
@@ -94,7 +184,7 @@ class Smoothed(eqx.Module):
     data: _Data | None
     learning: lrn.LearnInfo | None = eqx.field(static=True)
     fps: float = eqx.field(static=True)
-    options: SmoothOptions = eqx.field(static=True, default=SmoothOptions())
+    options: SmoothOptions = SmoothOptions()
 
     @property
     def valid(self) -> Bool[Array, " F"]:
@@ -170,8 +260,8 @@ class Smoothed(eqx.Module):
         if not isinstance(prior, AbstractPrior) or not prior.is_complete:
             raise ValueError("argument 'prior': expected a jaxresect prior with every "
                              "parameter given")
-        sol = _solve_core(prior, self.linearisation.interval, self.data, self.chart,
-                          self.linearisation, self.options)
+        data, lin = on_one_device((self.data, self.linearisation))
+        sol = _solve_core(prior, lin.interval, data, self.chart, lin, self.options)
         return sol.coordinates[:self.R.shape[0]]
 
     def log_evidence(self, prior: AbstractPrior | None = None) -> Float[Array, ""]:

@@ -30,8 +30,6 @@ from .measurement import (
     Linearisation,
     _Data,
     _linearise_initial,
-    record_data,
-    start_coordinates,
     window_of,
 )
 from .mesh import bucket
@@ -61,16 +59,6 @@ class Record:
     """``(F,)`` the interval from each frame to the next (s), or None (``1 / fps``)."""
     mesh: Mesh | None
     put: Callable
-
-    @classmethod
-    def of(cls, camera: Camera, points, pixels, weights, valid, raw: Resection, chart: Chart,
-           sigma, *, robust, options: SmoothOptions, fps: float, steps, mesh, put) -> Record:
-        data = record_data(camera, points, pixels, weights, valid, sigma,
-                           distorted=camera.has_distortion, robust=robust,
-                           robust_scale=options.robust_scale)
-        z0 = start_coordinates(chart, raw.R, raw.t, valid)
-        return cls(camera=camera, data=data, z0=z0, valid=jnp.asarray(valid), raw=raw,
-                   chart=chart, options=options, fps=fps, steps=steps, mesh=mesh, put=put)
 
     @property
     def frames(self) -> int:
@@ -114,9 +102,8 @@ def _learned(rec: Record, prior, learn, y, Rbar, L=None, nu=None, used=None):
     steps = None if steps is None else np.asarray(steps)
 
     def step(prior_values, y, valid, R, L, nu, used):
-        return lrn.fit(prior_values, y, valid, R, rec.dt, method=learn, L=L, nu=nu, used=used,
-                       steps=steps, rtol=o.learn_tol, atol=o.learn_tol,
-                       max_steps=o.learn_max_steps)
+        return lrn.fit(prior_values, y, valid, R, rec.dt, method=learn, whitened=(L, nu, used),
+                       steps=steps, tol=o.learn_tol, max_steps=o.learn_max_steps)
 
     fitted = decide(step, lrn.Fitted.like(prior), prior, y, rec.valid, Rbar, L, nu, used)
     out = lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn, steps=steps)

@@ -7,6 +7,7 @@ pose at rest is the OpenCV object -> camera pose ``X_cam = R(rvec) X + tvec``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import cv2
@@ -124,8 +125,6 @@ class Scene:
 
     def with_reference_point(self, point) -> Scene:
         """The same scene, reporting 6DOF about ``point`` (3,) metres."""
-        import dataclasses
-
         p = np.asarray(point, float).ravel()
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f"argument 'point': expected three finite numbers, got {point!r}")

@@ -33,6 +33,7 @@ the motion about the scene's reference point relative to the rest pose (``rvec``
 from __future__ import annotations
 
 import dataclasses
+import fractions
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -54,7 +55,9 @@ from ..io import (
     write_targets,
 )
 from ..io.fs import atomic_write, prepare_output_dir
-from .geometry import SceneGeometry, Visibility
+from ..io.targets import TargetCircles
+from ..rotations import so3_exp
+from .geometry import SceneGeometry, Visibility, rotation
 from .motion import DOF_NAMES, RegularWaves, sixdof_to_pose
 from .occlusion import Occluder, occluded_by, plan_occlusions
 from .render import Renderer, RenderOptions
@@ -181,10 +184,8 @@ class Simulation:
         return cols
 
     def target_circles(self):
-        """The circles of :attr:`ids` (:class:`~jaxresect.eccentricity.TargetCircles`): the
+        """The circles of :attr:`ids` (:class:`~jaxresect.io.targets.TargetCircles`): the
         targets' normals and radii, NaN for the truth points."""
-        from ..io.targets import TargetCircles
-
         m = len(self.ids) - len(self.scene.target_ids)
         sc = self.scene
         return TargetCircles(
@@ -281,8 +282,6 @@ def drift_out_of_view(scene: Scene, seconds: float, fraction: float = 0.6) -> np
     The direction is the camera's x axis (image right) projected on the structure's horizontal
     plane; the distance is measured at the structure origin's depth.
     """
-    from .geometry import rotation
-
     if not seconds > 0:
         raise ValueError(f"argument 'seconds': must be positive, got {seconds}")
     R = rotation(scene.rvec)
@@ -431,8 +430,6 @@ def _rolling_shutter_xy(scene: Scene, motion, time: np.ndarray, xy: np.ndarray,
 @_compile.jit
 def _project_posed(camera, rvec, tvec, X):
     """Pixels of points ``X (m, 3)`` each with its own pose ``(rvec, tvec) (m, 3)``."""
-    from ..rotations import so3_exp
-
     Xc = jnp.einsum("mij,mj->mi", so3_exp(rvec), X) + tvec
     return camera.project_camera(Xc)
 
@@ -440,8 +437,6 @@ def _project_posed(camera, rvec, tvec, X):
 def write_video_pts(path, frames, times, fps: float, quality: int = 90, progress=None) -> None:
     """Write BGR frames as MJPEG in an MP4 / MKV container with presentation time stamps
     ``times`` (seconds; MP4 ticks of 1/90000 s, MKV of 1 ms), using PyAV."""
-    import fractions
-
     try:
         import av
     except ImportError:

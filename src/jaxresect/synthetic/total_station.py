@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from ..analysis import RigidTransform, write_sensor
 from ..rotations import rpy_to_matrix
@@ -131,7 +132,6 @@ def _motion_at(motion, t: np.ndarray) -> np.ndarray:
     if np.any(t < ts[0]) or np.any(t > ts[-1]):
         raise ValueError(f"argument 'motion': samples needed from {t.min():.3f} s to "
                          f"{t.max():.3f} s but the motion covers {ts[0]:.3f} s to {ts[-1]:.3f} s")
-    from scipy.interpolate import CubicSpline
 
     return CubicSpline(ts, dof, axis=0)(t)
 

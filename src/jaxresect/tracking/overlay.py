@@ -9,6 +9,7 @@ looked for but dropped are red, at their predicted position.
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -102,8 +103,6 @@ class Overlay:
         self._tmp = None
         self._writer = None
         if self.video:
-            import tempfile
-
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=suffix, dir=parent)
             os.close(fd)
             self._tmp = Path(tmp)

@@ -43,6 +43,7 @@ from .chessboard import (
     physical_order,
     refine_corners,
 )
+from .circles import Drop
 
 __all__ = ["PatternDetector", "ChessboardDetector", "ArucoDetector", "CharucoDetector",
            "parse_pattern", "refine_marker_corners", "board_targets"]
@@ -222,8 +223,6 @@ class ChessboardDetector(PatternDetector):
         return self.ids, corners.reshape(-1, 2).astype(float)
 
     def detect(self, frame):
-        from .circles import Drop
-
         self.rejected = {}
         self.repaired = 0
         self._prev_age += 1
@@ -330,8 +329,6 @@ class CharucoDetector(PatternDetector):
         return np.full(len(k), int(np.clip(w, 2, 5)))
 
     def detect(self, frame):
-        from .circles import Drop
-
         self.rejected, self.repaired = {}, 0
         ids, xy = super().detect(frame)
         if not ids:

@@ -256,15 +256,19 @@ class _Run:
 
 
 def track(source, *, seeds=None, pattern: str | None = None, camera=None, targets=None,
-          options: TrackOptions = TrackOptions(), start: int = 0, stop: int | None = None,
-          fps: float | None = None, overlay: str | os.PathLike | None = None,
+          options: TrackOptions = TrackOptions(), overlay: str | os.PathLike | None = None,
           progress: Progress | None = None) -> TrackResult:
     """Track targets through a video (or image sequence, or frames in memory).
 
+    >>> track("video.avi", seeds="seeds.csv", options=TrackOptions(search=4.0))
+    >>> track(open_frames("video.avi", start=100, stop=400, fps=25.0), seeds="seeds.csv")
+
     Parameters
     ----------
-    source : video path, image folder or glob, a sequence of frames, or a
-        :class:`.video.FrameSource`.
+    source : video path, image folder or glob, a sequence of frames (all of them, at the
+        file's frame rate), or a :class:`.video.FrameSource` -- :func:`.video.open_frames` with
+        ``start``, ``stop`` (0-based, ``stop`` exclusive), ``fps`` or ``times`` for a frame
+        range or another frame rate (its own ``prefetch`` then, not ``options.prefetch``).
     seeds : the first-frame clicks: a seeds file ``id,x,y`` or ``(ids, xy (k, 2))``.
     pattern : instead of seeds, a coded pattern: ``"chessboard:9x6"``, ``"aruco:DICT_4X4_50"``,
         ``"charuco:DICT_4X4_50:5x7"`` (see :mod:`.patterns`).
@@ -272,7 +276,6 @@ def track(source, *, seeds=None, pattern: str | None = None, camera=None, target
         pose-aided re-acquisition and outlier rejection.
     targets : a targets file ``id,X,Y,Z`` or ``(ids, XYZ (n, 3))``.
     options : :class:`TrackOptions`.
-    start, stop, fps : frame range (0-based, ``stop`` exclusive) and frame-rate override.
     overlay : optional path of an annotated video (``.avi``/``.mp4``) or contact sheet
         (``.png``/``.jpg``).
     progress : optional ``progress(stage, done, total)`` callback.
@@ -292,7 +295,7 @@ def track(source, *, seeds=None, pattern: str | None = None, camera=None, target
     cam = _load_camera(camera)
     t_ids, t_X = _load_targets(targets)
     detector = parse_pattern(pattern) if pattern is not None else None
-    src = open_frames(source, start=start, stop=stop, fps=fps, prefetch=options.prefetch)
+    src = open_frames(source, prefetch=options.prefetch)
     if cam is not None and cam.image_size is not None and tuple(cam.image_size) != src.size:
         raise ValueError(f"{src.path}: frames are {src.size[0]}x{src.size[1]} but the camera is "
                          f"{cam.width}x{cam.height}")

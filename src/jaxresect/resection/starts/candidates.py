@@ -3,15 +3,19 @@
 Every frame gets up to two candidate poses, each later refined by Levenberg-Marquardt in the
 same batch; the frame keeps its lowest-cost valid solution:
 
-* **non-coplanar targets:** the DLT (:mod:`jaxresect.dlt`, on undistorted normalised
-  coordinates) and EPnP (:mod:`jaxresect.epnp`), an independent closed form that uses the known
+* **non-coplanar targets:** the DLT (:mod:`jaxresect.resection.starts.dlt`, on undistorted
+  normalised
+  coordinates) and EPnP (:mod:`jaxresect.resection.starts.epnp`), an independent closed form that
+  uses the known
   interior orientation;
-* **coplanar targets:** both IPPE poses of the plane (:mod:`jaxresect.ippe`), the two-fold
+* **coplanar targets:** both IPPE poses of the plane (:mod:`jaxresect.resection.starts.ippe`), the
+  two-fold
   ambiguity of a plane solved exactly;
 * **user starts** (``init=``): that pose alone.
 
 Where every closed-form start of a non-coplanar frame fails (few points and much noise), the
-whole-video solve falls back on :mod:`jaxresect.rotation_search`, which needs no closed form.
+whole-video solve falls back on :mod:`jaxresect.resection.starts.rotation_search`, which needs no
+closed form.
 
 Each candidate carries its closed-form reprojection cost (normalised image units, squared), so
 the solver can skip a second candidate that cannot win.  Never raises: the initialisation's
@@ -25,6 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from ...camera import undistort
 from ...collinearity import normalised_cost
 from ...status import Status
 from .dlt import (
@@ -60,8 +65,6 @@ class Candidates(eqx.Module):
 
 def normalised(dist, K, uv, w, distorted=True):
     """Undistorted normalised image coordinates of the visible pixels (0 where not visible)."""
-    from ...camera import undistort
-
     uv = jnp.where(w[:, None] > 0, uv, 0.0)
     xn = jnp.stack([(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1]], -1)
     return undistort(dist, xn) if distorted else xn

@@ -32,7 +32,7 @@ from jaxtyping import Array, Float, Int
 from ..._numerics import linalg as _la
 from ..._runtime import compile as _compile
 from ..._runtime.validate import as_float_array
-from ...camera import Camera
+from ...camera import Camera, undistort
 from ...rotations import FLIP_YZ, matrix_to_opk, so3_log
 from ...status import Status
 
@@ -242,8 +242,6 @@ def initial_pose_kernel(dist, K, points, uv, w, planar_tol=PLANAR_TOL, distorted
     under ``vmap`` both branches cost time, so a caller that knows no frame is planar asks for
     ``"general"`` only.  Written for ``vmap`` over frames; never raises.
     """
-    from ...camera import undistort
-
     n_vis = jnp.sum(w)
     finite = jnp.all(jnp.isfinite(points)) & jnp.all(jnp.isfinite(jnp.where(w[:, None] > 0,
                                                                              uv, 0.0)))
@@ -272,7 +270,7 @@ def initial_pose_kernel(dist, K, points, uv, w, planar_tol=PLANAR_TOL, distorted
         ab = jnp.stack([(points - c) @ Vt[0], (points - c) @ Vt[1]], -1)
         if method == "svd" and P is not None:
             # Order the two batched SVDs (a data dependency): concurrent LAPACK kernels can
-            # deadlock in jaxlib 0.10 (see jaxresect._linalg).
+            # deadlock in jaxlib 0.10 (see jaxresect._numerics.linalg).
             ab = ab + 0.0 * P[0, 0]
         R_p, t_p = _pose_from_homography(homography(ab, xn, w, method), c, Vt)
     else:

@@ -11,7 +11,7 @@ This is EPnP's one-null-vector solution (``N = 1``), an *independent* start besi
 uses the known interior orientation (the DLT estimates it), so it is better conditioned with
 few points.  The null vector is found by six steps of inverse iteration with ``M^T M`` solved by
 its blocks (:func:`_block_inverse`: two 4x4 inverses, then sums written out element by
-element), with no LAPACK under ``vmap`` (see :mod:`jaxresect._linalg`).  Before, each step
+element), with no LAPACK under ``vmap`` (see :mod:`jaxresect._numerics.linalg`).  Before, each step
 was two triangular solves with a 12x12 Cholesky factor computed in a loop over its columns.
 On the narrow 3D field of 12 targets (256 frames, best of 300, both in one process) EPnP went
 from 8.9 to 7.7 us a frame and the candidates' kernel from 14.0 to 12.6; the whole solve
@@ -101,7 +101,7 @@ def epnp_pose(points: Float[Array, "n 3"], xn: Float[Array, "n 2"], w: Float[Arr
               iterations: int = 6, shape=None):
     """Object -> camera pose ``(R, t)`` of one frame from normalised image points ``xn``;
     ``shape``: the point cloud's ``(centroid, singular values, axes)`` when the caller has them
-    (:func:`jaxresect.dlt._point_cloud_shape` of the same points and ``w``)."""
+    (:func:`jaxresect.resection.starts.dlt._point_cloud_shape` of the same points and ``w``)."""
     C, c, scale, Vt = _control_points(points, w, shape)
     beta = ((points - c) @ Vt.T) / scale                    # (n, 3) coordinates on the axes
     alpha = jnp.concatenate([1.0 - jnp.sum(beta, -1, keepdims=True), beta], -1)   # (n, 4)
