@@ -136,7 +136,8 @@ def in_fresh_process(request) -> bool:
     add = _missing(FRESH_XLA_FLAGS)
     if os.environ.get("JAXRESECT_SUITE_XLA_FLAGS") == "1" and add and _flags_work(add):
         env["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + add).strip()
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+    # -m "": whatever its tier (the default options deselect the slow one)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-m", "", "-p",
                            "no:cacheprovider", request.node.nodeid],
                           cwd=str(request.config.rootpath), env=env, capture_output=True,
                           text=True, timeout=900)

@@ -152,9 +152,10 @@ def _smoothed(sm):
 
 
 def test_read_back_smoother_gives_the_traced_answer(tmp_path, monkeypatch, request):
-    """The smoother's programs (its linearisation, the prior's learning, the MAP solve; sharded
-    over the frames when there are two devices) read back from disk give the traced answer
-    bit for bit, and none is exported twice."""
+    """The smoother's programs (its linearisation, the prior's learning, the MAP solve's Kalman
+    pass and its solution at the decided states; sharded over the frames when there are two
+    devices) read back from disk give the traced answer bit for bit, and none is exported
+    twice."""
     if in_fresh_process(request):
         return
     X, uv = _waves()
@@ -168,10 +169,11 @@ def test_read_back_smoother_gives_the_traced_answer(tmp_path, monkeypatch, reque
     export = _exported._export
     monkeypatch.setattr(_exported, "_export", lambda *a: names.append(a[0]) or export(*a))
     written = _smoothed(jr.smooth(CAM, X, uv, fps=25.0, init=res))
-    assert len(names) == 3 and len(list(tmp_path.glob("*.bin"))) == 3   # the three programs
+    # the four programs: the linearisation, Whittle's fit, the Kalman pass, the solution
+    assert len(names) == 4 and len(list(tmp_path.glob("*.bin"))) == 4
     monkeypatch.setattr(_exported, "_memory", {})          # a new process: read back
     read = _smoothed(jr.smooth(CAM, X, uv, fps=25.0, init=res))
-    assert len(names) == 3                                 # nothing exported again
+    assert len(names) == 4                                 # nothing exported again
     for a, b, c in zip(traced, written, read):
         np.testing.assert_array_equal(b, a)
         np.testing.assert_array_equal(c, a)

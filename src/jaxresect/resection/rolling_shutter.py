@@ -212,13 +212,23 @@ def _frame_residuals(y, args):
     return ((ob.uv - model) * ob.w[:, None]).reshape(-1)
 
 
+def _frame_gradient(y, theta):
+    """The gradient of one frame's summed squared residuals in its pose correction ``y``."""
+    return jax.grad(lambda yy: 0.5 * jnp.sum(_frame_residuals(yy, theta) ** 2))(y)
+
+
 def _solve_frame(camera, m: _Moving, ob: _Observed, readout, max_steps):
+    """One frame's rolling-shutter solve: optimistix's Levenberg-Marquardt finds the minimum
+    (its iterations carry no derivative), the implicit function theorem at it
+    (:func:`jaxresect._numerics.implicit.at_minimum`, the package's one rule) carries the
+    derivative with respect to the camera, the motion, the observations and the readout."""
     solver = optx.LevenbergMarquardt(rtol=1e-12, atol=1e-12,
                                      linear_solver=_la.NormalCholesky())
     y0 = jnp.zeros(6, m.t.dtype)
-    sol = optx.least_squares(_frame_residuals, solver, y0, args=(camera, m, ob, readout),
+    theta = (camera, m, ob, readout)
+    sol = optx.least_squares(_frame_residuals, solver, y0, args=jax.lax.stop_gradient(theta),
                              max_steps=max_steps, throw=False)
-    y = sol.value
+    y = at_minimum(_frame_gradient, None, jax.lax.stop_gradient(sol.value), theta)
     at = eqx.tree_at(lambda z: (z.R, z.t), m, (so3_exp(y[:3]) @ m.R, m.t + y[3:]))
     r = _frame_residuals(y0, (camera, at, ob, readout))
     return at.R, at.t, jnp.sum(r * r)

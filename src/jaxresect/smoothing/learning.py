@@ -277,7 +277,7 @@ def _unpack(prior: AbstractPrior, u):
 
 # the two fits return the free parameters' logarithms (a dict of arrays, unpacked by the caller):
 # plain containers, so that their programs are kept between processes (jaxresect._runtime.exported)
-@_exported.kept_filtered("_learning._fit_whittle")
+@_exported.kept_filtered("smoothing.learning._fit_whittle")
 @_compile.filter_jit
 def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps):
     def fn(u, _):
@@ -309,7 +309,7 @@ def _polished(objective, u, steps: int = 3):
     return unravel(flat)
 
 
-@_exported.kept_filtered("_learning._fit_evidence")
+@_exported.kept_filtered("smoothing.learning._fit_evidence")
 @_compile.filter_jit
 def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps):
     n = jnp.maximum(jnp.sum(used), 1)

@@ -295,11 +295,13 @@ def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linear
     first = _first_pass(prior, dt, lin, start)
     F, D = first.mean.shape
 
-    def step(prior, data, chart, gains, s1, start):
+    # everything the decision looks at passes through decide's arguments (dt too: an array of
+    # intervals may be traced), never a closure
+    def step(prior, dt, data, chart, gains, s1, start):
         return _refined(prior, dt, data, chart, gains, s1, opts, start, mesh)
 
-    refined = decide(step, _Refined.like(F, D), prior, data, chart, first.gains, first.mean,
-                     start)
+    refined = decide(step, _Refined.like(F, D), prior, dt, data, chart, first.gains,
+                     first.mean, start)
     return _solution(prior, dt, data, chart, lin, first, refined, start, mesh, keep)
 
 

@@ -123,7 +123,7 @@ def _whiten(H, eta, used):
     return L * u[:, None, None], nu * u[:, None], u
 
 
-@_exported.kept_filtered("smoothing._measurement._linearise_initial")
+@_exported.kept_filtered("smoothing.measurement._linearise_initial")
 @_compile.filter_jit
 def _linearise_initial(data: _Data, chart: Chart, z, mesh: Mesh | None = None):
     """The whitened measurements at ``z`` and what learning needs: ``L, nu, used``, the

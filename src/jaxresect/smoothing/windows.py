@@ -76,7 +76,9 @@ class Record:
         """The intervals of frames ``a .. e-1`` padded to ``size`` (at ``dt``), or None."""
         if self.steps is None:
             return None
-        return jnp.asarray(np.concatenate([self.steps[a:e], np.full(size - (e - a), self.dt)]))
+        # NumPy: host data of the call (the plan's), never a traced value, whatever the call is
+        # under
+        return np.concatenate([self.steps[a:e], np.full(size - (e - a), self.dt)])
 
     def linearised(self, a: int, e: int, size: int):
         """Window ``a .. e-1`` padded to ``size``: its data, its :class:`Linearisation` at the

@@ -4,18 +4,15 @@ Every frame gets up to two candidate poses, each later refined by Levenberg-Marq
 same batch; the frame keeps its lowest-cost valid solution:
 
 * **non-coplanar targets:** the DLT (:mod:`jaxresect.resection.starts.dlt`, on undistorted
-  normalised
-  coordinates) and EPnP (:mod:`jaxresect.resection.starts.epnp`), an independent closed form that
-  uses the known
-  interior orientation;
-* **coplanar targets:** both IPPE poses of the plane (:mod:`jaxresect.resection.starts.ippe`), the
-  two-fold
-  ambiguity of a plane solved exactly;
+  normalised coordinates) and EPnP (:mod:`jaxresect.resection.starts.epnp`), an independent
+  closed form that uses the known interior orientation;
+* **coplanar targets:** both IPPE poses of the plane (:mod:`jaxresect.resection.starts.ippe`),
+  the two-fold ambiguity of a plane solved exactly;
 * **user starts** (``init=``): that pose alone.
 
 Where every closed-form start of a non-coplanar frame fails (few points and much noise), the
-whole-video solve falls back on :mod:`jaxresect.resection.starts.rotation_search`, which needs no
-closed form.
+whole-video solve falls back on :mod:`jaxresect.resection.starts.rotation_search`, which
+needs no closed form.
 
 Each candidate carries its closed-form reprojection cost (normalised image units, squared), so
 the solver can skip a second candidate that cannot win.  Never raises: the initialisation's
