@@ -106,6 +106,7 @@ def test_long_videos_are_taken_in_blocks(record, monkeypatch):
         np.asarray(circle_bias(sim.scene.camera, R, t, C, circles)), whole)
 
 
+@pytest.mark.slow
 def test_correction_removes_the_centroid_floor(record):
     """Observations that are the circles' imaged centroids (OpenCV's outlines, no noise): the
     global solve keeps the eccentricity as a pose error; corrected, the poses are the truth

@@ -91,6 +91,7 @@ def test_cli_errors_are_one_line(demo_run, tmp_path, capsys):
         assert len(err.splitlines()) == 1 and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys):
     out = tmp_path / "smoothed.csv"
     rc = resect_on_demo(demo_run, out, "--smooth", "constant-velocity")
@@ -108,6 +109,7 @@ def test_resect_command_smooths_with_a_learned_prior(demo_run, tmp_path, capsys)
     np.testing.assert_array_less(errs["smoothed"]["rms"][3:], 0.04)
 
 
+@pytest.mark.slow
 def test_resect_command_keeps_a_stray_frame_sparse(demo_run, tmp_path, capsys):
     """A stray row numbered 10^9 is one more row of the table, not 10^9 (issue 18); the other
     frames' answers do not change; with --smooth the smoother bridges it (its prior
@@ -220,6 +222,7 @@ def test_run_pipeline_writes_the_budget_to_summary_and_report(demo_run, tmp_path
     assert 'id="budget"' in page and (out / "figures" / "budget.png").is_file()
 
 
+@pytest.mark.slow
 def test_run_takes_the_solver_options_of_resect(demo_run, tmp_path, capsys):
     """`jaxresect run` has resect's --fix and --sigma-px (issue 17: one set of solver
     options): a-priori sigmas scale the 6DOF's sigmas exactly, the held parameter is recorded,

@@ -196,6 +196,7 @@ def test_motion_derivatives_wrt_origin():
     assert np.max(np.abs(fd)) > 1e-6                  # the sigma does depend on the origin
 
 
+@pytest.mark.slow
 def test_self_calibrating_resection_recovers_interior():
     rng = np.random.default_rng(9)
     X = rng.uniform(-1.5, 1.5, (14, 3))
@@ -238,6 +239,7 @@ def _front_cost(X, uv, r, t):
                                            DIST)[0][:, 0] - uv) ** 2))
 
 
+@pytest.mark.slow
 def test_few_points_and_much_noise_lose_no_frame_behind_the_camera():
     """Six targets off the optical axis, 4 px of noise (the PnP benchmark's uncentred case):
     the DLT and EPnP both end behind the camera on about a quarter of the frames; the rotation
@@ -280,6 +282,7 @@ def test_few_points_and_much_noise_lose_no_frame_behind_the_camera():
 
 
 
+@pytest.mark.slow
 def test_second_start_near_the_first_minimum_is_skipped():
     """A narrow 3D field (12 targets in 2 x 2 x 0.6 m at 8 m, f = 800 px, 1 px): the DLT and
     EPnP both start a few degrees off the one minimum, often more than ``same_deg`` apart.
@@ -310,6 +313,8 @@ def test_second_start_near_the_first_minimum_is_skipped():
     assert np.max(np.abs(obj - obj_every) / obj_every) < 2e-8
     np.testing.assert_allclose(np.asarray(res.t), np.asarray(every.t), atol=5e-6)
 
+
+@pytest.mark.slow
 def test_robust_loss_rejects_blunders(scene, solved):
     X, rv, tv, uv = scene
     blunder = uv[:16].copy()

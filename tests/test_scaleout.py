@@ -25,6 +25,7 @@ def _same(a, b, atol=1e-8):
                                    atol=atol, err_msg=name)
 
 
+@pytest.mark.slow
 def test_one_and_two_devices_agree(frames):
     X, uv = frames
     if len(jax.devices()) < 2:   # conftest.py asks for two CPU devices; one accelerator

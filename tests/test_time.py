@@ -261,6 +261,7 @@ def _centroid(img, x, y, r):
     return np.array([(w * xx).sum() / w.sum() + x0, (w * yy).sum() / w.sum() + y0])
 
 
+@pytest.mark.slow
 def test_run_reports_the_recording_clock(vfr, tmp_path):
     """`jaxresect run` on the dropped-frame recording: summary.json's frame_times (the same
     numbers as the track command's timing file), a warning line, and a report section; the

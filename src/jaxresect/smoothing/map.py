@@ -4,6 +4,7 @@ implicit derivative of the optimum (:func:`_map_states`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import ClassVar
 
@@ -272,12 +273,23 @@ def _refined(prior, dt, data, chart, gains, s1, opts, start, mesh) -> _Refined:
                     converged=done)
 
 
-@_exported.kept_filtered("smoothing.map._first_pass")
-@_compile.filter_jit
-def _first_pass(prior: AbstractPrior, dt, lin: Linearisation, start: _Start | None = None):
+def _first_pass(prior: AbstractPrior, dt, lin: Linearisation,
+                start: _Start | None = None) -> kal.Smoothed:
     """The Kalman filter and smoother at the first linearisation: the Gauss-Newton step, the
     posterior covariances and the evidence (:func:`jaxresect.smoothing.kalman.smooth`)."""
-    return kal.smooth(_model(prior, dt, start), lin.L, lin.nu, lin.used, covariance=True)
+    a = _first_pass_arrays(prior, dt, lin, start)
+    gains = kal.Gains(P=a.pop("P"), Hs=a.pop("Hs"))
+    return kal.Smoothed(**a, gains=gains)
+
+
+@_exported.kept_filtered("smoothing.map._first_pass")
+@_compile.filter_jit
+def _first_pass_arrays(prior, dt, lin, start) -> dict:
+    """:func:`_first_pass` as a flat dict of arrays (a kept program's output is plain)."""
+    r = kal.smooth(_model(prior, dt, start), lin.L, lin.nu, lin.used, covariance=True)
+    fields = {f.name: getattr(r, f.name) for f in dataclasses.fields(r)
+              if f.name != "gains" and getattr(r, f.name) is not None}
+    return {**fields, "P": r.gains.P, "Hs": r.gains.Hs}
 
 
 def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linearisation, opts,
