@@ -247,6 +247,23 @@ CASES = [
      "does not exist"),
     ("out-exists", lambda r: resect_argv(r)[:-2] + ["--no-progress"],
      "exists (use --force to overwrite)"),
+    ("out-trailing-slash", lambda r: resect_argv(r, out=f"{r}/p.csv/"),
+     "p.csv/: ends with '/', a directory's name"),
+    ("out-name-300", lambda r: resect_argv(r, out=str(r / ("x" * 300 + ".csv"))),
+     "cannot be written (File name too long)"),
+    ("out-path-5000", lambda r: resect_argv(r, out=str(r / (("d" * 200 + "/") * 25) / "p.csv")),
+     "cannot be written (File name too long)"),
+    ("run-out-name-300", lambda r: run_argv(r)[:-3] + [str(r / ("x" * 300)), "--force"],
+     "cannot be written (File name too long)"),
+    ("resect-fps-tiny", lambda r: resect_argv(r, "--fps", "1e-320"),
+     "argument --fps: must be at least 0.001"),
+    ("obs-cell-1mb", lambda r: resect_argv(r, obs=_obs_with(
+        r, "o6.csv", ['0,P0,"' + "1" * 1_000_000 + '",2,'])),
+     "o6.csv, line 34: not a CSV row (field larger than field limit"),
+    ("cam-json-nested", lambda r: resect_argv(r, camera=_file(
+        r, "c12.json", "[" * 100_000 + "]" * 100_000)), "c12.json: not a camera file: JSON nested"),
+    ("cam-fx-negative", lambda r: resect_argv(r, camera=_camera(r, "c11.json", fx=-800.0)),
+     "c11.json: field 'fx' (a focal length in pixels) must be positive, got -800"),
     # report
     *[(f"report-period-{v}", lambda r, v=v: report_argv(r, "--period", v), "argument --period")
       for v in ("0", "-2", "nan")],
@@ -270,11 +287,15 @@ CASES = [
     # track
     *[(f"track-{'-'.join(a)}", lambda r, a=a: ["track", str(r / "video.avi"), "--seeds",
                                                str(r / "seeds.csv"), "--out", str(r / "old.csv"),
-                                               "--no-progress", *a], m)
+                                               "--force", "--no-progress", *a], m)
       for a, m in ((("--start", "-1"), "argument --start"), (("--fps", "nan"), "argument --fps"),
                    (("--min-quality", "2"), "argument --min-quality"),
                    (("--search", "nan"), "argument --search"),
-                   (("--overlay", "/dev/full"), "/dev/full: is a device"))],
+                   (("--overlay", "/dev/full"), "/dev/full: is a device"),
+                   (("--fps", "1e-320"), "argument --fps: must be at least 0.001"))],
+    ("track-out-exists", lambda r: ["track", str(r / "video.avi"), "--seeds",
+                                    str(r / "seeds.csv"), "--out", str(r / "old.csv"),
+                                    "--no-progress"], "old.csv: exists (use --force to overwrite)"),
     # simulate / demo: recordings that cannot be rendered
     *[(f"simulate-{'-'.join(a)}", lambda r, a=a: ["simulate", "--out", str(r / "oldrun"),
                                                   "--force", "--no-progress", *a], m)
@@ -283,7 +304,9 @@ CASES = [
                    (("--fps", "1e9"), "argument --fps: must be at most 1000"),
                    (("--size", "100000x100000"), "argument '--size'"),
                    (("--jpeg-quality", "0"), "argument --jpeg-quality"),
-                   (("--reference-point", "nan,0,0"), "argument '--reference-point'"))],
+                   (("--reference-point", "nan,0,0"), "argument '--reference-point'"),
+                   (("--occlusion-rate", "2"), "argument --occlusion-rate: must be at most 1"),
+                   (("--fps", "1e-320"), "argument --fps: must be at least 0.001"))],
     ("demo-seconds-nan", lambda r: ["demo", "--out", str(r / "oldrun"), "--seconds", "nan",
                                     "--no-progress"], "argument --seconds: must be finite"),
     # run: everything checked before tracking
@@ -298,6 +321,8 @@ CASES = [
     ("run-readout-free", lambda r: run_argv(r, "--readout", "estimate", "--interior", "free"),
      "argument --readout: the rolling-shutter model solves the six pose parameters"),
     ("run-sync-led-bad", lambda r: run_argv(r, "--sync-led", "5,5"), "argument '--sync-led'"),
+    ("run-sync-led-huge", lambda r: run_argv(r, "--sync-led", "32,24,1e9"),
+     "the disc's radius 1e+09 px is larger than the 640x480 image"),
     ("run-origin-nan", lambda r: run_argv(r, "--origin", "nan,0,0"), "argument --origin"),
     ("run-period-0", lambda r: run_argv(r, "--period", "0"), "argument --period"),
     ("run-bad-sensor", lambda r: run_argv(r, "--sensor", _file(r, "ts.csv", "time,X,Y\n1,2,3\n")),
@@ -442,6 +467,38 @@ def test_smoothing_bridges_a_huge_gap(world, tmp_path, capsys):
     assert np.max(np.abs(t["heave"][:40] - r["heave"])) < 5 * np.median(r["sigma_heave"])
 
 
+def test_report_on_a_stray_frame_costs_rows_not_memory(world, tmp_path):
+    """``jaxresect report`` on a motion table with one more row at frame 10^9 (issue 44: killed
+    past 6 GB before): the report is written, in memory for the rows present (peak resident
+    memory under 1.5 GB, run under a 6 GB address-space allowance so a regression fails
+    rather than exhausts the machine)."""
+    import shutil
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    shutil.copytree(world / "run", run)
+    lines = (run / "motion.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    last = dict(zip(header, lines[-1].split(",")))
+    last.update(frame="1000000000", time=f"{1e9 / 30:.10g}")
+    (run / "motion.csv").write_text("\n".join([*lines, ",".join(last[c] for c in header)])
+                                    + "\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+
+    code = ("import resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_AS, (6 * 2**30, 6 * 2**30))\n"
+            "from jaxresect.cli import main\n"
+            f"rc = main(['report', {str(run)!r}])\n"
+            "print('peak', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(rc)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (run / "report.html").is_file()
+    peak_kb = int(proc.stdout.split("peak")[-1])
+    assert peak_kb < 1.5 * 2**20, peak_kb
+
+
 def test_short_gaps_are_filled_and_times_interpolated(tmp_path):
     p = tmp_path / "o.csv"
     p.write_text("frame,id,x,y,time\n10,A,1,2,1.0\n13,A,1,2,1.3\n")
@@ -504,6 +561,11 @@ LIBRARY_CASES = [
      r"'sigma_px': must be a positive number"),
     ("sigma-nan", lambda c, X, uv: (c, X, uv), {"sigma_px": float("nan")}, r"'sigma_px'"),
     ("camera", lambda c, X, uv: ("cam.json", X, uv), {}, r"'camera': expected a jaxresect"),
+    ("strings", lambda c, X, uv: (c, X, uv.astype(str)), {}, r"'image_points': holds text"),
+    ("objects", lambda c, X, uv: (c, X, np.where(uv > 0, None, uv).astype(object)), {},
+     r"'image_points': holds Python objects"),
+    ("string-targets", lambda c, X, uv: (c, X.astype(str), uv), {},
+     r"'object_points': holds text"),
 ]
 
 

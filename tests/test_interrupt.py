@@ -7,6 +7,7 @@ import signal
 import stat
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -52,15 +53,35 @@ def test_atomic_write_through_symlink_with_umask(tmp_path):
                                                           "link.csv", "real.csv"]
 
 
-def test_non_regular_outputs_are_refused(tmp_path):
+def test_non_regular_outputs_are_refused_or_written_through(tmp_path):
+    """A directory or a device is refused; a FIFO and ``/dev/null`` are written into as a
+    shell redirect would (the node stays what it is); a trailing ``/`` or an over-long name is
+    one line naming the path."""
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
-    for target, what in ((fifo, "a FIFO"), (tmp_path, "a directory")):
+    for target, what in ((tmp_path, "a directory"), (Path("/dev/full"), "a device")):
+        if not target.exists():
+            continue
         with pytest.raises(OutputError, match=f"{target}: is {what}, not a regular file"):
             atomic_write_text(target, "x\n")
         with pytest.raises(ValueError, match="not a regular file"):
             check_writable(target)
-    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    assert check_writable(fifo, force=False) == fifo
+    atomic_write_text(fifo, "through the pipe\n")
+    reader.join(10)
+    assert got == ["through the pipe\n"] and stat.S_ISFIFO(fifo.stat().st_mode)
+    atomic_write_text(os.devnull, "discarded\n")
+    assert stat.S_ISCHR(os.stat(os.devnull).st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]       # nothing staged left
+    with pytest.raises(OutputError, match="p.csv/: ends with '/'"):
+        check_writable(f"{tmp_path}/p.csv/")
+    for long in (tmp_path / ("x" * 300 + ".csv"), tmp_path / (("d" * 200 + "/") * 25) / "p.csv"):
+        for call in (lambda: check_writable(long), lambda: atomic_write_text(long, "x")):
+            with pytest.raises(OutputError, match=r"cannot be written \(File name too long\)"):
+                call()
     with pytest.raises(OutputError, match="exists .use --force"):
         (tmp_path / "a.csv").write_text("a")
         check_writable(tmp_path / "a.csv", force=False)
@@ -202,9 +223,14 @@ def test_an_interrupt_swallowed_in_a_gc_callback_prints_no_traceback(tmp_path):
     assert "ValueError: x" in proc.stderr          # other unraisables are still reported
 
 
-def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
-    """A real SIGINT while ``jaxresect run`` solves (tracking done: its files are in the
-    staging directory)."""
+@pytest.mark.parametrize("sig, status, last", [
+    ("SIGINT", 130, "jaxresect: interrupted"),
+    pytest.param("SIGTERM", 143, "jaxresect: interrupted (SIGTERM)", marks=pytest.mark.slow),
+    pytest.param("SIGHUP", 129, "jaxresect: interrupted (SIGHUP)", marks=pytest.mark.slow)])
+def test_run_killed_by_a_signal_leaves_the_old_run(clip, tmp_path, sig, status, last):
+    """A real SIGINT, SIGTERM or SIGHUP while ``jaxresect run`` solves (tracking done: its
+    files are in the staging directory): the old run intact, no staging left, the shell's
+    status (128 + the signal's number)."""
     old = _old_run(tmp_path)
     before = _tree(old)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
@@ -215,12 +241,40 @@ def test_run_killed_by_sigint_leaves_the_old_run(clip, tmp_path):
         assert time.monotonic() < deadline
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, sig))
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err[-2000:]
-    assert err.strip().splitlines()[-1] == "jaxresect: interrupted" and "Traceback" not in err
+    assert proc.returncode == status, err[-2000:]
+    assert err.strip().splitlines()[-1] == last and "Traceback" not in err
     assert _tree(old) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_killed_runs_staging_is_swept_by_the_next_run(tmp_path):
+    """After a SIGKILL nothing could clean up: the next run of the same output sweeps the
+    staging a dead process left (directories and temporary files, by the process id in their
+    names), and leaves a live process's alone."""
+    dead, live = _dead_pid(), os.getppid()
+    old = _old_run(tmp_path)
+    stale = [tmp_path / f".run.new-{dead}-abc", tmp_path / f".run.old-{dead}-def"]
+    for d in stale:
+        (d / "figures").mkdir(parents=True)
+        (d / "figures" / "x.png").write_bytes(b"partial")
+    busy = tmp_path / f".run.new-{live}-ghi"
+    busy.mkdir()
+    tmp_file = tmp_path / f".p.csv.tmp-{dead}-xyz.csv"
+    tmp_file.write_text("partial")
+    with staged_dir(old, force=True) as stage:
+        (stage / "motion.csv").write_text("new\n")
+    atomic_write_text(tmp_path / "p.csv", "new\n")
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted(["run", "p.csv", busy.name]), left
+    assert (old / "motion.csv").read_text() == "new\n"
 
 
 def test_truncated_video_is_reported(clip, tmp_path, capsys):

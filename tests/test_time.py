@@ -239,13 +239,13 @@ def test_track_command_sync_led_and_timing_file(vfr, tmp_path, capsys):
     rows = list(csv.DictReader(out.open()))
     t = {int(r["frame"]): float(r["time"]) for r in rows}
     assert max(abs(t[k] - sim.time[k]) for k in t) < 1e-5
-    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--sync-led",
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--force", "--sync-led",
                  "a,b,c"]) == 2
     assert "argument '--sync-led'" in capsys.readouterr().err
-    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--fps", "30",
-                 "--times", "t.csv"]) == 2
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--force",
+                 "--fps", "30", "--times", "t.csv"]) == 2
     assert "argument '--times': not with --fps" in capsys.readouterr().err
-    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--readout",
+    assert main(["track", str(path), "--seeds", "s.csv", "--out", str(out), "--force", "--readout",
                  "-1.5"]) == 2
     assert "argument '--readout'" in capsys.readouterr().err
 

@@ -340,8 +340,14 @@ def test_track_cli_and_overlays(tmp_path, clip, capsys):
     assert obs.frames[-1] == 19 and "quality" in obs.extra
     sheet = cv2.imread(str(tmp_path / "sheet.png"))
     assert sheet is not None and sheet.shape[1] > 600
+    # an existing output is refused without --force (as by every command), kept as it was
+    before = out.read_bytes()
     rc = main(["track", str(p["video"]), "--seeds", str(p["seeds"]), "--out", str(out),
-               "--overlay", str(tmp_path / "ov.avi"), "--no-progress", "--stop", "8"])
+               "--no-progress", "--stop", "8"])
+    assert rc == 2 and "exists (use --force to overwrite)" in capsys.readouterr().err
+    assert out.read_bytes() == before
+    rc = main(["track", str(p["video"]), "--seeds", str(p["seeds"]), "--out", str(out),
+               "--overlay", str(tmp_path / "ov.avi"), "--no-progress", "--stop", "8", "--force"])
     assert rc == 0
     cap = cv2.VideoCapture(str(tmp_path / "ov.avi"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 8

@@ -396,11 +396,17 @@ def _load_json(path: Path) -> Camera:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
                          f"{exc.msg})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not a camera file: JSON nested too deeply") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot be read ({exc})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a JSON object with fields fx, fy, cx, cy")
     vals = {k: _number(path, k, _field(path, doc, k)) for k in ("fx", "fy", "cx", "cy")}
+    for k in ("fx", "fy"):        # named as the file names them, not as K[0, 0]
+        if not vals[k] > 0:
+            raise ValueError(f"{path}: field {k!r} (a focal length in pixels) must be positive, "
+                             f"got {vals[k]:g}")
     dist = doc.get("dist", [])
     if not isinstance(dist, list):
         raise ValueError(f"{path}: field 'dist' must be a list of numbers")

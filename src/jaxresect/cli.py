@@ -11,7 +11,7 @@ Any ``ValueError`` (bad input files, arguments) ends the program with one line
 ``jaxresect: error: ...`` and exit status 2; never a traceback from inside JAX.
 ``JAXRESECT_DEBUG=1`` shows the traceback instead.  Ctrl-C ends it with ``jaxresect:
 interrupted`` and status 130, leaving the old outputs (a latched SIGINT: see
-:func:`jaxresect.io.fs.catch_interrupts`).
+:func:`jaxresect.io.fs.catch_interrupts`); SIGTERM and SIGHUP the same, with 143 and 129.
 """
 
 from __future__ import annotations
@@ -79,16 +79,23 @@ def in_users_words(message: str, parser: argparse.ArgumentParser, command: str) 
     return message
 
 
+def _interrupted(name: str, status: int) -> int:
+    print("jaxresect: interrupted" + ("" if name == "SIGINT" else f" ({name})"), file=sys.stderr)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
-    from .io.fs import catch_interrupts, raise_if_interrupted
+    from .io.fs import catch_interrupts, interrupt_name, interrupt_status, raise_if_interrupted
 
     catch_interrupts()
+    # OpenCV's own "[ WARN:...]" lines would come before ours: the command line keeps to its
+    # one line (a user's own setting wins; the library never sets this)
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
-        print("jaxresect: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted(interrupt_name(), interrupt_status())
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
@@ -107,8 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jaxresect: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("jaxresect: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted(interrupt_name(), interrupt_status())
     except MemoryError:
         if debug:
             raise
@@ -128,9 +134,10 @@ def console_main() -> None:
     (status -2).  CPython can do that at exit under ``-m`` (3.12 sets its "unhandled
     KeyboardInterrupt" flag when the interrupt ended code run from a string, even if caught),
     and a library's finalizer can re-deliver it; nothing is left to clean up by then (the
-    staging directory went with the exception), so the status is made 130 for certain."""
+    staging directory went with the exception), so the status is made 130 for certain (129
+    and 143 after SIGHUP and SIGTERM)."""
     rc = main()
-    if rc == 130:
+    if rc in (129, 130, 143):
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()

@@ -24,12 +24,12 @@ import jax
 import numpy as np
 
 from . import __version__, io
+from ._runtime.numbers import option_fps, option_number
 from ._runtime.progress import progress_bar
 from ._runtime.validate import (
     check_camera,
     check_resect_inputs,
     check_targets,
-    option_number,
     status_breakdown,
 )
 from .budget import budget_inputs, budget_record, table_budget
@@ -141,7 +141,7 @@ class RunOptions:
     def __post_init__(self):
         if (self.seeds is None) == (self.pattern is None):
             raise ValueError("give exactly one of --seeds (first-frame clicks) or --pattern")
-        option_number("'fps'", self.fps, minimum=0, strict=True)
+        option_fps("'fps'", self.fps)
         if not isinstance(self.solve, SolveOptions):
             raise ValueError(f"argument 'solve': expected SolveOptions, got "
                              f"{type(self.solve).__name__}")

@@ -21,6 +21,15 @@ def as_float_array(name: str, value, *, ndim: Sequence[int] | int | None = None,
 
     Raises ``ValueError`` naming ``name`` on any problem.
     """
+    kind = getattr(value, "dtype", None)
+    try:
+        kind = (kind if kind is not None else np.asarray(value).dtype).kind
+    except (TypeError, ValueError):
+        kind = "O"
+    if kind in "OUSVMm":     # objects (None), text, bytes, records, dates: not numbers
+        what = {"U": "text", "S": "bytes", "O": "Python objects"}.get(kind, f"dtype kind {kind!r}")
+        raise ValueError(f"argument {name!r}: holds {what}, not numbers; give a float array "
+                         f"(NaN where a value is missing)")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -53,30 +62,6 @@ def positive(name: str, value: float) -> float:
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"argument {name!r}: must be a positive number, got {value!r}")
     return v
-
-
-def option_number(option: str, value, *, minimum: float | None = None,
-                  maximum: float | None = None, strict: bool = False,
-                  integer: bool = False) -> float | int | None:
-    """A command-line number checked once, before any work: ``None`` stays ``None``; otherwise
-    finite, ``>= minimum`` (``> minimum`` when ``strict``), ``<= maximum``, and whole when
-    ``integer``.  ``ValueError`` names the option (``--fps``) and the range."""
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"argument {option}: expected a number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ValueError(f"argument {option}: must be finite, got {value!r}")
-    if integer and not v.is_integer():
-        raise ValueError(f"argument {option}: must be a whole number, got {value!r}")
-    if minimum is not None and (v <= minimum if strict else v < minimum):
-        rel = "greater than" if strict else "at least"
-        raise ValueError(f"argument {option}: must be {rel} {minimum:g}, got {value!r}")
-    if maximum is not None and v > maximum:
-        raise ValueError(f"argument {option}: must be at most {maximum:g}, got {value!r}")
-    return int(v) if integer else v
 
 
 def check_targets(X, name: str = "targets", interior: str = "fixed") -> None:

@@ -30,7 +30,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from ._rigid import RigidTransform, fit_rigid_transform
-from ._series import fill_gaps, resample
+from ._series import fill_gaps, longest_stretch, resample
 
 __all__ = ["ClockOffset", "estimate_clock_offset"]
 
@@ -82,6 +82,10 @@ class ClockOffset:
 
 
 def _on_grid(t, x, dt):
+    """``x`` on the uniform grid ``dt`` over its longest stretch (:func:`longest_stretch`:
+    memory for the samples present), its mean removed."""
+    keep = longest_stretch(t, dt)
+    t, x = t[keep], x[keep]
     g = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
     out = np.empty((len(g), x.shape[1]))
     for j in range(x.shape[1]):

@@ -250,6 +250,20 @@ def resample(t_src: np.ndarray, x_src: np.ndarray, t_dst: np.ndarray,
     return x, np.where(inside & np.isfinite(x), np.sqrt(s2), np.nan)
 
 
+LONG_GAP = 1000
+"""Sample intervals: a gap longer than this splits a series into stretches put on a grid
+apart (one missing sample between them, not the gap's length: a stray frame numbered 10^9
+stays one row)."""
+
+
+def longest_stretch(t: np.ndarray, dt: float) -> slice:
+    """The samples of the longest stretch of ``t`` without a gap over :data:`LONG_GAP`
+    intervals ``dt``."""
+    edges = np.r_[0, np.flatnonzero(np.diff(t) > LONG_GAP * dt) + 1, len(t)]
+    k = int(np.argmax(np.diff(edges)))
+    return slice(int(edges[k]), int(edges[k + 1]))
+
+
 def uniform_time(t: np.ndarray, *, rtol: float = 0.05) -> tuple[float, bool]:
     """``(dt, uniform)``: the median sample interval and whether every interval is within
     ``rtol`` of it."""

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import signal
 from scipy.integrate import trapezoid
 
-from ._series import contiguous_runs, fill_gaps, resample, uniform_time
+from ._series import LONG_GAP, contiguous_runs, fill_gaps, resample, uniform_time
 
 __all__ = ["Spectrum", "CrossSpectrum", "welch_spectrum", "cross_spectrum", "DominantPeak",
            "dominant_periods"]
@@ -107,12 +107,25 @@ def _refine_peak(f: np.ndarray, p: np.ndarray, i: int) -> float:
 
 
 def _uniform(t, cols):
+    """The series on a uniform grid of the median interval: each stretch between gaps longer
+    than :data:`LONG_GAP` intervals resampled on its own, a NaN sample between stretches;
+    memory for the samples present."""
     t = np.asarray(t, float)
     dt, ok = uniform_time(t)
     if ok:
         return t, cols, 1.0 / dt
-    tu = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
-    return tu, [resample(t, c, tu) for c in cols], 1.0 / dt
+    cut = np.flatnonzero(np.diff(t) > LONG_GAP * dt) + 1
+    grids, parts = [], [[] for _ in cols]
+    for k, (a, b) in enumerate(zip(np.r_[0, cut], np.r_[cut, len(t)])):
+        if k:                                   # the gap: one missing sample
+            grids.append(grids[-1][-1:] + dt)
+            for p in parts:
+                p.append(np.array([np.nan]))
+        tu = t[a] + dt * np.arange(int(np.floor((t[b - 1] - t[a]) / dt)) + 1)
+        grids.append(tu)
+        for p, c in zip(parts, cols):
+            p.append(resample(t[a:b], np.asarray(c, float)[a:b], tu))
+    return np.concatenate(grids), [np.concatenate(p) for p in parts], 1.0 / dt
 
 
 def _segments(n: int, nperseg: int) -> int:

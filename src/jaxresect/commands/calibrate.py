@@ -42,6 +42,7 @@ def register(sub):
                    help="leave out single corners whose residual is above this times sigma0 "
                         "and 2 px (default 5; 0 keeps all)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
@@ -86,6 +87,7 @@ def _step(args) -> int:
 
 def run(args) -> int:
     _check(args)
+    from .._runtime.progress import progress_bar
     from ..calibration import CalibrationOptions, calibrate
     from ..calibration.figure import plot_calibration
     from ..calibration.views import detect_views, select_views
@@ -93,7 +95,10 @@ def run(args) -> int:
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))  # noqa: E731
     step = _step(args)
-    views, size, looked = detect_views(args.inputs, args.pattern, args.square, step=step)
+    with progress_bar("looking for the board",
+                      enabled=not (args.quiet or args.no_progress)) as update:
+        views, size, looked = detect_views(args.inputs, args.pattern, args.square, step=step,
+                                           progress=update)
     say(f"board found in {len(views)} of {looked} frames"
         + (f" (every {step}th frame)" if step > 1 else ""))
     if not views:

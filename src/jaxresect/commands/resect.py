@@ -84,11 +84,11 @@ def solve_options(args):
     """The solver options of ``resect`` (and ``run``) as :class:`jaxresect.pipeline.SolveOptions`,
     checked once, before any file is read (one-line ``ValueError``; the command line names
     the option)."""
-    from .._runtime.validate import option_number
+    from .._runtime.numbers import option_fps
     from ..pipeline import SolveOptions
     from ..resection import AdjustmentOptions
 
-    option_number("--fps", args.fps, minimum=0, strict=True)
+    option_fps("--fps", args.fps)
     adjustment = AdjustmentOptions(interior=args.interior, fix=parse_fix(args.fix),
                                    robust=args.robust)
     return SolveOptions(adjustment=adjustment, sigma_px=args.sigma_px, readout=args.readout,
@@ -123,7 +123,7 @@ def print_rolling_shutter(info) -> None:
           f"{info['max_shift_px']:.2f} px")
 
 
-def check_output(path: Path, force: bool):
+def check_output(path: str | Path, force: bool):
     from ..io.fs import check_writable
 
     check_writable(path, force)
@@ -156,9 +156,9 @@ def run(args) -> int:
 
     from .._runtime.validate import check_camera, check_targets
 
+    check_output(args.out, args.force)      # as typed: a trailing "/" is refused
     out = Path(args.out)
     options = solve_options(args)
-    check_output(out, args.force)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
     from ..resection.rolling_shutter import check_readout_use

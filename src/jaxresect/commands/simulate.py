@@ -70,10 +70,10 @@ def _size(text: str) -> tuple[int, int]:
 def check_recording(seconds, fps) -> None:
     """``--seconds`` and ``--fps`` of a simulated recording (``simulate``, ``demo``): finite,
     positive, at most 1000 fps and :data:`MAX_FRAMES` frames, before any work."""
-    from .._runtime.validate import option_number
+    from .._runtime.numbers import MIN_FPS, option_number
 
     option_number("--seconds", seconds, minimum=0, strict=True)
-    option_number("--fps", fps, minimum=0, maximum=1000, strict=True)
+    option_number("--fps", fps, minimum=MIN_FPS, maximum=1000)
     if seconds * fps > MAX_FRAMES:
         raise ValueError(f"argument --seconds: {seconds:g} s at {fps:g} fps is "
                          f"{seconds * fps:.3g} frames; at most {MAX_FRAMES} are simulated")
@@ -112,7 +112,7 @@ def _progress(enabled: bool):
 def run(args) -> int:
     import dataclasses
 
-    from .._runtime.validate import option_number
+    from .._runtime.numbers import option_number
     from ..io.fs import check_output_dir, names, staged_dir
     from ..synthetic import JonswapWaves, RegularWaves, RenderOptions, default_scene, simulate
     from ..synthetic.simulation import drift_out_of_view
@@ -121,10 +121,11 @@ def run(args) -> int:
     w, h = _size(args.size)
     for name, value in (("--hs", args.hs), ("--tp", args.tp), ("--gamma", args.gamma)):
         option_number(name, value, minimum=0, strict=True)
-    for name, value in (("--noise", args.noise), ("--exposure", args.exposure),
-                        ("--defocus", args.defocus), ("--occlusion-rate", args.occlusion_rate),
+    for name, value in (("--noise", args.noise), ("--defocus", args.defocus),
                         ("--lighting", args.lighting)):
         option_number(name, value, minimum=0)
+    for name, value in (("--exposure", args.exposure), ("--occlusion-rate", args.occlusion_rate)):
+        option_number(name, value, minimum=0, maximum=1)      # fractions
     option_number("--jpeg-quality", args.jpeg_quality, minimum=1, maximum=100, integer=True)
     ref_point = _point(args.reference_point) if args.reference_point else None
     owned = names("camera.json", "targets.csv", "seeds.csv", "truth.csv",

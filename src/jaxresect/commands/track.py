@@ -54,6 +54,8 @@ def register(sub):
     p.add_argument("--no-reacquire", action="store_true",
                    help="do not look for a target again once it is lost")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing OBS.csv (and --overlay)")
     p.set_defaults(func=run)
 
 
@@ -90,9 +92,9 @@ def run(args) -> int:
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"argument '--out': {out}: directory {parent} does not exist")
-    check_writable(out)
+    check_writable(args.out, force=args.force)      # as typed: a trailing "/" is refused
     if args.overlay:
-        check_writable(args.overlay)
+        check_writable(args.overlay, force=args.force)
     if args.pattern and args.kind != "circle":
         raise ValueError("argument '--kind': applies to --seeds only, not to --pattern")
     opts = TrackOptions(kind=args.kind, polarity=args.polarity, search=args.search,
@@ -101,6 +103,9 @@ def run(args) -> int:
     if not (abs(args.readout) < 1):
         raise ValueError(f"argument '--readout': seconds in (-1, 1) (negative: rows read bottom "
                          f"to top), got {args.readout}")
+    from .._runtime.numbers import option_fps
+
+    option_fps("--fps", args.fps)
     if args.fps is not None and args.times is not None:
         raise ValueError("argument '--times': not with --fps (give one)")
     source = open_frames(args.video, start=args.start, stop=args.stop, fps=args.fps,

@@ -35,7 +35,7 @@ def csv_rows(path: Path, required: tuple[str, ...], kind: str):
     reader = csv.reader(_io.StringIO(text))
     header = None
     line_no = 0
-    for row in reader:
+    for row in _checked(reader, path):
         line_no = reader.line_num
         if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
             header = [c.strip() for c in row]
@@ -51,7 +51,7 @@ def csv_rows(path: Path, required: tuple[str, ...], kind: str):
     if dup:
         raise ValueError(f"{path}, line {line_no}: duplicate column(s) {', '.join(dup)}")
     rows = []
-    for row in reader:
+    for row in _checked(reader, path):
         if not row or not any(c.strip() for c in row) or row[0].lstrip().startswith("#"):
             continue
         if len(row) != len(header):
@@ -59,6 +59,19 @@ def csv_rows(path: Path, required: tuple[str, ...], kind: str):
                              f"{len(header)} ({','.join(header)})")
         rows.append((reader.line_num, dict(zip(header, (c.strip() for c in row)))))
     return header, rows
+
+
+def _checked(reader, path):
+    """The rows of ``reader``; the csv module's own errors (a cell over its field limit of
+    131,072 characters) as one line naming the file and the line."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise ValueError(f"{path}, line {reader.line_num}: not a CSV row ({exc})") from None
+        yield row
 
 
 def csv_number(path, line, col, text, *, integer=False, finite=True):

@@ -2,13 +2,16 @@
 
 * :func:`atomic_write` writes a temporary file beside the target and renames it over the
   target: a reader never sees a half-written file and an interrupted run leaves the old file.
-  A symlink is written through (its target is replaced), a non-regular target (a device, a
-  directory, a FIFO) is refused, and the new file gets the permissions the umask gives (or the
-  old file's).  Failures name the user's path in one line (:class:`OutputError`).
+  A symlink is written through (its target is replaced); a FIFO, ``/dev/null`` or a terminal
+  is written into as a shell redirect would; any other non-regular target (a directory, a
+  device such as ``/dev/full``) is refused; the new file gets the permissions the umask
+  gives (or the old file's).  Failures name the user's path in one line (:class:`OutputError`).
 * :func:`check_writable` is the same check made before any work.
 * :func:`staged_dir` builds a run directory beside its final place and moves it there only at
   the end: on a failure or an interrupt the old directory (or nothing) is left.
-* :func:`catch_interrupts` (the CLI's) latches SIGINT: Python may deliver the
+* Staging names carry the process id (:func:`stage_prefix`); a run sweeps what a killed run
+  (SIGKILL, a power cut) left beside its output (:func:`sweep_stale`).
+* :func:`catch_interrupts` (the CLI's) latches SIGINT, SIGTERM and SIGHUP: Python may deliver the
   ``KeyboardInterrupt`` where it is swallowed (inside a garbage-collector callback of JAX, for
   one), so every commit (:func:`atomic_write`, :func:`staged_dir`) first checks the latch and
   raises ``KeyboardInterrupt`` again rather than write the output of an interrupted run.
@@ -28,9 +31,12 @@ from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 
 _interrupted = threading.Event()
+_signal_number = [signal.SIGINT]
+_CAUGHT = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
-def _on_sigint(signum, frame):  # noqa: ARG001
+def _on_signal(signum, frame):  # noqa: ARG001
+    _signal_number[0] = signum
     _interrupted.set()
     raise KeyboardInterrupt
 
@@ -49,16 +55,73 @@ _previous_unraisablehook = sys.unraisablehook
 
 
 def catch_interrupts() -> None:
-    """Install the latching SIGINT handler (the command line calls this; a library import
-    never does).  Main thread only; elsewhere a no-op.  A swallowed interrupt is not printed
-    (:func:`_quiet_unraisable`): the latch re-raises it at the next commit."""
+    """Install the latching handler of SIGINT, SIGTERM and SIGHUP (the command line calls
+    this; a library import never does): each becomes a ``KeyboardInterrupt``, so the staging
+    of the output is removed on the way out.  A signal that the parent set to be ignored
+    (``nohup``) stays ignored.  Main thread only; elsewhere a no-op.  A swallowed interrupt
+    is not printed (:func:`_quiet_unraisable`): the latch re-raises it at the next commit."""
     global _previous_unraisablehook
     if threading.current_thread() is threading.main_thread():
         _interrupted.clear()
-        signal.signal(signal.SIGINT, _on_sigint)
+        _signal_number[0] = signal.SIGINT
+        for sig in _CAUGHT:
+            if sig == signal.SIGINT or signal.getsignal(sig) is signal.SIG_DFL:
+                signal.signal(sig, _on_signal)
         if sys.unraisablehook is not _quiet_unraisable:
             _previous_unraisablehook = sys.unraisablehook
             sys.unraisablehook = _quiet_unraisable
+
+
+def interrupt_status() -> int:
+    """The exit status of a run ended by the latched signal: 128 + its number (130 for
+    SIGINT, 143 for SIGTERM, 129 for SIGHUP), as a shell reports it."""
+    return 128 + int(_signal_number[0])
+
+
+def interrupt_name() -> str:
+    """The latched signal's name (``SIGTERM``)."""
+    return signal.Signals(_signal_number[0]).name
+
+
+def stage_prefix(name: str, kind: str) -> str:
+    """The prefix of a staging entry beside (or in) the output ``name``:
+    ``.NAME.KIND-PID-`` (``kind``: ``new``, ``old`` or ``tmp``), so that a later run can tell
+    a killed run's leftovers (:func:`sweep_stale`) from a live run's."""
+    return f".{name}.{kind}-{os.getpid()}-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # another user's process: alive
+        return True
+    return True
+
+
+def sweep_stale(parent: Path, name: str) -> None:
+    """Remove what a killed run left in ``parent`` for the output ``name``: staging entries
+    (:func:`stage_prefix`) whose process is gone.  A live run's staging is left alone."""
+    head = f".{name}."
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return
+    for entry in entries:
+        rest = entry.name[len(head):] if entry.name.startswith(head) else ""
+        kind, _, tail = rest.partition("-")
+        pid = tail.partition("-")[0]
+        if kind not in ("new", "old", "tmp") or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        if _alive(int(pid)):
+            continue
+        path = Path(entry.path)
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                path.unlink()
 
 
 def interrupted() -> bool:
@@ -128,15 +191,70 @@ def _probe(directory: Path, label: str) -> None:
         raise OutputError(f"{label}: cannot write in {directory} ({exc.strerror})") from None
 
 
+def _shown(path) -> str:
+    """``path`` as a message shows it: an over-long one cut in the middle."""
+    text = os.fspath(path)
+    return text if len(text) <= 160 else f"{text[:80]}...{text[-60:]}"
+
+
+def _os_error(path, exc: OSError) -> OutputError:
+    return OutputError(f"{_shown(path)}: cannot be written ({exc.strerror or exc})")
+
+
+def _stream(path: Path) -> bool:
+    """Whether ``path`` (symlinks followed) is written through like a shell redirect rather
+    than replaced: a FIFO or pipe (``/dev/stdout`` into a pipe), ``/dev/null``, or a terminal.
+    Other devices (``/dev/full``, a disk) are refused by :func:`_target`."""
+    try:
+        st = path.stat()
+    except OSError:
+        return False
+    if stat.S_ISFIFO(st.st_mode):
+        return True
+    if not stat.S_ISCHR(st.st_mode):
+        return False
+    try:
+        null = os.stat(os.devnull)
+    except OSError:
+        null = None
+    if null is not None and (st.st_dev, st.st_ino) == (null.st_dev, null.st_ino):
+        return True
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        return os.isatty(fd)
+    finally:
+        os.close(fd)
+
+
+def _no_trailing_slash(path) -> None:
+    text = os.fspath(path)
+    if text.endswith(("/", os.sep)) and len(text) > 1:
+        raise OutputError(f"{_shown(text)}: ends with '/', a directory's name; this output is a "
+                          f"file: give a file name")
+
+
 def check_writable(path: str | os.PathLike, force: bool = True) -> Path:
     """Check, before any work, that ``path`` can be written as a file: its directory exists and
-    is writable, it is not a directory, device or other non-regular file, and (unless ``force``)
-    it does not exist yet.  Returns the path; raises :class:`OutputError` in one line."""
+    is writable, it is not a directory, device or socket, it is not named as a directory (a
+    trailing ``/``), and (unless ``force``) it does not exist yet.  A FIFO, ``/dev/null`` or a
+    terminal (``/dev/stdout``) is written through, as a shell redirect does.
+    Returns the path; raises :class:`OutputError` in one line."""
+    _no_trailing_slash(path)
     path = Path(path)
-    if path.exists() and not force and not path.is_dir():
-        raise OutputError(f"{path}: exists (use --force to overwrite)")
-    real = _target(path)
-    _probe(real.parent if str(real.parent) else Path("."), str(path))
+    try:
+        if _stream(path):
+            return path
+        if path.exists() and not force and not path.is_dir():
+            raise OutputError(f"{path}: exists (use --force to overwrite)")
+        real = _target(path)
+        _probe(real.parent if str(real.parent) else Path("."), str(path))
+    except OutputError:
+        raise
+    except OSError as exc:        # a name or path too long, a loop of links
+        raise _os_error(path, exc) from None
     return path
 
 
@@ -144,20 +262,40 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     """Call ``write(tmp_path)`` and move ``tmp_path`` onto ``path`` in one rename.
 
     The temporary file keeps ``path``'s suffix so writers that choose a format by extension
-    (OpenCV ``FileStorage``, matplotlib) behave.  Returns ``path``.
+    (OpenCV ``FileStorage``, matplotlib) behave.  A FIFO, ``/dev/null`` or a terminal
+    (``/dev/stdout``: :func:`_stream`) gets the finished file's bytes written into it instead.
+    Returns ``path``.
     """
+    _no_trailing_slash(path)
     path = Path(path)
-    real = _target(path)
+    if _stream(path):
+        with tempfile.TemporaryDirectory(prefix=".jaxresect-stream.") as d:
+            tmp = Path(d) / f"out{path.suffix or '.tmp'}"
+            write(tmp)
+            raise_if_interrupted()
+            try:
+                with open(path, "wb") as dst, open(tmp, "rb") as src:
+                    shutil.copyfileobj(src, dst)
+            except OSError as exc:
+                raise _os_error(path, exc) from None
+        return path
+    try:
+        real = _target(path)
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise _os_error(path, exc) from None
     parent = real.parent if str(real.parent) else Path(".")
     try:
         old_mode = stat.S_IMODE(real.stat().st_mode)
     except OSError:
         old_mode = 0o666 & ~_umask()
+    sweep_stale(parent, real.name)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=real.suffix or ".tmp",
-                                   dir=parent)
+        fd, tmp = tempfile.mkstemp(prefix=stage_prefix(real.name, "tmp"),
+                                   suffix=real.suffix or ".tmp", dir=parent)
     except OSError as exc:
-        raise OutputError(f"{path}: cannot be written ({exc.strerror})") from None
+        raise _os_error(path, exc) from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -170,7 +308,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         if isinstance(exc, OSError) and not isinstance(exc, OutputError):
-            raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+            raise _os_error(path, exc) from None
         raise
     return path
 
@@ -200,6 +338,15 @@ def check_output_dir(path: str | os.PathLike, force: bool,
     command writes?) an existing directory holding anything else is refused even with
     ``force``: replacing it whole would delete the user's other files."""
     out = Path(path)
+    try:
+        return _check_output_dir(out, force, owned)
+    except OutputError:
+        raise
+    except OSError as exc:        # a name or path too long, a loop of links
+        raise _os_error(out, exc) from None
+
+
+def _check_output_dir(out: Path, force: bool, owned) -> Path:
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
     if out.exists() and any(out.iterdir()) and not force:
@@ -240,11 +387,11 @@ def names(*fixed: str, suffixes: Collection[str] = ()) -> Callable[[str], bool]:
 
 @contextlib.contextmanager
 def _signals_blocked() -> Iterator[None]:
-    """SIGINT/SIGTERM held back for a few system calls (main thread only)."""
+    """SIGINT, SIGTERM and SIGHUP held back for a few system calls (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    sigs = {signal.SIGINT, signal.SIGTERM}
+    sigs = set(_CAUGHT)
     old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
     try:
         yield
@@ -270,7 +417,8 @@ def staged_dir(path: str | os.PathLike, force: bool,
         p = p.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.new-", dir=parent))
+        sweep_stale(parent, final.name)
+        stage = Path(tempfile.mkdtemp(prefix=stage_prefix(final.name, "new"), dir=parent))
     except OSError as exc:
         raise OutputError(f"{out}: cannot create the directory ({exc.strerror})") from None
     try:
@@ -281,7 +429,7 @@ def staged_dir(path: str | os.PathLike, force: bool,
         with _signals_blocked():
             raise_if_interrupted()
             if final.is_dir():
-                old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=parent))
+                old = Path(tempfile.mkdtemp(prefix=stage_prefix(final.name, "old"), dir=parent))
                 os.replace(final, old / final.name)
             try:
                 os.replace(stage, final)
@@ -297,6 +445,9 @@ def staged_dir(path: str | os.PathLike, force: bool,
         for d in created:               # innermost first; only while empty
             with contextlib.suppress(OSError):
                 d.rmdir()
+        if isinstance(exc, OutputError) and str(stage) in str(exc):
+            # name the directory the user asked for, not the staging one
+            raise OutputError(str(exc).replace(str(stage), str(out))) from None
         if isinstance(exc, OSError) and not isinstance(exc, OutputError):
-            raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
+            raise _os_error(out, exc) from None
         raise

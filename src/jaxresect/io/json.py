@@ -86,3 +86,5 @@ def read_json(path: str | os.PathLike, kind: str = "JSON file") -> object:
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}, line {e.lineno}, column {e.colno}: not JSON ({e.msg})") \
             from None
+    except RecursionError:
+        raise ValueError(f"{path}: not a {kind}: nested too deeply") from None

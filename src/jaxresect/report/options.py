@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from .._runtime.validate import option_number
+from .._runtime.numbers import option_number
 from ..analysis import DOFS, RigidTransform
 
 __all__ = ["ReportOptions", "MAX_HARMONICS", "EXPORTS", "as_options"]

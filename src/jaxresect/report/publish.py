@@ -11,7 +11,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..io.fs import OutputError
+from ..io.fs import OutputError, stage_prefix, sweep_stale
 
 __all__ = ["staged", "publish"]
 
@@ -25,7 +25,9 @@ def staged(out: Path) -> Iterator[Path]:
     made = [] if out.exists() else [p for p in (out, *out.parents) if not p.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=".report.new-", dir=out))
+        sweep_stale(out, "report")      # a killed run's staging
+        sweep_stale(out, "figures")
+        stage = Path(tempfile.mkdtemp(prefix=stage_prefix("report", "new"), dir=out))
     except OSError as exc:
         raise OutputError(f"{out}: cannot write the report here ({exc.strerror})") from None
     try:
@@ -48,7 +50,7 @@ def publish(stage: Path, out: Path) -> None:
     old = out / "figures"
     ours = old.is_dir() and all(p.is_file() and p.suffix == ".png" for p in old.iterdir())
     if old.is_dir() and ours:          # an earlier report's figures only: replaced whole
-        trash = Path(tempfile.mkdtemp(prefix=".figures.old-", dir=out))
+        trash = Path(tempfile.mkdtemp(prefix=stage_prefix("figures", "old"), dir=out))
         os.replace(old, trash / "figures")
         shutil.rmtree(trash, ignore_errors=True)
     if figs.is_dir() and not old.exists():

@@ -279,13 +279,14 @@ def _unpack(prior: AbstractPrior, u):
 # plain containers, so that their programs are kept between processes (jaxresect._runtime.exported)
 @_exported.kept_filtered("smoothing.learning._fit_whittle")
 @_compile.filter_jit
-def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps):
+def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps,
+                 polish: bool):
     def fn(u, _):
         return whittle(_unpack(prior, u), spec, R, dt)
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    u = _polished(lambda v: fn(v, None), sol.value)
+    u = _polished(lambda v: fn(v, None), sol.value) if polish else sol.value
     return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
 
 
@@ -350,7 +351,8 @@ class Fitted(eqx.Module):
 
 
 def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle",
-        whitened=None, steps=None, tol: float = 1e-6, max_steps: int = 256) -> Fitted:
+        whitened=None, steps=None, tol: float = 1e-6, max_steps: int = 256,
+        polish: bool = True) -> Fitted:
     """The decision step of the prior's learning (NumPy in, on the host): the free parameters
     of ``prior`` fitted to the pose series.
 
@@ -370,6 +372,9 @@ def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle"
             spaced at ``dt`` (an approximation of the learning only).  The evidence uses the
             intervals exactly.
         tol: relative and absolute tolerance of the fit; max_steps: its iterations at most.
+        polish: end Whittle's fit with Newton steps (:func:`_polished`), at the optimum to
+            rounding: for derivatives (the smoother asks for it under a transformation; an
+            eager answer stops at ``tol``).
 
     Returns:
         :class:`Fitted` (:func:`learned` turns it into the prior, with its derivative).
@@ -381,7 +386,8 @@ def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle"
         return Fitted(u={}, steps=np.int32(0), converged=np.bool_(True),
                       objective=np.float64(np.nan))
     spec = periodogram(yg, vg, start.differences)
-    u, n, ok, obj = _fit_whittle(start, spec, jnp.asarray(R), dt, tol, tol, max_steps)
+    u, n, ok, obj = _fit_whittle(start, spec, jnp.asarray(R), dt, tol, tol, max_steps,
+                                 bool(polish))
     n, ok, obj = int(n), bool(ok), float(obj)
     if method == "evidence":
         fitted = _unpack(start, {k: np.asarray(v) for k, v in u.items()})

@@ -19,7 +19,7 @@ from .._numerics import linalg as _la
 from .._numerics.implicit import at_minimum
 from .._runtime import compile as _compile
 from .._runtime import exported as _exported
-from .._runtime.decisions import decide
+from .._runtime.decisions import all_known, decide
 from ..status import Status
 from . import blocktri as bt
 from . import kalman as kal
@@ -82,30 +82,36 @@ def _objective(s, prior: AbstractPrior, dt, data: _Data, chart: Chart, start: _S
     return _prior_cost(s, prior, dt, start) + jnp.sum(meas)
 
 
-def _hessian_blocks(matvec, F: int, D: int, dtype):
-    """Blocks of a symmetric block-tridiagonal operator from ``3 D`` products (each probe
-    excites every third frame, so the neighbours of a frame never overlap)."""
-    k = jnp.arange(F)
-    probes = jnp.zeros((3, D, F, D), dtype)
-    probes = probes.at[k % 3, :, k, :].set(jnp.broadcast_to(jnp.eye(D, dtype=dtype), (F, D, D)))
-    out = jax.vmap(matvec)(probes.reshape(3 * D, F, D)).reshape(3, D, F, D)
-    diag = jnp.swapaxes(out[k % 3, :, k, :], -1, -2)
-    sub = jnp.swapaxes(out[(k[:-1]) % 3, :, k[:-1] + 1, :], -1, -2)
-    return bt.BlockTridiagonal(diag=_la.sym(diag), sub=sub)
+def _prior_hessian(prior: AbstractPrior, dt, start: _Start | None, F: int, D: int,
+                   dtype) -> bt.BlockTridiagonal:
+    """The Hessian of :func:`_prior_cost` (quadratic: constant), block tridiagonal in closed
+    form: with ``e_k = s_{k+1} - A_k s_k`` weighted by ``Q_k^-1``, the diagonal blocks
+    ``P0^-1 [k = 0] + Q_{k-1}^-1 [k > 0] + A_k^T Q_k^-1 A_k [k < F - 1]`` and the blocks
+    ``H_{k+1, k} = -Q_k^-1 A_k``."""
+    model = _model(prior, dt, start)
+    Qinv, P0inv = _prior_inverses(prior, dt)
+    if start is not None:
+        P0inv = start.P0inv
+    if model.per_step:
+        A, Qi = model.A[:-1], Qinv[:-1]
+    else:
+        A = jnp.broadcast_to(model.A, (F - 1, D, D))
+        Qi = jnp.broadcast_to(Qinv, (F - 1, D, D))
+    Qi = _la.sym(Qi)
+    AtQA = jnp.einsum("kji,kjl,klm->kim", A, Qi, A)
+    diag = jnp.zeros((F, D, D), dtype).at[0].add(_la.sym(P0inv)).at[1:].add(Qi)
+    diag = diag.at[:-1].add(AtQA)
+    return bt.BlockTridiagonal(diag=_la.sym(diag), sub=-jnp.einsum("kij,kjl->kil", Qi, A))
 
 
 def _objective_hessian(s, prior: AbstractPrior, dt, data: _Data, chart: Chart,
                        start: _Start | None = None, mesh: Mesh | None = None):
     """The exact Hessian of :func:`_objective` at ``s``, block tridiagonal: the prior's part
-    (quadratic: its blocks from ``3 D`` products of the prior's cost alone, O(F D^2) each) plus
-    the measurements' part, block diagonal (each frame's ``6 x 6`` Hessian in its pose
-    coordinates, mapped to the state by ``C``)."""
+    (:func:`_prior_hessian`, closed form) plus the measurements' part, block diagonal (each
+    frame's ``6 x 6`` Hessian in its pose coordinates, mapped to the state by ``C``)."""
     F, D = s.shape
     model = _model(prior, dt, start)
-
-    prior_gradient = jax.grad(lambda ss: _prior_cost(ss, prior, dt, start))
-    zeros = jnp.zeros_like(s)
-    T = _hessian_blocks(lambda v: jax.jvp(prior_gradient, (zeros,), (v,))[1], F, D, s.dtype)
+    T = _prior_hessian(prior, dt, start, F, D, s.dtype)
     w = data.weights * data.used[:, None].astype(s.dtype)
     Hz = per_frame(lambda zz, p, o, ww: jax.hessian(_frame_cost, argnums=2)(
         data, chart, zz, p, o, ww), data, mesh, s @ model.C.T, w)
@@ -258,12 +264,17 @@ class _Refined(eqx.Module):
 
 
 @_compile.filter_jit
-def _refined(prior, dt, data, chart, gains, s1, opts, start, mesh) -> _Refined:
-    """The refinement (:func:`_refine`), then one Newton step with the exact Hessian: the
-    quasi-Newton steps converge linearly and stop at ``opts.tol``; the Newton step takes the
-    states to the optimum to rounding, so that the implicit function theorem's derivative is
-    the optimum's, the same whatever rounding the refinement's inputs came with."""
+def _refined(prior, dt, data, chart, gains, s1, opts, start, mesh, polish: bool) -> _Refined:
+    """The refinement (:func:`_refine`); with ``polish``, then one Newton step with the exact
+    Hessian.  The quasi-Newton steps converge linearly and stop at ``opts.tol``, where an
+    eager answer stops (the refinement's tolerance is the answer's); under a transformation
+    (``jit``, ``vmap``, a derivative) the Newton step takes the states to the optimum to
+    rounding, so that the implicit function theorem's derivative is the optimum's, the same
+    whatever rounding the refinement's inputs came with (``vmap``'s batched first pass rounds
+    otherwise than the eager one, and can stop the refinement one step apart)."""
     s, it, done = _refine(prior, dt, data, chart, gains, s1, opts, start, mesh)
+    if not polish:
+        return _Refined(state=s, iterations=it.astype(jnp.int32), converged=done)
     theta = (prior, dt, data, chart, start)
     g = _stationarity(s, theta, mesh=mesh)
     new = s - _hessian_solve(s, theta, g, mesh=mesh)
@@ -309,11 +320,13 @@ def _solve_core(prior: AbstractPrior, dt, data: _Data, chart: Chart, lin: Linear
 
     # everything the decision looks at passes through decide's arguments (dt too: an array of
     # intervals may be traced), never a closure
-    def step(prior, dt, data, chart, gains, s1, start):
-        return _refined(prior, dt, data, chart, gains, s1, opts, start, mesh)
+    inputs = (prior, dt, data, chart, first.gains, first.mean, start)
+    polish = not all_known(inputs)     # traced: the Newton step (see _refined)
 
-    refined = decide(step, _Refined.like(F, D), prior, dt, data, chart, first.gains,
-                     first.mean, start)
+    def step(prior, dt, data, chart, gains, s1, start):
+        return _refined(prior, dt, data, chart, gains, s1, opts, start, mesh, polish)
+
+    refined = decide(step, _Refined.like(F, D), *inputs)
     return _solution(prior, dt, data, chart, lin, first, refined, start, mesh, keep)
 
 

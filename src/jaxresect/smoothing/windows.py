@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
 
-from .._runtime.decisions import decide, values_of
+from .._runtime.decisions import all_known, decide, values_of
 from ..camera import Camera
 from ..resection.result import Resection
 from . import learning as lrn
@@ -103,11 +103,15 @@ def _learned(rec: Record, prior, learn, y, Rbar, L=None, nu=None, used=None):
     steps = rec.window_steps(0, rec.frames, rec.frames)
     steps = None if steps is None else np.asarray(steps)
 
+    inputs = (prior, y, rec.valid, Rbar, L, nu, used)
+    polish = not all_known(inputs)   # traced: the fit ends at the optimum to rounding
+
     def step(prior_values, y, valid, R, L, nu, used):
         return lrn.fit(prior_values, y, valid, R, rec.dt, method=learn, whitened=(L, nu, used),
-                       steps=steps, tol=o.learn_tol, max_steps=o.learn_max_steps)
+                       steps=steps, tol=o.learn_tol, max_steps=o.learn_max_steps,
+                       polish=polish)
 
-    fitted = decide(step, lrn.Fitted.like(prior), prior, y, rec.valid, Rbar, L, nu, used)
+    fitted = decide(step, lrn.Fitted.like(prior), *inputs)
     out = lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn, steps=steps)
     known = values_of(fitted)
     return out, None if known is None else known.info(learn if prior.free else "none")

@@ -105,6 +105,9 @@ class RenderOptions:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"argument {name!r}: must be a non-negative number, got {v!r}")
+        if self.occlusion_rate > 1:
+            raise ValueError(f"argument 'occlusion_rate': a fraction of the frames in [0, 1], "
+                             f"got {self.occlusion_rate}")
         if self.exposure > 1:
             raise ValueError(f"argument 'exposure': a fraction of the frame interval in [0, 1], "
                              f"got {self.exposure}")

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..io import fs
 from ..io.fs import atomic_write
 
 __all__ = ["Overlay", "annotate"]
@@ -103,7 +104,9 @@ class Overlay:
         self._tmp = None
         self._writer = None
         if self.video:
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=suffix, dir=parent)
+            fs.sweep_stale(parent, self.path.name)
+            fd, tmp = tempfile.mkstemp(prefix=fs.stage_prefix(self.path.name, "tmp"),
+                                       suffix=suffix, dir=parent)
             os.close(fd)
             self._tmp = Path(tmp)
             self._writer = cv2.VideoWriter(str(self._tmp),

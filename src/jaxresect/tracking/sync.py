@@ -50,9 +50,12 @@ class LedSampler:
         h, w = frame.shape[:2]
         x0, x1 = int(max(0, np.floor(self.x - self.r))), int(min(w, np.ceil(self.x + self.r) + 1))
         y0, y1 = int(max(0, np.floor(self.y - self.r))), int(min(h, np.ceil(self.y + self.r) + 1))
-        if x1 <= x0 or y1 <= y0:
+        if x1 <= x0 or y1 <= y0 or not (0 <= self.x < w and 0 <= self.y < h):
             raise ValueError(f"argument '--sync-led': the disc ({self.x:g}, {self.y:g}, "
                              f"{self.r:g}) is outside the {w}x{h} image")
+        if 2 * self.r > min(w, h):
+            raise ValueError(f"argument '--sync-led': the disc's radius {self.r:g} px is larger "
+                             f"than the {w}x{h} image; give the LED's own disc")
         if self._mask is None or self._mask[0] != (x0, y0, x1, y1):
             yy, xx = np.mgrid[y0:y1, x0:x1]
             inner = (xx - self.x) ** 2 + (yy - self.y) ** 2 <= (0.75 * self.r) ** 2
