@@ -37,6 +37,7 @@ def test_one_and_two_devices_agree(frames):
     assert int(two.status[5]) == jr.Status.TOO_FEW_POINTS
 
 
+@pytest.mark.slow
 def test_chunks_agree_with_one_call(frames):
     """The answer does not depend on how the frames are chunked; progress counts the frames."""
     X, uv = frames

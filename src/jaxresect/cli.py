@@ -128,7 +128,7 @@ def console_main() -> None:
     """The console script ``jaxresect`` and ``python -m jaxresect.cli``: :func:`main`'s status as
     the exit status.
 
-    After an interrupt (130) the process ends by ``os._exit(130)`` once the streams are
+    After an interrupt (130, 143, 129) the process ends by ``os._exit`` once the streams are
     flushed, skipping the interpreter's finalization: under load the test suite saw a run
     print ``jaxresect: interrupted`` (main had returned 130) and still end by SIGINT
     (status -2).  CPython can do that at exit under ``-m`` (3.12 sets its "unhandled
@@ -143,7 +143,7 @@ def console_main() -> None:
                 stream.flush()
             except (OSError, ValueError):
                 pass
-        os._exit(130)
+        os._exit(rc)
     sys.exit(rc)
 
 
