@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import platform
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 DEFAULT_PACKAGES = ("jax", "jaxlib", "numpy", "opencv-python-headless")
 
@@ -52,3 +53,12 @@ def commit() -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
+
+
+def append_record(path: Path, title: str, text: str) -> None:
+    """Append ``text`` (ending in a newline) to the record ``path``, its ``# title`` first when
+    the file is new: a record keeps its history, each run a dated section of its own."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    head = "" if path.exists() else f"# {title}\n\n"
+    with open(path, "a") as f:
+        f.write(head + text)

@@ -124,10 +124,8 @@ def main():
         "| file | old against new |", "|---|---|", *lines, ""])
     print(text)
     if args.record:
-        head = "" if RESULTS.exists() else (
-            "# The same job under two versions of the code (experiments/ab_outputs.py)\n\n")
-        with open(RESULTS, "a") as f:
-            f.write(head + text + "\n")
+        _machine.append_record(RESULTS, "The same job under two versions of the code "
+                               "(experiments/ab_outputs.py)", text + "\n")
 
 
 if __name__ == "__main__":

@@ -227,12 +227,7 @@ def main():
                                      f"sigmas within {v['sigma_ratio']:.1e}, log-evidence "
                                      f"{v['log_evidence_diff']:+.3f})"
                                      for k, v in cmp.items()) + "\n")
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        new = not RESULTS.exists()
-        with open(RESULTS, "a") as f:
-            if new:
-                f.write("# Scale-out results\n")
-            f.write("\n".join(lines) + "\n")
+        _machine.append_record(RESULTS, "Scale-out results", "\n".join(lines) + "\n")
         print("appended to", RESULTS)
 
 

@@ -149,7 +149,7 @@ def main():
     ap.add_argument("--noise", type=float, default=0.5, help="pixel noise (default 0.5)")
     ap.add_argument("--repeats", type=int, default=2,
                     help="runs per row (each first run gets a new cache; default 2)")
-    ap.add_argument("--record", action="store_true", help=f"write {RESULTS.relative_to(ROOT)}")
+    ap.add_argument("--record", action="store_true", help=f"append to {RESULTS.relative_to(ROOT)}")
     args = ap.parse_args()
 
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
@@ -222,9 +222,9 @@ def main():
     print(f"\nmachine: {machine}\nload average at the end (1, 5, 15 min): {load}\n"
           f"commit: {_machine.commit()}")
     if args.record:
-        doc = f"""# Time to result: the one-minute job (issue 14)
+        day = dt.date.today().isoformat()
+        doc = f"""## {day}: `python experiments/bench_time_to_result.py --record`
 
-`python experiments/bench_time_to_result.py --record` ({dt.date.today().isoformat()}).
 {args.frames} frames x {args.targets} targets ({args.frames / FPS:.0f} s at 30 fps), regular-wave
 motion seen from 12 m, {args.noise} px noise, distorted camera (OpenCV YAML).  Every time is the
 wall-clock time of a new process (`python -m jaxresect.cli resect ...`, or the peer script),
@@ -245,7 +245,8 @@ imports included; "first run" starts from an empty `JAXRESECT_CACHE_DIR`, "later
 
 Raw: `{json.dumps(results)}`
 """
-        RESULTS.write_text(doc)
+        _machine.append_record(RESULTS, "Time to result: the one-minute job (issue 14)",
+                               "\n" + doc)
         print(f"recorded in {RESULTS.relative_to(ROOT)}")
 
 

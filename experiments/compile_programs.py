@@ -165,10 +165,8 @@ def main():
         "|---|---|---|---|---|", *lines, ""])
     print(text)
     if args.record:
-        head = "" if RESULTS.exists() else (
-            "# Programs compiled before the first results (experiments/compile_programs.py)\n\n")
-        with open(RESULTS, "a") as f:
-            f.write(head + text + "\n")
+        _machine.append_record(RESULTS, "Programs compiled before the first results "
+                               "(experiments/compile_programs.py)", text + "\n")
 
 
 if __name__ == "__main__":

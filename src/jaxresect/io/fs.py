@@ -162,14 +162,16 @@ def _describe(mode: int) -> str:
 
 def _target(path: Path) -> Path:
     """The file a write to ``path`` replaces: symlinks followed (like a shell redirect); a
-    non-regular existing target is refused."""
-    real = Path(os.path.realpath(path)) if path.is_symlink() else path
+    non-regular existing target is refused; any other OSError (a name or path too long, a loop
+    of links) is one line naming ``path``."""
+    real, st = path, None
     try:
+        real = Path(os.path.realpath(path)) if path.is_symlink() else path
         st = real.stat()
-    except FileNotFoundError:
-        st = None
+    except FileNotFoundError:     # a new file (or a dangling link's new target)
+        pass
     except OSError as exc:
-        raise OutputError(f"{path}: cannot be written ({exc.strerror})") from None
+        raise _os_error(path, exc) from None
     if st is not None and not stat.S_ISREG(st.st_mode):
         raise OutputError(f"{path}: is {_describe(st.st_mode)}, not a regular file; refusing to "
                           f"replace it")
@@ -279,12 +281,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
             except OSError as exc:
                 raise _os_error(path, exc) from None
         return path
-    try:
-        real = _target(path)
-    except OutputError:
-        raise
-    except OSError as exc:
-        raise _os_error(path, exc) from None
+    real = _target(path)
     parent = real.parent if str(real.parent) else Path(".")
     try:
         old_mode = stat.S_IMODE(real.stat().st_mode)
