@@ -1,0 +1,86 @@
+"""The demo pontoon seen by several cameras on shore: the rig, the targets' pixels, the truth.
+
+Camera 0 is the demo scene's (:func:`~.scene.default_scene`, ~8.5 m from the pontoon); the
+others stand at the same distance and height, turned about the vertical through the pontoon's
+centre by ``angles`` degrees, all looking at it.  The targets' pixels are OpenCV's
+(``cv2.projectPoints``, independent of jaxresect's model) plus Gaussian noise; a target is seen
+where it lies in the image and faces the camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..rig import Rig
+from .motion import RegularWaves, sixdof_to_pose
+from .scene import default_scene, look_at
+
+__all__ = ["RigScene", "rig_scene"]
+
+
+@dataclass(frozen=True, eq=False)
+class RigScene:
+    """Attributes: ``rig``; ``targets (n, 3)``; ``image_points``, one ``(F, n, 2)`` per camera
+    (NaN where not seen); ``R, t`` the true structure poses relative to camera 0 ``(F, 3, 3),
+    (F, 3)``; ``times (F,)``; ``sixdof (F, 6)`` the true motion (m, rad) about the origin."""
+
+    rig: Rig
+    targets: np.ndarray
+    image_points: tuple
+    R: np.ndarray
+    t: np.ndarray
+    times: np.ndarray
+    sixdof: np.ndarray
+
+
+def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px: float = 0.3,
+              motion: RegularWaves | None = None, seed: int = 0) -> RigScene:
+    """The pontoon's motion (``motion``, default :class:`~.motion.RegularWaves`) filmed by
+    ``1 + len(angles)`` cameras for ``frames`` frames at ``fps``."""
+    scene = default_scene()
+    cam = scene.camera
+    X = np.asarray(scene.targets, float)
+    rv0, tv0 = (np.asarray(v, float) for v in (scene.rvec, scene.tvec))
+    R0 = cv2.Rodrigues(rv0)[0]
+    eye = -R0.T @ tv0
+    centre = np.array([0.2, 0.2, 0.6])
+    poses = [(R0, tv0)]
+    for a in angles:
+        c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
+        d = eye - centre
+        e = centre + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+        rv, tv = look_at(e, centre)
+        poses.append((cv2.Rodrigues(rv)[0], tv))
+    # X_i = R_i X_0 + T_i from each camera's pose at rest
+    Rr = [Rc @ R0.T for Rc, _ in poses[1:]]
+    Tr = [tc - Rc @ R0.T @ tv0 for Rc, tc in poses[1:]]
+    cams = [cam] * len(poses)
+    rig = Rig.from_cameras(cams, R=np.stack(Rr), T=np.stack(Tr))
+    motion = RegularWaves() if motion is None else motion
+    times = np.arange(frames) / fps
+    six = motion.sixdof(times)
+    rvecs, tvecs = sixdof_to_pose(six, rv0, tv0)
+    R = np.stack([cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs])
+    t = np.asarray(tvecs, float)
+    rng = np.random.default_rng(seed)
+    K, dist = np.asarray(cam.K), np.asarray(cam.dist_opencv())
+    normals = np.asarray(scene.normals, float)
+    views = []
+    for Rc, tc in poses:
+        Ri, Ti = Rc @ R0.T, tc - Rc @ R0.T @ tv0
+        out = np.full((frames, len(X), 2), np.nan)
+        for f in range(frames):
+            Rf, tf = Ri @ R[f], Ri @ t[f] + Ti
+            uv = cv2.projectPoints(X, cv2.Rodrigues(Rf)[0], tf, K, dist)[0].reshape(-1, 2)
+            Xc = X @ Rf.T + tf
+            facing = np.einsum("nj,nj->n", normals @ Rf.T, Xc) < 0
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & \
+                (uv[:, 1] < cam.height) & (Xc[:, 2] > 0)
+            seen = facing & inside
+            out[f, seen] = uv[seen] + rng.normal(0.0, noise_px, (int(seen.sum()), 2))
+        views.append(out)
+    return RigScene(rig=rig, targets=X, image_points=tuple(views), R=R, t=t, times=times,
+                    sixdof=six)

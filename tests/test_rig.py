@@ -1,0 +1,196 @@
+"""Several cameras: the rig, its file, and the joint per-frame adjustment.
+
+Independent references: the simulator's truth (pixels from ``cv2.projectPoints``), OpenCV's
+FileStorage and the epipolar constraint, the single-camera solve on frames one camera sees
+alone, and central differences."""
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxresect as jr
+from jaxresect.rotations import so3_log
+from jaxresect.synthetic.motion import RegularWaves
+from jaxresect.synthetic.rig_scene import rig_scene
+
+TIGHT = jr.AdjustmentOptions(tol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return rig_scene(40, angles=(75.0,), noise_px=0.3, seed=1)
+
+
+def _tangent_error(R_est, t_est, R_true, t_true):
+    """``(eps_r, eps_t)`` with ``R_true = exp(eps_r) R_est``, ``t_true = t_est + eps_t``."""
+    er = np.asarray(so3_log(jnp.asarray(np.einsum("fij,fkj->fik", R_true, R_est))))
+    return np.concatenate([er, t_true - t_est], -1)
+
+
+def _sigmas(res):
+    return np.sqrt(np.diagonal(np.asarray(res.pose_covariance), axis1=1, axis2=2))
+
+
+def test_joint_solve_against_the_truth(scene):
+    res = jr.resect_rig(scene.rig, scene.targets, scene.image_points, sigma_px=0.3)
+    assert np.all(np.asarray(res.status) == 0)
+    z = _tangent_error(np.asarray(res.R), np.asarray(res.t), scene.R, scene.t) / _sigmas(res)
+    assert np.abs(z).max() < 4.5
+    assert 0.7 < np.mean(z ** 2) < 1.35
+    # each camera's residuals at the noise: RMS of a 2D residual ~ 0.3 sqrt(2)
+    rms = np.asarray(res.camera_rms_px)
+    assert 0.3 < np.median(rms) < 0.55
+    assert np.all(np.asarray(res.camera_points)[:, 0] == 14)
+    cols = res.columns()
+    assert {"n_points_0", "n_points_1", "rms_px_0", "rms_px_1", "heave"} <= set(cols)
+
+
+def test_two_cameras_see_depth_that_one_does_not(scene):
+    """The joint translation sigmas, worst DOF against the better single camera's worst."""
+    joint = np.asarray(jr.resect_rig(scene.rig, scene.targets, scene.image_points)
+                       .motion().sigmas).mean(0)
+    single = [np.asarray(jr.resect(c, scene.targets, x).motion().sigmas).mean(0)
+              for c, x in zip(scene.rig.cameras, scene.image_points)]
+    best = min(single, key=lambda s: s[:3].max())
+    assert best[:3].max() / joint[:3].max() > 2.0
+    assert np.all(joint < best)
+
+
+def test_sigmas_are_honest_by_monte_carlo():
+    """300 frames of one pose, each with its own noise: the spread of the joint solve about
+    the truth against its own sigma, per DOF of the pose's tangent."""
+    sc = rig_scene(300, noise_px=0.5, seed=7,
+                   motion=RegularWaves(amplitude=(0.0,) * 6))
+    res = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.5)
+    err = _tangent_error(np.asarray(res.R), np.asarray(res.t), sc.R, sc.t)
+    ratio = err.std(0) / _sigmas(res).mean(0)
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
+
+
+def test_a_frame_one_camera_sees_alone_is_that_cameras_resection(scene):
+    x1 = scene.image_points[1].copy()
+    x1[5] = np.nan
+    res = jr.resect_rig(scene.rig, scene.targets, (scene.image_points[0], x1), options=TIGHT)
+    one = jr.resect(scene.rig.cameras[0], scene.targets, scene.image_points[0][5],
+                    options=TIGHT)
+    np.testing.assert_allclose(np.asarray(res.R[5]), np.asarray(one.R[0]), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(res.t[5]), np.asarray(one.t[0]), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(res.pose_covariance[5]),
+                               np.asarray(one.pose_covariance[0]), rtol=1e-6, atol=1e-16)
+    assert int(res.camera_points[5, 1]) == 0 and np.isnan(float(res.camera_rms_px[5, 1]))
+
+
+def test_a_frame_no_camera_resects_alone_is_solved_from_both(scene):
+    """Three targets in camera 0 and two in camera 1: no single resection, one joint one."""
+    x0, x1 = (v.copy() for v in scene.image_points)
+    seen0, seen1 = np.nonzero(np.isfinite(x0[7, :, 0]))[0], np.nonzero(np.isfinite(x1[7, :, 0]))[0]
+    x0[7, seen0[3:]] = np.nan
+    x1[7, seen1[2:]] = np.nan
+    res = jr.resect_rig(scene.rig, scene.targets, (x0, x1), sigma_px=0.3)
+    assert int(res.status[7]) == 0 and int(res.n_points[7]) == 5
+    z = _tangent_error(np.asarray(res.R[7:8]), np.asarray(res.t[7:8]), scene.R[7:8],
+                       scene.t[7:8]) / _sigmas(res)[7]
+    assert np.abs(z).max() < 4.5
+
+
+def test_a_frame_with_three_targets_in_all_is_too_few():
+    sc = rig_scene(3, seed=2)
+    x0, x1 = (v.copy() for v in sc.image_points)
+    x0[1], x1[1] = np.nan, np.nan
+    x0[1, :2] = sc.image_points[0][1, :2]
+    x1[1, 5] = sc.image_points[1][1, 5]
+    res = jr.resect_rig(sc.rig, sc.targets, (x0, x1))
+    assert list(np.asarray(res.status)) == [0, int(jr.Status.TOO_FEW_POINTS), 0]
+
+
+@pytest.mark.slow
+def test_derivatives_match_central_differences():
+    """d(heave of the last frame + its sigma of surge) with respect to a target, camera 1's
+    fx, and the rig's T and rvec: eager, under jit, against central differences."""
+    sc = rig_scene(12, seed=3)
+
+    def f(X, T1, fx1, rv1):
+        cams = list(sc.rig.cameras)
+        c = cams[1]
+        cams[1] = jr.Camera(fx1, c.fy, c.cx, c.cy, c.dist, c.width, c.height)
+        rig = jr.Rig(cameras=tuple(cams), rvec=sc.rig.rvec.at[1].set(rv1),
+                     T=sc.rig.T.at[1].set(T1))
+        m = jr.resect_rig(rig, X, sc.image_points, options=TIGHT).motion()
+        return m.values[-1, 2] + m.sigmas[-1, 0]
+
+    args = (jnp.asarray(sc.targets), sc.rig.T[1], sc.rig.cameras[1].fx, sc.rig.rvec[1])
+    g = jax.grad(f, argnums=(0, 1, 2, 3))(*args)
+    gj = jax.jit(jax.grad(f, argnums=(0, 1, 2, 3)))(*args)
+    for a, b in zip(g, gj):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14)
+
+    def central(i, idx, h):
+        up, down = list(args), list(args)
+        up[i] = up[i].at[idx].add(h) if idx is not None else up[i] + h
+        down[i] = down[i].at[idx].add(-h) if idx is not None else down[i] - h
+        return float((f(*up) - f(*down)) / (2 * h))
+
+    for i, idx, h, got in ((0, (3, 2), 1e-5, g[0][3, 2]), (1, 0, 1e-5, g[1][0]),
+                           (2, None, 1e-2, g[2]), (3, 1, 1e-6, g[3][1])):
+        assert float(got) == pytest.approx(central(i, idx, h), rel=1e-4, abs=1e-12)
+
+
+def test_rig_file_round_trip_and_opencv_reads_it(tmp_path, scene):
+    rig = scene.rig
+    path = rig.save(tmp_path / "rig.yml")
+    back = jr.Rig.load(path)
+    np.testing.assert_allclose(np.asarray(back.R), np.asarray(rig.R), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(back.T), np.asarray(rig.T), atol=1e-12)
+    for a, b in zip(back.cameras, rig.cameras):
+        np.testing.assert_allclose(np.asarray(a.K), np.asarray(b.K))
+        np.testing.assert_allclose(a.dist_opencv(), b.dist_opencv())
+        assert (a.width, a.height) == (b.width, b.height)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    R, T, F = (fs.getNode(k).mat() for k in ("R", "T", "F"))
+    K0, K1 = fs.getNode("camera_matrix_0").mat(), fs.getNode("camera_matrix_1").mat()
+    fs.release()
+    np.testing.assert_allclose(R, np.asarray(rig.R[1]), atol=1e-12)
+    # the epipolar constraint on ideal (undistorted) projections of the targets
+    X0 = scene.targets @ scene.R[0].T + scene.t[0]
+    u0 = cv2.projectPoints(X0, np.zeros(3), np.zeros(3), K0, None)[0].reshape(-1, 2)
+    u1 = cv2.projectPoints(X0, cv2.Rodrigues(R)[0], T, K1, None)[0].reshape(-1, 2)
+    h0, h1 = np.c_[u0, np.ones(len(u0))], np.c_[u1, np.ones(len(u1))]
+    lines = h0 @ F.T                                   # camera 1's epipolar line of each point
+    distance = np.abs(np.einsum("ni,ni->n", h1, lines)) / np.hypot(lines[:, 0], lines[:, 1])
+    assert distance.max() < 1e-6                       # pixels
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda sc: jr.resect_rig(sc.rig, sc.targets, sc.image_points[:1]),
+     "argument 'image_points': 1 arrays for a rig of 2 cameras"),
+    (lambda sc: jr.resect_rig(sc.rig, sc.targets, (sc.image_points[0], sc.image_points[1][:5])),
+     "argument 'image_points': the cameras' arrays differ in shape"),
+    (lambda sc: jr.resect_rig(sc.rig, sc.targets, sc.image_points,
+                              options=jr.AdjustmentOptions(robust="huber")),
+     "argument 'options': the joint solve"),
+    (lambda sc: jr.Rig.from_cameras(sc.rig.cameras[:1], R=np.zeros((0, 3, 3)),
+                                    T=np.zeros((0, 3))),
+     "a rig has 2 to 8 cameras, got 1"),
+    (lambda sc: jr.Rig.from_cameras(sc.rig.cameras, R=[np.ones((3, 3))], T=[[0, 0, 1]]),
+     "field 'R': not a rotation matrix"),
+])
+def test_bad_input_is_one_line(scene, make, message):
+    with pytest.raises(ValueError) as err:
+        make(scene)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_rig_file_errors_name_the_file_and_field(tmp_path, scene):
+    path = scene.rig.save(tmp_path / "rig.yml")
+    text = path.read_text().replace("n_cameras", "n_kameras")
+    bad = tmp_path / "bad.yml"
+    bad.write_text(text)
+    with pytest.raises(ValueError, match=r"bad\.yml: missing field 'n_cameras'"):
+        jr.Rig.load(bad)
+    text = path.read_text().split("T_1:")[0]
+    cut = tmp_path / "cut.yml"
+    cut.write_text(text)
+    with pytest.raises(ValueError, match=r"cut\.yml: missing field 'T_1'"):
+        jr.Rig.load(cut)
