@@ -37,12 +37,15 @@ GRID = (12, 8)  # image cells for the coverage score (columns, rows)
 @dataclasses.dataclass(frozen=True)
 class BoardView:
     """One view of the board: a name (file, or ``video#frame``), corner ids, corners (px) and
-    the matching board points (metres)."""
+    the matching board points (metres); ``position``: the photo's place among the photos
+    looked at (sorted names), or the video's frame index -- what pairs the views of the
+    cameras of a rig."""
 
     name: str
     ids: tuple[str, ...]
     image_points: np.ndarray
     object_points: np.ndarray
+    position: int = -1
 
 
 def _sources(inputs) -> list[str]:
@@ -105,7 +108,8 @@ def detect_views(inputs: str | os.PathLike | Sequence[str | os.PathLike], patter
                 name = (os.path.basename(files[index]) if files else
                         f"{os.path.basename(src)}#{index}")
                 obj = np.array([point_of[i] for i in ids], float)
-                views.append(BoardView(name, tuple(ids), np.asarray(xy, float), obj))
+                views.append(BoardView(name, tuple(ids), np.asarray(xy, float), obj,
+                                       position=index if is_video else looked - 1))
             if progress is not None:
                 progress("views", looked, None)
     return views, size, looked

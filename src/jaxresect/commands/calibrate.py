@@ -19,7 +19,12 @@ def register(sub):
                     "intrinsics' standard deviations and covariance and the per-view errors, "
                     "and a figure (corner coverage, per-view errors).")
     p.add_argument("inputs", nargs="+", metavar="IMAGES|VIDEO",
-                   help="image files, a folder or glob of images, or a video")
+                   help="image files, a folder or glob of images, or a video; with --rig, "
+                        "one per camera (rig order)")
+    p.add_argument("--rig", action="store_true",
+                   help="calibrate a rig: each input is one camera's images (a glob, a folder "
+                        "or a video), paired by sorted name (videos: by frame); writes a rig "
+                        "file with every camera's intrinsics and its pose relative to camera 0")
     p.add_argument("--pattern", required=True, metavar="SPEC",
                    help="chessboard:COLSxROWS (inner corners) | charuco:DICT:COLSxROWS[:RATIO]")
     p.add_argument("--square", required=True, type=float, metavar="METRES",
@@ -55,6 +60,9 @@ def _check(args):
     if not (math.isfinite(args.square) and args.square > 0):
         raise ValueError(f"argument '--square': must be a positive length in metres, got "
                          f"{args.square}")
+    if args.rig and not 2 <= len(args.inputs) <= 8:
+        raise ValueError(f"argument '--rig': one input per camera, 2 to 8 cameras; got "
+                         f"{len(args.inputs)}")
     if args.max_views < 3:
         raise ValueError(f"argument '--max-views': at least 3, got {args.max_views}")
     if args.step is not None and args.step < 1:
@@ -87,6 +95,8 @@ def _step(args) -> int:
 
 def run(args) -> int:
     _check(args)
+    if args.rig:
+        return _run_rig(args)
     from .._runtime.progress import progress_bar
     from ..calibration import CalibrationOptions, calibrate
     from ..calibration.figure import plot_calibration
@@ -125,4 +135,41 @@ def run(args) -> int:
     if not args.quiet:
         print(cal.summary())
         print(f"wrote {out} and {fig_path}")
+    return 0
+
+
+def _run_rig(args) -> int:
+    """``--rig``: each camera's views found, paired by position, one joint adjustment."""
+    from .._runtime.progress import progress_bar
+    from ..calibration import CalibrationOptions
+    from ..calibration.rig import calibrate_rig
+    from ..calibration.views import detect_views
+
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))  # noqa: E731
+    found, sizes = [], []
+    for i, src in enumerate(args.inputs):
+        with progress_bar(f"camera {i}: looking for the board",
+                          enabled=not (args.quiet or args.no_progress)) as update:
+            views, size, looked = detect_views(src, args.pattern, args.square,
+                                               step=args.step or 1, progress=update)
+        say(f"camera {i}: board found in {len(views)} of {looked} frames of {src}")
+        if len(views) < 3:
+            raise ValueError(f"{src}: the board {args.pattern} was found in {len(views)} "
+                             f"frames; each camera needs at least 3 views")
+        found.append({v.position: v for v in views})
+        sizes.append(size)
+    positions = sorted(set().union(*found))
+    both = [p for p in positions if sum(p in f for f in found) >= 2]
+    say(f"{len(positions)} views, {len(both)} seen by two cameras or more")
+    obj = [[f[p].object_points if p in f else None for p in positions] for f in found]
+    img = [[f[p].image_points if p in f else None for p in positions] for f in found]
+    names = [next(f[p].name for f in found if p in f) for p in positions]
+    options = CalibrationOptions(fix_aspect=args.fix_aspect, zero_tangent=args.zero_tangent,
+                                 rational=args.rational, reject=args.reject or None,
+                                 blunder=args.blunder or None)
+    cal = calibrate_rig(obj, img, sizes, options=options, view_names=names)
+    out = cal.save(args.out, pattern=args.pattern, square_size=args.square)
+    if not args.quiet:
+        print(cal.summary())
+        print(f"wrote {out}")
     return 0

@@ -3,7 +3,8 @@
 For every frame the unknown is one pose ``(R, t)`` of the structure relative to the rig
 (object -> camera 0, :mod:`jaxresect.rig`); the collinearity equations of every camera that
 sees targets are adjusted together, the cameras' residuals stacked and masked (static shapes,
-one ``vmap``-ed Levenberg-Marquardt over the frames, :mod:`jaxresect._numerics.levenberg_marquardt`).
+one ``vmap``-ed Levenberg-Marquardt over the frames,
+:mod:`jaxresect._numerics.levenberg_marquardt`).
 
 The solve follows the rule of every solve that makes host decisions
 (:mod:`jaxresect._runtime.decisions`, docs/architecture.md):
