@@ -26,5 +26,5 @@ from .storage import read_covariance as read_covariance
 from .storage import write_calibration as write_calibration
 
 __all__ = ["Adjusted", "Calibration", "CalibrationOptions", "INTRINSIC_NAMES", "Model",
-           "RejectedView", "RigCalibration", "adjust", "calibrate", "calibrate_rig", "read_covariance",
-           "write_calibration"]
+           "RejectedView", "RigCalibration", "adjust", "calibrate", "calibrate_rig",
+           "read_covariance", "write_calibration"]

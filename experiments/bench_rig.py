@@ -1,0 +1,170 @@
+"""Several cameras (issue 43): the joint solve and the rig's calibration, measured.
+
+1. **Real photographs**: OpenCV's stereo samples (tests/data/chessboard, left/right 9x6):
+   ``calibrate_rig`` against ``cv2.stereoCalibrate`` (``CALIB_USE_INTRINSIC_GUESS`` from
+   ``cv2.calibrateCamera``) on the same corners: rotation (deg), ``T`` (relative), time.
+2. **A simulated two-camera basin scene** (the demo pontoon, cameras 60, 75 and 90 deg apart,
+   0.3 px noise, OpenCV's projections): per DOF the mean sigma of the joint solve against
+   each single camera's, and the error against the truth.
+3. **Sigma honesty by Monte Carlo**: 400 frames of one pose, each with its own noise
+   (0.5 px): the spread of the joint pose about the truth over its predicted sigma, per DOF
+   of the pose's tangent (rad, m; should be 0.9-1.1).
+4. **Speed**: F frames x N cameras (2 cameras x 600 frames; the hard case 4 cameras x 2,000
+   frames), the joint solve's cold first call (a fresh process, its single-camera starts
+   included) and its warm time, against N single-camera solves of the same frames in the same
+   process (aim: at most 1.5x per camera-frame).
+
+    python experiments/bench_rig.py [--record]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import _machine  # noqa: E402
+
+import jaxresect as jr  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+
+
+def _timed(fn, *a, **k):
+    t0 = time.perf_counter()
+    out = fn(*a, **k)
+    return out, time.perf_counter() - t0
+
+
+def speed(lines, cameras: int, frames: int):
+    from jaxresect.synthetic.rig_scene import rig_scene
+
+    angles = tuple(np.linspace(60.0, 180.0, cameras - 1)) if cameras > 2 else (75.0,)
+    sc = rig_scene(frames, angles=angles, seed=5)
+    res, cold = _timed(jr.resect_rig, sc.rig, sc.targets, sc.image_points)
+    np.asarray(res.t)
+    warm = min(_timed(lambda: np.asarray(jr.resect_rig(sc.rig, sc.targets,
+                                                       sc.image_points).t))[1]
+               for _ in range(3))
+
+    def singles():
+        for c, x in zip(sc.rig.cameras, sc.image_points):
+            np.asarray(jr.resect(c, sc.targets, x).t)
+    single = min(_timed(singles)[1] for _ in range(3))
+    ok = int(np.sum(np.asarray(res.status) == 0))
+    lines.append(f"| {cameras} x {frames} | {cold:.2f} | {warm:.3f} | {single:.3f} | "
+                 f"{warm / single:.2f} | {ok}/{frames} |")
+
+
+def precision(lines):
+    from jaxresect.synthetic.rig_scene import rig_scene
+
+    for angle in (60.0, 75.0, 90.0):
+        sc = rig_scene(300, angles=(angle,), seed=11)
+        joint = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.3)
+        sj = np.asarray(joint.motion().sigmas).mean(0)
+        singles = [np.asarray(jr.resect(c, sc.targets, x, sigma_px=0.3).motion().sigmas)
+                   .mean(0) for c, x in zip(sc.rig.cameras, sc.image_points)]
+        best = min(singles, key=lambda s: s[:3].max())
+        for name, s in (("joint", sj), ("camera 0", singles[0]), ("camera 1", singles[1])):
+            cells = " | ".join(f"{v * (1e3 if k < 3 else 1):.4g}" for k, v in enumerate(s))
+            lines.append(f"| {angle:.0f} | {name} | {cells} |")
+        lines.append(f"| {angle:.0f} | better single / joint, worst translation "
+                     f"{best[:3].max() / sj[:3].max():.2f}x, worst rotation "
+                     f"{best[3:].max() / sj[3:].max():.2f}x | | | | | | |")
+
+
+def honesty(lines):
+    from jaxresect.rotations import so3_log
+    from jaxresect.synthetic.motion import RegularWaves
+    from jaxresect.synthetic.rig_scene import rig_scene
+
+    sc = rig_scene(400, noise_px=0.5, seed=7, motion=RegularWaves(amplitude=(0.0,) * 6))
+    res = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.5)
+    R, t = np.asarray(res.R), np.asarray(res.t)
+    er = np.asarray(so3_log(jnp.asarray(np.einsum("fij,fkj->fik", sc.R, R))))
+    err = np.concatenate([er, sc.t - t], -1)
+    sig = np.sqrt(np.diagonal(np.asarray(res.pose_covariance), axis1=1, axis2=2)).mean(0)
+    ratio = err.std(0) / sig
+    names = ("rot x", "rot y", "rot z", "t x", "t y", "t z")
+    lines.append("| " + " | ".join(names) + " |")
+    lines.append("|" + "---|" * 6)
+    lines.append("| " + " | ".join(f"{r:.3f}" for r in ratio) + " |")
+
+
+def stereo(lines):
+    from jaxresect.calibration import CalibrationOptions, calibrate_rig
+    from jaxresect.calibration.views import detect_views
+
+    d = ROOT / "tests" / "data" / "chessboard"
+    left, size, _ = detect_views(str(d / "left*.jpg"), "chessboard:9x6", 0.025)
+    right, _, _ = detect_views(str(d / "right*.jpg"), "chessboard:9x6", 0.025)
+    obj = [v.object_points.astype(np.float32) for v in left]
+    i0 = [v.image_points.astype(np.float32) for v in left]
+    i1 = [v.image_points.astype(np.float32) for v in right]
+
+    def opencv():
+        _, K0, d0, _, _ = cv2.calibrateCamera(obj, i0, size, None, None)
+        _, K1, d1, _, _ = cv2.calibrateCamera(obj, i1, size, None, None)
+        crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-12)
+        return cv2.stereoCalibrate(obj, i0, i1, K0, d0, K1, d1, size,
+                                   flags=cv2.CALIB_USE_INTRINSIC_GUESS, criteria=crit)
+    (rms, *_, R, T, _, _), t_cv = _timed(opencv)
+    for label, opts in (("no rejection", CalibrationOptions(reject=None, blunder=None)),
+                        ("defaults", CalibrationOptions())):
+        args = ([[v.object_points for v in left], [v.object_points for v in right]],
+                [[v.image_points for v in left], [v.image_points for v in right]],
+                [size, size])
+        cal, cold = _timed(calibrate_rig, *args, options=opts)
+        _, warm = _timed(calibrate_rig, *args, options=opts)
+        Ro, To = np.asarray(cal.rig.R[1]), np.asarray(cal.rig.T[1])
+        ang = np.degrees(np.arccos(np.clip((np.trace(Ro @ R.T) - 1) / 2, -1, 1)))
+        rel = np.linalg.norm(To - T.ravel()) / np.linalg.norm(T)
+        lines.append(f"| {label} | {ang:.2e} | {rel:.2e} | {cal.rms:.4f} / {rms:.4f} | "
+                     f"{float(np.degrees(np.max(cal.rig.rvec_std[1]))):.3f} | "
+                     f"{float(np.max(cal.rig.T_std[1])) * 1e3:.3f} | {cold:.2f} | {warm:.2f} | "
+                     f"{t_cv:.2f} |")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--record", action="store_true")
+    args = ap.parse_args()
+    jr.configure()
+    lines = [f"## {dt.date.today()}, commit {_machine.commit()}", "",
+             f"Machine: {_machine.machine()}", "",
+             "Speed (s; cold = the first call in this process, single-camera starts included; "
+             "ratio = joint warm / N single-camera solves warm, the same frames):", "",
+             "| cameras x frames | joint cold | joint warm | N singles warm | ratio | valid |",
+             "|---|---|---|---|---|---|"]
+    speed(lines, 2, 600)
+    speed(lines, 4, 2000)
+    lines += ["", "Stereo samples, against cv2.stereoCalibrate on the same corners "
+              "(rotation deg, T relative, RMS ours / OpenCV's px, our sigmas, seconds):", "",
+              "| options | rotation | T | RMS | sigma rot (deg) | sigma T (mm) | ours cold | "
+              "ours warm | OpenCV |", "|---|---|---|---|---|---|---|---|---|"]
+    stereo(lines)
+    lines += ["", "Two-camera basin scene, 300 frames, 0.3 px: mean 6DOF sigma (mm, deg):", "",
+              "| angle | solve | " + " | ".join(DOFS) + " |", "|---|---|" + "---|" * 6]
+    precision(lines)
+    lines += ["", "Monte Carlo, 400 frames of one pose, 0.5 px: spread / predicted sigma:", ""]
+    honesty(lines)
+    text = "\n".join(lines) + "\n\n"
+    print(text)
+    if args.record:
+        _machine.append_record(ROOT / "experiments" / "results" / "rig.md",
+                               "Several cameras: joint solve and rig calibration", text)
+
+
+if __name__ == "__main__":
+    main()
