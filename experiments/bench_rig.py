@@ -33,7 +33,6 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import _machine  # noqa: E402
-
 import jaxresect as jr  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
