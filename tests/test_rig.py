@@ -194,3 +194,44 @@ def test_rig_file_errors_name_the_file_and_field(tmp_path, scene):
     cut.write_text(text)
     with pytest.raises(ValueError, match=r"cut\.yml: missing field 'T_1'"):
         jr.Rig.load(cut)
+
+
+def _write_inputs(tmp_path, sc):
+    ids = [f"t{k}" for k in range(len(sc.targets))]
+    (tmp_path / "targets.csv").write_text("id,X,Y,Z\n" + "".join(
+        f"{i},{float(x)!r},{float(y)!r},{float(z)!r}\n" for i, (x, y, z) in zip(ids, sc.targets)))
+    files = []
+    for c, xy in enumerate(sc.image_points):
+        rows = ["frame,id,x,y"]
+        for f in range(xy.shape[0]):
+            rows += [f"{f},{ids[k]},{float(xy[f, k, 0])!r},{float(xy[f, k, 1])!r}"
+                     for k in range(xy.shape[1]) if np.isfinite(xy[f, k, 0])]
+        path = tmp_path / f"obs_{c}.csv"
+        path.write_text("\n".join(rows) + "\n")
+        files.append(str(path))
+    return str(tmp_path / "targets.csv"), files, str(sc.rig.save(tmp_path / "rig.yml"))
+
+
+def test_resect_command_with_a_rig(tmp_path, scene, capsys):
+    from jaxresect import io
+    from jaxresect.cli import main
+
+    targets, files, rig = _write_inputs(tmp_path, scene)
+    out = tmp_path / "poses.csv"
+    rc = main(["resect", "--rig", rig, "--targets", targets, "--observations", *files,
+               "--out", str(out), "--no-progress"])
+    text = capsys.readouterr()
+    assert rc == 0, text.err
+    assert "40 valid (100.0 %), median RMS camera 0" in text.out
+    table = io.read_table(out)
+    lib = jr.resect_rig(scene.rig, scene.targets, scene.image_points).motion()
+    np.testing.assert_allclose(table["heave"], np.asarray(lib.values[:, 2]), atol=1e-9)
+    assert np.all(table["n_points_0"] == 14)
+    for argv, message in (
+            (["--observations", files[0]], "argument --observations: 1 files for a rig of 2"),
+            (["--observations", *files, "--smooth"], "argument --smooth: not with --rig yet"),
+            (["--observations", *files, "--camera", rig], "argument --camera: give --camera")):
+        rc = main(["resect", "--rig", rig, "--targets", targets, "--out",
+                   str(tmp_path / "x.csv"), *argv])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and message in err[-1], err

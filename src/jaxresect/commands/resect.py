@@ -19,11 +19,15 @@ def register(sub):
                     "pose, surge/sway/heave (m), roll/pitch/yaw (deg) relative to a reference "
                     "frame, with standard deviations.  Frames with too few visible targets get "
                     "a non-zero status and empty numbers.")
-    p.add_argument("--camera", required=True, metavar="CAMERA",
+    p.add_argument("--camera", metavar="CAMERA",
                    help="camera file (.json, or OpenCV .yml/.yaml/.xml)")
+    p.add_argument("--rig", metavar="RIG.yml",
+                   help="instead of --camera: a rig file (jaxresect calibrate --rig); then one "
+                        "--observations file per camera, rig order, paired by frame number, "
+                        "and one joint adjustment per frame (docs/rig.md)")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
-    p.add_argument("--observations", required=True, metavar="OBS.csv",
-                   help="observations frame,id,x,y[,time,...]")
+    p.add_argument("--observations", required=True, nargs="+", metavar="OBS.csv",
+                   help="observations frame,id,x,y[,time,...] (with --rig: one per camera)")
     p.add_argument("--out", required=True, metavar="POSES.csv", help="motion table to write")
     add_solver_arguments(p)
     p.add_argument("--smooth", nargs="?", const="auto", default="none",
@@ -158,6 +162,14 @@ def run(args) -> int:
 
     check_output(args.out, args.force)      # as typed: a trailing "/" is refused
     out = Path(args.out)
+    if (args.camera is None) == (args.rig is None):
+        raise ValueError("argument --camera: give --camera (one camera) or --rig (several)")
+    if args.rig is not None:
+        return _run_rig(args, out)
+    if len(args.observations) != 1:
+        raise ValueError(f"argument --observations: one file with --camera, got "
+                         f"{len(args.observations)} (several cameras need --rig)")
+    args.observations = args.observations[0]
     options = solve_options(args)
     camera = jr.Camera.load(args.camera)
     check_camera(camera, args.camera)
@@ -202,6 +214,72 @@ def run(args) -> int:
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS "
           f"{np.nanmedian(np.asarray(res.rms_px)[valid]) if valid.any() else float('nan'):.3f} px")
+    if (~valid).any():
+        codes, counts = np.unique(status[~valid], return_counts=True)
+        print("  invalid frames: " + ", ".join(
+            f"{n} x {jr.Status(int(c)).name.lower()}" for c, n in zip(codes, counts)))
+    return 0
+
+
+def _run_rig(args, out: Path) -> int:
+    """``--rig``: each camera's observations, paired by frame number, one joint adjustment
+    per frame (:func:`jaxresect.resect_rig`)."""
+    import numpy as np
+
+    import jaxresect as jr
+    from jaxresect import io
+
+    from .._runtime.numbers import option_fps
+    from .._runtime.validate import check_camera
+
+    for flag, value, default in (("--smooth", args.smooth, "none"),
+                                 ("--readout", args.readout, None),
+                                 ("--interior", args.interior, "fixed"),
+                                 ("--fix", args.fix, ""), ("--robust", args.robust, None)):
+        if value != default:
+            raise ValueError(f"argument {flag}: not with --rig yet (the joint solve adjusts "
+                             f"the six exterior parameters by least squares)")
+    option_fps("--fps", args.fps)
+    origin = parse_origin(args.origin)
+    rig = jr.Rig.load(args.rig)
+    for i, cam in enumerate(rig.cameras):
+        check_camera(cam, f"{args.rig} (camera {i})")
+    if len(args.observations) != rig.n:
+        raise ValueError(f"argument --observations: {len(args.observations)} files for a rig "
+                         f"of {rig.n} cameras (one per camera, rig order)")
+    ids, X, _ = io.read_surveyed_targets(args.targets)
+    obs = [io.read_observations(p, ids=ids, targets_path=args.targets)
+           for p in args.observations]
+    frames = np.unique(np.concatenate([o.frames for o in obs]))
+    pixels = []
+    for o in obs:
+        xy = np.full((len(frames), len(ids), 2), np.nan)
+        xy[np.searchsorted(frames, o.frames)] = o.xy
+        pixels.append(xy)
+    times = next((o for o in obs if o.time is not None), None)
+    if times is not None:
+        t = np.full(len(frames), np.nan)
+        t[np.searchsorted(frames, times.frames)] = times.time
+    else:
+        t = frames / (args.fps or io.DEFAULT_FPS)
+    res = jr.resect_rig(rig, X, pixels, sigma_px=args.sigma_px)
+    reference = None
+    if args.reference is not None:
+        hit = np.nonzero(frames == args.reference)[0]
+        if hit.size == 0:
+            raise ValueError(f"argument --reference: frame {args.reference} is in none of the "
+                             f"observations files")
+        reference = int(hit[0])
+    motion = res.motion(reference=reference, origin=origin)
+    io.write_table(out, {"frame": frames, "time": t, **res.columns(motion)})
+    status = np.asarray(res.status)
+    valid = status == 0
+    rms = np.asarray(res.camera_rms_px)
+    per = ", ".join(f"camera {i} {np.nanmedian(rms[valid, i]):.3f} px"
+                    if np.any(np.isfinite(rms[valid, i])) else f"camera {i} -"
+                    for i in range(rig.n))
+    print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
+          f"({100 * valid.mean():.1f} %), median RMS {per}")
     if (~valid).any():
         codes, counts = np.unique(status[~valid], return_counts=True)
         print("  invalid frames: " + ", ".join(
