@@ -72,13 +72,14 @@ def test_sigmas_are_honest_by_monte_carlo():
 def test_a_frame_one_camera_sees_alone_is_that_cameras_resection(scene):
     x1 = scene.image_points[1].copy()
     x1[5] = np.nan
-    res = jr.resect_rig(scene.rig, scene.targets, (scene.image_points[0], x1), options=TIGHT)
-    one = jr.resect(scene.rig.cameras[0], scene.targets, scene.image_points[0][5],
-                    options=TIGHT)
-    np.testing.assert_allclose(np.asarray(res.R[5]), np.asarray(one.R[0]), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(res.t[5]), np.asarray(one.t[0]), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(res.pose_covariance[5]),
-                               np.asarray(one.pose_covariance[0]), rtol=1e-6, atol=1e-16)
+    res = jr.resect_rig(scene.rig, scene.targets, (scene.image_points[0], x1))
+    one = jr.resect(scene.rig.cameras[0], scene.targets, scene.image_points[0][5])
+    # the joint adjustment starts at camera 0's minimum and stays there (3e-12 measured)
+    np.testing.assert_allclose(np.asarray(res.R[5]), np.asarray(one.R[0]), atol=3e-11)
+    np.testing.assert_allclose(np.asarray(res.t[5]), np.asarray(one.t[0]), atol=3e-11)
+    cov = np.asarray(one.pose_covariance[0])
+    np.testing.assert_allclose(np.asarray(res.pose_covariance[5]), cov,
+                               atol=4e-12 * np.abs(cov).max())
     assert int(res.camera_points[5, 1]) == 0 and np.isnan(float(res.camera_rms_px[5, 1]))
 
 
@@ -95,14 +96,14 @@ def test_a_frame_no_camera_resects_alone_is_solved_from_both(scene):
     assert np.abs(z).max() < 4.5
 
 
-def test_a_frame_with_three_targets_in_all_is_too_few():
-    sc = rig_scene(3, seed=2)
-    x0, x1 = (v.copy() for v in sc.image_points)
-    x0[1], x1[1] = np.nan, np.nan
-    x0[1, :2] = sc.image_points[0][1, :2]
-    x1[1, 5] = sc.image_points[1][1, 5]
-    res = jr.resect_rig(sc.rig, sc.targets, (x0, x1))
-    assert list(np.asarray(res.status)) == [0, int(jr.Status.TOO_FEW_POINTS), 0]
+def test_a_frame_with_three_targets_in_all_is_too_few(scene):
+    x0, x1 = (v.copy() for v in scene.image_points)
+    seen1 = np.nonzero(np.isfinite(x1[1, :, 0]))[0]
+    x0[1, 2:], x1[1] = np.nan, np.nan
+    x1[1, seen1[0]] = scene.image_points[1][1, seen1[0]]
+    status = np.asarray(jr.resect_rig(scene.rig, scene.targets, (x0, x1)).status)
+    assert status[1] == int(jr.Status.TOO_FEW_POINTS)
+    assert np.all(np.delete(status, 1) == 0)
 
 
 @pytest.mark.slow

@@ -430,5 +430,17 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
     plan = _Plan(float(opts.tol), int(opts.max_steps), tests, opts)
     F = vis.shape[0]
     minimum = decide(plan.decide, JointMinimum.like(F), views_, cams)
+    # the report over a padded batch (frames no camera sees): one program per bucket of
+    # lengths, not one per video length
+    pad = _bucket(F) - F
+    if pad:
+        grow = lambda a: jnp.concatenate(  # noqa: E731
+            [a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
+        views_, minimum = jax.tree.map(grow, (views_, minimum))
+        minimum = eqx.tree_at(lambda m: m.status, minimum,
+                              minimum.status.at[F:].set(int(Status.TOO_FEW_POINTS)))
+        minimum = eqx.tree_at(lambda m: m.R, minimum,
+                              minimum.R.at[F:].set(jnp.eye(3, dtype=minimum.R.dtype)))
     out = _report_batch(tests, cams, views_, minimum)
-    return RigResection(**{f: getattr(out, f) for f in Report.__dataclass_fields__}, rig=rig)
+    return RigResection(**{f: getattr(out, f)[:F] for f in Report.__dataclass_fields__},
+                        rig=rig)
