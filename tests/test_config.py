@@ -129,3 +129,17 @@ def test_compile_options_reach_top_level_programs_only_and_fall_back(monkeypatch
     k = _compile.jit(fn)
     np.testing.assert_array_equal(k(x), ref(x))
     assert k._top is k._nested
+
+
+def test_kept_programs_are_keyed_by_the_whole_package_source():
+    """A changed solver anywhere in the package never reuses a program kept on disk (the key
+    once hashed only ``_runtime/``: a changed ``smoothing/learning.py`` ran its old program)."""
+    from pathlib import Path
+
+    from jaxresect._runtime import exported
+
+    root = Path(exported.__file__).parent.parent
+    files = {p.relative_to(root).as_posix() for p in exported.source_files()}
+    assert {"smoothing/learning.py", "resection/adjustment.py", "rig.py",
+            "_runtime/exported.py"} <= files
+    assert len(files) == len(list(root.rglob("*.py")))

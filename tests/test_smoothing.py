@@ -593,3 +593,40 @@ def test_windows_agree_with_one_window(waves, smoothed):
     with pytest.raises(ValueError, match="argument 'learn'"):
         jr.smooth(CAM, X, uv, fps=FPS, init=res, options=jr.SmoothOptions(chunk_frames=128,
                                                                           learn="evidence"))
+
+
+def _quiet_record(F, amplitude, seed=0):
+    """Eight targets 5 m away, 0.3 px noise, a motion of ``amplitude`` (m and rad) in every
+    DOF: a short or quiet record whose learned prior collapses towards zero in some DOF."""
+    cam = jr.Camera(1000.0, 1000.0, 640.0, 360.0, width=1280, height=720)
+    X = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.3], [0.5, 0.5, 0.6],
+                  [0.2, 0.8, 0.1], [0.8, 0.2, 0.4], [0.4, 0.1, 0.2]], float)
+    rng = np.random.default_rng(seed)
+    t = np.arange(F) / 30
+    x = np.zeros((F, 8, 2))
+    for f in range(F):
+        rv = np.array([0.1, -0.2, 0.05]) + amplitude * np.sin(2 * np.pi * t[f] / 2 + np.arange(3))
+        tv = np.array([-0.5, -0.4, 5.0]) + amplitude * np.cos(2 * np.pi * t[f] / 2.5 +
+                                                             np.arange(3))
+        x[f] = cv2.projectPoints(X, rv, tv, np.asarray(cam.K), None)[0].reshape(-1, 2) + \
+            rng.normal(0, 0.3, (8, 2))
+    return cam, X, x
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("F, amplitude", [(5, 1e-3), (12, 1e-2), (40, 1e-1)])
+def test_gradients_on_short_and_quiet_records_are_finite_and_right(F, amplitude):
+    """No NaN where the forward is finite (issue 44): the learned sigma that collapsed to
+    1e-18 is held at its floor (smoothing.learning.FLOOR_RATIO) and differentiated there;
+    the gradient of the last frame's heave against central differences (8.5e-4 relative
+    measured at F = 5, 1.6e-5 at F = 12)."""
+    cam, X, x = _quiet_record(F, amplitude)
+
+    def heave(Xj):
+        return jr.smooth(cam, Xj, x, fps=30).motion().values[-1, 2]
+
+    g = jax.grad(heave)(jnp.asarray(X))
+    assert bool(jnp.all(jnp.isfinite(g)))
+    h = 1e-6
+    fd = (heave(jnp.asarray(X).at[3, 2].add(h)) - heave(jnp.asarray(X).at[3, 2].add(-h))) / (2 * h)
+    assert float(g[3, 2]) == pytest.approx(float(fd), rel=3e-3)

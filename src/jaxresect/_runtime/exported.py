@@ -77,12 +77,17 @@ def _source_hash() -> str:
         h = hashlib.sha256()
         for lib in (jax, jaxlib, equinox, lineax, optimistix):
             h.update(f"{lib.__name__}={getattr(lib, '__version__', '?')};".encode())
-        root = Path(__file__).parent
-        for path in sorted(root.rglob("*.py")):
+        root = Path(__file__).parent.parent
+        for path in source_files():
             h.update(str(path.relative_to(root)).encode())
             h.update(path.read_bytes())
         _source.append(h.hexdigest())
     return _source[0]
+
+
+def source_files() -> list[Path]:
+    """Every module of the package (what a kept program's key hashes)."""
+    return sorted(Path(__file__).parent.parent.rglob("*.py"))
 
 
 def _static_repr(x) -> str:

@@ -267,11 +267,40 @@ def _pack(prior: AbstractPrior):
     return {n: jnp.log(getattr(prior, n)) for n in prior.free}
 
 
-def _unpack(prior: AbstractPrior, u):
+def _unpack(prior: AbstractPrior, u, lo: dict | None = None):
+    """The prior with its free parameters ``exp(u)``, each logarithm within ``[lo, 40]``
+    (``lo``: :func:`_floors`; default -40)."""
     out = prior
     for n, v in u.items():
-        out = eqx.tree_at(lambda p, n=n: getattr(p, n), out, jnp.exp(jnp.clip(v, -40.0, 40.0)),
-                          is_leaf=lambda x: x is None)
+        low = -40.0 if lo is None else lo.get(n, -40.0)
+        out = eqx.tree_at(lambda p, n=n: getattr(p, n), out,
+                          jnp.exp(jnp.clip(v, low, 40.0)), is_leaf=lambda x: x is None)
+    return out
+
+
+FLOOR_RATIO = 1e6
+"""A learned noise level ``sigma`` is at least the one whose one-frame process variance of a
+DOF's position is ``1 / FLOOR_RATIO`` of that DOF's measurement variance: a prior a thousand
+times stiffer than the data in standard deviation, already a rigid constraint for the
+answer.  Below it the MAP solve's Hessian is so ill-conditioned (1e10 and more between the
+prior's blocks and the measurements') that its derivative is rounding (NaN at 1e-18: a
+quiet or short record's learned sigma collapses towards zero); a parameter at this bound
+gets the derivative of the bound (:func:`learned`)."""
+
+
+def _floors(prior: AbstractPrior, R, dt) -> dict:
+    """The logarithms' lower bounds of the free noise levels (``sigma``) of a complete
+    ``prior`` (:data:`FLOOR_RATIO`; differentiable in ``R``)."""
+    out = {}
+    if "sigma" not in prior.free:
+        return out
+    shape = prior.parameter_shape("sigma")
+    unit = eqx.tree_at(lambda p: p.sigma, prior, jnp.ones(shape), is_leaf=lambda x: x is None)
+    _, Q, _ = unit.per_dof(jnp.asarray(dt, float))
+    q = Q[..., 0, 0]
+    r = jnp.clip(jnp.diagonal(jnp.asarray(R, float)), 1e-300, None)
+    low = 0.5 * jnp.log(r / (FLOOR_RATIO * jnp.clip(q, 1e-300, None)))
+    out["sigma"] = jnp.clip(jnp.broadcast_to(low, shape), -40.0, 40.0)
     return out
 
 
@@ -281,27 +310,45 @@ def _unpack(prior: AbstractPrior, u):
 @_compile.filter_jit
 def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_steps,
                  polish: bool):
+    lo = _floors(prior, R, dt)
+
     def fn(u, _):
-        return whittle(_unpack(prior, u), spec, R, dt)
+        return whittle(_unpack(prior, u, lo), spec, R, dt)
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
-    sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    u = _polished(lambda v: fn(v, None), sol.value) if polish else sol.value
+    start = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in _pack(prior).items()}
+    sol = optx.minimise(fn, solver, start, max_steps=max_steps, throw=False)
+    # a parameter below its bound is at it (the objective is flat there)
+    u = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in sol.value.items()}
+    if polish:
+        u = _polished(lambda v: fn(v, None), u, _active(u, lo))
     return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
 
 
-def _polished(objective, u, steps: int = 3):
+def _active(u: dict, lo: dict) -> dict:
+    """Per free parameter, where its logarithm is at its bound (:func:`_floors`)."""
+    return {n: (v <= lo[n] + 1e-9) if n in lo else jnp.zeros(jnp.shape(v), bool)
+            for n, v in u.items()}
+
+
+def _polished(objective, u, active, steps: int = 3):
     """``u`` after a few Newton steps with the exact Hessian, each kept where it shrinks the
     gradient: BFGS stops where the objective's change reaches its tolerance (the objective is
     flat there to rounding, the optimum known to ~1e-8), Newton where the gradient reaches
     rounding, so the learned prior is the optimum to rounding (the implicit function theorem's
     derivative is then exact, and the same whatever rounding its inputs came with)."""
     flat, unravel = ravel_pytree(u)
+    held, _ = ravel_pytree(active)        # at a bound: held there
     f = lambda v: objective(unravel(v))  # noqa: E731
-    grad = jax.grad(f)
+
+    def grad(v):
+        return jnp.where(held, 0.0, jax.grad(f)(v))
+
     g = grad(flat)
     for _ in range(steps):
-        L, ok = _la.cholesky(jax.hessian(f)(flat), loop=True)
+        H = jax.hessian(f)(flat)
+        H = jnp.where(held[:, None] | held[None, :], jnp.diag(held.astype(H.dtype)), H)
+        L, ok = _la.cholesky(H, loop=True)
         new = flat - _la.cho_solve(jnp.where(ok, L, jnp.eye(L.shape[0])), g, loop=True)
         g_new = grad(new)
         better = ok & jnp.all(jnp.isfinite(new)) & (jnp.sum(g_new ** 2) < jnp.sum(g ** 2))
@@ -312,17 +359,17 @@ def _polished(objective, u, steps: int = 3):
 
 @_exported.kept_filtered("smoothing.learning._fit_evidence")
 @_compile.filter_jit
-def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps):
+def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps, lo):
     n = jnp.maximum(jnp.sum(used), 1)
 
     def fn(u, _):
-        A, Q, P0, C = _unpack(prior, u).state_space(dt)
+        A, Q, P0, C = _unpack(prior, u, lo).state_space(dt)
         return -kal.loglik(kal.Model(A=A, Q=Q, P0=P0, C=C), L, nu, used) / n
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    return sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, \
-        fn(sol.value, None)
+    u = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in sol.value.items()}
+    return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
 
 
 class Fitted(eqx.Module):
@@ -394,7 +441,7 @@ def fit(prior: AbstractPrior, y, valid, R, dt: float, *, method: str = "whittle"
         L, nu, used = whitened
         used = jnp.asarray(measured) if used is None else used
         u, n2, ok, obj = _fit_evidence(fitted, L, nu, used, dt if steps is None else steps,
-                                       tol, tol, max_steps)
+                                       tol, tol, max_steps, _floors(fitted, jnp.asarray(R), dt))
         n, ok, obj = n + int(n2), bool(ok), float(obj)
     return Fitted(u={k: np.asarray(v) for k, v in u.items()}, steps=np.int32(n),
                   converged=np.bool_(ok), objective=np.float64(obj))
@@ -420,10 +467,17 @@ def learned(prior: AbstractPrior, fitted: Fitted, y, valid, R, dt: float, *, met
 
     # everything the optimum depends on passes through ``theta`` (a custom_jvp's rule must not
     # close over traced values)
+    # a parameter at its bound (:func:`_floors`) moves with the bound: its stationarity
+    # condition is ``u - lo = 0``, the others' the objective's gradient
     def gradient(uu, theta):
         yy, RR, vv, pp = theta
+        lo = _floors(_unpack(pp, unravel(jax.lax.stop_gradient(uu))), RR, dt)
+        full = {n: lo.get(n, jnp.full(jnp.shape(v), -40.0)) for n, v in fitted.u.items()}
+        low, _ = ravel_pytree(full)
         spec = periodogram(yy, vv, pp.differences)
-        return jax.grad(lambda v: whittle(_unpack(pp, unravel(v)), spec, RR, dt))(uu)
+        g = jax.grad(lambda v: whittle(_unpack(pp, unravel(v), lo), spec, RR, dt))(uu)
+        held = jax.lax.stop_gradient(uu) <= jax.lax.stop_gradient(low) + 1e-9
+        return jnp.where(held, uu - low, g)
 
     return _unpack(prior, unravel(at_minimum(gradient, None, u, (yg, R, vg, prior))))
 
