@@ -9,7 +9,9 @@
 3. **Sigma honesty by Monte Carlo**: 400 frames of one pose, each with its own noise
    (0.5 px): the spread of the joint pose about the truth over its predicted sigma, per DOF
    of the pose's tangent (rad, m; should be 0.9-1.1).
-4. **Speed**: F frames x N cameras (2 cameras x 600 frames; the hard case 4 cameras x 2,000
+4. **The rig from the video**: ``jr.estimate_rig`` on 12 simulated records against the
+   simulator's rig, each extrinsic's error over its own sigma.
+5. **Speed**: F frames x N cameras (2 cameras x 600 frames; the hard case 4 cameras x 2,000
    frames), the joint solve's cold first call (a fresh process, its single-camera starts
    included) and its warm time, against N single-camera solves of the same frames in the same
    process (aim: at most 1.5x per camera-frame).
@@ -135,6 +137,32 @@ def stereo(lines):
                      f"{t_cv:.2f} |")
 
 
+def video_rig(lines, seeds: int = 12):
+    """The rig from the video on ``seeds`` simulated 300-frame records: each extrinsic's error
+    over its own sigma (the spread of that ratio should be about 1), and the time."""
+    from jaxresect.rotations import so3_log
+    from jaxresect.synthetic.rig_scene import rig_scene
+
+    z, times = [], []
+    for seed in range(seeds):
+        sc = rig_scene(300, angles=(75.0,), seed=100 + seed)
+        est, t = _timed(jr.estimate_rig, sc.rig.cameras, sc.targets, sc.image_points)
+        times.append(t)
+        Rt, Re = np.asarray(sc.rig.R[1]), np.asarray(est.rig.R[1])
+        er = np.asarray(so3_log(jnp.asarray(Rt @ Re.T)))
+        eT = np.asarray(est.rig.T[1]) - np.asarray(sc.rig.T[1])
+        z.append(np.r_[er / np.asarray(est.rig.rvec_std[1]), eT / np.asarray(est.rig.T_std[1])])
+    z = np.asarray(z)
+    lines.append("| | rot x | rot y | rot z | T x | T y | T z |")
+    lines.append("|---|---|---|---|---|---|---|")
+    lines.append("| RMS of error / sigma | " + " | ".join(f"{v:.2f}" for v in
+                                                       np.sqrt(np.mean(z ** 2, 0))) + " |")
+    lines.append("| largest abs | " + " | ".join(f"{v:.2f}" for v in np.abs(z).max(0)) + " |")
+    lines.append("")
+    lines.append(f"Time: first {times[0]:.1f} s (compiles), later median "
+                 f"{float(np.median(times[1:])):.2f} s per 300-frame record (100 frames used).")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", action="store_true")
@@ -158,6 +186,9 @@ def main():
     precision(lines)
     lines += ["", "Monte Carlo, 400 frames of one pose, 0.5 px: spread / predicted sigma:", ""]
     honesty(lines)
+    lines += ["", "The rig from the video (jr.estimate_rig), 12 simulated records of 300 frames "
+              "(0.3 px, 75 deg), against the simulator's rig:", ""]
+    video_rig(lines)
     text = "\n".join(lines) + "\n\n"
     print(text)
     if args.record:

@@ -231,8 +231,49 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
     for argv, message in (
             (["--observations", files[0]], "argument --observations: 1 files for a rig of 2"),
             (["--observations", *files, "--smooth"], "argument --smooth: not with --rig yet"),
-            (["--observations", *files, "--camera", rig], "argument --camera: give --camera")):
+            (["--observations", *files, "--camera", rig], "argument --camera: give --camera"),
+            (["--observations", *files, "--save-rig", str(tmp_path / "r.yml")],
+             "argument --save-rig: only with --rig-from-video")):
         rc = main(["resect", "--rig", rig, "--targets", targets, "--out",
                    str(tmp_path / "x.csv"), *argv])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and message in err[-1], err
+
+
+@pytest.mark.slow
+def test_the_rig_from_the_video_against_the_truth():
+    """jr.estimate_rig on a 300-frame record: every extrinsic within 3.5 of its sigma of the
+    simulator's rig, sigma0 at the pixel noise, and the joint solve with the estimated rig
+    within the poses' sigmas of the one with the true rig."""
+    sc = rig_scene(300, angles=(75.0,), seed=4)
+    est = jr.estimate_rig(sc.rig.cameras, sc.targets, sc.image_points)
+    Rt, Re = np.asarray(sc.rig.R[1]), np.asarray(est.rig.R[1])
+    e_rot = np.asarray(so3_log(jnp.asarray(Rt @ Re.T)))
+    assert np.all(np.abs(e_rot) < 3.5 * np.asarray(est.rig.rvec_std[1]))
+    e_T = np.asarray(est.rig.T[1]) - np.asarray(sc.rig.T[1])
+    assert np.all(np.abs(e_T) < 3.5 * np.asarray(est.rig.T_std[1]))
+    assert 0.27 < est.sigma0 < 0.33
+    assert len(est.frames) == 100
+    a = jr.resect_rig(est.rig, sc.targets, sc.image_points)
+    b = jr.resect_rig(sc.rig, sc.targets, sc.image_points)
+    d = _tangent_error(np.asarray(a.R), np.asarray(a.t), np.asarray(b.R), np.asarray(b.t))
+    assert np.all(np.abs(d) < 3.0 * _sigmas(b))
+
+
+@pytest.mark.slow
+def test_resect_command_with_the_rig_from_the_video(tmp_path, capsys):
+    from jaxresect import io
+    from jaxresect.cli import main
+
+    sc = rig_scene(120, seed=6)
+    targets, files, _ = _write_inputs(tmp_path, sc)
+    cams = [str(c.save(tmp_path / f"cam{i}.yml")) for i, c in enumerate(sc.rig.cameras)]
+    out, saved = tmp_path / "poses.csv", tmp_path / "estimated.yml"
+    rc = main(["resect", "--rig-from-video", *cams, "--targets", targets, "--observations",
+               *files, "--out", str(out), "--save-rig", str(saved), "--no-progress"])
+    text = capsys.readouterr()
+    assert rc == 0, text.err
+    assert "rig from the video (100 frames" in text.out
+    rig = jr.Rig.load(saved)
+    assert np.abs(np.asarray(rig.T[1]) - np.asarray(sc.rig.T[1])).max() < 5e-3
+    assert np.all(io.read_table(out)["status"] == 0)

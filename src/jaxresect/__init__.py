@@ -41,6 +41,7 @@ _NAMES = {
     "Rig": "rig",
     "RigResection": "resection.joint_result",
     "resect_rig": "resection.joint",
+    "estimate_rig": "calibration.video_rig",
     "Smoothed": "smoothing",
     "SmoothOptions": "smoothing",
     "smooth": "smoothing",

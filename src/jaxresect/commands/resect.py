@@ -25,6 +25,12 @@ def register(sub):
                    help="instead of --camera: a rig file (jaxresect calibrate --rig); then one "
                         "--observations file per camera, rig order, paired by frame number, "
                         "and one joint adjustment per frame (docs/rig.md)")
+    p.add_argument("--rig-from-video", nargs="+", metavar="CAMERA",
+                   help="instead of --rig: the cameras' files (rig order), their poses "
+                        "relative to camera 0 estimated from the observations themselves "
+                        "(docs/rig.md); --save-rig writes the rig")
+    p.add_argument("--save-rig", metavar="RIG.yml",
+                   help="with --rig-from-video: write the estimated rig file")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
     p.add_argument("--observations", required=True, nargs="+", metavar="OBS.csv",
                    help="observations frame,id,x,y[,time,...] (with --rig: one per camera)")
@@ -162,9 +168,20 @@ def run(args) -> int:
 
     check_output(args.out, args.force)      # as typed: a trailing "/" is refused
     out = Path(args.out)
-    if (args.camera is None) == (args.rig is None):
-        raise ValueError("argument --camera: give --camera (one camera) or --rig (several)")
-    if args.rig is not None:
+    given = [f for f, v in (("--camera", args.camera), ("--rig", args.rig),
+                            ("--rig-from-video", args.rig_from_video)) if v is not None]
+    if len(given) != 1:
+        raise ValueError("argument --camera: give --camera (one camera), --rig or "
+                         "--rig-from-video (several)" + (f", not {' and '.join(given)}"
+                                                         if given else ""))
+    if args.save_rig is not None:
+        if args.rig_from_video is None:
+            raise ValueError("argument --save-rig: only with --rig-from-video")
+        if Path(args.save_rig).suffix.lower() not in (".yml", ".yaml", ".xml"):
+            raise ValueError(f"argument --save-rig: {args.save_rig}: expected a .yml, .yaml "
+                             f"or .xml file")
+        check_output(args.save_rig, args.force)
+    if args.camera is None:
         return _run_rig(args, out)
     if len(args.observations) != 1:
         raise ValueError(f"argument --observations: one file with --camera, got "
@@ -241,12 +258,21 @@ def _run_rig(args, out: Path) -> int:
                              f"the six exterior parameters by least squares)")
     option_fps("--fps", args.fps)
     origin = parse_origin(args.origin)
-    rig = jr.Rig.load(args.rig)
-    for i, cam in enumerate(rig.cameras):
-        check_camera(cam, f"{args.rig} (camera {i})")
-    if len(args.observations) != rig.n:
+    if args.rig is not None:
+        rig = jr.Rig.load(args.rig)
+        cameras = rig.cameras
+        for i, cam in enumerate(cameras):
+            check_camera(cam, f"{args.rig} (camera {i})")
+    else:
+        if not 2 <= len(args.rig_from_video) <= 8:
+            raise ValueError(f"argument --rig-from-video: 2 to 8 camera files, got "
+                             f"{len(args.rig_from_video)}")
+        cameras = [jr.Camera.load(p) for p in args.rig_from_video]
+        for p, cam in zip(args.rig_from_video, cameras):
+            check_camera(cam, p)
+    if len(args.observations) != len(cameras):
         raise ValueError(f"argument --observations: {len(args.observations)} files for a rig "
-                         f"of {rig.n} cameras (one per camera, rig order)")
+                         f"of {len(cameras)} cameras (one per camera, rig order)")
     ids, X, _ = io.read_surveyed_targets(args.targets)
     obs = [io.read_observations(p, ids=ids, targets_path=args.targets)
            for p in args.observations]
@@ -262,6 +288,17 @@ def _run_rig(args, out: Path) -> int:
         t[np.searchsorted(frames, times.frames)] = times.time
     else:
         t = frames / (args.fps or io.DEFAULT_FPS)
+    if args.rig is None:
+        est = jr.estimate_rig(cameras, X, pixels)
+        rig = est.rig
+        for i in range(1, rig.n):
+            T, s = np.asarray(rig.T[i]), np.asarray(rig.T_std[i])
+            print(f"rig from the video ({len(est.frames)} frames, sigma0 {est.sigma0:.3f} "
+                  f"px): camera {i} T = {np.array2string(T, precision=4)} m +- "
+                  f"{np.array2string(s, precision=2)}, rotation +- "
+                  f"{np.degrees(np.linalg.norm(np.asarray(rig.rvec_std[i]))):.3g} deg")
+        if args.save_rig is not None:
+            print(f"wrote {rig.save(args.save_rig)}")
     res = jr.resect_rig(rig, X, pixels, sigma_px=args.sigma_px)
     reference = None
     if args.reference is not None:
