@@ -11,8 +11,9 @@ The solve follows the rule of every solve that makes host decisions
 
 1. **the decision step** (:meth:`_Plan.decide`, NumPy): each camera's own whole-video
    resection (:func:`jaxresect.resect`: its closed-form starts and search) gives, through the
-   rig's extrinsics, one start per camera per frame; the joint adjustment runs from each and
-   keeps the lowest objective; a frame that no camera can resect alone (three targets in one,
+   rig's extrinsics, one start per camera per frame; the joint adjustment runs from the
+   camera that sees most, then from each other camera's start that lies outside the basin
+   already found (a degree, a percent of the range), and keeps the lowest objective; a frame that no camera can resect alone (three targets in one,
    two in the other) starts from its nearest solved neighbour.  The outcome is a
    :class:`JointMinimum` (the pose, the status, the evaluations spent);
 2. **the report** (:func:`_k_report`, pure JAX) at that minimum: the pose with the implicit
@@ -327,10 +328,17 @@ class _Plan:
                        steps=np.zeros(F, np.int32), objective=np.full(F, np.inf))
         spent, tried = np.zeros(F, np.int32), np.zeros(F, np.int32)
         for R0, t0, ok, _ in starts:
-            got = self._refine(cams, views, R0, t0, ok)
-            spent += np.where(ok, got.steps, 0)
-            tried += ok
-            best = _take(best, got, ok)
+            # a start in the basin of the minimum already found ends there: refined only
+            # where none is found yet or where it is far (a degree, a percent of the range)
+            found = best.status == Status.OK
+            cos = (np.einsum("fij,fij->f", R0, best.R) - 1.0) / 2.0
+            far = (cos < np.cos(np.radians(1.0))) | (
+                np.linalg.norm(t0 - best.t, axis=-1) > 0.01 * np.linalg.norm(best.t, axis=-1))
+            need = ok & (~found | far)
+            got = self._refine(cams, views, R0, t0, need)
+            spent += np.where(need, got.steps, 0)
+            tried += need
+            best = _take(best, got, need)
         # frames no camera resects alone (too few targets in each): the nearest solved one's
         # pose as the start, when every camera together sees enough
         total = views.weights.sum((1, 2))

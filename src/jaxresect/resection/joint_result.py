@@ -33,8 +33,9 @@ class RigResection(eqx.Module):
         pose_covariance: ``(F, 6, 6)`` covariance of ``R = exp(eps_r) R^, t = t^ + eps_t``
             (camera 0's axes; rad, m), as :attr:`jaxresect.Resection.pose_covariance`.
         iterations: ``(F,)`` Levenberg-Marquardt evaluations of the joint adjustment.
-        starts: ``(F,)`` starts refined (one per camera that resected the frame alone, one
-            more for a neighbour's pose).
+        starts: ``(F,)`` starts refined (a camera's own resection, unless it lies within a
+            degree of the minimum already found; a neighbour's pose where no camera resects
+            the frame alone).
         rig: the rig.
     """
 
