@@ -133,6 +133,20 @@ distortion_coefficients: !!opencv-matrix
 """
 
 
+def _odd_folder(root) -> str:
+    """The video's first frames as images, the third of another size."""
+    folder = root / "odd_folder"
+    folder.mkdir(exist_ok=True)
+    cap = cv2.VideoCapture(str(root / "video.avi"))
+    for k in range(4):
+        ok, frame = cap.read()
+        if k == 2:
+            frame = cv2.resize(frame, (80, 60))
+        cv2.imwrite(str(folder / f"f{k}.png"), frame)
+    cap.release()
+    return str(folder)
+
+
 def resect_argv(root, *extra, camera=None, targets=None, obs=None, out=None):
     return ["resect", "--camera", camera or str(root / "camera.json"),
             "--targets", targets or str(root / "targets.csv"),
@@ -293,6 +307,10 @@ CASES = [
                    (("--search", "nan"), "argument --search"),
                    (("--overlay", "/dev/full"), "/dev/full: is a device"),
                    (("--fps", "1e-320"), "argument --fps: must be at least 0.001"))],
+    ("track-folder-odd-size", lambda r: ["track", _odd_folder(r), "--seeds",
+                                         str(r / "seeds.csv"), "--out", str(r / "o.csv"),
+                                         "--force", "--no-progress"],
+     "f2.png: image is 80x60, the others are"),
     ("track-out-exists", lambda r: ["track", str(r / "video.avi"), "--seeds",
                                     str(r / "seeds.csv"), "--out", str(r / "old.csv"),
                                     "--no-progress"], "old.csv: exists (use --force to overwrite)"),

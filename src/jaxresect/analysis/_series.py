@@ -111,7 +111,7 @@ def has_raw(table: dict[str, np.ndarray]) -> bool:
 
 
 def motion_series(source: str | os.PathLike | dict, *, raw: bool = False,
-                  fps: float | None = None) -> MotionSeries:
+                  fps: float | None = None, name: str | None = None) -> MotionSeries:
     """Read the 6DOF of a motion table (a path to ``motion.csv`` or a dict from ``read_table``).
 
     Parameters
@@ -123,13 +123,16 @@ def motion_series(source: str | os.PathLike | dict, *, raw: bool = False,
         the (smoothed) ``<dof>`` / ``sigma_<dof>``.
     fps
         Frame rate used for the time axis when the table has no ``time`` column (``frame / fps``).
+    name
+        What errors call a dict ``source`` (the file it was read from; default ``'table'``).
 
     Raises
     ------
     ValueError
         Naming the file (or ``'table'``) and the missing column.
     """
-    name = str(source) if not isinstance(source, dict) else "table"
+    if name is None:
+        name = str(source) if not isinstance(source, dict) else "table"
     table = read_table(source) if not isinstance(source, dict) else source
     prefix = "raw_" if raw else ""
     cols = [prefix + d for d in DOFS]

@@ -63,8 +63,8 @@ def load_run(run_dir: str | os.PathLike, *, fps: float | None = None) -> RunData
     table = _io.read_table(motion)
     if len(table["frame"]) == 0:
         raise ValueError(f"{motion}: no rows (only a header); nothing to report")
-    series = motion_series(table, fps=fps)
-    raw = motion_series(table, raw=True, fps=fps) if has_raw(table) else None
+    series = motion_series(table, fps=fps, name=str(motion))
+    raw = motion_series(table, raw=True, fps=fps, name=str(motion)) if has_raw(table) else None
     rp = run_dir / "residuals.csv"
     residuals = _io.read_residuals(rp) if rp.exists() else None
     ov = run_dir / "overlay.png"

@@ -13,8 +13,9 @@ The solve follows the rule of every solve that makes host decisions
    resection (:func:`jaxresect.resect`: its closed-form starts and search) gives, through the
    rig's extrinsics, one start per camera per frame; the joint adjustment runs from the
    camera that sees most, then from each other camera's start that lies outside the basin
-   already found (a degree, a percent of the range), and keeps the lowest objective; a frame that no camera can resect alone (three targets in one,
-   two in the other) starts from its nearest solved neighbour.  The outcome is a
+   already found (a degree, a percent of the range), and keeps the lowest objective; a
+   frame that no camera can resect alone (three targets in one, two in the other) starts
+   from its nearest solved neighbour.  The outcome is a
    :class:`JointMinimum` (the pose, the status, the evaluations spent);
 2. **the report** (:func:`_k_report`, pure JAX) at that minimum: the pose with the implicit
    function theorem's derivative (:func:`jaxresect._numerics.implicit.at_minimum`) with respect

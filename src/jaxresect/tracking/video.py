@@ -252,6 +252,11 @@ class FrameSource:
                 img = cv2.imread(self._files[k], cv2.IMREAD_UNCHANGED)
                 if img is None:
                     raise ValueError(f"{self._files[k]}: cannot be read as an image")
+                if img.shape[:2] != self._first_shape[:2]:
+                    # one camera's frames: an image of another size is not one of them
+                    h, w = self._first_shape[:2]
+                    raise ValueError(f"{self._files[k]}: image is {img.shape[1]}x"
+                                     f"{img.shape[0]}, the others are {w}x{h}")
                 yield k, _as_image(img, self._files[k])
             return
         cap = cv2.VideoCapture(self.path)
