@@ -138,12 +138,10 @@ def _odd_folder(root) -> str:
     folder = root / "odd_folder"
     folder.mkdir(exist_ok=True)
     cap = cv2.VideoCapture(str(root / "video.avi"))
-    for k in range(4):
-        ok, frame = cap.read()
-        if k == 2:
-            frame = cv2.resize(frame, (80, 60))
-        cv2.imwrite(str(folder / f"f{k}.png"), frame)
+    _, frame = cap.read()
     cap.release()
+    for k in range(4):
+        cv2.imwrite(str(folder / f"f{k}.png"), cv2.resize(frame, (80, 60)) if k == 2 else frame)
     return str(folder)
 
 

@@ -127,6 +127,7 @@ class FrameSource:
                 raise ValueError(f"{self._files[0]}: cannot be read as an image")
             self._first_shape = first.shape
             self._n_total = len(self._files)
+            _one_size(self._files, first.shape)
         if times is not None:
             self._set_times(times)
         if fps is not None:
@@ -350,3 +351,20 @@ def open_frames(source, start: int = 0, stop: int | None = None, fps: float | No
     if isinstance(source, FrameSource):
         return source
     return FrameSource(source, start=start, stop=stop, fps=fps, prefetch=prefetch, times=times)
+
+
+def _one_size(files: list[str], shape) -> None:
+    """Every image of a folder the size of the first (a folder is one camera's frames), read
+    from the files' headers before any frame is tracked (Pillow, matplotlib's dependency:
+    a header costs a fraction of a decode); an unreadable one is left to the reader."""
+    from PIL import Image, UnidentifiedImageError
+
+    h, w = shape[:2]
+    for path in files[1:]:
+        try:
+            with Image.open(path) as im:
+                size = im.size
+        except (OSError, UnidentifiedImageError, ValueError):
+            continue
+        if size != (w, h):
+            raise ValueError(f"{path}: image is {size[0]}x{size[1]}, the others are {w}x{h}")
