@@ -11,7 +11,9 @@
    of the pose's tangent (rad, m; should be 0.9-1.1).
 4. **The rig from the video**: ``jr.estimate_rig`` on 12 simulated records against the
    simulator's rig, each extrinsic's error over its own sigma.
-5. **Speed**: F frames x N cameras (2 cameras x 600 frames; the hard case 4 cameras x 2,000
+5. **Placement**: ``jr.design.place_camera`` for heave and roll from 75 deg, the prediction
+   confirmed by Monte Carlo through the joint solve at the start and at the placement.
+6. **Speed**: F frames x N cameras (2 cameras x 600 frames; the hard case 4 cameras x 2,000
    frames), the joint solve's cold first call (a fresh process, its single-camera starts
    included) and its warm time, against N single-camera solves of the same frames in the same
    process (aim: at most 1.5x per camera-frame).
@@ -163,6 +165,38 @@ def video_rig(lines, seeds: int = 12):
                  f"{float(np.median(times[1:])):.2f} s per 300-frame record (100 frames used).")
 
 
+def placement(lines):
+    """Where to put the second camera for heave and roll (jr.design.place_camera from 75 deg),
+    confirmed by Monte Carlo: 300 noisy frames of the rest pose through the joint solve, at
+    the start and at the placement found, the spread against the prediction."""
+    from jaxresect.design import place_camera, predict_rig
+    from jaxresect.synthetic import default_scene
+    from jaxresect.synthetic.motion import RegularWaves
+    from jaxresect.synthetic.rig_scene import rig_scene
+
+    normals = np.asarray(default_scene().normals)
+    still = RegularWaves(amplitude=(0.0,) * 6)
+    sc0 = rig_scene(1, angles=(75.0,), motion=still)
+    pl, took = _timed(place_camera, sc0.rig, 1, sc0.targets, sc0.R, sc0.t, 0.3,
+                      centre=(0.2, 0.2, 0.6), normals=normals)
+    lines.append(f"place_camera: {pl.azimuth_deg:+.1f} deg from the start (camera 1 at "
+                 f"{75.0 + pl.azimuth_deg:.1f} deg from camera 0), {took:.1f} s.")
+    lines.append("")
+    lines.append("| camera 1 at | predicted heave (mm) | Monte Carlo heave | predicted roll (deg) "
+                 "| Monte Carlo roll |")
+    lines.append("|---|---|---|---|---|")
+    for angle in (75.0, 75.0 + pl.azimuth_deg):
+        sc = rig_scene(300, angles=(angle,), noise_px=0.3, seed=9, motion=still)
+        truth = (cv2.Rodrigues(sc.R[0])[0].ravel(), sc.t[0])
+        m = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.3).motion(
+            reference=truth)
+        spread = np.asarray(m.values).std(0)
+        pred = np.asarray(predict_rig(sc.rig, sc.targets, sc.R[:1], sc.t[:1], 0.3,
+                                      normals=normals).sigmas[0])
+        lines.append(f"| {angle:.1f} deg | {pred[2] * 1e3:.4f} | {spread[2] * 1e3:.4f} | "
+                     f"{pred[3]:.5f} | {spread[3]:.5f} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", action="store_true")
@@ -189,6 +223,8 @@ def main():
     lines += ["", "The rig from the video (jr.estimate_rig), 12 simulated records of 300 frames "
               "(0.3 px, 75 deg), against the simulator's rig:", ""]
     video_rig(lines)
+    lines += ["", "A second camera placed for heave and roll, confirmed by Monte Carlo:", ""]
+    placement(lines)
     text = "\n".join(lines) + "\n\n"
     print(text)
     if args.record:

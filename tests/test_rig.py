@@ -277,3 +277,43 @@ def test_resect_command_with_the_rig_from_the_video(tmp_path, capsys):
     rig = jr.Rig.load(saved)
     assert np.abs(np.asarray(rig.T[1]) - np.asarray(sc.rig.T[1])).max() < 5e-3
     assert np.all(io.read_table(out)["status"] == 0)
+
+
+def test_predicted_precision_is_the_joint_solves_covariance_at_the_truth():
+    """jr.design.predict_rig (its own Fisher information) against resect_rig's covariance on
+    noise-free pixels from cv2.projectPoints (7e-16 relative measured)."""
+    from jaxresect.design.rig import predict_rig
+    from jaxresect.synthetic import default_scene
+
+    sc = rig_scene(3, noise_px=0.0, seed=0)
+    normals = np.asarray(default_scene().normals)
+    pred = predict_rig(sc.rig, sc.targets, sc.R, sc.t, 0.3, normals=normals)
+    res = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.3)
+    assert np.array_equal(np.asarray(pred.n_visible), np.asarray(res.camera_points))
+    C = np.asarray(res.pose_covariance)
+    np.testing.assert_allclose(np.asarray(pred.pose_covariance), C, atol=1e-13 * np.abs(C).max())
+
+
+@pytest.mark.slow
+def test_a_second_camera_placed_for_heave_and_roll_is_confirmed_by_monte_carlo():
+    """place_camera's azimuth for heave and roll, then 300 noisy frames at the rest pose
+    through the joint solve there and at the start: the predicted gain is what the Monte
+    Carlo spread shows (each spread within 15 % of its prediction)."""
+    from jaxresect.design.rig import place_camera, predict_rig
+    from jaxresect.synthetic import default_scene
+
+    normals = np.asarray(default_scene().normals)
+    still = RegularWaves(amplitude=(0.0,) * 6)
+    start = rig_scene(1, angles=(75.0,), motion=still)
+    pl = place_camera(start.rig, 1, start.targets, start.R, start.t, 0.3,
+                      centre=(0.2, 0.2, 0.6), normals=normals)
+    assert pl.sigmas[2] < pl.sigmas_before[2] and pl.sigmas[3] < pl.sigmas_before[3]
+    for angle in (75.0, 75.0 + pl.azimuth_deg):
+        sc = rig_scene(300, angles=(angle,), noise_px=0.3, seed=9, motion=still)
+        truth = (cv2.Rodrigues(sc.R[0])[0].ravel(), sc.t[0])
+        m = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.3).motion(
+            reference=truth)
+        spread = np.asarray(m.values).std(0)
+        pred = np.asarray(predict_rig(sc.rig, sc.targets, sc.R[:1], sc.t[:1], 0.3,
+                                      normals=normals).sigmas[0])
+        np.testing.assert_allclose(spread[[2, 3]], pred[[2, 3]], rtol=0.15)

@@ -38,14 +38,19 @@ from .regions import Region as Region
 from .regions import read_regions as read_regions
 from .regions import region_grid as region_grid
 from .regions import regions_from_scene as regions_from_scene
+from .rig import Placement as Placement
+from .rig import RigPrediction as RigPrediction
+from .rig import place_camera as place_camera
+from .rig import predict_rig as predict_rig
 from .sensitivity import Sensitivity as Sensitivity
 from .sensitivity import move_camera as move_camera
 from .sensitivity import sensitivity as sensitivity
 
 __all__ = [
-    "KINDS", "Criterion", "Estimation", "Layout", "LayoutOptions", "MonteCarlo", "PlacementMap",
-    "Prediction", "Region", "Sensitivity", "Targets", "information", "layout_criterion",
-    "look_at", "monte_carlo", "motion_poses", "move_camera", "normalised_covariance",
-    "optimise_layout", "placement_map", "pose_from_sixdof", "predict", "read_regions",
-    "region_grid", "regions_from_scene", "sensitivity", "visibility",
+    "KINDS", "Criterion", "Estimation", "Layout", "LayoutOptions", "MonteCarlo", "Placement",
+    "PlacementMap", "Prediction", "Region", "RigPrediction", "Sensitivity", "Targets",
+    "information", "layout_criterion", "look_at", "monte_carlo", "motion_poses", "move_camera",
+    "normalised_covariance", "optimise_layout", "place_camera", "placement_map",
+    "pose_from_sixdof", "predict", "predict_rig", "read_regions", "region_grid",
+    "regions_from_scene", "sensitivity", "visibility",
 ]
