@@ -58,12 +58,12 @@ def speed(lines, cameras: int, frames: int):
     np.asarray(res.t)
     warm = min(_timed(lambda: np.asarray(jr.resect_rig(sc.rig, sc.targets,
                                                        sc.image_points).t))[1]
-               for _ in range(3))
+               for _ in range(7))
 
     def singles():
         for c, x in zip(sc.rig.cameras, sc.image_points):
             np.asarray(jr.resect(c, sc.targets, x).t)
-    single = min(_timed(singles)[1] for _ in range(3))
+    single = min(_timed(singles)[1] for _ in range(7))
     ok = int(np.sum(np.asarray(res.status) == 0))
     lines.append(f"| {cameras} x {frames} | {cold:.2f} | {warm:.3f} | {single:.3f} | "
                  f"{warm / single:.2f} | {ok}/{frames} |")

@@ -317,3 +317,43 @@ def test_a_second_camera_placed_for_heave_and_roll_is_confirmed_by_monte_carlo()
         pred = np.asarray(predict_rig(sc.rig, sc.targets, sc.R[:1], sc.t[:1], 0.3,
                                       normals=normals).sigmas[0])
         np.testing.assert_allclose(spread[[2, 3]], pred[[2, 3]], rtol=0.15)
+
+
+@pytest.mark.slow
+def test_simulate_two_cameras_track_each_and_resect_with_the_rig(tmp_path, capsys):
+    """simulate --cameras 2 (rendered videos, the rig file), track per camera, resect --rig:
+    the joint 6DOF against the simulator's truth, within four of its own mean sigmas, and
+    closer to it than camera 0 alone in the worst translation."""
+    from jaxresect import io
+    from jaxresect.cli import main
+    from jaxresect.commands.demo import truth_errors
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "--out", str(out), "--cameras", "2", "--seconds", "1",
+                 "--size", "640x360", "--no-progress"]) == 0
+    assert (out / "rig.yml").exists() and (out / "camera_1" / "video.avi").exists()
+    obs = []
+    for i in range(2):
+        o = tmp_path / f"obs_{i}.csv"
+        assert main(["track", str(out / f"camera_{i}" / "video.avi"), "--seeds",
+                     str(out / f"camera_{i}" / "seeds.csv"), "--out", str(o),
+                     "--no-progress"]) == 0
+        obs.append(str(o))
+    targets = str(out / "camera_0" / "targets.csv")
+    for name, argv in (("joint", ["--rig", str(out / "rig.yml"), "--observations", *obs]),
+                       ("single", ["--camera", str(out / "camera_0" / "camera.json"),
+                                   "--observations", obs[0]])):
+        assert main(["resect", *argv, "--targets", targets, "--out",
+                     str(tmp_path / f"{name}.csv"), "--no-progress"]) == 0
+    capsys.readouterr()
+    truth = io.read_table(out / "camera_0" / "truth.csv")
+    joint, single = (io.read_table(tmp_path / f"{n}.csv") for n in ("joint", "single"))
+    ej = truth_errors(joint, truth, 0, [0.0, 0.0, 0.0])["per-frame"]
+    es = truth_errors(single, truth, 0, [0.0, 0.0, 0.0])["per-frame"]
+    sig = np.array([np.nanmean(joint[f"sigma_{d}"]) for d in jr.DOF_NAMES])
+    assert ej["valid"] == 1.0
+    assert np.all(ej["rms"] < 4 * sig), (ej["rms"], sig)
+    assert ej["rms"][:3].max() < es["rms"][:3].max()
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--cameras", "2",
+                 "--camera-angles", "0"]) == 2
+    assert "argument --camera-angles" in capsys.readouterr().err

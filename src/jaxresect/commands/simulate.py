@@ -43,6 +43,12 @@ def register(sub):
     p.add_argument("--reference-point", metavar="X,Y,Z", default=None,
                    help="report the truth 6DOF about this structure point (e.g. the centre of "
                         "gravity; default the origin)")
+    p.add_argument("--cameras", type=int, default=1, metavar="N",
+                   help="film the motion with N cameras (2 to 8): DIR/camera_<i>/ holds each "
+                        "camera's video and files, DIR/rig.yml the rig (default 1)")
+    p.add_argument("--camera-angles", default=None, metavar="DEG,...",
+                   help="with --cameras: cameras 1.. turned by these angles about the pontoon "
+                        "from camera 0 (default 75 for two; else spread over -75..75)")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -128,8 +134,11 @@ def run(args) -> int:
         option_number(name, value, minimum=0, maximum=1)      # fractions
     option_number("--jpeg-quality", args.jpeg_quality, minimum=1, maximum=100, integer=True)
     ref_point = _point(args.reference_point) if args.reference_point else None
+    angles = _angles(args)
     owned = names("camera.json", "targets.csv", "seeds.csv", "truth.csv",
-                  "true_observations.csv", "hidden.csv", "scene.json", suffixes=(".avi", ".mp4"))
+                  "true_observations.csv", "hidden.csv", "scene.json", "rig.yml",
+                  *[f"camera_{i}" for i in range(args.cameras if args.cameras > 1 else 0)],
+                  suffixes=(".avi", ".mp4"))
     check_output_dir(args.out, args.force, owned)  # refuse early, before any work
     scene = default_scene(w, h, polarity=args.polarity, seed=args.seed)
     if args.reference_point:
@@ -143,6 +152,8 @@ def run(args) -> int:
     options = RenderOptions(noise=args.noise, exposure=args.exposure, defocus=args.defocus,
                             jpeg_quality=args.jpeg_quality, occlusion_rate=args.occlusion_rate,
                             lighting=args.lighting)
+    if angles is not None:
+        return _run_cameras(args, scene, motion, options, angles, owned)
     with _progress(not args.no_progress) as progress:
         sim = simulate(scene, motion, seconds=args.seconds, fps=args.fps, options=options,
                        seed=args.seed, progress=progress)
@@ -152,4 +163,56 @@ def run(args) -> int:
     print(f"wrote {sim.n_frames} frames ({w}x{h}, {args.fps:g} fps) and the ground truth to "
           f"{args.out}: {len(scene.target_ids)} targets, {hidden} hidden target-frames, "
           f"{len(sim.occluders)} passing object(s); video {paths['video'].name}")
+    return 0
+
+
+def _angles(args):
+    """``--cameras`` / ``--camera-angles`` checked: the turns of cameras 1.., or None (one)."""
+    from ..rig import MAX_CAMERAS
+    from ..synthetic.rig_scene import default_angles
+
+    n = args.cameras
+    if not 1 <= n <= MAX_CAMERAS:
+        raise ValueError(f"argument --cameras: 1 to {MAX_CAMERAS}, got {n}")
+    if n == 1:
+        if args.camera_angles is not None:
+            raise ValueError("argument --camera-angles: only with --cameras 2 or more")
+        return None
+    if args.camera_angles is None:
+        return default_angles(n)
+    try:
+        vals = [float(v) for v in args.camera_angles.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != n - 1 or not all(math.isfinite(v) and 0 < abs(v) < 180 for v in vals):
+        raise ValueError(f"argument --camera-angles: expected {n - 1} angle(s) in degrees, "
+                         f"each between -180 and 180 and not 0, got {args.camera_angles!r}")
+    return tuple(vals)
+
+
+def _run_cameras(args, scene, motion, options, angles, owned) -> int:
+    """``--cameras N``: the same motion rendered by each camera, each in ``camera_<i>/``, the
+    rig in ``rig.yml``."""
+    import dataclasses
+
+    import cv2
+    import numpy as np
+
+    from ..io.fs import staged_dir
+    from ..synthetic import simulate
+    from ..synthetic.rig_scene import camera_poses, rig_of
+
+    poses = camera_poses(scene, angles)
+    with _progress(not args.no_progress) as progress:
+        with staged_dir(args.out, args.force, owned) as stage:
+            for i, (R, t) in enumerate(poses):
+                cam_scene = dataclasses.replace(scene, rvec=cv2.Rodrigues(R)[0].ravel(),
+                                                tvec=np.asarray(t, float))
+                sim = simulate(cam_scene, motion, seconds=args.seconds, fps=args.fps,
+                               options=options, seed=args.seed + i, progress=progress)
+                sim.write(stage / f"camera_{i}", force=True, progress=progress)
+            rig_of(scene.camera, poses).save(stage / "rig.yml")
+    print(f"wrote {len(poses)} cameras' videos of the same {sim.n_frames} frames "
+          f"({args.fps:g} fps) to {args.out}/camera_<i>/, the rig to {args.out}/rig.yml "
+          f"(cameras 1.. at {', '.join(f'{a:g}' for a in angles)} deg)")
     return 0

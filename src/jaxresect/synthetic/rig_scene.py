@@ -36,6 +36,44 @@ class RigScene:
     sixdof: np.ndarray
 
 
+CENTRE = (0.2, 0.2, 0.6)
+"""The point of the demo pontoon the cameras look at and turn about (structure axes, m)."""
+
+
+def default_angles(cameras: int) -> tuple[float, ...]:
+    """The turns (deg) of cameras 1.. about the pontoon from camera 0: 75 deg for a pair, else
+    spread over -75..75 deg on both sides (the targets face camera 0's side)."""
+    if cameras == 2:
+        return (75.0,)
+    out = [a for a in np.linspace(-75.0, 75.0, cameras) if abs(a) > 1e-9]
+    return tuple(float(a) for a in out[:cameras - 1])
+
+
+def camera_poses(scene, angles) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each camera's object -> camera pose at rest ``(R, t)``: camera 0 the scene's, the others
+    at its distance and height turned by ``angles`` (deg) about the vertical through
+    :data:`CENTRE`, looking at it."""
+    R0 = cv2.Rodrigues(np.asarray(scene.rvec, float))[0]
+    t0 = np.asarray(scene.tvec, float)
+    eye = -R0.T @ t0
+    centre = np.asarray(CENTRE)
+    poses = [(R0, t0)]
+    for a in angles:
+        c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
+        d = eye - centre
+        e = centre + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+        rv, tv = look_at(e, centre)
+        poses.append((cv2.Rodrigues(rv)[0], tv))
+    return poses
+
+
+def rig_of(camera, poses) -> Rig:
+    """The rig of cameras with these rest poses (``X_i = R_i X_0 + T_i``)."""
+    (R0, t0), rest = poses[0], poses[1:]
+    return Rig.from_cameras([camera] * len(poses), R=np.stack([Rc @ R0.T for Rc, _ in rest]),
+                            T=np.stack([tc - Rc @ R0.T @ t0 for Rc, tc in rest]))
+
+
 def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px: float = 0.3,
               motion: RegularWaves | None = None, seed: int = 0) -> RigScene:
     """The pontoon's motion (``motion``, default :class:`~.motion.RegularWaves`) filmed by
@@ -45,20 +83,8 @@ def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px:
     X = np.asarray(scene.targets, float)
     rv0, tv0 = (np.asarray(v, float) for v in (scene.rvec, scene.tvec))
     R0 = cv2.Rodrigues(rv0)[0]
-    eye = -R0.T @ tv0
-    centre = np.array([0.2, 0.2, 0.6])
-    poses = [(R0, tv0)]
-    for a in angles:
-        c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
-        d = eye - centre
-        e = centre + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
-        rv, tv = look_at(e, centre)
-        poses.append((cv2.Rodrigues(rv)[0], tv))
-    # X_i = R_i X_0 + T_i from each camera's pose at rest
-    Rr = [Rc @ R0.T for Rc, _ in poses[1:]]
-    Tr = [tc - Rc @ R0.T @ tv0 for Rc, tc in poses[1:]]
-    cams = [cam] * len(poses)
-    rig = Rig.from_cameras(cams, R=np.stack(Rr), T=np.stack(Tr))
+    poses = camera_poses(scene, angles)
+    rig = rig_of(cam, poses)
     motion = RegularWaves() if motion is None else motion
     times = np.arange(frames) / fps
     six = motion.sixdof(times)
