@@ -357,3 +357,16 @@ def test_simulate_two_cameras_track_each_and_resect_with_the_rig(tmp_path, capsy
     assert main(["simulate", "--out", str(tmp_path / "x"), "--cameras", "2",
                  "--camera-angles", "0"]) == 2
     assert "argument --camera-angles" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_demo_with_two_cameras(tmp_path, capsys):
+    from jaxresect import io
+    from jaxresect.cli import main
+
+    assert main(["demo", "--cameras", "2", "--out", str(tmp_path / "d"), "--seconds", "1",
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "RMS error joint" in text and "RMS error camera 0" in text
+    table = io.read_table(tmp_path / "d" / "run" / "motion.csv")
+    assert np.all(table["status"] == 0) and "rms_px_1" in table

@@ -29,6 +29,10 @@ def register(sub):
                    choices=SMOOTH_CHOICES,
                    help="motion prior of the smoothing pass (default auto)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    p.add_argument("--cameras", type=int, default=1, metavar="N",
+                   help="film the pontoon with N cameras (2 to 8): each camera's video tracked, "
+                        "one joint adjustment per frame, the errors against the truth beside "
+                        "camera 0 alone (default 1: the whole job with smoothing and report)")
     p.add_argument("--force", action="store_true",
                    help="write into DIR even if it holds something other than a demo")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -86,8 +90,12 @@ def run(args) -> int:
     from .simulate import check_recording
 
     check_recording(args.seconds, args.fps)
+    if not 1 <= args.cameras <= 8:
+        raise ValueError(f"argument --cameras: 1 to 8, got {args.cameras}")
     out = Path(args.out)
     _prepare(out, args.force)
+    if args.cameras > 1:
+        return _run_cameras(args, out)
     inputs = out / "input"
     progress = not args.no_progress
 
@@ -135,4 +143,75 @@ def run(args) -> int:
     print(f"run directory: {result.out_dir}")
     if "report" in result.paths:
         print(f"report: {result.paths['report']}")
+    return 0
+
+
+def _run_cameras(args, out: Path) -> int:
+    """``demo --cameras N``: simulate N cameras, track each video, solve every frame jointly
+    (:func:`jaxresect.resect_rig`), and print the errors against the truth beside camera 0's
+    own resection."""
+    import numpy as np
+
+    import jaxresect as jr
+
+    from .. import io
+    from .._runtime.progress import progress_bar
+    from ..motion import DOF_NAMES
+    from ..synthetic import RegularWaves, RenderOptions, default_scene
+    from ..synthetic.rig_scene import default_angles, simulate_cameras
+
+    jr.configure()
+    inputs, run_dir = out / "input", out / "run"
+    progress = not args.no_progress
+    scene = default_scene()
+    with progress_bar("simulating", progress) as update:
+        sims, rig = simulate_cameras(scene, RegularWaves(), default_angles(args.cameras),
+                                     seconds=args.seconds, fps=args.fps,
+                                     options=RenderOptions(), seed=args.seed, progress=update)
+        files = [sim.write(inputs / f"camera_{i}", progress=update)
+                 for i, sim in enumerate(sims)]
+    rig.save(inputs / "rig.yml")
+    ids, X, _ = io.read_surveyed_targets(files[0]["targets"])
+    run_dir.mkdir()
+    pixels = []
+    for i, f in enumerate(files):
+        with progress_bar(f"tracking camera {i}", progress) as update:
+            tr = jr.track(f["video"], seeds=f["seeds"], progress=update)
+        xy = np.full((len(tr.frames), len(ids), 2), np.nan)
+        col = {k: j for j, k in enumerate(ids)}
+        for j, k in enumerate(tr.ids):
+            if k in col:
+                xy[:, col[k]] = tr.xy[:, j]
+        io.write_observations(run_dir / f"observations_{i}.csv", tr.frames, ids, xy,
+                              time=tr.time)
+        pixels.append(xy)
+    origin = [float(v) for v in scene.reference_point]
+    joint = jr.resect_rig(rig, X, pixels)
+    single = jr.resect(rig.cameras[0], X, pixels[0])
+    frames = np.arange(len(pixels[0]))
+    times = sims[0].time
+    tables = {}
+    for name, res in (("joint", joint), ("camera 0", single)):
+        motion = res.motion(origin=origin)
+        tables[name] = {"frame": frames, "time": times, **res.columns(motion)}
+    io.write_table(run_dir / "motion.csv", tables["joint"])
+    rig.save(run_dir / "rig.yml")
+    truth = io.read_table(files[0]["truth"])
+    units = ("mm", "mm", "mm", "deg", "deg", "deg")
+    scale = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)
+    print()
+    print(f"jaxresect demo: {sims[0].n_frames} frames from each of {rig.n} cameras "
+          f"(cameras 1.. turned {', '.join(f'{a:g}' for a in default_angles(args.cameras))} "
+          f"deg about the pontoon), {len(ids)} targets, regular waves")
+    print(f"{'':<26}" + "".join(f"{d:>10}" for d in DOF_NAMES))
+    for name, table in tables.items():
+        e = truth_errors(table, truth, 0, origin)["per-frame"]
+        sig = [float(np.nanmean(table[f"sigma_{d}"])) for d in DOF_NAMES]
+        digits = (3, 3, 3, 4, 4, 4)
+        print(f"{'RMS error ' + name:<26}" + "".join(
+            f"{e['rms'][i] * scale[i]:>7.{digits[i]}f} {units[i]:<2}" for i in range(6)))
+        print(f"{'mean sigma ' + name:<26}" + "".join(
+            f"{sig[i] * scale[i]:>7.{digits[i]}f} {units[i]:<2}" for i in range(6)))
+    print(f"run directory: {run_dir} (motion.csv of the joint solve, observations_<i>.csv, "
+          f"rig.yml)")
     return 0

@@ -193,26 +193,17 @@ def _angles(args):
 def _run_cameras(args, scene, motion, options, angles, owned) -> int:
     """``--cameras N``: the same motion rendered by each camera, each in ``camera_<i>/``, the
     rig in ``rig.yml``."""
-    import dataclasses
-
-    import cv2
-    import numpy as np
-
     from ..io.fs import staged_dir
-    from ..synthetic import simulate
-    from ..synthetic.rig_scene import camera_poses, rig_of
+    from ..synthetic.rig_scene import simulate_cameras
 
-    poses = camera_poses(scene, angles)
     with _progress(not args.no_progress) as progress:
+        sims, rig = simulate_cameras(scene, motion, angles, seconds=args.seconds, fps=args.fps,
+                                     options=options, seed=args.seed, progress=progress)
         with staged_dir(args.out, args.force, owned) as stage:
-            for i, (R, t) in enumerate(poses):
-                cam_scene = dataclasses.replace(scene, rvec=cv2.Rodrigues(R)[0].ravel(),
-                                                tvec=np.asarray(t, float))
-                sim = simulate(cam_scene, motion, seconds=args.seconds, fps=args.fps,
-                               options=options, seed=args.seed + i, progress=progress)
+            for i, sim in enumerate(sims):
                 sim.write(stage / f"camera_{i}", force=True, progress=progress)
-            rig_of(scene.camera, poses).save(stage / "rig.yml")
-    print(f"wrote {len(poses)} cameras' videos of the same {sim.n_frames} frames "
+            rig.save(stage / "rig.yml")
+    print(f"wrote {len(sims)} cameras' videos of the same {sims[0].n_frames} frames "
           f"({args.fps:g} fps) to {args.out}/camera_<i>/, the rig to {args.out}/rig.yml "
           f"(cameras 1.. at {', '.join(f'{a:g}' for a in angles)} deg)")
     return 0

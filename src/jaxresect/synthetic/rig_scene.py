@@ -17,8 +17,10 @@ import numpy as np
 from ..rig import Rig
 from .motion import RegularWaves, sixdof_to_pose
 from .scene import default_scene, look_at
+from .simulation import Simulation, simulate
 
-__all__ = ["RigScene", "rig_scene"]
+__all__ = ["RigScene", "rig_scene", "simulate_cameras", "default_angles", "camera_poses",
+           "rig_of"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +74,23 @@ def rig_of(camera, poses) -> Rig:
     (R0, t0), rest = poses[0], poses[1:]
     return Rig.from_cameras([camera] * len(poses), R=np.stack([Rc @ R0.T for Rc, _ in rest]),
                             T=np.stack([tc - Rc @ R0.T @ t0 for Rc, tc in rest]))
+
+
+def simulate_cameras(scene, motion, angles, *, seconds: float, fps: float, options, seed: int,
+                     progress=None) -> tuple[list[Simulation], Rig]:
+    """The same motion filmed by camera 0 (the scene's) and cameras turned by ``angles``
+    (:func:`camera_poses`): one :class:`~.simulation.Simulation` per camera (each with its own
+    noise, ``seed + i``) and the rig."""
+    import dataclasses
+
+    poses = camera_poses(scene, angles)
+    sims = []
+    for i, (R, t) in enumerate(poses):
+        cam_scene = dataclasses.replace(scene, rvec=cv2.Rodrigues(R)[0].ravel(),
+                                        tvec=np.asarray(t, float))
+        sims.append(simulate(cam_scene, motion, seconds=seconds, fps=fps, options=options,
+                             seed=seed + i, progress=progress))
+    return sims, rig_of(scene.camera, poses)
 
 
 def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px: float = 0.3,
