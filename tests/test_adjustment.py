@@ -53,7 +53,8 @@ SETUPS = {
 }
 
 
-@pytest.mark.parametrize("name", list(SETUPS))
+@pytest.mark.parametrize("name", [n if n == "exterior" else
+                                  pytest.param(n, marks=pytest.mark.slow) for n in SETUPS])
 def test_chain_rule_b_matrix_equals_autodiff_and_finite_differences(name):
     setup = SETUPS[name]
     X, uv, R, t = _scene(1)

@@ -221,6 +221,7 @@ def test_criteria_and_their_checks(scene):
         design.predict(cam, X, R, t[:2], SIGMA)
 
 
+@pytest.mark.slow
 def test_optimiser_rescues_a_nearly_collinear_layout(scene):
     """Six targets almost on a line along the hull: roll about that line is nearly unobservable.
     The optimiser (exchange over the faces, then Adam) must make the worst of heave and roll

@@ -58,6 +58,7 @@ def test_two_cameras_see_depth_that_one_does_not(scene):
     assert np.all(joint < best)
 
 
+@pytest.mark.slow
 def test_sigmas_are_honest_by_monte_carlo():
     """300 frames of one pose, each with its own noise: the spread of the joint solve about
     the truth against its own sigma, per DOF of the pose's tangent."""
@@ -83,6 +84,7 @@ def test_a_frame_one_camera_sees_alone_is_that_cameras_resection(scene):
     assert int(res.camera_points[5, 1]) == 0 and np.isnan(float(res.camera_rms_px[5, 1]))
 
 
+@pytest.mark.slow
 def test_a_frame_no_camera_resects_alone_is_solved_from_both(scene):
     """Three targets in camera 0 and two in camera 1: no single resection, one joint one."""
     x0, x1 = (v.copy() for v in scene.image_points)

@@ -60,6 +60,7 @@ def test_a_robust_loss_is_a_value_checked_once():
         jr.Huber(scale=-1.0)
 
 
+@pytest.mark.slow
 def test_sorting_network_median_equals_numpy():
     # the outlier test's median (jaxresect._numerics.median): a bitonic network, against numpy, on
     # sizes

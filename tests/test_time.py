@@ -543,6 +543,7 @@ def test_corrected_resection_on_a_rolling_shutter_record(rs_record, rs_global):
         correct_resection(cam, X, xy, g, sim.time, -1.5)
 
 
+@pytest.mark.slow
 def test_rows_read_bottom_to_top(rs_record):
     """A sensor that reads its rows bottom to top (a negative readout; each frame's time its
     bottom row's): the simulator renders it, ``correct_resection`` with the negative readout
