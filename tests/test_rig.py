@@ -74,11 +74,12 @@ def test_a_frame_one_camera_sees_alone_is_that_cameras_resection(scene):
     x1 = scene.image_points[1].copy()
     x1[5] = np.nan
     res = jr.resect_rig(scene.rig, scene.targets, (scene.image_points[0], x1))
-    one = jr.resect(scene.rig.cameras[0], scene.targets, scene.image_points[0][5])
+    # camera 0's own resection of the record (each frame's answer is its own)
+    one = jr.resect(scene.rig.cameras[0], scene.targets, scene.image_points[0])
     # the joint adjustment starts at camera 0's minimum and stays there (3e-12 measured)
-    np.testing.assert_allclose(np.asarray(res.R[5]), np.asarray(one.R[0]), atol=3e-11)
-    np.testing.assert_allclose(np.asarray(res.t[5]), np.asarray(one.t[0]), atol=3e-11)
-    cov = np.asarray(one.pose_covariance[0])
+    np.testing.assert_allclose(np.asarray(res.R[5]), np.asarray(one.R[5]), atol=3e-11)
+    np.testing.assert_allclose(np.asarray(res.t[5]), np.asarray(one.t[5]), atol=3e-11)
+    cov = np.asarray(one.pose_covariance[5])
     np.testing.assert_allclose(np.asarray(res.pose_covariance[5]), cov,
                                atol=4e-12 * np.abs(cov).max())
     assert int(res.camera_points[5, 1]) == 0 and np.isnan(float(res.camera_rms_px[5, 1]))
@@ -287,7 +288,7 @@ def test_predicted_precision_is_the_joint_solves_covariance_at_the_truth():
     from jaxresect.design.rig import predict_rig
     from jaxresect.synthetic import default_scene
 
-    sc = rig_scene(3, noise_px=0.0, seed=0)
+    sc = rig_scene(40, noise_px=0.0, seed=1)          # the fixture's shapes: its programs
     normals = np.asarray(default_scene().normals)
     pred = predict_rig(sc.rig, sc.targets, sc.R, sc.t, 0.3, normals=normals)
     res = jr.resect_rig(sc.rig, sc.targets, sc.image_points, sigma_px=0.3)
