@@ -100,6 +100,32 @@ def _rot(rvec) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
 
 
+def start_extrinsics(R, t, ok, missing: str):
+    """Each camera's pose relative to camera 0, ``([R_i], [T_i])`` (camera 0's first), from
+    the camera poses ``R (V, N, 3, 3)``, ``t (V, N, 3)`` of the views (or frames) where
+    ``ok (V, N)``: the chordal mean of ``R_vi R_v0^T`` and the median of
+    ``t_vi - R_i t_v0`` over the views both cameras have; ``missing`` (formatted with ``i``)
+    is the error when they share none."""
+    R_ext0, T_ext0 = [np.eye(3)], [np.zeros(3)]
+    for i in range(1, R.shape[1]):
+        both = np.nonzero(ok[:, 0] & ok[:, i])[0]
+        if both.size == 0:
+            raise ValueError(missing.format(i=i))
+        Ri = _mean_rotation(np.einsum("fij,fkj->fik", R[both, i], R[both, 0]))
+        R_ext0.append(Ri)
+        T_ext0.append(np.median(t[both, i] - np.einsum("ij,fj->fi", Ri, t[both, 0]), 0))
+    return R_ext0, T_ext0
+
+
+def extrinsic_at(e, variance, R0, T0, length):
+    """Camera ``i``'s ``(rvec, T, rvec_std, T_std)`` from its six unknowns ``e`` (the
+    rotation as ``exp(e[:3]) R0``, the translation ``T0 + length e[3:]``) and their
+    variances."""
+    s = np.sqrt(np.clip(variance, 0, None))
+    return (cv2.Rodrigues(_rot(e[:3]) @ R0)[0].ravel(), T0 + length * e[3:], s[:3],
+            s[3:] * length)
+
+
 def _pixels(full, R, t, P):
     Xc = P @ R.T + t
     z = Xc[:, 2:3]
@@ -224,17 +250,13 @@ def calibrate_rig(object_points: Sequence[Sequence], image_points: Sequence[Sequ
             W[i, v, :len(o)] = [0.0 if (j, c) in blunders else 1.0 for c in range(len(o))]
             poses[i, v] = np.r_[np.asarray(cal.rvecs[j]).ravel(), np.asarray(cal.tvecs[j]).ravel()]
     # the start: extrinsics from the views camera 0 and camera i both saw
-    R_ext0, T_ext0 = [np.eye(3)], [np.zeros(3)]
-    for i in range(1, N):
-        both = np.nonzero(seen[:, 0] & seen[:, i])[0]
-        if both.size == 0:
-            raise ValueError(f"camera {i} and camera 0 never saw the board in the same view; "
-                             f"pair views that both see")
-        Rs = [_rot(poses[i, v, :3]) @ _rot(poses[0, v, :3]).T for v in both]
-        Ri = _mean_rotation(np.stack(Rs))
-        Ts = [poses[i, v, 3:] - Ri @ poses[0, v, 3:] for v in both]
-        R_ext0.append(Ri)
-        T_ext0.append(np.median(np.stack(Ts), 0))
+    Rv = np.tile(np.eye(3), (V, N, 1, 1))
+    for i, v in zip(*np.nonzero(seen.T)):
+        Rv[v, i] = _rot(poses[i, v, :3])
+    R_ext0, T_ext0 = start_extrinsics(
+        Rv, np.nan_to_num(poses[..., 3:].transpose(1, 0, 2)), seen,
+        "camera {i} and camera 0 never saw the board in the same view; pair views that both "
+        "see")
     R_v0, t_v0 = np.tile(np.eye(3), (V, 1, 1)), np.zeros((V, 3))
     for v in range(V):
         cams = np.nonzero(seen[v])[0]
@@ -281,13 +303,11 @@ def calibrate_rig(object_points: Sequence[Sequence], image_points: Sequence[Sequ
                            n_dist=model.n_dist))
         if i == 0:
             continue
-        e = u[o_ext + 6 * (i - 1): o_ext + 6 * i]
-        Ri = _rot(e[:3]) @ R_ext0[i]
-        rvec.append(cv2.Rodrigues(Ri)[0].ravel())
-        T.append(T_ext0[i] + length * e[3:])
-        s = np.sqrt(np.clip(np.diag(cov)[o_ext + 6 * (i - 1): o_ext + 6 * i], 0, None))
-        rstd.append(s[:3])
-        tstd.append(s[3:] * length)
+        at = slice(o_ext + 6 * (i - 1), o_ext + 6 * i)
+        for out, value in zip((rvec, T, rstd, tstd),
+                              extrinsic_at(u[at], np.diag(cov)[at], R_ext0[i], T_ext0[i],
+                                           length)):
+            out.append(value)
     r = r.reshape(N, V, Np, 2)
     sq = np.sum(r ** 2, -1)
     camera_rms = np.sqrt(sq.sum((1, 2)) / np.maximum(W.sum((1, 2)), 1))

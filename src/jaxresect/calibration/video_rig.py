@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,7 +29,7 @@ from ..resection.solve import resect
 from ..rig import Rig
 from ..rotations import so3_exp
 from ..status import Status
-from .rig import _Dense, _mean_rotation, _rot
+from .rig import _Dense, extrinsic_at, start_extrinsics
 
 __all__ = ["VideoRig", "estimate_rig"]
 
@@ -136,15 +135,9 @@ def estimate_rig(cameras: Sequence[Camera], object_points, image_points, *,
     ok = np.stack([np.asarray(s.status) == Status.OK for s in singles], 1)    # (F, N)
     R = np.stack([np.asarray(s.R) for s in singles], 1)
     t = np.stack([np.asarray(s.t) for s in singles], 1)
-    R_ext0, T_ext0 = [np.eye(3)], [np.zeros(3)]
-    for i in range(1, N):
-        both = np.nonzero(ok[:, 0] & ok[:, i])[0]
-        if both.size == 0:
-            raise ValueError(f"camera {i} and camera 0 never resect the same frame: the rig "
-                             f"is not observable from this record")
-        Ri = _mean_rotation(np.einsum("fij,fkj->fik", R[both, i], R[both, 0]))
-        R_ext0.append(Ri)
-        T_ext0.append(np.median(t[both, i] - np.einsum("ij,fj->fi", Ri, t[both, 0]), 0))
+    R_ext0, T_ext0 = start_extrinsics(R, t, ok, "camera {i} and camera 0 never resect the "
+                                                "same frame: the rig is not observable from "
+                                                "this record")
     shared = np.nonzero(ok.sum(1) >= 2)[0]
     chosen = shared[np.unique(np.linspace(0, shared.size - 1,
                                           min(max_frames, shared.size)).astype(int))]
@@ -173,12 +166,11 @@ def estimate_rig(cameras: Sequence[Camera], object_points, image_points, *,
     cov = np.linalg.inv(Nmat) * sigma0 ** 2
     rvec, T, rstd, tstd = [np.zeros(3)], [np.zeros(3)], [np.zeros(3)], [np.zeros(3)]
     for i in range(1, N):
-        e = u[6 * (i - 1): 6 * i]
-        rvec.append(cv2.Rodrigues(_rot(e[:3]) @ R_ext0[i])[0].ravel())
-        T.append(T_ext0[i] + scale * e[3:])
-        s = np.sqrt(np.clip(np.diag(cov)[6 * (i - 1): 6 * i], 0, None))
-        rstd.append(s[:3])
-        tstd.append(s[3:] * scale)
+        at = slice(6 * (i - 1), 6 * i)
+        for out, value in zip((rvec, T, rstd, tstd),
+                              extrinsic_at(u[at], np.diag(cov)[at], R_ext0[i], T_ext0[i],
+                                           scale)):
+            out.append(value)
     rig = Rig(cameras=cameras, rvec=jnp.asarray(np.stack(rvec)), T=jnp.asarray(np.stack(T)),
               rvec_std=jnp.asarray(np.stack(rstd)), T_std=jnp.asarray(np.stack(tstd)))
     return VideoRig(rig=rig, frames=chosen, rms=float(np.sqrt(objective / max(m, 1))),

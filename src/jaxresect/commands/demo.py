@@ -125,8 +125,6 @@ def run(args) -> int:
     truth = io.read_table(files["truth"])
     ref = result.summary["reference_frame"] - result.summary["first_frame"]
     errs = truth_errors(result.table, truth, ref, origin)
-    units = ("mm", "mm", "mm", "deg", "deg", "deg")
-    scale = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)
     print()
     print(f"jaxresect demo: {sim.n_frames} frames of 1280x720 MJPG video, "
           f"{len(scene.target_ids)} targets, regular waves; reference frame {ref}, "
@@ -134,8 +132,7 @@ def run(args) -> int:
     header = f"{'':<22}" + "".join(f"{d:>10}" for d in DOF_NAMES)
     print(header)
     for name, e in errs.items():
-        print(f"{'RMS error ' + name:<22}" + "".join(
-            f"{e['rms'][i] * scale[i]:>7.3f} {units[i]:<2}" for i in range(6)))
+        print(_dof_row(f"RMS error {name}", e["rms"], 22))
     for name, e in errs.items():
         print(f"{'valid poses ' + name:<22}{100 * e['valid']:.1f} %")
     print("timings: " + ", ".join(f"{k[:-2]} {v:.1f} s"
@@ -144,6 +141,15 @@ def run(args) -> int:
     if "report" in result.paths:
         print(f"report: {result.paths['report']}")
     return 0
+
+
+def _dof_row(label: str, values, width: int, angle_digits: int = 3) -> str:
+    """One printed row of six DOF values (m and deg), in mm and deg."""
+    units = ("mm", "mm", "mm", "deg", "deg", "deg")
+    scale = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)
+    digits = (3, 3, 3) + (angle_digits,) * 3
+    return f"{label:<{width}}" + "".join(
+        f"{values[i] * scale[i]:>7.{digits[i]}f} {units[i]:<2}" for i in range(6))
 
 
 def _run_cameras(args, out: Path) -> int:
@@ -197,8 +203,6 @@ def _run_cameras(args, out: Path) -> int:
     io.write_table(run_dir / "motion.csv", tables["joint"])
     rig.save(run_dir / "rig.yml")
     truth = io.read_table(files[0]["truth"])
-    units = ("mm", "mm", "mm", "deg", "deg", "deg")
-    scale = (1e3, 1e3, 1e3, 1.0, 1.0, 1.0)
     print()
     print(f"jaxresect demo: {sims[0].n_frames} frames from each of {rig.n} cameras "
           f"(cameras 1.. turned {', '.join(f'{a:g}' for a in default_angles(args.cameras))} "
@@ -207,11 +211,8 @@ def _run_cameras(args, out: Path) -> int:
     for name, table in tables.items():
         e = truth_errors(table, truth, 0, origin)["per-frame"]
         sig = [float(np.nanmean(table[f"sigma_{d}"])) for d in DOF_NAMES]
-        digits = (3, 3, 3, 4, 4, 4)
-        print(f"{'RMS error ' + name:<26}" + "".join(
-            f"{e['rms'][i] * scale[i]:>7.{digits[i]}f} {units[i]:<2}" for i in range(6)))
-        print(f"{'mean sigma ' + name:<26}" + "".join(
-            f"{sig[i] * scale[i]:>7.{digits[i]}f} {units[i]:<2}" for i in range(6)))
+        print(_dof_row(f"RMS error {name}", e["rms"], 26, angle_digits=4))
+        print(_dof_row(f"mean sigma {name}", sig, 26, angle_digits=4))
     print(f"run directory: {run_dir} (motion.csv of the joint solve, observations_<i>.csv, "
           f"rig.yml)")
     return 0

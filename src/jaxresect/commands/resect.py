@@ -231,11 +231,21 @@ def run(args) -> int:
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS "
           f"{np.nanmedian(np.asarray(res.rms_px)[valid]) if valid.any() else float('nan'):.3f} px")
-    if (~valid).any():
-        codes, counts = np.unique(status[~valid], return_counts=True)
-        print("  invalid frames: " + ", ".join(
-            f"{n} x {jr.Status(int(c)).name.lower()}" for c, n in zip(codes, counts)))
+    _print_invalid(status)
     return 0
+
+
+def _print_invalid(status) -> None:
+    """One line counting the invalid frames by status (nothing when every frame is valid)."""
+    import numpy as np
+
+    from ..status import Status
+
+    bad = status[status != 0]
+    if bad.size:
+        codes, counts = np.unique(bad, return_counts=True)
+        print("  invalid frames: " + ", ".join(
+            f"{n} x {Status(int(c)).name.lower()}" for c, n in zip(codes, counts)))
 
 
 def _run_rig(args, out: Path) -> int:
@@ -317,8 +327,5 @@ def _run_rig(args, out: Path) -> int:
                     for i in range(rig.n))
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS {per}")
-    if (~valid).any():
-        codes, counts = np.unique(status[~valid], return_counts=True)
-        print("  invalid frames: " + ", ".join(
-            f"{n} x {jr.Status(int(c)).name.lower()}" for c, n in zip(codes, counts)))
+    _print_invalid(status)
     return 0
