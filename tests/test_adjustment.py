@@ -94,7 +94,8 @@ def _optimistix_minimum(setup, fr, k):
     return sol.value
 
 
-@pytest.mark.parametrize("name", ["exterior", "self-calibrating"])
+@pytest.mark.parametrize("name", ["exterior",
+                                  pytest.param("self-calibrating", marks=pytest.mark.slow)])
 def test_levenberg_marquardt_reaches_optimistix_and_opencv_minimum(name):
     setup = SETUPS[name]
     X, uv, R, t = _scene(5, n=30)

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 CHILD = r"""
@@ -53,6 +55,7 @@ def _child(cache, **extra):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_import_is_inert_and_configure_sets_jax_up(tmp_path):
     cache = tmp_path / "cache"
     out = _child(cache)

@@ -253,6 +253,7 @@ def test_optimiser_rescues_a_nearly_collinear_layout(scene):
     assert design.layout_criterion(cam, P, R, t, SIGMA) == pytest.approx(lay.after, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_design_command(scene, tmp_path, capsys):
     from jaxresect import io
     from jaxresect.cli import main

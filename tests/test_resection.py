@@ -218,6 +218,7 @@ def test_self_calibrating_resection_recovers_interior():
     np.testing.assert_array_equal(np.asarray(old), np.asarray(res.parameter_sigmas))
 
 
+@pytest.mark.slow
 def test_fixed_angle_and_given_start():
     rng = np.random.default_rng(13)
     X = make_targets(rng)

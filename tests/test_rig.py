@@ -47,6 +47,7 @@ def test_joint_solve_against_the_truth(scene):
     assert {"n_points_0", "n_points_1", "rms_px_0", "rms_px_1", "heave"} <= set(cols)
 
 
+@pytest.mark.slow
 def test_two_cameras_see_depth_that_one_does_not(scene):
     """The joint translation sigmas, worst DOF against the better single camera's worst."""
     joint = np.asarray(jr.resect_rig(scene.rig, scene.targets, scene.image_points)

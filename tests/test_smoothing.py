@@ -383,6 +383,7 @@ def test_every_prior_learns_and_smooths(waves, name):
         assert np.all((f > 0) & (f < FPS / 2))
 
 
+@pytest.mark.slow
 def test_learned_prior_maximises_the_evidence(waves, smoothed):
     """learn="evidence" ends at a maximum of the exact (Kalman-filter) evidence: moving any
     sigma by 20 % either way lowers it.  The default Whittle fit is close to that maximum and
