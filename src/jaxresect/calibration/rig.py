@@ -179,16 +179,26 @@ class _Dense(_lm.Normal):
         return -jax.scipy.linalg.cho_solve((L, True), self.g), ok
 
 
-def _adjust(model, u0, start, P, O, W, max_steps):
+def dense_minimum(residuals, u0, max_steps: int):
+    """Levenberg-Marquardt on ``residuals(u)`` (flat) with the dense normal equations of
+    :class:`_Dense` (the rig's adjustments, a hundred unknowns and more); returns ``(u, N,
+    objective, steps, converged)`` at the minimum."""
     def system(u):
-        r, lin = jax.linearize(lambda uu: _residuals(model, uu, start, P, O, W), u)
+        r, lin = jax.linearize(residuals, u)
         JT = jax.vmap(lin)(jnp.eye(u.shape[0], dtype=u.dtype))
         return _Dense.of(r, JT)
 
     sol = _lm.levenberg_marquardt(system, u0, tol=1e-6, max_steps=max_steps)
     at = system(sol.y)
-    return sol.y, at.N, at.objective, sol.steps, sol.converged, \
-        _residuals(model, sol.y, start, P, O, W)
+    return sol.y, at.N, at.objective, sol.steps, sol.converged
+
+
+def _adjust(model, u0, start, P, O, W, max_steps):
+    def residuals(u):
+        return _residuals(model, u, start, P, O, W)
+
+    u, N, objective, steps, converged = dense_minimum(residuals, u0, max_steps)
+    return u, N, objective, steps, converged, residuals(u)
 
 
 _adjust_jit = jax.jit(_adjust, static_argnums=(0, 6))

@@ -21,15 +21,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._numerics import levenberg_marquardt as _lm
 from .._runtime.config import require_x64
 from ..camera import Camera
 from ..resection.joint import Cameras, project
 from ..resection.solve import resect
 from ..rig import Rig
-from ..rotations import so3_exp
+from ..rotations import so3_exp, so3_log
 from ..status import Status
-from .rig import _Dense, extrinsic_at, start_extrinsics
+from .rig import dense_minimum, extrinsic_at, start_extrinsics
 
 __all__ = ["VideoRig", "estimate_rig"]
 
@@ -62,7 +61,7 @@ def _residuals(u, start, X, obs, w):
     for i in range(1, N):
         e = u[6 * (i - 1): 6 * i]
         Ri = so3_exp(e[:3]) @ R_ext0[i]
-        rv.append(_log(Ri))
+        rv.append(so3_log(Ri))
         Ts.append(T_ext0[i] + scale * e[3:])
     cams = Cameras(points=X, fx=cams0.fx, fy=cams0.fy, cx=cams0.cx, cy=cams0.cy,
                    dist=cams0.dist, rvec=jnp.stack(rv), T=jnp.stack(Ts), sigma_px=None)
@@ -77,24 +76,8 @@ def _residuals(u, start, X, obs, w):
     return jax.vmap(one)(jnp.arange(obs.shape[0])).reshape(-1)
 
 
-def _log(R):
-    """The rotation vector of ``R`` (away from 180 degrees: the extrinsics' small update)."""
-    c = jnp.clip((jnp.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = jnp.arccos(c)
-    v = jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = jnp.sin(angle)
-    return jnp.where(angle > 1e-8, v * angle / (2.0 * jnp.where(s > 1e-12, s, 1.0)), 0.5 * v)
-
-
 def _adjust(u0, start, X, obs, w, max_steps):
-    def system(u):
-        r, lin = jax.linearize(lambda uu: _residuals(uu, start, X, obs, w), u)
-        JT = jax.vmap(lin)(jnp.eye(u.shape[0], dtype=u.dtype))
-        return _Dense.of(r, JT)
-
-    sol = _lm.levenberg_marquardt(system, u0, tol=1e-6, max_steps=max_steps)
-    at = system(sol.y)
-    return sol.y, at.N, at.objective, sol.steps, sol.converged
+    return dense_minimum(lambda u: _residuals(u, start, X, obs, w), u0, max_steps)
 
 
 _adjust_jit = jax.jit(_adjust, static_argnums=5)

@@ -179,14 +179,14 @@ def place_camera(rig: Rig, i: int, points, R, t, sigma_px=1.0, *, centre,
     vals = np.asarray(jax.jit(jax.vmap(score))(jnp.asarray(grid)))
     vals = np.where(np.isfinite(vals), vals, np.inf)
     a = float(grid[int(np.argmin(vals))])
-    g1, g2 = jax.jit(jax.grad(score)), jax.jit(jax.grad(jax.grad(score)))
+    f, g1, g2 = jax.jit(score), jax.jit(jax.grad(score)), jax.jit(jax.grad(jax.grad(score)))
     step_max = np.radians(360.0 / azimuths)
     for _ in range(newton_steps):
         g, h = float(g1(a)), float(g2(a))
         if not (np.isfinite(g) and np.isfinite(h)) or h <= 0:
             break
         new = a - float(np.clip(g / h, -step_max, step_max))
-        if not float(score(new)) < float(score(a)):
+        if not float(f(new)) < float(f(a)):
             break
         a = new
     best = _turned(rig, i, R[0], t[0], centre, a)

@@ -131,7 +131,7 @@ class _Linear(eqx.Module):
     """``(6,)`` the unknowns' units: radians and metres per unit of ``y``."""
 
 
-def _linear(cams: Cameras, views: Views, R0, t0) -> _Linear:
+def _linear(cams: Cameras, R0, t0) -> _Linear:
     R0, t0 = jax.lax.stop_gradient(R0), jax.lax.stop_gradient(t0)
     ok = jnp.all(jnp.isfinite(R0)) & jnp.all(jnp.isfinite(t0))
     R0 = jnp.where(ok, R0, jnp.eye(3, dtype=R0.dtype))
@@ -161,11 +161,6 @@ def _system(cams, views, lin, y) -> _lm.Normal:
     return _lm.Normal.of(r, JT)
 
 
-def _in_front(cams, views, R, t):
-    _, z = project(cams, R, t)
-    return jnp.all(jnp.where(views.weights > 0, z > 0, True))
-
-
 class Refined(eqx.Module):
     R: Array
     t: Array
@@ -177,17 +172,18 @@ class Refined(eqx.Module):
 def _k_refine(setup, cams: Cameras, views: Views, R0, t0) -> Refined:
     """Levenberg-Marquardt of one frame's joint adjustment from ``(R0, t0)``."""
     tol, max_steps = setup
-    lin = _linear(cams, views, R0, t0)
+    lin = _linear(cams, R0, t0)
     sol = _lm.levenberg_marquardt(lambda yy: _system(cams, views, lin, yy),
                                   jnp.zeros(6, R0.dtype), tol=tol, max_steps=max_steps)
     y = jnp.where(jnp.all(jnp.isfinite(sol.y)), sol.y, 0.0)
     R, t = _pose(lin, y)
-    r = residuals(cams, views, lin, y)
+    uv, z = project(cams, R, t)          # once: the residuals and the depths
+    r = (views.pixels - uv) * views.weights[..., None]
+    in_front = jnp.all(jnp.where(views.weights > 0, z > 0, True))
     finite = sol.finite & jnp.all(jnp.isfinite(r))
     status = jnp.where(~finite, Status.DEGENERATE_GEOMETRY,
                        jnp.where(~sol.converged, Status.NO_CONVERGENCE,
-                                 jnp.where(_in_front(cams, views, R, t), Status.OK,
-                                           Status.BEHIND_CAMERA)))
+                                 jnp.where(in_front, Status.OK, Status.BEHIND_CAMERA)))
     return Refined(R=R, t=t, status=status.astype(jnp.int32), steps=sol.steps.astype(jnp.int32),
                    objective=jnp.where(finite, jnp.sum(r * r), jnp.inf))
 
@@ -220,7 +216,7 @@ def _gradient(y, theta):
 
 def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> Report:
     """Everything reported for one frame at its minimum, with the derivative of the minimum."""
-    lin = _linear(cams, views, sol.R, sol.t)
+    lin = _linear(cams, sol.R, sol.t)
     valid = sol.status == Status.OK
     y0 = jnp.zeros(6, sol.t.dtype) * lin.scale[0]
     y = at_minimum(_gradient, None, y0, (cams, views, lin))
@@ -235,8 +231,8 @@ def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> R
     S = lin.scale
     cov = cov_y * S[:, None] * S[None, :]
     res = r.reshape(N, n, 2)
-    norms = safe_sqrt(jnp.sum(res * res, -1))
-    outliers = flagged(tests, norms.reshape(-1), w.reshape(-1)).reshape(N, n)
+    sq = jnp.sum(res * res, -1)
+    outliers = flagged(tests, safe_sqrt(sq).reshape(-1), w.reshape(-1)).reshape(N, n)
     n_cam = jnp.sum(w, -1)
     n_vis = jnp.sum(n_cam)
     status = jnp.where((sol.status == Status.NO_CONVERGENCE) & (gn_step <= 1e-6), Status.OK,
@@ -245,7 +241,6 @@ def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> R
     status = jnp.where((status == Status.OK) & ~ok, Status.DEGENERATE_GEOMETRY, status)
     poor = fit_fails(tests, jnp.sum(r * r), redundancy, cams.sigma_px)
     status = jnp.where((status == Status.OK) & poor, Status.POOR_FIT, status)
-    sq = jnp.sum(res * res, -1)
     cam_rms = jnp.where(n_cam > 0, safe_sqrt(jnp.sum(sq, -1) / jnp.maximum(n_cam, 1.0)), jnp.nan)
     rms = safe_sqrt(jnp.sum(sq) / jnp.maximum(n_vis, 1.0))
     res_px = jnp.where(w[..., None] > 0, res, jnp.nan)

@@ -316,13 +316,18 @@ def _fit_whittle(prior: AbstractPrior, spec: Spectrum, R, dt, rtol, atol, max_st
         return whittle(_unpack(prior, u, lo), spec, R, dt)
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
-    start = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in _pack(prior).items()}
+    start = _raised(_pack(prior), lo)
     sol = optx.minimise(fn, solver, start, max_steps=max_steps, throw=False)
     # a parameter below its bound is at it (the objective is flat there)
-    u = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in sol.value.items()}
+    u = _raised(sol.value, lo)
     if polish:
         u = _polished(lambda v: fn(v, None), u, _active(u, lo))
     return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
+
+
+def _raised(u: dict, lo: dict) -> dict:
+    """Each free parameter's logarithm at least its bound (:func:`_floors`)."""
+    return {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in u.items()}
 
 
 def _active(u: dict, lo: dict) -> dict:
@@ -368,7 +373,7 @@ def _fit_evidence(prior: AbstractPrior, L, nu, used, dt, rtol, atol, max_steps, 
 
     solver = optx.BFGS(rtol=rtol, atol=atol)
     sol = optx.minimise(fn, solver, _pack(prior), max_steps=max_steps, throw=False)
-    u = {n: jnp.maximum(v, lo[n]) if n in lo else v for n, v in sol.value.items()}
+    u = _raised(sol.value, lo)
     return u, sol.stats["num_steps"], sol.result == optx.RESULTS.successful, fn(u, None)
 
 

@@ -9,6 +9,7 @@ where it lies in the image and faces the camera.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -81,8 +82,6 @@ def simulate_cameras(scene, motion, angles, *, seconds: float, fps: float, optio
     """The same motion filmed by camera 0 (the scene's) and cameras turned by ``angles``
     (:func:`camera_poses`): one :class:`~.simulation.Simulation` per camera (each with its own
     noise, ``seed + i``) and the rig."""
-    import dataclasses
-
     poses = camera_poses(scene, angles)
     sims = []
     for i, (R, t) in enumerate(poses):
