@@ -45,6 +45,8 @@ _NAMES = {
     "Smoothed": "smoothing",
     "SmoothOptions": "smoothing",
     "smooth": "smoothing",
+    "RigSmoothed": "smoothing.rig",
+    "smooth_rig": "smoothing.rig",
     "Huber": "_numerics.robust",
     "Cauchy": "_numerics.robust",
     "Status": "status",

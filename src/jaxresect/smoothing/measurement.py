@@ -17,20 +17,22 @@ from .._numerics import robust as _robust
 from .._runtime import compile as _compile
 from .._runtime import exported as _exported
 from ..camera import Camera
+from ..rig import Rig
 from .chart import Chart, mean_chart
 from .mesh import bucket, per_frame, replicated
 
 
 class _Data(eqx.Module):
-    """Per-frame observations (padded to the compiled frame count)."""
+    """Per-frame observations (padded to the compiled frame count); with a :class:`Rig`,
+    each frame's ``n`` targets of every camera in turn (``N n`` observations)."""
 
     points: Float[Array, "F n 3"] | Float[Array, "n 3"]
     observed: Float[Array, "F n 2"]
     weights: Float[Array, "F n"]
     used: Bool[Array, " F"]
-    camera: Camera
+    camera: Camera | Rig
     sigma: Float[Array, ""]
-    distorted: bool = eqx.field(static=True)
+    distorted: bool | tuple[bool, ...] = eqx.field(static=True)
     robust: _robust.AbstractRobustLoss | None = eqx.field(static=True)
     shared_points: bool = eqx.field(static=True)
 
@@ -62,9 +64,16 @@ class Linearisation(eqx.Module):
         return self.dt if self.steps is None else self.steps
 
 
-def _project(camera: Camera, distorted: bool, chart: Chart, z, points):
+def _project(camera: Camera | Rig, distorted, chart: Chart, z, points):
+    """``(n, 2)`` pixels of the targets at the pose coordinates ``z``; with a :class:`Rig`
+    ``(N n, 2)``, every camera's in rig order (``distorted`` one flag per camera)."""
     R, t = chart.to_pose(z)
-    return camera.project_camera(points @ R.T + t, distorted)
+    Xc = points @ R.T + t
+    if isinstance(camera, Rig):
+        Ri = camera.R
+        return jnp.concatenate([c.project_camera(Xc @ Ri[i].T + camera.T[i], d)
+                                for i, (c, d) in enumerate(zip(camera.cameras, distorted))])
+    return camera.project_camera(Xc, distorted)
 
 
 def _frame_cost(data: _Data, chart: Chart, z, pts, obs, w):
@@ -154,7 +163,7 @@ def _chart_of(R, t, valid, pivot):
 
 
 # ----------------------------------------------------------------- a record and its windows
-def record_data(camera: Camera, points, pixels, weights, used, sigma, *, distorted: bool,
+def record_data(camera: Camera | Rig, points, pixels, weights, used, sigma, *, distorted,
                 robust) -> _Data:
     """The whole record's measurement data, unpadded: ``pixels (F, n, 2)`` zeroed where
     ``weights (F, n)`` (the measurements used) are 0; ``used (F,)``: the frames with a

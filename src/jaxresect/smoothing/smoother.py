@@ -14,7 +14,9 @@ from .._runtime.decisions import all_known, values_of
 from ..camera import Camera
 from ..io import DEFAULT_FPS
 from ..resection import Resection, resect
+from ..resection.joint_result import RigResection
 from ..resection.observations import check_observations
+from ..rig import Rig
 from ..status import Status
 from .measurement import _chart_of, record_data, start_coordinates
 from .mesh import placement
@@ -148,8 +150,9 @@ def _smooth(camera, X, x, init, sigma_px, pivot, prior, plan: _Plan,
     vis = jnp.all(jnp.isfinite(jnp.asarray(x)), -1)
 
 
-    # (1) per-frame resections (their minima decided on the host, the report in JAX)
-    if isinstance(init, Resection):
+    # (1) per-frame resections (their minima decided on the host, the report in JAX); a rig's
+    # (its joint resection, :func:`jaxresect.smoothing.rig.smooth_rig`) comes as ``init``
+    if isinstance(init, (Resection, RigResection)):
         if init.R.shape[0] != F:
             raise ValueError(f"argument 'init': the Resection has {init.R.shape[0]} frames, the "
                              f"observations {F}")
@@ -166,7 +169,7 @@ def _smooth(camera, X, x, init, sigma_px, pivot, prior, plan: _Plan,
     # outliers out
     w = jnp.asarray(vis) & valid[:, None]
     if robust is not None:
-        w = w & ~raw.outliers
+        w = w & ~raw.outliers.reshape(w.shape)
     if sigma_px is None:
         sigma = _pooled_sigma(raw.sigma0, raw.redundancy, valid)
     else:
@@ -184,7 +187,9 @@ def _smooth(camera, X, x, init, sigma_px, pivot, prior, plan: _Plan,
     traced = not all_known((raw, X, x, sigma, pivot, prior, camera))
     mesh, put = (None, None) if traced else placement(opts.devices)
     chart = _chart_of(raw.R, raw.t, valid, pivot)
-    data = record_data(camera, X, x, w, valid, sigma, distorted=camera.has_distortion,
+    distorted = (tuple(c.has_distortion for c in camera.cameras) if isinstance(camera, Rig)
+                 else camera.has_distortion)
+    data = record_data(camera, X, x, w, valid, sigma, distorted=distorted,
                        robust=robust)
     rec = Record(camera=camera, data=data, z0=start_coordinates(chart, raw.R, raw.t, valid),
                  valid=jnp.asarray(valid), raw=raw, chart=chart, options=opts, fps=plan.fps,

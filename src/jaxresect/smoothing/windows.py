@@ -22,7 +22,9 @@ from jax.sharding import Mesh
 
 from .._runtime.decisions import all_known, decide, values_of
 from ..camera import Camera
+from ..resection.joint_result import RigResection
 from ..resection.result import Resection
+from ..rig import Rig
 from . import learning as lrn
 from .chart import Chart
 from .map import MapSolution, _solve_core, _Start
@@ -43,15 +45,15 @@ class Record:
     """One video's measurements as the smoother holds them, and where its windows go
     (``mesh``/``put``: :func:`jaxresect.smoothing.mesh.placement`; none inside a trace)."""
 
-    camera: Camera
+    camera: Camera | Rig
     data: _Data
     """The whole record's data (:func:`~jaxresect.smoothing.measurement.record_data`)."""
     z0: jax.Array
     """``(F, 6)`` each frame's per-frame pose in the chart's coordinates."""
     valid: jax.Array
     """``(F,)`` the frames with a valid per-frame pose."""
-    raw: Resection
-    """The per-frame resection."""
+    raw: Resection | RigResection
+    """The per-frame resection (a rig's joint one)."""
     chart: Chart
     options: SmoothOptions
     fps: float

@@ -26,9 +26,12 @@ __all__ = ["RigScene", "rig_scene", "simulate_cameras", "default_angles", "camer
 
 @dataclass(frozen=True, eq=False)
 class RigScene:
-    """Attributes: ``rig``; ``targets (n, 3)``; ``image_points``, one ``(F, n, 2)`` per camera
-    (NaN where not seen); ``R, t`` the true structure poses relative to camera 0 ``(F, 3, 3),
-    (F, 3)``; ``times (F,)``; ``sixdof (F, 6)`` the true motion (m, rad) about the origin."""
+    """Attributes: ``rig``; ``targets (n, 3)``; ``image_points``, one ``(F_i, n, 2)`` per
+    camera (NaN where not seen); ``R, t`` the true structure poses relative to camera 0 at
+    camera 0's frames ``(F, 3, 3), (F, 3)``; ``times (F,)`` camera 0's frame times;
+    ``sixdof (F, 6)`` the true motion (m, rad) about the origin there; ``clocks`` each
+    camera's frame times on its own clock (``offsets[i]`` added, camera 0's).  ``pose_at``
+    gives the truth at any time."""
 
     rig: Rig
     targets: np.ndarray
@@ -37,6 +40,14 @@ class RigScene:
     t: np.ndarray
     times: np.ndarray
     sixdof: np.ndarray
+    clocks: tuple = ()
+    offsets: tuple = ()
+    motion: object = None
+    rest: tuple = ()
+
+    def pose_at(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """The true structure poses relative to camera 0 at ``times`` (s, camera 0's clock)."""
+        return _poses(self.motion, np.asarray(times, float), *self.rest)
 
 
 CENTRE = (0.2, 0.2, 0.6)
@@ -92,32 +103,44 @@ def simulate_cameras(scene, motion, angles, *, seconds: float, fps: float, optio
     return sims, rig_of(scene.camera, poses)
 
 
-def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px: float = 0.3,
-              motion: RegularWaves | None = None, seed: int = 0) -> RigScene:
+def _poses(motion, times, rv0, tv0):
+    rvecs, tvecs = sixdof_to_pose(motion.sixdof(times), rv0, tv0)
+    R = np.stack([cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs])
+    return R, np.asarray(tvecs, float)
+
+
+def rig_scene(frames: int = 100, *, angles=(75.0,), fps=30.0, offsets=None,
+              noise_px: float = 0.3, motion: RegularWaves | None = None,
+              seed: int = 0) -> RigScene:
     """The pontoon's motion (``motion``, default :class:`~.motion.RegularWaves`) filmed by
-    ``1 + len(angles)`` cameras for ``frames`` frames at ``fps``."""
+    ``1 + len(angles)`` cameras for ``frames`` of camera 0's frames: ``fps`` one rate or one
+    per camera (each camera films the same span), ``offsets`` per camera (s): camera ``i``'s
+    frame ``k`` is taken at ``k / fps_i + offsets[i]`` on camera 0's clock (default 0)."""
     scene = default_scene()
     cam = scene.camera
     X = np.asarray(scene.targets, float)
     rv0, tv0 = (np.asarray(v, float) for v in (scene.rvec, scene.tvec))
     R0 = cv2.Rodrigues(rv0)[0]
     poses = camera_poses(scene, angles)
+    N = len(poses)
     rig = rig_of(cam, poses)
     motion = RegularWaves() if motion is None else motion
-    times = np.arange(frames) / fps
-    six = motion.sixdof(times)
-    rvecs, tvecs = sixdof_to_pose(six, rv0, tv0)
-    R = np.stack([cv2.Rodrigues(np.asarray(r, float))[0] for r in rvecs])
-    t = np.asarray(tvecs, float)
+    rates = np.broadcast_to(np.asarray(fps, float), (N,))
+    shift = np.zeros(N) if offsets is None else np.asarray(offsets, float)
+    clocks = tuple(np.arange(int(round(frames * r / rates[0]))) / r for r in rates)
+    times = clocks[0]
+    R, t = _poses(motion, times, rv0, tv0)
     rng = np.random.default_rng(seed)
     K, dist = np.asarray(cam.K), np.asarray(cam.dist_opencv())
     normals = np.asarray(scene.normals, float)
     views = []
-    for Rc, tc in poses:
+    for i, (Rc, tc) in enumerate(poses):
         Ri, Ti = Rc @ R0.T, tc - Rc @ R0.T @ tv0
-        out = np.full((frames, len(X), 2), np.nan)
-        for f in range(frames):
-            Rf, tf = Ri @ R[f], Ri @ t[f] + Ti
+        Rs, ts = (R, t) if i == 0 and shift[0] == 0 else _poses(motion, clocks[i] + shift[i],
+                                                                 rv0, tv0)
+        out = np.full((len(clocks[i]), len(X), 2), np.nan)
+        for f in range(len(clocks[i])):
+            Rf, tf = Ri @ Rs[f], Ri @ ts[f] + Ti
             uv = cv2.projectPoints(X, cv2.Rodrigues(Rf)[0], tf, K, dist)[0].reshape(-1, 2)
             Xc = X @ Rf.T + tf
             facing = np.einsum("nj,nj->n", normals @ Rf.T, Xc) < 0
@@ -127,4 +150,5 @@ def rig_scene(frames: int = 100, *, angles=(75.0,), fps: float = 30.0, noise_px:
             out[f, seen] = uv[seen] + rng.normal(0.0, noise_px, (int(seen.sum()), 2))
         views.append(out)
     return RigScene(rig=rig, targets=X, image_points=tuple(views), R=R, t=t, times=times,
-                    sixdof=six)
+                    sixdof=motion.sixdof(times), clocks=clocks, offsets=tuple(shift),
+                    motion=motion, rest=(rv0, tv0))
