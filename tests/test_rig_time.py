@@ -143,3 +143,71 @@ def test_derivative_through_two_clocks_matches_central_differences():
         plus[which], minus[which] = arr + e, arr - e
         fd = (heave(*plus) - heave(*minus)) / (2 * h)
         np.testing.assert_allclose(float(g[idx]), float(fd), rtol=1e-4)
+
+
+@pytest.mark.slow
+def test_simulate_with_clocks_apart_track_and_resect_with_offsets(tmp_path, capsys):
+    """simulate --cameras 2 --offsets (rendered videos), track per camera, resect --rig
+    --offsets estimate: paired to the nearest time with the pairing error stated, and with
+    --smooth each frame at its own time; camera 0's samples against the simulator's truth."""
+    from jaxresect import io
+    from jaxresect.cli import main
+    from jaxresect.commands.demo import truth_errors
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "--out", str(out), "--cameras", "2", "--seconds", "2",
+                 "--size", "640x360", "--offsets", f"0,{OFFSET}", "--no-progress"]) == 0
+    obs = []
+    for i in range(2):
+        o = tmp_path / f"obs_{i}.csv"
+        assert main(["track", str(out / f"camera_{i}" / "video.avi"), "--seeds",
+                     str(out / f"camera_{i}" / "seeds.csv"), "--out", str(o),
+                     "--no-progress"]) == 0
+        obs.append(str(o))
+    common = ["resect", "--rig", str(out / "rig.yml"), "--observations", *obs, "--targets",
+              str(out / "camera_0" / "targets.csv"), "--offsets", "estimate", "--no-progress"]
+    capsys.readouterr()
+    assert main([*common, "--out", str(tmp_path / "paired.csv")]) == 0
+    text = capsys.readouterr().out
+    line = next(t for t in text.splitlines() if t.startswith("offset of camera 1"))
+    assert abs(float(line.split()[4]) - 1e3 * OFFSET) < 1.0, line
+    assert "pairing: camera 1's frames" in text
+    paired = io.read_table(tmp_path / "paired.csv")
+    assert np.all(np.abs(paired["pair_dt_1"][1:] - OFFSET) < 1e-3)
+    assert main([*common, "--smooth", "--out", str(tmp_path / "smoothed.csv")]) == 0
+    sm = io.read_table(tmp_path / "smoothed.csv")
+    assert len(sm["frame"]) == 120 and np.all(sm["status"] == 0)
+    mine = sm["frame_0"] >= 0
+    cam0 = {k: np.asarray(v)[mine] for k, v in sm.items()}
+    cam0["frame"] = cam0["frame_0"]
+    truth = io.read_table(out / "camera_0" / "truth.csv")
+    e = truth_errors(cam0, truth, 0, [0.0, 0.0, 0.0])["per-frame"]
+    sig = np.array([np.nanmean(cam0[f"sigma_{d}"]) for d in jr.DOF_NAMES])
+    # the render has no pixel noise: the errors are the tracker's, about half a sigma
+    assert np.all(e["rms"] < 2 * sig), (e["rms"], sig)
+
+
+def test_offsets_on_the_command_line_are_checked(tmp_path, capsys, scene):
+    from jaxresect.cli import main
+
+    rig = tmp_path / "rig.yml"
+    scene.rig.save(rig)
+    obs = []
+    for i, x in enumerate(scene.image_points):
+        p = tmp_path / f"obs_{i}.csv"
+        rows = ["frame,id,x,y"] + [f"{f},T{j},{x[f, j, 0]},{x[f, j, 1]}"
+                                   for f in range(3) for j in range(x.shape[1])
+                                   if np.isfinite(x[f, j, 0])]
+        p.write_text("\n".join(rows) + "\n")
+        obs.append(str(p))
+    t = tmp_path / "targets.csv"
+    t.write_text("id,X,Y,Z\n" + "".join(f"T{j},{a},{b},{c}\n"
+                                        for j, (a, b, c) in enumerate(scene.targets)))
+    for value, message in (("0.1,0", "argument --offsets: camera 0 is the clock"),
+                           ("0,x", "argument --offsets: expected 2 numbers"),
+                           ("0,0.1,0.2", "argument --offsets: expected 2 numbers")):
+        assert main(["resect", "--rig", str(rig), "--targets", str(t), "--observations", *obs,
+                     "--offsets", value, "--out", str(tmp_path / "p.csv")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "p.csv").exists()

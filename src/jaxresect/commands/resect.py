@@ -31,6 +31,11 @@ def register(sub):
                         "(docs/rig.md); --save-rig writes the rig")
     p.add_argument("--save-rig", metavar="RIG.yml",
                    help="with --rig-from-video: write the estimated rig file")
+    p.add_argument("--offsets", default=None, metavar="SECONDS,...|estimate",
+                   help="with several cameras: each camera's clock offset (seconds added to its "
+                        "times to give camera 0's; camera 0's is 0), or 'estimate' (from the "
+                        "record, with its sigma); the cameras' frames are then paired to the "
+                        "nearest time (or, with --smooth, each taken at its own time)")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
     p.add_argument("--observations", required=True, nargs="+", metavar="OBS.csv",
                    help="observations frame,id,x,y[,time,...] (with --rig: one per camera)")
@@ -183,6 +188,8 @@ def run(args) -> int:
         check_output(args.save_rig, args.force)
     if args.camera is None:
         return _run_rig(args, out)
+    if args.offsets is not None:
+        raise ValueError("argument --offsets: only with several cameras (--rig)")
     if len(args.observations) != 1:
         raise ValueError(f"argument --observations: one file with --camera, got "
                          f"{len(args.observations)} (several cameras need --rig)")
@@ -259,8 +266,7 @@ def _run_rig(args, out: Path) -> int:
     from .._runtime.numbers import option_fps
     from .._runtime.validate import check_camera
 
-    for flag, value, default in (("--smooth", args.smooth, "none"),
-                                 ("--readout", args.readout, None),
+    for flag, value, default in (("--readout", args.readout, None),
                                  ("--interior", args.interior, "fixed"),
                                  ("--fix", args.fix, ""), ("--robust", args.robust, None)):
         if value != default:
@@ -286,39 +292,46 @@ def _run_rig(args, out: Path) -> int:
     ids, X, _ = io.read_surveyed_targets(args.targets)
     obs = [io.read_observations(p, ids=ids, targets_path=args.targets)
            for p in args.observations]
-    frames = np.unique(np.concatenate([o.frames for o in obs]))
-    pixels = []
-    for o in obs:
-        xy = np.full((len(frames), len(ids), 2), np.nan)
-        xy[np.searchsorted(frames, o.frames)] = o.xy
-        pixels.append(xy)
-    times = next((o for o in obs if o.time is not None), None)
-    if times is not None:
-        t = np.full(len(frames), np.nan)
-        t[np.searchsorted(frames, times.frames)] = times.time
+    offsets = parse_offsets(args.offsets, len(cameras))
+    timed = (offsets is not None or args.smooth != "none"
+             or any(o.time is not None for o in obs))
+    if timed:
+        clocks = [_clock(o, args.fps or io.DEFAULT_FPS) for o in obs]
     else:
-        t = frames / (args.fps or io.DEFAULT_FPS)
+        # no clocks: the cameras' frames paired by frame number
+        frames = np.unique(np.concatenate([o.frames for o in obs]))
+        pixels = []
+        for o in obs:
+            xy = np.full((len(frames), len(ids), 2), np.nan)
+            xy[np.searchsorted(frames, o.frames)] = o.xy
+            pixels.append(xy)
     if args.rig is None:
-        est = jr.estimate_rig(cameras, X, pixels)
-        rig = est.rig
+        if timed:
+            raise ValueError("argument --rig-from-video: the cameras' frames are paired by "
+                             "frame number (no --offsets, --smooth or time columns)")
+        rig = _rig_from_video(args, cameras, X, pixels)
+    if offsets == "estimate":
+        from ..smoothing.rig import estimate_offsets
+
+        d, sd = estimate_offsets(rig, X, [o.xy for o in obs], clocks)
+        offsets = d
         for i in range(1, rig.n):
-            T, s = np.asarray(rig.T[i]), np.asarray(rig.T_std[i])
-            print(f"rig from the video ({len(est.frames)} frames, sigma0 {est.sigma0:.3f} "
-                  f"px): camera {i} T = {np.array2string(T, precision=4)} m +- "
-                  f"{np.array2string(s, precision=2)}, rotation +- "
-                  f"{np.degrees(np.linalg.norm(np.asarray(rig.rvec_std[i]))):.3g} deg")
-        if args.save_rig is not None:
-            print(f"wrote {rig.save(args.save_rig)}")
+            print(f"offset of camera {i}: {1e3 * d[i]:+.3f} ms +- {1e3 * sd[i]:.3f} ms "
+                  f"(estimated from the record)")
+    if args.smooth != "none":
+        return _smooth_rig(args, out, rig, X, obs, clocks, offsets, origin)
+    if timed:
+        from ..timeline import paired
+
+        line = paired(clocks, np.zeros(rig.n) if offsets is None else offsets)
+        pixels = list(line.pixels([o.xy for o in obs]).transpose(1, 0, 2, 3))
+        frames, t = obs[0].frames, line.times
+        extra = {f"pair_dt_{i}": line.gap[:, i] for i in range(1, rig.n)}
+    else:
+        t, extra = frames / (args.fps or io.DEFAULT_FPS), {}
     res = jr.resect_rig(rig, X, pixels, sigma_px=args.sigma_px)
-    reference = None
-    if args.reference is not None:
-        hit = np.nonzero(frames == args.reference)[0]
-        if hit.size == 0:
-            raise ValueError(f"argument --reference: frame {args.reference} is in none of the "
-                             f"observations files")
-        reference = int(hit[0])
-    motion = res.motion(reference=reference, origin=origin)
-    io.write_table(out, {"frame": frames, "time": t, **res.columns(motion)})
+    motion = res.motion(reference=_reference_row(args.reference, frames), origin=origin)
+    io.write_table(out, {"frame": frames, "time": t, **res.columns(motion), **extra})
     status = np.asarray(res.status)
     valid = status == 0
     rms = np.asarray(res.camera_rms_px)
@@ -327,5 +340,123 @@ def _run_rig(args, out: Path) -> int:
                     for i in range(rig.n))
     print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
           f"({100 * valid.mean():.1f} %), median RMS {per}")
+    if timed:
+        _print_pairing(line)
     _print_invalid(status)
+    return 0
+
+
+def parse_offsets(text, n: int):
+    """``--offsets``: None, ``"estimate"`` or ``(n,)`` seconds (camera 0's 0)."""
+    import numpy as np
+
+    from ..timeline import check_offsets
+
+    if text is None:
+        return None
+    if text.strip().lower() == "estimate":
+        return "estimate"
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise ValueError(f"argument --offsets: expected {n} numbers in seconds (camera 0's 0) "
+                         f"or 'estimate', got {text!r}") from None
+    try:
+        return check_offsets(values, n)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("argument 'offsets'", "argument --offsets")) from None
+
+
+def _clock(obs, fps: float):
+    """A camera's frame times on its own clock: its file's time column (rows without one
+    interpolated from their frame numbers), else ``frame / fps``."""
+    import numpy as np
+
+    if obs.time is None:
+        return obs.frames / fps
+    t = np.asarray(obs.time, float)
+    have = np.isfinite(t)
+    if have.sum() < 2:
+        return obs.frames / fps
+    t = np.interp(obs.frames, obs.frames[have], t[have])
+    if not np.all(np.diff(t) > 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ValueError(f"{obs.path}: column 'time': frame {int(obs.frames[k])} is not later "
+                         f"than frame {int(obs.frames[k - 1])}")
+    return t
+
+
+def _reference_row(reference, frames):
+    """``--reference`` as a row of ``frames`` (None: the first valid)."""
+    import numpy as np
+
+    if reference is None:
+        return None
+    hit = np.nonzero(frames == reference)[0]
+    if hit.size == 0:
+        raise ValueError(f"argument --reference: frame {reference} is in none of the "
+                         f"observations files")
+    return int(hit[0])
+
+
+def _print_pairing(line) -> None:
+    """The pairing error: how far each camera's paired frames are from camera 0's."""
+    import numpy as np
+
+    for i in range(1, line.cameras):
+        g = np.abs(line.gap[:, i])
+        have = np.isfinite(g)
+        if not have.any():
+            print(f"  pairing: camera {i} has no frame within half a frame of camera 0's")
+            continue
+        print(f"  pairing: camera {i}'s frames {1e3 * np.median(g[have]):.2f} ms from camera "
+              f"0's (median; at most {1e3 * g[have].max():.2f} ms), {int((~have).sum())} of "
+              f"camera 0's frames without one")
+
+
+def _rig_from_video(args, cameras, X, pixels):
+    """``--rig-from-video``: the rig estimated from the observations (and ``--save-rig``)."""
+    import numpy as np
+
+    import jaxresect as jr
+
+    est = jr.estimate_rig(cameras, X, pixels)
+    rig = est.rig
+    for i in range(1, rig.n):
+        T, s = np.asarray(rig.T[i]), np.asarray(rig.T_std[i])
+        print(f"rig from the video ({len(est.frames)} frames, sigma0 {est.sigma0:.3f} "
+              f"px): camera {i} T = {np.array2string(T, precision=4)} m +- "
+              f"{np.array2string(s, precision=2)}, rotation +- "
+              f"{np.degrees(np.linalg.norm(np.asarray(rig.rvec_std[i]))):.3g} deg")
+    if args.save_rig is not None:
+        print(f"wrote {rig.save(args.save_rig)}")
+    return rig
+
+
+def _smooth_rig(args, out: Path, rig, X, obs, clocks, offsets, origin) -> int:
+    """``--rig --smooth``: every camera's frame at its own time, one smoothing problem
+    (:func:`jaxresect.smooth_rig`); a row per sample."""
+    import numpy as np
+
+    import jaxresect as jr
+    from jaxresect import io
+
+    if args.reference is not None:
+        raise ValueError("argument --reference: not with --rig --smooth (a row is a sample of "
+                         "any camera; the reference is the first measured one)")
+    res = jr.smooth_rig(rig, X, [o.xy for o in obs], times=clocks, offsets=offsets,
+                        prior=args.smooth, sigma_px=args.sigma_px)
+    sm = res.smoothed
+    cols = res.columns(sm.motion(origin=origin))
+    for i, o in enumerate(obs):
+        rows = cols[f"frame_{i}"]
+        cols[f"frame_{i}"] = np.where(rows >= 0, o.frames[np.maximum(rows, 0)], -1)
+    io.write_table(out, {"frame": np.arange(len(res.times)), "time": np.asarray(res.times),
+                         **cols})
+    status = np.asarray(sm.status)
+    print(f"smoothing: {type(sm.prior).__name__} prior learned over {len(status)} samples "
+          f"({', '.join(f'{len(o.frames)} from camera {i}' for i, o in enumerate(obs))})")
+    print(f"{out}: {len(status)} samples, {int((status == 0).sum())} valid, median RMS "
+          + ", ".join(f"camera {i} {np.nanmedian(cols[f'rms_px_{i}']):.3f} px"
+                      for i in range(rig.n)))
     return 0

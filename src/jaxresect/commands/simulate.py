@@ -49,6 +49,10 @@ def register(sub):
     p.add_argument("--camera-angles", default=None, metavar="DEG,...",
                    help="with --cameras: cameras 1.. turned by these angles about the pontoon "
                         "from camera 0 (default 75 for two; else spread over -75..75)")
+    p.add_argument("--offsets", default=None, metavar="SECONDS,...",
+                   help="with --cameras: each camera's clock behind camera 0's (camera 0's 0): "
+                        "camera i's frame at its own time t is taken at t + offset_i "
+                        "(default: synchronised)")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -135,6 +139,8 @@ def run(args) -> int:
     option_number("--jpeg-quality", args.jpeg_quality, minimum=1, maximum=100, integer=True)
     ref_point = _point(args.reference_point) if args.reference_point else None
     angles = _angles(args)
+    if args.offsets is not None and angles is None:
+        raise ValueError("argument --offsets: only with --cameras 2 or more")
     owned = names("camera.json", "targets.csv", "seeds.csv", "truth.csv",
                   "true_observations.csv", "hidden.csv", "scene.json", "rig.yml",
                   *[f"camera_{i}" for i in range(args.cameras if args.cameras > 1 else 0)],
@@ -195,15 +201,23 @@ def _run_cameras(args, scene, motion, options, angles, owned) -> int:
     rig in ``rig.yml``."""
     from ..io.fs import staged_dir
     from ..synthetic.rig_scene import simulate_cameras
+    from .resect import parse_offsets
+
+    offsets = parse_offsets(args.offsets, len(angles) + 1)
+    if isinstance(offsets, str):
+        raise ValueError("argument --offsets: the simulation needs numbers (seconds)")
 
     with _progress(not args.no_progress) as progress:
         sims, rig = simulate_cameras(scene, motion, angles, seconds=args.seconds, fps=args.fps,
-                                     options=options, seed=args.seed, progress=progress)
+                                     options=options, seed=args.seed, offsets=offsets,
+                                     progress=progress)
         with staged_dir(args.out, args.force, owned) as stage:
             for i, sim in enumerate(sims):
                 sim.write(stage / f"camera_{i}", force=True, progress=progress)
             rig.save(stage / "rig.yml")
+    late = "" if offsets is None else (
+        ", clocks " + ", ".join(f"{1e3 * d:+.1f}" for d in offsets[1:]) + " ms from camera 0's")
     print(f"wrote {len(sims)} cameras' videos of the same {sims[0].n_frames} frames "
           f"({args.fps:g} fps) to {args.out}/camera_<i>/, the rig to {args.out}/rig.yml "
-          f"(cameras 1.. at {', '.join(f'{a:g}' for a in angles)} deg)")
+          f"(cameras 1.. at {', '.join(f'{a:g}' for a in angles)} deg{late})")
     return 0

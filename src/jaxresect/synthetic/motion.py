@@ -96,6 +96,18 @@ class RegularWaves:
         return A * np.sin(w * t + ph) + _to_si(_vec6("drift", self.drift)) * t
 
 
+@dataclass(frozen=True)
+class Shifted:
+    """A motion seen by a camera whose clock is ``offset`` seconds behind camera 0's: its frame
+    at its own time ``t`` shows ``motion`` at ``t + offset``."""
+
+    motion: object
+    offset: float = 0.0
+
+    def sixdof(self, t) -> np.ndarray:
+        return self.motion.sixdof(np.asarray(t, dtype=float) + self.offset)
+
+
 def jonswap_spectrum(omega, hs: float, tp: float, gamma: float = 3.3) -> np.ndarray:
     """The JONSWAP wave spectrum ``S(omega)`` in m^2 s / rad.
 

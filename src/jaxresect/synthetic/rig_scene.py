@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from ..rig import Rig
-from .motion import RegularWaves, sixdof_to_pose
+from .motion import RegularWaves, Shifted, sixdof_to_pose
 from .scene import default_scene, look_at
 from .simulation import Simulation, simulate
 
@@ -89,16 +89,19 @@ def rig_of(camera, poses) -> Rig:
 
 
 def simulate_cameras(scene, motion, angles, *, seconds: float, fps: float, options, seed: int,
-                     progress=None) -> tuple[list[Simulation], Rig]:
+                     offsets=None, progress=None) -> tuple[list[Simulation], Rig]:
     """The same motion filmed by camera 0 (the scene's) and cameras turned by ``angles``
     (:func:`camera_poses`): one :class:`~.simulation.Simulation` per camera (each with its own
-    noise, ``seed + i``) and the rig."""
+    noise, ``seed + i``; camera ``i``'s clock ``offsets[i]`` seconds behind camera 0's, its
+    frame at its own time ``t`` taken at ``t + offsets[i]``) and the rig."""
     poses = camera_poses(scene, angles)
+    shift = np.zeros(len(poses)) if offsets is None else np.asarray(offsets, float)
     sims = []
     for i, (R, t) in enumerate(poses):
         cam_scene = dataclasses.replace(scene, rvec=cv2.Rodrigues(R)[0].ravel(),
                                         tvec=np.asarray(t, float))
-        sims.append(simulate(cam_scene, motion, seconds=seconds, fps=fps, options=options,
+        seen = motion if shift[i] == 0 else Shifted(motion, float(shift[i]))
+        sims.append(simulate(cam_scene, seen, seconds=seconds, fps=fps, options=options,
                              seed=seed + i, progress=progress))
     return sims, rig_of(scene.camera, poses)
 
