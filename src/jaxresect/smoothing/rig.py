@@ -12,8 +12,8 @@ on it is :func:`jaxresect.smooth`'s solve, the same code.
 maximises the evidence of the whole record (the Kalman filter's marginal likelihood of every
 camera's frames, each linearised at its own pose, under the prior learned from camera 0's
 frames): a grid over ``+-offset_search`` seconds at a quarter of the shortest frame interval,
-a golden-section search in the best cell, and its standard deviation from the evidence's
-curvature there (``1 / sqrt(-d2 log p / d offset2)``).  With more than two cameras the
+three finer grids in the best cell (to a few microseconds), and its standard deviation from the
+evidence's curvature there (``1 / sqrt(-d2 log p / d offset2)``).  With more than two cameras the
 offsets are searched one camera at a time, twice over.  The search is a host decision: the
 offsets carry no derivative.
 """
@@ -336,7 +336,14 @@ def estimate_offsets(rig: Rig, object_points, image_points, clocks, *, prior=Non
         for cam in range(1, rig.n):
             values = grid + d[cam]
             best = values[int(np.nanargmax(evidence(cam, values)))]
-            d[cam] = _golden(lambda v: float(evidence(cam, [v])[0]), best - h, best + h)
+            # the best cell, evaluated at _BATCH points three times over: to h / 30^3
+            lo, hi = best - h, best + h
+            for _ in range(3):
+                values = np.linspace(lo, hi, _BATCH)
+                best = values[int(np.nanargmax(evidence(cam, values)))]
+                step = (hi - lo) / (_BATCH - 1)
+                lo, hi = best - step, best + step
+            d[cam] = best
     sd = np.zeros(rig.n)
     for cam in range(1, rig.n):
         perm, ts = _order(fr, d)
@@ -345,21 +352,3 @@ def estimate_offsets(rig: Rig, object_points, image_points, clocks, *, prior=Non
                              jnp.asarray(shift)))
         sd[cam] = 1.0 / np.sqrt(-c) if c < 0 else np.inf
     return d, sd
-
-
-def _golden(f, a: float, b: float, tol: float = 1e-7) -> float:
-    """The maximum of ``f`` on ``[a, b]`` (golden-section search to ``tol``)."""
-    g = (np.sqrt(5.0) - 1) / 2
-    c, e = b - g * (b - a), a + g * (b - a)
-    fc, fe = f(c), f(e)
-    while b - a > tol:
-        if fc >= fe:
-            b, e, fe = e, c, fc
-            c = b - g * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, e, fe
-            e = a + g * (b - a)
-            fe = f(e)
-    return 0.5 * (a + b)
-
