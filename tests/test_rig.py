@@ -234,7 +234,10 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
     assert np.all(table["n_points_0"] == 14)
     for argv, message in (
             (["--observations", files[0]], "argument --observations: 1 files for a rig of 2"),
-            (["--observations", *files, "--smooth"], "argument --smooth: not with --rig yet"),
+            (["--observations", *files, "--readout", "0.01"],
+             "argument --readout: not with several cameras yet"),
+            (["--observations", *files, "--robust", "huber"],
+             "argument --robust: not with several cameras yet"),
             (["--observations", *files, "--camera", rig], "argument --camera: give --camera"),
             (["--observations", *files, "--save-rig", str(tmp_path / "r.yml")],
              "argument --save-rig: only with --rig-from-video")):
@@ -242,6 +245,18 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
                    str(tmp_path / "x.csv"), *argv])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and message in err[-1], err
+    video = str(tmp_path / "v.avi")
+    for argv, message in (
+            (["--camera", files[0], video, video], "argument VIDEO: one video with --camera"),
+            (["--rig", rig, video], "argument VIDEO: 1 videos for a rig of 2"),
+            (["--rig", rig, video, video, "--sync-led", "1,1,1"], "argument --sync-led: not "),
+            (["--rig", rig, video, video, "--robust", "huber"], "argument --robust: not with"),
+            (["--camera", files[0], "--rig", rig, video], "argument --camera: give --camera")):
+        rc = main(["run", *argv, "--targets", targets, "--seeds", files[0], "--out",
+                   str(tmp_path / "r")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and message in err[-1], err
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.slow

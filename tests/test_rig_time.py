@@ -185,6 +185,25 @@ def test_simulate_with_clocks_apart_track_and_resect_with_offsets(tmp_path, caps
     sig = np.array([np.nanmean(cam0[f"sigma_{d}"]) for d in jr.DOF_NAMES])
     # the render has no pixel noise: the errors are the tracker's, about half a sigma
     assert np.all(e["rms"] < 2 * sig), (e["rms"], sig)
+    # the whole job on the two videos: each camera tracked, smoothed together, the report's
+    # per-camera section
+    run = tmp_path / "run"
+    assert main(["run", str(out / "camera_0" / "video.avi"), str(out / "camera_1" / "video.avi"),
+                 "--rig", str(out / "rig.yml"), "--targets", str(out / "camera_0" / "targets.csv"),
+                 "--seeds", str(out / "camera_0" / "seeds.csv"),
+                 str(out / "camera_1" / "seeds.csv"), "--offsets", f"0,{OFFSET}", "--out",
+                 str(run), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "camera 1: 60 frames" in text and "120 samples" in text
+    for f in ("motion.csv", "summary.json", "report.html", "camera_1/observations.csv",
+              "camera_1/overlay.png", "camera_1/residuals.csv", "figures/cameras.png"):
+        assert (run / f).exists(), f
+    import json
+
+    summary = json.loads((run / "summary.json").read_text())
+    assert [c["offset_s"] for c in summary["cameras"]] == [0.0, OFFSET]
+    assert summary["cameras"][1]["coverage"] > 0.9
+    assert 'id="cameras"' in (run / "report.html").read_text()
 
 
 def test_offsets_on_the_command_line_are_checked(tmp_path, capsys, scene):

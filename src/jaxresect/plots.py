@@ -144,6 +144,28 @@ def plot_residuals(ids, rms_xy, per_target, all_xy, outlier) -> Figure:
     return fig
 
 
+def plot_cameras(time, points: list, rms: list) -> Figure:
+    """Several cameras: each camera's targets seen and its RMS reprojection error per row of
+    the motion table (``points``, ``rms``: one ``(F,)`` array per camera; NaN where the camera
+    has no frame in the row)."""
+    fig = _fig(11, 5.0)
+    ax0, ax1 = fig.subplots(2, 1, sharex=True)
+    for i, (n, r) in enumerate(zip(points, rms)):
+        have = np.isfinite(np.asarray(n, float))
+        ax0.plot(np.asarray(time)[have], np.asarray(n, float)[have], ".", ms=3,
+                 label=f"camera {i}")
+        ax1.plot(np.asarray(time), np.asarray(r, float), ".", ms=3, label=f"camera {i}")
+    ax0.axhline(4, color=_C_BAD, lw=0.8, ls="--", label="4 targets")
+    ax0.set_ylabel("targets seen")
+    ax1.set_ylabel("RMS residual [px]")
+    ax1.set_xlabel("time [s]")
+    for ax in (ax0, ax1):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=4)
+    fig.suptitle("each camera's coverage and reprojection residuals")
+    return fig
+
+
 def plot_spectra(spectra: dict, raw_spectra: dict | None = None, peaks: dict | None = None
                  ) -> Figure:
     """Welch power spectral densities per degree of freedom (log scale), with the dominant

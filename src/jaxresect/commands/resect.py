@@ -256,24 +256,16 @@ def _print_invalid(status) -> None:
 
 
 def _run_rig(args, out: Path) -> int:
-    """``--rig``: each camera's observations, paired by frame number, one joint adjustment
-    per frame (:func:`jaxresect.resect_rig`)."""
-    import numpy as np
-
+    """``--rig`` / ``--rig-from-video``: each camera's observations, paired by frame number or
+    by time, or smoothed each at its own time (:func:`jaxresect.rig_pipeline
+    .solve_rig_observations`)."""
     import jaxresect as jr
     from jaxresect import io
 
-    from .._runtime.numbers import option_fps
     from .._runtime.validate import check_camera
+    from ..rig_pipeline import by_frame_number, solve_rig_observations, summary_lines
 
-    for flag, value, default in (("--readout", args.readout, None),
-                                 ("--interior", args.interior, "fixed"),
-                                 ("--fix", args.fix, ""), ("--robust", args.robust, None)):
-        if value != default:
-            raise ValueError(f"argument {flag}: not with --rig yet (the joint solve adjusts "
-                             f"the six exterior parameters by least squares)")
-    option_fps("--fps", args.fps)
-    origin = parse_origin(args.origin)
+    solve = solve_options(args)
     if args.rig is not None:
         rig = jr.Rig.load(args.rig)
         cameras = rig.cameras
@@ -289,60 +281,19 @@ def _run_rig(args, out: Path) -> int:
     if len(args.observations) != len(cameras):
         raise ValueError(f"argument --observations: {len(args.observations)} files for a rig "
                          f"of {len(cameras)} cameras (one per camera, rig order)")
+    offsets = parse_offsets(args.offsets, len(cameras))
     ids, X, _ = io.read_surveyed_targets(args.targets)
     obs = [io.read_observations(p, ids=ids, targets_path=args.targets)
            for p in args.observations]
-    offsets = parse_offsets(args.offsets, len(cameras))
-    timed = (offsets is not None or args.smooth != "none"
-             or any(o.time is not None for o in obs))
-    if timed:
-        clocks = [_clock(o, args.fps or io.DEFAULT_FPS) for o in obs]
-    else:
-        # no clocks: the cameras' frames paired by frame number
-        frames = np.unique(np.concatenate([o.frames for o in obs]))
-        pixels = []
-        for o in obs:
-            xy = np.full((len(frames), len(ids), 2), np.nan)
-            xy[np.searchsorted(frames, o.frames)] = o.xy
-            pixels.append(xy)
     if args.rig is None:
-        if timed:
-            raise ValueError("argument --rig-from-video: the cameras' frames are paired by "
-                             "frame number (no --offsets, --smooth or time columns)")
-        rig = _rig_from_video(args, cameras, X, pixels)
-    if offsets == "estimate":
-        from ..smoothing.rig import estimate_offsets
-
-        d, sd = estimate_offsets(rig, X, [o.xy for o in obs], clocks)
-        offsets = d
-        for i in range(1, rig.n):
-            print(f"offset of camera {i}: {1e3 * d[i]:+.3f} ms +- {1e3 * sd[i]:.3f} ms "
-                  f"(estimated from the record)")
-    if args.smooth != "none":
-        return _smooth_rig(args, out, rig, X, obs, clocks, offsets, origin)
-    if timed:
-        from ..timeline import paired
-
-        line = paired(clocks, np.zeros(rig.n) if offsets is None else offsets)
-        pixels = list(line.pixels([o.xy for o in obs]).transpose(1, 0, 2, 3))
-        frames, t = obs[0].frames, line.times
-        extra = {f"pair_dt_{i}": line.gap[:, i] for i in range(1, rig.n)}
-    else:
-        t, extra = frames / (args.fps or io.DEFAULT_FPS), {}
-    res = jr.resect_rig(rig, X, pixels, sigma_px=args.sigma_px)
-    motion = res.motion(reference=_reference_row(args.reference, frames), origin=origin)
-    io.write_table(out, {"frame": frames, "time": t, **res.columns(motion), **extra})
-    status = np.asarray(res.status)
-    valid = status == 0
-    rms = np.asarray(res.camera_rms_px)
-    per = ", ".join(f"camera {i} {np.nanmedian(rms[valid, i]):.3f} px"
-                    if np.any(np.isfinite(rms[valid, i])) else f"camera {i} -"
-                    for i in range(rig.n))
-    print(f"{out}: {len(status)} frames, {int(valid.sum())} valid "
-          f"({100 * valid.mean():.1f} %), median RMS {per}")
-    if timed:
-        _print_pairing(line)
-    _print_invalid(status)
+        rig = _rig_from_video(args, cameras, X, by_frame_number(obs)[1])
+    solved = solve_rig_observations(rig, X, obs, fps=args.fps or io.DEFAULT_FPS, solve=solve,
+                                    offsets=offsets)
+    for line in solved.lines:
+        print(line)
+    io.write_table(out, solved.columns)
+    print(f"{out}: {summary_lines(solved, rig.n)}")
+    _print_invalid(solved.columns["status"])
     return 0
 
 
@@ -367,59 +318,16 @@ def parse_offsets(text, n: int):
         raise ValueError(str(exc).replace("argument 'offsets'", "argument --offsets")) from None
 
 
-def _clock(obs, fps: float):
-    """A camera's frame times on its own clock: its file's time column (rows without one
-    interpolated from their frame numbers), else ``frame / fps``."""
-    import numpy as np
-
-    if obs.time is None:
-        return obs.frames / fps
-    t = np.asarray(obs.time, float)
-    have = np.isfinite(t)
-    if have.sum() < 2:
-        return obs.frames / fps
-    t = np.interp(obs.frames, obs.frames[have], t[have])
-    if not np.all(np.diff(t) > 0):
-        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        raise ValueError(f"{obs.path}: column 'time': frame {int(obs.frames[k])} is not later "
-                         f"than frame {int(obs.frames[k - 1])}")
-    return t
-
-
-def _reference_row(reference, frames):
-    """``--reference`` as a row of ``frames`` (None: the first valid)."""
-    import numpy as np
-
-    if reference is None:
-        return None
-    hit = np.nonzero(frames == reference)[0]
-    if hit.size == 0:
-        raise ValueError(f"argument --reference: frame {reference} is in none of the "
-                         f"observations files")
-    return int(hit[0])
-
-
-def _print_pairing(line) -> None:
-    """The pairing error: how far each camera's paired frames are from camera 0's."""
-    import numpy as np
-
-    for i in range(1, line.cameras):
-        g = np.abs(line.gap[:, i])
-        have = np.isfinite(g)
-        if not have.any():
-            print(f"  pairing: camera {i} has no frame within half a frame of camera 0's")
-            continue
-        print(f"  pairing: camera {i}'s frames {1e3 * np.median(g[have]):.2f} ms from camera "
-              f"0's (median; at most {1e3 * g[have].max():.2f} ms), {int((~have).sum())} of "
-              f"camera 0's frames without one")
-
-
 def _rig_from_video(args, cameras, X, pixels):
-    """``--rig-from-video``: the rig estimated from the observations (and ``--save-rig``)."""
+    """``--rig-from-video``: the rig estimated from the observations paired by frame number
+    (and ``--save-rig``)."""
     import numpy as np
 
     import jaxresect as jr
 
+    if args.offsets is not None or args.smooth != "none":
+        raise ValueError("argument --rig-from-video: pairs the cameras' frames by frame number "
+                         "(not with --offsets or --smooth)")
     est = jr.estimate_rig(cameras, X, pixels)
     rig = est.rig
     for i in range(1, rig.n):
@@ -431,32 +339,3 @@ def _rig_from_video(args, cameras, X, pixels):
     if args.save_rig is not None:
         print(f"wrote {rig.save(args.save_rig)}")
     return rig
-
-
-def _smooth_rig(args, out: Path, rig, X, obs, clocks, offsets, origin) -> int:
-    """``--rig --smooth``: every camera's frame at its own time, one smoothing problem
-    (:func:`jaxresect.smooth_rig`); a row per sample."""
-    import numpy as np
-
-    import jaxresect as jr
-    from jaxresect import io
-
-    if args.reference is not None:
-        raise ValueError("argument --reference: not with --rig --smooth (a row is a sample of "
-                         "any camera; the reference is the first measured one)")
-    res = jr.smooth_rig(rig, X, [o.xy for o in obs], times=clocks, offsets=offsets,
-                        prior=args.smooth, sigma_px=args.sigma_px)
-    sm = res.smoothed
-    cols = res.columns(sm.motion(origin=origin))
-    for i, o in enumerate(obs):
-        rows = cols[f"frame_{i}"]
-        cols[f"frame_{i}"] = np.where(rows >= 0, o.frames[np.maximum(rows, 0)], -1)
-    io.write_table(out, {"frame": np.arange(len(res.times)), "time": np.asarray(res.times),
-                         **cols})
-    status = np.asarray(sm.status)
-    print(f"smoothing: {type(sm.prior).__name__} prior learned over {len(status)} samples "
-          f"({', '.join(f'{len(o.frames)} from camera {i}' for i, o in enumerate(obs))})")
-    print(f"{out}: {len(status)} samples, {int((status == 0).sum())} valid, median RMS "
-          + ", ".join(f"camera {i} {np.nanmedian(cols[f'rms_px_{i}']):.3f} px"
-                      for i in range(rig.n)))
-    return 0

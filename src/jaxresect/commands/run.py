@@ -15,11 +15,21 @@ def register(sub):
                     "(DLT + vmapped least-squares adjustment), smooth the trajectory with a "
                     "motion prior, and write observations.csv, motion.csv (the motion table), "
                     "residuals.csv, summary.json, overlay.png and report.html into DIR.")
-    p.add_argument("video", metavar="VIDEO", help="video file, image folder, or glob of images")
-    p.add_argument("--camera", required=True, metavar="CAM", help="camera file")
+    p.add_argument("video", metavar="VIDEO", nargs="+",
+                   help="video file, image folder, or glob of images (with --rig: one per "
+                        "camera, rig order)")
+    p.add_argument("--camera", metavar="CAM", help="camera file")
+    p.add_argument("--rig", metavar="RIG.yml",
+                   help="instead of --camera: a rig file (jaxresect calibrate --rig) and one "
+                        "VIDEO per camera; every camera tracked, the frames on camera 0's clock "
+                        "(docs/rig.md)")
+    p.add_argument("--offsets", default=None, metavar="SECONDS,...|estimate",
+                   help="with --rig: each camera's clock offset (seconds added to its time "
+                        "stamps to give camera 0's; camera 0's is 0), or 'estimate'")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--seeds", metavar="SEEDS.csv", help="first-frame clicks id,x,y")
+    src.add_argument("--seeds", metavar="SEEDS.csv", nargs="+",
+                     help="first-frame clicks id,x,y (with --rig: one per camera)")
     src.add_argument("--pattern", metavar="SPEC",
                      help="chessboard:COLSxROWS | aruco:DICT | charuco:DICT:COLSxROWS[:RATIO]")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory to write")
@@ -54,6 +64,20 @@ def run(args) -> int:
     from ..report import ReportOptions
     from .resect import print_eccentricity, print_rolling_shutter, solve_options
 
+    if (args.camera is None) == (args.rig is None):
+        raise ValueError("argument --camera: give --camera (one camera) or --rig (several)")
+    if args.rig is not None:
+        return _run_rig(args)
+    if args.offsets is not None:
+        raise ValueError("argument --offsets: only with several cameras (--rig)")
+    if len(args.video) != 1:
+        raise ValueError(f"argument VIDEO: one video with --camera, got {len(args.video)} "
+                         f"(several cameras need --rig)")
+    args.video = args.video[0]
+    if args.seeds is not None:
+        if len(args.seeds) != 1:
+            raise ValueError(f"argument --seeds: one file with --camera, got {len(args.seeds)}")
+        args.seeds = args.seeds[0]
     if not Path(args.video).exists() and not any(c in args.video for c in "*?["):
         raise ValueError(f"{args.video}: video not found")
     solve = solve_options(args)
@@ -76,6 +100,41 @@ def run(args) -> int:
     for sw in (s.get("sync_led") or {}).get("switches", []):
         print(f"sync LED {sw['direction']} at {sw['time']:.4f} s (+- {sw['sigma'] * 1e3:.2f} "
               f"ms, frame {sw['frame']})")
+    if "report" in result.paths:
+        print(f"report: {result.paths['report']}")
+    return 0
+
+
+def _run_rig(args) -> int:
+    """``run --rig``: every camera's video tracked, solved together
+    (:func:`jaxresect.rig_pipeline.run_rig_pipeline`)."""
+    from ..report import ReportOptions
+    from ..rig_pipeline import RigRunOptions, run_rig_pipeline
+    from .resect import parse_offsets, solve_options
+
+    if args.sync_led is not None:
+        raise ValueError("argument --sync-led: not with several cameras yet (use --offsets "
+                         "estimate: the offsets from the record itself)")
+    solve = solve_options(args)
+    report = None if args.no_report else ReportOptions(period=args.period,
+                                                       sensor=args.sensor or None)
+    from ..rig import Rig
+
+    rig = Rig.load(args.rig)
+    options = RigRunOptions(seeds=args.seeds, pattern=args.pattern, fps=args.fps,
+                            offsets=parse_offsets(args.offsets, rig.n), solve=solve,
+                            report=report)
+    result = run_rig_pipeline(args.video, args.rig, args.targets, args.out, options=options,
+                              force=args.force, progress=not args.no_progress)
+    s = result.summary
+    for line in s["notes"]:
+        print(line)
+    for i, c in enumerate(s["cameras"]):
+        rms = "-" if c["rms_px_median"] is None else f"{c['rms_px_median']:.3f} px"
+        print(f"camera {i}: {c['frames']} frames of {c['video']}, "
+              f"{100 * c['coverage']:.1f} % with 4 targets or more, median RMS {rms}")
+    print(f"{result.out_dir}: {s['n_frames']} {s['rows']}, {100 * s['valid_fraction']:.1f} % "
+          f"with a valid pose; motion table {result.paths['motion']}")
     if "report" in result.paths:
         print(f"report: {result.paths['report']}")
     return 0

@@ -91,7 +91,8 @@ def _sections(figures: Figures, full: RunData, run: RunData, options: ReportOpti
         found.append(_guarded("sensor", "Comparison with the independent sensor",
                               sections.sensor_section, figures, full, options, inputs.sensor,
                               inputs.transform))
-    found += [sections.residuals_section(figures, run), sections.budget_section(figures, run),
+    found += [sections.cameras_section(figures, run),
+              sections.residuals_section(figures, run), sections.budget_section(figures, run),
               sections.frame_times_section(run), sections.overlay_section(run, out)]
     return [s for s in found if s is not None]
 

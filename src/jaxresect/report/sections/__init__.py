@@ -3,6 +3,7 @@
 HTML, its figures written, its entries of ``analysis.json``) and changes nothing else."""
 
 from .budget import budget_section as budget_section
+from .cameras import cameras_section as cameras_section
 from .clock import frame_times_section as frame_times_section
 from .decay import decay_section as decay_section
 from .files import files_section as files_section
