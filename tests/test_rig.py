@@ -389,3 +389,37 @@ def test_demo_with_two_cameras(tmp_path, capsys):
     assert "RMS error joint" in text and "RMS error camera 0" in text
     table = io.read_table(tmp_path / "d" / "run" / "motion.csv")
     assert np.all(table["status"] == 0) and "rms_px_1" in table
+
+
+@pytest.mark.slow
+def test_design_command_with_a_rig(tmp_path, scene, capsys):
+    """design --rig: the joint prediction beside each camera's, the second camera placed for
+    heave and roll, both checked by Monte Carlo through the joint solve."""
+    import json
+
+    from jaxresect.cli import main
+
+    targets, files, rig = _write_inputs(tmp_path, scene)
+    rv = cv2.Rodrigues(scene.R[0])[0].ravel()
+    pose = ",".join(f"{v:.9f}" for v in (*rv, *scene.t[0]))
+    out = tmp_path / "design"
+    assert main(["design", "--rig", rig, "--targets", targets, "--pose", pose,
+                 "--sigma-px", "0.3", "--place-camera", "1", "--centre", "0.2,0.2,0.6",
+                 "--monte-carlo", "150", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "worst predicted sigmas (rig)" in text and "camera 1 placed" in text
+    d = json.loads((out / "design.json").read_text())
+    w = d["worst_sigmas"]
+    for dof in ("surge", "sway", "heave"):
+        assert w["rig"][dof] < min(w["camera_0"][dof], w["camera_1"][dof])
+    for check in ("rig", "placed"):
+        ratios = np.array(list(d["monte_carlo"][check]["ratio_empirical_to_predicted"].values()))
+        assert np.all((ratios > 0.75) & (ratios < 1.3)), ratios
+    placed = jr.Rig.load(out / "rig_placed.yml")
+    assert not np.allclose(np.asarray(placed.T[1]), np.asarray(scene.rig.T[1]))
+    assert (out / "placement.png").exists() and (out / "sigmas.png").exists()
+    for argv, message in ((["--optimise", "r.json"], "argument --optimise: not with --rig"),
+                          (["--place-camera", "0"], "argument --place-camera: a camera")):
+        assert main(["design", "--rig", rig, "--targets", targets, "--pose", pose,
+                     "--sigma-px", "0.3", "--out", str(tmp_path / "x"), *argv]) == 2
+        assert message in capsys.readouterr().err

@@ -153,9 +153,9 @@ def _dof_row(label: str, values, width: int, angle_digits: int = 3) -> str:
 
 
 def _run_cameras(args, out: Path) -> int:
-    """``demo --cameras N``: simulate N cameras, track each video, solve every frame jointly
-    (:func:`jaxresect.resect_rig`), and print the errors against the truth beside camera 0's
-    own resection."""
+    """``demo --cameras N``: simulate N cameras, then the whole job on their videos
+    (:func:`jaxresect.rig_pipeline.run_rig_pipeline`: each tracked, smoothed together, the
+    report), and print the errors against the truth beside camera 0's own resection."""
     import numpy as np
 
     import jaxresect as jr
@@ -163,6 +163,8 @@ def _run_cameras(args, out: Path) -> int:
     from .. import io
     from .._runtime.progress import progress_bar
     from ..motion import DOF_NAMES
+    from ..pipeline import SolveOptions
+    from ..rig_pipeline import RigRunOptions, run_rig_pipeline
     from ..synthetic import RegularWaves, RenderOptions, default_scene
     from ..synthetic.rig_scene import default_angles, simulate_cameras
 
@@ -177,42 +179,30 @@ def _run_cameras(args, out: Path) -> int:
         files = [sim.write(inputs / f"camera_{i}", progress=update)
                  for i, sim in enumerate(sims)]
     rig.save(inputs / "rig.yml")
+    origin = tuple(float(v) for v in scene.reference_point)
+    options = RigRunOptions(seeds=[f["seeds"] for f in files],
+                            solve=SolveOptions(smooth="auto", origin=origin))
+    result = run_rig_pipeline([f["video"] for f in files], inputs / "rig.yml",
+                              files[0]["targets"], run_dir, options=options, force=True,
+                              progress=progress)
+    joint = result.table
     ids, X, _ = io.read_surveyed_targets(files[0]["targets"])
-    run_dir.mkdir()
-    pixels = []
-    for i, f in enumerate(files):
-        with progress_bar(f"tracking camera {i}", progress) as update:
-            tr = jr.track(f["video"], seeds=f["seeds"], progress=update)
-        xy = np.full((len(tr.frames), len(ids), 2), np.nan)
-        col = {k: j for j, k in enumerate(ids)}
-        for j, k in enumerate(tr.ids):
-            if k in col:
-                xy[:, col[k]] = tr.xy[:, j]
-        io.write_observations(run_dir / f"observations_{i}.csv", tr.frames, ids, xy,
-                              time=tr.time)
-        pixels.append(xy)
-    origin = [float(v) for v in scene.reference_point]
-    joint = jr.resect_rig(rig, X, pixels)
-    single = jr.resect(rig.cameras[0], X, pixels[0])
-    frames = np.arange(len(pixels[0]))
-    times = sims[0].time
-    tables = {}
-    for name, res in (("joint", joint), ("camera 0", single)):
-        motion = res.motion(origin=origin)
-        tables[name] = {"frame": frames, "time": times, **res.columns(motion)}
-    io.write_table(run_dir / "motion.csv", tables["joint"])
-    rig.save(run_dir / "rig.yml")
+    obs0 = io.read_observations(run_dir / "camera_0" / "observations.csv", ids=ids)
+    single = jr.resect(rig.cameras[0], X, obs0.xy)
+    mine = np.asarray(joint["frame_0"]) >= 0
+    tables = {"joint, smoothed": {**{k: np.asarray(v)[mine] for k, v in joint.items()},
+                                  "frame": np.asarray(joint["frame_0"])[mine]},
+              "camera 0": {"frame": obs0.frames, **single.columns(single.motion(origin=origin))}}
     truth = io.read_table(files[0]["truth"])
     print()
     print(f"jaxresect demo: {sims[0].n_frames} frames from each of {rig.n} cameras "
           f"(cameras 1.. turned {', '.join(f'{a:g}' for a in default_angles(args.cameras))} "
           f"deg about the pontoon), {len(ids)} targets, regular waves")
-    print(f"{'':<26}" + "".join(f"{d:>10}" for d in DOF_NAMES))
+    print(f"{'':<30}" + "".join(f"{d:>10}" for d in DOF_NAMES))
     for name, table in tables.items():
-        e = truth_errors(table, truth, 0, origin)["per-frame"]
+        e = truth_errors(table, truth, 0, list(origin))["per-frame"]
         sig = [float(np.nanmean(table[f"sigma_{d}"])) for d in DOF_NAMES]
-        print(_dof_row(f"RMS error {name}", e["rms"], 26, angle_digits=4))
-        print(_dof_row(f"mean sigma {name}", sig, 26, angle_digits=4))
-    print(f"run directory: {run_dir} (motion.csv of the joint solve, observations_<i>.csv, "
-          f"rig.yml)")
+        print(_dof_row(f"RMS error {name}", e["rms"], 30, angle_digits=4))
+        print(_dof_row(f"mean sigma {name}", sig, 30, angle_digits=4))
+    print(f"run directory: {run_dir} (motion.csv, camera_<i>/, report.html)")
     return 0

@@ -34,7 +34,19 @@ def register(sub):
                     "place and move targets on the allowed regions to minimise the worst "
                     "predicted sigma.  Writes sigmas.csv, design.json, figures and (with "
                     "--optimise) targets_optimised.csv into DIR.")
-    p.add_argument("--camera", required=True, metavar="CAM", help="camera file (.json/.yml/.xml)")
+    p.add_argument("--camera", metavar="CAM", help="camera file (.json/.yml/.xml)")
+    p.add_argument("--rig", metavar="RIG.yml",
+                   help="instead of --camera: a rig (jaxresect calibrate --rig); the joint "
+                        "solve's predicted precision beside each camera's alone, --pose as camera "
+                        "0 sees the structure (docs/rig.md)")
+    p.add_argument("--place-camera", type=int, default=None, metavar="I",
+                   help="with --rig: where camera I measures --dofs best, moved on the "
+                        "horizontal circle about --centre (writes rig_placed.yml)")
+    p.add_argument("--centre", default=None, metavar="X,Y,Z",
+                   help="with --place-camera: the point the camera turns about and looks at "
+                        "(structure axes, m; default the targets' centroid)")
+    p.add_argument("--dofs", default="heave,roll", metavar="DOF,...",
+                   help="with --place-camera: the DOF to measure best (default heave,roll)")
     p.add_argument("--targets", required=True, metavar="TARGETS.csv", help="targets id,X,Y,Z")
     p.add_argument("--pose", required=True, metavar="POSE",
                    help="the rest pose: RX,RY,RZ,TX,TY,TZ (OpenCV rvec rad, tvec m), or "
@@ -207,6 +219,13 @@ def run(args) -> int:
     if args.monte_carlo < 0 or args.monte_carlo == 1 or args.monte_carlo > MAX_MONTE_CARLO:
         raise ValueError(f"argument '--monte-carlo': expected 0 or 2 to {MAX_MONTE_CARLO} "
                          f"frames, got {args.monte_carlo}")
+    if (args.camera is None) == (args.rig is None):
+        raise ValueError("argument --camera: give --camera (one camera) or --rig (several)")
+    if args.rig is not None:
+        return _run_rig(args, sigma)
+    for flag, value in (("--place-camera", args.place_camera), ("--centre", args.centre)):
+        if value is not None:
+            raise ValueError(f"argument {flag}: only with --rig")
     camera = Camera.load(args.camera)
     check_camera(camera, args.camera)
     ids, X = read_targets(args.targets)
@@ -222,20 +241,7 @@ def run(args) -> int:
     owned = names("sigmas.csv", "design.json", "layout.png", "map.png", "targets_optimised.csv")
     with staged_dir(args.out, args.force, owned) as out:  # built aside: a failure leaves nothing
 
-        # the expected poses: the given ones, and the rest pose moved by the expected motion
-        R_ref, t_ref = jnp.asarray(R_rest[0]), jnp.asarray(t_rest[0])
-        offsets = design.motion_poses(amplitudes)
-        Rm, tm = design.pose_from_sixdof(offsets[1:], R_ref, t_ref, origin)
-        R = np.concatenate([R_rest, np.asarray(Rm)])
-        t = np.concatenate([t_rest, np.asarray(tm)])
-        if len(R_rest) > 1:
-            from ..motion import sixdof
-
-            extra = np.stack([np.asarray(sixdof(jnp.asarray(Ri), jnp.asarray(ti), R_ref, t_ref,
-                                                jnp.zeros(3) if origin is None else
-                                                jnp.asarray(origin)))
-                              for Ri, ti in zip(R_rest[1:], t_rest[1:])])
-            offsets = np.concatenate([offsets[:1], extra, offsets[1:]])
+        R_ref, t_ref, R, t, offsets = _expected_poses(R_rest, t_rest, amplitudes, origin)
         estimation = design.Estimation(reference=(R_ref, t_ref), origin=origin,
                                        interior=args.interior)
         vis = np.asarray(design.visibility(camera, X, jnp.asarray(R), jnp.asarray(t)))
@@ -335,6 +341,144 @@ def run(args) -> int:
     print(f"wrote {args.out}/sigmas.csv, design.json, layout.png"
           + (", map.png, targets_optimised.csv" if layout is not None else ""))
     return 0
+
+
+def _expected_poses(R_rest, t_rest, amplitudes, origin):
+    """``(R_ref, t_ref, R, t, offsets)``: the reference pose, the expected poses (the given
+    ones, and the rest pose moved by the expected motion) and each one's 6DOF offset."""
+    import jax.numpy as jnp
+
+    from .. import design
+    from ..motion import sixdof
+
+    R_ref, t_ref = jnp.asarray(R_rest[0]), jnp.asarray(t_rest[0])
+    offsets = design.motion_poses(amplitudes)
+    Rm, tm = design.pose_from_sixdof(offsets[1:], R_ref, t_ref, origin)
+    R = np.concatenate([R_rest, np.asarray(Rm)])
+    t = np.concatenate([t_rest, np.asarray(tm)])
+    if len(R_rest) > 1:
+        extra = np.stack([np.asarray(sixdof(jnp.asarray(Ri), jnp.asarray(ti), R_ref, t_ref,
+                                            jnp.zeros(3) if origin is None else
+                                            jnp.asarray(origin)))
+                          for Ri, ti in zip(R_rest[1:], t_rest[1:])])
+        offsets = np.concatenate([offsets[:1], extra, offsets[1:]])
+    return R_ref, t_ref, R, t, offsets
+
+
+def _run_rig(args, sigma) -> int:
+    """``design --rig``: the joint solve's predicted precision beside each camera's alone,
+    optionally where to put one camera, checked by Monte Carlo through the joint solve."""
+    import jax.numpy as jnp
+
+    from .. import design
+    from .._runtime.validate import check_camera, check_targets
+    from ..design.figures import plot_camera_placement, plot_rig_sigmas
+    from ..io import read_targets, write_design_summary, write_sigmas
+    from ..io.fs import names, staged_dir
+    from ..motion import DOF_NAMES
+    from ..plots import save_png
+    from ..rig import Rig
+
+    for flag, value, default in (("--optimise", args.optimise, None),
+                                 ("--interior", args.interior, "fixed")):
+        if value != default:
+            raise ValueError(f"argument {flag}: not with --rig (a single camera's layout study)")
+    rig = Rig.load(args.rig)
+    for i, cam in enumerate(rig.cameras):
+        check_camera(cam, f"{args.rig} (camera {i})")
+    ids, X = read_targets(args.targets)
+    check_targets(X, args.targets, "fixed")
+    R_rest, t_rest = parse_pose(args.pose)
+    amplitudes = parse_motion(args.motion)
+    origin = None if args.origin is None else _numbers(args.origin, 3, "--origin")
+    check_rest_pose(rig.cameras[0], X, R_rest[0], t_rest[0])
+    place = args.place_camera
+    if place is not None and not 1 <= place < rig.n:
+        raise ValueError(f"argument --place-camera: a camera of the rig other than 0 (1 to "
+                         f"{rig.n - 1}), got {place}")
+    dofs = tuple(d.strip() for d in args.dofs.split(",") if d.strip())
+    bad = [d for d in dofs if d not in DOF_NAMES]
+    if bad or not dofs:
+        raise ValueError(f"argument --dofs: expected names of {', '.join(DOF_NAMES)}, got "
+                         f"{args.dofs!r}")
+    centre = (np.asarray(X).mean(0) if args.centre is None
+              else _numbers(args.centre, 3, "--centre"))
+    owned = names("sigmas.csv", "design.json", "sigmas.png", "placement.png", "rig_placed.yml")
+    with staged_dir(args.out, args.force, owned) as out:
+        R_ref, t_ref, R, t, offsets = _expected_poses(R_rest, t_rest, amplitudes, origin)
+        joint = design.predict_rig(rig, X, R, t, sigma, reference=(R_ref, t_ref), origin=origin)
+        solves = {"rig": (np.asarray(joint.sigmas), np.asarray(joint.n_visible).sum(1))}
+        Ri, Ti = np.asarray(rig.R), np.asarray(rig.T)
+        for i, cam in enumerate(rig.cameras):
+            Rc = np.einsum("ij,pjk->pik", Ri[i], R)
+            tc = np.einsum("ij,pj->pi", Ri[i], t) + Ti[i]
+            vis = np.asarray(design.visibility(cam, X, jnp.asarray(Rc), jnp.asarray(tc)))
+            est = design.Estimation(reference=(jnp.asarray(Rc[0]), jnp.asarray(tc[0])),
+                                    origin=origin)
+            pred = design.predict(cam, X, Rc, tc, sigma, estimation=est, visible=vis)
+            s6 = np.where(np.asarray(pred.regular)[:, None], np.asarray(pred.sigmas), np.inf)
+            solves[f"camera_{i}"] = (s6, vis.sum(1))
+        rows = []
+        for name, (s6, nv) in solves.items():
+            for k in range(len(R)):
+                r = {"layout": name, "pose": k}
+                r.update({d: offsets[k, j] for j, d in enumerate(DOF_NAMES)})
+                r["n_visible"] = int(nv[k])
+                r.update({f"sigma_{d}": s6[k, j] for j, d in enumerate(DOF_NAMES)})
+                rows.append(r)
+        worst = {name: s6.max(0) for name, (s6, _) in solves.items()}
+        summary = {"rig": str(args.rig), "targets": str(args.targets), "sigma_px": sigma,
+                   "poses": len(R), "motion_amplitudes": amplitudes,
+                   "origin": None if origin is None else [float(v) for v in origin],
+                   "units": "sigmas in m (surge, sway, heave), deg (roll, pitch, yaw)",
+                   "worst_sigmas": {name: {d: float(w[j]) for j, d in enumerate(DOF_NAMES)}
+                                    for name, w in worst.items()}}
+        print(f"{len(ids)} targets, {rig.n} cameras, {len(R)} expected pose(s), sigma "
+              f"{sigma:g} px")
+        for name, w in worst.items():
+            print(f"worst predicted sigmas ({name.replace('_', ' ')}): " + _fmt_sigmas(w))
+        save_png(plot_rig_sigmas(list(worst), list(worst.values())), out / "sigmas.png")
+        checks = {"rig": rig}
+        if place is not None:
+            pl = design.place_camera(rig, place, X, R, t, sigma, centre=centre, dofs=dofs)
+            pl.rig.save(out / "rig_placed.yml")
+            save_png(plot_camera_placement(pl, place, dofs), out / "placement.png")
+            summary["placement"] = {
+                "camera": place, "dofs": list(dofs), "centre": [float(v) for v in centre],
+                "azimuth_deg": pl.azimuth_deg,
+                "mean_sigmas_before": {d: float(pl.sigmas_before[j])
+                                       for j, d in enumerate(DOF_NAMES)},
+                "mean_sigmas_after": {d: float(pl.sigmas[j]) for j, d in enumerate(DOF_NAMES)}}
+            print(f"camera {place} placed {pl.azimuth_deg:+.1f} deg about the centre: "
+                  + ", ".join(f"{d} {_fmt_one(pl.sigmas_before, d)} -> "
+                              f"{_fmt_one(pl.sigmas, d)}" for d in dofs)
+                  + " (mean predicted sigma)")
+            checks["placed"] = pl.rig
+        if args.monte_carlo:
+            summary["monte_carlo"] = {}
+            for name, r in checks.items():
+                mc = design.monte_carlo_rig(r, X, R_ref, t_ref, sigma, args.monte_carlo,
+                                            origin=origin)
+                summary["monte_carlo"][name] = {
+                    "n_trials": mc.n_trials, "n_valid": mc.n_valid,
+                    "ratio_empirical_to_predicted": {d: float(mc.ratio[j])
+                                                     for j, d in enumerate(DOF_NAMES)},
+                    "standard_error": mc.standard_error}
+                print(f"Monte Carlo through the joint solve ({name}, {mc.n_valid} of "
+                      f"{mc.n_trials} frames): empirical / predicted sigma "
+                      + ", ".join(f"{d} {mc.ratio[j]:.3f}" for j, d in enumerate(DOF_NAMES)))
+        write_sigmas(out / "sigmas.csv", rows)
+        write_design_summary(out / "design.json", summary)
+    print(f"wrote {args.out}/sigmas.csv, design.json, sigmas.png"
+          + (", placement.png, rig_placed.yml" if place is not None else ""))
+    return 0
+
+
+def _fmt_one(sig, dof: str) -> str:
+    from ..motion import DOF_NAMES
+
+    j = DOF_NAMES.index(dof)
+    return f"{sig[j] * 1e3:.3g} mm" if j < 3 else f"{sig[j]:.3g} deg"
 
 
 def _movable(move, ids, path) -> np.ndarray:

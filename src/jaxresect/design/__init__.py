@@ -39,7 +39,9 @@ from .regions import read_regions as read_regions
 from .regions import region_grid as region_grid
 from .regions import regions_from_scene as regions_from_scene
 from .rig import Placement as Placement
+from .rig import RigMonteCarlo as RigMonteCarlo
 from .rig import RigPrediction as RigPrediction
+from .rig import monte_carlo_rig as monte_carlo_rig
 from .rig import place_camera as place_camera
 from .rig import predict_rig as predict_rig
 from .sensitivity import Sensitivity as Sensitivity
@@ -48,9 +50,9 @@ from .sensitivity import sensitivity as sensitivity
 
 __all__ = [
     "KINDS", "Criterion", "Estimation", "Layout", "LayoutOptions", "MonteCarlo", "Placement",
-    "PlacementMap", "Prediction", "Region", "RigPrediction", "Sensitivity", "Targets",
-    "information", "layout_criterion", "look_at", "monte_carlo", "motion_poses", "move_camera",
-    "normalised_covariance", "optimise_layout", "place_camera", "placement_map",
-    "pose_from_sixdof", "predict", "predict_rig", "read_regions", "region_grid",
-    "regions_from_scene", "sensitivity", "visibility",
+    "PlacementMap", "Prediction", "Region", "RigMonteCarlo", "RigPrediction", "Sensitivity",
+    "Targets", "information", "layout_criterion", "look_at", "monte_carlo", "monte_carlo_rig",
+    "motion_poses", "move_camera", "normalised_covariance", "optimise_layout", "place_camera",
+    "placement_map", "pose_from_sixdof", "predict", "predict_rig", "read_regions",
+    "region_grid", "regions_from_scene", "sensitivity", "visibility",
 ]

@@ -124,3 +124,40 @@ def plot_layouts(camera, R, t, before, after, sig_before, sig_after, regions=Non
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def plot_rig_sigmas(names, sigmas):
+    """Each solve's worst predicted 6DOF sigmas (``sigmas``: one ``(6,)`` per name, m and deg;
+    drawn in mm and mrad): the rig's joint solve beside each camera alone."""
+    fig = _figure(9, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(6)
+    w = 0.8 / max(len(names), 1)
+    scale = np.asarray(_UNIT_SCALE)
+    for k, (name, sig) in enumerate(zip(names, sigmas)):
+        ax.bar(x - 0.4 + (k + 0.5) * w, np.asarray(sig) * scale, w, label=name)
+    ax.set_xticks(x, [f"{d}\n[{'mm' if i < 3 else 'mrad'}]" for i, d in enumerate(DOF_NAMES)])
+    ax.set_yscale("log")
+    ax.set_ylabel("worst predicted sigma")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    ax.set_title("predicted precision: the rig against each camera alone", fontsize=10)
+    return fig
+
+
+def plot_camera_placement(placement, camera: int, dofs):
+    """:func:`~jaxresect.design.place_camera`'s criterion over the azimuths searched, the
+    camera's position (0) and the best one marked."""
+    fig = _figure(8, 3.8)
+    ax = fig.add_subplot(1, 1, 1)
+    a = (np.asarray(placement.azimuths_deg) + 180.0) % 360.0 - 180.0
+    order = np.argsort(a)
+    ax.plot(a[order], np.asarray(placement.scores)[order], "-", color="#1f4e79")
+    ax.axvline(0.0, color="#7f7f7f", ls="--", lw=1, label=f"camera {camera} now")
+    ax.axvline(placement.azimuth_deg, color="#c55a11", lw=1.5,
+               label=f"best: {placement.azimuth_deg:+.1f} deg")
+    ax.set_xlabel(f"azimuth of camera {camera} about the centre [deg]")
+    ax.set_ylabel(f"mean sum of log variances ({', '.join(dofs)})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig

@@ -29,7 +29,8 @@ from ..rig import Rig
 from ..rotations import so3_exp, so3_log
 from .precision import pose_jacobians
 
-__all__ = ["RigPrediction", "Placement", "predict_rig", "place_camera"]
+__all__ = ["RigPrediction", "Placement", "RigMonteCarlo", "predict_rig", "place_camera",
+           "monte_carlo_rig"]
 
 DOFS = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 
@@ -195,3 +196,59 @@ def place_camera(rig: Rig, i: int, points, R, t, sigma_px=1.0, *, centre,
     deg = (np.degrees(a) + 180.0) % 360.0 - 180.0
     return Placement(azimuth_deg=float(deg), rig=best, azimuths_deg=np.degrees(grid),
                      scores=vals, sigmas=sig, sigmas_before=before)
+
+
+class RigMonteCarlo(eqx.Module):
+    """:func:`monte_carlo_rig`'s answer.
+
+    Attributes:
+        n_trials, n_valid: frames simulated and solved.
+        spread: ``(6,)`` the empirical standard deviation of the 6DOF (m, deg) about the truth.
+        predicted: ``(6,)`` :func:`predict_rig`'s sigmas there.
+        ratio: ``spread / predicted`` (1 when the prediction holds).
+        standard_error: the ratio's standard error from the number of frames
+            (``1 / sqrt(2 (n - 1))``).
+    """
+
+    n_trials: int
+    n_valid: int
+    spread: np.ndarray
+    predicted: np.ndarray
+    ratio: np.ndarray
+    standard_error: float
+
+
+def monte_carlo_rig(rig: Rig, points, R, t, sigma_px: float, n: int, *, normals=None,
+                    origin=None, seed: int = 0) -> RigMonteCarlo:
+    """The prediction checked: ``n`` frames of the pose ``R, t`` (relative to camera 0),
+    each camera's pixels from OpenCV's ``projectPoints`` (independent of jaxresect's model)
+    with Gaussian noise, solved by :func:`jaxresect.resect_rig`; the spread of the 6DOF about
+    the truth against :func:`predict_rig`'s sigma."""
+    import cv2
+
+    from ..resection.joint import resect_rig
+
+    X = np.asarray(points, float)
+    R, t = np.asarray(R, float).reshape(3, 3), np.asarray(t, float).reshape(3)
+    cams = Cameras.of(rig, jnp.asarray(X), None)
+    seen = np.asarray(_seen(cams, rig, jnp.asarray(R), jnp.asarray(t),
+                            None if normals is None else jnp.asarray(normals, float)))
+    rng = np.random.default_rng(seed)
+    Ri, Ti = np.asarray(rig.R), np.asarray(rig.T)
+    views = []
+    for i, cam in enumerate(rig.cameras):
+        Rc, tc = Ri[i] @ R, Ri[i] @ t + Ti[i]
+        uv = cv2.projectPoints(X, cv2.Rodrigues(Rc)[0], tc, np.asarray(cam.K),
+                               np.asarray(cam.dist_opencv()))[0].reshape(-1, 2)
+        x = np.where(seen[i][None, :, None], uv[None] + rng.normal(0, sigma_px, (n,) + uv.shape),
+                     np.nan)
+        views.append(x)
+    truth = (cv2.Rodrigues(R)[0].ravel(), t)
+    res = resect_rig(rig, X, views, sigma_px=sigma_px)
+    m = res.motion(reference=truth, origin=origin)
+    ok = np.asarray(res.status) == 0
+    spread = np.asarray(m.values)[ok].std(0, ddof=1)
+    pred = np.asarray(predict_rig(rig, X, R[None], t[None], sigma_px, normals=normals,
+                                  origin=origin).sigmas[0])
+    return RigMonteCarlo(n_trials=n, n_valid=int(ok.sum()), spread=spread, predicted=pred,
+                         ratio=spread / pred, standard_error=float(1 / np.sqrt(2 * (ok.sum() - 1))))
