@@ -105,6 +105,9 @@ def honesty(lines):
     lines.append("| " + " | ".join(f"{r:.3f}" for r in ratio) + " |")
 
 
+board_lines: list[str] = []
+
+
 def stereo(lines):
     from jaxresect.calibration import CalibrationOptions, calibrate_rig
     from jaxresect.calibration.views import detect_views
@@ -117,11 +120,13 @@ def stereo(lines):
     i1 = [v.image_points.astype(np.float32) for v in right]
 
     def opencv():
-        _, K0, d0, _, _ = cv2.calibrateCamera(obj, i0, size, None, None)
-        _, K1, d1, _, _ = cv2.calibrateCamera(obj, i1, size, None, None)
+        _, K0, d0, rv0, tv0 = cv2.calibrateCamera(obj, i0, size, None, None)
+        _, K1, d1, rv1, tv1 = cv2.calibrateCamera(obj, i1, size, None, None)
+        singles.update(c0=(rv0, tv0), c1=(rv1, tv1))
         crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-12)
         return cv2.stereoCalibrate(obj, i0, i1, K0, d0, K1, d1, size,
                                    flags=cv2.CALIB_USE_INTRINSIC_GUESS, criteria=crit)
+    singles = {}
     (rms, *_, R, T, _, _), t_cv = _timed(opencv)
     for label, opts in (("no rejection", CalibrationOptions(reject=None, blunder=None)),
                         ("defaults", CalibrationOptions())):
@@ -137,6 +142,37 @@ def stereo(lines):
                      f"{float(np.degrees(np.max(cal.rig.rvec_std[1]))):.3f} | "
                      f"{float(np.max(cal.rig.T_std[1])) * 1e3:.3f} | {cold:.2f} | {warm:.2f} | "
                      f"{t_cv:.2f} |")
+    # each view's board pose from the joint adjustment against the single-camera poses
+    # (cv2.calibrateCamera's per view; camera 1's brought into camera 0's frame by OpenCV's R, T)
+    from jaxresect.rotations import so3_log
+
+    def apart(Ra, ta, Rb, tb):
+        return (np.degrees(np.linalg.norm(np.asarray(so3_log(jnp.asarray(Ra @ Rb.T))))),
+                1e3 * np.linalg.norm(ta - tb))
+
+    d0, d1, sig = [], [], []
+    for v in range(len(obj)):
+        Rj = cv2.Rodrigues(cal.board_rvecs[v])[0]
+        tj = cal.board_tvecs[v]
+        R0 = cv2.Rodrigues(singles["c0"][0][v])[0]
+        R1 = cv2.Rodrigues(singles["c1"][0][v])[0]
+        t0, t1 = singles["c0"][1][v].ravel(), singles["c1"][1][v].ravel()
+        d0.append(apart(Rj, tj, R0, t0))
+        d1.append(apart(Rj, tj, R.T @ R1, R.T @ (t1 - T.ravel())))
+        sig.append((np.degrees(np.linalg.norm(cal.board_rvec_std[v])),
+                    1e3 * np.linalg.norm(cal.board_tvec_std[v])))
+    d0, d1, sig = np.array(d0), np.array(d1), np.array(sig)
+    board_lines.extend([
+        f"Each of the {len(obj)} views' board pose from the joint adjustment (camera 0's frame) "
+        "against the single-camera poses (cv2.calibrateCamera per camera; camera 1's brought "
+        "into camera 0's frame by cv2.stereoCalibrate's R, T): median / worst over the views, "
+        "beside the joint pose's own sigma (median):", "",
+        "| against | rotation (deg) | translation (mm) |", "|---|---|---|",
+        f"| camera 0 alone | {np.median(d0[:, 0]):.4f} / {d0[:, 0].max():.4f} | "
+        f"{np.median(d0[:, 1]):.3f} / {d0[:, 1].max():.3f} |",
+        f"| camera 1 alone | {np.median(d1[:, 0]):.4f} / {d1[:, 0].max():.4f} | "
+        f"{np.median(d1[:, 1]):.3f} / {d1[:, 1].max():.3f} |",
+        f"| joint sigma | {np.median(sig[:, 0]):.4f} | {np.median(sig[:, 1]):.3f} |"])
 
 
 def video_rig(lines, seeds: int = 12):
@@ -200,31 +236,44 @@ def placement(lines):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record", action="store_true")
+    ap.add_argument("--only", choices=("speed", "stereo", "precision", "honesty", "video-rig",
+                                       "placement"), default=None,
+                    help="measure one part (the record then holds that part alone)")
     args = ap.parse_args()
     jr.configure()
+    want = (lambda part: args.only in (None, part))  # noqa: E731
     lines = [f"## {dt.date.today()}, commit {_machine.commit()}", "",
-             f"Machine: {_machine.machine()}", "",
-             "Speed (s; cold = the first call in this process, single-camera starts included; "
-             "ratio = joint warm / N single-camera solves warm, the same frames):", "",
-             "| cameras x frames | joint cold | joint warm | N singles warm | ratio | valid |",
-             "|---|---|---|---|---|---|"]
-    speed(lines, 2, 600)
-    speed(lines, 4, 2000)
-    lines += ["", "Stereo samples, against cv2.stereoCalibrate on the same corners "
-              "(rotation deg, T relative, RMS ours / OpenCV's px, our sigmas, seconds):", "",
-              "| options | rotation | T | RMS | sigma rot (deg) | sigma T (mm) | ours cold | "
-              "ours warm | OpenCV |", "|---|---|---|---|---|---|---|---|---|"]
-    stereo(lines)
-    lines += ["", "Two-camera basin scene, 300 frames, 0.3 px: mean 6DOF sigma (mm, deg):", "",
-              "| angle | solve | " + " | ".join(DOFS) + " |", "|---|---|" + "---|" * 6]
-    precision(lines)
-    lines += ["", "Monte Carlo, 400 frames of one pose, 0.5 px: spread / predicted sigma:", ""]
-    honesty(lines)
-    lines += ["", "The rig from the video (jr.estimate_rig), 12 simulated records of 300 frames "
-              "(0.3 px, 75 deg), against the simulator's rig:", ""]
-    video_rig(lines)
-    lines += ["", "A second camera placed for heave and roll, confirmed by Monte Carlo:", ""]
-    placement(lines)
+             f"Machine: {_machine.machine()}", ""]
+    if want("speed"):
+        lines += ["Speed (s; cold = the first call in this process, single-camera starts "
+                  "included; ratio = joint warm / N single-camera solves warm, the same "
+                  "frames):", "",
+                  "| cameras x frames | joint cold | joint warm | N singles warm | ratio | valid |",
+                  "|---|---|---|---|---|---|"]
+        speed(lines, 2, 600)
+        speed(lines, 4, 2000)
+    if want("stereo"):
+        lines += ["", "Stereo samples, against cv2.stereoCalibrate on the same corners "
+                  "(rotation deg, T relative, RMS ours / OpenCV's px, our sigmas, seconds):", "",
+                  "| options | rotation | T | RMS | sigma rot (deg) | sigma T (mm) | ours cold | "
+                  "ours warm | OpenCV |", "|---|---|---|---|---|---|---|---|---|"]
+        stereo(lines)
+        lines += [""] + board_lines
+    if want("precision"):
+        lines += ["", "Two-camera basin scene, 300 frames, 0.3 px: mean 6DOF sigma (mm, deg):",
+                  "", "| angle | solve | " + " | ".join(DOFS) + " |", "|---|---|" + "---|" * 6]
+        precision(lines)
+    if want("honesty"):
+        lines += ["", "Monte Carlo, 400 frames of one pose, 0.5 px: spread / predicted sigma:",
+                  ""]
+        honesty(lines)
+    if want("video-rig"):
+        lines += ["", "The rig from the video (jr.estimate_rig), 12 simulated records of 300 "
+                  "frames (0.3 px, 75 deg), against the simulator's rig:", ""]
+        video_rig(lines)
+    if want("placement"):
+        lines += ["", "A second camera placed for heave and roll, confirmed by Monte Carlo:", ""]
+        placement(lines)
     text = "\n".join(lines) + "\n\n"
     print(text)
     if args.record:

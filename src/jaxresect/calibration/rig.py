@@ -56,6 +56,9 @@ class RigCalibration:
         seen: ``(V, N)`` which camera's corners of each view the adjustment used.
         view_names: the views' names (camera 0's where it saw the view).
         steps: Levenberg-Marquardt evaluations of the joint adjustment.
+        board_rvecs, board_tvecs: ``(V, 3)`` each view's board pose in camera 0's frame from
+            the joint adjustment (board -> camera 0, OpenCV form; NaN where no camera saw
+            it); ``board_rvec_std``, ``board_tvec_std`` their standard deviations.
     """
 
     rig: Rig
@@ -67,6 +70,10 @@ class RigCalibration:
     seen: np.ndarray
     view_names: tuple[str, ...]
     steps: int
+    board_rvecs: np.ndarray = None
+    board_tvecs: np.ndarray = None
+    board_rvec_std: np.ndarray = None
+    board_tvec_std: np.ndarray = None
 
     def save(self, path: str | os.PathLike, **meta) -> Path:
         """The rig file (:mod:`jaxresect.rig`) with the calibration's figures as fields."""
@@ -318,6 +325,11 @@ def calibrate_rig(object_points: Sequence[Sequence], image_points: Sequence[Sequ
                               extrinsic_at(u[at], np.diag(cov)[at], R_ext0[i], T_ext0[i],
                                            length)):
             out.append(value)
+    board = np.full((4, V, 3), np.nan)
+    for v in range(V):
+        if seen[v].any():
+            at = slice(o_view + 6 * v, o_view + 6 * v + 6)
+            board[:, v] = extrinsic_at(u[at], np.diag(cov)[at], R_v0[v], t_v0[v], length)
     r = r.reshape(N, V, Np, 2)
     sq = np.sum(r ** 2, -1)
     camera_rms = np.sqrt(sq.sum((1, 2)) / np.maximum(W.sum((1, 2)), 1))
@@ -325,4 +337,6 @@ def calibrate_rig(object_points: Sequence[Sequence], image_points: Sequence[Sequ
               rvec_std=jnp.asarray(np.stack(rstd)), T_std=jnp.asarray(np.stack(tstd)))
     return RigCalibration(rig=rig, singles=tuple(singles), intrinsics_std=np.stack(istd),
                           rms=float(np.sqrt(sq.sum() / max(m, 1))), camera_rms=camera_rms,
-                          sigma0=sigma0, seen=seen, view_names=tuple(names), steps=int(steps))
+                          sigma0=sigma0, seen=seen, view_names=tuple(names), steps=int(steps),
+                          board_rvecs=board[0], board_tvecs=board[1], board_rvec_std=board[2],
+                          board_tvec_std=board[3])
