@@ -679,3 +679,24 @@ def test_camera_json_raises_only_one_line_value_errors(tmp_path):
         assert all(math.isfinite(float(v)) for v in (cam.fx, cam.fy, cam.cx, cam.cy)), doc
         assert cam.image_size is None or all(isinstance(v, int) and v >= 1
                                              for v in cam.image_size), doc
+
+
+def test_a_video_without_its_header_warns_that_its_rate_is_a_guess(world, tmp_path):
+    """An AVI whose first 4 KB are zeroed: FFmpeg reads the bare MJPEG stream at its default
+    25 fps (the file's is 30): the times are then a guess, and the warning says so."""
+    from jaxresect.tracking import open_frames
+
+    bad = tmp_path / "headless.avi"
+    data = bytearray((world / "video.avi").read_bytes())
+    data[:4096] = bytes(4096)
+    bad.write_bytes(bytes(data))
+    src = open_frames(str(bad))
+    assert src.fps == 25.0          # FFmpeg's guess: the file says 30
+    warned = src.timing().warnings()
+    assert any("no container header (FFmpeg reads a bare mjpeg stream)" in w
+               and "give --fps" in w for w in warned), warned
+    assert not any("container header" in w for w in open_frames(str(world / "video.avi"))
+                   .timing().warnings())
+    # --fps: the user's rate, no guess
+    assert not any("container header" in w for w in open_frames(str(bad), fps=30.0)
+                   .timing().warnings())

@@ -40,6 +40,11 @@ def have_pyav() -> bool:
     return True
 
 
+RAW_STREAM_FORMATS = frozenset({"mjpeg", "h264", "hevc", "m4v", "mpegvideo", "rawvideo",
+                                "image2pipe", "jpeg_pipe", "mjpeg_2000", "vc1", "dirac"})
+"""FFmpeg's names for a bare video stream without a container (a file whose header is lost)."""
+
+
 @dataclass(frozen=True)
 class ContainerTimes:
     """Presentation times of a video's frames, as the container stores them.
@@ -51,6 +56,8 @@ class ContainerTimes:
     time_base : seconds per PTS tick (the resolution of the time stamps).
     declared_frames : frames the container's header declares (``None`` if it does not say).
     nominal_fps : the stream's declared (average or guessed) frame rate, ``None`` if absent.
+    format : the container format FFmpeg found (``"avi"``, ``"mov,mp4,..."``; a raw stream's
+        codec such as ``"mjpeg"`` when the file has no container header left).
     """
 
     times: np.ndarray
@@ -58,6 +65,13 @@ class ContainerTimes:
     time_base: float
     declared_frames: int | None
     nominal_fps: float | None
+    format: str = ""
+
+    @property
+    def raw_stream(self) -> bool:
+        """FFmpeg read a bare elementary stream: no container, so no recorded frame rate or
+        time stamps (FFmpeg then assumes 25 fps)."""
+        return self.format.split(",")[0] in RAW_STREAM_FORMATS
 
 
 def container_times(path: str | os.PathLike) -> ContainerTimes:
@@ -98,7 +112,8 @@ def container_times(path: str | os.PathLike) -> ContainerTimes:
         rate = vs.average_rate or vs.guessed_rate
         fps = float(rate) if rate and 0 < float(rate) < 10_000 else None
         return ContainerTimes(times=(pts_arr - pts_arr[0]) * tb, start=float(pts_arr[0] * tb),
-                              time_base=tb, declared_frames=declared, nominal_fps=fps)
+                              time_base=tb, declared_frames=declared, nominal_fps=fps,
+                              format=str(container.format.name))
     finally:
         container.close()
 
@@ -138,6 +153,8 @@ class TimingReport:
     declared_frames: int | None = None
     decoded_frames: int | None = None
     truncated: bool = False
+    guessed_rate: str | None = None
+    """Why the frame rate is a guess (a video without its container header), or None."""
 
     @property
     def n_dropped(self) -> int:
@@ -160,7 +177,7 @@ class TimingReport:
 
     def warnings(self) -> list[str]:
         """One line per problem (empty for a clean constant-rate recording)."""
-        out = []
+        out = [] if self.guessed_rate is None else [self.guessed_rate]
         if self.dropped:
             where = ", ".join(f"{m} before frame {f}" for f, m in self.dropped[:5])
             more = "" if len(self.dropped) <= 5 else f" (+{len(self.dropped) - 5} more gaps)"
@@ -181,13 +198,15 @@ class TimingReport:
 
 def analyse_times(times, frames=None, *, source: str = "pts", nominal_fps: float | None = None,
                   resolution: float = 0.0, declared_frames: int | None = None,
-                  decoded_frames: int | None = None) -> TimingReport:
+                  decoded_frames: int | None = None,
+                  guessed_rate: str | None = None) -> TimingReport:
     """Dropped / duplicated frames and variable frame rate from per-frame ``times`` (seconds).
 
     ``frames`` are the frame indices (default ``0..N-1``); ``nominal_fps`` the declared rate
     (default: from the median interval, which is robust to a few drops); ``resolution`` the
     time stamps' tick (seconds), below which interval differences are not variation.
-    ``declared_frames`` / ``decoded_frames`` flag a truncated video when the second is smaller.
+    ``declared_frames`` / ``decoded_frames`` flag a truncated video when the second is smaller;
+    ``guessed_rate`` says why the times are a guess (a warning of its own).
     """
     t = np.asarray(times, float)
     n = int(t.size)
@@ -195,7 +214,7 @@ def analyse_times(times, frames=None, *, source: str = "pts", nominal_fps: float
     trunc = (declared_frames is not None and decoded_frames is not None
              and decoded_frames < declared_frames)
     base = dict(source=source, n_frames=n, declared_frames=declared_frames,
-                decoded_frames=decoded_frames, truncated=bool(trunc))
+                decoded_frames=decoded_frames, truncated=bool(trunc), guessed_rate=guessed_rate)
     if n < 2 or not np.isfinite(t).all():
         return TimingReport(duration=float(t[-1] - t[0]) if n > 1 else 0.0,
                             nominal_fps=nominal_fps, median_fps=None, interval_ms=None,

@@ -27,6 +27,9 @@ from .timestamps import TimingReport, analyse_times, container_times, have_pyav,
 __all__ = ["FrameSource", "open_frames", "IMAGE_EXTENSIONS"]
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
+CONTAINER_EXTENSIONS = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv",
+                        ".flv", ".3gp", ".ts", ".mts", ".m2ts")
+"""Video files that carry a container (a frame rate and time stamps of their own)."""
 
 
 def _natural_key(p: str):
@@ -71,6 +74,7 @@ class FrameSource:
         self._decoded: int | None = None  # one past the last frame decoded, at the end
         self._taps: list = []
         self._container_fps = None
+        self._guessed: str | None = None
         self._arrays: Sequence | None = None
         self._files: list[str] | None = None
         self.path: str = "<frames>"
@@ -191,7 +195,8 @@ class FrameSource:
         nominal = self.fps if self._time_source == "fps" else self._container_fps
         return analyse_times(t, ks, source=self._time_source, nominal_fps=nominal,
                              resolution=self._resolution, declared_frames=declared,
-                             decoded_frames=decoded)
+                             decoded_frames=decoded,
+                             guessed_rate=self._guessed if self._time_source == "pts" else None)
 
     # ------------------------------------------------------------------ times
     def _container_clock(self):
@@ -210,6 +215,11 @@ class FrameSource:
         self._resolution = ct.time_base
         self._container_fps = ct.nominal_fps
         self._declared = max(ct.declared_frames or 0, len(ct.times))
+        if ct.raw_stream and Path(self.path).suffix.lower() in CONTAINER_EXTENSIONS:
+            rate = "" if ct.nominal_fps is None else f"{ct.nominal_fps:g} fps, "
+            self._guessed = (f"no container header (FFmpeg reads a bare "
+                             f"{ct.format} stream): the frame times ({rate}FFmpeg's default) "
+                             f"are a guess, not the recording's; give --fps")
 
     def _set_times(self, times):
         if isinstance(times, (str, os.PathLike)):
