@@ -700,3 +700,46 @@ def test_a_video_without_its_header_warns_that_its_rate_is_a_guess(world, tmp_pa
     # --fps: the user's rate, no guess
     assert not any("container header" in w for w in open_frames(str(bad), fps=30.0)
                    .timing().warnings())
+
+
+@pytest.mark.parametrize("k1, moved, expected", [
+    (0.0, False, None),
+    (0.06, False, "radial/tangential signature, as a wrong distortion leaves"),
+    (-0.06, False, "radial/tangential signature, as a wrong distortion leaves"),
+    (0.0, True, "not a distortion signature; check the targets' coordinates"),
+])
+def test_a_wrong_camera_model_does_not_pass_as_valid(tmp_path, capsys, k1, moved, expected):
+    """Undistorted observations (OpenCV's projections, 0.3 px noise) resected with a wrong k1,
+    or with one target's coordinates 2 cm off: every frame is valid at about a pixel RMS, under
+    the default sigma_px; the residuals' pattern common to every frame gives the warning, and
+    the right model gives none."""
+    rng = np.random.default_rng(3)
+    X = np.c_[rng.uniform(-2.0, 2.0, (12, 2)), rng.uniform(-0.3, 0.3, 12)]
+    K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    ids = [f"T{i}" for i in range(12)]
+    lines = ["frame,id,x,y"]
+    for f in range(30):
+        rv = np.array([0.01 * np.sin(f / 5), 0.008 * np.cos(f / 7), 0.0])
+        uv = cv2.projectPoints(X, rv, np.array([0.0, 0.0, 8.0]), K, np.zeros(5))[0].reshape(-1, 2)
+        uv += rng.normal(0, 0.3, uv.shape)
+        lines += [f"{f},{i},{u:.4f},{v:.4f}" for i, (u, v) in zip(ids, uv)]
+    (tmp_path / "obs.csv").write_text("\n".join(lines) + "\n")
+    Xs = X.copy()
+    if moved:
+        Xs[4] += [0.02, 0.0, 0.0]
+    io.write_targets(tmp_path / "targets.csv", ids, Xs)
+    cam = {"fx": 800.0, "fy": 800.0, "cx": 320.0, "cy": 240.0, "dist": [k1, 0, 0, 0, 0],
+           "width": W, "height": H}
+    (tmp_path / "camera.json").write_text(json.dumps(cam))
+    assert main(["resect", "--camera", str(tmp_path / "camera.json"), "--targets",
+                 str(tmp_path / "targets.csv"), "--observations", str(tmp_path / "obs.csv"),
+                 "--out", str(tmp_path / "p.csv"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    table = io.read_table(tmp_path / "p.csv")
+    assert np.all(table["status"] == 0)
+    warned = [t for t in out.splitlines() if "pattern common to every frame" in t]
+    if expected is None:
+        assert not warned, out
+    else:
+        assert len(warned) == 1 and expected in warned[0], out
+        assert np.median(table["rms_px"]) < 2.0       # under the default sigma_px of 2 px

@@ -45,6 +45,7 @@ from .resection.rolling_shutter import (
     parse_readout,
     smooth_corrected,
 )
+from .resection.systematic import systematic_residuals
 from .smoothing.priors import prior_from_name
 from .smoothing.result import SmoothOptions
 from .status import Status
@@ -231,6 +232,8 @@ class Solved:
     readout: float
     timings: dict
     warnings: list
+    systematic: object = None
+    """The :class:`~jaxresect.resection.systematic.Systematic` test of the residuals."""
 
 
 def solve_observations(camera, object_points, obs, *, name: str, fps: float,
@@ -301,12 +304,22 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
     table_of = final if smoothed is None else smoothed
     motion = table_of.motion(reference=reference, origin=opts.origin)
     cols = table_of.columns(motion)
+    used = pixels if corr is None else corr.image_points
+    # a wrong camera model or wrong targets: a residual pattern common to every frame
+    ok = np.asarray(final.status) == 0
+    k = int(np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 2])      # a valid frame's pose
+    systematic = systematic_residuals(camera, np.asarray(object_points).reshape(-1, 3)
+                                      if np.ndim(object_points) == 2 else
+                                      np.asarray(object_points)[k],
+                                      np.asarray(final.R[k]), np.asarray(final.t[k]), used,
+                                      final.residuals, ok)
+    if systematic.warning() is not None:
+        warnings.append(f"{name}: {systematic.warning()}")
     return Solved(resection=final, global_shutter=res, correction=corr, eccentricity=ecc,
                   smoothed=smoothed, motion=motion,
                   columns={"frame": obs.frames, "time": times, **cols},
-                  image_points=pixels if corr is None else corr.image_points,
-                  readout=0.0 if corr is None else corr.readout, timings=timings,
-                  warnings=warnings)
+                  image_points=used, readout=0.0 if corr is None else corr.readout,
+                  timings=timings, warnings=warnings, systematic=systematic)
 
 
 def run_pipeline(video, camera, targets, out_dir, *, options: RunOptions | None = None,
@@ -458,6 +471,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunOptions, video, shown_as,
         "frame_times": frame_times["timing"],
         "rolling_shutter": rolling,
         "eccentricity": None if sol.eccentricity is None else sol.eccentricity.summary(),
+        "systematic_residuals": None if sol.systematic is None else sol.systematic.as_dict(),
         "sync_led": frame_times.get("sync_led"),
         "rms_px_median": float(np.nanmedian(np.asarray(res.rms_px)[np.asarray(res.status) == 0]))
         if np.any(np.asarray(res.status) == 0) else None,
