@@ -743,3 +743,20 @@ def test_a_wrong_camera_model_does_not_pass_as_valid(tmp_path, capsys, k1, moved
     else:
         assert len(warned) == 1 and expected in warned[0], out
         assert np.median(table["rms_px"]) < 2.0       # under the default sigma_px of 2 px
+
+
+def test_a_stray_row_in_a_times_file_costs_nothing(world, tmp_path):
+    """A times CSV (``--times``) with one extra row at frame 10^9: the frame table holds the
+    video's frames only (not 8 GB), and the frames keep their own times."""
+    from jaxresect.tracking import open_frames
+
+    p = tmp_path / "times.csv"
+    p.write_text("frame,time\n0,0.0\n1,0.04\n2,0.08\n1000000000,99.0\n")
+    import tracemalloc
+
+    tracemalloc.start()
+    src = open_frames(str(world / "video.avi"), times=str(p))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 50e6, peak
+    assert [src.time(k) for k in range(3)] == [0.0, 0.04, 0.08]

@@ -225,7 +225,16 @@ class FrameSource:
         if isinstance(times, (str, os.PathLike)):
             frames, t = read_times_csv(times)
             name = str(times)
-            n = max(int(frames[-1]) + 1, self._n_total or 0)
+            if self._n_total is not None:
+                # rows past the video's last frame time no frame: memory for the frames only
+                keep = frames < self._n_total
+                frames, t = frames[keep], t[keep]
+                n = self._n_total
+            else:
+                n = int(frames[-1]) + 1 if frames.size else 0
+                if n > 64 * frames.size + 100_000:
+                    raise ValueError(f"{name}: frame {int(frames[-1])} is far past the "
+                                     f"others ({frames.size} rows): a frame number mistyped?")
             table = np.full(n, np.nan)
             table[frames] = t
         else:
