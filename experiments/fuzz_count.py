@@ -24,11 +24,14 @@ FILES = ("tests/test_fuzz.py", "tests/test_interrupt.py")
 
 
 def _count(args: list[str]) -> dict:
-    out = subprocess.run([sys.executable, "-m", "pytest", *args, "-m", "", "-q", "-rN",
+    out = subprocess.run([sys.executable, "-m", "pytest", *args, "-m", "", "-rA",
                           "-p", "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True)
-    text = out.stdout + out.stderr
-    found = {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|error|errors|skipped|xfailed)",
-                                              text)}
+    # one line per case in the short summary: PASSED / FAILED / ERROR / XFAIL / SKIPPED
+    found: dict = {}
+    for word in re.findall(r"^(PASSED|FAILED|ERROR|XFAIL|SKIPPED) ", out.stdout, re.M):
+        key = {"PASSED": "passed", "FAILED": "failed", "ERROR": "error", "XFAIL": "xfailed",
+               "SKIPPED": "skipped"}[word]
+        found[key] = found.get(key, 0) + 1
     return found
 
 
