@@ -631,3 +631,25 @@ def test_gradients_on_short_and_quiet_records_are_finite_and_right(F, amplitude)
     h = 1e-6
     fd = (heave(jnp.asarray(X).at[3, 2].add(h)) - heave(jnp.asarray(X).at[3, 2].add(-h))) / (2 * h)
     assert float(g[3, 2]) == pytest.approx(float(fd), rel=3e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sigma", [1e-8, 1e-5])
+def test_a_given_prior_far_stiffer_than_the_data_has_a_finite_right_gradient(sigma):
+    """A prior given with a tiny noise level and learning off (issue 44: NaN at 1e-8 before):
+    the level is raised to its floor (smoothing.learning.floored), where the answer is the
+    same rigid trajectory, and the gradient is finite and equals central differences."""
+    cam, X, x = _quiet_record(12, 1e-2)
+    prior = jr.priors.ConstantVelocity(sigma=np.full(6, sigma))
+    opts = jr.SmoothOptions(learn=False)
+
+    def heave(Xj):
+        return jr.smooth(cam, Xj, x, fps=30, prior=prior, options=opts).motion().values[-1, 2]
+
+    sm = jr.smooth(cam, X, x, fps=30, prior=prior, options=opts)
+    assert np.all(np.asarray(sm.prior.sigma) >= sigma)
+    g = jax.grad(heave)(jnp.asarray(X))
+    assert bool(jnp.all(jnp.isfinite(g)))
+    h = 1e-6
+    fd = (heave(jnp.asarray(X).at[3, 2].add(h)) - heave(jnp.asarray(X).at[3, 2].add(-h))) / (2 * h)
+    assert float(g[3, 2]) == pytest.approx(float(fd), rel=3e-3)

@@ -291,17 +291,33 @@ gets the derivative of the bound (:func:`learned`)."""
 def _floors(prior: AbstractPrior, R, dt) -> dict:
     """The logarithms' lower bounds of the free noise levels (``sigma``) of a complete
     ``prior`` (:data:`FLOOR_RATIO`; differentiable in ``R``)."""
-    out = {}
     if "sigma" not in prior.free:
-        return out
+        return {}
+    return {"sigma": _sigma_floor(prior, R, dt)}
+
+
+def floored(prior: AbstractPrior, R, dt) -> AbstractPrior:
+    """``prior`` with its noise level ``sigma`` at least its floor (:data:`FLOOR_RATIO`): a
+    given one (held, or learning off) below it is raised to it, since below it the MAP solve's
+    derivative is rounding (NaN), and a prior that much stiffer than the data is already
+    rigid, so the answer does not change.  A raised value carries the derivative of the floor;
+    a learned one is at least its floor already (the learning's)."""
+    if "sigma" not in prior.parameter_names or prior.sigma is None:
+        return prior
+    low = jnp.exp(_sigma_floor(prior, R, dt))
+    return eqx.tree_at(lambda p: p.sigma, prior,
+                       jnp.where(prior.sigma < low, low, prior.sigma))
+
+
+def _sigma_floor(prior: AbstractPrior, R, dt):
+    """The logarithm of the lowest noise level ``sigma`` per DOF (:data:`FLOOR_RATIO`)."""
     shape = prior.parameter_shape("sigma")
     unit = eqx.tree_at(lambda p: p.sigma, prior, jnp.ones(shape), is_leaf=lambda x: x is None)
     _, Q, _ = unit.per_dof(jnp.asarray(dt, float))
     q = Q[..., 0, 0]
     r = jnp.clip(jnp.diagonal(jnp.asarray(R, float)), 1e-300, None)
     low = 0.5 * jnp.log(r / (FLOOR_RATIO * jnp.clip(q, 1e-300, None)))
-    out["sigma"] = jnp.clip(jnp.broadcast_to(low, shape), -40.0, 40.0)
-    return out
+    return jnp.clip(jnp.broadcast_to(low, shape), -40.0, 40.0)
 
 
 # the two fits return the free parameters' logarithms (a dict of arrays, unpacked by the caller):

@@ -100,7 +100,7 @@ def _learned(rec: Record, prior, learn, y, Rbar, L=None, nu=None, used=None):
     fit decided on the host, its response to ``y`` and ``Rbar`` the implicit function
     theorem's), or the prior as given (``learn`` False)."""
     if not learn:
-        return prior, None
+        return lrn.floored(prior, Rbar, rec.dt), None
     o = rec.options
     steps = rec.window_steps(0, rec.frames, rec.frames)
     steps = None if steps is None else np.asarray(steps)
@@ -114,7 +114,8 @@ def _learned(rec: Record, prior, learn, y, Rbar, L=None, nu=None, used=None):
                        polish=polish)
 
     fitted = decide(step, lrn.Fitted.like(prior), *inputs)
-    out = lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn, steps=steps)
+    out = lrn.floored(lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn,
+                                  steps=steps), Rbar, rec.dt)
     known = values_of(fitted)
     return out, None if known is None else known.info(learn if prior.free else "none")
 
