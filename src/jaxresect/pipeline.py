@@ -322,6 +322,19 @@ def solve_observations(camera, object_points, obs, *, name: str, fps: float,
                   timings=timings, warnings=warnings, systematic=systematic)
 
 
+def report_stage(out: Path, report: ReportOptions, shown_as, progress: bool,
+                 summary: dict) -> Path:
+    """A run's last stage: ``report.html`` of the run directory ``out`` (the staging one;
+    ``shown_as`` its name on the page), its time added to ``summary.json``'s timings."""
+    t0 = time.perf_counter()
+    with progress_bar("report", progress, total=1) as update:
+        path = build_report(out, report, shown_as=shown_as)
+        update("report", 1, 1)
+    summary.setdefault("timings", {})["report_s"] = time.perf_counter() - t0
+    write_json(out / "summary.json", summary)
+    return path
+
+
 def run_pipeline(video, camera, targets, out_dir, *, options: RunOptions | None = None,
                  force: bool = False, progress: bool = True) -> RunResult:
     """Run the whole method on a video and write the run directory.
@@ -487,13 +500,7 @@ def _run_stages(out: Path, inp: RunInputs, cfg: RunOptions, video, shown_as,
 
     # 5. report ----------------------------------------------------------------------------
     if cfg.report is not None:
-        t0 = time.perf_counter()
-        with progress_bar("report", progress, total=1) as update:
-            paths["report"] = build_report(out, cfg.report, shown_as=shown_as)
-            update("report", 1, 1)
-        timings["report_s"] = time.perf_counter() - t0
-        summary["timings"] = timings
-        write_json(out / "summary.json", summary)
+        paths["report"] = report_stage(out, cfg.report, shown_as, progress, summary)
     return RunResult(out_dir=out, table=table, summary=summary, resection=res,
                      smoothed=smoothed, tracking=tr, paths=paths)
 

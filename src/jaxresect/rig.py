@@ -35,7 +35,7 @@ from .camera import Camera, _fs_matrix
 from .io.fs import atomic_write
 from .rotations import so3_exp
 
-__all__ = ["Rig", "MAX_CAMERAS"]
+__all__ = ["Rig", "MAX_CAMERAS", "camera_views"]
 
 MAX_CAMERAS = 8
 
@@ -217,6 +217,22 @@ class Rig(eqx.Module):
             fs.release()
 
         return atomic_write(path, write)
+
+
+def camera_views(rig, image_points) -> list:
+    """``image_points`` as one array per camera of ``rig`` (rig order), checked: a rig, and as
+    many arrays as it has cameras (one-line ``ValueError`` naming the argument)."""
+    if not isinstance(rig, Rig):
+        raise ValueError(f"argument 'rig': expected jaxresect.Rig, got {type(rig).__name__}")
+    try:
+        views = list(image_points)
+    except TypeError:
+        raise ValueError("argument 'image_points': expected one (F, n, 2) array per camera") \
+            from None
+    if len(views) != rig.n:
+        raise ValueError(f"argument 'image_points': {len(views)} arrays for a rig of {rig.n} "
+                         f"cameras (one per camera, rig order)")
+    return views
 
 
 def essential_fundamental(R, T, K0, K1):

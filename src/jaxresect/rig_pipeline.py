@@ -34,7 +34,7 @@ from ._runtime.progress import progress_bar
 from ._runtime.validate import check_camera, check_targets
 from .io.fs import check_output_dir, names, staged_dir
 from .io.json import write_json
-from .report import ReportOptions, build_report, check_report_inputs
+from .report import ReportOptions, check_report_inputs
 from .resection import AdjustmentOptions
 from .resection.joint import resect_rig
 from .rig import Rig
@@ -379,12 +379,9 @@ def _rig_stages(out: Path, rig, rig_path, ids, X, videos, sources, opts: RigRunO
     }
     paths["summary"] = write_json(out / "summary.json", summary)
     if opts.report is not None:
-        t0 = time.perf_counter()
-        with progress_bar("report", progress, total=1) as update:
-            paths["report"] = build_report(out, opts.report, shown_as=shown_as)
-            update("report", 1, 1)
-        timings["report_s"] = time.perf_counter() - t0
-        write_json(out / "summary.json", summary)
+        from .pipeline import report_stage
+
+        paths["report"] = report_stage(out, opts.report, shown_as, progress, summary)
     return {"paths": paths, "table": table, "summary": summary, "solved": solved}
 
 

@@ -42,7 +42,7 @@ from .._numerics.implicit import at_minimum
 from .._runtime.config import require_x64
 from .._runtime.decisions import decide
 from ..camera import Camera, distort
-from ..rig import Rig
+from ..rig import Rig, camera_views
 from ..rotations import so3_exp
 from ..status import Status
 from .adjustment import UNIT, precision, safe_sqrt
@@ -400,16 +400,7 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
         raise ValueError("argument 'options': the joint solve adjusts the six exterior "
                          "parameters by least squares (interior, fix and robust are "
                          "single-camera options)")
-    if not isinstance(rig, Rig):
-        raise ValueError(f"argument 'rig': expected jaxresect.Rig, got {type(rig).__name__}")
-    try:
-        views = list(image_points)
-    except TypeError:
-        raise ValueError("argument 'image_points': expected one (F, n, 2) array per camera") \
-            from None
-    if len(views) != rig.n:
-        raise ValueError(f"argument 'image_points': {len(views)} arrays for a rig of {rig.n} "
-                         f"cameras (one per camera, rig order)")
+    views = camera_views(rig, image_points)
     checked = []
     for i, (cam, x) in enumerate(zip(rig.cameras, views)):
         try:

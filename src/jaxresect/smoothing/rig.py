@@ -33,7 +33,7 @@ from .._runtime.decisions import all_known
 from ..io import DEFAULT_FPS
 from ..resection.joint import resect_rig
 from ..resection.joint_result import RigResection
-from ..rig import Rig
+from ..rig import Rig, camera_views
 from ..status import Status
 from ..timeline import camera_times, check_offsets, merged
 from . import kalman as kal
@@ -142,16 +142,7 @@ def smooth_rig(rig: Rig, object_points, image_points, *, times=None, fps=DEFAULT
     if opts.chunk_frames is not None:
         raise ValueError("argument 'options': chunk_frames is not taken with several cameras "
                          "(the samples are smoothed as one window)")
-    if not isinstance(rig, Rig):
-        raise ValueError(f"argument 'rig': expected jaxresect.Rig, got {type(rig).__name__}")
-    try:
-        views = list(image_points)
-    except TypeError:
-        raise ValueError("argument 'image_points': expected one (F, n, 2) array per camera") \
-            from None
-    if len(views) != rig.n:
-        raise ValueError(f"argument 'image_points': {len(views)} arrays for a rig of {rig.n} "
-                         f"cameras (one per camera, rig order)")
+    views = camera_views(rig, image_points)
     shapes = [np.shape(v) for v in views]
     if any(len(s) != 3 or s[2] != 2 or s[1] != shapes[0][1] for s in shapes):
         raise ValueError(f"argument 'image_points': expected (F_i, n, 2) arrays with the same "
