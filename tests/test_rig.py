@@ -228,6 +228,7 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
     text = capsys.readouterr()
     assert rc == 0, text.err
     assert "40 valid (100.0 %), median RMS camera 0" in text.out
+    assert "warning" not in text.out
     table = io.read_table(out)
     lib = jr.resect_rig(scene.rig, scene.targets, scene.image_points).motion()
     np.testing.assert_allclose(table["heave"], np.asarray(lib.values[:, 2]), atol=1e-9)
@@ -423,3 +424,29 @@ def test_design_command_with_a_rig(tmp_path, scene, capsys):
         assert main(["design", "--rig", rig, "--targets", targets, "--pose", pose,
                      "--sigma-px", "0.3", "--out", str(tmp_path / "x"), *argv]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_a_wrong_camera_in_the_rig_is_named(tmp_path, scene, capsys):
+    """Camera 1's distortion wrong in the rig file (k1 off by 0.05): the joint solve's
+    residuals of camera 1 have a pattern common to every frame, and the warning names it
+    (camera 0's, pulled by the joint pose, smaller)."""
+    from jaxresect.cli import main
+
+    targets, files, _ = _write_inputs(tmp_path, scene)
+    cams = list(scene.rig.cameras)
+    c = cams[1]
+    dist = np.array(c.dist)
+    dist[0] += 0.05
+    cams[1] = jr.Camera(c.fx, c.fy, c.cx, c.cy, dist, c.width, c.height)
+    bad = jr.Rig(cameras=tuple(cams), rvec=scene.rig.rvec, T=scene.rig.T)
+    rig = str(bad.save(tmp_path / "bad.yml"))
+    assert main(["resect", "--rig", rig, "--targets", targets, "--observations", *files,
+                 "--out", str(tmp_path / "p.csv"), "--no-progress"]) == 0
+    warned = {t.split(":")[1].strip(): t for t in capsys.readouterr().out.splitlines()
+              if t.startswith("warning: camera ")}
+    assert "camera 1" in warned and "pattern common to every frame" in warned["camera 1"]
+    assert "wrong distortion" in warned["camera 1"]
+
+    def size(line):
+        return float(line.split("frame (")[1].split(" px")[0])
+    assert "camera 0" not in warned or size(warned["camera 0"]) < size(warned["camera 1"])

@@ -37,6 +37,7 @@ from .io.json import write_json
 from .report import ReportOptions, check_report_inputs
 from .resection import AdjustmentOptions
 from .resection.joint import resect_rig
+from .resection.systematic import systematic_residuals
 from .rig import Rig
 from .smoothing.rig import estimate_offsets, smooth_rig
 from .status import Status
@@ -67,6 +68,8 @@ class RigSolved:
             number or smoothed).
         rows: ``(S, N)`` each camera's row of its observations in each table row (-1: none).
         lines: what a command prints about it, one line each.
+        warnings: one line each (a camera whose residuals have a pattern common to every
+            frame: :mod:`jaxresect.resection.systematic`).
     """
 
     columns: dict
@@ -77,6 +80,7 @@ class RigSolved:
     pairing: object | None
     rows: np.ndarray
     lines: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
 
 
 def camera_clock(obs, fps: float) -> np.ndarray:
@@ -170,7 +174,8 @@ def solve_rig_observations(rig: Rig, object_points, obs, *, fps: float, solve,
         lines += _pairing_lines(line)
     return RigSolved(columns={"frame": frames, "time": t, **res.columns(motion), **extra},
                      resection=res, smoothed=None, offsets=offsets if timed else None,
-                     offset_sigma=sd, pairing=line, rows=rows, lines=lines)
+                     offset_sigma=sd, pairing=line, rows=rows, lines=lines,
+                     warnings=_systematic(rig, object_points, res, pixels))
 
 
 def _smoothed(rig, X, obs, clocks, offsets, sd, solve, lines) -> RigSolved:
@@ -186,10 +191,30 @@ def _smoothed(rig, X, obs, clocks, offsets, sd, solve, lines) -> RigSolved:
         cols[f"frame_{i}"] = np.where(rows[:, i] >= 0, o.frames[np.maximum(rows[:, i], 0)], -1)
     lines.append(f"smoothing: {type(sm.prior).__name__} prior learned over {len(rows)} samples "
                  f"({', '.join(f'{len(o.frames)} from camera {i}' for i, o in enumerate(obs))})")
+    pixels = [np.where((rows[:, i] >= 0)[:, None, None], o.xy[np.maximum(rows[:, i], 0)],
+                       np.nan) for i, o in enumerate(obs)]
     return RigSolved(columns={"frame": np.arange(len(rows)), "time": np.asarray(out.times),
                               **cols},
                      resection=sm.raw, smoothed=out, offsets=offsets, offset_sigma=sd,
-                     pairing=None, rows=rows, lines=lines)
+                     pairing=None, rows=rows, lines=lines,
+                     warnings=_systematic(rig, X, sm.raw, pixels))
+
+
+def _systematic(rig, X, res, pixels) -> list[str]:
+    """Each camera's residuals of the joint solve tested for a pattern common to every frame
+    (a wrong camera model or wrong targets: :mod:`jaxresect.resection.systematic`)."""
+    ok = np.asarray(res.status) == 0
+    if not ok.any():
+        return []
+    k = int(np.flatnonzero(ok)[ok.sum() // 2])
+    Rc, tc = (np.asarray(a) for a in rig.camera_poses(res.R[k], res.t[k]))
+    out = []
+    for i, cam in enumerate(rig.cameras):
+        w = systematic_residuals(cam, np.asarray(X, float), Rc[i], tc[i], pixels[i],
+                                 np.asarray(res.residuals)[:, i], ok).warning()
+        if w is not None:
+            out.append(f"camera {i}: {w}")
+    return out
 
 
 def _reference_row(reference, frames):
@@ -374,7 +399,7 @@ def _rig_stages(out: Path, rig, rig_path, ids, X, videos, sources, opts: RigRunO
         else [float(v) for v in opts.offsets],
         "status_counts": {Status(int(c)).name.lower(): int(n)
                           for c, n in zip(*np.unique(status, return_counts=True))},
-        "notes": solved.lines, "warnings": [], "timings": timings,
+        "notes": solved.lines, "warnings": solved.warnings, "timings": timings,
         "devices": [str(d) for d in jax.devices()],
     }
     paths["summary"] = write_json(out / "summary.json", summary)

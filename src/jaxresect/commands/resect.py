@@ -291,6 +291,8 @@ def _run_rig(args, out: Path) -> int:
                                     offsets=offsets)
     for line in solved.lines:
         print(line)
+    for w in solved.warnings:
+        print(f"warning: {w}")
     io.write_table(out, solved.columns)
     print(f"{out}: {summary_lines(solved, rig.n)}")
     _print_invalid(solved.columns["status"])

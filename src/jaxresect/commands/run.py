@@ -108,6 +108,8 @@ def run(args) -> int:
 def _run_rig(args) -> int:
     """``run --rig``: every camera's video tracked, solved together
     (:func:`jaxresect.rig_pipeline.run_rig_pipeline`)."""
+    import sys
+
     from ..report import ReportOptions
     from ..rig_pipeline import RigRunOptions, run_rig_pipeline
     from .resect import parse_offsets, solve_options
@@ -129,6 +131,8 @@ def _run_rig(args) -> int:
     s = result.summary
     for line in s["notes"]:
         print(line)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
     for i, c in enumerate(s["cameras"]):
         rms = "-" if c["rms_px_median"] is None else f"{c['rms_px_median']:.3f} px"
         print(f"camera {i}: {c['frames']} frames of {c['video']}, "
