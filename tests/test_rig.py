@@ -173,7 +173,7 @@ def test_rig_file_round_trip_and_opencv_reads_it(tmp_path, scene):
     (lambda sc: jr.resect_rig(sc.rig, sc.targets, (sc.image_points[0], sc.image_points[1][:5])),
      "argument 'image_points': the cameras' arrays differ in shape"),
     (lambda sc: jr.resect_rig(sc.rig, sc.targets, sc.image_points,
-                              options=jr.AdjustmentOptions(robust="huber")),
+                              options=jr.AdjustmentOptions(interior="free")),
      "argument 'options': the joint solve"),
     (lambda sc: jr.Rig.from_cameras(sc.rig.cameras[:1], R=np.zeros((0, 3, 3)),
                                     T=np.zeros((0, 3))),
@@ -237,8 +237,8 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
             (["--observations", files[0]], "argument --observations: 1 files for a rig of 2"),
             (["--observations", *files, "--readout", "0.01"],
              "argument --readout: not with several cameras yet"),
-            (["--observations", *files, "--robust", "huber"],
-             "argument --robust: not with several cameras yet"),
+            (["--observations", *files, "--interior", "free"],
+             "argument --interior: not with several cameras yet"),
             (["--observations", *files, "--camera", rig], "argument --camera: give --camera"),
             (["--observations", *files, "--save-rig", str(tmp_path / "r.yml")],
              "argument --save-rig: only with --rig-from-video")):
@@ -251,7 +251,7 @@ def test_resect_command_with_a_rig(tmp_path, scene, capsys):
             (["--camera", files[0], video, video], "argument VIDEO: one video with --camera"),
             (["--rig", rig, video], "argument VIDEO: 1 videos for a rig of 2"),
             (["--rig", rig, video, video, "--sync-led", "1,1,1"], "argument --sync-led: not "),
-            (["--rig", rig, video, video, "--robust", "huber"], "argument --robust: not with"),
+            (["--rig", rig, video, video, "--fix", "X0"], "argument --fix: not with"),
             (["--camera", files[0], "--rig", rig, video], "argument --camera: give --camera")):
         rc = main(["run", *argv, "--targets", targets, "--seeds", files[0], "--out",
                    str(tmp_path / "r")])
@@ -450,3 +450,69 @@ def test_a_wrong_camera_in_the_rig_is_named(tmp_path, scene, capsys):
     def size(line):
         return float(line.split("frame (")[1].split(" px")[0])
     assert "camera 0" not in warned or size(warned["camera 0"]) < size(warned["camera 1"])
+
+
+def test_a_robust_loss_leaves_a_cameras_blunders_out(scene):
+    """25 of camera 1's observations moved by 8 px (tracking blunders): least squares is
+    pulled millimetres off; with Huber's loss exactly those are flagged as outliers, left
+    out, and the joint solve is least squares without them (to 3e-5 of its sigma)."""
+    x1 = scene.image_points[1].copy()
+    rng = np.random.default_rng(0)
+    seen = np.argwhere(np.isfinite(x1[..., 0]))
+    pick = seen[rng.choice(len(seen), 25, replace=False)]
+    for f, j in pick:
+        x1[f, j] += rng.choice([-1, 1], 2) * 8.0
+    views = [scene.image_points[0], x1]
+    clean = jr.resect_rig(scene.rig, scene.targets, scene.image_points)
+    ls = jr.resect_rig(scene.rig, scene.targets, views)
+    x_out = scene.image_points[1].copy()
+    x_out[pick[:, 0], pick[:, 1]] = np.nan
+    without = jr.resect_rig(scene.rig, scene.targets, [scene.image_points[0], x_out],
+                            options=TIGHT)
+    rob = jr.resect_rig(scene.rig, scene.targets, views,
+                        options=jr.AdjustmentOptions(robust="huber"))
+    assert np.all(np.asarray(rob.status) == 0)
+    hit = np.zeros(np.asarray(rob.outliers).shape, bool)
+    hit[pick[:, 0], 1, pick[:, 1]] = True
+    assert np.array_equal(np.asarray(rob.outliers), hit)
+    sig = _sigmas(clean)
+    moved = np.abs(_tangent_error(np.asarray(ls.R), np.asarray(ls.t), np.asarray(clean.R),
+                                  np.asarray(clean.t))) / sig
+    assert moved.max() > 3.0                       # least squares pulled off
+    z = np.abs(_tangent_error(np.asarray(rob.R), np.asarray(rob.t), np.asarray(without.R),
+                              np.asarray(without.t))) / sig
+    assert z.max() < 3e-5, z.max()                 # 2.8e-6 measured (the default tol)
+    # the flagged ones are reported with their residuals (about the 8 px they were moved)
+    r = np.linalg.norm(np.asarray(rob.residuals)[hit], axis=-1)
+    assert np.all((r > 8.0) & (r < 14.0)), r
+
+
+@pytest.mark.slow
+def test_derivatives_with_a_robust_loss_match_central_differences():
+    """With Huber's loss and blunders left out: d(heave of the last frame) with respect to a
+    target and the rig's T, eager and under jit, against central differences (the outliers
+    decided on the host, the minimum of the rest differentiated)."""
+    sc = rig_scene(12, seed=3)
+    x1 = sc.image_points[1].copy()
+    x1[::3, 2] += 9.0
+    views = [sc.image_points[0], x1]
+    opts = jr.AdjustmentOptions(tol=1e-10, robust="huber")
+
+    def f(X, T1):
+        rig = jr.Rig(cameras=sc.rig.cameras, rvec=sc.rig.rvec, T=sc.rig.T.at[1].set(T1))
+        return jr.resect_rig(rig, X, views, options=opts).motion().values[-1, 2]
+
+    args = (jnp.asarray(sc.targets), sc.rig.T[1])
+    assert int(np.asarray(jr.resect_rig(sc.rig, args[0], views, options=opts)
+                          .outliers).sum()) == 4
+    g = jax.grad(f, argnums=(0, 1))(*args)
+    gj = jax.jit(jax.grad(f, argnums=(0, 1)))(*args)
+    for a, b in zip(g, gj):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14)
+    # the robust minimum stops at ~1e-10 (the step budget at this tol): steps of 1 mm keep
+    # the differences' rounding under 1e-5 of the derivative
+    h = 1e-3
+    fd0 = (f(args[0].at[3, 2].add(h), args[1]) - f(args[0].at[3, 2].add(-h), args[1])) / (2 * h)
+    fd1 = (f(args[0], args[1].at[0].add(h)) - f(args[0], args[1].at[0].add(-h))) / (2 * h)
+    assert float(g[0][3, 2]) == pytest.approx(float(fd0), rel=1e-4)
+    assert float(g[1][0]) == pytest.approx(float(fd1), rel=1e-4)

@@ -39,6 +39,7 @@ from .resection import AdjustmentOptions
 from .resection.joint import resect_rig
 from .resection.systematic import systematic_residuals
 from .rig import Rig
+from .smoothing.result import SmoothOptions
 from .smoothing.rig import estimate_offsets, smooth_rig
 from .status import Status
 from .timeline import check_offsets, paired
@@ -121,11 +122,10 @@ def check_rig_solve(solve) -> None:
     default = AdjustmentOptions()
     for name, value, plain in (("readout", solve.readout, 0.0),
                                ("interior", adj.interior, default.interior),
-                               ("fix", adj.fix, default.fix),
-                               ("robust", adj.robust, default.robust)):
+                               ("fix", adj.fix, default.fix)):
         if value != plain:
             raise ValueError(f"argument '{name}': not with several cameras yet (the joint solve "
-                             f"adjusts the six exterior parameters by least squares)")
+                             f"adjusts the six exterior parameters)")
 
 
 def solve_rig_observations(rig: Rig, object_points, obs, *, fps: float, solve,
@@ -168,7 +168,8 @@ def solve_rig_observations(rig: Rig, object_points, obs, *, fps: float, solve,
         line = None
         frames, pixels, rows = by_frame_number(obs)
         t, extra = frames / fps, {}
-    res = resect_rig(rig, object_points, pixels, sigma_px=solve.sigma_px)
+    res = resect_rig(rig, object_points, pixels, sigma_px=solve.sigma_px,
+                     options=AdjustmentOptions(robust=solve.adjustment.robust))
     motion = res.motion(reference=_reference_row(solve.reference, frames), origin=solve.origin)
     if line is not None:
         lines += _pairing_lines(line)
@@ -183,7 +184,8 @@ def _smoothed(rig, X, obs, clocks, offsets, sd, solve, lines) -> RigSolved:
         raise ValueError("argument 'reference': not with several cameras smoothed (a row is a "
                          "sample of any camera; the reference is the first measured one)")
     out = smooth_rig(rig, X, [o.xy for o in obs], times=clocks, offsets=offsets,
-                     prior=solve.smooth, sigma_px=solve.sigma_px)
+                     prior=solve.smooth, sigma_px=solve.sigma_px,
+                     options=SmoothOptions(robust=solve.adjustment.robust))
     sm = out.smoothed
     cols = out.columns(sm.motion(origin=solve.origin))
     rows = np.asarray(out.frames)

@@ -96,14 +96,17 @@ class JointMinimum(eqx.Module):
     status: Array
     steps: Array
     starts: Array
+    keep: Array
+    """``(N, n)`` the observations the minimum is of: the seen ones, less those a robust loss
+    rejected as outliers."""
 
     @classmethod
-    def like(cls, F: int) -> JointMinimum:
+    def like(cls, F: int, N: int, n: int) -> JointMinimum:
         def s(*shape, dtype=np.float64):
             return jax.ShapeDtypeStruct((F,) + shape, dtype)
         i32 = np.int32
         return cls(R=s(3, 3), t=s(3), status=s(dtype=i32), steps=s(dtype=i32),
-                   starts=s(dtype=i32))
+                   starts=s(dtype=i32), keep=s(N, n, dtype=bool))
 
 
 # ---------------------------------------------------------------------------- the model
@@ -214,11 +217,31 @@ def _gradient(y, theta):
     return jax.grad(lambda yy: 0.5 * jnp.sum(residuals(cams, views, lin, yy) ** 2))(y)
 
 
-def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> Report:
-    """Everything reported for one frame at its minimum, with the derivative of the minimum."""
+GN_STEP_DONE = 1e-6
+"""A frame at the step budget whose Gauss-Newton step is below this (in the unknowns' units)
+is at its minimum."""
+
+
+def _gauss_newton_step(cams: Cameras, views: Views, lin: _Linear, y):
+    """The size of the Gauss-Newton step still open at ``y`` (the unknowns' units)."""
+    r, lin_r = jax.linearize(lambda yy: residuals(cams, views, lin, yy), y)
+    JT = jax.vmap(lin_r)(jnp.eye(6, dtype=y.dtype))
+    return precision(JT, r, views.weights.reshape(-1), cams.sigma_px)[4]
+
+
+def _k_report(tests: Tests, cams: Cameras, seen: Views, sol: JointMinimum,
+              robust: bool) -> Report:
+    """Everything reported for one frame at its minimum, with the derivative of the minimum;
+    the adjustment is of the observations ``sol.keep`` (with a robust loss, the outliers
+    left out: reported with their residuals and flagged)."""
     lin = _linear(cams, sol.R, sol.t)
-    valid = sol.status == Status.OK
+    views = Views(pixels=seen.pixels, weights=seen.weights * sol.keep)
     y0 = jnp.zeros(6, sol.t.dtype) * lin.scale[0]
+    # at a minimum: converged, or at the step budget with no Gauss-Newton step left (the
+    # report calls that valid too, and its derivative is the minimum's)
+    gn0 = jax.lax.stop_gradient(_gauss_newton_step(cams, views, lin, y0))
+    valid = (sol.status == Status.OK) | ((sol.status == Status.NO_CONVERGENCE) &
+                                         (gn0 <= GN_STEP_DONE))
     y = at_minimum(_gradient, None, y0, (cams, views, lin))
     y = jnp.where(valid, y, jax.lax.stop_gradient(y))
     r, lin_r = jax.linearize(lambda yy: residuals(cams, views, lin, yy), y)
@@ -232,18 +255,24 @@ def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> R
     cov = cov_y * S[:, None] * S[None, :]
     res = r.reshape(N, n, 2)
     sq = jnp.sum(res * res, -1)
-    outliers = flagged(tests, safe_sqrt(sq).reshape(-1), w.reshape(-1)).reshape(N, n)
+    if robust:
+        # the rejected ones: flagged, their residuals at the minimum of the others
+        outliers = (seen.weights > 0) & ~sol.keep
+        res_all = residuals(cams, seen, lin, y).reshape(N, n, 2)
+    else:
+        outliers = flagged(tests, safe_sqrt(sq).reshape(-1), w.reshape(-1)).reshape(N, n)
+        res_all = res
     n_cam = jnp.sum(w, -1)
     n_vis = jnp.sum(n_cam)
-    status = jnp.where((sol.status == Status.NO_CONVERGENCE) & (gn_step <= 1e-6), Status.OK,
-                       sol.status)
+    status = jnp.where((sol.status == Status.NO_CONVERGENCE) & (gn_step <= GN_STEP_DONE),
+                       Status.OK, sol.status)
     status = jnp.where((status == Status.OK) & (n_vis < 4), Status.TOO_FEW_POINTS, status)
     status = jnp.where((status == Status.OK) & ~ok, Status.DEGENERATE_GEOMETRY, status)
     poor = fit_fails(tests, jnp.sum(r * r), redundancy, cams.sigma_px)
     status = jnp.where((status == Status.OK) & poor, Status.POOR_FIT, status)
     cam_rms = jnp.where(n_cam > 0, safe_sqrt(jnp.sum(sq, -1) / jnp.maximum(n_cam, 1.0)), jnp.nan)
     rms = safe_sqrt(jnp.sum(sq) / jnp.maximum(n_vis, 1.0))
-    res_px = jnp.where(w[..., None] > 0, res, jnp.nan)
+    res_px = jnp.where(seen.weights[..., None] > 0, res_all, jnp.nan)
     return Report(R=R, t=t, status=status.astype(jnp.int32), rms_px=rms, sigma0=sigma0,
                   redundancy=redundancy, residuals=res_px, outliers=outliers,
                   n_points=n_vis.astype(jnp.int32), camera_points=n_cam.astype(jnp.int32),
@@ -251,9 +280,11 @@ def _k_report(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> R
                   iterations=sol.steps.astype(jnp.int32), starts=sol.starts.astype(jnp.int32))
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _report_batch(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum) -> Report:
-    return jax.vmap(_k_report, in_axes=(None, None, 0, 0))(tests, cams, views, sol)
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _report_batch(tests: Tests, cams: Cameras, views: Views, sol: JointMinimum,
+                  robust: bool) -> Report:
+    return jax.vmap(_k_report, in_axes=(None, None, 0, 0, None))(tests, cams, views, sol,
+                                                                 robust)
 
 
 # ---------------------------------------------------------------------------- the decisions
@@ -352,10 +383,68 @@ class _Plan:
             spent += np.where(need, got.steps, 0)
             tried += need
             best = _take(best, got, need)
+        keep = views.weights > 0
+        if self.options.robust is not None:
+            best, keep, more = self._robust(cams, views, best)
+            spent += more
         status = np.where(best.status == Status.OK, Status.OK,
                           np.where(total < 4, Status.TOO_FEW_POINTS, best.status))
         return JointMinimum(R=best.R, t=best.t, status=status.astype(np.int32),
-                            steps=spent, starts=tried)
+                            steps=spent, starts=tried, keep=keep)
+
+    def _robust(self, cams, views: Views, best: Refined):
+        """From the least-squares minima: :data:`ROBUST_ROUNDS` rounds of the adjustment
+        with the robust loss's weights (iteratively reweighted), then the outlier test of
+        each frame at that minimum, the outliers left out, and the least-squares minimum of
+        the rest.  ``(minima, kept observations, steps)``."""
+        seen = views.weights > 0
+        spent = np.zeros(seen.shape[0], np.int32)
+        loss = self.options.robust
+
+        def usable(r: Refined):
+            # at a minimum: converged, or at the step budget with a tiny step (the report
+            # tells them apart)
+            return np.isin(r.status, (int(Status.OK), int(Status.NO_CONVERGENCE)))
+        for _ in range(ROBUST_ROUNDS):
+            s = _squared_norms(cams, views, best.R, best.t)
+            _, omega = loss.rho(s)
+            w = views.weights * np.sqrt(np.asarray(omega))
+            got = self._refine(cams, Views(pixels=views.pixels, weights=w), best.R, best.t,
+                               usable(best))
+            spent += np.where(usable(best), got.steps, 0)
+            best = _replaced(best, got, usable(got))
+        norms = np.sqrt(np.asarray(_squared_norms(cams, views, best.R, best.t)))
+        out = np.asarray(_flagged_batch(self.tests, norms.reshape(norms.shape[0], -1),
+                                        views.weights.reshape(norms.shape[0], -1)))
+        keep = seen & ~out.reshape(seen.shape)
+        got = self._refine(cams, Views(pixels=views.pixels, weights=keep.astype(float)),
+                           best.R, best.t, usable(best))
+        spent += np.where(usable(best), got.steps, 0)
+        return _replaced(best, got, usable(got)), keep, spent
+
+
+ROBUST_ROUNDS = 4
+"""Reweighted rounds of the joint adjustment with a robust loss before the outlier test."""
+
+
+@jax.jit
+def _squared_norms(cams: Cameras, views: Views, R, t):
+    """``(F, N, n)`` each observation's squared residual norm (px^2) at the poses ``R, t``."""
+    uv = jax.vmap(lambda RR, tt: project(cams, RR, tt)[0])(R, t)
+    d = jnp.where(views.weights[..., None] > 0, views.pixels - uv, 0.0)
+    return jnp.sum(d * d, -1)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _flagged_batch(tests: Tests, norms, w):
+    return jax.vmap(lambda nn, ww: flagged(tests, nn, ww))(norms, w)
+
+
+def _replaced(a: Refined, b: Refined, where) -> Refined:
+    """Per frame: ``b`` where ``where``, else ``a``."""
+    return Refined(**{name: np.where(where.reshape((-1,) + (1,) * (getattr(a, name).ndim - 1)),
+                                     getattr(b, name), getattr(a, name))
+                      for name in ("R", "t", "status", "steps", "objective")})
 
 
 def _take(a: Refined, b: Refined, consider) -> Refined:
@@ -363,9 +452,7 @@ def _take(a: Refined, b: Refined, consider) -> Refined:
     ok_a, ok_b = a.status == Status.OK, b.status == Status.OK
     take = consider & ((ok_b & (~ok_a | (b.objective < a.objective))) |
                        (~ok_a & ~ok_b & (b.objective < a.objective)))
-    return Refined(**{name: np.where(take.reshape((-1,) + (1,) * (getattr(a, name).ndim - 1)),
-                                     getattr(b, name), getattr(a, name))
-                      for name in ("R", "t", "status", "steps", "objective")})
+    return _replaced(a, b, take)
 
 
 # ---------------------------------------------------------------------------- the entry point
@@ -380,8 +467,11 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
         image_points: one ``(F, n, 2)`` array per camera (rig order; the same ``F`` frames,
             paired), NaN where a camera does not see a target.
         sigma_px: a-priori pixel noise; the covariance then uses it instead of sigma0.
-        options: :class:`~jaxresect.AdjustmentOptions`: the tolerance, the step budget and the
-            tests (``interior``, ``fix`` and ``robust`` are single-camera options: refused).
+        options: :class:`~jaxresect.AdjustmentOptions`: the tolerance, the step budget, the
+            tests and a robust loss (``robust``: from the least-squares minimum, rounds
+            reweighted by the loss, then each frame's outlier test; the outliers are left out,
+            flagged in ``outliers`` with their residuals, and the minimum is of the rest);
+            ``interior`` and ``fix`` are single-camera options (refused).
 
     Returns a :class:`~jaxresect.resection.joint_result.RigResection`: the structure's pose
     relative to camera 0 per frame, its covariance, each camera's RMS and coverage.  A frame
@@ -396,10 +486,9 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
     if not isinstance(opts, AdjustmentOptions):
         raise ValueError(f"argument 'options': expected jaxresect.AdjustmentOptions, got "
                          f"{type(opts).__name__}")
-    if opts.interior != "fixed" or opts.fix or opts.robust is not None:
+    if opts.interior != "fixed" or opts.fix:
         raise ValueError("argument 'options': the joint solve adjusts the six exterior "
-                         "parameters by least squares (interior, fix and robust are "
-                         "single-camera options)")
+                         "parameters (interior and fix are single-camera options)")
     views = camera_views(rig, image_points)
     checked = []
     for i, (cam, x) in enumerate(zip(rig.cameras, views)):
@@ -424,7 +513,7 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
     tests = Tests.of(opts)
     plan = _Plan(float(opts.tol), int(opts.max_steps), tests, opts)
     F = vis.shape[0]
-    minimum = decide(plan.decide, JointMinimum.like(F), views_, cams)
+    minimum = decide(plan.decide, JointMinimum.like(F, *vis.shape[1:]), views_, cams)
     # the report over a padded batch (frames no camera sees): one program per bucket of
     # lengths, not one per video length
     pad = _bucket(F) - F
@@ -436,6 +525,6 @@ def resect_rig(rig: Rig, object_points, image_points, *, sigma_px: float | None 
                               minimum.status.at[F:].set(int(Status.TOO_FEW_POINTS)))
         minimum = eqx.tree_at(lambda m: m.R, minimum,
                               minimum.R.at[F:].set(jnp.eye(3, dtype=minimum.R.dtype)))
-    out = _report_batch(tests, cams, views_, minimum)
+    out = _report_batch(tests, cams, views_, minimum, opts.robust is not None)
     return RigResection(**{f: getattr(out, f)[:F] for f in Report.__dataclass_fields__},
                         rig=rig)

@@ -296,15 +296,23 @@ def _floors(prior: AbstractPrior, R, dt) -> dict:
     return {"sigma": _sigma_floor(prior, R, dt)}
 
 
+GIVEN_FLOOR = 1e-2
+"""A given noise level (held, or learning off) is raised to this fraction of the learning's
+floor (:data:`FLOOR_RATIO`) when below it: low enough that a prior reused from another record
+of the same scene is never touched, high enough that the MAP solve's derivative stays finite
+(it was NaN at 1e-8)."""
+
+
 def floored(prior: AbstractPrior, R, dt) -> AbstractPrior:
-    """``prior`` with its noise level ``sigma`` at least its floor (:data:`FLOOR_RATIO`): a
-    given one (held, or learning off) below it is raised to it, since below it the MAP solve's
-    derivative is rounding (NaN), and a prior that much stiffer than the data is already
-    rigid, so the answer does not change.  A raised value carries the derivative of the floor;
-    a learned one is at least its floor already (the learning's)."""
+    """``prior`` with its noise level ``sigma`` at least :data:`GIVEN_FLOOR` of its floor
+    (:data:`FLOOR_RATIO`): a given one (held, or learning off) below it is raised to it,
+    since far below it the MAP solve's derivative is rounding (NaN), while a prior that much
+    stiffer than the data is already rigid, so the answer does not change.  A raised value
+    carries the derivative of the floor; a learned one is at its floor or above (the
+    learning's) and is not touched."""
     if "sigma" not in prior.parameter_names or prior.sigma is None:
         return prior
-    low = jnp.exp(_sigma_floor(prior, R, dt))
+    low = GIVEN_FLOOR * jnp.exp(_sigma_floor(prior, R, dt))
     return eqx.tree_at(lambda p: p.sigma, prior,
                        jnp.where(prior.sigma < low, low, prior.sigma))
 

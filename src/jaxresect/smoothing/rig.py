@@ -125,11 +125,11 @@ def smooth_rig(rig: Rig, object_points, image_points, *, times=None, fps=DEFAULT
         offsets: None (the clocks agree), ``N`` numbers (s, camera 0's 0) or ``"estimate"``.
         offset_search: half-width (s) of the offsets' search.
         prior, sigma_px, options, progress: as :func:`jaxresect.smooth` (``options.robust``
-            applies to the smoothing; the joint resection is least squares; windows are not
-            taken).  When the samples are not evenly spaced (clocks apart, different rates)
-            ``learn="whittle"`` (the default) becomes ``"evidence"``: Whittle's likelihood
-            takes the samples as evenly spaced, and the prior it learns from two cameras'
-            interleaved frames is several times too loose.
+            applies to the joint resection, whose outliers stay out, and to the smoothing;
+            windows are not taken).  When the samples are not evenly spaced (clocks apart,
+            different rates) ``learn="whittle"`` (the default) becomes ``"evidence"``:
+            Whittle's likelihood takes the samples as evenly spaced, and the prior it learns
+            from two cameras' interleaved frames is several times too loose.
 
     Returns:
         A :class:`RigSmoothed`.
@@ -186,8 +186,8 @@ def smooth_rig(rig: Rig, object_points, image_points, *, times=None, fps=DEFAULT
 
 
 def _joint_options(opts: SmoothOptions):
-    """The joint resection's options: the smoother's, least squares."""
-    return dataclasses.replace(opts.resection_options(), robust=None)
+    """The joint resection's options: the smoother's (its robust loss too)."""
+    return opts.resection_options()
 
 
 # ------------------------------------------------------------------------------ offsets
