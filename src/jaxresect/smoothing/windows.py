@@ -114,8 +114,7 @@ def _learned(rec: Record, prior, learn, y, Rbar, L=None, nu=None, used=None):
                        polish=polish)
 
     fitted = decide(step, lrn.Fitted.like(prior), *inputs)
-    out = lrn.floored(lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn,
-                                  steps=steps), Rbar, rec.dt)
+    out = lrn.learned(prior, fitted, y, rec.valid, Rbar, rec.dt, method=learn, steps=steps)
     known = values_of(fitted)
     return out, None if known is None else known.info(learn if prior.free else "none")
 
