@@ -43,6 +43,7 @@ from .._numerics import linalg as _la
 from .._numerics.implicit import at_minimum
 from .._runtime import compile as _compile
 from .._runtime import exported as _exported
+from .._runtime.decisions import values_of
 from . import kalman as kal
 from .priors import AbstractPrior, DampedOscillator
 
@@ -313,6 +314,14 @@ def floored(prior: AbstractPrior, R, dt) -> AbstractPrior:
     if "sigma" not in prior.parameter_names or prior.sigma is None:
         return prior
     low = GIVEN_FLOOR * jnp.exp(_sigma_floor(prior, R, dt))
+    known = values_of((prior.sigma, low))
+    if known is not None:
+        # eagerly: the prior as given unless raised (and then on the default device, as a
+        # given one is: the floor is computed on the frames' mesh)
+        s, lo = (np.asarray(v, float) for v in known)
+        if not np.any(s < lo):
+            return prior
+        return eqx.tree_at(lambda p: p.sigma, prior, jnp.asarray(np.maximum(s, lo)))
     return eqx.tree_at(lambda p: p.sigma, prior,
                        jnp.where(prior.sigma < low, low, prior.sigma))
 
