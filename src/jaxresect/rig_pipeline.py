@@ -233,6 +233,7 @@ def _reference_row(reference, frames):
 def _pairing_lines(line) -> list[str]:
     """The pairing error: how far each camera's paired frames are from camera 0's."""
     out = []
+    worst = line.pairing_error()
     for i in range(1, line.cameras):
         g = np.abs(line.gap[:, i])
         have = np.isfinite(g)
@@ -240,7 +241,7 @@ def _pairing_lines(line) -> list[str]:
             out.append(f"pairing: camera {i} has no frame within half a frame of camera 0's")
             continue
         out.append(f"pairing: camera {i}'s frames {1e3 * np.median(g[have]):.2f} ms from camera "
-                   f"0's (median; at most {1e3 * g[have].max():.2f} ms), {int((~have).sum())} "
+                   f"0's (median; at most {1e3 * worst[i]:.2f} ms), {int((~have).sum())} "
                    f"of camera 0's frames without one")
     return out
 

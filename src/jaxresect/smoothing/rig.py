@@ -169,7 +169,7 @@ def smooth_rig(rig: Rig, object_points, image_points, *, times=None, fps=DEFAULT
     x = line.pixels(views)
     S, N, n, _ = x.shape
     raw = resect_rig(rig, object_points, list(x.transpose(1, 0, 2, 3)), sigma_px=sigma_px,
-                     options=_joint_options(opts))
+                     options=opts.resection_options())
     fps_s, steps = _frame_steps(line.times, S, 1.0)
     if steps is not None and opts.learn == "whittle":
         # Whittle's likelihood takes the samples as evenly spaced: cameras apart in time are
@@ -183,11 +183,6 @@ def smooth_rig(rig: Rig, object_points, image_points, *, times=None, fps=DEFAULT
     return RigSmoothed(smoothed=sm, times=jnp.asarray(line.times),
                        frames=jnp.asarray(line.frames), offsets=jnp.asarray(d),
                        offset_sigma=jnp.asarray(sd))
-
-
-def _joint_options(opts: SmoothOptions):
-    """The joint resection's options: the smoother's (its robust loss too)."""
-    return opts.resection_options()
 
 
 # ------------------------------------------------------------------------------ offsets
@@ -215,7 +210,7 @@ def _linearised_frames(rig, X, views, clocks, sigma_px, opts) -> tuple[_Frames, 
         x[a:a + len(r), i] = r
         a += len(r)
     raw = resect_rig(rig, X, list(x.transpose(1, 0, 2, 3)), sigma_px=sigma_px,
-                     options=_joint_options(opts))
+                     options=opts.resection_options())
     valid = np.asarray(raw.status == Status.OK)
     xf = x.reshape(S, N * n, 2)
     w = np.all(np.isfinite(xf), -1) & valid[:, None]
